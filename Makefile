@@ -1,0 +1,40 @@
+# safeteleop — the two commands of the README, plus lint and benchmarks.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+DEV    := $(VENV)/.installed-dev
+
+.PHONY: demo test lint bench clean
+
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+
+$(STAMP): pyproject.toml | $(BIN)/python
+	$(BIN)/python -m pip install --quiet -e .
+	touch $(STAMP)
+
+$(DEV): pyproject.toml $(STAMP)
+	$(BIN)/python -m pip install --quiet -e ".[test,lint,bench]"
+	touch $(DEV)
+
+## make demo: create the virtual environment, install, run the main job.
+demo: $(STAMP)
+	$(BIN)/safeteleop demo
+
+## make test: install the test extras and run the whole suite.
+test: $(DEV)
+	$(BIN)/python -m pytest
+
+## make lint: ruff (style, imports, docstrings) and mypy on the package.
+lint: $(DEV)
+	$(BIN)/ruff check src tests benchmarks
+	$(BIN)/mypy
+
+## make bench: benchmarks, results in benchmarks/results/.
+bench: $(DEV)
+	$(BIN)/python benchmarks/haptic_step_bench.py
+
+clean:
+	rm -rf $(VENV) build src/*.egg-info .pytest_cache .hypothesis .mypy_cache .ruff_cache

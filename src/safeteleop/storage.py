@@ -1,0 +1,102 @@
+r"""The storage function ``V = (k_v/2)‖v‖²`` and its rate (paper eq. storage function).
+
+Along the closed loop with the reference controller ``u_ref = (x2d − v)/dt``
+the continuous-time rate is
+
+.. math::  \dot V = \frac{k_v}{\Delta t} v^T (x_{2d} - v)   \qquad \text{(paper)}
+
+while the exact one-step change of the sampled (deadbeat) loop is
+``ΔV = (k_v/2)(‖x2d‖² − ‖v‖²)``, larger than ``V̇·dt`` by
+``(k_v/2)‖x2d − v‖²``; ``energy_rate="sampled"`` uses ``ΔV/dt`` instead.
+"""
+
+from __future__ import annotations
+
+import enum
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from safeteleop.validation import FloatArray
+
+
+class EnergyRate(enum.Enum):
+    """Which rate of the storage function the L2 projection balances."""
+
+    #: The paper's continuous-time ``V̇``.
+    PAPER = "paper"
+    #: The exact per-step change ``ΔV/dt`` of the sampled loop.
+    SAMPLED = "sampled"
+
+    @classmethod
+    def parse(cls, value: EnergyRate | str) -> EnergyRate:
+        """Return the member named by ``value``.
+
+        Parameters
+        ----------
+        value : EnergyRate or str
+            ``"paper"`` or ``"sampled"``.
+
+        Returns
+        -------
+        EnergyRate
+            The member.
+
+        """
+        if isinstance(value, cls):
+            return value
+        try:
+            return cls(value)
+        except ValueError:
+            raise ValueError(
+                f"energy_rate must be 'paper' or 'sampled', got {value!r}"
+            ) from None
+
+
+def storage(v: FloatArray, k_v: ArrayLike) -> FloatArray:
+    """Return ``V = (k_v/2)‖v‖²``.
+
+    Parameters
+    ----------
+    v : numpy.ndarray
+        Velocity ``(..., m)``, m/s.
+    k_v : array_like
+        Storage scale.
+
+    Returns
+    -------
+    numpy.ndarray
+        Stored energy ``(...)`` (units of (m/s)²·s, as in the paper).
+
+    """
+    return 0.5 * np.asarray(k_v) * np.sum(v * v, axis=-1)
+
+
+def storage_rate(x2d: FloatArray, v: FloatArray, k_v: ArrayLike, dt: ArrayLike,
+                 energy_rate: EnergyRate = EnergyRate.PAPER) -> FloatArray:
+    """Return ``V̇`` (paper) or ``ΔV/dt`` (sampled) for the closed loop.
+
+    Parameters
+    ----------
+    x2d : numpy.ndarray
+        Commanded velocity ``(..., m)``, m/s.
+    v : numpy.ndarray
+        Velocity ``(..., m)``, m/s.
+    k_v : array_like
+        Storage scale.
+    dt : array_like
+        Control period, s.
+    energy_rate : EnergyRate
+        Which rate.
+
+    Returns
+    -------
+    numpy.ndarray
+        The rate ``(...)``.
+
+    """
+    if energy_rate is EnergyRate.PAPER:
+        return np.asarray(k_v) / np.asarray(dt) * np.sum(v * (x2d - v), axis=-1)
+    return 0.5 * np.asarray(k_v) / np.asarray(dt) * (
+        np.sum(x2d * x2d, axis=-1) - np.sum(v * v, axis=-1)
+    )

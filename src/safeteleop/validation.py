@@ -1,0 +1,231 @@
+"""Argument checks shared by the public kernels and constructors.
+
+Every check raises :class:`ValueError` with a message that names the argument
+and the condition it broke, so a user reading the traceback knows what to fix.
+Checks run once at the API boundary (or once at construction for the stateful
+generators), never inside the compiled hot path.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+def vectors(name: str, value: ArrayLike, dim: int | None = None) -> FloatArray:
+    """Return ``value`` as a finite float array of vectors, shape ``(..., m)``.
+
+    Parameters
+    ----------
+    name : str
+        Argument name used in the error message.
+    value : array_like
+        A single vector ``(m,)`` or a batch ``(..., m)``.
+    dim : int, optional
+        Required length of the last axis.
+
+    Returns
+    -------
+    numpy.ndarray
+        The input as ``float64``.
+
+    """
+    try:
+        array = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"{name} must be an array of numbers, got {value!r}") from error
+    if array.ndim == 0:
+        raise ValueError(f"{name} must be a vector (m,) or a batch (..., m), got a scalar")
+    if dim is not None and array.shape[-1] != dim:
+        raise ValueError(f"{name} must have last dimension {dim}, got shape {array.shape}")
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"{name} must be finite, got non-finite entries")
+    return array
+
+
+def scalars(name: str, value: ArrayLike, *, minimum: float | None = None,
+            strict: bool = False) -> FloatArray:
+    """Return ``value`` as a finite float array that broadcasts over a batch.
+
+    Parameters
+    ----------
+    name : str
+        Argument name used in the error message.
+    value : array_like
+        A scalar or an array of scalars of the batch shape ``(...)``.
+    minimum : float, optional
+        Lower bound on every entry.
+    strict : bool
+        If true the bound is strict (``> minimum``), else ``>= minimum``.
+
+    Returns
+    -------
+    numpy.ndarray
+        The input as ``float64``.
+
+    """
+    try:
+        array = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"{name} must be a number, got {value!r}") from error
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    if minimum is not None:
+        bad = array <= minimum if strict else array < minimum
+        if np.any(bad):
+            relation = ">" if strict else ">="
+            raise ValueError(f"{name} must be {relation} {minimum:g}, got {value!r}")
+    return array
+
+
+def positive(name: str, value: float) -> float:
+    """Return ``value`` as a float, requiring it finite and ``> 0``.
+
+    Parameters
+    ----------
+    name : str
+        Argument name used in the error message.
+    value : float
+        The number to check.
+
+    Returns
+    -------
+    float
+        The checked value.
+
+    """
+    number = real(name, value)
+    if number <= 0.0:
+        raise ValueError(f"{name} must be > 0, got {value!r}")
+    return number
+
+
+def nonnegative(name: str, value: float) -> float:
+    """Return ``value`` as a float, requiring it finite and ``>= 0``.
+
+    Parameters
+    ----------
+    name : str
+        Argument name used in the error message.
+    value : float
+        The number to check.
+
+    Returns
+    -------
+    float
+        The checked value.
+
+    """
+    number = real(name, value)
+    if number < 0.0:
+        raise ValueError(f"{name} must be >= 0, got {value!r}")
+    return number
+
+
+def real(name: str, value: float) -> float:
+    """Return ``value`` as a finite float.
+
+    Parameters
+    ----------
+    name : str
+        Argument name used in the error message.
+    value : float
+        The number to check.
+
+    Returns
+    -------
+    float
+        The checked value.
+
+    """
+    if isinstance(value, bool):
+        raise ValueError(f"{name} must be a number, got {value!r}")
+    try:
+        number = float(value)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"{name} must be a number, got {value!r}") from error
+    if not math.isfinite(number):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return number
+
+
+def gains(K: Sequence[float]) -> tuple[float, float]:
+    """Return the CBF gains ``K = (k0, k1)``, both finite and ``> 0``.
+
+    Parameters
+    ----------
+    K : sequence of float
+        The coefficients of the Hurwitz polynomial ``s^2 + k1 s + k0``.
+
+    Returns
+    -------
+    tuple of float
+        ``(k0, k1)``.
+
+    """
+    try:
+        k0, k1 = (float(entry) for entry in K)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"K must be a pair (k0, k1) of numbers, got {K!r}") from error
+    if not (math.isfinite(k0) and math.isfinite(k1)) or k0 <= 0.0 or k1 <= 0.0:
+        raise ValueError(f"K must have both entries finite and > 0 (Hurwitz), got {K!r}")
+    return k0, k1
+
+
+def storage_ratio(k: ArrayLike, k_v: ArrayLike, dt: ArrayLike, upper: float,
+                  method: str) -> None:
+    """Check that ``k * k_v / dt`` lies in ``[0, upper]`` (entrywise for arrays).
+
+    Outside that interval the method's constraint ball is empty for some states
+    (paper §III-C and §III-D, discriminant condition).
+
+    Parameters
+    ----------
+    k : array_like
+        The L2 gain parameter.
+    k_v : array_like
+        The storage-function scale.
+    dt : array_like
+        The control period in seconds.
+    upper : float
+        The largest admissible ratio (1 for passivity and sampled L2, 2 for paper L2).
+    method : str
+        Human-readable method name for the message.
+
+    """
+    ratio = np.asarray(k) * np.asarray(k_v) / np.asarray(dt)
+    if np.any(ratio < 0.0) or np.any(ratio > upper * (1.0 + 1e-12)):
+        raise ValueError(
+            f"k*k_v/dt must be in [0, {upper:g}] for {method}, got "
+            f"k={k!r}, k_v={k_v!r}, dt={dt!r} (ratio {ratio!r})"
+        )
+
+
+def batch_shape(**arrays: FloatArray) -> tuple[int, ...]:
+    """Return the broadcast batch shape of vector arguments, naming them on mismatch.
+
+    Parameters
+    ----------
+    **arrays : numpy.ndarray
+        Vector arguments of shape ``(..., m)`` keyed by their names.
+
+    Returns
+    -------
+    tuple of int
+        The common batch shape ``(...)``.
+
+    """
+    dims = {array.shape[-1] for array in arrays.values()}
+    if len(dims) > 1:
+        shapes = ", ".join(f"{name} {array.shape}" for name, array in arrays.items())
+        raise ValueError(f"vector arguments must share the last dimension m, got {shapes}")
+    try:
+        return np.broadcast_shapes(*(array.shape[:-1] for array in arrays.values()))
+    except ValueError as error:
+        shapes = ", ".join(f"{name} {array.shape}" for name, array in arrays.items())
+        raise ValueError(f"batch shapes do not broadcast: {shapes}") from error
