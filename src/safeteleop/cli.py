@@ -78,6 +78,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     -------
     int
         Exit status.
+
     """
     parser = argparse.ArgumentParser(
         prog="safeteleop",
