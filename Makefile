@@ -21,7 +21,7 @@ $(DEV): pyproject.toml $(STAMP)
 
 ## make demo: create the virtual environment, install, run the main job.
 demo: $(STAMP)
-	$(BIN)/safeteleop demo
+	$(BIN)/safeteleop reproduce --out out/reproduce
 
 ## make test: install the test extras and run the whole suite.
 test: $(DEV)

@@ -73,7 +73,7 @@ def least_violation(p, v, u_ref, barriers, K):
     return u2.value, best
 
 
-def _polish(F_ref, constraint, start):
+def _polish(F_ref, constraint, start, scale):
     """Refine an interior-point solution with SLSQP (an active-set SQP method).
 
     Interior-point solutions sit ~sqrt(tolerance) inside a weakly active constraint;
@@ -84,7 +84,7 @@ def _polish(F_ref, constraint, start):
         constraints=[{"type": "ineq", "fun": constraint}], method="SLSQP",
         options={"ftol": 1e-16, "maxiter": 500},
     )
-    return result.x if constraint(result.x) >= -1e-10 else start
+    return result.x if constraint(result.x) >= -1e-10 * scale(result.x) else start
 
 
 def passivity(F_ref, x2d, v, k, k_v, dt):
@@ -94,7 +94,8 @@ def passivity(F_ref, x2d, v, k, k_v, dt):
     problem = cp.Problem(cp.Minimize(0.5 * cp.sum_squares(F - F_ref)),
                          [x2d @ F >= v_dot + k * cp.sum_squares(F)])
     _solve(problem)
-    return _polish(F_ref, lambda G: x2d @ G - v_dot - k * G @ G, F.value)
+    return _polish(F_ref, lambda G: x2d @ G - v_dot - k * G @ G, F.value,
+                   lambda G: 1 + abs(x2d @ G) + abs(v_dot) + k * G @ G)
 
 
 def l2_tank(F_ref, x2d, v, E, k, k_v, dt, v_rate):
@@ -108,4 +109,5 @@ def l2_tank(F_ref, x2d, v, E, k, k_v, dt, v_rate):
         [k / 2 * cp.sum_squares(F) + eps <= supply, eps >= -E / dt],
     )
     _solve(problem)
-    return _polish(F_ref, lambda G: supply + E / dt - k / 2 * G @ G, F.value)
+    return _polish(F_ref, lambda G: supply + E / dt - k / 2 * G @ G, F.value,
+                   lambda G: 1 + abs(supply) + E / dt + k / 2 * G @ G)

@@ -50,6 +50,7 @@ SATISFIED_TOLERANCE = 1e-10
 
 #: Weight of ‖u − u_ref‖² against the violation in the least-violation phase.
 _LEAST_VIOLATION_REGULARISATION = 1e-8
+_LEAST_VIOLATION_ITERATIONS = 30
 
 _DAQP_SETTINGS = {"primal_tol": 1e-12, "dual_tol": 1e-12}
 _DAQP_OPTIMAL = (1, 2)
@@ -128,20 +129,28 @@ def solve_qp(u_ref: FloatArray, A: FloatArray, b: FloatArray) -> FloatArray:
     x, _, flag, _ = daqp.solve(identity, -u_ref, A, upper, b, sense, **_DAQP_SETTINGS)
     if flag in _DAQP_OPTIMAL:
         return np.asarray(x, dtype=np.float64)
-    # Least violation, phase 1: z = (u, s), min ½‖s‖² + ½δ‖u − u_ref‖², A u + s ≥ b.
+    # Least violation, phase 1: z = (u, s), min ½‖s‖² + ½δ‖u − c‖², A u + s ≥ b, by
+    # proximal-point iterations on the centre c (from u_ref), which drive the
+    # regularisation's residue in s to round-off: s converges to the unique s*.
     delta = _LEAST_VIOLATION_REGULARISATION
     hessian = np.diag(np.concatenate([np.full(m, delta), np.ones(nb)]))
-    linear = np.concatenate([-delta * u_ref, np.zeros(nb)])
     stacked = np.ascontiguousarray(np.hstack([A, np.eye(nb)]))
-    z, _, flag, _ = daqp.solve(hessian, linear, stacked, upper, b, sense, **_DAQP_SETTINGS)
-    if flag not in _DAQP_OPTIMAL:
-        raise RuntimeError(f"DAQP failed on the least-violation problem (exit flag {flag})")
-    violation = np.maximum(b - A @ z[:m], 0.0)
+    centre = u_ref
+    violation = np.full(nb, np.inf)
+    for _ in range(_LEAST_VIOLATION_ITERATIONS):
+        linear = np.concatenate([-delta * centre, np.zeros(nb)])
+        z, _, flag, _ = daqp.solve(hessian, linear, stacked, upper, b, sense, **_DAQP_SETTINGS)
+        if flag not in _DAQP_OPTIMAL:
+            raise RuntimeError(f"DAQP failed on the least-violation problem (exit flag {flag})")
+        centre = z[:m]
+        previous, violation = violation, np.maximum(b - A @ centre, 0.0)
+        if np.max(np.abs(violation - previous)) <= 1e-14 * (1.0 + np.max(violation)):
+            break
     # Phase 2: the point closest to u_ref that violates each row by no more than that.
     relaxed = b - violation - SATISFIED_TOLERANCE * (1.0 + np.abs(b))
     x, _, flag, _ = daqp.solve(identity, -u_ref, A, upper, relaxed, sense, **_DAQP_SETTINGS)
     if flag not in _DAQP_OPTIMAL:
-        return np.asarray(z[:m], dtype=np.float64)
+        return np.asarray(centre, dtype=np.float64)
     return np.asarray(x, dtype=np.float64)
 
 

@@ -5,64 +5,56 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
-
-import numpy as np
-
-from safeteleop.barriers import HalfSpace
-from safeteleop.generators import create_generator
-
-PAPER_DT = 0.05
-PAPER_WALL = HalfSpace((0.0, -1.0), 4.0)
-
-#: The paper's five conditions (§IV) plus the sampled-rate variant of each L2 one.
-DEMO_CONDITIONS: list[tuple[str, str, dict[str, float | str]]] = [
-    ("raw CBF", "raw", {}),
-    ("passivity k=1", "passivity", {"k": 1.0}),
-    ("L2 k=1 E_max=0", "l2", {"k": 1.0, "E_max": 0.0}),
-    ("L2 k=1 E_max=0.05", "l2", {"k": 1.0, "E_max": 0.05}),
-    ("L2 k=0.5 E_max=0", "l2", {"k": 0.5, "E_max": 0.0}),
-    ("L2 k=1 E_max=0.05 sampled", "l2", {"k": 1.0, "E_max": 0.05, "energy_rate": "sampled"}),
-]
+from pathlib import Path
 
 
-def demo_commands(dt: float) -> np.ndarray:
-    """Commanded velocity (m/s) along y: approach, retreat, hold, fast approach."""
-    t = np.arange(0.0, 9.0, dt)
-    y = np.select(
-        [t < 2.5, t < 4.0, t < 5.5, t < 6.5],
-        [1.2, -1.0, 0.0, 2.0],
-        default=0.0,
-    )
-    return np.column_stack([np.zeros_like(t), y])
+def run_reproduce(scenario_path: str | None, out: Path, duration: float | None) -> int:
+    """Run ``safeteleop reproduce``: every condition, both evaluations, with a progress bar."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+    from rich.table import Table
 
+    from safeteleop.reproduce import reproduce
+    from safeteleop.scenario import ScenarioError, load_scenario
 
-def run_demo() -> int:
-    """Fly the paper's wall with a scripted command in the deadbeat loop and print a table."""
-    commands = demo_commands(PAPER_DT)
-    print("The paper's wall (h = 4 - y), dt = 0.05 s, k_v = dt/(2k); scripted command, "
-          "double integrator driven by u_ref.\n")
-    header = f"{'condition':28s} {'max|F|':>8s} {'∫|F|²dt':>9s} {'L2 bound':>9s} " \
-             f"{'margin':>8s} {'min h':>7s}"
-    print(header)
-    print("-" * len(header))
-    for label, method, options in DEMO_CONDITIONS:
-        generator = create_generator(method, PAPER_WALL, PAPER_DT, **options)
-        p = np.zeros(2)
-        v = np.zeros(2)
-        forces = []
-        heights = []
-        for x2d in commands:
-            forces.append(generator.step(p, v, x2d))
-            heights.append(float(PAPER_WALL.value(p)))
-            p, v = p + PAPER_DT * (v + x2d) / 2.0, x2d.copy()
-        F = np.array(forces)
-        k = float(options.get("k", 1.0))
-        energy = float(np.sum(F**2) * PAPER_DT)
-        bound = float(np.sum(commands**2) * PAPER_DT / k**2)
-        print(f"{label:28s} {np.max(np.linalg.norm(F, axis=1)):8.3f} {energy:9.3f} "
-              f"{bound:9.3f} {bound - energy:8.3f} {min(heights):7.3f}")
-    print("\nThe raw force carries no bound; the projections keep ∫|F|²dt under "
-          "(1/k²)∫|x2d|²dt + (2/k)(V(0) + E(0)).")
+    console = Console(width=None if sys.stdout.isatty() else 150)
+    try:
+        scenario = load_scenario(scenario_path)
+    except ScenarioError as error:
+        console.print(f"[red]error:[/red] {error}", highlight=False)
+        return 2
+    if duration is not None:
+        scenario = scenario.shortened(duration)
+    units = len(scenario.conditions) + 3
+    with Progress("[progress.description]{task.description}", BarColumn(),
+                  MofNCompleteColumn(), TimeElapsedColumn(), console=console) as bar:
+        task = bar.add_task(f"reproducing {scenario.name}", total=units)
+        try:
+            metrics = reproduce(scenario, out,
+                                progress=lambda what: bar.update(task, advance=1,
+                                                                 description=what))
+        except KeyboardInterrupt:
+            console.print("[yellow]interrupted[/yellow]: the logs written so far are closed "
+                          f"and readable under {out / 'logs'}")
+            return 130
+    for evaluation, title in (("closed_loop", "closed loop: each method flown with its own "
+                               "force"), ("shadow", "shadow: every method on one flight")):
+        table = Table(title=title, title_justify="left")
+        for column in ("condition", "max|F| m/s²", "max N", "∫|F|²dt", "L2 bound", "margin",
+                       "min h m", "collided", "C1", "C2", "C3", "C4", "c_F·γ_h/k"):
+            table.add_column(column, justify="left" if column == "condition" else "right")
+        for label, row in metrics[evaluation].items():
+            marks = ["✓" if row[c]["pass"] else "✗" for c in ("C1", "C2", "C3", "C4")]
+            small_gain = "—" if row["small_gain"] is None else f"{row['small_gain']:.2f}"
+            table.add_row(label, f"{row['max_force']:.2f}", f"{row['max_device_force_n']:.2f}",
+                          f"{row['force_energy']:.3f}", f"{row['bound']:.3f}",
+                          f"{row['margin']:.3f}", f"{row['min_distance_m']:.2f}",
+                          "yes" if row["collided"] else "no", *marks, small_gain)
+        console.print(table)
+    console.print(f"operator γ_h = {metrics['operator']['gamma_h']:.3f} (m/s)/N; "
+                  f"{metrics['runtime_s']:.1f} s; wrote {out / 'metrics.json'}, "
+                  f"{out / 'states.png'}, {out / 'forces.png'}, {out / 'closed_loop.png'}, "
+                  f"{out / 'logs'}/", highlight=False)
     return 0
 
 
@@ -85,10 +77,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         description="Safe and stable haptic teleoperation of UAVs (CBF + finite L2 gain).",
     )
     commands = parser.add_subparsers(dest="command", required=True)
-    commands.add_parser("demo", help="fly the paper's wall with every force law (kernels only)")
+    reproduce = commands.add_parser(
+        "reproduce", help="reproduce the paper's experiment: every condition, figures, checks")
+    reproduce.add_argument("--scenario", default=None,
+                           help="scenario TOML file (default: the paper's wall)")
+    reproduce.add_argument("--out", type=Path, default=Path("out/reproduce"),
+                           help="output folder (default: out/reproduce)")
+    reproduce.add_argument("--duration", type=float, default=None,
+                           help="fly only the first DURATION seconds of the scenario")
     args = parser.parse_args(argv)
-    if args.command == "demo":
-        return run_demo()
+    if args.command == "reproduce":
+        return run_reproduce(args.scenario, args.out, args.duration)
     return 2  # pragma: no cover - argparse rejects unknown commands
 
 

@@ -1,0 +1,177 @@
+"""Figures of a reproduction: the paper's Fig. 4a (states) and Fig. 4b (forces).
+
+Signals are plotted along the axis the first obstacle acts on (y for the
+paper's wall), as the paper does.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")  # files only; no display is needed or assumed
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+from safeteleop.barriers import Barrier
+from safeteleop.simulation import SimulationResult
+
+AXIS_NAMES = "xyz"
+
+
+def obstacle_axis(barriers: Sequence[Barrier], p0: np.ndarray) -> int:
+    """Return the world axis along which the first barrier's gradient is largest at ``p0``.
+
+    Parameters
+    ----------
+    barriers : sequence of Barrier
+        The obstacles.
+    p0 : numpy.ndarray
+        Start position.
+
+    Returns
+    -------
+    int
+        Axis index.
+    """
+    return int(np.argmax(np.abs(barriers[0].gradient(p0))))
+
+
+def _obstacle_level(barriers: Sequence[Barrier], axis: int, p0: np.ndarray) -> float | None:
+    """Coordinate along ``axis`` where the first barrier is zero (straight ahead of p0)."""
+    p = p0.astype(float).copy()
+    h0 = float(barriers[0].value(p))
+    slope = float(barriers[0].gradient(p)[axis])
+    return float(p[axis] - h0 / slope) if slope != 0 else None
+
+
+def plot_states(flight: SimulationResult, barriers: Sequence[Barrier], path: Path,
+                title: str) -> None:
+    """Write the UAV states along the obstacle axis (paper Fig. 4a).
+
+    Parameters
+    ----------
+    flight : SimulationResult
+        The flight.
+    barriers : sequence of Barrier
+        The obstacles.
+    path : pathlib.Path
+        PNG to write.
+    title : str
+        Figure title.
+    """
+    axis = obstacle_axis(barriers, flight.p[0])
+    name = AXIS_NAMES[axis]
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(10, 6.2), sharex=True,
+                                      constrained_layout=True)
+    top.plot(flight.servo_t, flight.servo_p[:, axis], color="tab:blue",
+             label=f"UAV position {name}")
+    level = _obstacle_level(barriers, axis, flight.p[0])
+    if level is not None:
+        top.axhline(level, color="black", linewidth=2, label=f"wall ({name} = {level:g} m)")
+    top.set_ylabel(f"position {name} (m)")
+    top.legend(loc="lower right")
+    top.grid(alpha=0.3)
+    bottom.plot(flight.t, flight.x2d[:, axis], drawstyle="steps-post", color="tab:orange",
+                label=f"commanded velocity x2d_{name}")
+    bottom.plot(flight.t, flight.v[:, axis], drawstyle="steps-post", color="tab:blue",
+                label=f"UAV velocity v_{name}")
+    bottom.axhline(0.0, color="grey", linewidth=0.8)
+    bottom.set_ylabel(f"velocity {name} (m/s)")
+    bottom.set_xlabel("time (s)")
+    bottom.legend(loc="lower right")
+    bottom.grid(alpha=0.3)
+    fig.suptitle(title)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_forces(runs: Mapping[str, SimulationResult], barriers: Sequence[Barrier],
+                path: Path, title: str) -> None:
+    """Write ``F_ref`` and ``F`` of each condition along the obstacle axis (paper Fig. 4b).
+
+    A condition labelled ``"<base> sampled"`` is drawn dotted in the panel of ``<base>``.
+
+    Parameters
+    ----------
+    runs : mapping of str to SimulationResult
+        Evaluations by condition label, in display order.
+    barriers : sequence of Barrier
+        The obstacles.
+    path : pathlib.Path
+        PNG to write.
+    title : str
+        Figure title.
+    """
+    bases = [label for label in runs if not label.endswith(" sampled")]
+    first = next(iter(runs.values()))
+    axis = obstacle_axis(barriers, first.p[0])
+    name = AXIS_NAMES[axis]
+    fig, panels = plt.subplots(len(bases), 1, figsize=(10, 1.9 * len(bases) + 1.0),
+                               sharex=True, constrained_layout=True)
+    panels = np.atleast_1d(panels)
+    for panel, label in zip(panels, bases, strict=True):
+        run = runs[label]
+        panel.plot(run.t, run.F_ref[:, axis], drawstyle="steps-post", color="grey",
+                   linestyle="--", linewidth=1.2, label="F_ref (CBF)")
+        panel.plot(run.t, run.F[:, axis], drawstyle="steps-post", color="tab:red",
+                   linewidth=1.5, label="F (rendered)")
+        sampled = runs.get(label + " sampled")
+        if sampled is not None:
+            panel.plot(sampled.t, sampled.F[:, axis], drawstyle="steps-post", color="tab:green",
+                       linestyle=":", linewidth=1.5, label="F, energy_rate=sampled")
+        panel.set_title(label, fontsize=10, loc="left")
+        panel.set_ylabel(f"F_{name} (m/s²)")
+        values = np.concatenate([run.F[:, axis], run.F_ref[:, axis], [0.0]])
+        low, high = float(values.min()), float(values.max())
+        pad = 0.1 * max(high - low, 1e-3)
+        panel.set_ylim(low - pad, high + pad)
+        panel.grid(alpha=0.3)
+        panel.legend(loc="lower left", fontsize=8, ncols=3)
+    panels[-1].set_xlabel("time (s)")
+    fig.suptitle(title)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_closed_loop(runs: Mapping[str, SimulationResult], barriers: Sequence[Barrier],
+                     path: Path, title: str) -> None:
+    """Write each condition's own flight (position along the obstacle axis, and ‖F‖).
+
+    Parameters
+    ----------
+    runs : mapping of str to SimulationResult
+        Closed-loop flights by condition label.
+    barriers : sequence of Barrier
+        The obstacles.
+    path : pathlib.Path
+        PNG to write.
+    title : str
+        Figure title.
+    """
+    first = next(iter(runs.values()))
+    axis = obstacle_axis(barriers, first.p[0])
+    name = AXIS_NAMES[axis]
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(10, 6.5), sharex=True,
+                                      constrained_layout=True)
+    for label, run in runs.items():
+        style = ":" if label.endswith(" sampled") else "-"
+        top.plot(run.servo_t, run.servo_p[:, axis], linestyle=style, label=label)
+        bottom.plot(run.t, np.linalg.norm(run.F, axis=1), drawstyle="steps-post",
+                    linestyle=style, label=label)
+    level = _obstacle_level(barriers, axis, first.p[0])
+    if level is not None:
+        top.axhline(level, color="black", linewidth=2, label="wall")
+    top.set_ylabel(f"position {name} (m)")
+    top.legend(fontsize=7, ncols=3, loc="lower right")
+    top.grid(alpha=0.3)
+    bottom.set_ylabel("|F| (m/s²)")
+    bottom.set_yscale("symlog", linthresh=0.1)
+    bottom.set_xlabel("time (s)")
+    bottom.grid(alpha=0.3)
+    fig.suptitle(title)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

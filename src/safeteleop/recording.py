@@ -1,0 +1,165 @@
+"""MCAP logs of a run: JSON messages with JSON schemas (Foxglove-compatible).
+
+Channels:
+
+- ``/control`` — every control step: ``t``, ``p``, ``v``, ``x2d``, ``u_ref``,
+  ``u_cbf``, ``F_ref``, ``F`` (m/s²), ``energy`` (tank after the step), ``h`` (one
+  per barrier), ``d_m`` (stylus, m), ``force_n`` (device force, N);
+- ``/servo`` — every servo tick: ``t``, ``d_m``, ``force_n``.
+
+Log time is simulation time in nanoseconds. :class:`McapRecorder` is a context
+manager: leaving it for any reason, ``KeyboardInterrupt`` included, finishes the
+file (summary, index, footer), so an interrupted run leaves a complete log of
+everything up to the interruption.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import defaultdict
+from pathlib import Path
+from types import TracebackType
+from typing import IO, Any
+
+import numpy as np
+from mcap.reader import make_reader
+from mcap.writer import Writer
+
+from safeteleop.simulation import ControlStep
+
+_VECTOR = {"type": "array", "items": {"type": "number"}}
+CONTROL_FIELDS = ("p", "v", "x2d", "u_ref", "u_cbf", "F_ref", "F", "h", "d_m", "force_n")
+
+CONTROL_SCHEMA: dict[str, Any] = {
+    "title": "safeteleop.ControlStep",
+    "type": "object",
+    "properties": {"t": {"type": "number"}, "energy": {"type": "number"},
+                   **{name: _VECTOR for name in CONTROL_FIELDS}},
+    "required": ["t", "energy", *CONTROL_FIELDS],
+}
+SERVO_SCHEMA: dict[str, Any] = {
+    "title": "safeteleop.ServoTick",
+    "type": "object",
+    "properties": {"t": {"type": "number"}, "d_m": _VECTOR, "force_n": _VECTOR},
+    "required": ["t", "d_m", "force_n"],
+}
+
+
+def _nanoseconds(t: float) -> int:
+    return round(t * 1e9)
+
+
+class McapRecorder:
+    """Write one run to an MCAP file.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The file to write (its folder is created).
+    metadata : dict of str to str, optional
+        Stored as the ``safeteleop`` metadata record (scenario, condition, ...).
+    """
+
+    def __init__(self, path: str | Path, metadata: dict[str, str] | None = None) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file: IO[bytes] = self.path.open("wb")
+        self._writer = Writer(self._file)
+        self._writer.start(profile="", library="safeteleop")
+        if metadata:
+            self._writer.add_metadata("safeteleop", {k: str(v) for k, v in metadata.items()})
+        self._channels: dict[str, int] = {}
+        for topic, schema in (("/control", CONTROL_SCHEMA), ("/servo", SERVO_SCHEMA)):
+            schema_id = self._writer.register_schema(
+                name=schema["title"], encoding="jsonschema",
+                data=json.dumps(schema).encode())
+            self._channels[topic] = self._writer.register_channel(
+                topic=topic, message_encoding="json", schema_id=schema_id)
+        self._sequence = 0
+        self.closed = False
+
+    def write(self, topic: str, t: float, message: dict[str, Any]) -> None:
+        """Write one message at simulation time ``t`` (s).
+
+        Parameters
+        ----------
+        topic : str
+            ``/control`` or ``/servo``.
+        t : float
+            Simulation time, s.
+        message : dict
+            JSON-serialisable payload.
+        """
+        stamp = _nanoseconds(t)
+        self._writer.add_message(channel_id=self._channels[topic], log_time=stamp,
+                                 publish_time=stamp, sequence=self._sequence,
+                                 data=json.dumps(message).encode())
+        self._sequence += 1
+
+    def control(self, step: ControlStep) -> None:
+        """Write a control step on ``/control``.
+
+        Parameters
+        ----------
+        step : ControlStep
+            The step.
+        """
+        message: dict[str, Any] = {"t": step.t, "energy": step.energy}
+        for name in CONTROL_FIELDS:
+            message[name] = np.asarray(getattr(step, name), dtype=float).tolist()
+        self.write("/control", step.t, message)
+
+    def servo(self, t: float, d_m: np.ndarray, force_n: np.ndarray) -> None:
+        """Write a servo tick on ``/servo``.
+
+        Parameters
+        ----------
+        t : float
+            Time, s.
+        d_m : numpy.ndarray
+            Stylus displacement, m.
+        force_n : numpy.ndarray
+            Device force, N.
+        """
+        self.write("/servo", t, {"t": t, "d_m": d_m.tolist(), "force_n": force_n.tolist()})
+
+    def close(self) -> None:
+        """Finish the file (summary, index, footer); safe to call twice."""
+        if not self.closed:
+            self.closed = True
+            try:
+                self._writer.finish()
+            finally:
+                self._file.close()
+
+    def __enter__(self) -> McapRecorder:
+        return self
+
+    def __exit__(self, kind: type[BaseException] | None, error: BaseException | None,
+                 trace: TracebackType | None) -> None:
+        self.close()
+
+
+def read_log(path: str | Path) -> tuple[dict[str, list[dict[str, Any]]], dict[str, str]]:
+    """Read an MCAP log back: messages per topic (in log order) and the metadata.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The file.
+
+    Returns
+    -------
+    tuple
+        ``({topic: [message, ...]}, metadata)``.
+    """
+    messages: dict[str, list[dict[str, Any]]] = defaultdict(list)
+    metadata: dict[str, str] = {}
+    with Path(path).open("rb") as stream:
+        reader = make_reader(stream)
+        for record in reader.iter_metadata():
+            if record.name == "safeteleop":
+                metadata = dict(record.metadata)
+        for _, channel, message in reader.iter_messages(log_time_order=True):
+            messages[channel.topic].append(json.loads(message.data))
+    return dict(messages), metadata

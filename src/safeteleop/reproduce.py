@@ -1,0 +1,198 @@
+"""Reproduce the paper's experiment (§IV): every condition, two evaluations, checks, figures.
+
+- **Closed loop**: each condition is flown by the simulated operator with its own
+  force rendered.
+- **Shadow**: one flight, rendering the scenario's ``shadow.render`` condition;
+  every condition is then evaluated on that same recorded trajectory (the
+  paper's Fig. 4b compares the methods this way).
+
+Writes ``metrics.json``, ``states.png`` (Fig. 4a), ``forces.png`` (Fig. 4b),
+``closed_loop.png`` and one MCAP log per condition and evaluation under ``logs/``.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from safeteleop import characteristics as checks
+from safeteleop.figures import plot_closed_loop, plot_forces, plot_states
+from safeteleop.generators import Method
+from safeteleop.operator import SimulatedOperator
+from safeteleop.plants import DoubleIntegrator, Plant
+from safeteleop.recording import McapRecorder
+from safeteleop.scenario import Condition, Scenario
+from safeteleop.simulation import SimulationResult, barrier_values, shadow_forces, simulate
+
+Progress = Callable[[str], None]
+
+
+def slug(label: str) -> str:
+    """Return a file-name form of a condition label (``"L2 k=1 E_max=0.05"`` → ``l2_k1_e_max0p05``).
+
+    Parameters
+    ----------
+    label : str
+        The label.
+
+    Returns
+    -------
+    str
+        Lower-case letters, digits and underscores.
+    """
+    text = label.lower().replace(".", "p").replace("=", "")
+    return re.sub(r"[^a-z0-9]+", "_", text).strip("_")
+
+
+def condition_metrics(run: SimulationResult, condition: Condition, scenario: Scenario,
+                      gamma_h: float) -> dict[str, Any]:
+    """Return the metrics of one evaluated condition (see ``metrics.json`` in the README).
+
+    Parameters
+    ----------
+    run : SimulationResult
+        The evaluated log.
+    condition : Condition
+        Its force law.
+    scenario : Scenario
+        The experiment.
+    gamma_h : float
+        The operator's L2 gain, (m/s)/N.
+
+    Returns
+    -------
+    dict
+        JSON-ready metrics.
+    """
+    k_v = condition.storage_scale(scenario.dt)
+    inequality = checks.l2_inequality(run, condition.k, k_v, condition.E0)
+    c3 = checks.check_c3(inequality)
+    allowed = checks.allowed_force(run, condition.method.value, condition.k, k_v,
+                                   condition.energy_rate, condition.E0)
+    heights = barrier_values(scenario.barriers, run.servo_p)
+    error = run.F - run.F_ref
+    projected = condition.method is not Method.RAW
+    return {
+        **condition.as_dict(),
+        "k_v": k_v,
+        "max_force": float(np.max(np.linalg.norm(run.F, axis=1))),
+        "max_reference_force": float(np.max(np.linalg.norm(run.F_ref, axis=1))),
+        "max_device_force_n": float(np.max(np.linalg.norm(
+            scenario.device.device_force(run.F), axis=1))),
+        **inequality,
+        "bound_k": condition.k,
+        "guaranteed": projected,
+        "C1": checks.check_c1(run).as_dict(),
+        "C2": checks.check_c2(run, scenario.barriers).as_dict(),
+        "C3": c3.as_dict(),
+        "C4": checks.check_c4(run, allowed, condition.k, c3).as_dict(),
+        "min_distance_m": float(np.min(heights)),
+        "collided": bool(np.any(heights < 0.0)),
+        "rms_force_error": float(np.sqrt(np.mean(np.sum(error * error, axis=1)))),
+        "small_gain": (scenario.device.force_scale * gamma_h / condition.k
+                       if projected else None),
+    }
+
+
+def _fly(scenario: Scenario, condition: Condition, plant: Plant, path: Path,
+         kind: str) -> SimulationResult:
+    operator = SimulatedOperator(scenario.operator, scenario.plan, scenario.device)
+    generator = condition.create(scenario.barriers, scenario.dt, scenario.K)
+    metadata = {"scenario": scenario.name, "condition": condition.label, "evaluation": kind,
+                "dt": str(scenario.dt), "duration": str(scenario.duration)}
+    with McapRecorder(path, metadata) as recorder:
+        return simulate(plant, generator, operator, scenario.device, scenario.barriers,
+                        scenario.duration, start_position=scenario.start_position,
+                        start_velocity=scenario.start_velocity,
+                        disturbance=scenario.disturbance, on_control=recorder.control,
+                        on_servo=recorder.servo)
+
+
+def reproduce(scenario: Scenario, out: Path,
+              plant_factory: Callable[[Scenario], Plant] | None = None,
+              progress: Progress | None = None) -> dict[str, Any]:
+    """Run both evaluations of every condition; write metrics, figures and logs to ``out``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The experiment.
+    out : pathlib.Path
+        Output folder (created).
+    plant_factory : callable, optional
+        Builds the plant; default the double integrator.
+    progress : callable, optional
+        Called with a description after each unit of work (for a progress bar).
+
+    Returns
+    -------
+    dict
+        The contents of ``metrics.json``.
+    """
+    started = time.perf_counter()
+    out.mkdir(parents=True, exist_ok=True)
+    make_plant = plant_factory or (lambda s: DoubleIntegrator(s.dim))
+    report = progress or (lambda _: None)
+    gamma_h = scenario.operator.l2_gain(scenario.device)
+
+    closed: dict[str, SimulationResult] = {}
+    for condition in scenario.conditions:
+        path = out / "logs" / "closed_loop" / f"{slug(condition.label)}.mcap"
+        closed[condition.label] = _fly(scenario, condition, make_plant(scenario), path,
+                                       "closed_loop")
+        report(f"closed loop: {condition.label}")
+
+    rendered = scenario.condition(scenario.shadow_render)
+    flight = _fly(scenario, rendered, make_plant(scenario),
+                  out / "logs" / "shadow" / "flight.mcap",
+                  f"shadow flight rendering {rendered.label}")
+    report(f"shadow flight ({rendered.label} rendered)")
+    shadow: dict[str, SimulationResult] = {}
+    for condition in scenario.conditions:
+        generator = condition.create(scenario.barriers, scenario.dt, scenario.K)
+        path = out / "logs" / "shadow" / f"{slug(condition.label)}.mcap"
+        with McapRecorder(path, {"scenario": scenario.name, "condition": condition.label,
+                                 "evaluation": "shadow"}) as recorder:
+            shadow[condition.label] = shadow_forces(generator, flight,
+                                                    on_control=recorder.control)
+    report("shadow evaluation of every condition")
+
+    title = f"{scenario.name}: shadow flight rendering {rendered.label}"
+    plot_states(flight, scenario.barriers, out / "states.png", title)
+    plot_forces(shadow, scenario.barriers, out / "forces.png",
+                f"{scenario.name}: F_ref and F of every method on one flight")
+    plot_closed_loop(closed, scenario.barriers, out / "closed_loop.png",
+                     f"{scenario.name}: each method flown with its own force")
+    report("figures")
+
+    metrics: dict[str, Any] = {
+        "scenario": {"name": scenario.name, "source": str(scenario.source),
+                     "dt": scenario.dt, "duration": scenario.duration, "K": list(scenario.K),
+                     "shadow_render": rendered.label},
+        "operator": {
+            "mass_kg": scenario.operator.mass_kg,
+            "damping_ns_per_m": scenario.operator.damping_ns_per_m,
+            "stiffness_n_per_m": scenario.operator.stiffness_n_per_m,
+            "reaction_gain_m_per_n": scenario.operator.reaction_gain_m_per_n,
+            "reaction_delay_s": scenario.operator.reaction_delay_s,
+            "gamma_h": gamma_h,
+            "gamma_h_units": "(m/s)/N, device force to commanded velocity",
+        },
+        "device": {"force_scale": scenario.device.force_scale,
+                   "peak_force_n": scenario.device.peak_force_n,
+                   "velocity_gain": scenario.device.velocity_gain,
+                   "dead_zone_m": scenario.device.dead_zone_m},
+        "closed_loop": {label: condition_metrics(run, scenario.condition(label), scenario,
+                                                 gamma_h) for label, run in closed.items()},
+        "shadow": {label: condition_metrics(run, scenario.condition(label), scenario, gamma_h)
+                   for label, run in shadow.items()},
+    }
+    metrics["runtime_s"] = time.perf_counter() - started
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    return metrics

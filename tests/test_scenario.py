@@ -1,0 +1,136 @@
+"""Scenario files: the shipped paper wall, and malformed files rejected by name and field."""
+
+import textwrap
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from safeteleop.generators import Method
+from safeteleop.scenario import ScenarioError, load_scenario, parse_scenario
+from safeteleop.storage import EnergyRate
+
+MINIMAL = """
+name = "tiny"
+dt = 0.05
+duration = 2.0
+[start]
+position = [0.0, 0.0]
+[[barriers]]
+type = "half_space"
+normal = [0.0, -1.0]
+offset = 4.0
+[plan]
+times = [0.0, 1.0]
+velocity = [[0.0, 0.0], [0.0, 1.0]]
+[[conditions]]
+method = "l2"
+"""
+
+
+def write(tmp_path, text, name="scenario.toml"):
+    path = tmp_path / name
+    path.write_text(textwrap.dedent(text))
+    return path
+
+
+def test_the_paper_wall_ships_with_the_package():
+    scenario = load_scenario()
+    assert scenario.name == "paper_wall"
+    assert scenario.dt == 0.05
+    np.testing.assert_array_equal(scenario.barriers[0].normal, [0.0, -1.0])
+    assert scenario.barriers[0].offset == 4.0
+    labels = [c.label for c in scenario.conditions]
+    assert labels == ["raw CBF", "passivity k=1", "L2 k=1 E_max=0", "L2 k=1 E_max=0 sampled",
+                      "L2 k=1 E_max=0.05", "L2 k=1 E_max=0.05 sampled", "L2 k=0.5 E_max=0",
+                      "L2 k=0.5 E_max=0 sampled"]
+    sampled = scenario.condition("L2 k=0.5 E_max=0 sampled")
+    assert sampled.energy_rate is EnergyRate.SAMPLED
+    assert sampled.storage_scale(scenario.dt) == pytest.approx(0.05)  # dt/(2k)
+    assert scenario.shadow_render == "L2 k=1 E_max=0.05"
+
+
+def test_a_minimal_file_gets_the_documented_defaults(tmp_path):
+    scenario = load_scenario(write(tmp_path, MINIMAL))
+    assert scenario.K == (1.0, 2.0)
+    assert [c.label for c in scenario.conditions] == ["L2 k=1 E_max=0", "L2 k=1 E_max=0 sampled"]
+    assert scenario.conditions[0].method is Method.L2
+    np.testing.assert_array_equal(scenario.start_velocity, [0.0, 0.0])
+
+
+@pytest.mark.parametrize(
+    ("change", "field", "expected"),
+    [
+        (("dt = 0.05", "dt = 0.0"), "dt", "a finite number > 0"),
+        (("dt = 0.05", "dt = \"fast\""), "dt", "a finite number"),
+        (("dt = 0.05", "dt = inf"), "dt", "a finite number"),
+        (("dt = 0.05", "dt = nan"), "dt", "a finite number"),
+        (("dt = 0.05", "dt = true"), "dt", "a finite number"),
+        (("duration = 2.0", "duration = 1e9"), "duration", "<= 3600"),
+        (("name = \"tiny\"", ""), "name", "missing"),
+        (("position = [0.0, 0.0]", "position = [0.0]"), "start.position", "2 or 3"),
+        (("position = [0.0, 0.0]", "position = [0.0, \"a\"]"), "start.position", "finite numbers"),
+        (("type = \"half_space\"", "type = \"cone\""), "barriers[0].type", "one of"),
+        (("normal = [0.0, -1.0]", "normal = [0.0, 0.0]"), "barriers[0].normal", "zero vector"),
+        (("normal = [0.0, -1.0]", "normal = [0.0, -1.0, 0.0]"), "barriers[0].normal",
+         "a list of 2 finite numbers"),
+        (("offset = 4.0", "offset = 4.0\ncolour = \"red\""), "barriers[0].colour", "unknown"),
+        (("times = [0.0, 1.0]", "times = [1.0, 0.0]"), "plan.times", "strictly increasing"),
+        (("velocity = [[0.0, 0.0], [0.0, 1.0]]", "velocity = [[0.0, 0.0]]"), "plan.velocity",
+         "a list of 2 lists"),
+        (("velocity = [[0.0, 0.0], [0.0, 1.0]]", ""), "plan", "exactly one of"),
+        (("method = \"l2\"", "method = \"pid\""), "conditions[0].method", "one of"),
+        (("method = \"l2\"", "method = \"l2\"\nk = -1"), "conditions[0].k", "> 0"),
+        (("method = \"l2\"", "method = \"l2\"\nk_v = 1.0"), "conditions (L2 k=1 E_max=0)",
+         "k*k_v/dt must be in"),
+        (("method = \"l2\"", "method = \"l2\"\nE_max = -0.1"), "conditions[0].E_max", ">= 0"),
+        (("[[conditions]]", "[shadow]\nrender = \"nope\"\n[[conditions]]"), "shadow.render",
+         "one of"),
+        (("dt = 0.05", "dt = 0.05\nenergy_rates = [\"exact\"]"), "energy_rates", "'paper'"),
+        (("dt = 0.05", "dt = 0.05\nspeed = 3"), "speed", "unknown"),
+        (("[start]", "[device]\nforce_scale = 0.0\n[start]"), "device.force_scale", "> 0"),
+        (("[start]", "[operator]\nmass_kg = -1\n[start]"), "operator.mass_kg", "> 0"),
+        (("[start]", "[operator]\nreaction_delay_s = \"soon\"\n[start]"),
+         "operator.reaction_delay_s", "a finite number"),
+    ],
+)
+def test_malformed_files_name_the_file_the_field_and_the_expectation(tmp_path, change, field,
+                                                                    expected):
+    old, new = change
+    assert old in MINIMAL
+    path = write(tmp_path, MINIMAL.replace(old, new, 1))
+    with pytest.raises(ScenarioError) as raised:
+        load_scenario(path)
+    message = str(raised.value)
+    assert str(path) in message
+    assert f"'{field}'" in message or field in message
+    assert expected in message
+
+
+def test_invalid_toml_and_missing_files(tmp_path):
+    with pytest.raises(ScenarioError, match="not valid TOML"):
+        load_scenario(write(tmp_path, "name = \n"))
+    with pytest.raises(ScenarioError, match="cannot be read"):
+        load_scenario(tmp_path / "absent.toml")
+
+
+def test_duplicate_condition_labels_are_rejected(tmp_path):
+    text = MINIMAL + '\n[[conditions]]\nmethod = "l2"\n'
+    with pytest.raises(ScenarioError, match="labels must be unique"):
+        load_scenario(write(tmp_path, text))
+
+
+@given(st.dictionaries(st.sampled_from(["name", "dt", "duration", "start", "plan", "barriers",
+                                        "conditions", "K", "device", "x"]),
+                       st.one_of(st.none(), st.integers(), st.floats(), st.text(max_size=5),
+                                 st.lists(st.floats(), max_size=3),
+                                 st.dictionaries(st.text(max_size=3), st.integers(),
+                                                 max_size=2)),
+                       max_size=8))
+def test_any_malformed_data_gives_the_documented_error(data):
+    data = {k: v for k, v in data.items() if v is not None}
+    try:
+        parse_scenario(data, source=__import__("pathlib").Path("fuzz.toml"))
+    except ScenarioError as error:
+        assert str(error).startswith("fuzz.toml: ")
