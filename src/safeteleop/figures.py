@@ -166,10 +166,13 @@ def plot_closed_loop(runs: Mapping[str, SimulationResult], barriers: Sequence[Ba
     if level is not None:
         top.axhline(level, color="black", linewidth=2, label="wall")
     top.set_ylabel(f"position {name} (m)")
-    top.legend(fontsize=7, ncols=3, loc="lower right")
+    low, high = top.get_ylim()
+    top.set_ylim(low, high + 0.45 * (high - low))  # room for the legend above the flights
+    top.legend(fontsize=7, ncols=4, loc="upper left")
     top.grid(alpha=0.3)
     bottom.set_ylabel("|F| (m/s²)")
     bottom.set_yscale("symlog", linthresh=0.1)
+    bottom.set_ylim(bottom=0.0)
     bottom.set_xlabel("time (s)")
     bottom.grid(alpha=0.3)
     fig.suptitle(title)
