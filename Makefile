@@ -35,6 +35,7 @@ lint: $(DEV)
 ## make bench: benchmarks, results in benchmarks/results/.
 bench: $(DEV)
 	$(BIN)/python benchmarks/haptic_step_bench.py
+	$(BIN)/python benchmarks/mujoco_bench.py
 
 clean:
 	rm -rf $(VENV) build src/*.egg-info .pytest_cache .hypothesis .mypy_cache .ruff_cache

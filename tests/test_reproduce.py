@@ -148,11 +148,14 @@ def test_ctrl_c_leaves_complete_logs(tmp_path):
     stdout, _ = process.communicate(timeout=60)
     assert process.returncode == 130, stdout
     assert "interrupted" in stdout
-    files = sorted(logs.glob("*.mcap"))
-    assert files
+    files = sorted(logs.glob("*.mcap"), key=lambda path: path.stat().st_mtime)
+    assert len(files) >= 2
+    counts = []
     for path in files:
         messages, metadata = read_log(path)   # a complete file: summary and footer present
         assert metadata["evaluation"] == "closed_loop"
-        assert messages.get("/control")
+        counts.append(len(messages.get("/control", [])))
+    assert counts[0] == 500                   # the runs finished before Ctrl-C are whole
+    assert counts[-1] <= 500                  # the interrupted one holds what it flew
 
 

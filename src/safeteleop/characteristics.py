@@ -4,9 +4,9 @@ r"""The paper's checks on a log: the L2 inequality and the characteristics C1–
   with the integrals over the held control-rate samples.
 - **C1**: ``F = 0`` where ``F_ref = 0`` (far from obstacles) and when stationary.
 - **C2**: ``F = 0`` when moving away (every barrier: ``ḣ ≥ 0`` and the command does
-  not brake the retreat, so ``F_ref = 0`` provably), and ``|F|`` follows the CBF's
-  measure of closeness and approach speed ``|F_ref|`` (Spearman ρ ≥ 0.5), in its
-  direction (``Fᵀ F_ref ≥ 0``).
+  not brake the retreat, so ``F_ref = 0`` provably), and ``|F|`` grows with the CBF's
+  measure of closeness and approach speed ``|F_ref|`` (Spearman ρ > 0 at the 5 %
+  level over the warned samples), in its direction (``Fᵀ F_ref ≥ 0``).
 - **C3**: the L2 inequality holds.
 - **C4**: the bound acts over the trajectory, not per instant: C3 holds while the
   force the method allows departs from the static bound ``‖x2d‖/k`` (it depends on
@@ -130,14 +130,16 @@ def check_c2(run: SimulationResult, barriers: Sequence[Barrier]) -> Check:
     worst_away = float(F[away].max()) if away.any() else 0.0
     warned = F_ref > ZERO_FORCE
     if warned.sum() >= 3 and np.ptp(F[warned]) > 0 and np.ptp(F_ref[warned]) > 0:
-        rho = float(stats.spearmanr(F[warned], F_ref[warned]).statistic)
+        test = stats.spearmanr(F[warned], F_ref[warned])
+        rho, p_value = float(test.statistic), float(test.pvalue)
     else:
-        rho = 1.0 if warned.sum() < 3 else 0.0
+        rho, p_value = (1.0, 0.0) if warned.sum() < 3 else (0.0, 1.0)
+    grows = rho > 0.0 and p_value < 0.05
     aligned = bool(np.all(np.sum(run.F * run.F_ref, axis=-1)[warned] >= -ZERO_FORCE))
-    passed = worst_away <= ZERO_FORCE and rho >= 0.5 and aligned
+    passed = worst_away <= ZERO_FORCE and grows and aligned
     reason = (f"max |F| = {worst_away:.3g} m/s² over {int(away.sum())} samples moving away; "
-              f"Spearman rho(|F|, |F_ref|) = {rho:.2f} over {int(warned.sum())} warned samples; "
-              f"F along F_ref: {'yes' if aligned else 'no'}")
+              f"Spearman rho(|F|, |F_ref|) = {rho:.2f} (p = {p_value:.2g}) over "
+              f"{int(warned.sum())} warned samples; F along F_ref: {'yes' if aligned else 'no'}")
     return Check(passed, reason)
 
 

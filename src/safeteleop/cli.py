@@ -8,7 +8,8 @@ from collections.abc import Sequence
 from pathlib import Path
 
 
-def run_reproduce(scenario_path: str | None, out: Path, duration: float | None) -> int:
+def run_reproduce(scenario_path: str | None, out: Path, duration: float | None,
+                  plant: str = "point", video: bool = False) -> int:
     """Run ``safeteleop reproduce``: every condition, both evaluations, with a progress bar."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
@@ -30,7 +31,7 @@ def run_reproduce(scenario_path: str | None, out: Path, duration: float | None) 
                   MofNCompleteColumn(), TimeElapsedColumn(), console=console) as bar:
         task = bar.add_task(f"reproducing {scenario.name}", total=units)
         try:
-            metrics = reproduce(scenario, out,
+            metrics = reproduce(scenario, out, plant=plant, video=video,
                                 progress=lambda what: bar.update(task, advance=1,
                                                                  description=what))
         except KeyboardInterrupt:
@@ -85,9 +86,16 @@ def main(argv: Sequence[str] | None = None) -> int:
                            help="output folder (default: out/reproduce)")
     reproduce.add_argument("--duration", type=float, default=None,
                            help="fly only the first DURATION seconds of the scenario")
+    reproduce.add_argument("--plant", choices=("point", "mujoco"), default="point",
+                           help="double integrator (the paper's model) or MuJoCo quadrotor")
+    reproduce.add_argument("--video", action="store_true",
+                           help="with --plant mujoco: film the shadow flight's first-person "
+                                "view (video/shadow_fpv.mp4)")
     args = parser.parse_args(argv)
     if args.command == "reproduce":
-        return run_reproduce(args.scenario, args.out, args.duration)
+        if args.video and args.plant != "mujoco":
+            parser.error("--video needs --plant mujoco")
+        return run_reproduce(args.scenario, args.out, args.duration, args.plant, args.video)
     return 2  # pragma: no cover - argparse rejects unknown commands
 
 

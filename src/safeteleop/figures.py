@@ -178,3 +178,44 @@ def plot_closed_loop(runs: Mapping[str, SimulationResult], barriers: Sequence[Ba
     fig.suptitle(title)
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def plot_plants(runs: Mapping[str, SimulationResult], barriers: Sequence[Barrier], path: Path,
+                title: str) -> None:
+    """Write one condition flown on several plants: position, velocity and ‖F‖.
+
+    Parameters
+    ----------
+    runs : mapping of str to SimulationResult
+        Flights by plant name.
+    barriers : sequence of Barrier
+        The obstacles.
+    path : pathlib.Path
+        PNG to write.
+    title : str
+        Figure title.
+    """
+    first = next(iter(runs.values()))
+    axis = obstacle_axis(barriers, first.p[0])
+    name = AXIS_NAMES[axis]
+    fig, panels = plt.subplots(3, 1, figsize=(10, 7.5), sharex=True, constrained_layout=True)
+    for label, run in runs.items():
+        panels[0].plot(run.servo_t, run.servo_p[:, axis], label=label)
+        panels[1].plot(run.t, run.v[:, axis], drawstyle="steps-post", label=f"{label}: v_{name}")
+        panels[1].plot(run.t, run.x2d[:, axis], drawstyle="steps-post", linestyle=":",
+                       label=f"{label}: x2d_{name}")
+        panels[2].plot(run.t, np.linalg.norm(run.F, axis=1), drawstyle="steps-post",
+                       label=label)
+    level = _obstacle_level(barriers, axis, first.p[0])
+    if level is not None:
+        panels[0].axhline(level, color="black", linewidth=2, label="wall")
+    panels[0].set_ylabel(f"position {name} (m)")
+    panels[1].set_ylabel(f"velocity {name} (m/s)")
+    panels[2].set_ylabel("|F| (m/s²)")
+    panels[2].set_xlabel("time (s)")
+    for panel in panels:
+        panel.grid(alpha=0.3)
+        panel.legend(fontsize=8, loc="upper left", ncols=2)
+    fig.suptitle(title)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

@@ -5,7 +5,8 @@ Channels:
 - ``/control`` — every control step: ``t``, ``p``, ``v``, ``x2d``, ``u_ref``,
   ``u_cbf``, ``F_ref``, ``F`` (m/s²), ``energy`` (tank after the step), ``h`` (one
   per barrier), ``d_m`` (stylus, m), ``force_n`` (device force, N);
-- ``/servo`` — every servo tick: ``t``, ``d_m``, ``force_n``.
+- ``/servo`` — every servo tick: ``t``, ``d_m``, ``force_n``, ``contact`` (the UAV
+  touches an obstacle; always false for the double integrator, which has none).
 
 Log time is simulation time in nanoseconds. :class:`McapRecorder` is a context
 manager: leaving it for any reason, ``KeyboardInterrupt`` included, finishes the
@@ -40,8 +41,9 @@ CONTROL_SCHEMA: dict[str, Any] = {
 SERVO_SCHEMA: dict[str, Any] = {
     "title": "safeteleop.ServoTick",
     "type": "object",
-    "properties": {"t": {"type": "number"}, "d_m": _VECTOR, "force_n": _VECTOR},
-    "required": ["t", "d_m", "force_n"],
+    "properties": {"t": {"type": "number"}, "d_m": _VECTOR, "force_n": _VECTOR,
+                   "contact": {"type": "boolean"}},
+    "required": ["t", "d_m", "force_n", "contact"],
 }
 
 
@@ -65,6 +67,14 @@ class McapRecorder:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file: IO[bytes] = self.path.open("wb")
         self._writer = Writer(self._file)
+        self.closed = False
+        try:
+            self._start(metadata)
+        except BaseException:
+            self.close()  # an interruption here still leaves a valid (empty) file
+            raise
+
+    def _start(self, metadata: dict[str, str] | None) -> None:
         self._writer.start(profile="", library="safeteleop")
         if metadata:
             self._writer.add_metadata("safeteleop", {k: str(v) for k, v in metadata.items()})
@@ -76,7 +86,6 @@ class McapRecorder:
             self._channels[topic] = self._writer.register_channel(
                 topic=topic, message_encoding="json", schema_id=schema_id)
         self._sequence = 0
-        self.closed = False
 
     def write(self, topic: str, t: float, message: dict[str, Any]) -> None:
         """Write one message at simulation time ``t`` (s).
@@ -109,7 +118,8 @@ class McapRecorder:
             message[name] = np.asarray(getattr(step, name), dtype=float).tolist()
         self.write("/control", step.t, message)
 
-    def servo(self, t: float, d_m: np.ndarray, force_n: np.ndarray) -> None:
+    def servo(self, t: float, d_m: np.ndarray, force_n: np.ndarray,
+              contact: bool = False) -> None:
         """Write a servo tick on ``/servo``.
 
         Parameters
@@ -120,8 +130,11 @@ class McapRecorder:
             Stylus displacement, m.
         force_n : numpy.ndarray
             Device force, N.
+        contact : bool
+            Whether the UAV touches an obstacle (plants that sense contacts).
         """
-        self.write("/servo", t, {"t": t, "d_m": d_m.tolist(), "force_n": force_n.tolist()})
+        self.write("/servo", t, {"t": t, "d_m": d_m.tolist(), "force_n": force_n.tolist(),
+                                 "contact": contact})
 
     def close(self) -> None:
         """Finish the file (summary, index, footer); safe to call twice."""

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from safeteleop import characteristics as checks
-from safeteleop.figures import plot_closed_loop, plot_forces, plot_states
+from safeteleop.figures import plot_closed_loop, plot_forces, plot_plants, plot_states
 from safeteleop.generators import Method
 from safeteleop.operator import SimulatedOperator
 from safeteleop.plants import DoubleIntegrator, Plant
@@ -93,29 +93,91 @@ def condition_metrics(run: SimulationResult, condition: Condition, scenario: Sce
         "C3": c3.as_dict(),
         "C4": checks.check_c4(run, allowed, condition.k, c3).as_dict(),
         "min_distance_m": float(np.min(heights)),
-        "collided": bool(np.any(heights < 0.0)),
+        "contact_ticks": int(np.count_nonzero(run.servo_contact)),
+        "collided": bool(np.any(heights < 0.0) or np.any(run.servo_contact)),
         "rms_force_error": float(np.sqrt(np.mean(np.sum(error * error, axis=1)))),
         "small_gain": (scenario.device.force_scale * gamma_h / condition.k
                        if projected else None),
     }
 
 
-def _fly(scenario: Scenario, condition: Condition, plant: Plant, path: Path,
-         kind: str) -> SimulationResult:
+ServoHook = Callable[[float, np.ndarray, np.ndarray, bool], None]
+
+
+def _fly(scenario: Scenario, condition: Condition, plant: Plant, path: Path | None,
+         kind: str, plant_name: str, on_servo: ServoHook | None = None) -> SimulationResult:
     operator = SimulatedOperator(scenario.operator, scenario.plan, scenario.device)
     generator = condition.create(scenario.barriers, scenario.dt, scenario.K)
-    metadata = {"scenario": scenario.name, "condition": condition.label, "evaluation": kind,
-                "dt": str(scenario.dt), "duration": str(scenario.duration)}
-    with McapRecorder(path, metadata) as recorder:
+    options = {"start_position": scenario.start_position,
+               "start_velocity": scenario.start_velocity, "disturbance": scenario.disturbance}
+    if path is None:
         return simulate(plant, generator, operator, scenario.device, scenario.barriers,
-                        scenario.duration, start_position=scenario.start_position,
-                        start_velocity=scenario.start_velocity,
-                        disturbance=scenario.disturbance, on_control=recorder.control,
-                        on_servo=recorder.servo)
+                        scenario.duration, **options)  # type: ignore[arg-type]
+    metadata = {"scenario": scenario.name, "condition": condition.label, "evaluation": kind,
+                "plant": plant_name, "dt": str(scenario.dt),
+                "duration": str(scenario.duration)}
+    with McapRecorder(path, metadata) as recorder:
+
+        def servo(t: float, d: np.ndarray, force: np.ndarray, contact: bool) -> None:
+            recorder.servo(t, d, force, contact)
+            if on_servo is not None:
+                on_servo(t, d, force, contact)
+
+        return simulate(plant, generator, operator, scenario.device, scenario.barriers,
+                        scenario.duration, on_control=recorder.control, on_servo=servo,
+                        **options)  # type: ignore[arg-type]
 
 
-def reproduce(scenario: Scenario, out: Path,
-              plant_factory: Callable[[Scenario], Plant] | None = None,
+PLANTS = ("point", "mujoco")
+
+
+def make_plant(scenario: Scenario, plant: str) -> Plant:
+    """Return a fresh plant of kind ``plant`` (``point``: double integrator, ``mujoco``).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The experiment.
+    plant : str
+        ``"point"`` or ``"mujoco"``.
+
+    Returns
+    -------
+    Plant
+        The plant, at the scenario's start.
+    """
+    if plant == "point":
+        return DoubleIntegrator(scenario.dim)
+    if plant == "mujoco":
+        from safeteleop.quadrotor import MujocoQuadrotor
+
+        return MujocoQuadrotor(scenario.barriers, scenario.dim, scenario.start_position)
+    raise ValueError(f"plant must be one of {list(PLANTS)}, got {plant!r}")
+
+
+def _film(scenario: Scenario, condition: Condition, plant: Plant, path: Path, kind: str,
+          video_path: Path, fps: float = 15.0) -> SimulationResult:
+    """Fly like :func:`_fly` while filming the first-person camera at ``fps``."""
+    from safeteleop.quadrotor import MujocoQuadrotor
+    from safeteleop.video import VideoWriter
+
+    assert isinstance(plant, MujocoQuadrotor)
+    every = max(1, round(scenario.device.servo_rate_hz / fps))
+    ticks = [0]
+    with VideoWriter(video_path, fps, plant.camera_size) as writer:
+
+        def frame(t: float, d: np.ndarray, force: np.ndarray, contact: bool) -> None:
+            if ticks[0] % every == 0:
+                writer.add(plant.render("fpv"))
+            ticks[0] += 1
+
+        try:
+            return _fly(scenario, condition, plant, path, kind, "mujoco", on_servo=frame)
+        finally:
+            plant.close()
+
+
+def reproduce(scenario: Scenario, out: Path, plant: str = "point", video: bool = False,
               progress: Progress | None = None) -> dict[str, Any]:
     """Run both evaluations of every condition; write metrics, figures and logs to ``out``.
 
@@ -125,8 +187,13 @@ def reproduce(scenario: Scenario, out: Path,
         The experiment.
     out : pathlib.Path
         Output folder (created).
-    plant_factory : callable, optional
-        Builds the plant; default the double integrator.
+    plant : {"point", "mujoco"}
+        The double integrator (the paper's model) or the MuJoCo quadrotor. With
+        ``mujoco`` a comparison with the double integrator is added
+        (``plant_comparison.png`` and ``metrics["plant_comparison"]``).
+    video : bool
+        With ``mujoco``: write the shadow flight's first-person view to
+        ``video/shadow_fpv.mp4``.
     progress : callable, optional
         Called with a description after each unit of work (for a progress bar).
 
@@ -137,21 +204,29 @@ def reproduce(scenario: Scenario, out: Path,
     """
     started = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
-    make_plant = plant_factory or (lambda s: DoubleIntegrator(s.dim))
+    if plant not in PLANTS:
+        raise ValueError(f"plant must be one of {list(PLANTS)}, got {plant!r}")
+    if video and plant != "mujoco":
+        raise ValueError("video needs plant='mujoco' (the camera is on the MuJoCo quadrotor)")
     report = progress or (lambda _: None)
     gamma_h = scenario.operator.l2_gain(scenario.device)
 
     closed: dict[str, SimulationResult] = {}
     for condition in scenario.conditions:
         path = out / "logs" / "closed_loop" / f"{slug(condition.label)}.mcap"
-        closed[condition.label] = _fly(scenario, condition, make_plant(scenario), path,
-                                       "closed_loop")
+        closed[condition.label] = _fly(scenario, condition, make_plant(scenario, plant), path,
+                                       "closed_loop", plant)
         report(f"closed loop: {condition.label}")
 
     rendered = scenario.condition(scenario.shadow_render)
-    flight = _fly(scenario, rendered, make_plant(scenario),
-                  out / "logs" / "shadow" / "flight.mcap",
-                  f"shadow flight rendering {rendered.label}")
+    flight_plant = make_plant(scenario, plant)
+    flight_path = out / "logs" / "shadow" / "flight.mcap"
+    flight_kind = f"shadow flight rendering {rendered.label}"
+    if video:
+        flight = _film(scenario, rendered, flight_plant, flight_path, flight_kind,
+                       out / "video" / "shadow_fpv.mp4")
+    else:
+        flight = _fly(scenario, rendered, flight_plant, flight_path, flight_kind, plant)
     report(f"shadow flight ({rendered.label} rendered)")
     shadow: dict[str, SimulationResult] = {}
     for condition in scenario.conditions:
@@ -169,9 +244,22 @@ def reproduce(scenario: Scenario, out: Path,
                 f"{scenario.name}: F_ref and F of every method on one flight")
     plot_closed_loop(closed, scenario.barriers, out / "closed_loop.png",
                      f"{scenario.name}: each method flown with its own force")
+    comparison = None
+    if plant == "mujoco":
+        point = _fly(scenario, rendered, make_plant(scenario, "point"), None, "comparison",
+                     "point")
+        plot_plants({"double integrator": point, "MuJoCo quadrotor": closed[rendered.label]},
+                    scenario.barriers, out / "plant_comparison.png",
+                    f"{scenario.name}: {rendered.label} flown on both plants")
+        comparison = {
+            "condition": rendered.label,
+            "point": condition_metrics(point, rendered, scenario, gamma_h),
+            "mujoco": condition_metrics(closed[rendered.label], rendered, scenario, gamma_h),
+        }
     report("figures")
 
     metrics: dict[str, Any] = {
+        "plant": plant,
         "scenario": {"name": scenario.name, "source": str(scenario.source),
                      "dt": scenario.dt, "duration": scenario.duration, "K": list(scenario.K),
                      "shadow_render": rendered.label},
@@ -193,6 +281,8 @@ def reproduce(scenario: Scenario, out: Path,
         "shadow": {label: condition_metrics(run, scenario.condition(label), scenario, gamma_h)
                    for label, run in shadow.items()},
     }
+    if comparison is not None:
+        metrics["plant_comparison"] = comparison
     metrics["runtime_s"] = time.perf_counter() - started
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     return metrics

@@ -120,6 +120,7 @@ class SimulationResult:
     servo_p: FloatArray
     servo_d_m: FloatArray
     servo_force_n: FloatArray
+    servo_contact: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
     final_p: FloatArray = field(default_factory=lambda: np.zeros(0))
     final_v: FloatArray = field(default_factory=lambda: np.zeros(0))
 
@@ -147,7 +148,7 @@ def simulate(plant: Plant, generator: HapticGenerator, operator: SimulatedOperat
              start_position: ArrayLike, start_velocity: ArrayLike,
              disturbance: Disturbance | None = None,
              on_control: Callable[[ControlStep], None] | None = None,
-             on_servo: Callable[[float, FloatArray, FloatArray], None] | None = None,
+             on_servo: Callable[[float, FloatArray, FloatArray, bool], None] | None = None,
              ) -> SimulationResult:
     """Fly one closed loop and return every signal.
 
@@ -172,7 +173,8 @@ def simulate(plant: Plant, generator: HapticGenerator, operator: SimulatedOperat
     on_control : callable, optional
         Called with each :class:`ControlStep` as it happens.
     on_servo : callable, optional
-        Called with ``(t, d_m, force_n)`` at every servo tick.
+        Called with ``(t, d_m, force_n, contact)`` at every servo tick (``contact``:
+        the plant touches an obstacle, for plants that sense contacts).
 
     Returns
     -------
@@ -195,6 +197,7 @@ def simulate(plant: Plant, generator: HapticGenerator, operator: SimulatedOperat
     servo_p = np.empty((steps * ticks, m))
     servo_d = np.empty((steps * ticks, m))
     servo_f = np.empty((steps * ticks, m))
+    servo_contact = np.zeros(steps * ticks, dtype=bool)
     d = operator.d.copy()
     for i in range(steps):
         t = i * dt
@@ -222,11 +225,14 @@ def simulate(plant: Plant, generator: HapticGenerator, operator: SimulatedOperat
             servo_p[index] = plant.position
             servo_d[index] = d
             servo_f[index] = force_n
+            contact = bool(getattr(plant, "in_contact", False))
+            servo_contact[index] = contact
             if on_servo is not None:
-                on_servo(tick_t + servo, d, force_n)
+                on_servo(tick_t + servo, d, force_n, contact)
     arrays = {name: np.array(values) for name, values in records.items()}
     return SimulationResult(dt=dt, servo_t=servo_t, servo_p=servo_p, servo_d_m=servo_d,
-                            servo_force_n=servo_f, final_p=plant.position.copy(),
+                            servo_force_n=servo_f, servo_contact=servo_contact,
+                            final_p=plant.position.copy(),
                             final_v=plant.velocity.copy(), **arrays)
 
 
@@ -268,4 +274,5 @@ def shadow_forces(generator: HapticGenerator, flight: SimulationResult,
         u_cbf=flight.u_ref + F_ref, F_ref=F_ref, F=F, energy=energy, h=flight.h,
         d_m=flight.d_m, force_n=flight.force_n, servo_t=flight.servo_t,
         servo_p=flight.servo_p, servo_d_m=flight.servo_d_m, servo_force_n=flight.servo_force_n,
+        servo_contact=flight.servo_contact,
         final_p=flight.final_p, final_v=flight.final_v)

@@ -1,0 +1,88 @@
+"""Real-time factor of the paper's wall scenario on the MuJoCo quadrotor.
+
+Run with ``make bench``. One closed loop (L2 k=1 E_max=0.05, the whole 25 s scenario:
+operator and device at 1 kHz, physics at 1 kHz, generator at 20 Hz) on the double
+integrator and on the MuJoCo quadrotor without rendering and with the first-person
+camera rendered at 15 and 30 Hz, all in this one process. Writes
+``benchmarks/results/mujoco.json`` and ``.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from safeteleop.operator import SimulatedOperator
+from safeteleop.reproduce import make_plant
+from safeteleop.scenario import load_scenario
+from safeteleop.simulation import simulate
+
+RESULTS = Path(__file__).parent / "results"
+
+
+def fly(scenario, plant, camera_hz=None):
+    condition = scenario.condition(scenario.shadow_render)
+    generator = condition.create(scenario.barriers, scenario.dt, scenario.K)
+    operator = SimulatedOperator(scenario.operator, scenario.plan, scenario.device)
+    on_servo = None
+    frames = [0]
+    if camera_hz:
+        every = round(scenario.device.servo_rate_hz / camera_hz)
+        ticks = [0]
+
+        def on_servo(t, d, force, contact):
+            if ticks[0] % every == 0:
+                plant.render("fpv")
+                frames[0] += 1
+            ticks[0] += 1
+
+    start = time.perf_counter()
+    simulate(plant, generator, operator, scenario.device, scenario.barriers, scenario.duration,
+             start_position=scenario.start_position, start_velocity=scenario.start_velocity,
+             on_servo=on_servo)
+    elapsed = time.perf_counter() - start
+    return {"wall_s": elapsed, "real_time_factor": scenario.duration / elapsed,
+            "frames": frames[0]}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--out", type=Path, default=RESULTS)
+    parser.add_argument("--repeats", type=int, default=3)
+    args = parser.parse_args()
+    scenario = load_scenario()
+    fly(scenario.shortened(1.0), make_plant(scenario, "mujoco"))  # JIT warm-up
+    cases = {
+        "double integrator": lambda: fly(scenario, make_plant(scenario, "point")),
+        "MuJoCo, no rendering": lambda: fly(scenario, make_plant(scenario, "mujoco")),
+        "MuJoCo, FPV camera 15 Hz (320×240)": lambda: fly(scenario,
+                                                         make_plant(scenario, "mujoco"), 15),
+        "MuJoCo, FPV camera 30 Hz (320×240)": lambda: fly(scenario,
+                                                         make_plant(scenario, "mujoco"), 30),
+    }
+    results = {}
+    for name, case in cases.items():
+        runs = [case() for _ in range(args.repeats if "camera" not in name else 1)]
+        best = max(runs, key=lambda r: r["real_time_factor"])
+        results[name] = {**best, "median_real_time_factor":
+                         float(np.median([r["real_time_factor"] for r in runs]))}
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "mujoco.json").write_text(json.dumps(results, indent=2) + "\n")
+    baseline = results["double integrator"]["real_time_factor"]
+    lines = [f"Paper wall scenario, {scenario.duration:g} s simulated, one closed loop:", "",
+             "| plant | wall time (s) | real-time factor | vs double integrator |",
+             "|---|---:|---:|---:|"]
+    for name, row in results.items():
+        lines.append(f"| {name} | {row['wall_s']:.2f} | {row['real_time_factor']:.1f}× | "
+                     f"{row['real_time_factor'] / baseline:.2f} |")
+    table = "\n".join(lines) + "\n"
+    (args.out / "mujoco.md").write_text(table)
+    print(table)
+
+
+if __name__ == "__main__":
+    main()
