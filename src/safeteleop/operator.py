@@ -123,12 +123,18 @@ class IntentionPlan:
         Strictly increasing keyframe times, s.
     displacement_m : array_like
         ``(n, m)`` intended stylus displacement at each keyframe, m.
+    interpolation : {"pchip", "smoothstep"}
+        ``pchip``: shape-preserving cubic (C¹); ``smoothstep``: each segment eased with
+        ``3u² − 2u³`` (C¹, zero velocity at every keyframe), the form the batch
+        simulator evaluates in its compiled kernel.
     """
 
     times: FloatArray
     displacement_m: FloatArray
+    interpolation: str
 
-    def __init__(self, times: ArrayLike, displacement_m: ArrayLike) -> None:
+    def __init__(self, times: ArrayLike, displacement_m: ArrayLike,
+                 interpolation: str = "pchip") -> None:
         t = validation.vectors("times", times)
         d = validation.vectors("displacement_m", displacement_m)
         if t.ndim != 1 or t.size < 2:
@@ -139,8 +145,12 @@ class IntentionPlan:
             raise ValueError(
                 f"displacement_m must have one row per time ({t.size}), got shape {d.shape}"
             )
+        if interpolation not in ("pchip", "smoothstep"):
+            raise ValueError(
+                f"interpolation must be 'pchip' or 'smoothstep', got {interpolation!r}")
         object.__setattr__(self, "times", t)
         object.__setattr__(self, "displacement_m", d)
+        object.__setattr__(self, "interpolation", interpolation)
         # PCHIP: C¹, no overshoot between keyframes (a person does not wobble past a hold).
         object.__setattr__(self, "_curve", interpolate.PchipInterpolator(t, d, axis=0))
 
@@ -184,7 +194,34 @@ class IntentionPlan:
             Displacement ``(..., m)``, m.
         """
         clipped = np.clip(t, self.times[0], self.times[-1])
+        if self.interpolation == "smoothstep":
+            return smoothstep_plan(clipped, self.times, self.displacement_m)
         return np.asarray(self._curve(clipped))  # type: ignore[attr-defined]
+
+
+def smoothstep_plan(t: ArrayLike, times: FloatArray, keyframes: FloatArray) -> FloatArray:
+    """Evaluate keyframes ``(n, m)`` at ``t`` with smoothstep-eased segments.
+
+    Parameters
+    ----------
+    t : array_like
+        Times inside ``[times[0], times[-1]]``, s.
+    times : numpy.ndarray
+        Keyframe times ``(n,)``.
+    keyframes : numpy.ndarray
+        ``(n, m)`` displacements.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(..., m)`` displacements.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    index = np.clip(np.searchsorted(times, t, side="right") - 1, 0, times.size - 2)
+    u = (t - times[index]) / (times[index + 1] - times[index])
+    ease = u * u * (3.0 - 2.0 * u)
+    start = keyframes[index]
+    return start + (keyframes[index + 1] - start) * ease[..., None]
 
 
 class SimulatedOperator:

@@ -1,0 +1,626 @@
+r"""Batch simulation: many closed loops (plant, operator, device, generator) at once.
+
+The same loop as :func:`safeteleop.simulation.simulate` — operator, device and
+double-integrator plant at the servo rate, generator at ``1/dt`` with the force
+held — advanced for ``N`` loops together: the generator's compiled batch kernel
+steps every loop's force in one call, and one compiled kernel (parallel over
+loops) advances every hand and plant through the servo ticks of a period. Each
+loop has its own operator (hand ``M, B, K_h``, reaction ``G_v, τ``, force scale
+``c_F``) and its own intention, a keyframe plan with smoothstep segments
+(:class:`~safeteleop.operator.IntentionPlan` with ``interpolation="smoothstep"``),
+so a loop of the batch and :func:`~safeteleop.simulation.simulate` of the same
+operator give the same trajectory.
+
+Per loop the batch keeps running sums, not histories (10⁶ loops fit): force and
+input energy, the L2 margin, largest force, smallest barrier value, RMS(F − F_ref),
+and the velocity's spread over the final window. **Stability criterion**: a run
+is *unbounded* if its state leaves every bound (non-finite, or a speed above
+three times the device's largest command), and *oscillating* if, over the final
+``window_s`` seconds — where every intention profile holds a constant command —
+the velocity's RMS deviation from its mean exceeds ``oscillation_tol`` (0.1 m/s):
+a person holding still (or holding a steady push) should not be shaken. A run
+is *bounded* when it is neither.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit, prange
+
+from safeteleop import validation
+from safeteleop.barriers import Barrier
+from safeteleop.device import DeviceProfile
+from safeteleop.operator import IntentionPlan, OperatorModel
+from safeteleop.scenario import Condition
+from safeteleop.simulation import barrier_values
+from safeteleop.storage import storage
+from safeteleop.validation import FloatArray
+
+PROFILES = ("approach_retreat", "held_push")
+
+
+@dataclass(frozen=True)
+class OperatorPopulation:
+    """``N`` simulated operators: hands, reactions, force scales and intentions.
+
+    Attributes
+    ----------
+    mass_kg, damping_ns_per_m, stiffness_n_per_m : numpy.ndarray
+        ``(N,)`` hand parameters.
+    reaction_gain_m_per_n, reaction_delay_s : numpy.ndarray
+        ``(N,)`` voluntary reaction ``G_v`` and ``τ``.
+    force_scale : numpy.ndarray
+        ``(N,)`` ``c_F`` of each operator's device, N/(m/s²).
+    plan_times : numpy.ndarray
+        ``(K,)`` keyframe times shared by every plan, s.
+    plan_displacement_m : numpy.ndarray
+        ``(N, K, m)`` intended stylus displacement at each keyframe, m.
+    profile : str
+        How the intentions were drawn.
+    """
+
+    mass_kg: FloatArray
+    damping_ns_per_m: FloatArray
+    stiffness_n_per_m: FloatArray
+    reaction_gain_m_per_n: FloatArray
+    reaction_delay_s: FloatArray
+    force_scale: FloatArray
+    plan_times: FloatArray
+    plan_displacement_m: FloatArray
+    profile: str = "custom"
+
+    def __post_init__(self) -> None:
+        n = self.mass_kg.shape[0]
+        for name in ("mass_kg", "damping_ns_per_m", "stiffness_n_per_m",
+                     "reaction_gain_m_per_n", "reaction_delay_s", "force_scale"):
+            values = getattr(self, name)
+            if values.shape != (n,) or not np.all(np.isfinite(values)):
+                raise ValueError(f"{name} must be {n} finite values, got shape {values.shape}")
+        for name in ("mass_kg", "damping_ns_per_m", "stiffness_n_per_m", "force_scale"):
+            if np.any(getattr(self, name) <= 0):
+                raise ValueError(f"{name} must be > 0 for every operator")
+        if np.any(self.reaction_gain_m_per_n < 0) or np.any(self.reaction_delay_s < 0):
+            raise ValueError("reaction_gain_m_per_n and reaction_delay_s must be >= 0")
+        if self.plan_displacement_m.shape[:2] != (n, self.plan_times.shape[0]):
+            raise ValueError(
+                f"plan_displacement_m must be (N, K, m) = ({n}, {self.plan_times.shape[0]}, m),"
+                f" got {self.plan_displacement_m.shape}")
+        steps = np.diff(self.plan_times)
+        if steps.size == 0 or np.any(steps <= 0) or np.ptp(steps) > 1e-9 * steps[0]:
+            raise ValueError("plan_times must be a uniform, increasing grid")
+
+    @property
+    def size(self) -> int:
+        """Number of operators ``N``."""
+        return int(self.mass_kg.shape[0])
+
+    @property
+    def dim(self) -> int:
+        """Displacement dimension ``m``."""
+        return int(self.plan_displacement_m.shape[2])
+
+    def model(self, i: int) -> OperatorModel:
+        """Return operator ``i`` as a single :class:`OperatorModel`.
+
+        Parameters
+        ----------
+        i : int
+            Index.
+
+        Returns
+        -------
+        OperatorModel
+            The hand and reaction of operator ``i``.
+        """
+        return OperatorModel(float(self.mass_kg[i]), float(self.damping_ns_per_m[i]),
+                             float(self.stiffness_n_per_m[i]),
+                             float(self.reaction_gain_m_per_n[i]),
+                             float(self.reaction_delay_s[i]))
+
+    def plan(self, i: int) -> IntentionPlan:
+        """Return operator ``i``'s intention as an :class:`IntentionPlan`.
+
+        Parameters
+        ----------
+        i : int
+            Index.
+
+        Returns
+        -------
+        IntentionPlan
+            Smoothstep plan.
+        """
+        return IntentionPlan(self.plan_times, self.plan_displacement_m[i], "smoothstep")
+
+    def select(self, index: np.ndarray | slice) -> OperatorPopulation:
+        """Return the sub-population ``index``.
+
+        Parameters
+        ----------
+        index : numpy.ndarray or slice
+            Which operators.
+
+        Returns
+        -------
+        OperatorPopulation
+            The subset.
+        """
+        return OperatorPopulation(
+            self.mass_kg[index], self.damping_ns_per_m[index], self.stiffness_n_per_m[index],
+            self.reaction_gain_m_per_n[index], self.reaction_delay_s[index],
+            self.force_scale[index], self.plan_times, self.plan_displacement_m[index],
+            self.profile)
+
+    def l2_gain(self, device: DeviceProfile) -> FloatArray:
+        """Return each operator's ``γ_h`` ((m/s)/N), as :meth:`OperatorModel.l2_gain`.
+
+        Parameters
+        ----------
+        device : DeviceProfile
+            Supplies the velocity gain.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``(N,)`` gains.
+        """
+        # Frequencies relative to each operator's natural frequency: 0, then 1e-3…1e2.
+        grid = np.concatenate([[0.0], np.geomspace(1e-3, 1e2, 400)])
+        peaks = np.empty(self.size)
+        _peak_gains(self.mass_kg, self.damping_ns_per_m, self.stiffness_n_per_m,
+                    self.reaction_gain_m_per_n, self.reaction_delay_s, grid, peaks)
+        return device.velocity_gain * peaks
+
+
+def _segments(rng: np.random.Generator, duration: float, grid: float, profile: str,
+              max_speed: float) -> np.ndarray:
+    """Intended commanded speed towards the obstacle at each keyframe (m/s)."""
+    count = int(round(duration / grid)) + 1
+    speeds = np.zeros(count)
+    hold_tail = int(math.ceil(3.0 / grid)) + 1  # every plan ends with ≥ 3 s constant
+    position = 0.0
+    k = 2  # start at rest
+    if profile == "held_push":
+        approach = rng.uniform(0.6, 1.0) * max_speed
+        target = rng.uniform(3.0, 3.6)
+        while k < count - hold_tail and position < target:
+            speeds[k] = approach
+            position += approach * grid
+            k += 1
+        push = rng.uniform(0.15, 0.6) * max_speed  # keep pushing towards the wall
+        speeds[k:] = push
+        return speeds
+    while k < count - hold_tail:
+        target = rng.uniform(3.0, 4.3)
+        speed = rng.uniform(0.4, 1.0) * max_speed
+        while k < count - hold_tail and position < target:
+            speeds[k] = speed
+            position += speed * grid
+            k += 1
+        k += int(rng.integers(1, 4))  # hold
+        back = rng.uniform(0.4, 0.9) * max_speed
+        goal = rng.uniform(0.5, 2.0)
+        while k < count - hold_tail and position > goal:
+            speeds[k] = -back
+            position -= back * grid
+            k += 1
+        k += int(rng.integers(1, 3))
+    return speeds
+
+
+def sample_population(n: int, seed: int, *, device: DeviceProfile, duration: float,
+                      direction: Sequence[float] = (0.0, 1.0), profile: str = "approach_retreat",
+                      mass_kg: tuple[float, float] = (0.3, 1.0),
+                      damping_ns_per_m: tuple[float, float] = (3.0, 12.0),
+                      stiffness_n_per_m: tuple[float, float] = (50.0, 400.0),
+                      reaction_gain_m_per_n: tuple[float, float] = (0.0, 0.15),
+                      reaction_delay_s: tuple[float, float] = (0.1, 0.3),
+                      force_scale: tuple[float, float] = (0.1, 0.6),
+                      plan_step_s: float = 0.5) -> OperatorPopulation:
+    """Draw ``n`` random operators (uniform in each range) and their intentions.
+
+    Parameters
+    ----------
+    n : int
+        Population size.
+    seed : int
+        Seed of the generator (the same seed gives the same population).
+    device : DeviceProfile
+        Maps intended velocities to stylus displacements.
+    duration : float
+        Length of the intentions, s.
+    direction : sequence of float
+        Unit direction towards the obstacle (the intention moves along it).
+    profile : {"approach_retreat", "held_push"}
+        Random approaches to and retreats from the obstacle, or one approach followed by
+        a steady push against it.
+    mass_kg, damping_ns_per_m, stiffness_n_per_m, reaction_gain_m_per_n, reaction_delay_s,
+    force_scale : tuple of float
+        ``(low, high)`` ranges.
+    plan_step_s : float
+        Keyframe spacing, s.
+
+    Returns
+    -------
+    OperatorPopulation
+        The operators.
+    """
+    if profile not in PROFILES:
+        raise ValueError(f"profile must be one of {list(PROFILES)}, got {profile!r}")
+    if n < 1:
+        raise ValueError(f"n must be >= 1, got {n!r}")
+    rng = np.random.default_rng(seed)
+    unit = validation.vectors("direction", direction)
+    unit = unit / np.linalg.norm(unit)
+    m = unit.shape[0]
+    times = np.arange(int(round(duration / plan_step_s)) + 1) * plan_step_s
+    max_speed = float(np.min(device.max_speed(m)[np.abs(unit) > 0]))
+    speeds = np.stack([_segments(rng, duration, plan_step_s, profile, max_speed)
+                       for _ in range(n)])
+    velocity = speeds[..., None] * unit
+    displacement = device.displacement_for(velocity)
+
+    def draw(bounds: tuple[float, float]) -> FloatArray:
+        return rng.uniform(bounds[0], bounds[1], n)
+
+    return OperatorPopulation(draw(mass_kg), draw(damping_ns_per_m), draw(stiffness_n_per_m),
+                              draw(reaction_gain_m_per_n), draw(reaction_delay_s),
+                              draw(force_scale), times, displacement, profile)
+
+
+_CHUNK = 256
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def _advance(tick0, ticks, h, P, V, U, D, Ddot, history, period_ticks, phi, gamma, stiffness,
+             reaction, delay, plan_t0, plan_step, plan, limit):  # pragma: no cover - compiled
+    """Advance every loop ``ticks`` servo periods (the single loop's operator and plant).
+
+    The felt force is the one held over this control period; the delayed one is the
+    force held ``delay`` ticks earlier (zero before the start). Loops run in chunks,
+    ticks outside and loops inside, so the inner loop is vectorised across loops.
+    """
+    N, m = P.shape
+    H = history.shape[1]
+    K = plan.shape[1]
+    felt_slot = (tick0 // period_ticks) % H
+    inverse_step = 1.0 / plan_step
+    # The plan segment and its easing at each tick are the same for every loop.
+    segment = np.empty(ticks, dtype=np.int64)
+    easing = np.empty(ticks)
+    for j in range(ticks):
+        s = ((tick0 + j) * h - plan_t0) * inverse_step
+        if s < 0.0:
+            s = 0.0
+        k = int(s)
+        if k >= K - 1:
+            k = K - 2
+            w = 1.0
+        else:
+            w = s - k
+        segment[j] = k
+        easing[j] = w * w * (3.0 - 2.0 * w)
+    chunks = (N + _CHUNK - 1) // _CHUNK
+    for c in prange(chunks):
+        start = c * _CHUNK
+        stop = min(N, start + _CHUNK)
+        size = stop - start
+        first = np.empty(size, dtype=np.int64)
+        switch = np.empty(size, dtype=np.int64)
+        before = np.empty(size)
+        after = np.empty(size)
+        felt = np.empty(size)
+        p = np.empty(size)
+        v = np.empty(size)
+        u = np.empty(size)
+        d = np.empty(size)
+        d_dot = np.empty(size)
+        low = np.empty(size)
+        rise = np.empty(size)
+        stiff = np.empty(size)
+        react = np.empty(size)
+        f00 = np.empty(size)
+        f01 = np.empty(size)
+        f10 = np.empty(size)
+        f11 = np.empty(size)
+        g0 = np.empty(size)
+        g1 = np.empty(size)
+        for i in range(size):
+            n = start + i
+            first[i] = tick0 - delay[n]
+            switch[i] = (first[i] // period_ticks + 1) * period_ticks - first[i]
+            stiff[i] = stiffness[n]
+            react[i] = reaction[n]
+            f00[i], f01[i] = phi[n, 0, 0], phi[n, 0, 1]
+            f10[i], f11[i] = phi[n, 1, 0], phi[n, 1, 1]
+            g0[i], g1[i] = gamma[n, 0], gamma[n, 1]
+        for a in range(m):
+            for i in range(size):
+                n = start + i
+                period = first[i] // period_ticks
+                before[i] = history[n, period % H, a] if first[i] >= 0 else 0.0
+                after[i] = history[n, (period + 1) % H, a]
+                felt[i] = history[n, felt_slot, a]
+                p[i] = P[n, a]
+                v[i] = V[n, a]
+                u[i] = U[n, a]
+                d[i] = D[n, a]
+                d_dot[i] = Ddot[n, a]
+            lim = limit[a]
+            current = -1
+            for j in range(ticks):
+                k = segment[j]
+                ease = easing[j]
+                if k != current:  # a new plan segment: load its end points
+                    for i in range(size):
+                        low[i] = plan[start + i, k, a]
+                        rise[i] = plan[start + i, k + 1, a] - low[i]
+                    current = k
+                for i in range(size):
+                    # Plant under the held u_ref (exact for the double integrator).
+                    p[i] = p[i] + v[i] * h + 0.5 * u[i] * h * h
+                    v[i] = v[i] + u[i] * h
+                    if j < switch[i]:
+                        delayed = before[i]
+                    elif first[i] + j >= 0:
+                        delayed = after[i]
+                    else:
+                        delayed = 0.0
+                    target = low[i] + rise[i] * ease
+                    drive = stiff[i] * (target + react[i] * delayed) + felt[i]
+                    d_next = f00[i] * d[i] + f01[i] * d_dot[i] + g0[i] * drive
+                    rate = f10[i] * d[i] + f11[i] * d_dot[i] + g1[i] * drive
+                    stopped = d_next > lim or d_next < -lim
+                    d[i] = min(max(d_next, -lim), lim)
+                    d_dot[i] = 0.0 if stopped else rate
+            for i in range(size):
+                n = start + i
+                P[n, a] = p[i]
+                V[n, a] = v[i]
+                D[n, a] = d[i]
+                Ddot[n, a] = d_dot[i]
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def _peak_gains(mass, damping, stiffness, reaction, delay, grid, out):  # pragma: no cover
+    """``sup_ω |K G e^{-jωτ} + 1| / |K − Mω² + jBω|`` per operator: grid, then refined."""
+    for n in prange(mass.shape[0]):
+        M, B, Kh, G, tau = mass[n], damping[n], stiffness[n], reaction[n], delay[n]
+        best_w = 0.0
+        best = 0.0
+        for i in range(grid.shape[0]):
+            w = grid[i] * math.sqrt(Kh / M)
+            re = Kh * G * math.cos(w * tau) + 1.0
+            im = -Kh * G * math.sin(w * tau)
+            den_re = Kh - M * w * w
+            den_im = B * w
+            value = math.sqrt((re * re + im * im) / (den_re * den_re + den_im * den_im))
+            if value > best:
+                best = value
+                best_w = w
+        # Golden-section refinement around the best grid point.
+        low = best_w * 0.96
+        high = best_w * 1.04 + 1e-9
+        for _ in range(40):
+            a = high - 0.618033988749895 * (high - low)
+            b = low + 0.618033988749895 * (high - low)
+            values = np.empty(2)
+            for slot, w in enumerate((a, b)):
+                re = Kh * G * math.cos(w * tau) + 1.0
+                im = -Kh * G * math.sin(w * tau)
+                den_re = Kh - M * w * w
+                den_im = B * w
+                values[slot] = math.sqrt((re * re + im * im)
+                                         / (den_re * den_re + den_im * den_im))
+            if values[0] > values[1]:
+                high = b
+            else:
+                low = a
+            best = max(best, values[0], values[1])
+        out[n] = best
+
+
+def expm_batch(A: FloatArray) -> FloatArray:
+    """Return ``exp(A)`` for a stack ``(N, n, n)`` by scaling, Taylor series and squaring.
+
+    Parameters
+    ----------
+    A : numpy.ndarray
+        ``(N, n, n)`` matrices.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(N, n, n)`` exponentials (to round-off: 18 Taylor terms after scaling to
+        a norm below 1/2).
+    """
+    norm = float(np.max(np.abs(A).sum(axis=-1))) if A.size else 0.0
+    squarings = max(0, math.ceil(math.log2(norm / 0.5))) if norm > 0.5 else 0
+    scaled = A / 2.0**squarings
+    identity = np.broadcast_to(np.eye(A.shape[-1]), A.shape)
+    result = identity.copy()
+    term = identity.copy()
+    for order in range(1, 19):
+        term = term @ scaled / order
+        result = result + term
+    for _ in range(squarings):
+        result = result @ result
+    return result
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def _bookkeep(F, F_ref, X2D, scale, peak, history, slot, dt, force_energy, input_energy,
+              error_energy, max_force):  # pragma: no cover - compiled
+    """Device force into the history; the running energies and the largest force."""
+    N, m = F.shape
+    for n in prange(N):
+        force_sq = 0.0
+        command_sq = 0.0
+        error_sq = 0.0
+        for a in range(m):
+            force_sq += F[n, a] * F[n, a]
+            command_sq += X2D[n, a] * X2D[n, a]
+            error_sq += (F[n, a] - F_ref[n, a]) ** 2
+        norm = math.sqrt(force_sq) * scale[n]
+        clamp = min(1.0, peak / max(norm, 1e-300))
+        for a in range(m):
+            history[n, slot, a] = F[n, a] * scale[n] * clamp
+        force_energy[n] += force_sq * dt
+        input_energy[n] += command_sq * dt
+        error_energy[n] += error_sq * dt
+        max_force[n] = max(max_force[n], math.sqrt(force_sq))
+
+
+@dataclass
+class BatchResult:
+    """Per-loop outcome of a batch (arrays of shape ``(N,)`` unless noted).
+
+    ``trajectories`` holds ``p``, ``v``, ``x2d``, ``F``, ``F_ref`` at the control rate,
+    ``(steps, len(record), m)``, for the recorded loops only.
+    """
+
+    force_energy: FloatArray
+    input_energy: FloatArray
+    bound: FloatArray
+    margin: FloatArray
+    max_force: FloatArray
+    min_distance_m: FloatArray
+    collided: np.ndarray
+    rms_force_error: FloatArray
+    oscillation: FloatArray
+    unbounded: np.ndarray
+    oscillating: np.ndarray
+    gamma_h: FloatArray
+    small_gain: FloatArray
+    steps: int
+    trajectories: dict[str, FloatArray] = field(default_factory=dict)
+
+    @property
+    def bounded(self) -> np.ndarray:
+        """Neither unbounded nor oscillating."""
+        return ~(self.unbounded | self.oscillating)
+
+
+def simulate_batch(condition: Condition, barriers: Sequence[Barrier], dt: float,
+                   K: tuple[float, float], population: OperatorPopulation,
+                   device: DeviceProfile, duration: float, *,
+                   start_position: Sequence[float], start_velocity: Sequence[float] | None = None,
+                   window_s: float = 2.0, oscillation_tol: float = 0.1,
+                   record: Sequence[int] = ()) -> BatchResult:
+    """Fly ``N`` closed loops of one force law, one per operator of ``population``.
+
+    Parameters
+    ----------
+    condition : Condition
+        The force law (one generator steps every loop).
+    barriers : sequence of Barrier
+        Obstacles.
+    dt : float
+        Control period, s.
+    K : tuple of float
+        CBF gains.
+    population : OperatorPopulation
+        The operators (and their device force scales).
+    device : DeviceProfile
+        Device map, peak force, workspace, servo rate (``force_scale`` is the population's).
+    duration : float
+        Flight time, s.
+    start_position : sequence of float
+        Start of every loop, m.
+    start_velocity : sequence of float, optional
+        Start velocity (default rest), m/s.
+    window_s : float
+        Final window over which oscillation is measured, s.
+    oscillation_tol : float
+        RMS velocity deviation (m/s) above which a run is oscillating.
+    record : sequence of int
+        Loops whose control-rate trajectories are kept.
+
+    Returns
+    -------
+    BatchResult
+        Per-loop metrics.
+    """
+    N, m = population.size, population.dim
+    servo = device.servo_period
+    period_ticks = round(dt / servo)
+    if period_ticks < 1 or abs(period_ticks * servo - dt) > 1e-9 * dt:
+        raise ValueError(f"dt ({dt:g} s) must be a whole number of servo periods ({servo:g} s)")
+    steps = round(duration / dt)
+    generator = condition.create(barriers, dt, K)
+    k_v = condition.storage_scale(dt)
+    P = np.tile(np.asarray(start_position, dtype=float), (N, 1))
+    V = np.zeros((N, m)) if start_velocity is None else np.tile(start_velocity, (N, 1)).astype(
+        float)
+    V0 = V.copy()
+    # The operators' exact zero-order-hold discretisation, per loop.
+    augmented = np.zeros((N, 3, 3))
+    augmented[:, 0, 1] = 1.0
+    augmented[:, 1, 0] = -population.stiffness_n_per_m / population.mass_kg
+    augmented[:, 1, 1] = -population.damping_ns_per_m / population.mass_kg
+    augmented[:, 1, 2] = 1.0 / population.mass_kg
+    transition = expm_batch(augmented * servo)
+    phi = np.ascontiguousarray(transition[:, :2, :2])
+    gamma = np.ascontiguousarray(transition[:, :2, 2])
+    delay = np.rint(population.reaction_delay_s / servo).astype(np.int64)
+    H = int(delay.max()) // period_ticks + 2
+    history = np.zeros((N, H, m))
+    plan = np.ascontiguousarray(population.plan_displacement_m)
+    plan_step = float(population.plan_times[1] - population.plan_times[0])
+    D = plan[:, 0, :].copy()
+    Ddot = np.zeros((N, m))
+    limit = device.workspace(m)
+    record = list(record)
+    traces: dict[str, list[FloatArray]] = {k: [] for k in ("p", "v", "x2d", "F", "F_ref")}
+
+    force_energy = np.zeros(N)
+    input_energy = np.zeros(N)
+    error_energy = np.zeros(N)
+    max_force = np.zeros(N)
+    min_h = np.full(N, np.inf)
+    unbounded = np.zeros(N, dtype=bool)
+    window = max(1, round(window_s / dt))
+    v_sum = np.zeros((N, m))
+    v_sq = np.zeros(N)
+    speed_limit = 3.0 * float(np.max(device.max_speed(m)))
+    for i in range(steps):
+        x2d = device.commanded_velocity(D)
+        F = generator.step(P, V, x2d)
+        F_ref = generator.reference_force
+        u_ref = (x2d - V) / dt
+        _bookkeep(F, F_ref, x2d, population.force_scale, device.peak_force_n, history, i % H,
+                  dt, force_energy, input_energy, error_energy, max_force)
+        np.minimum(min_h, barrier_values(barriers, P).min(axis=1), out=min_h)
+        if i >= steps - window:
+            v_sum += V
+            v_sq += np.sum(V * V, axis=1)
+        if record:
+            for name, value in (("p", P), ("v", V), ("x2d", x2d), ("F", F), ("F_ref", F_ref)):
+                traces[name].append(value[record].copy())
+        _advance(i * period_ticks, period_ticks, servo, P, V, u_ref, D, Ddot, history,
+                 period_ticks, phi, gamma, population.stiffness_n_per_m,
+                 population.reaction_gain_m_per_n, delay, float(population.plan_times[0]),
+                 plan_step, plan, limit)
+        speed_sq = np.einsum("ij,ij->i", V, V)
+        unbounded |= ~(speed_sq <= speed_limit**2)  # also catches NaN
+    k = condition.k
+    bound = input_energy / k**2 + 2.0 / k * (storage(V0, k_v) + condition.E0)
+    mean = v_sum / window
+    oscillation = np.sqrt(np.maximum(v_sq / window - np.sum(mean * mean, axis=1), 0.0))
+    gamma_h = population.l2_gain(device)
+    projected = condition.method.value != "raw"
+    return BatchResult(
+        force_energy=force_energy, input_energy=input_energy, bound=bound,
+        margin=bound - force_energy, max_force=max_force, min_distance_m=min_h,
+        collided=min_h < 0.0, rms_force_error=np.sqrt(error_energy / (steps * dt)),
+        oscillation=oscillation, unbounded=unbounded,
+        oscillating=oscillation > oscillation_tol, gamma_h=gamma_h,
+        small_gain=(population.force_scale * gamma_h / k if projected
+                    else np.full(N, np.inf)),
+        steps=steps,
+        trajectories={name: np.array(values) for name, values in traces.items()} if record
+        else {})
