@@ -179,9 +179,9 @@ class OperatorPopulation:
 def _segments(rng: np.random.Generator, duration: float, grid: float, profile: str,
               max_speed: float) -> np.ndarray:
     """Intended commanded speed towards the obstacle at each keyframe (m/s)."""
-    count = int(round(duration / grid)) + 1
+    count = round(duration / grid) + 1
     speeds = np.zeros(count)
-    hold_tail = int(math.ceil(3.0 / grid)) + 1  # every plan ends with ≥ 3 s constant
+    hold_tail = math.ceil(3.0 / grid) + 1  # every plan ends with ≥ 3 s constant
     position = 0.0
     k = 2  # start at rest
     if profile == "held_push":
@@ -257,7 +257,7 @@ def sample_population(n: int, seed: int, *, device: DeviceProfile, duration: flo
     unit = validation.vectors("direction", direction)
     unit = unit / np.linalg.norm(unit)
     m = unit.shape[0]
-    times = np.arange(int(round(duration / plan_step_s)) + 1) * plan_step_s
+    times = np.arange(round(duration / plan_step_s) + 1) * plan_step_s
     max_speed = float(np.min(device.max_speed(m)[np.abs(unit) > 0]))
     speeds = np.stack([_segments(rng, duration, plan_step_s, profile, max_speed)
                        for _ in range(n)])
@@ -269,7 +269,8 @@ def sample_population(n: int, seed: int, *, device: DeviceProfile, duration: flo
 
     return OperatorPopulation(draw(mass_kg), draw(damping_ns_per_m), draw(stiffness_n_per_m),
                               draw(reaction_gain_m_per_n), draw(reaction_delay_s),
-                              draw(force_scale), times, displacement, profile)
+                              draw(force_scale), times.astype(np.float64),
+                              np.asarray(displacement, dtype=np.float64), profile)
 
 
 _CHUNK = 256

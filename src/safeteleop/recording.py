@@ -11,7 +11,8 @@ Channels:
 Log time is simulation time in nanoseconds. :class:`McapRecorder` is a context
 manager: leaving it for any reason, ``KeyboardInterrupt`` included, finishes the
 file (summary, index, footer), so an interrupted run leaves a complete log of
-everything up to the interruption.
+everything up to the interruption. The file is written as ``NAME.part`` and renamed
+to ``NAME`` once finished, so a file under its final name is always complete.
 """
 
 from __future__ import annotations
@@ -65,13 +66,20 @@ class McapRecorder:
     def __init__(self, path: str | Path, metadata: dict[str, str] | None = None) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file: IO[bytes] = self.path.open("wb")
-        self._writer = Writer(self._file)
+        # Written under a ".part" name and renamed when finished: a file at ``path`` is
+        # always complete, whenever the run was interrupted.
+        self.partial = self.path.with_name(self.path.name + ".part")
         self.closed = False
+        self._file: IO[bytes] | None = None
         try:
+            self._file = self.partial.open("wb")
+            self._writer = Writer(self._file)
             self._start(metadata)
         except BaseException:
-            self.close()  # an interruption here still leaves a valid (empty) file
+            if self._file is not None:
+                self._file.close()
+            self.partial.unlink(missing_ok=True)
+            self.closed = True
             raise
 
     def _start(self, metadata: dict[str, str] | None) -> None:
@@ -137,13 +145,15 @@ class McapRecorder:
                                  "contact": contact})
 
     def close(self) -> None:
-        """Finish the file (summary, index, footer); safe to call twice."""
+        """Finish the file (summary, index, footer) and give it its name; safe to repeat."""
         if not self.closed:
             self.closed = True
+            assert self._file is not None
             try:
                 self._writer.finish()
             finally:
                 self._file.close()
+            self.partial.replace(self.path)
 
     def __enter__(self) -> McapRecorder:
         return self
