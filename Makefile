@@ -36,6 +36,7 @@ lint: $(DEV)
 bench: $(DEV)
 	$(BIN)/python benchmarks/haptic_step_bench.py
 	$(BIN)/python benchmarks/mujoco_bench.py
+	$(BIN)/python benchmarks/batch_bench.py
 
 clean:
 	rm -rf $(VENV) build src/*.egg-info .pytest_cache .hypothesis .mypy_cache .ruff_cache

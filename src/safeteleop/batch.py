@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numba import njit, prange
+from numpy.typing import ArrayLike
 
 from safeteleop import validation
 from safeteleop.barriers import Barrier
@@ -213,7 +214,7 @@ def _segments(rng: np.random.Generator, duration: float, grid: float, profile: s
 
 
 def sample_population(n: int, seed: int, *, device: DeviceProfile, duration: float,
-                      direction: Sequence[float] = (0.0, 1.0), profile: str = "approach_retreat",
+                      direction: ArrayLike = (0.0, 1.0), profile: str = "approach_retreat",
                       mass_kg: tuple[float, float] = (0.3, 1.0),
                       damping_ns_per_m: tuple[float, float] = (3.0, 12.0),
                       stiffness_n_per_m: tuple[float, float] = (50.0, 400.0),
@@ -509,9 +510,9 @@ class BatchResult:
 def simulate_batch(condition: Condition, barriers: Sequence[Barrier], dt: float,
                    K: tuple[float, float], population: OperatorPopulation,
                    device: DeviceProfile, duration: float, *,
-                   start_position: Sequence[float], start_velocity: Sequence[float] | None = None,
+                   start_position: ArrayLike, start_velocity: ArrayLike | None = None,
                    window_s: float = 2.0, oscillation_tol: float = 0.1,
-                   record: Sequence[int] = ()) -> BatchResult:
+                   record: Sequence[int] = (), gains: bool = True) -> BatchResult:
     """Fly ``N`` closed loops of one force law, one per operator of ``population``.
 
     Parameters
@@ -540,6 +541,8 @@ def simulate_batch(condition: Condition, barriers: Sequence[Barrier], dt: float,
         RMS velocity deviation (m/s) above which a run is oscillating.
     record : sequence of int
         Loops whose control-rate trajectories are kept.
+    gains : bool
+        Compute each operator's ``γ_h`` and small-gain number (NaN otherwise).
 
     Returns
     -------
@@ -612,7 +615,7 @@ def simulate_batch(condition: Condition, barriers: Sequence[Barrier], dt: float,
     bound = input_energy / k**2 + 2.0 / k * (storage(V0, k_v) + condition.E0)
     mean = v_sum / window
     oscillation = np.sqrt(np.maximum(v_sq / window - np.sum(mean * mean, axis=1), 0.0))
-    gamma_h = population.l2_gain(device)
+    gamma_h = population.l2_gain(device) if gains else np.full(N, np.nan)
     projected = condition.method.value != "raw"
     return BatchResult(
         force_energy=force_energy, input_energy=input_energy, bound=bound,

@@ -59,6 +59,41 @@ def run_reproduce(scenario_path: str | None, out: Path, duration: float | None,
     return 0
 
 
+def run_sweep_command(config_path: str | None, out: Path, scheduler: str | None, local: bool,
+                      size: int | None) -> int:
+    """Run ``safeteleop sweep``: tasks on all cores (or a Dask cluster), then the report."""
+    import time
+
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+
+    from safeteleop.scenario import ScenarioError
+    from safeteleop.sweep import load_sweep, run_sweep, shortened, write_csv, write_report
+
+    console = Console(width=None if sys.stdout.isatty() else 150)
+    try:
+        config = load_sweep(config_path)
+    except ScenarioError as error:
+        console.print(f"[red]error:[/red] {error}", highlight=False)
+        return 2
+    if size is not None:
+        config = shortened(config, size)
+    out.mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
+    with Progress("[progress.description]{task.description}", BarColumn(),
+                  MofNCompleteColumn(), TimeElapsedColumn(), console=console) as bar:
+        task = bar.add_task(f"sweep {config.name}", total=len(config.tasks()))
+        columns = run_sweep(config, scheduler=scheduler, local=local,
+                            progress=lambda done, total: bar.update(task, completed=done))
+    runtime = time.perf_counter() - started
+    write_csv(columns, out / "results.csv")
+    report = write_report(config, columns, out, runtime)
+    console.print(report, highlight=False, markup=False)
+    console.print(f"wrote {out / 'report.md'}, {out / 'results.csv'}, {out / 'stability.png'}",
+                  highlight=False)
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line.
 
@@ -91,7 +126,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     reproduce.add_argument("--video", action="store_true",
                            help="with --plant mujoco: film the shadow flight's first-person "
                                 "view (video/shadow_fpv.mp4)")
+    sweep = commands.add_parser("sweep", help="batch stability study over operators and laws")
+    sweep.add_argument("config", nargs="?", default=None,
+                       help="sweep TOML file (default: the shipped stability study)")
+    sweep.add_argument("--out", type=Path, default=Path("out/sweep"),
+                       help="output folder (default: out/sweep)")
+    sweep.add_argument("--scheduler", default=None,
+                       help="address of a Dask scheduler (default: a local cluster, all cores)")
+    sweep.add_argument("--local", action="store_true",
+                       help="run the tasks in this process (no Dask)")
+    sweep.add_argument("--size", type=int, default=None,
+                       help="operators per group (overrides the file)")
     args = parser.parse_args(argv)
+    if args.command == "sweep":
+        return run_sweep_command(args.config, args.out, args.scheduler, args.local, args.size)
     if args.command == "reproduce":
         if args.video and args.plant != "mujoco":
             parser.error("--video needs --plant mujoco")

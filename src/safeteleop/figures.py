@@ -219,3 +219,49 @@ def plot_plants(runs: Mapping[str, SimulationResult], barriers: Sequence[Barrier
     fig.suptitle(title)
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def plot_stability(columns: Mapping[str, np.ndarray], rows: np.ndarray, path: Path) -> None:
+    """Write the bounded fraction against the small-gain number, per profile and law.
+
+    Parameters
+    ----------
+    columns : mapping of str to numpy.ndarray
+        Sweep results (one row per run).
+    rows : numpy.ndarray
+        Mask of the rows to use (the base scene).
+    path : pathlib.Path
+        PNG to write.
+    """
+    profiles = sorted(set(columns["profile"][rows].tolist()))
+    conditions = [c for c in dict.fromkeys(columns["condition"][rows].tolist())
+                  if not c.endswith(" sampled")]
+    edges = np.array([0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 2.0, 3.0, np.inf])
+    centres = np.array([0.125, 0.375, 0.625, 0.875, 1.125, 1.375, 1.75, 2.5, 3.25])
+    fig, panels = plt.subplots(1, len(profiles), figsize=(6.0 * len(profiles) + 2.5, 4.6),
+                               sharey=True, layout="constrained")
+    panels = np.atleast_1d(panels)
+    for panel, profile in zip(panels, profiles, strict=True):
+        for condition in conditions:
+            group = rows & (columns["profile"] == profile) & (columns["condition"] == condition)
+            number = columns["small_gain_number"][group]
+            bounded = columns["bounded"][group]
+            fraction = np.full(centres.shape, np.nan)
+            for i in range(centres.size):
+                inside = (number >= edges[i]) & (number < edges[i + 1])
+                if inside.sum() >= 5:
+                    fraction[i] = bounded[inside].mean()
+            style = "-" if condition.startswith(("L2", "raw")) else "--"
+            panel.plot(centres, fraction, marker="o", linestyle=style, label=condition)
+        panel.axvline(1.0, color="black", linewidth=1)
+        panel.text(1.02, 0.02, "small-gain limit", rotation=90, fontsize=8)
+        panel.set_title(f"profile: {profile}")
+        panel.set_xlabel("small-gain number c_F·γ_h/k (k = 1 for laws without k)")
+        panel.set_ylim(-0.02, 1.02)
+        panel.grid(alpha=0.3)
+    panels[0].set_ylabel("fraction of runs bounded")
+    handles, labels = panels[0].get_legend_handles_labels()
+    fig.legend(handles, labels, fontsize=8, loc="outside right center")
+    fig.suptitle("Stability of the person–device–UAV loop over random operators")
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

@@ -53,6 +53,11 @@ class Method(enum.Enum):
     RAW = "raw"
     PASSIVITY = "passivity"
     L2 = "l2"
+    #: Baselines of the related work (:mod:`safeteleop.baselines`).
+    RISK_FIELD = "risk_field"
+    TIME_TO_COLLISION = "time_to_collision"
+    SATURATION = "saturation"
+    PASSIVITY_TANK = "passivity_tank"
 
 
 class Backend(enum.Enum):
@@ -462,4 +467,12 @@ def create_generator(method: Method | str, barriers: Barrier | Sequence[Barrier]
             raise ValueError(
                 f"method must be one of {[m.value for m in Method]}, got {method!r}"
             ) from None
-    return _GENERATORS[method](barriers, dt, **options)
+    if method in _GENERATORS:
+        return _GENERATORS[method](barriers, dt, **options)
+    from safeteleop import baselines
+
+    law = {Method.RISK_FIELD: baselines.RiskFieldGenerator,
+           Method.TIME_TO_COLLISION: baselines.TimeToCollisionGenerator,
+           Method.SATURATION: baselines.SaturationGenerator,
+           Method.PASSIVITY_TANK: baselines.PassivityTankGenerator}[method]
+    return law(barriers, dt, **options)

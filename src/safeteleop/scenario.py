@@ -65,6 +65,7 @@ class Condition:
     E0: float = 0.0
     energy_rate: EnergyRate = EnergyRate.PAPER
     k_v: float | None = None
+    params: tuple[tuple[str, float], ...] = ()
 
     def storage_scale(self, dt: float) -> float:
         """Return ``k_v`` (default ``dt/(2k)``).
@@ -99,17 +100,23 @@ class Condition:
         HapticGenerator
             The generator.
         """
-        options: dict[str, Any] = {"K": K}
-        if self.method is not Method.RAW:
+        options: dict[str, Any] = dict(self.params)
+        if self.method in (Method.RISK_FIELD, Method.TIME_TO_COLLISION):
+            return create_generator(self.method, barriers, dt, **options)
+        options["K"] = K
+        if self.method in (Method.PASSIVITY, Method.L2, Method.PASSIVITY_TANK):
             options.update(k=self.k, k_v=self.storage_scale(dt))
+        if self.method in (Method.L2, Method.PASSIVITY_TANK):
+            options.update(E_max=self.E_max, E0=self.E0)
         if self.method is Method.L2:
-            options.update(E_max=self.E_max, E0=self.E0, energy_rate=self.energy_rate)
+            options.update(energy_rate=self.energy_rate)
         return create_generator(self.method, barriers, dt, **options)
 
     def as_dict(self) -> dict[str, Any]:
         """Return the condition's parameters as plain data."""
         return {"label": self.label, "method": self.method.value, "k": self.k,
-                "E_max": self.E_max, "E0": self.E0, "energy_rate": self.energy_rate.value}
+                "E_max": self.E_max, "E0": self.E0, "energy_rate": self.energy_rate.value,
+                **dict(self.params)}
 
 
 @dataclass(frozen=True)

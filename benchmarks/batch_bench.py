@@ -1,0 +1,77 @@
+"""Throughput of the batch simulator against the per-scenario loop, same process.
+
+Run with ``make bench``. One force law (L2 k=1 E_max=0.05) on the paper's wall,
+random operators (approach/retreat), a 2 s flight: a closed-loop step is one
+control period of one loop (the generator step and its 50 servo ticks of hand and
+plant at 1 kHz). The per-scenario loop is ``safeteleop.simulation.simulate`` of one
+operator. ``γ_h`` is not computed here (``gains=False``; it is a one-off per
+population). Writes ``benchmarks/results/batch.json`` and ``.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+from safeteleop.batch import sample_population, simulate_batch
+from safeteleop.operator import SimulatedOperator
+from safeteleop.plants import DoubleIntegrator
+from safeteleop.scenario import load_scenario
+from safeteleop.simulation import simulate
+
+RESULTS = Path(__file__).parent / "results"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--out", type=Path, default=RESULTS)
+    parser.add_argument("--sizes", type=int, nargs="+", default=[10_000, 100_000, 1_000_000])
+    parser.add_argument("--duration", type=float, default=2.0)
+    args = parser.parse_args()
+    scenario = load_scenario()
+    condition = scenario.condition("L2 k=1 E_max=0.05")
+    run = dict(start_position=scenario.start_position, gains=False)
+    # Warm-up (JIT) and the per-scenario baseline.
+    small = sample_population(4, 0, device=scenario.device, duration=args.duration)
+    simulate_batch(condition, scenario.barriers, scenario.dt, scenario.K, small,
+                   scenario.device, args.duration, **run)
+    device = dataclasses.replace(scenario.device, force_scale=float(small.force_scale[0]))
+    start = time.perf_counter()
+    loops = 5
+    for _ in range(loops):
+        simulate(DoubleIntegrator(2), condition.create(scenario.barriers, scenario.dt,
+                                                        scenario.K),
+                 SimulatedOperator(small.model(0), small.plan(0), device), device,
+                 scenario.barriers, args.duration, start_position=scenario.start_position,
+                 start_velocity=scenario.start_velocity)
+    steps = round(args.duration / scenario.dt)
+    single = loops * steps / (time.perf_counter() - start)
+    results = {"per-scenario loop (simulate)": {"N": 1, "steps_per_s": single}}
+    for size in args.sizes:
+        population = sample_population(size, 1, device=scenario.device, duration=args.duration)
+        start = time.perf_counter()
+        simulate_batch(condition, scenario.barriers, scenario.dt, scenario.K, population,
+                       scenario.device, args.duration, **run)
+        elapsed = time.perf_counter() - start
+        results[f"batch N={size:,}"] = {"N": size, "wall_s": elapsed,
+                                        "steps_per_s": size * steps / elapsed}
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "batch.json").write_text(json.dumps(results, indent=2) + "\n")
+    lines = [f"Closed-loop steps (one control period of one loop, 50 servo ticks) per second, "
+             f"{args.duration:g} s flights:", "",
+             "| simulator | N | closed-loop steps/s | servo ticks/s | speed-up |",
+             "|---|---:|---:|---:|---:|"]
+    for name, row in results.items():
+        lines.append(f"| {name} | {row['N']:,} | {row['steps_per_s'] / 1e6:.3g} M | "
+                     f"{row['steps_per_s'] * 50 / 1e6:.3g} M | "
+                     f"{row['steps_per_s'] / single:,.0f}× |")
+    table = "\n".join(lines) + "\n"
+    (args.out / "batch.md").write_text(table)
+    print(table)
+
+
+if __name__ == "__main__":
+    main()
