@@ -94,6 +94,41 @@ def run_sweep_command(config_path: str | None, out: Path, scheduler: str | None,
     return 0
 
 
+def run_ros(args: argparse.Namespace) -> int:
+    """Run ``safeteleop ros NODE``: one ROS 1 node, or ``launch`` for all three."""
+    from safeteleop import ros_bridge
+    from safeteleop.generators import Method
+    from safeteleop.scenario import Condition, ScenarioError, load_scenario
+    from safeteleop.storage import EnergyRate
+
+    try:
+        ros_bridge.import_rospy()
+    except ImportError:
+        print("error: ROS 1 is not installed (apt-get install ros-core python3-rospy "
+              "python3-geometry-msgs python3-nav-msgs python3-tf2-ros)", file=sys.stderr)
+        return 2
+    if args.node == "launch":
+        return ros_bridge.launch(args.scenario, args.method, args.k, args.E_max,
+                                 args.energy_rate)
+    try:
+        scenario = load_scenario(args.scenario)
+        axis_map = ros_bridge.AxisMap(tuple(args.axis_map.split(",")))
+    except (ScenarioError, ValueError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    method = Method(args.method)
+    condition = Condition(args.method, method, k=args.k, E_max=args.E_max,
+                          energy_rate=EnergyRate.parse(args.energy_rate))
+    options: dict[str, object] = {"axis_map": axis_map}
+    if args.node == "operator":
+        options["rate_hz"] = args.rate
+    if args.node == "uav":
+        options = {"rate_hz": args.rate}
+    ros_bridge.run_node(args.node, scenario, condition if args.node == "generator" else None,
+                        **options)
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line.
 
@@ -137,7 +172,22 @@ def main(argv: Sequence[str] | None = None) -> int:
                        help="run the tasks in this process (no Dask)")
     sweep.add_argument("--size", type=int, default=None,
                        help="operators per group (overrides the file)")
-    args = parser.parse_args(argv)
+    ros = commands.add_parser("ros", help="ROS 1 nodes: generator, uav, operator, or launch all")
+    ros.add_argument("node", choices=("generator", "uav", "operator", "launch"))
+    ros.add_argument("--scenario", default="paper_wall", help="scenario name or TOML file")
+    ros.add_argument("--method", default="l2", choices=("raw", "passivity", "l2"))
+    ros.add_argument("--k", type=float, default=1.0)
+    ros.add_argument("--E-max", dest="E_max", type=float, default=0.05)
+    ros.add_argument("--energy-rate", default="paper", choices=("paper", "sampled"))
+    ros.add_argument("--axis-map", default="+x,-z,+y",
+                     help="device axis of each world axis (default +x,-z,+y)")
+    ros.add_argument("--rate", type=float, default=200.0,
+                     help="loop rate of the uav and operator nodes, Hz")
+    arguments = list(sys.argv[1:] if argv is None else argv)
+    # ROS remappings (name:=value, added by roslaunch) are rospy's, read from sys.argv.
+    args = parser.parse_args([a for a in arguments if ":=" not in a])
+    if args.command == "ros":
+        return run_ros(args)
     if args.command == "sweep":
         return run_sweep_command(args.config, args.out, args.scheduler, args.local, args.size)
     if args.command == "reproduce":

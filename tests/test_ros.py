@@ -1,0 +1,203 @@
+"""The ROS 1 bridge against a real roscore: three nodes, the loop closes, watchdogs act."""
+
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from safeteleop import ros_bridge
+from safeteleop.scenario import load_scenario
+
+try:
+    ros_bridge.import_rospy()
+    ROS_MISSING = shutil.which("roscore") is None and "roscore is not on PATH"
+except ImportError:
+    ROS_MISSING = "ROS 1 (python3-rospy) is not installed"
+
+if ROS_MISSING and os.environ.get("CI"):
+    pytest.fail(f"CI must run the ROS tests: {ROS_MISSING}", pytrace=False)
+pytestmark = pytest.mark.skipif(bool(ROS_MISSING), reason=str(ROS_MISSING))
+
+SCENARIO = load_scenario()
+M = SCENARIO.dim
+
+
+def free_port():
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def ros_env(tmp_path_factory):
+    port = free_port()
+    env = dict(os.environ, ROS_MASTER_URI=f"http://127.0.0.1:{port}", ROS_IP="127.0.0.1",
+               ROS_HOSTNAME="127.0.0.1", ROS_HOME=str(tmp_path_factory.mktemp("ros_home")),
+               PYTHONUNBUFFERED="1")
+    core = subprocess.Popen(["roscore", "-p", str(port)], env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:
+        with socket.socket() as probe:
+            if probe.connect_ex(("127.0.0.1", port)) == 0:
+                break
+        time.sleep(0.1)
+    else:
+        pytest.fail("roscore did not start")
+    os.environ.update({k: env[k] for k in ("ROS_MASTER_URI", "ROS_IP", "ROS_HOSTNAME",
+                                           "ROS_HOME")})
+    rospy = ros_bridge.import_rospy()
+    rospy.init_node("safeteleop_test_listener", anonymous=True, disable_signals=True)
+    yield env
+    os.killpg(core.pid, signal.SIGINT)
+    core.wait(timeout=30)
+
+
+def start(kind, env, *args):
+    return subprocess.Popen([sys.executable, "-m", "safeteleop.cli", "ros", kind, *args],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            start_new_session=True)
+
+
+def stop(process):
+    if process.poll() is None:
+        os.killpg(process.pid, signal.SIGINT)
+        try:
+            process.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            os.killpg(process.pid, signal.SIGKILL)
+
+
+class Recorder:
+    def __init__(self):
+        rospy = ros_bridge.import_rospy()
+        from geometry_msgs.msg import Twist, WrenchStamped
+        from nav_msgs.msg import Odometry
+        from std_msgs.msg import Float64MultiArray
+
+        self.state, self.force, self.odom, self.cmd = [], [], [], []
+        self.subscribers = [
+            rospy.Subscriber("/safeteleop/state", Float64MultiArray,
+                             lambda m: self.state.append((time.monotonic(), np.array(m.data)))),
+            rospy.Subscriber("/phantom/force_feedback", WrenchStamped,
+                             lambda m: self.force.append((time.monotonic(), m))),
+            rospy.Subscriber("/uav/odom", Odometry,
+                             lambda m: self.odom.append((time.monotonic(), m))),
+            rospy.Subscriber("/uav/cmd_vel", Twist,
+                             lambda m: self.cmd.append((time.monotonic(), m))),
+        ]
+
+    def close(self):
+        for subscriber in self.subscribers:
+            subscriber.unregister()
+
+
+def wait_for(predicate, timeout):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def columns(states):
+    data = np.array([s for _, s in states])
+    m = M
+    return {"p": data[:, 1:1 + m], "v": data[:, 1 + m:1 + 2 * m],
+            "x2d": data[:, 1 + 2 * m:1 + 3 * m], "F_ref": data[:, 1 + 3 * m:1 + 4 * m],
+            "F": data[:, 1 + 4 * m:1 + 5 * m], "energy": data[:, 1 + 5 * m],
+            "fault": data[:, -1]}
+
+
+def test_the_loop_closes_over_ros_and_matches_the_in_process_generator(ros_env):
+    recorder = Recorder()
+    nodes = [start("uav", ros_env), start("operator", ros_env),
+             start("generator", ros_env, "--method", "l2", "--k", "1", "--E-max", "0.05")]
+    try:
+        # The operator's plan reaches the wall region around 10–12 s of the scenario.
+        def force_appeared():
+            if len(recorder.state) < 5:
+                return False
+            data = columns(recorder.state)
+            near = data["p"][:, 1] > 2.5               # within 1.5 m of the wall
+            return near.any() and np.linalg.norm(data["F"][near], axis=1).max() > 0.1
+
+        assert wait_for(force_appeared, 40), "no force appeared"
+    finally:
+        for node in nodes:
+            stop(node)
+        recorder.close()
+    data = columns(recorder.state)
+    assert np.max(data["p"][:, 1]) > 2.0                      # flew towards the wall
+    assert np.max(np.linalg.norm(data["F"], axis=1)) > 0.1   # the force appeared
+    forces = [np.array([m.wrench.force.x, m.wrench.force.y, m.wrench.force.z])
+              for _, m in recorder.force]
+    assert max(np.linalg.norm(f) for f in forces) > 0.03     # newtons at the device
+    # The same generator in this process, fed the inputs the node recorded.
+    ok = data["fault"] == 0
+    first = int(np.argmax(ok))
+    generator = SCENARIO.condition("L2 k=1 E_max=0.05").create(SCENARIO.barriers, SCENARIO.dt,
+                                                               SCENARIO.K)
+    for i in range(first, len(ok)):
+        if not ok[i]:
+            continue
+        F = generator.step(data["p"][i], data["v"][i], data["x2d"][i])
+        np.testing.assert_allclose(F, data["F"][i], atol=1e-9)
+
+
+def test_watchdogs_give_the_safe_state(ros_env):
+    recorder = Recorder()
+    uav = start("uav", ros_env)
+    operator = start("operator", ros_env)
+    generator = start("generator", ros_env)
+    try:
+        assert wait_for(lambda: len(recorder.state) > 20 and columns(
+            recorder.state)["fault"][-1] == 0, 30)
+        stop(uav)                                           # odometry stops
+        killed = time.monotonic()
+        assert wait_for(lambda: columns(recorder.state)["fault"][-1] == 1, 10)
+        time.sleep(1.0)
+        stale = [s for t, s in recorder.state if t > killed + 0.3]
+        assert stale and all(np.all(s[1 + 4 * M:1 + 5 * M] == 0) for s in stale)
+        stop(operator)                                      # the device goes silent
+        killed = time.monotonic()
+        assert wait_for(lambda: columns(recorder.state)["fault"][-1] == 2, 10)
+        time.sleep(1.0)
+        after = [m for t, m in recorder.cmd if t > killed + 0.8]
+        assert after and all(m.linear.x == 0 and m.linear.y == 0 for m in after)
+        quiet = [m for t, m in recorder.force if t > killed + 0.8]
+        assert quiet and all(m.wrench.force.x == 0 and m.wrench.force.y == 0
+                             and m.wrench.force.z == 0 for m in quiet)
+    finally:
+        for node in (uav, operator, generator):
+            stop(node)
+        recorder.close()
+
+
+def test_axis_map_round_trips():
+    W = ros_bridge.AxisMap().matrix(3)
+    np.testing.assert_array_equal(W @ np.array([1.0, 2.0, 3.0]), [1.0, -3.0, 2.0])
+    np.testing.assert_array_equal(W.T @ (W @ np.array([1.0, 2.0, 3.0])), [1.0, 2.0, 3.0])
+    with pytest.raises(ValueError, match="axis_map"):
+        ros_bridge.AxisMap(("+x", "+x"))
+
+
+def test_the_launch_file_starts_the_three_nodes(ros_env):
+    recorder = Recorder()
+    launch = subprocess.Popen([sys.executable, "-m", "safeteleop.cli", "ros", "launch"],
+                              env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                              start_new_session=True)
+    try:
+        assert wait_for(lambda: len(recorder.state) > 40 and np.max(
+            columns(recorder.state)["p"][:, 1]) > 0.5, 40), "the launched loop did not fly"
+    finally:
+        stop(launch)
+        recorder.close()
+    assert launch.returncode is not None
