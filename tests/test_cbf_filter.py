@@ -175,3 +175,17 @@ def test_force_grows_with_closeness_and_approach_speed(gap, speed, extra):
 def test_bad_arguments_are_rejected(call, match):
     with pytest.raises(ValueError, match=match):
         call()
+
+
+def test_a_near_degenerate_conflict_that_stalls_daqp_still_gets_a_finite_answer():
+    # Found by hypothesis: DAQP stops with exit flag 4 in a proximal iteration here.
+    from safeteleop.cbf_filter import solve_qp
+
+    A = np.array([[1.0, 0.0, 0.0], [-0.27293915, 0.96202818, 0.00245099],
+                  [0.02327054, 0.9997292, 0.0], [-0.70710678, -0.70710678, 0.0]])
+    b = np.array([-2.84979889, -5.57445265, -6.87514477, 7.2352761])
+    u_ref = np.array([-56.79212442, -32.6587718, -0.38834829])
+    u = solve_qp(u_ref, A, b)
+    assert np.all(np.isfinite(u))
+    violation = np.sum(np.maximum(b - A @ u, 0.0) ** 2)
+    assert violation <= np.sum(np.maximum(b - A @ u_ref, 0.0) ** 2)

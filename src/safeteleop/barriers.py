@@ -17,6 +17,7 @@ Every method is batch-first: ``p`` and ``v`` are ``(m,)`` or ``(..., m)``.
 
 from __future__ import annotations
 
+import abc
 import enum
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -194,15 +195,115 @@ class HalfSpace:
         return BarrierKind.HALF_SPACE, self.normal.copy(), self.offset
 
 
-def _radius(name: str, radius: float) -> float:
-    return validation.positive(name, radius)
+class _RoundBarrier(abc.ABC):
+    """Signed distance to a round shape in the first ``k`` axes (sphere: all, pole: x, y).
+
+    ``h = ‖q‖ − r`` with ``q`` the offset from the centre in those axes, so
+    ``∇h = q/‖q‖`` and ``∇²h = (P − n nᵀ)/‖q‖`` with ``P`` the projector on them.
+    """
+
+    radius: float
+    _where: str  # where the gradient is undefined, for messages
+
+    @abc.abstractmethod
+    def _planar(self, m: int) -> int:
+        """Return the number of leading axes the distance is measured in."""
+
+    @abc.abstractmethod
+    def _centre(self, m: int) -> FloatArray:
+        """Return the centre padded to ``(m,)``."""
+
+    def _offset(self, p: ArrayLike, checked: bool = True) -> tuple[FloatArray, FloatArray, int]:
+        position = validation.vectors("p", p, getattr(self, "dim", None))
+        m = position.shape[-1]
+        if m < 2:
+            raise ValueError(f"p must have last dimension >= 2, got shape {position.shape}")
+        k = self._planar(m)
+        delta = np.zeros_like(position)
+        delta[..., :k] = position[..., :k] - self._centre(m)[:k]
+        distance = np.linalg.norm(delta, axis=-1)
+        if checked and np.any(distance <= CENTRE_TOLERANCE):
+            raise ValueError(f"p must not be {self._where}: the signed distance has no "
+                             "gradient there")
+        return delta, distance, k
+
+    def value(self, p: ArrayLike) -> FloatArray:
+        """Return ``h(p) = ‖q‖ − r``, shape ``(...)``.
+
+        Parameters
+        ----------
+        p : array_like
+            Position ``(..., m)`` in metres.
+
+        Returns
+        -------
+        numpy.ndarray
+            Signed distance to the surface.
+        """
+        return self._offset(p, checked=False)[1] - self.radius
+
+    def gradient(self, p: ArrayLike) -> FloatArray:
+        """Return ``∇h = q/‖q‖``, the outward unit normal, shape ``(..., m)``.
+
+        Parameters
+        ----------
+        p : array_like
+            Position ``(..., m)`` in metres, not at the centre (axis).
+
+        Returns
+        -------
+        numpy.ndarray
+            Outward unit normal.
+        """
+        delta, distance, _ = self._offset(p)
+        return delta / distance[..., None]
+
+    def hessian(self, p: ArrayLike) -> FloatArray:
+        """Return ``∇²h = (P − n nᵀ)/‖q‖``, shape ``(..., m, m)``.
+
+        Parameters
+        ----------
+        p : array_like
+            Position ``(..., m)`` in metres, not at the centre (axis).
+
+        Returns
+        -------
+        numpy.ndarray
+            Hessian of the signed distance.
+        """
+        delta, distance, k = self._offset(p)
+        m = delta.shape[-1]
+        normal = delta / distance[..., None]
+        projector = np.diag((np.arange(m) < k).astype(float))
+        outer = normal[..., :, None] * normal[..., None, :]
+        return (projector - outer) / distance[..., None, None]
+
+    def curvature(self, p: ArrayLike, v: ArrayLike) -> FloatArray:
+        """Return ``vᵀ∇²h v = (‖P v‖² − (nᵀv)²)/‖q‖``, shape ``(...)``.
+
+        Parameters
+        ----------
+        p : array_like
+            Position ``(..., m)`` in metres, not at the centre (axis).
+        v : array_like
+            Velocity ``(..., m)`` in m/s.
+
+        Returns
+        -------
+        numpy.ndarray
+            The curvature term of ``L_f² h``.
+        """
+        delta, distance, k = self._offset(p)
+        velocity = validation.vectors("v", v, delta.shape[-1])
+        radial = np.sum(delta * velocity, axis=-1) / distance
+        return (np.sum(velocity[..., :k] ** 2, axis=-1) - radial**2) / distance
 
 
 @dataclass(frozen=True)
-class Sphere:
+class Sphere(_RoundBarrier):
     """Ball obstacle with signed distance ``h(p) = ‖p − center‖ − radius``.
 
-    Undefined at the centre, where a query raises :class:`ValueError`.
+    Undefined at the centre, where a query of the gradient raises :class:`ValueError`.
 
     Parameters
     ----------
@@ -210,7 +311,6 @@ class Sphere:
         Centre ``(m,)`` in metres.
     radius : float
         Radius in metres, > 0.
-
     """
 
     center: FloatArray
@@ -223,96 +323,22 @@ class Sphere:
         vector = vector.copy()
         vector.setflags(write=False)
         object.__setattr__(self, "center", vector)
-        object.__setattr__(self, "radius", _radius("radius", radius))
+        object.__setattr__(self, "radius", validation.positive("radius", radius))
+
+    @property
+    def _where(self) -> str:  # type: ignore[override]
+        return f"at the centre {self.center.tolist()} of the sphere"
 
     @property
     def dim(self) -> int:
         """Position dimension m."""
         return int(self.center.shape[0])
 
-    def _offset(self, p: ArrayLike) -> tuple[FloatArray, FloatArray]:
-        delta = validation.vectors("p", p, self.dim) - self.center
-        distance = np.linalg.norm(delta, axis=-1)
-        if np.any(distance <= CENTRE_TOLERANCE):
-            raise ValueError(
-                f"p must not be at the centre {self.center.tolist()} of the sphere: "
-                "the signed distance has no gradient there"
-            )
-        return delta, distance
+    def _planar(self, m: int) -> int:
+        return m
 
-    def value(self, p: ArrayLike) -> FloatArray:
-        """Return ``h(p) = ‖p − c‖ − r``, shape ``(...)``.
-
-        Parameters
-        ----------
-        p : array_like
-            Position ``(..., m)`` in metres.
-
-        Returns
-        -------
-        numpy.ndarray
-            Signed distance to the surface.
-
-        """
-        delta = validation.vectors("p", p, self.dim) - self.center
-        return np.linalg.norm(delta, axis=-1) - self.radius
-
-    def gradient(self, p: ArrayLike) -> FloatArray:
-        """Return ``∇h = (p − c)/‖p − c‖``, shape ``(..., m)``.
-
-        Parameters
-        ----------
-        p : array_like
-            Position ``(..., m)`` in metres, not at the centre.
-
-        Returns
-        -------
-        numpy.ndarray
-            Outward unit normal.
-
-        """
-        delta, distance = self._offset(p)
-        return delta / distance[..., None]
-
-    def hessian(self, p: ArrayLike) -> FloatArray:
-        """Return ``∇²h = (I − n nᵀ)/‖p − c‖``, shape ``(..., m, m)``.
-
-        Parameters
-        ----------
-        p : array_like
-            Position ``(..., m)`` in metres, not at the centre.
-
-        Returns
-        -------
-        numpy.ndarray
-            Hessian of the signed distance.
-
-        """
-        delta, distance = self._offset(p)
-        normal = delta / distance[..., None]
-        outer = normal[..., :, None] * normal[..., None, :]
-        return (np.eye(self.dim) - outer) / distance[..., None, None]
-
-    def curvature(self, p: ArrayLike, v: ArrayLike) -> FloatArray:
-        """Return ``vᵀ∇²h v = (‖v‖² − (nᵀv)²)/‖p − c‖``, shape ``(...)``.
-
-        Parameters
-        ----------
-        p : array_like
-            Position ``(..., m)`` in metres, not at the centre.
-        v : array_like
-            Velocity ``(..., m)`` in m/s.
-
-        Returns
-        -------
-        numpy.ndarray
-            The curvature term of ``L_f² h``.
-
-        """
-        delta, distance = self._offset(p)
-        velocity = validation.vectors("v", v, self.dim)
-        radial = np.sum(delta * velocity, axis=-1) / distance
-        return (np.sum(velocity * velocity, axis=-1) - radial**2) / distance
+    def _centre(self, m: int) -> FloatArray:
+        return self.center
 
     def packed(self, m: int) -> tuple[BarrierKind, FloatArray, float]:
         """Return ``(kind, center, radius)`` for the compiled kernels.
@@ -326,13 +352,12 @@ class Sphere:
         -------
         tuple
             Packed description.
-
         """
         return BarrierKind.SPHERE, self.center.copy(), self.radius
 
 
 @dataclass(frozen=True)
-class VerticalCylinder:
+class VerticalCylinder(_RoundBarrier):
     """Infinite vertical pole: signed distance in the horizontal (x, y) plane.
 
     ``h(p) = ‖(p_x, p_y) − center_xy‖ − radius``; the height (z, when m = 3)
@@ -344,7 +369,6 @@ class VerticalCylinder:
         Axis position ``(2,)`` in metres.
     radius : float
         Radius in metres, > 0.
-
     """
 
     center_xy: FloatArray
@@ -357,107 +381,24 @@ class VerticalCylinder:
         vector = vector.copy()
         vector.setflags(write=False)
         object.__setattr__(self, "center_xy", vector)
-        object.__setattr__(self, "radius", _radius("radius", radius))
+        object.__setattr__(self, "radius", validation.positive("radius", radius))
+
+    @property
+    def _where(self) -> str:  # type: ignore[override]
+        return f"on the axis {self.center_xy.tolist()} of the cylinder"
 
     @property
     def dim(self) -> None:
         """Any position dimension m >= 2."""
         return None
 
-    def _offset(self, p: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
-        position = validation.vectors("p", p)
-        if position.shape[-1] < 2:
-            raise ValueError(f"p must have last dimension >= 2, got shape {position.shape}")
-        delta = np.zeros_like(position)
-        delta[..., :2] = position[..., :2] - self.center_xy
-        distance = np.linalg.norm(delta, axis=-1)
-        return position, delta, distance
+    def _planar(self, m: int) -> int:
+        return 2
 
-    def _checked_offset(self, p: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
-        position, delta, distance = self._offset(p)
-        if np.any(distance <= CENTRE_TOLERANCE):
-            raise ValueError(
-                f"p must not be on the axis {self.center_xy.tolist()} of the cylinder: "
-                "the signed distance has no gradient there"
-            )
-        return position, delta, distance
-
-    def value(self, p: ArrayLike) -> FloatArray:
-        """Return ``h(p)``, shape ``(...)``.
-
-        Parameters
-        ----------
-        p : array_like
-            Position ``(..., m)`` in metres, m >= 2.
-
-        Returns
-        -------
-        numpy.ndarray
-            Horizontal signed distance to the surface.
-
-        """
-        return self._offset(p)[2] - self.radius
-
-    def gradient(self, p: ArrayLike) -> FloatArray:
-        """Return ``∇h``: the horizontal outward normal, shape ``(..., m)``.
-
-        Parameters
-        ----------
-        p : array_like
-            Position ``(..., m)`` in metres, not on the axis.
-
-        Returns
-        -------
-        numpy.ndarray
-            Unit normal with zero vertical component.
-
-        """
-        _, delta, distance = self._checked_offset(p)
-        return delta / distance[..., None]
-
-    def hessian(self, p: ArrayLike) -> FloatArray:
-        """Return ``∇²h = (P − n nᵀ)/d`` with ``P`` the horizontal projector.
-
-        Parameters
-        ----------
-        p : array_like
-            Position ``(..., m)`` in metres, not on the axis.
-
-        Returns
-        -------
-        numpy.ndarray
-            Hessian ``(..., m, m)``.
-
-        """
-        position, delta, distance = self._checked_offset(p)
-        m = position.shape[-1]
-        normal = delta / distance[..., None]
-        horizontal = np.zeros((m, m))
-        horizontal[0, 0] = horizontal[1, 1] = 1.0
-        outer = normal[..., :, None] * normal[..., None, :]
-        return (horizontal - outer) / distance[..., None, None]
-
-    def curvature(self, p: ArrayLike, v: ArrayLike) -> FloatArray:
-        """Return ``vᵀ∇²h v = (‖v_xy‖² − (nᵀv)²)/d``, shape ``(...)``.
-
-        Parameters
-        ----------
-        p : array_like
-            Position ``(..., m)`` in metres, not on the axis.
-        v : array_like
-            Velocity ``(..., m)`` in m/s.
-
-        Returns
-        -------
-        numpy.ndarray
-            The curvature term of ``L_f² h``.
-
-        """
-        position, delta, distance = self._checked_offset(p)
-        velocity = validation.vectors("v", v, position.shape[-1])
-        radial = np.sum(delta * velocity, axis=-1) / distance
-        planar = np.sum(velocity[..., :2] ** 2, axis=-1)
-        return (planar - radial**2) / distance
+    def _centre(self, m: int) -> FloatArray:
+        centre = np.zeros(m)
+        centre[:2] = self.center_xy
+        return centre
 
     def packed(self, m: int) -> tuple[BarrierKind, FloatArray, float]:
         """Return ``(kind, center padded to (m,), radius)`` for the compiled kernels.
@@ -471,11 +412,8 @@ class VerticalCylinder:
         -------
         tuple
             Packed description.
-
         """
-        vector = np.zeros(m)
-        vector[:2] = self.center_xy
-        return BarrierKind.VERTICAL_CYLINDER, vector, self.radius
+        return BarrierKind.VERTICAL_CYLINDER, self._centre(m), self.radius
 
 
 def as_barriers(barriers: Barrier | Sequence[Barrier]) -> tuple[Barrier, ...]:

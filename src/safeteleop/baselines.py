@@ -22,6 +22,7 @@ papers tune them to their vehicles); they are documented on each class.
 
 from __future__ import annotations
 
+import abc
 from collections.abc import Sequence
 from typing import Any
 
@@ -46,7 +47,7 @@ def _approach(barriers: Sequence[Barrier], p: FloatArray,
     return h, speed, gradient
 
 
-class _FieldGenerator:
+class _FieldGenerator(abc.ABC):
     """Shared state of the field-based laws (no reference force, no tank)."""
 
     method: Method
@@ -70,8 +71,9 @@ class _FieldGenerator:
         """The force itself (these laws have no separate reference)."""
         return self._F.copy()
 
+    @abc.abstractmethod
     def _magnitude(self, h: FloatArray, speed: FloatArray) -> FloatArray:
-        raise NotImplementedError  # pragma: no cover - each law defines it
+        """Force magnitude per obstacle ``(N, nb)`` from ``h`` and the approach speed."""
 
     def step(self, p: ArrayLike, v: ArrayLike, x2d: ArrayLike) -> FloatArray:
         """Return the force for this state (the command does not enter).

@@ -26,7 +26,9 @@ Conflicting rows (an empty feasible set, e.g. between two facing walls closer
 than the braking distance) get the *least-violation* solution: first the
 smallest total squared violation ``s* = argmin ‖s‖²`` over ``A u + s ≥ b``,
 then the point closest to ``u_ref`` among those that violate by no more than
-``s*``. The result is always finite.
+``s*``. The result is always finite: where DAQP cannot finish the least-violation
+problem (it stalls on a few near-degenerate conflicts), the last converged iterate is
+kept, or, failing that, the least-violating of ``u_ref`` and its single-row projections.
 """
 
 from __future__ import annotations
@@ -101,6 +103,18 @@ def _daqp_constants(m: int, nb: int) -> tuple[FloatArray, FloatArray, np.ndarray
     return np.eye(m), np.full(nb, np.inf), np.zeros(nb, dtype=np.int32)
 
 
+def _least_violation_fallback(u_ref: FloatArray, A: FloatArray, b: FloatArray) -> FloatArray:
+    """Among ``u_ref`` and its projections on each row, the one that violates least.
+
+    Only used if DAQP cannot solve the least-violation problem at all; always finite.
+    """
+    norms = np.maximum(np.sum(A * A, axis=1), 1e-300)
+    steps = np.maximum(b - A @ u_ref, 0.0) / norms
+    candidates = np.vstack([u_ref, u_ref + steps[:, None] * A])
+    violation = np.sum(np.maximum(b[None, :] - candidates @ A.T, 0.0) ** 2, axis=1)
+    return np.asarray(candidates[int(np.argmin(violation))], dtype=np.float64)
+
+
 def solve_qp(u_ref: FloatArray, A: FloatArray, b: FloatArray) -> FloatArray:
     """Return ``argmin ½‖u − u_ref‖² s.t. A u ≥ b`` for one sample.
 
@@ -137,15 +151,19 @@ def solve_qp(u_ref: FloatArray, A: FloatArray, b: FloatArray) -> FloatArray:
     stacked = np.ascontiguousarray(np.hstack([A, np.eye(nb)]))
     centre = u_ref
     violation = np.full(nb, np.inf)
+    solved = False
     for _ in range(_LEAST_VIOLATION_ITERATIONS):
         linear = np.concatenate([-delta * centre, np.zeros(nb)])
         z, _, flag, _ = daqp.solve(hessian, linear, stacked, upper, b, sense, **_DAQP_SETTINGS)
         if flag not in _DAQP_OPTIMAL:
-            raise RuntimeError(f"DAQP failed on the least-violation problem (exit flag {flag})")
+            break  # keep the last converged centre (DAQP stalls on some near-degenerate ones)
+        solved = True
         centre = z[:m]
         previous, violation = violation, np.maximum(b - A @ centre, 0.0)
         if np.max(np.abs(violation - previous)) <= 1e-14 * (1.0 + np.max(violation)):
             break
+    if not solved:
+        return _least_violation_fallback(u_ref, A, b)
     # Phase 2: the point closest to u_ref that violates each row by no more than that.
     relaxed = b - violation - SATISFIED_TOLERANCE * (1.0 + np.abs(b))
     x, _, flag, _ = daqp.solve(identity, -u_ref, A, upper, relaxed, sense, **_DAQP_SETTINGS)

@@ -81,12 +81,7 @@ class Backend(enum.Enum):
             The member.
 
         """
-        if isinstance(value, cls):
-            return value
-        try:
-            return cls(value)
-        except ValueError:
-            raise ValueError(f"backend must be 'numba' or 'numpy', got {value!r}") from None
+        return validation.member(cls, "backend", value)
 
 
 STATUS_REASONS = {

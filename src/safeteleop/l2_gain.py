@@ -165,15 +165,9 @@ def l2_projection(F_ref: ArrayLike, x2d: ArrayLike, v: ArrayLike, E: ArrayLike,
 
     """
     rate = EnergyRate.parse(energy_rate)
-    force = validation.vectors("F_ref", F_ref)
-    dim = force.shape[-1]
-    command = validation.vectors("x2d", x2d, dim)
-    velocity = validation.vectors("v", v, dim)
-    validation.batch_shape(F_ref=force, x2d=command, v=velocity)
+    force, command, velocity, gain, scale, period = validation.projection_inputs(
+        F_ref, x2d, v, k, k_v, dt)
     energy = validation.scalars("E", E, minimum=0.0)
-    gain = validation.scalars("k", k, minimum=0.0, strict=True)
-    scale = validation.scalars("k_v", k_v, minimum=0.0)
-    period = validation.scalars("dt", dt, minimum=0.0, strict=True)
     capacity = validation.scalars("E_max", E_max, minimum=0.0)
     upper = 2.0 if rate is EnergyRate.PAPER else 1.0
     validation.storage_ratio(gain, scale, period, upper,

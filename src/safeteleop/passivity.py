@@ -114,13 +114,7 @@ def passivity_projection(F_ref: ArrayLike, x2d: ArrayLike, v: ArrayLike, k: Arra
         or ``k*k_v/dt`` outside ``[0, 1]``.
 
     """
-    force = validation.vectors("F_ref", F_ref)
-    dim = force.shape[-1]
-    command = validation.vectors("x2d", x2d, dim)
-    velocity = validation.vectors("v", v, dim)
-    validation.batch_shape(F_ref=force, x2d=command, v=velocity)
-    gain = validation.scalars("k", k, minimum=0.0, strict=True)
-    scale = validation.scalars("k_v", k_v, minimum=0.0)
-    period = validation.scalars("dt", dt, minimum=0.0, strict=True)
+    force, command, velocity, gain, scale, period = validation.projection_inputs(
+        F_ref, x2d, v, k, k_v, dt)
     validation.storage_ratio(gain, scale, period, 1.0, "the passivity projection")
     return passivity_projection_unchecked(force, command, velocity, gain, scale, period)

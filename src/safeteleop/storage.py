@@ -17,6 +17,7 @@ import enum
 import numpy as np
 from numpy.typing import ArrayLike
 
+from safeteleop import validation
 from safeteleop.validation import FloatArray
 
 
@@ -43,14 +44,7 @@ class EnergyRate(enum.Enum):
             The member.
 
         """
-        if isinstance(value, cls):
-            return value
-        try:
-            return cls(value)
-        except ValueError:
-            raise ValueError(
-                f"energy_rate must be 'paper' or 'sampled', got {value!r}"
-            ) from None
+        return validation.member(cls, "energy_rate", value)
 
 
 def storage(v: FloatArray, k_v: ArrayLike) -> FloatArray:

@@ -8,13 +8,16 @@ generators), never inside the compiled hot path.
 
 from __future__ import annotations
 
+import enum
 import math
 from collections.abc import Sequence
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 FloatArray = NDArray[np.float64]
+E = TypeVar("E", bound=enum.Enum)
 
 
 def vectors(name: str, value: ArrayLike, dim: int | None = None) -> FloatArray:
@@ -229,3 +232,55 @@ def batch_shape(**arrays: FloatArray) -> tuple[int, ...]:
     except ValueError as error:
         shapes = ", ".join(f"{name} {array.shape}" for name, array in arrays.items())
         raise ValueError(f"batch shapes do not broadcast: {shapes}") from error
+
+
+def member(enum_type: type[E], name: str, value: E | str) -> E:
+    """Return the member of ``enum_type`` named by ``value`` (a member or its value).
+
+    Parameters
+    ----------
+    enum_type : type
+        The enumeration.
+    name : str
+        Argument name used in the error message.
+    value : enum member or str
+        What the caller gave.
+
+    Returns
+    -------
+    enum member
+        The member.
+    """
+    if isinstance(value, enum_type):
+        return value
+    try:
+        return enum_type(value)
+    except ValueError:
+        choices = " or ".join(repr(m.value) for m in enum_type)
+        raise ValueError(f"{name} must be {choices}, got {value!r}") from None
+
+
+def projection_inputs(F_ref: ArrayLike, x2d: ArrayLike, v: ArrayLike, k: ArrayLike,
+                      k_v: ArrayLike, dt: ArrayLike) -> tuple[FloatArray, ...]:
+    """Check the arguments shared by the projections; return them as arrays.
+
+    Parameters
+    ----------
+    F_ref, x2d, v : array_like
+        ``(..., m)`` reference force, command and velocity (finite, one ``m``, batch
+        shapes that broadcast).
+    k, k_v, dt : array_like
+        ``k > 0``, ``k_v >= 0``, ``dt > 0``.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        ``(F_ref, x2d, v, k, k_v, dt)``.
+    """
+    force = vectors("F_ref", F_ref)
+    dim = force.shape[-1]
+    command = vectors("x2d", x2d, dim)
+    velocity = vectors("v", v, dim)
+    batch_shape(F_ref=force, x2d=command, v=velocity)
+    return (force, command, velocity, scalars("k", k, minimum=0.0, strict=True),
+            scalars("k_v", k_v, minimum=0.0), scalars("dt", dt, minimum=0.0, strict=True))
