@@ -8,6 +8,26 @@ from collections.abc import Sequence
 from pathlib import Path
 
 
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
+    return value
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}")
+    return value
+
+
 def run_reproduce(scenario_path: str | None, out: Path, duration: float | None,
                   plant: str = "point", video: bool = False) -> int:
     """Run ``safeteleop reproduce``: every condition, both evaluations, with a progress bar."""
@@ -119,6 +139,11 @@ def run_ros(args: argparse.Namespace) -> int:
     method = Method(args.method)
     condition = Condition(args.method, method, k=args.k, E_max=args.E_max,
                           energy_rate=EnergyRate.parse(args.energy_rate))
+    try:
+        condition.create(scenario.barriers, scenario.dt, scenario.K)  # checked before ROS
+    except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
     options: dict[str, object] = {"axis_map": axis_map}
     if args.node == "operator":
         options["rate_hz"] = args.rate
@@ -154,7 +179,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                            help="scenario TOML file (default: the paper's wall)")
     reproduce.add_argument("--out", type=Path, default=Path("out/reproduce"),
                            help="output folder (default: out/reproduce)")
-    reproduce.add_argument("--duration", type=float, default=None,
+    reproduce.add_argument("--duration", type=_positive_float, default=None,
                            help="fly only the first DURATION seconds of the scenario")
     reproduce.add_argument("--plant", choices=("point", "mujoco"), default="point",
                            help="double integrator (the paper's model) or MuJoCo quadrotor")
@@ -170,18 +195,18 @@ def main(argv: Sequence[str] | None = None) -> int:
                        help="address of a Dask scheduler (default: a local cluster, all cores)")
     sweep.add_argument("--local", action="store_true",
                        help="run the tasks in this process (no Dask)")
-    sweep.add_argument("--size", type=int, default=None,
+    sweep.add_argument("--size", type=_positive_int, default=None,
                        help="operators per group (overrides the file)")
     ros = commands.add_parser("ros", help="ROS 1 nodes: generator, uav, operator, or launch all")
     ros.add_argument("node", choices=("generator", "uav", "operator", "launch"))
     ros.add_argument("--scenario", default="paper_wall", help="scenario name or TOML file")
     ros.add_argument("--method", default="l2", choices=("raw", "passivity", "l2"))
-    ros.add_argument("--k", type=float, default=1.0)
+    ros.add_argument("--k", type=_positive_float, default=1.0)
     ros.add_argument("--E-max", dest="E_max", type=float, default=0.05)
     ros.add_argument("--energy-rate", default="paper", choices=("paper", "sampled"))
     ros.add_argument("--axis-map", default="+x,-z,+y",
                      help="device axis of each world axis (default +x,-z,+y)")
-    ros.add_argument("--rate", type=float, default=200.0,
+    ros.add_argument("--rate", type=_positive_float, default=200.0,
                      help="loop rate of the uav and operator nodes, Hz")
     arguments = list(sys.argv[1:] if argv is None else argv)
     # ROS remappings (name:=value, added by roslaunch) are rospy's, read from sys.argv.
