@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 import tomllib
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -166,7 +166,6 @@ class Scenario:
     conditions: tuple[Condition, ...]
     shadow_render: str
     disturbance: Gust | None = None
-    extra: dict[str, Any] = field(default_factory=dict)
 
     @property
     def dim(self) -> int:
