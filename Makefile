@@ -37,6 +37,7 @@ bench: $(DEV)
 	$(BIN)/python benchmarks/haptic_step_bench.py
 	$(BIN)/python benchmarks/mujoco_bench.py
 	$(BIN)/python benchmarks/batch_bench.py
+	$(BIN)/python benchmarks/live_bench.py
 	if command -v roscore >/dev/null; then $(BIN)/python benchmarks/ros_bench.py; \
 	else echo "ros_bench: skipped (ROS 1 is not installed)"; fi
 

@@ -154,6 +154,114 @@ def run_ros(args: argparse.Namespace) -> int:
     return 0
 
 
+def run_fly(args: argparse.Namespace) -> int:
+    """Run ``safeteleop fly``: the real-time session and its page, until Ctrl-C."""
+    import signal
+    import threading
+
+    from safeteleop.live import LivePage, LiveSession, condition_for
+    from safeteleop.scenario import ScenarioError, load_scenario
+
+    try:
+        scenario = load_scenario(args.scenario)
+    except ScenarioError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    args.out.mkdir(parents=True, exist_ok=True)
+    log = args.out / time_stamped("flight", ".mcap")
+    session = LiveSession(scenario, args.plant, condition_for(args.method, args.k, args.E_max),
+                          args.input, log)
+    if args.input == "ros":
+        _connect_ros_device(session)
+    page = LivePage(session, host=args.host, port=args.port)
+    print(f"safeteleop fly: open {page.url} (3D view {page.viser_url}); "
+          f"recording to {log}; Ctrl-C to stop", flush=True)
+    finished = threading.Event()
+
+    def fly_until_stopped() -> None:
+        try:
+            session.run(duration=args.duration)
+        finally:
+            finished.set()
+
+    loop = threading.Thread(target=fly_until_stopped, daemon=True)
+    loop.start()
+    signal.signal(signal.SIGTERM, lambda *_: session.stop())
+    try:
+        # Wait on an Event, not Thread.join: an interrupted join can report a live
+        # thread as finished, and the process would exit with the log unfinished.
+        while not finished.wait(timeout=0.2):
+            pass
+    except KeyboardInterrupt:
+        print("stopping: finishing the log", flush=True)
+    finally:
+        session.stop()
+        finished.wait(timeout=30)
+        page.close()
+    stats = session.stats.summary()
+    print(f"loop period p50 {stats['p50_us']:.0f} µs, p99 {stats['p99_us']:.0f} µs, "
+          f"max {stats['max_us']:.0f} µs, {stats['missed']} missed of {stats['ticks']}; "
+          f"faults {session.faults}; log {log}", flush=True)
+    return 0
+
+
+def time_stamped(stem: str, suffix: str) -> str:
+    """Return ``stem-YYYYmmdd-HHMMSS<suffix>``."""
+    import time
+
+    return f"{stem}-{time.strftime('%Y%m%d-%H%M%S')}{suffix}"
+
+
+def _connect_ros_device(session: object) -> None:
+    """Feed a live session from a ROS haptic device (pose in, force out)."""
+    import threading
+    import time
+
+    import numpy as np
+
+    from safeteleop import ros_bridge
+
+    rospy = ros_bridge.import_rospy()
+    from geometry_msgs.msg import PoseStamped, WrenchStamped
+
+    rospy.init_node("safeteleop_fly", anonymous=True, disable_signals=True)
+    topics = ros_bridge.Topics()
+    W = ros_bridge.AxisMap().matrix(session.dim)  # type: ignore[attr-defined]
+
+    def on_pose(msg: object) -> None:
+        position = msg.pose.position  # type: ignore[attr-defined]
+        session.input.update(W @ np.array([position.x, position.y, position.z]),  # type: ignore[attr-defined]
+                             "ros")
+
+    rospy.Subscriber(topics.pose, PoseStamped, on_pose, queue_size=1, tcp_nodelay=True)
+    publisher = rospy.Publisher(topics.force, WrenchStamped, queue_size=1)
+
+    def feed() -> None:
+        while not session.stop_event.is_set():  # type: ignore[attr-defined]
+            status = session.status()  # type: ignore[attr-defined]
+            if "F" in status:
+                force = W.T @ session.device.device_force(np.array(status["F"]))  # type: ignore[attr-defined]
+                wrench = WrenchStamped()
+                wrench.header.stamp = rospy.Time.now()
+                wrench.wrench.force.x, wrench.wrench.force.y, wrench.wrench.force.z = force
+                publisher.publish(wrench)
+            time.sleep(0.01)
+
+    threading.Thread(target=feed, daemon=True).start()
+
+
+def run_replay(args: argparse.Namespace) -> int:
+    """Run ``safeteleop replay LOG``: the paper's figures from a log, and the page."""
+    from safeteleop.replay import replay
+
+    try:
+        return replay(args.log, args.out, page=not args.figures_only, host=args.host,
+                      port=args.port, speed=args.speed)
+    except (OSError, ValueError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line.
 
@@ -208,11 +316,36 @@ def main(argv: Sequence[str] | None = None) -> int:
                      help="device axis of each world axis (default +x,-z,+y)")
     ros.add_argument("--rate", type=_positive_float, default=200.0,
                      help="loop rate of the uav and operator nodes, Hz")
+    fly = commands.add_parser("fly", help="fly live in the browser (keyboard, gamepad, ...)")
+    fly.add_argument("--scenario", default=None, help="scenario TOML (default: the wall)")
+    fly.add_argument("--plant", choices=("point", "mujoco"), default="point")
+    fly.add_argument("--method", choices=("l2", "passivity", "raw"), default="l2")
+    fly.add_argument("--k", type=_positive_float, default=1.0)
+    fly.add_argument("--E-max", dest="E_max", type=float, default=0.05)
+    fly.add_argument("--input", choices=("keyboard", "gamepad", "operator", "ros"),
+                     default="keyboard")
+    fly.add_argument("--host", default="127.0.0.1", help="interface to bind (default local)")
+    fly.add_argument("--port", type=int, default=8080, help="page port (0: any free one)")
+    fly.add_argument("--out", type=Path, default=Path("out/flights"))
+    fly.add_argument("--duration", type=_positive_float, default=None,
+                     help="stop after this many seconds")
+    replay_parser = commands.add_parser("replay", help="re-play a flight log: page and figures")
+    replay_parser.add_argument("log", type=Path)
+    replay_parser.add_argument("--out", type=Path, default=None,
+                               help="folder for the figures (default: next to the log)")
+    replay_parser.add_argument("--figures-only", action="store_true")
+    replay_parser.add_argument("--host", default="127.0.0.1")
+    replay_parser.add_argument("--port", type=int, default=8080)
+    replay_parser.add_argument("--speed", type=_positive_float, default=1.0)
     arguments = list(sys.argv[1:] if argv is None else argv)
     # ROS remappings (name:=value, added by roslaunch) are rospy's, read from sys.argv.
     args = parser.parse_args([a for a in arguments if ":=" not in a])
     if args.command == "ros":
         return run_ros(args)
+    if args.command == "fly":
+        return run_fly(args)
+    if args.command == "replay":
+        return run_replay(args)
     if args.command == "sweep":
         return run_sweep_command(args.config, args.out, args.scheduler, args.local, args.size)
     if args.command == "reproduce":

@@ -1,0 +1,45 @@
+"""safeteleop replay: a log back into the paper's figures, and into the page."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import urllib.request
+
+from matplotlib import image
+
+from safeteleop.reproduce import reproduce
+from safeteleop.scenario import load_scenario
+
+
+def test_replay_writes_the_figures_and_serves_the_page(tmp_path):
+    reproduce(load_scenario().shortened(3.0), tmp_path)
+    log = tmp_path / "logs" / "closed_loop" / "l2_k1_e_max0p05.mcap"
+    result = subprocess.run([sys.executable, "-m", "safeteleop.cli", "replay", str(log),
+                             "--figures-only", "--out", str(tmp_path / "figures")],
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    for name in ("states.png", "forces.png"):
+        assert image.imread(tmp_path / "figures" / name).std() > 0.05
+    process = subprocess.Popen([sys.executable, "-m", "safeteleop.cli", "replay", str(log),
+                                "--port", "0", "--out", str(tmp_path / "again")],
+                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                               start_new_session=True)
+    try:
+        url = None
+        while url is None:
+            line = process.stdout.readline()
+            assert line, "replay ended before serving"
+            if "open http" in line:
+                url = line.split("open ")[1].split(";")[0]
+        time.sleep(1.0)
+        with urllib.request.urlopen(url + "status", timeout=5) as response:
+            status = json.loads(response.read())
+        assert status["input"] == "replay" and status["t"] > 0
+        with urllib.request.urlopen(url, timeout=5) as response:
+            assert b"safeteleop" in response.read()
+    finally:
+        os.killpg(process.pid, signal.SIGINT)
+        process.wait(timeout=30)
