@@ -337,6 +337,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     replay_parser.add_argument("--host", default="127.0.0.1")
     replay_parser.add_argument("--port", type=int, default=8080)
     replay_parser.add_argument("--speed", type=_positive_float, default=1.0)
+    log_parser = commands.add_parser("log", help="flight logs: repair a log cut short")
+    log_parser.add_argument("action", choices=("repair",))
+    log_parser.add_argument("file", type=Path, help="the damaged log (e.g. NAME.mcap.part)")
+    log_parser.add_argument("-o", "--output", type=Path, default=None)
     arguments = list(sys.argv[1:] if argv is None else argv)
     # ROS remappings (name:=value, added by roslaunch) are rospy's, read from sys.argv.
     args = parser.parse_args([a for a in arguments if ":=" not in a])
@@ -346,6 +350,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         return run_fly(args)
     if args.command == "replay":
         return run_replay(args)
+    if args.command == "log":
+        from safeteleop.recording import repair
+
+        try:
+            path, count = repair(args.file, args.output)
+        except OSError as error:
+            print(f"error: {error}", file=sys.stderr)
+            return 2
+        print(f"recovered {count} messages into {path}")
+        return 0
     if args.command == "sweep":
         return run_sweep_command(args.config, args.out, args.scheduler, args.local, args.size)
     if args.command == "reproduce":

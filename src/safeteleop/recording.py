@@ -29,6 +29,9 @@ from mcap.writer import Writer
 
 from safeteleop.simulation import ControlStep
 
+#: Chunk size of the logs: what a SIGKILL can lose at most (see :func:`repair`).
+CHUNK_BYTES = 64 * 1024
+
 _VECTOR = {"type": "array", "items": {"type": "number"}}
 CONTROL_FIELDS = ("p", "v", "x2d", "u_ref", "u_cbf", "F_ref", "F", "h", "d_m", "force_n")
 
@@ -73,7 +76,8 @@ class McapRecorder:
         self._file: IO[bytes] | None = None
         try:
             self._file = self.partial.open("wb")
-            self._writer = Writer(self._file)
+            # Small chunks: a run killed outright (SIGKILL) loses at most the last one.
+            self._writer = Writer(self._file, chunk_size=CHUNK_BYTES)
             self._start(metadata)
         except BaseException:
             if self._file is not None:
@@ -186,3 +190,70 @@ def read_log(path: str | Path) -> tuple[dict[str, list[dict[str, Any]]], dict[st
         for _, channel, message in reader.iter_messages(log_time_order=True):
             messages[channel.topic].append(json.loads(message.data))
     return dict(messages), metadata
+
+
+def repair(damaged: str | Path, output: str | Path | None = None) -> tuple[Path, int]:
+    """Recover every message of a log cut short (a ``.part`` left by a killed run).
+
+    Reads the file record by record up to the first truncated one and writes a
+    complete MCAP with the schemas, channels, metadata and messages it found.
+
+    Parameters
+    ----------
+    damaged : str or pathlib.Path
+        The incomplete file.
+    output : str or pathlib.Path, optional
+        Where to write (default: the name without ``.part``, or ``NAME.repaired.mcap``).
+
+    Returns
+    -------
+    tuple
+        ``(path written, number of messages recovered)``.
+    """
+    from mcap.exceptions import McapError
+    from mcap.records import Channel, Message, Metadata, Schema
+    from mcap.stream_reader import StreamReader
+
+    source = Path(damaged)
+    if output is None:
+        name = source.name.removesuffix(".part")
+        target = source.with_name(name if name != source.name
+                                  else source.stem + ".repaired.mcap")
+    else:
+        target = Path(output)
+    schemas: dict[int, Any] = {}
+    channels: dict[int, Any] = {}
+    metadata: list[Any] = []
+    messages: list[Any] = []
+    with source.open("rb") as stream:
+        reader = StreamReader(stream, skip_magic=False)
+        try:
+            for record in reader.records:
+                if isinstance(record, Schema):
+                    schemas[record.id] = record
+                elif isinstance(record, Channel):
+                    channels[record.id] = record
+                elif isinstance(record, Metadata):
+                    metadata.append(record)
+                elif isinstance(record, Message):
+                    messages.append(record)
+        except (McapError, EOFError, ValueError):
+            pass  # the cut: everything before it is kept
+    with target.open("wb") as stream:
+        writer = Writer(stream, chunk_size=CHUNK_BYTES)
+        writer.start(profile="", library="safeteleop (repaired)")
+        for record in metadata:
+            writer.add_metadata(record.name, dict(record.metadata))
+        schema_ids = {old: writer.register_schema(s.name, s.encoding, s.data)
+                      for old, s in schemas.items()}
+        channel_ids = {old: writer.register_channel(
+            c.topic, c.message_encoding, schema_ids.get(c.schema_id, 0), dict(c.metadata))
+            for old, c in channels.items()}
+        count = 0
+        for message in messages:
+            if message.channel_id in channel_ids:
+                writer.add_message(channel_ids[message.channel_id], message.log_time,
+                                   message.data, message.publish_time, message.sequence)
+                count += 1
+        writer.finish()
+    return target, count
