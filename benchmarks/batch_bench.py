@@ -1,7 +1,7 @@
 """Throughput of the batch simulator against the per-scenario loop, same process.
 
 Run with ``make bench``. One force law (L2 k=1 E_max=0.05) on the paper's wall,
-random operators (approach/retreat), a 2 s flight: a closed-loop step is one
+random operators (approach/retreat), a 5 s flight: a closed-loop step is one
 control period of one loop (the generator step and its 50 servo ticks of hand and
 plant at 1 kHz). The per-scenario loop is ``safeteleop.simulation.simulate`` of one
 operator. ``γ_h`` is not computed here (``gains=False``; it is a one-off per
@@ -29,7 +29,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--out", type=Path, default=RESULTS)
     parser.add_argument("--sizes", type=int, nargs="+", default=[10_000, 100_000, 1_000_000])
-    parser.add_argument("--duration", type=float, default=2.0)
+    parser.add_argument("--duration", type=float, default=5.0)
     args = parser.parse_args()
     scenario = load_scenario()
     condition = scenario.condition("L2 k=1 E_max=0.05")

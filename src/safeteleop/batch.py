@@ -455,6 +455,19 @@ def expm_batch(A: FloatArray) -> FloatArray:
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
+def _command(D, gain, dead_zone, X2D):  # pragma: no cover - compiled
+    """``x2d = G d max(0, 1 − δ/‖d‖)`` for every loop (:meth:`DeviceProfile.commanded_velocity`)."""
+    N, m = D.shape
+    for n in prange(N):
+        norm_sq = 0.0
+        for a in range(m):
+            norm_sq += D[n, a] * D[n, a]
+        shrink = max(0.0, 1.0 - dead_zone / max(math.sqrt(norm_sq), 1e-300))
+        for a in range(m):
+            X2D[n, a] = gain * D[n, a] * shrink
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
 def _bookkeep(F, F_ref, X2D, scale, peak, history, slot, dt, force_energy, input_energy,
               error_energy, max_force):  # pragma: no cover - compiled
     """Device force into the history; the running energies and the largest force."""
@@ -591,8 +604,9 @@ def simulate_batch(condition: Condition, barriers: Sequence[Barrier], dt: float,
     v_sum = np.zeros((N, m))
     v_sq = np.zeros(N)
     speed_limit = 3.0 * float(np.max(device.max_speed(m)))
+    x2d = np.empty((N, m))
     for i in range(steps):
-        x2d = device.commanded_velocity(D)
+        _command(D, device.velocity_gain, device.dead_zone_m, x2d)
         F = generator.step(P, V, x2d)
         F_ref = generator.reference_force
         u_ref = (x2d - V) / dt
