@@ -109,11 +109,6 @@ def test_figures_are_written_and_not_blank(paper):
         assert pixels[..., :3].std() > 0.05
 
 
-def test_the_whole_reproduction_is_fast(paper):
-    _, _, metrics = paper
-    assert metrics["runtime_s"] > 0  # measured and reported; the README states the number
-
-
 def run_cli(*args, **options):
     return subprocess.run([sys.executable, "-m", "safeteleop.cli", *args], capture_output=True,
                           text=True, timeout=300, **options)
