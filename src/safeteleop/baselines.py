@@ -66,6 +66,17 @@ class _FieldGenerator(abc.ABC):
         """No tank: zeros of the batch shape."""
         return np.zeros(self._F.shape[:-1])
 
+    def keep_energy(self, previous: FloatArray, paused: np.ndarray) -> None:  # noqa: B027
+        """No tank: nothing to keep.
+
+        Parameters
+        ----------
+        previous : numpy.ndarray
+            Ignored.
+        paused : numpy.ndarray
+            Ignored.
+        """
+
     @property
     def reference_force(self) -> FloatArray:
         """The force itself (these laws have no separate reference)."""
@@ -239,6 +250,18 @@ class PassivityTankGenerator(RawCBFGenerator):
     def energy(self) -> FloatArray:
         """Tank energy after the last step."""
         return np.array(self._tank, copy=True)
+
+    def keep_energy(self, previous: FloatArray, paused: np.ndarray) -> None:
+        """Put the tank back to ``previous`` where ``paused``.
+
+        Parameters
+        ----------
+        previous : numpy.ndarray
+            :attr:`energy` before the step.
+        paused : numpy.ndarray
+            Boolean: the loops whose step did not count.
+        """
+        self._tank = np.where(paused, previous, self._tank)
 
     def step(self, p: ArrayLike, v: ArrayLike, x2d: ArrayLike) -> FloatArray:
         """Return the passivity-with-tank force and update the tank.

@@ -34,7 +34,9 @@ from numpy.typing import ArrayLike
 
 from safeteleop import validation
 from safeteleop.barriers import Barrier
-from safeteleop.device import DeviceProfile
+from safeteleop.channel import LINKS, ChannelModel, schedule
+from safeteleop.device import DeviceProfile, force_segment
+from safeteleop.faults import FaultPolicy, is_stale
 from safeteleop.operator import IntentionPlan, OperatorModel
 from safeteleop.scenario import Condition
 from safeteleop.simulation import barrier_values
@@ -277,17 +279,28 @@ def sample_population(n: int, seed: int, *, device: DeviceProfile, duration: flo
 _CHUNK = 256
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _shaped(start, delta, rate, gain, slope, k):  # pragma: no cover - compiled
+    """Return the device force at tick ``k`` of a period (see ``device.ForceSegment``)."""
+    alpha = min(1.0, (k + 1) * rate)
+    g = min(1.0, max(0.0, gain + slope * (k + 1)))
+    return g * (start + delta * alpha)
+
+
 @njit(cache=True, error_model="numpy", parallel=True)
-def _advance(tick0, ticks, h, P, V, U, D, Ddot, history, period_ticks, phi, gamma, stiffness,
-             reaction, delay, plan_t0, plan_step, plan, limit):  # pragma: no cover - compiled
+def _advance(tick0, ticks, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_rate, seg_gain,
+             seg_slope, period_ticks, phi, gamma, stiffness, reaction, delay, plan_t0,
+             plan_step, plan, limit):  # pragma: no cover - compiled
     """Advance every loop ``ticks`` servo periods (the single loop's operator and plant).
 
-    The felt force is the one held over this control period; the delayed one is the
-    force held ``delay`` ticks earlier (zero before the start). Loops run in chunks,
-    ticks outside and loops inside, so the inner loop is vectorised across loops.
+    The felt force is the device's output over this control period (the segment in
+    slot ``period % H``: rate limit and ramp, :class:`~safeteleop.device.ForceSegment`);
+    the delayed one is the force felt ``delay`` ticks earlier (zero before the start).
+    Loops run in chunks, ticks outside and loops inside, so the inner loop is
+    vectorised across loops.
     """
     N, m = P.shape
-    H = history.shape[1]
+    H = seg_start.shape[1]
     K = plan.shape[1]
     felt_slot = (tick0 // period_ticks) % H
     inverse_step = 1.0 / plan_step
@@ -313,9 +326,16 @@ def _advance(tick0, ticks, h, P, V, U, D, Ddot, history, period_ticks, phi, gamm
         size = stop - start
         first = np.empty(size, dtype=np.int64)
         switch = np.empty(size, dtype=np.int64)
-        before = np.empty(size)
-        after = np.empty(size)
-        felt = np.empty(size)
+        offset = np.empty(size, dtype=np.int64)
+        b_valid = np.empty(size, dtype=np.bool_)
+        b_slot = np.empty(size, dtype=np.int64)
+        a_slot = np.empty(size, dtype=np.int64)
+        b_start = np.empty(size)
+        b_delta = np.empty(size)
+        a_start = np.empty(size)
+        a_delta = np.empty(size)
+        f_start = np.empty(size)
+        f_delta = np.empty(size)
         p = np.empty(size)
         v = np.empty(size)
         u = np.empty(size)
@@ -334,7 +354,12 @@ def _advance(tick0, ticks, h, P, V, U, D, Ddot, history, period_ticks, phi, gamm
         for i in range(size):
             n = start + i
             first[i] = tick0 - delay[n]
-            switch[i] = (first[i] // period_ticks + 1) * period_ticks - first[i]
+            period = first[i] // period_ticks
+            switch[i] = (period + 1) * period_ticks - first[i]
+            offset[i] = first[i] - period * period_ticks
+            b_valid[i] = first[i] >= 0
+            b_slot[i] = period % H
+            a_slot[i] = (period + 1) % H
             stiff[i] = stiffness[n]
             react[i] = reaction[n]
             f00[i], f01[i] = phi[n, 0, 0], phi[n, 0, 1]
@@ -343,10 +368,12 @@ def _advance(tick0, ticks, h, P, V, U, D, Ddot, history, period_ticks, phi, gamm
         for a in range(m):
             for i in range(size):
                 n = start + i
-                period = first[i] // period_ticks
-                before[i] = history[n, period % H, a] if first[i] >= 0 else 0.0
-                after[i] = history[n, (period + 1) % H, a]
-                felt[i] = history[n, felt_slot, a]
+                b_start[i] = seg_start[n, b_slot[i], a]
+                b_delta[i] = seg_delta[n, b_slot[i], a]
+                a_start[i] = seg_start[n, a_slot[i], a]
+                a_delta[i] = seg_delta[n, a_slot[i], a]
+                f_start[i] = seg_start[n, felt_slot, a]
+                f_delta[i] = seg_delta[n, felt_slot, a]
                 p[i] = P[n, a]
                 v[i] = V[n, a]
                 u[i] = U[n, a]
@@ -363,17 +390,28 @@ def _advance(tick0, ticks, h, P, V, U, D, Ddot, history, period_ticks, phi, gamm
                         rise[i] = plan[start + i, k + 1, a] - low[i]
                     current = k
                 for i in range(size):
+                    n = start + i
                     # Plant under the held u_ref (exact for the double integrator).
                     p[i] = p[i] + v[i] * h + 0.5 * u[i] * h * h
                     v[i] = v[i] + u[i] * h
                     if j < switch[i]:
-                        delayed = before[i]
+                        if b_valid[i]:
+                            slot = b_slot[i]
+                            delayed = _shaped(b_start[i], b_delta[i], seg_rate[n, slot],
+                                              seg_gain[n, slot], seg_slope[n, slot],
+                                              offset[i] + j)
+                        else:
+                            delayed = 0.0
                     elif first[i] + j >= 0:
-                        delayed = after[i]
+                        slot = a_slot[i]
+                        delayed = _shaped(a_start[i], a_delta[i], seg_rate[n, slot],
+                                          seg_gain[n, slot], seg_slope[n, slot], j - switch[i])
                     else:
                         delayed = 0.0
+                    felt = _shaped(f_start[i], f_delta[i], seg_rate[n, felt_slot],
+                                   seg_gain[n, felt_slot], seg_slope[n, felt_slot], j)
                     target = low[i] + rise[i] * ease
-                    drive = stiff[i] * (target + react[i] * delayed) + felt[i]
+                    drive = stiff[i] * (target + react[i] * delayed) + felt
                     d_next = f00[i] * d[i] + f01[i] * d_dot[i] + g0[i] * drive
                     rate = f10[i] * d[i] + f11[i] * d_dot[i] + g1[i] * drive
                     stopped = d_next > lim or d_next < -lim
@@ -468,9 +506,9 @@ def _command(D, gain, dead_zone, X2D):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
-def _bookkeep(F, F_ref, X2D, scale, peak, history, slot, dt, force_energy, input_energy,
+def _bookkeep(F, F_ref, X2D, scale, peak, target, dt, force_energy, input_energy,
               error_energy, max_force):  # pragma: no cover - compiled
-    """Device force into the history; the running energies and the largest force."""
+    """Write the device force (clamped) into ``target``; add the energies and largest force."""
     N, m = F.shape
     for n in prange(N):
         force_sq = 0.0
@@ -483,11 +521,57 @@ def _bookkeep(F, F_ref, X2D, scale, peak, history, slot, dt, force_energy, input
         norm = math.sqrt(force_sq) * scale[n]
         clamp = min(1.0, peak / max(norm, 1e-300))
         for a in range(m):
-            history[n, slot, a] = F[n, a] * scale[n] * clamp
+            target[n, a] = F[n, a] * scale[n] * clamp
         force_energy[n] += force_sq * dt
         input_energy[n] += command_sq * dt
         error_energy[n] += error_sq * dt
         max_force[n] = max(max_force[n], math.sqrt(force_sq))
+
+
+class _Network:
+    """The state and command links of every loop (:mod:`safeteleop.channel`).
+
+    Rings of what was sent hold what the receivers read from.
+    """
+
+    def __init__(self, channel: ChannelModel, steps: int, dt: float, N: int,
+                 loops: ArrayLike | None, policy: FaultPolicy) -> None:
+        indices = np.arange(N) if loops is None else np.asarray(loops, dtype=np.int64)
+        if indices.shape != (N,):
+            raise ValueError(f"loops must have one stream index per loop ({N}), "
+                             f"got shape {indices.shape}")
+        self.links = {name: schedule(channel, name, steps, dt, indices) for name in LINKS}
+        self.policy = policy
+        R = max(link.lag for link in self.links.values()) + 1
+        self.rows = np.arange(N)
+        self.sent_p: FloatArray | None = None
+        self.R = R
+        self.lost = sum(link.lost for link in self.links.values())
+
+    def state(self, i: int, t: float, P: FloatArray, V: FloatArray,
+              ) -> tuple[FloatArray, FloatArray, np.ndarray, np.ndarray]:
+        if self.sent_p is None:
+            self.sent_p = np.empty((self.R, *P.shape))
+            self.sent_v = np.empty((self.R, *P.shape))
+            self.sent_x = np.empty((self.R, *P.shape))
+        self.sent_p[i % self.R] = P
+        self.sent_v[i % self.R] = V
+        link = self.links["state"]
+        held = link.held[i]
+        arrived = held >= 0
+        slot = np.maximum(held, 0) % self.R
+        stale = arrived & is_stale(t - link.arrival_s[i], self.policy.stale_state_s)
+        return self.sent_p[slot, self.rows], self.sent_v[slot, self.rows], arrived, stale
+
+    def command(self, i: int, t: float, sent: FloatArray) -> tuple[FloatArray, np.ndarray]:
+        assert self.sent_p is not None
+        self.sent_x[i % self.R] = sent
+        link = self.links["command"]
+        held = link.held[i]
+        arrived = held >= 0
+        stale = is_stale(t - link.arrival_s[i], self.policy.stale_command_s)
+        command = self.sent_x[np.maximum(held, 0) % self.R, self.rows]
+        return np.where((arrived & ~stale)[:, None], command, 0.0), arrived & stale
 
 
 @dataclass
@@ -512,6 +596,10 @@ class BatchResult:
     gamma_h: FloatArray
     small_gain: FloatArray
     steps: int
+    paused_fraction: FloatArray = field(default_factory=lambda: np.zeros(0))
+    stale_state: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    stale_command: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    lost: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     trajectories: dict[str, FloatArray] = field(default_factory=dict)
 
     @property
@@ -525,7 +613,9 @@ def simulate_batch(condition: Condition, barriers: Sequence[Barrier], dt: float,
                    device: DeviceProfile, duration: float, *,
                    start_position: ArrayLike, start_velocity: ArrayLike | None = None,
                    window_s: float = 2.0, oscillation_tol: float = 0.1,
-                   record: Sequence[int] = (), gains: bool = True) -> BatchResult:
+                   record: Sequence[int] = (), gains: bool = True,
+                   channel: ChannelModel | None = None, faults: FaultPolicy | None = None,
+                   loops: ArrayLike | None = None) -> BatchResult:
     """Fly ``N`` closed loops of one force law, one per operator of ``population``.
 
     Parameters
@@ -556,6 +646,14 @@ def simulate_batch(condition: Condition, barriers: Sequence[Barrier], dt: float,
         Loops whose control-rate trajectories are kept.
     gains : bool
         Compute each operator's ``γ_h`` and small-gain number (NaN otherwise).
+    channel : ChannelModel, optional
+        The network on the UAV state and command links (default: ideal).
+    faults : FaultPolicy, optional
+        Watchdog timeouts (default :class:`~safeteleop.faults.FaultPolicy`).
+    loops : array_like of int, optional
+        Channel stream index of each loop (default ``0 … N−1``); loop ``i`` with
+        stream ``s`` sees the packet fates of :func:`~safeteleop.simulation.simulate`
+        with ``loop=s``.
 
     Returns
     -------
@@ -585,7 +683,16 @@ def simulate_batch(condition: Condition, barriers: Sequence[Barrier], dt: float,
     gamma = np.ascontiguousarray(transition[:, :2, 2])
     delay = np.rint(population.reaction_delay_s / servo).astype(np.int64)
     H = int(delay.max()) // period_ticks + 2
-    history = np.zeros((N, H, m))
+    # The device output of each period (rate limit and ramp), a ring of H periods.
+    seg_start = np.zeros((N, H, m))
+    seg_delta = np.zeros((N, H, m))
+    seg_rate = np.full((N, H), np.inf)
+    seg_gain = np.zeros((N, H))
+    seg_slope = np.zeros((N, H))
+    limited = np.zeros((N, m))
+    gain = np.zeros(N)
+    target = np.zeros((N, m))
+    held = np.zeros((N, m))
     plan = np.ascontiguousarray(population.plan_displacement_m)
     plan_step = float(population.plan_times[1] - population.plan_times[0])
     D = plan[:, 0, :].copy()
@@ -593,6 +700,10 @@ def simulate_batch(condition: Condition, barriers: Sequence[Barrier], dt: float,
     limit = device.workspace(m)
     record = list(record)
     traces: dict[str, list[FloatArray]] = {k: [] for k in ("p", "v", "x2d", "F", "F_ref")}
+    policy = faults or FaultPolicy()
+    network = _Network(channel, steps, dt, N, loops, policy) if channel is not None and \
+        not channel.ideal else None
+    fallback = np.asarray(start_position, dtype=float)
 
     force_energy = np.zeros(N)
     input_energy = np.zeros(N)
@@ -600,29 +711,68 @@ def simulate_batch(condition: Condition, barriers: Sequence[Barrier], dt: float,
     max_force = np.zeros(N)
     min_h = np.full(N, np.inf)
     unbounded = np.zeros(N, dtype=bool)
+    paused_steps = np.zeros(N, dtype=np.int64)
+    stale_state = np.zeros(N, dtype=np.int64)
+    stale_command = np.zeros(N, dtype=np.int64)
+    was_stale = np.zeros(N, dtype=bool)
+    was_stale_command = np.zeros(N, dtype=bool)
     window = max(1, round(window_s / dt))
     v_sum = np.zeros((N, m))
     v_sq = np.zeros(N)
     speed_limit = 3.0 * float(np.max(device.max_speed(m)))
     x2d = np.empty((N, m))
     for i in range(steps):
+        t = i * dt
         _command(D, device.velocity_gain, device.dead_zone_m, x2d)
-        F = generator.step(P, V, x2d)
+        # The station's watchdogs (faults.FaultHandler, vectorised): the newest state held.
+        if network is None:
+            Pr, Vr, arrived = P, V, np.ones(N, dtype=bool)
+            stale = np.zeros(N, dtype=bool)
+        else:
+            Pr, Vr, arrived, stale = network.state(i, t, P, V)
+        usable = arrived & ~stale & np.isfinite(Pr).all(axis=1) & np.isfinite(Vr).all(axis=1)
+        stale_state += stale & ~was_stale
+        was_stale = stale
+        paused = ~usable
+        paused_steps += paused
+        energy = generator.energy
+        F = generator.step(np.where(paused[:, None], fallback, Pr),
+                           np.where(paused[:, None], 0.0, Vr), x2d)
         F_ref = generator.reference_force
-        u_ref = (x2d - V) / dt
-        _bookkeep(F, F_ref, x2d, population.force_scale, device.peak_force_n, history, i % H,
-                  dt, force_energy, input_energy, error_energy, max_force)
+        if paused.any():
+            generator.keep_energy(energy, paused)
+            F = np.where(paused[:, None], 0.0, F)
+            F_ref = np.where(paused[:, None], 0.0, F_ref)
+        sent = np.where(paused[:, None], 0.0, x2d)
+        if network is None:
+            command = sent
+        else:
+            command, stale_now = network.command(i, t, sent)
+            stale_command += stale_now & ~was_stale_command
+            was_stale_command = stale_now
+        u_ref = np.where(np.isfinite(V), (command - V) / dt, 0.0)
+        _bookkeep(F, F_ref, sent, population.force_scale, device.peak_force_n, held, dt,
+                  force_energy, input_energy, error_energy, max_force)
+        target = np.where(paused[:, None], target, held)
+        segment = force_segment(device, limited, gain, target, ~paused, servo)
+        slot = i % H
+        seg_start[:, slot] = segment.start
+        seg_delta[:, slot] = segment.delta
+        seg_rate[:, slot] = segment.rate
+        seg_gain[:, slot] = segment.gain
+        seg_slope[:, slot] = segment.slope
         np.minimum(min_h, barrier_values(barriers, P).min(axis=1), out=min_h)
         if i >= steps - window:
             v_sum += V
             v_sq += np.sum(V * V, axis=1)
         if record:
-            for name, value in (("p", P), ("v", V), ("x2d", x2d), ("F", F), ("F_ref", F_ref)):
+            for name, value in (("p", P), ("v", V), ("x2d", sent), ("F", F), ("F_ref", F_ref)):
                 traces[name].append(value[record].copy())
-        _advance(i * period_ticks, period_ticks, servo, P, V, u_ref, D, Ddot, history,
-                 period_ticks, phi, gamma, population.stiffness_n_per_m,
-                 population.reaction_gain_m_per_n, delay, float(population.plan_times[0]),
-                 plan_step, plan, limit)
+        _advance(i * period_ticks, period_ticks, servo, P, V, u_ref, D, Ddot, seg_start,
+                 seg_delta, seg_rate, seg_gain, seg_slope, period_ticks, phi, gamma,
+                 population.stiffness_n_per_m, population.reaction_gain_m_per_n, delay,
+                 float(population.plan_times[0]), plan_step, plan, limit)
+        limited, gain = segment.end(period_ticks)
         speed_sq = np.einsum("ij,ij->i", V, V)
         unbounded |= ~(speed_sq <= speed_limit**2)  # also catches NaN
     k = condition.k
@@ -639,6 +789,9 @@ def simulate_batch(condition: Condition, barriers: Sequence[Barrier], dt: float,
         oscillating=oscillation > oscillation_tol, gamma_h=gamma_h,
         small_gain=(population.force_scale * gamma_h / k if projected
                     else np.full(N, np.inf)),
-        steps=steps,
+        steps=steps, paused_fraction=paused_steps / steps, stale_state=stale_state,
+        stale_command=stale_command,
+        lost=(np.asarray(network.lost) if network is not None
+              else np.zeros(N, dtype=np.int64)),
         trajectories={name: np.array(values) for name, values in traces.items()} if record
         else {})

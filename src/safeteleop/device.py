@@ -10,6 +10,13 @@ which is 1-Lipschitz in ``d`` times ``G`` (the shrinkage map), so it never adds 
 The rendered force ``F`` (m/s², the paper's units) becomes the device force
 ``f = c_F F`` (N), clamped by norm to the device's peak force.
 
+The device's limits shape that force at the servo rate (:class:`ForceOutput`, the
+same law in the batch simulator): the norm clamp; a force-rate limit, so the
+law's steps at the control rate reach the hand as ramps, not kicks; a ramp of the
+whole output when it is enabled (start, recovery from a fault) or disabled (a
+fault: "force ramped to zero"); and a continuous-force budget, the RMS force over
+a thermal time constant against the continuous rating, which warns.
+
 Displacements are expressed in the world frame's axes (the stylus axis that
 moves the UAV along world y is the device's widest one); the workspace is a box
 of half-extents per world axis, at whose faces the stylus stops.
@@ -17,6 +24,7 @@ of half-extents per world axis, at whose faces the stylus stops.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -54,6 +62,14 @@ class DeviceProfile:
         160 × 120 × 70 mm; the wide axis drives world y (towards the wall).
     servo_rate_hz : float
         Device loop rate. Touch: 1 kHz.
+    force_rate_n_per_s : float
+        Largest rate of change of the force vector, N/s (``inf``: none). The default
+        100 N/s renders a step of the Touch's continuous force in 9 ms, a fifth of
+        the paper's control period.
+    force_ramp_s : float
+        Time for the whole output to ramp from off to on (and back), s, > 0.
+    thermal_time_constant_s : float
+        Window of the continuous-force budget (RMS of the force), s, > 0.
     """
 
     velocity_gain: float = PAPER_VELOCITY_GAIN
@@ -63,6 +79,9 @@ class DeviceProfile:
     continuous_force_n: float = 0.88
     workspace_half_m: tuple[float, ...] = field(default=(0.06, 0.08, 0.035))
     servo_rate_hz: float = 1000.0
+    force_rate_n_per_s: float = 100.0
+    force_ramp_s: float = 0.2
+    thermal_time_constant_s: float = 30.0
 
     def __post_init__(self) -> None:
         validation.positive("velocity_gain", self.velocity_gain)
@@ -71,6 +90,11 @@ class DeviceProfile:
         validation.positive("peak_force_n", self.peak_force_n)
         validation.positive("continuous_force_n", self.continuous_force_n)
         validation.positive("servo_rate_hz", self.servo_rate_hz)
+        if not self.force_rate_n_per_s > 0.0:
+            raise ValueError(f"force_rate_n_per_s must be > 0 (inf: no limit), "
+                             f"got {self.force_rate_n_per_s!r}")
+        validation.positive("force_ramp_s", self.force_ramp_s)
+        validation.positive("thermal_time_constant_s", self.thermal_time_constant_s)
         extents = tuple(float(x) for x in self.workspace_half_m)
         if not extents or any(not np.isfinite(x) or x <= self.dead_zone_m for x in extents):
             raise ValueError(
@@ -166,6 +190,184 @@ class DeviceProfile:
         numpy.ndarray
             Force in newtons.
         """
-        force = self.force_scale * np.asarray(F, dtype=np.float64)
+        return self.clamped(self.force_scale * np.asarray(F, dtype=np.float64))
+
+    def clamped(self, force_n: ArrayLike) -> FloatArray:
+        """Return ``force_n`` (N) clamped by norm to the peak force.
+
+        Parameters
+        ----------
+        force_n : array_like
+            Force ``(..., m)``, N.
+
+        Returns
+        -------
+        numpy.ndarray
+            The clamped force, N.
+        """
+        force = np.asarray(force_n, dtype=np.float64)
         norm = np.sqrt(np.sum(force * force, axis=-1, keepdims=True))
         return force * np.minimum(1.0, self.peak_force_n / np.maximum(norm, 1e-300))
+
+
+@dataclass(frozen=True)
+class ForceSegment:
+    """The device force over one control period, as the servo loop renders it.
+
+    At servo tick ``j = 0, 1, …`` of the period the force is
+    ``g_j (R0 + ΔR α_j)`` with ``α_j = min(1, (j+1) c)`` (the rate limit moves the
+    force in a straight line towards the held target, at most ``rate·period`` per
+    tick) and ``g_j = clip(g0 + s (j+1), 0, 1)`` (the output ramp). Batch-first:
+    arrays ``(..., m)`` and ``(...,)``.
+    """
+
+    start: FloatArray
+    delta: FloatArray
+    rate: FloatArray
+    gain: FloatArray
+    slope: FloatArray
+
+    def at(self, j: int) -> FloatArray:
+        """Return the force at tick ``j`` of the period, N.
+
+        Parameters
+        ----------
+        j : int
+            Tick index (0-based).
+
+        Returns
+        -------
+        numpy.ndarray
+            ``(..., m)`` force.
+        """
+        alpha = np.minimum(1.0, (j + 1) * self.rate)
+        g = np.clip(self.gain + self.slope * (j + 1), 0.0, 1.0)
+        return g[..., None] * (self.start + self.delta * alpha[..., None])
+
+    def end(self, ticks: int) -> tuple[FloatArray, FloatArray]:
+        """Return the rate-limited force (before the ramp) and the gain after ``ticks`` ticks.
+
+        Parameters
+        ----------
+        ticks : int
+            Ticks in the period.
+
+        Returns
+        -------
+        tuple of numpy.ndarray
+            ``(R, g)``.
+        """
+        alpha = np.minimum(1.0, ticks * self.rate)
+        return (self.start + self.delta * alpha[..., None],
+                np.clip(self.gain + self.slope * ticks, 0.0, 1.0))
+
+
+def force_segment(device: DeviceProfile, limited: FloatArray, gain: FloatArray,
+                  target_n: FloatArray, enabled: ArrayLike, period: float) -> ForceSegment:
+    """Return the next period's :class:`ForceSegment`.
+
+    Parameters
+    ----------
+    device : DeviceProfile
+        Rate limit and ramp time.
+    limited : numpy.ndarray
+        Rate-limited force at the end of the last period ``(..., m)``, N.
+    gain : numpy.ndarray
+        Output gain at the end of the last period ``(...,)``.
+    target_n : numpy.ndarray
+        The held device force ``(..., m)``, N (already clamped to the peak).
+    enabled : array_like
+        Whether the output is on ``(...,)`` (off: ramp down).
+    period : float
+        Tick length, s.
+
+    Returns
+    -------
+    ForceSegment
+        The period's force.
+    """
+    delta = target_n - limited
+    distance = np.sqrt(np.sum(delta * delta, axis=-1))
+    step = device.force_rate_n_per_s * period
+    with np.errstate(divide="ignore"):
+        rate = np.where(distance > 0.0, step / distance, math.inf)
+    ramp = period / device.force_ramp_s
+    slope = np.where(np.asarray(enabled, dtype=bool), ramp, -ramp)
+    return ForceSegment(start=np.asarray(limited, dtype=float), delta=delta,
+                        rate=np.asarray(rate, dtype=float),
+                        gain=np.asarray(gain, dtype=float), slope=slope)
+
+
+class ForceOutput:
+    """The device's force output at its servo rate (see the module docstring).
+
+    Call :meth:`hold` at each control instant with the law's device force, then
+    :meth:`tick` at each servo tick for the force to render.
+
+    Parameters
+    ----------
+    device : DeviceProfile
+        The limits.
+    dim : int
+        Force dimension.
+    period : float, optional
+        Tick length, s (default the servo period).
+    """
+
+    def __init__(self, device: DeviceProfile, dim: int, period: float | None = None) -> None:
+        self.device = device
+        self.dim = dim
+        self.period = device.servo_period if period is None else validation.positive(
+            "period", period)
+        self._decay = self.period / device.thermal_time_constant_s
+        self.reset()
+
+    def reset(self) -> None:
+        """Output off, nothing held, budget cold."""
+        self._limited = np.zeros(self.dim)
+        self._gain = np.zeros(())
+        self.target_n = np.zeros(self.dim)
+        self._segment = force_segment(self.device, self._limited, self._gain, self.target_n,
+                                      False, self.period)
+        self._tick = 0
+        self.force_n = np.zeros(self.dim)
+        self.mean_square_n2 = 0.0
+        self.over_budget = False
+
+    def hold(self, target_n: ArrayLike | None, enabled: bool) -> None:
+        """Start a control period: render ``target_n`` (N) if ``enabled``, else ramp off.
+
+        Parameters
+        ----------
+        target_n : array_like or None
+            The law's device force, N (clamped here to the peak). None, or a
+            non-finite or malformed target, keeps the previous one: a disabled output
+            ramps the last good force down.
+        enabled : bool
+            Whether the output is on.
+        """
+        if self._tick:
+            self._limited, self._gain = self._segment.end(self._tick)
+        target = np.asarray(np.nan if target_n is None else target_n, dtype=float)
+        if target.shape == (self.dim,) and np.all(np.isfinite(target)):
+            self.target_n = self.device.clamped(target)
+        self._segment = force_segment(self.device, self._limited, self._gain, self.target_n,
+                                      enabled, self.period)
+        self._tick = 0
+
+    def tick(self) -> FloatArray:
+        """Return the force for the next servo tick, N; update the continuous budget."""
+        self.force_n = self._segment.at(self._tick)
+        self._tick += 1
+        square = float(self.force_n @ self.force_n)
+        self.mean_square_n2 += (square - self.mean_square_n2) * self._decay
+        limit = self.device.continuous_force_n ** 2
+        # 10 % hysteresis so the warning does not chatter at the rating.
+        self.over_budget = (self.mean_square_n2 > limit if not self.over_budget
+                            else self.mean_square_n2 > 0.81 * limit)
+        return self.force_n
+
+    @property
+    def gain(self) -> float:
+        """Output gain now, in [0, 1]."""
+        return float(np.clip(self._segment.gain + self._segment.slope * self._tick, 0.0, 1.0))

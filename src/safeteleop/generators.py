@@ -115,6 +115,10 @@ class HapticGenerator(Protocol):
         """Return to the initial state (tank at ``E0``, no last step)."""
         ...
 
+    def keep_energy(self, previous: FloatArray, paused: np.ndarray) -> None:
+        """Put the tank back to ``previous`` where ``paused`` (loops in the safe state)."""
+        ...
+
 
 class _CBFGenerator(abc.ABC):
     """The shared machinery: CBF reference force, a projection, optional tank."""
@@ -161,6 +165,20 @@ class _CBFGenerator(abc.ABC):
         """Tank energy after the last step, batch shape ``(...)``."""
         shape = self._shape[:-1] if self._shape is not None else ()
         return self._energy.reshape(shape).copy()
+
+    def keep_energy(self, previous: FloatArray, paused: np.ndarray) -> None:
+        """Put the tank back to ``previous`` where ``paused``: a paused loop keeps its tank.
+
+        Parameters
+        ----------
+        previous : numpy.ndarray
+            :attr:`energy` before the step, batch shape.
+        paused : numpy.ndarray
+            Boolean, batch shape: the loops whose step did not count.
+        """
+        mask = np.asarray(paused, dtype=bool).reshape(-1)
+        self._energy = np.where(mask, np.asarray(previous, dtype=float).reshape(-1),
+                                self._energy)
 
     @property
     def reference_force(self) -> FloatArray:

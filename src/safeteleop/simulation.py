@@ -17,15 +17,19 @@ log is complete up to the moment a run is interrupted.
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from safeteleop import validation
 from safeteleop.barriers import Barrier
-from safeteleop.device import DeviceProfile
+from safeteleop.channel import LINKS, ChannelModel, Schedule, schedule
+from safeteleop.device import DeviceProfile, ForceOutput
+from safeteleop.faults import Fault, FaultEvent, FaultHandler, FaultPolicy
 from safeteleop.generators import HapticGenerator
 from safeteleop.operator import SimulatedOperator
 from safeteleop.plants import Plant
@@ -93,6 +97,8 @@ class ControlStep:
     h: FloatArray
     d_m: FloatArray
     force_n: FloatArray
+    enabled: bool = True
+    fault: str = ""
 
 
 @dataclass
@@ -123,6 +129,10 @@ class SimulationResult:
     servo_contact: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
     final_p: FloatArray = field(default_factory=lambda: np.zeros(0))
     final_v: FloatArray = field(default_factory=lambda: np.zeros(0))
+    enabled: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    faults: dict[str, int] = field(default_factory=dict)
+    fault_events: list[FaultEvent] = field(default_factory=list)
+    channel: dict[str, dict[str, int]] = field(default_factory=dict)
 
 
 def barrier_values(barriers: Sequence[Barrier], p: FloatArray) -> FloatArray:
@@ -149,6 +159,8 @@ def simulate(plant: Plant, generator: HapticGenerator, operator: SimulatedOperat
              disturbance: Disturbance | None = None,
              on_control: Callable[[ControlStep], None] | None = None,
              on_servo: Callable[[float, FloatArray, FloatArray, bool], None] | None = None,
+             channel: ChannelModel | None = None, faults: FaultPolicy | None = None,
+             on_fault: Callable[[float, Fault, bool], None] | None = None, loop: int = 0,
              ) -> SimulationResult:
     """Fly one closed loop and return every signal.
 
@@ -175,6 +187,14 @@ def simulate(plant: Plant, generator: HapticGenerator, operator: SimulatedOperat
     on_servo : callable, optional
         Called with ``(t, d_m, force_n, contact)`` at every servo tick (``contact``:
         the plant touches an obstacle, for plants that sense contacts).
+    channel : ChannelModel, optional
+        The network on the UAV state and command links (default: ideal).
+    faults : FaultPolicy, optional
+        Watchdog timeouts (default :class:`~safeteleop.faults.FaultPolicy`).
+    on_fault : callable, optional
+        Called with ``(t, fault, active)`` on every fault onset and clearance.
+    loop : int
+        Index of the channel's random streams (the batch simulator's loop index).
 
     Returns
     -------
@@ -187,30 +207,54 @@ def simulate(plant: Plant, generator: HapticGenerator, operator: SimulatedOperat
     if ticks < 1 or abs(ticks * servo - dt) > 1e-9 * dt:
         raise ValueError(f"dt ({dt:g} s) must be a whole number of servo periods ({servo:g} s)")
     steps = round(validation.positive("duration", duration) / dt)
+    policy = faults or FaultPolicy()
+    handler = FaultHandler(policy, on_event=on_fault, log_level=logging.INFO)
+    output = ForceOutput(device, operator.dim)
+    links = ({name: schedule(channel, name, steps, dt, [loop]) for name in LINKS}
+             if channel is not None and not channel.ideal else None)
     generator.reset()
     operator.reset()
     plant.reset(start_position, start_velocity)
     m = operator.dim
+    zero = np.zeros(m)
     records: dict[str, list] = {name: [] for name in (
-        "t", "p", "v", "x2d", "u_ref", "u_cbf", "F_ref", "F", "energy", "h", "d_m", "force_n")}
+        "t", "p", "v", "x2d", "u_ref", "u_cbf", "F_ref", "F", "energy", "h", "d_m", "force_n",
+        "enabled")}
     servo_t = np.empty(steps * ticks)
     servo_p = np.empty((steps * ticks, m))
     servo_d = np.empty((steps * ticks, m))
     servo_f = np.empty((steps * ticks, m))
     servo_contact = np.zeros(steps * ticks, dtype=bool)
+    sent_states: list[tuple[FloatArray, FloatArray]] = []
+    sent_commands: list[FloatArray] = []
     d = operator.d.copy()
     for i in range(steps):
         t = i * dt
-        p = plant.position.copy()
-        v = plant.velocity.copy()
-        x2d = device.commanded_velocity(d)
-        F = generator.step(p, v, x2d)
-        F_ref = generator.reference_force
-        u_ref = (x2d - v) / dt
+        p_uav = plant.position.copy()
+        v_uav = plant.velocity.copy()
+        # The station: the newest UAV state it holds, the local stylus, the watchdogs.
+        sent_states.append((p_uav, v_uav))
+        p, v = _received(links, "state", i, t, sent_states, handler.state, (p_uav, v_uav))
+        x2d_operator = device.commanded_velocity(d)
+        handler.input(t, x2d_operator)
+        verdict = handler.assess(t)
+        if verdict.enabled:
+            F = generator.step(p, v, x2d_operator)
+            F_ref = generator.reference_force
+            x2d = x2d_operator
+        else:  # the safe state: command zero, the law paused (its tank kept)
+            F, F_ref, x2d = zero, zero, zero
+        # The UAV: the newest command it holds, zero once stale; its own velocity.
+        sent_commands.append(x2d)
+        x2d_uav = _received(links, "command", i, t, sent_commands, None, x2d,
+                            policy=policy, handler=handler)
+        u_ref = np.where(np.isfinite(v_uav), (x2d_uav - v_uav) / dt, 0.0)
         force_n = device.device_force(F)
-        step = ControlStep(t=t, p=p, v=v, x2d=x2d, u_ref=u_ref, u_cbf=u_ref + F_ref,
+        output.hold(force_n if verdict.enabled else None, verdict.enabled)
+        step = ControlStep(t=t, p=p_uav, v=v_uav, x2d=x2d, u_ref=u_ref, u_cbf=u_ref + F_ref,
                            F_ref=F_ref, F=F, energy=float(generator.energy),
-                           h=barrier_values(barriers, p), d_m=d.copy(), force_n=force_n)
+                           h=barrier_values(barriers, p_uav), d_m=d.copy(), force_n=force_n,
+                           enabled=verdict.enabled, fault=verdict.reason)
         for name in records:
             records[name].append(getattr(step, name))
         if on_control is not None:
@@ -218,22 +262,50 @@ def simulate(plant: Plant, generator: HapticGenerator, operator: SimulatedOperat
         for j in range(ticks):
             tick_t = t + j * servo
             w = disturbance(tick_t) if disturbance is not None else None
+            rendered = output.tick()
             plant.step(u_ref, servo, w)
-            d = operator.step(force_n)
+            d = operator.step(rendered)
             index = i * ticks + j
             servo_t[index] = tick_t + servo
             servo_p[index] = plant.position
             servo_d[index] = d
-            servo_f[index] = force_n
+            servo_f[index] = rendered
             contact = bool(getattr(plant, "in_contact", False))
             servo_contact[index] = contact
             if on_servo is not None:
-                on_servo(tick_t + servo, d, force_n, contact)
+                on_servo(tick_t + servo, d, rendered, contact)
+        handler.note(t + dt, Fault.CONTINUOUS_FORCE, output.over_budget)
     arrays = {name: np.array(values) for name, values in records.items()}
+    network = ({name: {"lost": int(link.lost[0]), "duplicated": int(link.duplicated[0])}
+                for name, link in links.items()} if links else {})
     return SimulationResult(dt=dt, servo_t=servo_t, servo_p=servo_p, servo_d_m=servo_d,
                             servo_force_n=servo_f, servo_contact=servo_contact,
-                            final_p=plant.position.copy(),
-                            final_v=plant.velocity.copy(), **arrays)
+                            final_p=plant.position.copy(), final_v=plant.velocity.copy(),
+                            faults=handler.summary(), fault_events=list(handler.events),
+                            channel=network, **arrays)
+
+
+def _received(links: dict[str, Schedule] | None, link: str, i: int, t: float,
+              sent: list[Any], observe: Callable[..., None] | None, ideal: Any, *,
+              policy: FaultPolicy | None = None, handler: FaultHandler | None = None) -> Any:
+    """Return what the receiving end of ``link`` holds at step ``i`` (UAV state or command).
+
+    With no channel the receiver holds the value just sent, arrived now. For the
+    command, the UAV's watchdog zeroes a stale one and reports it to ``handler``.
+    """
+    if links is None:
+        held, arrival = i, t
+    else:
+        held = int(links[link].held[i, 0])
+        arrival = float(links[link].arrival_s[i, 0])
+    if observe is not None:
+        if held >= 0:
+            observe(arrival, *sent[held])
+        return sent[held] if held >= 0 else tuple(np.full_like(x, np.nan) for x in ideal)
+    assert policy is not None and handler is not None
+    fresh = held >= 0 and policy.command_fresh(t, arrival)
+    handler.note(t, Fault.STALE_COMMAND, held >= 0 and not fresh)
+    return sent[held] if fresh else np.zeros_like(ideal)
 
 
 def shadow_forces(generator: HapticGenerator, flight: SimulationResult,
@@ -275,4 +347,5 @@ def shadow_forces(generator: HapticGenerator, flight: SimulationResult,
         d_m=flight.d_m, force_n=flight.force_n, servo_t=flight.servo_t,
         servo_p=flight.servo_p, servo_d_m=flight.servo_d_m, servo_force_n=flight.servo_force_n,
         servo_contact=flight.servo_contact,
-        final_p=flight.final_p, final_v=flight.final_v)
+        final_p=flight.final_p, final_v=flight.final_v, enabled=flight.enabled,
+        faults=flight.faults, fault_events=flight.fault_events, channel=flight.channel)
