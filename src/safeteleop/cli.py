@@ -28,8 +28,17 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _channel(text: str) -> object:
+    from safeteleop.channel import ChannelModel
+
+    try:
+        return ChannelModel.parse(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+
+
 def run_reproduce(scenario_path: str | None, out: Path, duration: float | None,
-                  plant: str = "point", video: bool = False) -> int:
+                  plant: str = "point", video: bool = False, channel: object = None) -> int:
     """Run ``safeteleop reproduce``: every condition, both evaluations, with a progress bar."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
@@ -46,6 +55,10 @@ def run_reproduce(scenario_path: str | None, out: Path, duration: float | None,
         return 2
     if duration is not None:
         scenario = scenario.shortened(duration)
+    if channel is not None:
+        import dataclasses
+
+        scenario = dataclasses.replace(scenario, channel=channel)
     units = len(scenario.conditions) + 3
     with Progress("[progress.description]{task.description}", BarColumn(),
                   MofNCompleteColumn(), TimeElapsedColumn(), console=console) as bar:
@@ -72,6 +85,12 @@ def run_reproduce(scenario_path: str | None, out: Path, duration: float | None,
                           f"{row['margin']:.3f}", f"{row['min_distance_m']:.2f}",
                           "yes" if row["collided"] else "no", *marks, small_gain)
         console.print(table)
+    faults = {label: {k: v for k, v in row["faults"].items() if v}
+              for label, row in metrics["closed_loop"].items()}
+    if any(faults.values()) or metrics["scenario"]["channel"] != "ideal":
+        console.print(f"channel {metrics['scenario']['channel']}; fault onsets (closed loop): "
+                      + "; ".join(f"{label}: {counts or 'none'}"
+                                  for label, counts in faults.items()), highlight=False)
     console.print(f"operator γ_h = {metrics['operator']['gamma_h']:.3f} (m/s)/N; "
                   f"{metrics['runtime_s']:.1f} s; wrote {out / 'metrics.json'}, "
                   f"{out / 'states.png'}, {out / 'forces.png'}, {out / 'closed_loop.png'}, "
@@ -291,6 +310,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                            help="fly only the first DURATION seconds of the scenario")
     reproduce.add_argument("--plant", choices=("point", "mujoco"), default="point",
                            help="double integrator (the paper's model) or MuJoCo quadrotor")
+    reproduce.add_argument("--channel", type=_channel, default=None,
+                           help="network between station and UAV, e.g. delay=0.1,loss=0.05 "
+                                "(keys: delay jitter distribution loss burst duplicate "
+                                "reorder seed; default: the scenario's, ideal)")
     reproduce.add_argument("--video", action="store_true",
                            help="with --plant mujoco: film the shadow flight's first-person "
                                 "view (video/shadow_fpv.mp4)")
@@ -365,7 +388,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command == "reproduce":
         if args.video and args.plant != "mujoco":
             parser.error("--video needs --plant mujoco")
-        return run_reproduce(args.scenario, args.out, args.duration, args.plant, args.video)
+        return run_reproduce(args.scenario, args.out, args.duration, args.plant, args.video,
+                             args.channel)
     return 2  # pragma: no cover - argparse rejects unknown commands
 
 

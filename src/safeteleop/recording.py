@@ -6,7 +6,13 @@ Channels:
   ``u_cbf``, ``F_ref``, ``F`` (m/s²), ``energy`` (tank after the step), ``h`` (one
   per barrier), ``d_m`` (stylus, m), ``force_n`` (device force, N);
 - ``/servo`` — every servo tick: ``t``, ``d_m``, ``force_n``, ``contact`` (the UAV
-  touches an obstacle; always false for the double integrator, which has none).
+  touches an obstacle; always false for the double integrator, which has none);
+- ``/faults`` — every fault onset and clearance: ``t``, ``fault`` (the
+  :class:`~safeteleop.faults.Fault` name), ``reason``, ``active``, and ``counts``
+  (onsets of every kind so far).
+
+A ``safeteleop.summary`` metadata record, written when the file is finished,
+holds the run's fault counts and channel statistics (:attr:`McapRecorder.summary`).
 
 Log time is simulation time in nanoseconds. :class:`McapRecorder` is a context
 manager: leaving it for any reason, ``KeyboardInterrupt`` included, finishes the
@@ -27,6 +33,7 @@ import numpy as np
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
+from safeteleop.faults import Fault
 from safeteleop.simulation import ControlStep
 
 #: Chunk size of the logs: what a SIGKILL can lose at most (see :func:`repair`).
@@ -41,6 +48,15 @@ CONTROL_SCHEMA: dict[str, Any] = {
     "properties": {"t": {"type": "number"}, "energy": {"type": "number"},
                    **{name: _VECTOR for name in CONTROL_FIELDS}},
     "required": ["t", "energy", *CONTROL_FIELDS],
+}
+FAULT_SCHEMA: dict[str, Any] = {
+    "title": "safeteleop.FaultEvent",
+    "type": "object",
+    "properties": {"t": {"type": "number"}, "fault": {"type": "string"},
+                   "reason": {"type": "string"}, "active": {"type": "boolean"},
+                   "counts": {"type": "object",
+                              "additionalProperties": {"type": "integer"}}},
+    "required": ["t", "fault", "reason", "active", "counts"],
 }
 SERVO_SCHEMA: dict[str, Any] = {
     "title": "safeteleop.ServoTick",
@@ -91,13 +107,17 @@ class McapRecorder:
         if metadata:
             self._writer.add_metadata("safeteleop", {k: str(v) for k, v in metadata.items()})
         self._channels: dict[str, int] = {}
-        for topic, schema in (("/control", CONTROL_SCHEMA), ("/servo", SERVO_SCHEMA)):
+        for topic, schema in (("/control", CONTROL_SCHEMA), ("/servo", SERVO_SCHEMA),
+                              ("/faults", FAULT_SCHEMA)):
             schema_id = self._writer.register_schema(
                 name=schema["title"], encoding="jsonschema",
                 data=json.dumps(schema).encode())
             self._channels[topic] = self._writer.register_channel(
                 topic=topic, message_encoding="json", schema_id=schema_id)
         self._sequence = 0
+        self._counts: dict[str, int] = {}
+        #: Written as the ``safeteleop.summary`` metadata record when the file is finished.
+        self.summary: dict[str, Any] = {}
 
     def write(self, topic: str, t: float, message: dict[str, Any]) -> None:
         """Write one message at simulation time ``t`` (s).
@@ -148,12 +168,33 @@ class McapRecorder:
         self.write("/servo", t, {"t": t, "d_m": d_m.tolist(), "force_n": force_n.tolist(),
                                  "contact": contact})
 
+    def fault(self, t: float, fault: Fault, active: bool) -> None:
+        """Write a fault onset (``active``) or clearance on ``/faults``.
+
+        Parameters
+        ----------
+        t : float
+            Time, s.
+        fault : Fault
+            Which.
+        active : bool
+            Began (True) or cleared.
+        """
+        name = fault.name.lower()
+        if active:
+            self._counts[name] = self._counts.get(name, 0) + 1
+        self.write("/faults", t, {"t": t, "fault": name, "reason": fault.value,
+                                  "active": active, "counts": dict(self._counts)})
+
     def close(self) -> None:
         """Finish the file (summary, index, footer) and give it its name; safe to repeat."""
         if not self.closed:
             self.closed = True
             assert self._file is not None
             try:
+                summary = {"faults": self._counts, **self.summary}
+                self._writer.add_metadata("safeteleop.summary",
+                                          {k: json.dumps(v) for k, v in summary.items()})
                 self._writer.finish()
             finally:
                 self._file.close()
@@ -190,6 +231,26 @@ def read_log(path: str | Path) -> tuple[dict[str, list[dict[str, Any]]], dict[st
         for _, channel, message in reader.iter_messages(log_time_order=True):
             messages[channel.topic].append(json.loads(message.data))
     return dict(messages), metadata
+
+
+def read_summary(path: str | Path) -> dict[str, Any]:
+    """Read the ``safeteleop.summary`` record of a finished log (fault counts, channel).
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The file.
+
+    Returns
+    -------
+    dict
+        The summary (empty for a log without one, e.g. a repaired one).
+    """
+    with Path(path).open("rb") as stream:
+        for record in make_reader(stream).iter_metadata():
+            if record.name == "safeteleop.summary":
+                return {k: json.loads(v) for k, v in record.metadata.items()}
+    return {}
 
 
 def repair(damaged: str | Path, output: str | Path | None = None) -> tuple[Path, int]:

@@ -12,6 +12,7 @@ Writes ``metrics.json``, ``states.png`` (Fig. 4a), ``forces.png`` (Fig. 4b),
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 import time
@@ -96,6 +97,9 @@ def condition_metrics(run: SimulationResult, condition: Condition, scenario: Sce
         "contact_ticks": int(np.count_nonzero(run.servo_contact)),
         "collided": bool(np.any(heights < 0.0) or np.any(run.servo_contact)),
         "rms_force_error": float(np.sqrt(np.mean(np.sum(error * error, axis=1)))),
+        "faults": run.faults,
+        "paused_fraction": float(1.0 - np.mean(run.enabled)) if run.enabled.size else 0.0,
+        "channel_packets": run.channel,
         "small_gain": (scenario.device.force_scale * gamma_h / condition.k
                        if projected else None),
     }
@@ -109,13 +113,14 @@ def _fly(scenario: Scenario, condition: Condition, plant: Plant, path: Path | No
     operator = SimulatedOperator(scenario.operator, scenario.plan, scenario.device)
     generator = condition.create(scenario.barriers, scenario.dt, scenario.K)
     options = {"start_position": scenario.start_position,
-               "start_velocity": scenario.start_velocity, "disturbance": scenario.disturbance}
+               "start_velocity": scenario.start_velocity, "disturbance": scenario.disturbance,
+               "channel": scenario.channel, "faults": scenario.faults}
     if path is None:
         return simulate(plant, generator, operator, scenario.device, scenario.barriers,
                         scenario.duration, **options)  # type: ignore[arg-type]
     metadata = {"scenario": scenario.name, "condition": condition.label, "evaluation": kind,
                 "plant": plant_name, "dt": str(scenario.dt),
-                "duration": str(scenario.duration)}
+                "duration": str(scenario.duration), "channel": scenario.channel.describe()}
     with McapRecorder(path, metadata) as recorder:
 
         def servo(t: float, d: np.ndarray, force: np.ndarray, contact: bool) -> None:
@@ -123,9 +128,11 @@ def _fly(scenario: Scenario, condition: Condition, plant: Plant, path: Path | No
             if on_servo is not None:
                 on_servo(t, d, force, contact)
 
-        return simulate(plant, generator, operator, scenario.device, scenario.barriers,
-                        scenario.duration, on_control=recorder.control, on_servo=servo,
-                        **options)  # type: ignore[arg-type]
+        run = simulate(plant, generator, operator, scenario.device, scenario.barriers,
+                       scenario.duration, on_control=recorder.control, on_servo=servo,
+                       on_fault=recorder.fault, **options)  # type: ignore[arg-type]
+        recorder.summary["channel"] = run.channel
+        return run
 
 
 PLANTS = ("point", "mujoco")
@@ -262,7 +269,9 @@ def reproduce(scenario: Scenario, out: Path, plant: str = "point", video: bool =
         "plant": plant,
         "scenario": {"name": scenario.name, "source": str(scenario.source),
                      "dt": scenario.dt, "duration": scenario.duration, "K": list(scenario.K),
-                     "shadow_render": rendered.label},
+                     "shadow_render": rendered.label,
+                     "channel": scenario.channel.describe(),
+                     "faults": dataclasses.asdict(scenario.faults)},
         "operator": {
             "mass_kg": scenario.operator.mass_kg,
             "damping_ns_per_m": scenario.operator.damping_ns_per_m,
@@ -274,6 +283,9 @@ def reproduce(scenario: Scenario, out: Path, plant: str = "point", video: bool =
         },
         "device": {"force_scale": scenario.device.force_scale,
                    "peak_force_n": scenario.device.peak_force_n,
+                   "continuous_force_n": scenario.device.continuous_force_n,
+                   "force_rate_n_per_s": scenario.device.force_rate_n_per_s,
+                   "force_ramp_s": scenario.device.force_ramp_s,
                    "velocity_gain": scenario.device.velocity_gain,
                    "dead_zone_m": scenario.device.dead_zone_m},
         "closed_loop": {label: condition_metrics(run, scenario.condition(label), scenario,

@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 import tomllib
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -23,7 +23,9 @@ import numpy as np
 
 from safeteleop.barriers import Barrier, HalfSpace, Sphere, VerticalCylinder, as_barriers
 from safeteleop.cbf_filter import DEFAULT_K
+from safeteleop.channel import DISTRIBUTIONS, ChannelModel
 from safeteleop.device import DeviceProfile
+from safeteleop.faults import FaultPolicy
 from safeteleop.generators import HapticGenerator, Method, create_generator
 from safeteleop.operator import IntentionPlan, OperatorModel
 from safeteleop.simulation import Gust
@@ -149,6 +151,10 @@ class Scenario:
         Label of the condition rendered during the shadow flight.
     disturbance : Gust or None
         Optional wind gust.
+    channel : ChannelModel
+        The network between station and UAV (default: ideal).
+    faults : FaultPolicy
+        Watchdog timeouts.
     """
 
     name: str
@@ -166,6 +172,8 @@ class Scenario:
     conditions: tuple[Condition, ...]
     shadow_render: str
     disturbance: Gust | None = None
+    channel: ChannelModel = field(default_factory=ChannelModel)
+    faults: FaultPolicy = field(default_factory=FaultPolicy)
 
     @property
     def dim(self) -> int:
@@ -254,6 +262,12 @@ class _Table:
         if maximum is not None and value > maximum:
             self.fail(self.where(key), expected, value)
         return float(value)
+
+    def boolean(self, key: str, default: Any = ...) -> bool:
+        value = self.raw(key, default, "true or false")
+        if not isinstance(value, bool):
+            self.fail(self.where(key), "true or false", value)
+        return value
 
     def string(self, key: str, default: Any = ..., choices: Sequence[str] | None = None) -> str:
         expected = f"one of {list(choices)}" if choices else "a string"
@@ -408,7 +422,8 @@ def parse_scenario(data: dict[str, Any], source: Path) -> Scenario:
     if device_table is not None:
         overrides: dict[str, Any] = {}
         for key in ("velocity_gain", "dead_zone_m", "force_scale", "peak_force_n",
-                    "continuous_force_n", "servo_rate_hz"):
+                    "continuous_force_n", "servo_rate_hz", "force_rate_n_per_s",
+                    "force_ramp_s", "thermal_time_constant_s"):
             if device_table.has(key):
                 overrides[key] = device_table.number(key, minimum=0.0, strict=True)
         if device_table.has("workspace_half_m"):
@@ -468,12 +483,60 @@ def parse_scenario(data: dict[str, Any], source: Path) -> Scenario:
         acceleration = gust.vector("acceleration", dim)
         gust.finish()
         disturbance = Gust(start_s, length, tuple(acceleration))
+    channel = channel_from(top.table("channel", optional=True))
+    policy = FaultPolicy()
+    fault_table = top.table("faults", optional=True)
+    if fault_table is not None:
+        options: dict[str, Any] = {key: fault_table.number(key, minimum=0.0, strict=True,
+                                                           maximum=60.0)
+                                   for key in ("stale_input_s", "stale_state_s",
+                                               "stale_command_s") if fault_table.has(key)}
+        if fault_table.has("rearm"):
+            options["rearm"] = fault_table.boolean("rearm")
+        fault_table.finish()
+        policy = FaultPolicy(**options)
     top.finish()
     return Scenario(name=name, description=description, source=source, dt=dt,
                     duration=duration, K=(float(gains[0]), float(gains[1])),
                     start_position=position, start_velocity=velocity, barriers=barriers,
                     device=device, operator=operator, plan=plan, conditions=conditions,
-                    shadow_render=shadow_render, disturbance=disturbance)
+                    shadow_render=shadow_render, disturbance=disturbance, channel=channel,
+                    faults=policy)
+
+
+def channel_from(table: _Table | None) -> ChannelModel:
+    """Return the :class:`~safeteleop.channel.ChannelModel` of a ``[channel]`` table.
+
+    Parameters
+    ----------
+    table : _Table or None
+        The table (None: the ideal link).
+
+    Returns
+    -------
+    ChannelModel
+        The link.
+    """
+    if table is None:
+        return ChannelModel()
+    options: dict[str, Any] = {}
+    for key in ("delay_s", "jitter_s"):
+        if table.has(key):
+            options[key] = table.number(key, minimum=0.0, maximum=60.0)
+    for key, upper in (("loss", 0.99), ("duplicate", 1.0), ("reorder", 1.0)):
+        if table.has(key):
+            options[key] = table.number(key, minimum=0.0, maximum=upper)
+    if table.has("burst"):
+        options["burst"] = table.number("burst", minimum=0.0, maximum=1e6)
+    if table.has("distribution"):
+        options["distribution"] = table.string("distribution", choices=DISTRIBUTIONS)
+    if table.has("seed"):
+        seed = table.number("seed", minimum=0.0, maximum=2.0**63 - 1)
+        if seed != int(seed):
+            table.fail(table.where("seed"), "a whole number >= 0", table.data["seed"])
+        options["seed"] = int(seed)
+    table.finish()
+    return _checked(table, table.path, lambda: ChannelModel(**options))
 
 
 def load_scenario(path: str | Path | None = None) -> Scenario:
