@@ -99,7 +99,7 @@ def run_reproduce(scenario_path: str | None, out: Path, duration: float | None,
 
 
 def run_sweep_command(config_path: str | None, out: Path, scheduler: str | None, local: bool,
-                      size: int | None) -> int:
+                      size: int | None, channel: object = None) -> int:
     """Run ``safeteleop sweep``: tasks on all cores (or a Dask cluster), then the report."""
     import time
 
@@ -117,6 +117,10 @@ def run_sweep_command(config_path: str | None, out: Path, scheduler: str | None,
         return 2
     if size is not None:
         config = shortened(config, size)
+    if channel is not None:
+        import dataclasses
+
+        config = dataclasses.replace(config, channels=(channel,))
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
     with Progress("[progress.description]{task.description}", BarColumn(),
@@ -128,7 +132,9 @@ def run_sweep_command(config_path: str | None, out: Path, scheduler: str | None,
     write_csv(columns, out / "results.csv")
     report = write_report(config, columns, out, runtime)
     console.print(report, highlight=False, markup=False)
-    console.print(f"wrote {out / 'report.md'}, {out / 'results.csv'}, {out / 'stability.png'}",
+    extra = ", " + str(out / "network.png") if (out / "network.png").exists() else ""
+    console.print(f"wrote {out / 'report.md'}, {out / 'results.csv'}, "
+                  f"{out / 'stability.png'}{extra}",
                   highlight=False)
     return 0
 
@@ -328,6 +334,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                        help="run the tasks in this process (no Dask)")
     sweep.add_argument("--size", type=_positive_int, default=None,
                        help="operators per group (overrides the file)")
+    sweep.add_argument("--channel", type=_channel, default=None,
+                       help="one network for every loop, e.g. delay=0.1,loss=0.05 "
+                            "(overrides the file's [channel])")
     ros = commands.add_parser("ros", help="ROS 1 nodes: generator, uav, operator, or launch all")
     ros.add_argument("node", choices=("generator", "uav", "operator", "launch"))
     ros.add_argument("--scenario", default="paper_wall", help="scenario name or TOML file")
@@ -384,7 +393,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"recovered {count} messages into {path}")
         return 0
     if args.command == "sweep":
-        return run_sweep_command(args.config, args.out, args.scheduler, args.local, args.size)
+        return run_sweep_command(args.config, args.out, args.scheduler, args.local, args.size,
+                                 args.channel)
     if args.command == "reproduce":
         if args.video and args.plant != "mujoco":
             parser.error("--video needs --plant mujoco")

@@ -265,3 +265,63 @@ def plot_stability(columns: Mapping[str, np.ndarray], rows: np.ndarray, path: Pa
     fig.suptitle("Stability of the person–device–UAV loop over random operators")
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def plot_network(columns: Mapping[str, np.ndarray], rows: np.ndarray, path: Path,
+                 level: float) -> None:
+    """Write boundedness, smallest distance and L2 margin against channel delay, per law.
+
+    Parameters
+    ----------
+    columns : mapping of str to numpy.ndarray
+        Sweep results (one row per run).
+    rows : numpy.ndarray
+        Mask of the rows to use (the base scene).
+    path : pathlib.Path
+        PNG to write.
+    level : float
+        Bounded fraction below which a loop counts as no longer bounded (drawn).
+    """
+    conditions = list(dict.fromkeys(columns["condition"][rows].tolist()))
+    losses = sorted(set(columns["loss"][rows].tolist()))
+    styles = ["-", "--", ":", "-."]
+    fig, panels = plt.subplots(1, 3, figsize=(17.0, 4.8), layout="constrained")
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for c, condition in enumerate(conditions):
+        for s, loss in enumerate(losses):
+            group = rows & (columns["condition"] == condition) & (columns["loss"] == loss)
+            delays = np.unique(columns["delay_s"][group])
+            if delays.size == 0:
+                continue
+            bounded, distance, low, high, margin = [], [], [], [], []
+            for delay in delays:
+                inside = group & (columns["delay_s"] == delay)
+                bounded.append(columns["bounded"][inside].mean())
+                values = columns["min_distance_m"][inside]
+                distance.append(np.median(values))
+                low.append(np.percentile(values, 10))
+                high.append(np.percentile(values, 90))
+                margin.append(np.median(columns["margin"][inside]))
+            style = dict(color=colours[c % len(colours)], linestyle=styles[s % len(styles)],
+                         marker="o", markersize=3)
+            label = f"{condition}, loss {loss:g}"
+            panels[0].plot(delays, bounded, label=label, **style)
+            panels[1].plot(delays, distance, **style)
+            if s == 0:
+                panels[1].fill_between(delays, low, high, color=style["color"], alpha=0.12)
+            panels[2].plot(delays, margin, **style)
+    panels[0].axhline(level, color="black", linewidth=0.8)
+    panels[0].set_ylabel("fraction of runs bounded")
+    panels[0].set_ylim(-0.02, 1.02)
+    panels[1].axhline(0.0, color="black", linewidth=0.8)
+    panels[1].set_ylabel("smallest distance to the obstacle, m (median, 10–90 %)")
+    panels[2].axhline(0.0, color="black", linewidth=0.8)
+    panels[2].set_ylabel("L2 margin ∫|x2d|²/k² + … − ∫|F|² (median)")
+    for panel in panels:
+        panel.set_xlabel("one-way delay on state and command links, s")
+        panel.grid(alpha=0.3)
+    handles, labels = panels[0].get_legend_handles_labels()
+    fig.legend(handles, labels, fontsize=7, loc="outside right center")
+    fig.suptitle("Network delay and loss against the person–device–UAV loop")
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

@@ -28,6 +28,7 @@ import numpy as np
 
 from safeteleop.barriers import Barrier
 from safeteleop.batch import PROFILES, sample_population, simulate_batch
+from safeteleop.channel import ChannelModel
 from safeteleop.generators import Method
 from safeteleop.scenario import (
     Condition,
@@ -35,6 +36,7 @@ from safeteleop.scenario import (
     ScenarioError,
     _barrier,
     _Table,
+    channel_from,
     load_scenario,
 )
 from safeteleop.storage import EnergyRate
@@ -69,6 +71,7 @@ class SweepTask:
     duration: float
     scenario: Scenario = field(repr=False)
     ranges: tuple[tuple[str, tuple[float, float]], ...] = ()
+    channel: ChannelModel = field(default_factory=ChannelModel)
 
 
 @dataclass(frozen=True)
@@ -87,6 +90,7 @@ class SweepConfig:
     conditions: tuple[Condition, ...]
     dts: tuple[float, ...]
     scenes: tuple[Scene, ...]
+    channels: tuple[ChannelModel, ...] = (ChannelModel(),)
 
     def tasks(self) -> list[SweepTask]:
         """Return every task of the sweep, in a fixed order.
@@ -98,12 +102,12 @@ class SweepConfig:
         """
         tasks = []
         chunks = math.ceil(self.size / self.chunk)
-        for scene, profile, condition, dt in itertools.product(
-                self.scenes, self.profiles, self.conditions, self.dts):
+        for scene, profile, condition, dt, channel in itertools.product(
+                self.scenes, self.profiles, self.conditions, self.dts, self.channels):
             for index in range(chunks):
                 size = min(self.chunk, self.size - index * self.chunk)
                 tasks.append(SweepTask(scene, profile, condition, dt, self.seed, index, size,
-                                       self.duration, self.scenario, self.ranges))
+                                       self.duration, self.scenario, self.ranges, channel))
         return tasks
 
 
@@ -215,6 +219,7 @@ def load_sweep(path: str | Path | None = None) -> SweepConfig:
             barriers = tuple(_barrier(t, scenario.dim) for t in table.tables("barriers"))
             table.finish()
             scenes.append(Scene(scene_name, barriers))
+    channels = _channels(top.table("channel", optional=True), scenario.channel)
     top.finish()
     for condition, dt in itertools.product(conditions, dts):
         try:
@@ -223,7 +228,27 @@ def load_sweep(path: str | Path | None = None) -> SweepConfig:
             raise ScenarioError(f"{source}: field 'methods' ({condition.label}, dt={dt:g}): "
                                 f"{error}") from None
     return SweepConfig(name, source, scenario, duration, seed, size, chunk, tuple(profiles),
-                       tuple(ranges), conditions, tuple(float(d) for d in dts), tuple(scenes))
+                       tuple(ranges), conditions, tuple(float(d) for d in dts), tuple(scenes),
+                       channels)
+
+
+def _channels(table: _Table | None, base: ChannelModel) -> tuple[ChannelModel, ...]:
+    """Every channel variant of a ``[channel]`` table whose entries may be lists (crossed)."""
+    if table is None:
+        return (base,)
+    keys = list(table.data)
+    values = [table.data[key] if isinstance(table.data[key], list) else [table.data[key]]
+              for key in keys]
+    for key, options in zip(keys, values, strict=True):
+        if not options:
+            table.fail(table.where(key), "a value or a non-empty list", options)
+    variants = []
+    for combination in itertools.product(*values):
+        variant = _Table(dict(zip(keys, combination, strict=True)), table.path, table.source)
+        variants.append(channel_from(variant))
+    table.used.update(keys)
+    table.finish()
+    return tuple(dict.fromkeys(variants))
 
 
 def run_task(task: SweepTask) -> dict[str, np.ndarray]:
@@ -248,10 +273,13 @@ def run_task(task: SweepTask) -> dict[str, np.ndarray]:
                                    duration=task.duration, direction=direction,
                                    profile=task.profile,
                                    **dict(task.ranges))  # type: ignore[arg-type]
+    # Packet fates are paired too: operator i of chunk c has the same stream in every group.
     result = simulate_batch(task.condition, task.scene.barriers, task.dt, scenario.K,
                             population, device, task.duration,
                             start_position=scenario.start_position,
-                            start_velocity=scenario.start_velocity)
+                            start_velocity=scenario.start_velocity, channel=task.channel,
+                            faults=scenario.faults,
+                            loops=task.chunk * 10**7 + np.arange(task.size))
     n = task.size
     columns: dict[str, np.ndarray] = {
         "scene": np.full(n, task.scene.name), "profile": np.full(n, task.profile),
@@ -266,6 +294,12 @@ def run_task(task: SweepTask) -> dict[str, np.ndarray]:
         "reaction_delay_s": population.reaction_delay_s,
         "force_scale": population.force_scale, "gamma_h": result.gamma_h,
         "small_gain_number": population.force_scale * result.gamma_h / task.condition.k,
+        "channel": np.full(n, task.channel.describe()),
+        "delay_s": np.full(n, task.channel.delay_s),
+        "jitter_s": np.full(n, task.channel.jitter_s),
+        "loss": np.full(n, task.channel.loss),
+        "lost_packets": result.lost, "stale_state": result.stale_state,
+        "stale_command": result.stale_command, "paused_fraction": result.paused_fraction,
     }
     for name in ("force_energy", "bound", "margin", "max_force", "min_distance_m",
                  "collided", "rms_force_error", "oscillation", "unbounded", "oscillating",
@@ -386,7 +420,7 @@ def _table(rows: Iterable[dict[str, Any]], names: Sequence[str]) -> str:
         cells = []
         for name in names:
             value = row[name]
-            cells.append(f"{value:.1%}" if name in ("bounded", "collided", "violated")
+            cells.append(f"{value:.1%}" if name in ("bounded", "collided", "violated", "paused")
                          else f"{value:.3g}" if isinstance(value, float) else str(value))
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
@@ -414,7 +448,8 @@ def write_report(config: SweepConfig, columns: dict[str, np.ndarray], out: Path,
     """
     from safeteleop.figures import plot_stability
 
-    base = columns["scene"] == config.scenes[0].name
+    base = (columns["scene"] == config.scenes[0].name) & (
+        columns["channel"] == config.channels[0].describe())
     figure = out / "stability.png"
     plot_stability(columns, base, figure)
     stability = []
@@ -459,9 +494,104 @@ def write_report(config: SweepConfig, columns: dict[str, np.ndarray], out: Path,
     text += ["## Every force law on every scene", "",
              _table(baselines, ("scene", "condition", "runs", "bounded", "collided",
                                 "violated", "median_max_force", "median_rms_error")), ""]
+    if len(config.channels) > 1:
+        text += network_report(config, columns, out)
     report = "\n".join(text)
     (out / "report.md").write_text(report)
     return report
+
+
+#: A group whose bounded fraction falls below this has stopped being bounded.
+BOUNDED_LEVEL = 0.95
+
+
+def critical_delays(columns: dict[str, np.ndarray], where: np.ndarray) -> list[dict[str, Any]]:
+    """Return, per force law and loss (and jitter), the delay at which the loop stops being bounded.
+
+    That is the smallest swept delay whose bounded fraction is below
+    :data:`BOUNDED_LEVEL` (None when every swept delay stays above it).
+
+    Parameters
+    ----------
+    columns : dict of str to numpy.ndarray
+        The results.
+    where : numpy.ndarray
+        Row mask (the base scene).
+
+    Returns
+    -------
+    list of dict
+        ``condition``, ``loss``, ``jitter_s``, ``critical_delay_s``, ``max_delay_s``.
+    """
+    rows = []
+    for condition, loss, jitter in sorted({(columns["condition"][i], columns["loss"][i],
+                                            columns["jitter_s"][i])
+                                           for i in np.flatnonzero(where)}):
+        group = where & (columns["condition"] == condition) & (columns["loss"] == loss) & (
+            columns["jitter_s"] == jitter)
+        delays = np.unique(columns["delay_s"][group])
+        critical = None
+        for delay in delays:
+            inside = group & (columns["delay_s"] == delay)
+            if columns["bounded"][inside].mean() < BOUNDED_LEVEL:
+                critical = float(delay)
+                break
+        rows.append({"condition": str(condition), "loss": float(loss), "jitter_s": float(jitter),
+                     "critical_delay_s": critical, "max_delay_s": float(delays.max())})
+    return rows
+
+
+def network_report(config: SweepConfig, columns: dict[str, np.ndarray], out: Path) -> list[str]:
+    """Write ``network.png`` and return the report's section on delay and loss.
+
+    Parameters
+    ----------
+    config : SweepConfig
+        The sweep.
+    columns : dict of str to numpy.ndarray
+        The results.
+    out : pathlib.Path
+        Output folder.
+
+    Returns
+    -------
+    list of str
+        Markdown lines.
+    """
+    from safeteleop.figures import plot_network
+
+    scene = columns["scene"] == config.scenes[0].name
+    plot_network(columns, scene, out / "network.png", BOUNDED_LEVEL)
+    table = []
+    for row in critical_delays(columns, scene):
+        critical = row["critical_delay_s"]
+        table.append({**row, "critical_delay_s": (f"{critical:g} s" if critical is not None
+                                                  else f"> {row['max_delay_s']:g} s")})
+    groups = summarise(columns, ("condition", "delay_s", "loss"), scene)
+    for row in groups:
+        group = scene & (columns["condition"] == row["condition"]) & (
+            columns["delay_s"] == row["delay_s"]) & (columns["loss"] == row["loss"])
+        row["median_margin"] = float(np.median(columns["margin"][group]))
+        row["median_min_distance_m"] = float(np.median(columns["min_distance_m"][group]))
+        row["stale_state_onsets"] = float(columns["stale_state"][group].mean())
+        row["paused"] = float(columns["paused_fraction"][group].mean())
+    policy = config.scenario.faults
+    return ["## Delay and packet loss", "",
+            f"Channel variants on the UAV state and command links: "
+            f"{', '.join(c.describe() for c in config.channels)}. Watchdogs: UAV state stale "
+            f"after {policy.stale_state_s:g} s, command after {policy.stale_command_s:g} s "
+            f"(then command zero, force ramped off). A delay alone never trips them (a steady "
+            f"stream is fresh); losses do.", "",
+            "![delay and loss against boundedness, distance and L2 margin](network.png)", "",
+            f"**Delay at which each loop stops being bounded** (bounded fraction below "
+            f"{BOUNDED_LEVEL:.0%}):", "",
+            _table(table, ("condition", "loss", "jitter_s", "critical_delay_s")), "",
+            _table(groups, ("condition", "delay_s", "loss", "runs", "bounded", "collided",
+                            "violated", "median_margin", "median_min_distance_m",
+                            "stale_state_onsets", "paused")), "",
+            "*violated*: the L2 inequality's margin is negative — with delay the law "
+            "projects against a velocity the UAV had, not the one it has, so the guarantee "
+            "is not the paper's any more; this is what the table measures.", ""]
 
 
 def shortened(config: SweepConfig, size: int, duration: float | None = None) -> SweepConfig:
