@@ -168,13 +168,22 @@ def test_watchdogs_give_the_safe_state(ros_env):
         assert stale and all(np.all(s[1 + 4 * M:1 + 5 * M] == 0) for s in stale)
         stop(operator)                                      # the device goes silent
         killed = time.monotonic()
-        assert wait_for(lambda: columns(recorder.state)["fault"][-1] == 2, 10)
+        assert wait_for(lambda: int(columns(recorder.state)["fault"][-1]) & 2, 10)
         time.sleep(1.0)
         after = [m for t, m in recorder.cmd if t > killed + 0.8]
         assert after and all(m.linear.x == 0 and m.linear.y == 0 for m in after)
         quiet = [m for t, m in recorder.force if t > killed + 0.8]
         assert quiet and all(m.wrench.force.x == 0 and m.wrench.force.y == 0
                              and m.wrench.force.z == 0 for m in quiet)
+        # Fresh data again: the state recovers by itself, the operator input needs a re-arm.
+        uav = start("uav", ros_env)
+        operator = start("operator", ros_env)
+        assert wait_for(lambda: columns(recorder.state)["fault"][-1] == ros_bridge.NOT_ARMED,
+                        30), "fresh input must wait for a re-arm"
+        arm = subprocess.run(["rostopic", "pub", "-1", "/safeteleop/arm", "std_msgs/Empty"],
+                             env=ros_env, capture_output=True, timeout=30)
+        assert arm.returncode == 0, arm.stderr
+        assert wait_for(lambda: columns(recorder.state)["fault"][-1] == 0, 10), "not re-armed"
     finally:
         for node in (uav, operator, generator):
             stop(node)

@@ -284,6 +284,10 @@ def _shaped(start, delta, rate, gain, slope, k):  # pragma: no cover - compiled
     """Return the device force at tick ``k`` of a period (see ``device.ForceSegment``)."""
     alpha = min(1.0, (k + 1) * rate)
     g = min(1.0, max(0.0, gain + slope * (k + 1)))
+    if g < 1e-12:  # as device.ramp_gain
+        g = 0.0
+    elif g > 1.0 - 1e-12:
+        g = 1.0
     return g * (start + delta * alpha)
 
 

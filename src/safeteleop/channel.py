@@ -239,7 +239,11 @@ def _fates(model: ChannelModel, u: FloatArray, losses: _LossState) -> tuple[Floa
 
 @dataclass
 class ChannelStats:
-    """What a link did: packets sent, lost, duplicated, delivered, and dropped as out of date."""
+    """What a link did: packets sent, lost, duplicated, delivered, and dropped as out of date.
+
+    ``out_of_date`` counts the deliveries :meth:`Channel.receive` dropped because a newer
+    packet was already held (late ones and second copies).
+    """
 
     sent: int = 0
     lost: int = 0
@@ -400,11 +404,32 @@ class Channel:
         Delivery or None
             The newest packet received so far (None before the first).
         """
+        for delivery in self.deliveries(t):
+            if self.held is not None and delivery.sent_s <= self.held.sent_s:
+                self.stats.out_of_date += 1
+                continue
+            self.held = delivery
+        return self.held
+
+    def deliveries(self, t: float) -> list[Delivery]:
+        """Take and return every packet arrived by ``t``, in arrival order (copies too).
+
+        :meth:`receive` is this plus the newest-packet rule; use this one for a
+        receiver that wants every message.
+
+        Parameters
+        ----------
+        t : float
+            Now, s.
+
+        Returns
+        -------
+        list of Delivery
+            The arrivals.
+        """
+        arrived = []
         while self._queue and self._queue[0][0] <= t + 1e-12:
             arrival, _, sent, payload = heapq.heappop(self._queue)
             self.stats.delivered += 1
-            if self.held is not None and sent <= self.held.sent_s:
-                self.stats.out_of_date += 1
-                continue
-            self.held = Delivery(payload, sent, arrival)
-        return self.held
+            arrived.append(Delivery(payload, sent, arrival))
+        return arrived

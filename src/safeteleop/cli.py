@@ -7,6 +7,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from safeteleop.channel import ChannelModel
+
 
 def _positive_float(text: str) -> float:
     try:
@@ -28,9 +30,17 @@ def _positive_int(text: str) -> int:
     return value
 
 
-def _channel(text: str) -> object:
-    from safeteleop.channel import ChannelModel
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised like Ctrl-C so that every log is finished on the way out."""
 
+    signum = 15
+
+
+def _terminate(signum: int, _frame: object) -> None:
+    raise Terminated()
+
+
+def _channel(text: str) -> ChannelModel:
     try:
         return ChannelModel.parse(text)
     except ValueError as error:
@@ -38,7 +48,8 @@ def _channel(text: str) -> object:
 
 
 def run_reproduce(scenario_path: str | None, out: Path, duration: float | None,
-                  plant: str = "point", video: bool = False, channel: object = None) -> int:
+                  plant: str = "point", video: bool = False,
+                  channel: ChannelModel | None = None) -> int:
     """Run ``safeteleop reproduce``: every condition, both evaluations, with a progress bar."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
@@ -67,10 +78,10 @@ def run_reproduce(scenario_path: str | None, out: Path, duration: float | None,
             metrics = reproduce(scenario, out, plant=plant, video=video,
                                 progress=lambda what: bar.update(task, advance=1,
                                                                  description=what))
-        except KeyboardInterrupt:
+        except KeyboardInterrupt as stop:
             console.print("[yellow]interrupted[/yellow]: the logs written so far are closed "
                           f"and readable under {out / 'logs'}")
-            return 130
+            return 128 + getattr(stop, "signum", 2)
     for evaluation, title in (("closed_loop", "closed loop: each method flown with its own "
                                "force"), ("shadow", "shadow: every method on one flight")):
         table = Table(title=title, title_justify="left")
@@ -99,7 +110,7 @@ def run_reproduce(scenario_path: str | None, out: Path, duration: float | None,
 
 
 def run_sweep_command(config_path: str | None, out: Path, scheduler: str | None, local: bool,
-                      size: int | None, channel: object = None) -> int:
+                      size: int | None, channel: ChannelModel | None = None) -> int:
     """Run ``safeteleop sweep``: tasks on all cores (or a Dask cluster), then the report."""
     import time
 
@@ -195,7 +206,7 @@ def run_fly(args: argparse.Namespace) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     log = args.out / time_stamped("flight", ".mcap")
     session = LiveSession(scenario, args.plant, condition_for(args.method, args.k, args.E_max),
-                          args.input, log)
+                          args.input, log, channel=args.channel)
     if args.input == "ros":
         _connect_ros_device(session)
     page = LivePage(session, host=args.host, port=args.port)
@@ -224,9 +235,10 @@ def run_fly(args: argparse.Namespace) -> int:
         finished.wait(timeout=30)
         page.close()
     stats = session.stats.summary()
+    counts = ", ".join(f"{k} {v}" for k, v in session.handler.summary().items() if v)
     print(f"loop period p50 {stats['p50_us']:.0f} µs, p99 {stats['p99_us']:.0f} µs, "
           f"max {stats['max_us']:.0f} µs, {stats['missed']} missed of {stats['ticks']}; "
-          f"faults {session.faults}; log {log}", flush=True)
+          f"fault onsets {session.faults} ({counts or 'none'}); log {log}", flush=True)
     return 0
 
 
@@ -263,13 +275,12 @@ def _connect_ros_device(session: object) -> None:
 
     def feed() -> None:
         while not session.stop_event.is_set():  # type: ignore[attr-defined]
-            status = session.status()  # type: ignore[attr-defined]
-            if "F" in status:
-                force = W.T @ session.device.device_force(np.array(status["F"]))  # type: ignore[attr-defined]
-                wrench = WrenchStamped()
-                wrench.header.stamp = rospy.Time.now()
-                wrench.wrench.force.x, wrench.wrench.force.y, wrench.wrench.force.z = force
-                publisher.publish(wrench)
+            # The device output's force: limited, ramped, zero in the safe state.
+            force = W.T @ session.output.force_n  # type: ignore[attr-defined]
+            wrench = WrenchStamped()
+            wrench.header.stamp = rospy.Time.now()
+            wrench.wrench.force.x, wrench.wrench.force.y, wrench.wrench.force.z = force
+            publisher.publish(wrench)
             time.sleep(0.01)
 
     threading.Thread(target=feed, daemon=True).start()
@@ -361,6 +372,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     fly.add_argument("--out", type=Path, default=Path("out/flights"))
     fly.add_argument("--duration", type=_positive_float, default=None,
                      help="stop after this many seconds")
+    fly.add_argument("--channel", type=_channel, default=None,
+                     help="network between station and UAV, e.g. delay=0.1,loss=0.05")
     replay_parser = commands.add_parser("replay", help="re-play a flight log: page and figures")
     replay_parser.add_argument("log", type=Path)
     replay_parser.add_argument("--out", type=Path, default=None,
@@ -376,6 +389,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     arguments = list(sys.argv[1:] if argv is None else argv)
     # ROS remappings (name:=value, added by roslaunch) are rospy's, read from sys.argv.
     args = parser.parse_args([a for a in arguments if ":=" not in a])
+    if args.command != "ros":  # rospy handles its own signals
+        import signal
+
+        signal.signal(signal.SIGTERM, _terminate)
     if args.command == "ros":
         return run_ros(args)
     if args.command == "fly":

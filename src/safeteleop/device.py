@@ -241,7 +241,7 @@ class ForceSegment:
             ``(..., m)`` force.
         """
         alpha = np.minimum(1.0, (j + 1) * self.rate)
-        g = np.clip(self.gain + self.slope * (j + 1), 0.0, 1.0)
+        g = ramp_gain(self.gain + self.slope * (j + 1))
         return g[..., None] * (self.start + self.delta * alpha[..., None])
 
     def end(self, ticks: int) -> tuple[FloatArray, FloatArray]:
@@ -259,7 +259,24 @@ class ForceSegment:
         """
         alpha = np.minimum(1.0, ticks * self.rate)
         return (self.start + self.delta * alpha[..., None],
-                np.clip(self.gain + self.slope * ticks, 0.0, 1.0))
+                ramp_gain(self.gain + self.slope * ticks))
+
+
+def ramp_gain(value: ArrayLike) -> FloatArray:
+    """Clip a ramp gain to [0, 1], snapping round-off within 1e-12 of either end.
+
+    Parameters
+    ----------
+    value : array_like
+        The unclipped gain.
+
+    Returns
+    -------
+    numpy.ndarray
+        The gain: exactly 0 when ramped off, exactly 1 when on.
+    """
+    g = np.clip(np.asarray(value, dtype=float), 0.0, 1.0)
+    return np.where(g < 1e-12, 0.0, np.where(g > 1.0 - 1e-12, 1.0, g))
 
 
 def force_segment(device: DeviceProfile, limited: FloatArray, gain: FloatArray,
@@ -329,6 +346,8 @@ class ForceOutput:
         self.target_n = np.zeros(self.dim)
         self._segment = force_segment(self.device, self._limited, self._gain, self.target_n,
                                       False, self.period)
+        self._scalars = (float(self._segment.rate), float(self._segment.gain),
+                         float(self._segment.slope))
         self._tick = 0
         self.force_n = np.zeros(self.dim)
         self.mean_square_n2 = 0.0
@@ -353,12 +372,19 @@ class ForceOutput:
             self.target_n = self.device.clamped(target)
         self._segment = force_segment(self.device, self._limited, self._gain, self.target_n,
                                       enabled, self.period)
+        self._scalars = (float(self._segment.rate), float(self._segment.gain),
+                         float(self._segment.slope))
         self._tick = 0
 
     def tick(self) -> FloatArray:
         """Return the force for the next servo tick, N; update the continuous budget."""
-        self.force_n = self._segment.at(self._tick)
+        # ForceSegment.at in scalar arithmetic: this runs at 1 kHz in the live loop.
+        rate, gain, slope = self._scalars
         self._tick += 1
+        alpha = min(1.0, self._tick * rate)
+        g = min(1.0, max(0.0, gain + slope * self._tick))
+        g = 0.0 if g < 1e-12 else 1.0 if g > 1.0 - 1e-12 else g  # as ramp_gain
+        self.force_n = g * (self._segment.start + self._segment.delta * alpha)
         square = float(self.force_n @ self.force_n)
         self.mean_square_n2 += (square - self.mean_square_n2) * self._decay
         limit = self.device.continuous_force_n ** 2
@@ -370,4 +396,5 @@ class ForceOutput:
     @property
     def gain(self) -> float:
         """Output gain now, in [0, 1]."""
-        return float(np.clip(self._segment.gain + self._segment.slope * self._tick, 0.0, 1.0))
+        _, gain, slope = self._scalars
+        return float(ramp_gain(gain + slope * self._tick))

@@ -305,7 +305,7 @@ class FaultHandler:
                      ) -> None:
         scope = set(Fault) - {Fault.STALE_COMMAND, Fault.CONTINUOUS_FORCE} if only is None \
             else only
-        for fault in scope:
+        for fault in [f for f in Fault if f in scope]:  # a fixed order for the events
             before, after = fault in self._active, fault in active
             if before == after:
                 continue

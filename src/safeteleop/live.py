@@ -14,9 +14,13 @@
   gauge, live plots, and controls for the method, ``k`` and ``E_max`` and a reset;
 - every session writes an MCAP log (the schemas of ``reproduce``), finished on Ctrl-C.
 
-**Safety**: input older than ``stale_input_s`` (0.5 s: page closed, gamepad unplugged)
-→ commanded velocity zero and the force ramped to zero over ``ramp_s``; the page and
-the log say why; fresh input recovers.
+**Safety** is :mod:`safeteleop.faults`' (the scenario's ``[faults]`` timeouts):
+input older than 0.5 s (page closed, gamepad unplugged) or non-finite, or a UAV
+state older than 0.1 s, → commanded velocity zero and the force ramped to zero by
+the device output (:class:`~safeteleop.device.ForceOutput`, which also limits the
+force rate and ramps the output on at the start); the page and the log say why.
+After an input fault the operator re-arms (Space, or the page's *arm* link) with
+the stylus at rest. ``--channel`` puts a network between the station and the UAV.
 """
 
 from __future__ import annotations
@@ -35,6 +39,9 @@ from typing import Any
 
 import numpy as np
 
+from safeteleop.channel import LINKS, Channel, ChannelModel
+from safeteleop.device import ForceOutput
+from safeteleop.faults import Fault, FaultHandler
 from safeteleop.generators import Method
 from safeteleop.operator import SimulatedOperator
 from safeteleop.plants import Plant
@@ -47,7 +54,6 @@ from safeteleop.validation import FloatArray
 
 logger = logging.getLogger(__name__)
 INPUTS = ("keyboard", "gamepad", "operator", "ros")
-STALE_INPUT = "input stale (page closed or gamepad unplugged): command zero, force ramped off"
 
 
 class InputChannel:
@@ -69,8 +75,9 @@ class InputChannel:
         source : str
             Where it came from.
         """
-        if d.shape != self._d.shape or not np.all(np.isfinite(d)):
+        if d.shape != self._d.shape:
             return  # malformed input is ignored; the watchdog handles silence
+        # Non-finite values are kept: the fault handler turns them into the safe state.
         with self._lock:
             self._d = d.copy()
             self._time = time.monotonic()
@@ -107,7 +114,8 @@ class LiveSession:
     Parameters
     ----------
     scenario : Scenario
-        Obstacles, start, dt, K, device and (for ``operator`` input) the operator.
+        Obstacles, start, dt, K, device, watchdogs and (for ``operator`` input) the
+        operator.
     plant : str
         ``point`` or ``mujoco``.
     condition : Condition
@@ -116,14 +124,12 @@ class LiveSession:
         ``keyboard``, ``gamepad``, ``operator`` or ``ros``.
     log_path : pathlib.Path
         MCAP log to write.
-    stale_input_s : float
-        Input watchdog timeout, s.
-    ramp_s : float
-        Time to ramp the force off (and back on), s.
+    channel : ChannelModel, optional
+        A network on the UAV state and command links (default: the scenario's).
     """
 
     def __init__(self, scenario: Scenario, plant: str, condition: Condition, source: str,
-                 log_path: Path, stale_input_s: float = 0.5, ramp_s: float = 0.2) -> None:
+                 log_path: Path, channel: ChannelModel | None = None) -> None:
         if source not in INPUTS:
             raise ValueError(f"input must be one of {list(INPUTS)}, got {source!r}")
         self.scenario = scenario
@@ -138,22 +144,32 @@ class LiveSession:
         self.input = InputChannel(self.dim)
         self.operator = (SimulatedOperator(scenario.operator, scenario.plan, self.device)
                          if source == "operator" else None)
-        self.stale_input_s = stale_input_s
-        self.ramp_step = self.device.servo_period / ramp_s
+        self.channel = scenario.channel if channel is None else channel
+        self.handler = FaultHandler(scenario.faults)
+        self.output = ForceOutput(self.device, self.dim)
         self.log_path = log_path
         self.stats = LoopStats()
         self.lock = threading.Lock()
         self.stop_event = threading.Event()
         self.fault = ""
-        self.faults = 0
+        self.arm_message = ""
         self.latest: ControlStep | None = None
         self.pending: Condition | None = None
         self.reset_requested = False
+        self.arm_requested = False
         self.history: deque[tuple[float, float, float, float, float]] = deque(maxlen=400)
         self.t = 0.0
+        self.links = ({name: Channel(self.channel, name) for name in LINKS}
+                      if not self.channel.ideal else None)
 
-    def request(self, condition: Condition | None = None, reset: bool = False) -> None:
-        """Ask the loop to switch force law and/or reset at its next control step.
+    @property
+    def faults(self) -> int:
+        """Fault onsets so far, every kind together."""
+        return sum(self.handler.counts.values())
+
+    def request(self, condition: Condition | None = None, reset: bool = False,
+                arm: bool = False) -> None:
+        """Ask the loop to switch force law, reset and/or re-arm at its next control step.
 
         Parameters
         ----------
@@ -161,16 +177,88 @@ class LiveSession:
             The new law.
         reset : bool
             Put the UAV back at the start and empty the tank.
+        arm : bool
+            Re-arm the operator input after a fault (refused unless the input is fresh
+            and the stylus at rest).
         """
+        if condition is not None:  # compile its kernels here, not in the 1 kHz loop
+            self._warm(condition)
         with self.lock:
             if condition is not None:
                 self.pending = condition
             self.reset_requested = self.reset_requested or reset
+            self.arm_requested = self.arm_requested or arm
 
-    def _displacement(self, force_n: FloatArray) -> tuple[FloatArray, float]:
+    def _warm(self, condition: Condition) -> None:
+        scenario = self.scenario
+        condition.create(scenario.barriers, scenario.dt, scenario.K).step(
+            scenario.start_position, scenario.start_velocity, np.zeros(self.dim))
+
+    def _displacement(self) -> tuple[FloatArray, float]:
+        """Return the stylus displacement now and when it arrived (loop time, s)."""
         if self.operator is not None:
-            return self.operator.step(force_n), 0.0
-        return self.input.latest()
+            return self.operator.d.copy(), self.t
+        d, age = self.input.latest()
+        return d, self.t - age
+
+    def _control(self, recorder: McapRecorder) -> FloatArray:
+        """One control step: watchdogs, law, command; returns the UAV's ``u_ref``."""
+        dt = self.scenario.dt
+        t = self.t
+        arm = self._apply_requests()
+        p_uav = self.plant.position.copy()
+        v_uav = self.plant.velocity.copy()
+        p, v = p_uav, v_uav
+        if self.links is None:
+            self.handler.state(t, p_uav, v_uav)
+        else:
+            self.links["state"].send(t, (p_uav, v_uav))
+            held = self.links["state"].receive(t)
+            if held is not None:
+                p, v = held.payload
+                self.handler.state(held.arrival_s, p, v)
+        d, arrival = self._displacement()
+        x2d_operator = self.device.commanded_velocity(d)
+        if math.isfinite(arrival):
+            self.handler.input(arrival, x2d_operator)
+        if arm:  # after the newest input, so a hand just brought to rest counts
+            refusal = self.handler.arm(t)
+            self.arm_message = f"arm refused: {refusal}" if refusal else "armed"
+            logger.info("live loop: %s", self.arm_message)
+        verdict = self.handler.assess(t)
+        zero = np.zeros(self.dim)
+        if verdict.enabled:
+            F = self.generator.step(p, v, x2d_operator)
+            F_ref = self.generator.reference_force
+            x2d = x2d_operator
+        else:
+            F, F_ref, x2d = zero, zero, zero
+        command = x2d
+        if self.links is not None:
+            self.links["command"].send(t, x2d)
+            held_command = self.links["command"].receive(t)
+            fresh = held_command is not None and self.scenario.faults.command_fresh(
+                t, held_command.arrival_s)
+            self.handler.note(t, Fault.STALE_COMMAND, held_command is not None and not fresh)
+            command = held_command.payload if fresh and held_command is not None else zero
+        u_ref = np.where(np.isfinite(v_uav), (command - v_uav) / dt, 0.0)
+        force_n = self.device.device_force(F)
+        self.output.hold(force_n if verdict.enabled else None, verdict.enabled)
+        self.handler.note(t, Fault.CONTINUOUS_FORCE, self.output.over_budget)
+        if verdict.reason != self.fault:
+            (logger.warning if verdict.active else logger.info)(
+                "live loop: %s", verdict.reason or "flying")
+            self.fault = verdict.reason
+        step = ControlStep(t=t, p=p_uav, v=v_uav, x2d=x2d, u_ref=u_ref, u_cbf=u_ref + F_ref,
+                           F_ref=F_ref, F=F, energy=float(self.generator.energy),
+                           h=barrier_values(self.scenario.barriers, p_uav), d_m=d,
+                           force_n=force_n, enabled=verdict.enabled, fault=verdict.reason)
+        recorder.control(step)
+        with self.lock:
+            self.latest = step
+            self.history.append((t, float(step.h.min()), float(np.linalg.norm(v_uav)),
+                                 float(np.linalg.norm(F)), float(np.linalg.norm(F_ref))))
+        return u_ref
 
     def run(self, duration: float | None = None) -> None:
         """Run the loop until :meth:`stop` (or for ``duration`` seconds).
@@ -180,80 +268,57 @@ class LiveSession:
         duration : float, optional
             Stop after this long, s.
         """
-        dt = self.scenario.dt
         servo = self.device.servo_period
-        ticks_per_control = round(dt / servo)
-        force_n = np.zeros(self.dim)
-        ramp = 0.0
+        ticks_per_control = round(self.scenario.dt / servo)
         u_ref = np.zeros(self.dim)
+        self._warm(self.condition)
         metadata = {"scenario": self.scenario.name,
                     "scenario_source": str(self.scenario.source),
                     "condition": self.condition.label,
                     "evaluation": "live", "plant": self.plant_name, "input": self.source,
-                    "dt": str(dt)}
+                    "dt": str(self.scenario.dt), "channel": self.channel.describe()}
         with McapRecorder(self.log_path, metadata) as recorder:
-            start = time.perf_counter()
-            deadline = start
-            previous = start
-            tick = 0
-            while not self.stop_event.is_set():
-                now = time.perf_counter()
-                if tick > 0:
-                    period = (now - previous) * 1e6
-                    self.stats.periods_us.append(period)
-                    if now - deadline > servo:
-                        self.stats.missed += 1
-                previous = now
-                d, age = self._displacement(force_n * ramp)
-                stale = age > self.stale_input_s
-                if tick % ticks_per_control == 0:
-                    self._apply_requests()
-                    p = self.plant.position.copy()
-                    v = self.plant.velocity.copy()
-                    x2d = np.zeros(self.dim) if stale else self.device.commanded_velocity(d)
-                    F = self.generator.step(p, v, x2d)
-                    F_ref = self.generator.reference_force
-                    u_ref = (x2d - v) / dt
-                    force_n = self.device.device_force(F)
-                    fault = STALE_INPUT if stale else ""
-                    if fault != self.fault:
-                        (logger.warning if fault else logger.info)(
-                            "live loop: %s", fault or "input fresh again")
-                        self.faults += bool(fault)
-                        self.fault = fault
-                    step = ControlStep(t=self.t, p=p, v=v, x2d=x2d, u_ref=u_ref,
-                                       u_cbf=u_ref + F_ref, F_ref=F_ref, F=F * ramp,
-                                       energy=float(self.generator.energy),
-                                       h=barrier_values(self.scenario.barriers, p), d_m=d,
-                                       force_n=force_n * ramp)
-                    recorder.control(step)
-                    with self.lock:
-                        self.latest = step
-                        self.history.append((self.t, float(step.h.min()),
-                                             float(np.linalg.norm(v)),
-                                             float(np.linalg.norm(step.F)),
-                                             float(np.linalg.norm(F_ref))))
-                ramp = max(0.0, ramp - self.ramp_step) if stale else min(1.0,
-                                                                         ramp + self.ramp_step)
-                self.plant.step(u_ref, servo)
-                recorder.servo(self.t + servo, d, force_n * ramp,
-                               bool(getattr(self.plant, "in_contact", False)))
-                tick += 1
-                self.stats.ticks = tick
-                self.t = tick * servo
-                if duration is not None and self.t >= duration:
-                    break
-                deadline = start + tick * servo
-                remaining = deadline - time.perf_counter()
-                if remaining > 0.0004:
-                    time.sleep(remaining - 0.0003)
-                while time.perf_counter() < deadline:
-                    pass
+            self.handler.on_event = recorder.fault
+            try:
+                start = time.perf_counter()
+                deadline = start
+                previous = start
+                tick = 0
+                while not self.stop_event.is_set():
+                    now = time.perf_counter()
+                    if tick > 0:
+                        self.stats.periods_us.append((now - previous) * 1e6)
+                        if now - deadline > servo:
+                            self.stats.missed += 1
+                    previous = now
+                    if tick % ticks_per_control == 0:
+                        u_ref = self._control(recorder)
+                    rendered = self.output.tick()
+                    if self.operator is not None:
+                        self.operator.step(rendered)
+                    d, _ = self._displacement()
+                    self.plant.step(u_ref, servo)
+                    recorder.servo(self.t + servo, d, rendered,
+                                   bool(getattr(self.plant, "in_contact", False)))
+                    tick += 1
+                    self.stats.ticks = tick
+                    self.t = tick * servo
+                    if duration is not None and self.t >= duration:
+                        break
+                    deadline = start + tick * servo
+                    remaining = deadline - time.perf_counter()
+                    if remaining > 0.0004:
+                        time.sleep(remaining - 0.0003)
+                    while time.perf_counter() < deadline:
+                        pass
+            finally:
+                recorder.summary.update(loop=self.stats.summary(), channel={
+                    name: link.stats.as_dict() for name, link in (self.links or {}).items()})
 
-    def _apply_requests(self) -> None:
+    def _apply_requests(self) -> bool:
         with self.lock:
-            pending, reset = self.pending, self.reset_requested
-            self.pending, self.reset_requested = None, False
+            pending, reset, arm = self.pending, self.reset_requested, self.arm_requested
+            self.pending, self.reset_requested, self.arm_requested = None, False, False
         if pending is not None:
             self.condition = pending
             self.generator = pending.create(self.scenario.barriers, self.scenario.dt,
@@ -263,6 +328,7 @@ class LiveSession:
             self.generator.reset()
             if self.operator is not None:
                 self.operator.reset()
+        return arm
 
     def stop(self) -> None:
         """Ask the loop to finish (the log is then closed)."""
@@ -273,15 +339,18 @@ class LiveSession:
         with self.lock:
             step = self.latest
         base: dict[str, Any] = {"t": self.t, "fault": self.fault, "faults": self.faults,
+                                "fault_counts": self.handler.summary(),
+                                "armed": self.handler.armed, "arm": self.arm_message,
                                 "method": self.condition.label, "input": self.source,
-                                "loop": self.stats.summary()}
+                                "channel": self.channel.describe(),
+                                "loop": self.stats.summary(),
+                                "force_n": float(np.linalg.norm(self.output.force_n)),
+                                "force_gain": self.output.gain,
+                                "continuous_rms_n": math.sqrt(self.output.mean_square_n2)}
         if step is not None:
             base.update(p=step.p.tolist(), v=step.v.tolist(), x2d=step.x2d.tolist(),
                         F=step.F.tolist(), F_ref=step.F_ref.tolist(), energy=step.energy,
-                        force_n=float(np.linalg.norm(step.force_n)),
                         h_min=float(step.h.min()))
-        else:
-            base.update(force_n=0.0)
         return base
 
 
@@ -368,8 +437,11 @@ class LivePage:
         for message in connection:
             try:
                 data = json.loads(message)
+                if data.get("arm") is True:
+                    session.request(arm=True)
+                    continue
                 d = np.asarray(data["d"], dtype=float)[: session.dim]
-            except (ValueError, KeyError, TypeError):
+            except (ValueError, KeyError, TypeError, AttributeError):
                 continue
             if session.source in ("keyboard", "gamepad"):
                 session.input.update(d, str(data.get("source", session.source)))
@@ -380,6 +452,7 @@ class LivePage:
             try:
                 connection.send(json.dumps({"force_n": status["force_n"],
                                             "fault": status["fault"],
+                                            "armed": status["armed"], "arm": status["arm"],
                                             "input": status["input"]}))
             except Exception:  # the page went away; the watchdog takes over
                 return

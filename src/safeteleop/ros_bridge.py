@@ -18,9 +18,13 @@ Three nodes, each its own process (``safeteleop ros NODE``):
 - ``operator`` is the simulated operator as a device: it feels the force topic and
   publishes the stylus pose.
 
-Watchdogs: odometry older than ``stale_odom_s`` (0.1 s) → zero force (the command still
-passes: the person keeps authority); a pose older than ``stale_pose_s`` (0.5 s) → zero
-command and zero force. Both are logged and published as diagnostics.
+Watchdogs (:mod:`safeteleop.faults`, the same handler as the simulation and the live
+loop): odometry older than ``stale_odom_s`` (0.1 s) or non-finite, or a stylus pose
+older than ``stale_pose_s`` (0.5 s) or non-finite → zero command and the force ramped
+to zero (:class:`~safeteleop.device.ForceOutput` at the node's rate). Recovery needs
+fresh data, and after a pose fault a re-arm: a ``std_msgs/Empty`` on
+``/safeteleop/arm`` with the stylus at rest. Faults are logged and published as
+diagnostics, with their counts. The ``uav`` node zeroes a command older than 0.5 s.
 
 Axes: ``axis_map`` gives, for each world axis, the device axis and sign it comes from
 (default ``("+x", "-z", "+y")``: the Touch's x is world x, pushing the stylus away from
@@ -42,7 +46,8 @@ from typing import Any
 
 import numpy as np
 
-from safeteleop.device import DeviceProfile
+from safeteleop.device import DeviceProfile, ForceOutput
+from safeteleop.faults import Fault, FaultHandler
 from safeteleop.operator import SimulatedOperator
 from safeteleop.plants import DoubleIntegrator
 from safeteleop.scenario import Condition, Scenario
@@ -53,7 +58,12 @@ DEBIAN_PYTHON = "/usr/lib/python3/dist-packages"
 #: Order of the values in a ``/safeteleop/state`` message (m = scenario dimension).
 STATE_FIELDS = ("t", "p[m]", "v[m]", "x2d[m]", "F_ref[m]", "F[m]", "energy", "h_min",
                 "pose_age_s", "odom_age_s", "fault")
-FAULT_NONE, FAULT_STALE_ODOM, FAULT_STALE_POSE = 0, 1, 2
+#: The ``fault`` field of a state message: 0 flying, else the sum of these bits
+#: (:data:`NOT_ARMED`: input fresh again but not re-armed; :data:`WAITING`: no data yet).
+FAULT_BITS = {Fault.STALE_STATE: 1, Fault.STALE_INPUT: 2, Fault.NONFINITE_STATE: 4,
+              Fault.NONFINITE_INPUT: 8}
+NOT_ARMED, WAITING = 16, 32
+FAULT_NONE = 0
 
 
 def import_rospy() -> Any:
@@ -170,11 +180,19 @@ class GeneratorNode:
         self.home = np.asarray(home, dtype=float)
         self.stale_pose_s = stale_pose_s
         self.stale_odom_s = stale_odom_s
+        policy = replace(scenario.faults, stale_input_s=stale_pose_s, stale_state_s=stale_odom_s)
+        self.handler = FaultHandler(policy, on_event=self._on_fault)
+        self.output = ForceOutput(self.device, self.m, period=scenario.dt)
         self.pose: tuple[float, FloatArray] | None = None
         self.odom: tuple[float, FloatArray, FloatArray] | None = None
         self.fault = FAULT_NONE
+        self.reason = "waiting for the stylus pose and the odometry"
         self.steps = 0
+        self._start = time.monotonic()
         self._messages = (Twist, WrenchStamped, Float64MultiArray, DiagnosticArray)
+        from std_msgs.msg import Empty
+
+        rospy.Subscriber("/safeteleop/arm", Empty, self._on_arm, queue_size=1)
         rospy.Subscriber(topics.pose, PoseStamped, self._on_pose, queue_size=1,
                          tcp_nodelay=True)
         rospy.Subscriber(topics.odom, Odometry, self._on_odom, queue_size=1, tcp_nodelay=True)
@@ -185,61 +203,79 @@ class GeneratorNode:
         self.diagnostics = rospy.Publisher("/diagnostics", DiagnosticArray, queue_size=10)
         self.timer = rospy.Timer(rospy.Duration.from_sec(scenario.dt), self._tick)
 
+    def _clock(self) -> float:
+        return time.monotonic() - self._start
+
     def _on_pose(self, msg: Any) -> None:
-        self.pose = (time.monotonic(), _vector(msg.pose.position) - self.home)
+        d = _vector(msg.pose.position) - self.home
+        self.pose = (self._clock(), d)
 
     def _on_odom(self, msg: Any) -> None:
         p = _vector(msg.pose.pose.position)[: self.m]
         v = _vector(msg.twist.twist.linear)[: self.m]
-        self.odom = (time.monotonic(), p, v)
+        self.odom = (self._clock(), p, v)
 
-    def _report(self, fault: int) -> None:
-        if fault == self.fault:
+    def _on_arm(self, _msg: Any) -> None:
+        refusal = self.handler.arm(self._clock())
+        (self.rospy.logwarn if refusal else self.rospy.loginfo)(
+            "safeteleop generator: %s", f"arm refused: {refusal}" if refusal else "armed")
+
+    def _on_fault(self, t: float, fault: Fault, active: bool) -> None:
+        (self.rospy.logwarn if active else self.rospy.loginfo)(
+            "safeteleop generator: %s%s", "" if active else "cleared: ", fault.value)
+
+    def _report(self, fault: int, reason: str) -> None:
+        if fault == self.fault and reason == self.reason:
             return
-        from diagnostic_msgs.msg import DiagnosticStatus
+        from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
-        reasons = {FAULT_NONE: "ok", FAULT_STALE_ODOM: "stale odometry: force zero",
-                   FAULT_STALE_POSE: "stale device pose: command and force zero"}
         level = DiagnosticStatus.OK if fault == FAULT_NONE else DiagnosticStatus.WARN
-        (self.rospy.loginfo if fault == FAULT_NONE else self.rospy.logwarn)(
-            "safeteleop generator: %s", reasons[fault])
         array = self._messages[3]()
         array.header.stamp = self.rospy.Time.now()
-        array.status.append(DiagnosticStatus(level=level, name="safeteleop generator",
-                                             message=reasons[fault]))
+        status = DiagnosticStatus(level=level, name="safeteleop generator",
+                                  message=reason or "ok")
+        status.values = [KeyValue(key=k, value=str(v))
+                         for k, v in self.handler.summary().items()]
+        array.status.append(status)
         self.diagnostics.publish(array)
         self.fault = fault
+        self.reason = reason
 
     def _tick(self, _event: Any) -> None:
         Twist, WrenchStamped, Float64MultiArray, _ = self._messages
-        now = time.monotonic()
+        now = self._clock()
         m = self.m
-        pose_age = now - self.pose[0] if self.pose else math.inf
-        odom_age = now - self.odom[0] if self.odom else math.inf
+        pose, odom = self.pose, self.odom
+        pose_age = now - pose[0] if pose else math.inf
+        odom_age = now - odom[0] if odom else math.inf
         x2d = np.zeros(m)
         F = np.zeros(m)
         F_ref = np.zeros(m)
-        p = self.odom[1] if self.odom else np.zeros(m)
-        v = self.odom[2] if self.odom else np.zeros(m)
-        if pose_age > self.stale_pose_s:
-            fault = FAULT_STALE_POSE
-        else:
-            assert self.pose is not None
-            x2d = self.device.commanded_velocity(self.W @ self.pose[1])
-            if odom_age > self.stale_odom_s:
-                fault = FAULT_STALE_ODOM
-            else:
-                fault = FAULT_NONE
-                F = self.generator.step(p, v, x2d)
-                F_ref = self.generator.reference_force
-        self._report(fault)
+        p = odom[1] if odom else np.zeros(m)
+        v = odom[2] if odom else np.zeros(m)
+        command = self.device.commanded_velocity(self.W @ pose[1]) if pose else x2d
+        if pose:
+            self.handler.input(pose[0], command)
+        if odom:
+            self.handler.state(odom[0], p, v)
+        verdict = self.handler.assess(now)
+        if verdict.enabled:
+            x2d = command
+            F = self.generator.step(p, v, x2d)
+            F_ref = self.generator.reference_force
+        fault = sum(FAULT_BITS[f] for f in verdict.active)
+        if not verdict.enabled and not verdict.active:
+            fault = WAITING if verdict.waiting else NOT_ARMED
+        self._report(fault, verdict.reason)
+        self.output.hold(self.device.device_force(F) if verdict.enabled else None,
+                         verdict.enabled)
         command = Twist()
         command.linear.x, command.linear.y, command.linear.z = (*x2d, 0.0, 0.0)[:3]
         self.cmd.publish(command)
         wrench = WrenchStamped()
         wrench.header.stamp = self.rospy.Time.now()
         wrench.header.frame_id = "device"
-        device_force = self.W.T @ self.device.device_force(F)
+        device_force = self.W.T @ self.output.tick()
         wrench.wrench.force.x, wrench.wrench.force.y, wrench.wrench.force.z = device_force
         self.force.publish(wrench)
         h_min = float(barrier_values(self.scenario.barriers, p).min())

@@ -143,14 +143,21 @@ def barrier_values(barriers: Sequence[Barrier], p: FloatArray) -> FloatArray:
     barriers : sequence of Barrier
         The obstacles.
     p : numpy.ndarray
-        Positions ``(..., m)``.
+        Positions ``(..., m)``; a non-finite position (a faulty state) gets NaN values.
 
     Returns
     -------
     numpy.ndarray
         Barrier values.
     """
-    return np.stack([np.asarray(b.value(p)) for b in barriers], axis=-1)
+    p = np.asarray(p, dtype=float)
+    finite = np.all(np.isfinite(p), axis=-1)
+    if np.all(finite):
+        return np.stack([np.asarray(b.value(p)) for b in barriers], axis=-1)
+    values = np.full((*p.shape[:-1], len(barriers)), np.nan)
+    if np.any(finite):
+        values[finite] = barrier_values(barriers, p[finite])
+    return values
 
 
 def simulate(plant: Plant, generator: HapticGenerator, operator: SimulatedOperator,
