@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 from scipy import linalg
 
 import safeteleop as stp
+import safeteleop.channel as stp_channel
 from safeteleop.baselines import (
     PassivityTankGenerator,
     RiskFieldGenerator,
@@ -51,6 +52,33 @@ def test_batch_equals_the_single_loop(condition, seed, profile):
             np.testing.assert_allclose(batch.trajectories[name][:, i], getattr(run, name),
                                        rtol=1e-9, atol=1e-9)
         assert batch.force_energy[i] == pytest.approx(np.sum(run.F**2) * SCENARIO.dt)
+
+
+@pytest.mark.parametrize("condition", CONDITIONS[:3], ids=lambda c: c.label)
+@settings(max_examples=3)
+@given(seed=st.integers(0, 2**31 - 1))
+def test_batch_equals_the_single_loop_over_a_faulty_network(condition, seed):
+    channel = stp_channel.ChannelModel(delay_s=0.07, jitter_s=0.05, distribution="normal",
+                                       loss=0.2, burst=3.0, duplicate=0.1, reorder=0.1,
+                                       seed=seed % 1000)
+    population = sample_population(3, seed, device=SCENARIO.device, duration=8.0,
+                                   profile="held_push")
+    batch = simulate_batch(condition, WALL, SCENARIO.dt, SCENARIO.K, population,
+                           SCENARIO.device, 8.0, start_position=[0.0, 0.0], record=[0, 1, 2],
+                           channel=channel, loops=[7, 8, 9])
+    assert batch.stale_state.sum() > 0
+    for i in range(3):
+        device = dataclasses.replace(SCENARIO.device, force_scale=float(population.force_scale[i]))
+        operator = SimulatedOperator(population.model(i), population.plan(i), device)
+        run = simulate(DoubleIntegrator(2), condition.create(WALL, SCENARIO.dt, SCENARIO.K),
+                       operator, device, WALL, 8.0, start_position=[0.0, 0.0],
+                       start_velocity=[0.0, 0.0], channel=channel, loop=7 + i)
+        for name in ("p", "v", "x2d", "F", "F_ref"):
+            np.testing.assert_allclose(batch.trajectories[name][:, i], getattr(run, name),
+                                       rtol=1e-9, atol=1e-9)
+        assert batch.stale_state[i] == run.faults["stale_state"]
+        assert batch.stale_command[i] == run.faults["stale_command"]
+        assert batch.paused_fraction[i] == pytest.approx(1.0 - run.enabled.mean())
 
 
 def test_population_gains_match_the_operator_model():

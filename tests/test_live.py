@@ -119,3 +119,31 @@ def test_keys_fly_the_uav_to_the_wall_and_closing_the_page_stops_it(fly):
     y = np.array([m["p"][1] for m in messages["/control"]])
     assert y.max() > start + 2.0
     assert len(messages["/servo"]) > 1000
+
+
+@pytest.mark.parametrize("stop", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_fly_finishes_its_log_on_sigint_and_sigterm(tmp_path, stop):
+    process = subprocess.Popen([sys.executable, "-m", "safeteleop.cli", "fly", "--port", "0",
+                                "--input", "operator", "--out", str(tmp_path),
+                                "--channel", "delay=0.05,loss=0.2,seed=1"],
+                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                               start_new_session=True)
+    try:
+        assert wait_for(lambda: any(p.stat().st_size > 100_000
+                                    for p in tmp_path.glob("flight-*.mcap.part")), 60)
+        os.killpg(process.pid, stop)
+        output, _ = process.communicate(timeout=60)
+    finally:
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+    assert process.returncode == 0, output
+    assert "fault onsets" in output and "log" in output
+    assert not list(tmp_path.glob("*.part"))           # finished and renamed
+    (log,) = tmp_path.glob("flight-*.mcap")
+    messages, metadata = read_log(log)
+    assert metadata["channel"] == "delay=0.05,loss=0.2,seed=1"
+    assert len(messages["/control"]) > 20 and len(messages["/servo"]) > 1000
+    from safeteleop.recording import read_summary
+
+    summary = read_summary(log)
+    assert summary["channel"]["state"]["lost"] > 0 and "loop" in summary

@@ -130,7 +130,8 @@ def test_cli_rejects_a_malformed_scenario_by_file_and_field(tmp_path):
     assert str(bad) in result.stdout and "'dt'" in result.stdout
 
 
-def test_ctrl_c_leaves_complete_logs(tmp_path):
+@pytest.mark.parametrize("stop", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_ctrl_c_and_sigterm_leave_complete_logs(tmp_path, stop):
     process = subprocess.Popen([sys.executable, "-m", "safeteleop.cli", "reproduce", "--out",
                                 str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                text=True)
@@ -139,9 +140,9 @@ def test_ctrl_c_leaves_complete_logs(tmp_path):
     while time.monotonic() < deadline and len(list(logs.glob("*.mcap"))) < 2:
         time.sleep(0.05)
     time.sleep(0.2)
-    process.send_signal(signal.SIGINT)
+    process.send_signal(stop)
     stdout, _ = process.communicate(timeout=60)
-    assert process.returncode == 130, stdout
+    assert process.returncode == 128 + stop, stdout
     assert "interrupted" in stdout
     files = sorted(logs.glob("*.mcap"), key=lambda path: path.stat().st_mtime)
     assert len(files) >= 2

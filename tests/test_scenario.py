@@ -93,6 +93,21 @@ def test_a_minimal_file_gets_the_documented_defaults(tmp_path):
         (("[start]", "[operator]\nmass_kg = -1\n[start]"), "operator.mass_kg", "> 0"),
         (("[start]", "[operator]\nreaction_delay_s = \"soon\"\n[start]"),
          "operator.reaction_delay_s", "a finite number"),
+        (("[start]", "[device]\nforce_rate_n_per_s = 0\n[start]"), "device.force_rate_n_per_s",
+         "> 0"),
+        (("[start]", "[device]\nforce_ramp_s = -1\n[start]"), "device.force_ramp_s", "> 0"),
+        (("[start]", "[channel]\ndelay_s = -0.1\n[start]"), "channel.delay_s", ">= 0"),
+        (("[start]", "[channel]\ndelay_s = inf\n[start]"), "channel.delay_s", "finite"),
+        (("[start]", "[channel]\nloss = 1.0\n[start]"), "channel.loss", "<= 0.99"),
+        (("[start]", "[channel]\nburst = 0.5\n[start]"), "channel", "burst must be 0"),
+        (("[start]", "[channel]\ndistribution = \"pareto\"\n[start]"), "channel.distribution",
+         "one of"),
+        (("[start]", "[channel]\nseed = 1.5\n[start]"), "channel.seed", "whole number"),
+        (("[start]", "[channel]\nlatency = 1\n[start]"), "channel.latency", "unknown"),
+        (("[start]", "[faults]\nstale_state_s = 0\n[start]"), "faults.stale_state_s", "> 0"),
+        (("[start]", "[faults]\nrearm = 1\n[start]"), "faults.rearm", "true or false"),
+        (("[start]", "[faults]\nstale_input_s = 1e9\n[start]"), "faults.stale_input_s",
+         "<= 60"),
     ],
 )
 def test_malformed_files_name_the_file_the_field_and_the_expectation(tmp_path, change, field,
@@ -121,8 +136,32 @@ def test_duplicate_condition_labels_are_rejected(tmp_path):
         load_scenario(write(tmp_path, text))
 
 
+def test_channel_faults_and_device_limits_are_read(tmp_path):
+    text = MINIMAL.replace("[start]", """[device]
+force_rate_n_per_s = 50.0
+force_ramp_s = 0.5
+[channel]
+delay_s = 0.1
+jitter_s = 0.02
+distribution = "normal"
+loss = 0.05
+burst = 3
+seed = 4
+[faults]
+stale_input_s = 0.3
+rearm = false
+[start]""")
+    scenario = load_scenario(write(tmp_path, text))
+    assert scenario.device.force_rate_n_per_s == 50.0 and scenario.device.force_ramp_s == 0.5
+    assert scenario.channel.describe() == (
+        "delay=0.1,jitter=0.02,distribution=normal,loss=0.05,burst=3.0,seed=4")
+    assert scenario.faults.stale_input_s == 0.3 and scenario.faults.rearm is False
+    assert scenario.faults.stale_state_s == 0.1            # the default
+
+
 @given(st.dictionaries(st.sampled_from(["name", "dt", "duration", "start", "plan", "barriers",
-                                        "conditions", "K", "device", "x"]),
+                                        "conditions", "K", "device", "channel", "faults",
+                                        "x"]),
                        st.one_of(st.none(), st.integers(), st.floats(), st.text(max_size=5),
                                  st.lists(st.floats(), max_size=3),
                                  st.dictionaries(st.text(max_size=3), st.integers(),

@@ -78,6 +78,65 @@ def test_cli_sweep_writes_report_table_and_figure(tmp_path):
     assert (tmp_path / "out" / "stability.png").stat().st_size > 10_000
 
 
+NETWORK = TINY.replace("[[methods]]", """[channel]
+delay_s = [0.0, 0.4]
+loss = [0.0, 0.3]
+burst = 4
+[[methods]]""", 1)
+
+
+def test_channel_variants_are_crossed_and_reported(tmp_path):
+    path = tmp_path / "network.toml"
+    path.write_text(NETWORK)
+    config = load_sweep(path)
+    assert [c.describe() for c in config.channels] == [
+        "burst=4.0", "loss=0.3,burst=4.0", "delay=0.4,burst=4.0", "delay=0.4,loss=0.3,burst=4.0"]
+    assert len(config.tasks()) == 3 * 2 * 4
+    result = subprocess.run([sys.executable, "-m", "safeteleop.cli", "sweep", str(path),
+                             "--local", "--out", str(tmp_path / "out")], capture_output=True,
+                            text=True, timeout=600)
+    assert result.returncode == 0, result.stderr
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert "## Delay and packet loss" in report and "stops being bounded" in report
+    assert (tmp_path / "out" / "network.png").stat().st_size > 10_000
+    import csv
+
+    with (tmp_path / "out" / "results.csv").open() as stream:
+        rows = list(csv.DictReader(stream))
+    assert len(rows) == 20 * 3 * 4
+    lossy = [r for r in rows if float(r["loss"]) == 0.3]
+    clean = [r for r in rows if float(r["loss"]) == 0.0]
+    assert all(int(r["lost_packets"]) > 0 for r in lossy)
+    assert all(int(r["lost_packets"]) == 0 and int(r["stale_state"]) == 0 for r in clean)
+    assert sum(int(r["stale_state"]) for r in lossy) > 0
+
+
+def test_critical_delay_is_the_first_unbounded_delay():
+    from safeteleop.sweep import critical_delays
+
+    n = 40
+    columns = {"condition": np.array(["a"] * (3 * n) + ["b"] * (3 * n)),
+               "loss": np.zeros(6 * n), "jitter_s": np.zeros(6 * n),
+               "delay_s": np.tile(np.repeat([0.0, 0.2, 0.4], n), 2),
+               "bounded": np.concatenate([np.ones(n), np.r_[np.ones(n - 3), np.zeros(3)],
+                                          np.zeros(n), np.ones(3 * n)]).astype(bool)}
+    rows = critical_delays(columns, np.ones(6 * n, dtype=bool))
+    assert [(r["condition"], r["critical_delay_s"]) for r in rows] == [("a", 0.2), ("b", None)]
+
+
+@pytest.mark.parametrize(("change", "match"), [
+    (("burst = 4", "burst = 0.5"), "burst must be 0"),
+    (("loss = [0.0, 0.3]", "loss = []"), r"channel.loss"),
+    (("loss = [0.0, 0.3]", "loss = [0.0, 2.0]"), r"channel.loss"),
+    (("burst = 4", "burst = 4\nlatency = 1"), "unknown"),
+])
+def test_malformed_channel_tables_are_rejected(tmp_path, change, match):
+    path = tmp_path / "bad.toml"
+    path.write_text(NETWORK.replace(*change))
+    with pytest.raises(ScenarioError, match=match):
+        load_sweep(path)
+
+
 def test_shortened_keeps_the_grid():
     config = shortened(load_sweep(), 10, 2.0)
     assert config.size == 10 and config.duration == 2.0

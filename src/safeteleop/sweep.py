@@ -420,7 +420,8 @@ def _table(rows: Iterable[dict[str, Any]], names: Sequence[str]) -> str:
         cells = []
         for name in names:
             value = row[name]
-            cells.append(f"{value:.1%}" if name in ("bounded", "collided", "violated", "paused")
+            cells.append(f"{value:.1%}" if name in ("bounded", "collided", "violated", "paused",
+                                                     "diverged")
                          else f"{value:.3g}" if isinstance(value, float) else str(value))
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
@@ -503,6 +504,8 @@ def write_report(config: SweepConfig, columns: dict[str, np.ndarray], out: Path,
 
 #: A group whose bounded fraction falls below this has stopped being bounded.
 BOUNDED_LEVEL = 0.95
+#: The network section counts operators with ``c_F γ_h`` below this (k = 1 small gain).
+COVERED = 0.9
 
 
 def critical_delays(columns: dict[str, np.ndarray], where: np.ndarray) -> list[dict[str, Any]]:
@@ -560,7 +563,10 @@ def network_report(config: SweepConfig, columns: dict[str, np.ndarray], out: Pat
     """
     from safeteleop.figures import plot_network
 
-    scene = columns["scene"] == config.scenes[0].name
+    # Operators the small-gain theorem covers with k = 1 on an ideal link (the same ones
+    # for every law): what remains unbounded is the network's doing.
+    covered = columns["force_scale"] * columns["gamma_h"] < COVERED
+    scene = (columns["scene"] == config.scenes[0].name) & covered
     plot_network(columns, scene, out / "network.png", BOUNDED_LEVEL)
     table = []
     for row in critical_delays(columns, scene):
@@ -573,25 +579,39 @@ def network_report(config: SweepConfig, columns: dict[str, np.ndarray], out: Pat
             columns["delay_s"] == row["delay_s"]) & (columns["loss"] == row["loss"])
         row["median_margin"] = float(np.median(columns["margin"][group]))
         row["median_min_distance_m"] = float(np.median(columns["min_distance_m"][group]))
+        row["diverged"] = float(columns["unbounded"][group].mean())
         row["stale_state_onsets"] = float(columns["stale_state"][group].mean())
         row["paused"] = float(columns["paused_fraction"][group].mean())
     policy = config.scenario.faults
     return ["## Delay and packet loss", "",
-            f"Channel variants on the UAV state and command links: "
-            f"{', '.join(c.describe() for c in config.channels)}. Watchdogs: UAV state stale "
+            f"Channel variants on the UAV state and command links (crossed): one-way delay "
+            f"{sorted({c.delay_s for c in config.channels})} s × loss "
+            f"{sorted({c.loss for c in config.channels})}"
+            + (f" × jitter {sorted({c.jitter_s for c in config.channels})} s"
+               if len({c.jitter_s for c in config.channels}) > 1 else "")
+            + f". Watchdogs: UAV state stale "
             f"after {policy.stale_state_s:g} s, command after {policy.stale_command_s:g} s "
             f"(then command zero, force ramped off). A delay alone never trips them (a steady "
-            f"stream is fresh); losses do.", "",
+            f"stream is fresh); losses do. Only the "
+            f"{int(scene.sum() / max(len(config.conditions) * len(config.channels), 1)):,} "
+            f"operators with c_F·γ_h < {COVERED:g} (inside the small-gain condition for "
+            f"k = 1 on an ideal link) are counted, the same ones for every law.", "",
             "![delay and loss against boundedness, distance and L2 margin](network.png)", "",
             f"**Delay at which each loop stops being bounded** (bounded fraction below "
             f"{BOUNDED_LEVEL:.0%}):", "",
             _table(table, ("condition", "loss", "jitter_s", "critical_delay_s")), "",
-            _table(groups, ("condition", "delay_s", "loss", "runs", "bounded", "collided",
-                            "violated", "median_margin", "median_min_distance_m",
+            _table(groups, ("condition", "delay_s", "loss", "runs", "bounded", "diverged",
+                            "collided", "violated", "median_margin", "median_min_distance_m",
                             "stale_state_onsets", "paused")), "",
-            "*violated*: the L2 inequality's margin is negative — with delay the law "
-            "projects against a velocity the UAV had, not the one it has, so the guarantee "
-            "is not the paper's any more; this is what the table measures.", ""]
+            "*diverged*: speed above three times the largest command (or non-finite); "
+            "*bounded* also asks for no sustained oscillation over the final 2 s, and on a "
+            "lossy link the watchdog's stops (command zero while the state is stale) are "
+            "velocity changes too, so part of the drop with loss is stop-and-go rather "
+            "than instability — *diverged* is the blow-up alone. *violated*: the L2 "
+            "inequality's margin is negative: with delay the law projects against a "
+            "velocity the UAV had, not the one it has, so the paper's guarantee no longer "
+            "holds by construction; this is what the table measures. *paused*: fraction of "
+            "control steps in the safe state (or waiting for the first state).", ""]
 
 
 def shortened(config: SweepConfig, size: int, duration: float | None = None) -> SweepConfig:
