@@ -271,6 +271,9 @@ def plot_network(columns: Mapping[str, np.ndarray], rows: np.ndarray, path: Path
                  level: float) -> None:
     """Write boundedness, smallest distance and L2 margin against channel delay, per law.
 
+    One row of panels per intention profile; one colour per force law, one line style
+    per loss rate.
+
     Parameters
     ----------
     columns : mapping of str to numpy.ndarray
@@ -284,44 +287,50 @@ def plot_network(columns: Mapping[str, np.ndarray], rows: np.ndarray, path: Path
     """
     conditions = list(dict.fromkeys(columns["condition"][rows].tolist()))
     losses = sorted(set(columns["loss"][rows].tolist()))
+    profiles = sorted(set(columns["profile"][rows].tolist()))
     styles = ["-", "--", ":", "-."]
-    fig, panels = plt.subplots(1, 3, figsize=(17.0, 4.8), layout="constrained")
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    for c, condition in enumerate(conditions):
-        for s, loss in enumerate(losses):
-            group = rows & (columns["condition"] == condition) & (columns["loss"] == loss)
-            delays = np.unique(columns["delay_s"][group])
-            if delays.size == 0:
-                continue
-            bounded, distance, low, high, margin = [], [], [], [], []
-            for delay in delays:
-                inside = group & (columns["delay_s"] == delay)
-                bounded.append(columns["bounded"][inside].mean())
-                values = columns["min_distance_m"][inside]
-                distance.append(np.median(values))
-                low.append(np.percentile(values, 10))
-                high.append(np.percentile(values, 90))
-                margin.append(np.median(columns["margin"][inside]))
-            style = dict(color=colours[c % len(colours)], linestyle=styles[s % len(styles)],
-                         marker="o", markersize=3)
-            label = f"{condition}, loss {loss:g}"
-            panels[0].plot(delays, bounded, label=label, **style)
-            panels[1].plot(delays, distance, **style)
-            if s == 0:
-                panels[1].fill_between(delays, low, high, color=style["color"], alpha=0.12)
-            panels[2].plot(delays, margin, **style)
-    panels[0].axhline(level, color="black", linewidth=0.8)
-    panels[0].set_ylabel("fraction of runs bounded")
-    panels[0].set_ylim(-0.02, 1.02)
-    panels[1].axhline(0.0, color="black", linewidth=0.8)
-    panels[1].set_ylabel("smallest distance to the obstacle, m (median, 10–90 %)")
-    panels[2].axhline(0.0, color="black", linewidth=0.8)
-    panels[2].set_ylabel("L2 margin ∫|x2d|²/k² + … − ∫|F|² (median)")
-    for panel in panels:
-        panel.set_xlabel("one-way delay on state and command links, s")
-        panel.grid(alpha=0.3)
-    handles, labels = panels[0].get_legend_handles_labels()
+    fig, grid = plt.subplots(len(profiles), 3, figsize=(17.0, 4.2 * len(profiles)),
+                             layout="constrained", squeeze=False)
+    for panels, profile in zip(grid, profiles, strict=True):
+        for c, condition in enumerate(conditions):
+            for s, loss in enumerate(losses):
+                group = rows & (columns["condition"] == condition) & (
+                    columns["loss"] == loss) & (columns["profile"] == profile)
+                delays = np.unique(columns["delay_s"][group])
+                if delays.size == 0:
+                    continue
+                bounded, distance, low, high, margin = [], [], [], [], []
+                for delay in delays:
+                    inside = group & (columns["delay_s"] == delay)
+                    bounded.append(columns["bounded"][inside].mean())
+                    values = columns["min_distance_m"][inside]
+                    distance.append(np.median(values))
+                    low.append(np.percentile(values, 25))
+                    high.append(np.percentile(values, 75))
+                    margin.append(np.median(columns["margin"][inside]))
+                style = dict(color=colours[c % len(colours)], linestyle=styles[s % len(styles)],
+                             marker="o", markersize=3)
+                panels[0].plot(delays, bounded, label=f"{condition}, loss {loss:g}", **style)
+                panels[1].plot(delays, distance, **style)
+                if s == 0:
+                    panels[1].fill_between(delays, low, high, color=style["color"], alpha=0.12)
+                panels[2].plot(delays, margin, **style)
+        panels[0].axhline(level, color="black", linewidth=0.8)
+        panels[0].set_ylabel("fraction of runs bounded")
+        panels[0].set_ylim(-0.02, 1.02)
+        panels[0].set_title(f"profile: {profile}", loc="left", fontsize=10)
+        panels[1].axhline(0.0, color="black", linewidth=0.8)
+        panels[1].set_ylabel("smallest distance, m (median, IQR)")
+        panels[2].axhline(0.0, color="black", linewidth=0.8)
+        panels[2].set_yscale("symlog", linthresh=1.0)
+        panels[2].set_ylabel("L2 margin (median; < 0: violated)")
+        for panel in panels:
+            panel.set_xlabel("one-way delay on state and command links, s")
+            panel.grid(alpha=0.3)
+    handles, labels = grid[0][0].get_legend_handles_labels()
     fig.legend(handles, labels, fontsize=7, loc="outside right center")
-    fig.suptitle("Network delay and loss against the person–device–UAV loop")
-    fig.savefig(path, dpi=120)
+    fig.suptitle("Network delay and loss against the person–device–UAV loop "
+                 "(operators inside the small-gain condition)")
+    fig.savefig(path, dpi=110)
     plt.close(fig)
