@@ -39,16 +39,15 @@ from typing import Any
 
 import numpy as np
 
-from safeteleop.channel import LINKS, Channel, ChannelModel
-from safeteleop.device import ForceOutput
-from safeteleop.faults import Fault, FaultHandler
+from safeteleop.channel import ChannelModel
+from safeteleop.faults import Fault
 from safeteleop.generators import Method
 from safeteleop.operator import SimulatedOperator
 from safeteleop.plants import Plant
 from safeteleop.recording import McapRecorder
 from safeteleop.reproduce import make_plant
 from safeteleop.scenario import Condition, Scenario
-from safeteleop.simulation import ControlStep, barrier_values
+from safeteleop.simulation import ControlStep, Station
 from safeteleop.storage import EnergyRate
 from safeteleop.validation import FloatArray
 
@@ -145,8 +144,10 @@ class LiveSession:
         self.operator = (SimulatedOperator(scenario.operator, scenario.plan, self.device)
                          if source == "operator" else None)
         self.channel = scenario.channel if channel is None else channel
-        self.handler = FaultHandler(scenario.faults)
-        self.output = ForceOutput(self.device, self.dim)
+        self.station = Station(self.generator, self.device, scenario.barriers, self.dim,
+                               scenario.faults, self.channel)
+        self.handler = self.station.handler
+        self.output = self.station.output
         self.log_path = log_path
         self.stats = LoopStats()
         self.lock = threading.Lock()
@@ -159,8 +160,6 @@ class LiveSession:
         self.arm_requested = False
         self.history: deque[tuple[float, float, float, float, float]] = deque(maxlen=400)
         self.t = 0.0
-        self.links = ({name: Channel(self.channel, name) for name in LINKS}
-                      if not self.channel.ideal else None)
 
     @property
     def faults(self) -> int:
@@ -202,63 +201,26 @@ class LiveSession:
         return d, self.t - age
 
     def _control(self, recorder: McapRecorder) -> FloatArray:
-        """One control step: watchdogs, law, command; returns the UAV's ``u_ref``."""
-        dt = self.scenario.dt
-        t = self.t
+        """One control step (:class:`~safeteleop.simulation.Station`); returns ``u_ref``."""
         arm = self._apply_requests()
-        p_uav = self.plant.position.copy()
-        v_uav = self.plant.velocity.copy()
-        p, v = p_uav, v_uav
-        if self.links is None:
-            self.handler.state(t, p_uav, v_uav)
-        else:
-            self.links["state"].send(t, (p_uav, v_uav))
-            held = self.links["state"].receive(t)
-            if held is not None:
-                p, v = held.payload
-                self.handler.state(held.arrival_s, p, v)
         d, arrival = self._displacement()
-        x2d_operator = self.device.commanded_velocity(d)
-        if math.isfinite(arrival):
-            self.handler.input(arrival, x2d_operator)
-        if arm:  # after the newest input, so a hand just brought to rest counts
-            refusal = self.handler.arm(t)
-            self.arm_message = f"arm refused: {refusal}" if refusal else "armed"
+        step = self.station.control(self.t, self.plant.position.copy(),
+                                    self.plant.velocity.copy(), d, arrival, arm=arm)
+        if arm:
+            self.arm_message = self.station.arm_message
             logger.info("live loop: %s", self.arm_message)
-        verdict = self.handler.assess(t)
-        zero = np.zeros(self.dim)
-        if verdict.enabled:
-            F = self.generator.step(p, v, x2d_operator)
-            F_ref = self.generator.reference_force
-            x2d = x2d_operator
-        else:
-            F, F_ref, x2d = zero, zero, zero
-        command = x2d
-        if self.links is not None:
-            self.links["command"].send(t, x2d)
-            held_command = self.links["command"].receive(t)
-            fresh = held_command is not None and self.scenario.faults.command_fresh(
-                t, held_command.arrival_s)
-            self.handler.note(t, Fault.STALE_COMMAND, held_command is not None and not fresh)
-            command = held_command.payload if fresh and held_command is not None else zero
-        u_ref = np.where(np.isfinite(v_uav), (command - v_uav) / dt, 0.0)
-        force_n = self.device.device_force(F)
-        self.output.hold(force_n if verdict.enabled else None, verdict.enabled)
-        self.handler.note(t, Fault.CONTINUOUS_FORCE, self.output.over_budget)
-        if verdict.reason != self.fault:
-            (logger.warning if verdict.active else logger.info)(
-                "live loop: %s", verdict.reason or "flying")
-            self.fault = verdict.reason
-        step = ControlStep(t=t, p=p_uav, v=v_uav, x2d=x2d, u_ref=u_ref, u_cbf=u_ref + F_ref,
-                           F_ref=F_ref, F=F, energy=float(self.generator.energy),
-                           h=barrier_values(self.scenario.barriers, p_uav), d_m=d,
-                           force_n=force_n, enabled=verdict.enabled, fault=verdict.reason)
+        self.handler.note(self.t, Fault.CONTINUOUS_FORCE, self.output.over_budget)
+        if step.fault != self.fault:
+            (logger.warning if step.fault and not step.fault.startswith("waiting")
+             else logger.info)("live loop: %s", step.fault or "flying")
+            self.fault = step.fault
         recorder.control(step)
         with self.lock:
             self.latest = step
-            self.history.append((t, float(step.h.min()), float(np.linalg.norm(v_uav)),
-                                 float(np.linalg.norm(F)), float(np.linalg.norm(F_ref))))
-        return u_ref
+            self.history.append((step.t, float(step.h.min()), float(np.linalg.norm(step.v)),
+                                 float(np.linalg.norm(step.F)),
+                                 float(np.linalg.norm(step.F_ref))))
+        return step.u_ref
 
     def run(self, duration: float | None = None) -> None:
         """Run the loop until :meth:`stop` (or for ``duration`` seconds).
@@ -312,8 +274,8 @@ class LiveSession:
                     while time.perf_counter() < deadline:
                         pass
             finally:
-                recorder.summary.update(loop=self.stats.summary(), channel={
-                    name: link.stats.as_dict() for name, link in (self.links or {}).items()})
+                recorder.summary.update(loop=self.stats.summary(),
+                                        channel=self.station.network_stats())
 
     def _apply_requests(self) -> bool:
         with self.lock:
@@ -323,6 +285,7 @@ class LiveSession:
             self.condition = pending
             self.generator = pending.create(self.scenario.barriers, self.scenario.dt,
                                             self.scenario.K)
+            self.station.generator = self.generator
         if reset:
             self.plant.reset(self.scenario.start_position, self.scenario.start_velocity)
             self.generator.reset()

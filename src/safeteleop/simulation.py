@@ -18,16 +18,16 @@ log is complete up to the moment a run is interrupted.
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from safeteleop import validation
 from safeteleop.barriers import Barrier
-from safeteleop.channel import LINKS, ChannelModel, Schedule, schedule
+from safeteleop.channel import LINKS, Channel, ChannelModel
 from safeteleop.device import DeviceProfile, ForceOutput
 from safeteleop.faults import Fault, FaultEvent, FaultHandler, FaultPolicy
 from safeteleop.generators import HapticGenerator
@@ -214,16 +214,12 @@ def simulate(plant: Plant, generator: HapticGenerator, operator: SimulatedOperat
     if ticks < 1 or abs(ticks * servo - dt) > 1e-9 * dt:
         raise ValueError(f"dt ({dt:g} s) must be a whole number of servo periods ({servo:g} s)")
     steps = round(validation.positive("duration", duration) / dt)
-    policy = faults or FaultPolicy()
-    handler = FaultHandler(policy, on_event=on_fault, log_level=logging.INFO)
-    output = ForceOutput(device, operator.dim)
-    links = ({name: schedule(channel, name, steps, dt, [loop]) for name in LINKS}
-             if channel is not None and not channel.ideal else None)
+    station = Station(generator, device, barriers, operator.dim, faults or FaultPolicy(),
+                      channel, loop, on_fault, log_level=logging.INFO)
     generator.reset()
     operator.reset()
     plant.reset(start_position, start_velocity)
     m = operator.dim
-    zero = np.zeros(m)
     records: dict[str, list] = {name: [] for name in (
         "t", "p", "v", "x2d", "u_ref", "u_cbf", "F_ref", "F", "energy", "h", "d_m", "force_n",
         "enabled")}
@@ -232,36 +228,10 @@ def simulate(plant: Plant, generator: HapticGenerator, operator: SimulatedOperat
     servo_d = np.empty((steps * ticks, m))
     servo_f = np.empty((steps * ticks, m))
     servo_contact = np.zeros(steps * ticks, dtype=bool)
-    sent_states: list[tuple[FloatArray, FloatArray]] = []
-    sent_commands: list[FloatArray] = []
     d = operator.d.copy()
     for i in range(steps):
         t = i * dt
-        p_uav = plant.position.copy()
-        v_uav = plant.velocity.copy()
-        # The station: the newest UAV state it holds, the local stylus, the watchdogs.
-        sent_states.append((p_uav, v_uav))
-        p, v = _received(links, "state", i, t, sent_states, handler.state, (p_uav, v_uav))
-        x2d_operator = device.commanded_velocity(d)
-        handler.input(t, x2d_operator)
-        verdict = handler.assess(t)
-        if verdict.enabled:
-            F = generator.step(p, v, x2d_operator)
-            F_ref = generator.reference_force
-            x2d = x2d_operator
-        else:  # the safe state: command zero, the law paused (its tank kept)
-            F, F_ref, x2d = zero, zero, zero
-        # The UAV: the newest command it holds, zero once stale; its own velocity.
-        sent_commands.append(x2d)
-        x2d_uav = _received(links, "command", i, t, sent_commands, None, x2d,
-                            policy=policy, handler=handler)
-        u_ref = np.where(np.isfinite(v_uav), (x2d_uav - v_uav) / dt, 0.0)
-        force_n = device.device_force(F)
-        output.hold(force_n if verdict.enabled else None, verdict.enabled)
-        step = ControlStep(t=t, p=p_uav, v=v_uav, x2d=x2d, u_ref=u_ref, u_cbf=u_ref + F_ref,
-                           F_ref=F_ref, F=F, energy=float(generator.energy),
-                           h=barrier_values(barriers, p_uav), d_m=d.copy(), force_n=force_n,
-                           enabled=verdict.enabled, fault=verdict.reason)
+        step = station.control(t, plant.position.copy(), plant.velocity.copy(), d, t)
         for name in records:
             records[name].append(getattr(step, name))
         if on_control is not None:
@@ -269,8 +239,8 @@ def simulate(plant: Plant, generator: HapticGenerator, operator: SimulatedOperat
         for j in range(ticks):
             tick_t = t + j * servo
             w = disturbance(tick_t) if disturbance is not None else None
-            rendered = output.tick()
-            plant.step(u_ref, servo, w)
+            rendered = station.output.tick()
+            plant.step(step.u_ref, servo, w)
             d = operator.step(rendered)
             index = i * ticks + j
             servo_t[index] = tick_t + servo
@@ -281,38 +251,131 @@ def simulate(plant: Plant, generator: HapticGenerator, operator: SimulatedOperat
             servo_contact[index] = contact
             if on_servo is not None:
                 on_servo(tick_t + servo, d, rendered, contact)
-        handler.note(t + dt, Fault.CONTINUOUS_FORCE, output.over_budget)
+        station.handler.note(t + dt, Fault.CONTINUOUS_FORCE, station.output.over_budget)
     arrays = {name: np.array(values) for name, values in records.items()}
-    network = ({name: {"lost": int(link.lost[0]), "duplicated": int(link.duplicated[0])}
-                for name, link in links.items()} if links else {})
     return SimulationResult(dt=dt, servo_t=servo_t, servo_p=servo_p, servo_d_m=servo_d,
                             servo_force_n=servo_f, servo_contact=servo_contact,
                             final_p=plant.position.copy(), final_v=plant.velocity.copy(),
-                            faults=handler.summary(), fault_events=list(handler.events),
-                            channel=network, **arrays)
+                            faults=station.handler.summary(),
+                            fault_events=list(station.handler.events),
+                            channel=station.network_stats(), **arrays)
 
 
-def _received(links: dict[str, Schedule] | None, link: str, i: int, t: float,
-              sent: list[Any], observe: Callable[..., None] | None, ideal: Any, *,
-              policy: FaultPolicy | None = None, handler: FaultHandler | None = None) -> Any:
-    """Return what the receiving end of ``link`` holds at step ``i`` (UAV state or command).
+class Station:
+    """The operator station at each control instant, as every loop runs it.
 
-    With no channel the receiver holds the value just sent, arrived now. For the
-    command, the UAV's watchdog zeroes a stale one and reports it to ``handler``.
+    It holds the newest UAV state received (over the state link when there is a
+    network), asks the watchdogs (:class:`~safeteleop.faults.FaultHandler`), steps the
+    force law or keeps the safe state, sends the command (over the command link, where
+    the UAV zeroes a stale one), and hands the force to the device's output stage
+    (:class:`~safeteleop.device.ForceOutput`, ticked by the caller at the servo rate).
+    :func:`simulate` and the live loop both use it; the batch simulator is its
+    vectorised twin (tested equal).
+
+    Parameters
+    ----------
+    generator : HapticGenerator
+        The force law.
+    device : DeviceProfile
+        Map, force scale and output stage.
+    barriers : sequence of Barrier
+        Obstacles (for the recorded ``h``).
+    dim : int
+        Position dimension m.
+    policy : FaultPolicy
+        Watchdog timeouts.
+    channel : ChannelModel, optional
+        The network on the state and command links (None or ideal: none).
+    loop : int
+        Index of the channel's random streams.
+    on_fault : callable, optional
+        Called with ``(t, fault, active)`` on fault onsets and clearances.
+    log_level : int
+        Level of the fault messages.
     """
-    if links is None:
-        held, arrival = i, t
-    else:
-        held = int(links[link].held[i, 0])
-        arrival = float(links[link].arrival_s[i, 0])
-    if observe is not None:
-        if held >= 0:
-            observe(arrival, *sent[held])
-        return sent[held] if held >= 0 else tuple(np.full_like(x, np.nan) for x in ideal)
-    assert policy is not None and handler is not None
-    fresh = held >= 0 and policy.command_fresh(t, arrival)
-    handler.note(t, Fault.STALE_COMMAND, held >= 0 and not fresh)
-    return sent[held] if fresh else np.zeros_like(ideal)
+
+    def __init__(self, generator: HapticGenerator, device: DeviceProfile,
+                 barriers: Sequence[Barrier], dim: int, policy: FaultPolicy,
+                 channel: ChannelModel | None = None, loop: int = 0,
+                 on_fault: Callable[[float, Fault, bool], None] | None = None,
+                 log_level: int = logging.WARNING) -> None:
+        self.generator = generator
+        self.device = device
+        self.barriers = tuple(barriers)
+        self.policy = policy
+        self.dim = dim
+        self.handler = FaultHandler(policy, on_event=on_fault, log_level=log_level)
+        self.output = ForceOutput(device, self.dim)
+        self.links = ({name: Channel(channel, name, loop) for name in LINKS}
+                      if channel is not None and not channel.ideal else None)
+        self.arm_message = ""
+
+    def control(self, t: float, p_uav: FloatArray, v_uav: FloatArray, d_m: FloatArray,
+                input_arrival: float, arm: bool = False) -> ControlStep:
+        """Run one control instant; return its step (``u_ref`` is the UAV's).
+
+        Parameters
+        ----------
+        t : float
+            Now, s.
+        p_uav, v_uav : numpy.ndarray
+            The UAV's state now (sent over the state link).
+        d_m : numpy.ndarray
+            The newest stylus displacement, m.
+        input_arrival : float
+            When it arrived, s (-inf: no input yet).
+        arm : bool
+            Re-arm the operator input (after recording this input).
+
+        Returns
+        -------
+        ControlStep
+            What happened.
+        """
+        dt = self.generator.dt
+        zero = np.zeros(self.dim)
+        p, v = p_uav, v_uav
+        if self.links is None:
+            self.handler.state(t, p_uav, v_uav)
+        else:
+            self.links["state"].send(t, (p_uav, v_uav))
+            held = self.links["state"].receive(t)
+            p, v = held.payload if held is not None else (zero + np.nan, zero + np.nan)
+            if held is not None:
+                self.handler.state(held.arrival_s, p, v)
+        x2d_operator = self.device.commanded_velocity(d_m)
+        if input_arrival > -math.inf:
+            self.handler.input(input_arrival, x2d_operator)
+        if arm:
+            refusal = self.handler.arm(t)
+            self.arm_message = f"arm refused: {refusal}" if refusal else "armed"
+        verdict = self.handler.assess(t)
+        if verdict.enabled:
+            F = self.generator.step(p, v, x2d_operator)
+            F_ref = self.generator.reference_force
+            x2d = x2d_operator
+        else:  # the safe state: command zero, the law paused (its tank kept)
+            F, F_ref, x2d = zero, zero, zero
+        command = x2d
+        if self.links is not None:
+            self.links["command"].send(t, x2d)
+            held_command = self.links["command"].receive(t)
+            fresh = held_command is not None and self.policy.command_fresh(
+                t, held_command.arrival_s)
+            self.handler.note(t, Fault.STALE_COMMAND, held_command is not None and not fresh)
+            command = held_command.payload if fresh and held_command is not None else zero
+        u_ref = np.where(np.isfinite(v_uav), (command - v_uav) / dt, 0.0)
+        force_n = self.device.device_force(F)
+        self.output.hold(force_n if verdict.enabled else None, verdict.enabled)
+        return ControlStep(t=t, p=p_uav, v=v_uav, x2d=x2d, u_ref=u_ref, u_cbf=u_ref + F_ref,
+                           F_ref=F_ref, F=F, energy=float(self.generator.energy),
+                           h=barrier_values(self.barriers, p_uav),
+                           d_m=np.array(d_m, dtype=float), force_n=force_n,
+                           enabled=verdict.enabled, fault=verdict.reason)
+
+    def network_stats(self) -> dict[str, dict[str, int]]:
+        """Return each link's packet counts (empty without a network)."""
+        return {name: link.stats.as_dict() for name, link in (self.links or {}).items()}
 
 
 def shadow_forces(generator: HapticGenerator, flight: SimulationResult,
