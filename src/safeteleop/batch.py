@@ -35,7 +35,7 @@ from numpy.typing import ArrayLike
 from safeteleop import validation
 from safeteleop.barriers import Barrier
 from safeteleop.channel import LINKS, ChannelModel, schedule
-from safeteleop.device import DeviceProfile, force_segment
+from safeteleop.device import DeviceProfile
 from safeteleop.faults import FaultPolicy, is_stale
 from safeteleop.operator import IntentionPlan, OperatorModel
 from safeteleop.scenario import Condition
@@ -280,15 +280,10 @@ _CHUNK = 256
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _shaped(start, delta, rate, gain, slope, k):  # pragma: no cover - compiled
-    """Return the device force at tick ``k`` of a period (see ``device.ForceSegment``)."""
-    alpha = min(1.0, (k + 1) * rate)
-    g = min(1.0, max(0.0, gain + slope * (k + 1)))
-    if g < 1e-12:  # as device.ramp_gain
-        g = 0.0
-    elif g > 1.0 - 1e-12:
-        g = 1.0
-    return g * (start + delta * alpha)
+def _constant(rate, gain, slope):  # pragma: no cover - compiled
+    """Whether a device-output segment is constant: limit and ramp done (or off) at tick 0."""
+    on = rate >= 1.0 and gain > 1.0 - 1e-12 and slope >= 0.0
+    return on or (gain + slope < 1e-12 and slope <= 0.0)
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
@@ -301,9 +296,10 @@ def _advance(tick0, ticks, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_rate, 
     slot ``period % H``: rate limit and ramp, :class:`~safeteleop.device.ForceSegment`);
     the delayed one is the force felt ``delay`` ticks earlier (zero before the start).
     Loops run in chunks, ticks outside and loops inside, so the inner loop is
-    vectorised across loops.
+    vectorised across loops; a chunk whose forces are all constant over their segments
+    (the usual case) takes the plain held-force loop.
     """
-    N, m = P.shape
+    N = P.shape[0]
     H = seg_start.shape[1]
     K = plan.shape[1]
     felt_slot = (tick0 // period_ticks) % H
@@ -327,106 +323,241 @@ def _advance(tick0, ticks, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_rate, 
     for c in prange(chunks):
         start = c * _CHUNK
         stop = min(N, start + _CHUNK)
-        size = stop - start
-        first = np.empty(size, dtype=np.int64)
-        switch = np.empty(size, dtype=np.int64)
-        offset = np.empty(size, dtype=np.int64)
-        b_valid = np.empty(size, dtype=np.bool_)
-        b_slot = np.empty(size, dtype=np.int64)
-        a_slot = np.empty(size, dtype=np.int64)
-        b_start = np.empty(size)
-        b_delta = np.empty(size)
-        a_start = np.empty(size)
-        a_delta = np.empty(size)
-        f_start = np.empty(size)
-        f_delta = np.empty(size)
-        p = np.empty(size)
-        v = np.empty(size)
-        u = np.empty(size)
-        d = np.empty(size)
-        d_dot = np.empty(size)
-        low = np.empty(size)
-        rise = np.empty(size)
-        stiff = np.empty(size)
-        react = np.empty(size)
-        f00 = np.empty(size)
-        f01 = np.empty(size)
-        f10 = np.empty(size)
-        f11 = np.empty(size)
-        g0 = np.empty(size)
-        g1 = np.empty(size)
+        settled = True
+        for n in range(start, stop):
+            first = tick0 - delay[n]
+            period = first // period_ticks
+            for slot in (felt_slot, period % H, (period + 1) % H):
+                if not _constant(seg_rate[n, slot], seg_gain[n, slot], seg_slope[n, slot]):
+                    settled = False
+        if settled:
+            _chunk_held(start, stop, tick0, ticks, h, P, V, U, D, Ddot, seg_start, seg_delta,
+                        seg_gain, period_ticks, phi, gamma, stiffness, reaction, delay, plan,
+                        limit, segment, easing, felt_slot)
+        else:
+            _chunk_shaped(start, stop, tick0, ticks, h, P, V, U, D, Ddot, seg_start,
+                          seg_delta, seg_rate, seg_gain, seg_slope, period_ticks, phi, gamma,
+                          stiffness, reaction, delay, plan, limit, segment, easing, felt_slot)
+
+
+@njit(cache=True, error_model="numpy")
+def _chunk_held(start, stop, tick0, ticks, h, P, V, U, D, Ddot, seg_start, seg_delta,
+                seg_gain, period_ticks, phi, gamma, stiffness, reaction, delay, plan, limit,
+                segment, easing, felt_slot):  # pragma: no cover - compiled
+    """Loops ``start:stop`` whose device forces are constant over their segments."""
+    m = P.shape[1]
+    H = seg_start.shape[1]
+    size = stop - start
+    first = np.empty(size, dtype=np.int64)
+    switch = np.empty(size, dtype=np.int64)
+    before = np.empty(size)
+    after = np.empty(size)
+    felt = np.empty(size)
+    p = np.empty(size)
+    v = np.empty(size)
+    u = np.empty(size)
+    d = np.empty(size)
+    d_dot = np.empty(size)
+    low = np.empty(size)
+    rise = np.empty(size)
+    stiff = np.empty(size)
+    react = np.empty(size)
+    f00 = np.empty(size)
+    f01 = np.empty(size)
+    f10 = np.empty(size)
+    f11 = np.empty(size)
+    g0 = np.empty(size)
+    g1 = np.empty(size)
+    for i in range(size):
+        n = start + i
+        first[i] = tick0 - delay[n]
+        switch[i] = (first[i] // period_ticks + 1) * period_ticks - first[i]
+        stiff[i] = stiffness[n]
+        react[i] = reaction[n]
+        f00[i], f01[i] = phi[n, 0, 0], phi[n, 0, 1]
+        f10[i], f11[i] = phi[n, 1, 0], phi[n, 1, 1]
+        g0[i], g1[i] = gamma[n, 0], gamma[n, 1]
+    for a in range(m):
         for i in range(size):
             n = start + i
-            first[i] = tick0 - delay[n]
             period = first[i] // period_ticks
-            switch[i] = (period + 1) * period_ticks - first[i]
-            offset[i] = first[i] - period * period_ticks
-            b_valid[i] = first[i] >= 0
-            b_slot[i] = period % H
-            a_slot[i] = (period + 1) % H
-            stiff[i] = stiffness[n]
-            react[i] = reaction[n]
-            f00[i], f01[i] = phi[n, 0, 0], phi[n, 0, 1]
-            f10[i], f11[i] = phi[n, 1, 0], phi[n, 1, 1]
-            g0[i], g1[i] = gamma[n, 0], gamma[n, 1]
-        for a in range(m):
-            for i in range(size):
-                n = start + i
-                b_start[i] = seg_start[n, b_slot[i], a]
-                b_delta[i] = seg_delta[n, b_slot[i], a]
-                a_start[i] = seg_start[n, a_slot[i], a]
-                a_delta[i] = seg_delta[n, a_slot[i], a]
-                f_start[i] = seg_start[n, felt_slot, a]
-                f_delta[i] = seg_delta[n, felt_slot, a]
-                p[i] = P[n, a]
-                v[i] = V[n, a]
-                u[i] = U[n, a]
-                d[i] = D[n, a]
-                d_dot[i] = Ddot[n, a]
-            lim = limit[a]
-            current = -1
-            for j in range(ticks):
-                k = segment[j]
-                ease = easing[j]
-                if k != current:  # a new plan segment: load its end points
-                    for i in range(size):
-                        low[i] = plan[start + i, k, a]
-                        rise[i] = plan[start + i, k + 1, a] - low[i]
-                    current = k
+            b, s_ = period % H, (period + 1) % H
+            held_b = seg_start[n, b, a] + seg_delta[n, b, a] if seg_gain[n, b] > 0.5 else 0.0
+            before[i] = held_b if first[i] >= 0 else 0.0
+            after[i] = (seg_start[n, s_, a] + seg_delta[n, s_, a] if seg_gain[n, s_] > 0.5
+                        else 0.0)
+            felt[i] = (seg_start[n, felt_slot, a] + seg_delta[n, felt_slot, a]
+                       if seg_gain[n, felt_slot] > 0.5 else 0.0)
+            p[i] = P[n, a]
+            v[i] = V[n, a]
+            u[i] = U[n, a]
+            d[i] = D[n, a]
+            d_dot[i] = Ddot[n, a]
+        lim = limit[a]
+        current = -1
+        for j in range(ticks):
+            k = segment[j]
+            ease = easing[j]
+            if k != current:  # a new plan segment: load its end points
                 for i in range(size):
-                    n = start + i
-                    # Plant under the held u_ref (exact for the double integrator).
-                    p[i] = p[i] + v[i] * h + 0.5 * u[i] * h * h
-                    v[i] = v[i] + u[i] * h
-                    if j < switch[i]:
-                        if b_valid[i]:
-                            slot = b_slot[i]
-                            delayed = _shaped(b_start[i], b_delta[i], seg_rate[n, slot],
-                                              seg_gain[n, slot], seg_slope[n, slot],
-                                              offset[i] + j)
-                        else:
-                            delayed = 0.0
-                    elif first[i] + j >= 0:
-                        slot = a_slot[i]
-                        delayed = _shaped(a_start[i], a_delta[i], seg_rate[n, slot],
-                                          seg_gain[n, slot], seg_slope[n, slot], j - switch[i])
-                    else:
-                        delayed = 0.0
-                    felt = _shaped(f_start[i], f_delta[i], seg_rate[n, felt_slot],
-                                   seg_gain[n, felt_slot], seg_slope[n, felt_slot], j)
-                    target = low[i] + rise[i] * ease
-                    drive = stiff[i] * (target + react[i] * delayed) + felt
-                    d_next = f00[i] * d[i] + f01[i] * d_dot[i] + g0[i] * drive
-                    rate = f10[i] * d[i] + f11[i] * d_dot[i] + g1[i] * drive
-                    stopped = d_next > lim or d_next < -lim
-                    d[i] = min(max(d_next, -lim), lim)
-                    d_dot[i] = 0.0 if stopped else rate
+                    low[i] = plan[start + i, k, a]
+                    rise[i] = plan[start + i, k + 1, a] - low[i]
+                current = k
             for i in range(size):
-                n = start + i
-                P[n, a] = p[i]
-                V[n, a] = v[i]
-                D[n, a] = d[i]
-                Ddot[n, a] = d_dot[i]
+                # Plant under the held u_ref (exact for the double integrator).
+                p[i] = p[i] + v[i] * h + 0.5 * u[i] * h * h
+                v[i] = v[i] + u[i] * h
+                if j < switch[i]:
+                    delayed = before[i]
+                elif first[i] + j >= 0:
+                    delayed = after[i]
+                else:
+                    delayed = 0.0
+                target = low[i] + rise[i] * ease
+                drive = stiff[i] * (target + react[i] * delayed) + felt[i]
+                d_next = f00[i] * d[i] + f01[i] * d_dot[i] + g0[i] * drive
+                rate = f10[i] * d[i] + f11[i] * d_dot[i] + g1[i] * drive
+                stopped = d_next > lim or d_next < -lim
+                d[i] = min(max(d_next, -lim), lim)
+                d_dot[i] = 0.0 if stopped else rate
+        for i in range(size):
+            n = start + i
+            P[n, a] = p[i]
+            V[n, a] = v[i]
+            D[n, a] = d[i]
+            Ddot[n, a] = d_dot[i]
+
+
+@njit(cache=True, error_model="numpy")
+def _chunk_shaped(start, stop, tick0, ticks, h, P, V, U, D, Ddot, seg_start, seg_delta,
+                  seg_rate, seg_gain, seg_slope, period_ticks, phi, gamma, stiffness,
+                  reaction, delay, plan, limit, segment, easing,
+                  felt_slot):  # pragma: no cover - compiled
+    """Loops ``start:stop`` with a force still moving (rate limit or ramp at work)."""
+    m = P.shape[1]
+    H = seg_start.shape[1]
+    size = stop - start
+    first = np.empty(size, dtype=np.int64)
+    switch = np.empty(size, dtype=np.int64)
+    offset = np.empty(size)
+    b_valid = np.empty(size, dtype=np.bool_)
+    b_slot = np.empty(size, dtype=np.int64)
+    a_slot = np.empty(size, dtype=np.int64)
+    # The three device-output segments a loop reads: this period's (felt) and the
+    # two its delayed reaction spans (before / after the switch).
+    f_rate = np.empty(size)
+    f_gain = np.empty(size)
+    f_slope = np.empty(size)
+    b_rate = np.empty(size)
+    b_gain = np.empty(size)
+    b_slope = np.empty(size)
+    a_rate = np.empty(size)
+    a_gain = np.empty(size)
+    a_slope = np.empty(size)
+    b_start = np.empty(size)
+    b_delta = np.empty(size)
+    a_start = np.empty(size)
+    a_delta = np.empty(size)
+    f_start = np.empty(size)
+    f_delta = np.empty(size)
+    p = np.empty(size)
+    v = np.empty(size)
+    u = np.empty(size)
+    d = np.empty(size)
+    d_dot = np.empty(size)
+    low = np.empty(size)
+    rise = np.empty(size)
+    stiff = np.empty(size)
+    react = np.empty(size)
+    f00 = np.empty(size)
+    f01 = np.empty(size)
+    f10 = np.empty(size)
+    f11 = np.empty(size)
+    g0 = np.empty(size)
+    g1 = np.empty(size)
+    for i in range(size):
+        n = start + i
+        first[i] = tick0 - delay[n]
+        period = first[i] // period_ticks
+        switch[i] = (period + 1) * period_ticks - first[i]
+        offset[i] = first[i] - period * period_ticks
+        b_valid[i] = first[i] >= 0
+        b_slot[i] = period % H
+        a_slot[i] = (period + 1) % H
+        f_rate[i] = seg_rate[n, felt_slot]
+        f_gain[i] = seg_gain[n, felt_slot]
+        f_slope[i] = seg_slope[n, felt_slot]
+        b_rate[i] = seg_rate[n, b_slot[i]]
+        b_gain[i] = seg_gain[n, b_slot[i]]
+        b_slope[i] = seg_slope[n, b_slot[i]]
+        a_rate[i] = seg_rate[n, a_slot[i]]
+        a_gain[i] = seg_gain[n, a_slot[i]]
+        a_slope[i] = seg_slope[n, a_slot[i]]
+        stiff[i] = stiffness[n]
+        react[i] = reaction[n]
+        f00[i], f01[i] = phi[n, 0, 0], phi[n, 0, 1]
+        f10[i], f11[i] = phi[n, 1, 0], phi[n, 1, 1]
+        g0[i], g1[i] = gamma[n, 0], gamma[n, 1]
+    for a in range(m):
+        for i in range(size):
+            n = start + i
+            b_start[i] = seg_start[n, b_slot[i], a]
+            b_delta[i] = seg_delta[n, b_slot[i], a]
+            a_start[i] = seg_start[n, a_slot[i], a]
+            a_delta[i] = seg_delta[n, a_slot[i], a]
+            f_start[i] = seg_start[n, felt_slot, a]
+            f_delta[i] = seg_delta[n, felt_slot, a]
+            p[i] = P[n, a]
+            v[i] = V[n, a]
+            u[i] = U[n, a]
+            d[i] = D[n, a]
+            d_dot[i] = Ddot[n, a]
+        lim = limit[a]
+        current = -1
+        for j in range(ticks):
+            k = segment[j]
+            ease = easing[j]
+            if k != current:  # a new plan segment: load its end points
+                for i in range(size):
+                    low[i] = plan[start + i, k, a]
+                    rise[i] = plan[start + i, k + 1, a] - low[i]
+                current = k
+            clock = j + 1.0
+            for i in range(size):
+                # Plant under the held u_ref (exact for the double integrator).
+                p[i] = p[i] + v[i] * h + 0.5 * u[i] * h * h
+                v[i] = v[i] + u[i] * h
+                # The device force at tick k of a segment: g_k (start + delta·α_k)
+                # (device.ForceSegment, ramp gain snapped as device.ramp_gain).
+                alpha = min(1.0, clock * f_rate[i])
+                g = min(1.0, max(0.0, f_gain[i] + f_slope[i] * clock))
+                g = 0.0 if g < 1e-12 else (1.0 if g > 1.0 - 1e-12 else g)
+                felt = g * (f_start[i] + f_delta[i] * alpha)
+                early = j < switch[i]
+                past = offset[i] + clock if early else clock - switch[i]
+                rate_d = b_rate[i] if early else a_rate[i]
+                gain_d = b_gain[i] if early else a_gain[i]
+                slope_d = b_slope[i] if early else a_slope[i]
+                start_d = b_start[i] if early else a_start[i]
+                delta_d = b_delta[i] if early else a_delta[i]
+                alpha_d = min(1.0, past * rate_d)
+                g_d = min(1.0, max(0.0, gain_d + slope_d * past))
+                g_d = 0.0 if g_d < 1e-12 else (1.0 if g_d > 1.0 - 1e-12 else g_d)
+                valid = b_valid[i] if early else first[i] + j >= 0
+                delayed = g_d * (start_d + delta_d * alpha_d) if valid else 0.0
+                target = low[i] + rise[i] * ease
+                drive = stiff[i] * (target + react[i] * delayed) + felt
+                d_next = f00[i] * d[i] + f01[i] * d_dot[i] + g0[i] * drive
+                rate = f10[i] * d[i] + f11[i] * d_dot[i] + g1[i] * drive
+                stopped = d_next > lim or d_next < -lim
+                d[i] = min(max(d_next, -lim), lim)
+                d_dot[i] = 0.0 if stopped else rate
+        for i in range(size):
+            n = start + i
+            P[n, a] = p[i]
+            V[n, a] = v[i]
+            D[n, a] = d[i]
+            Ddot[n, a] = d_dot[i]
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
@@ -576,6 +707,33 @@ class _Network:
         stale = is_stale(t - link.arrival_s[i], self.policy.stale_command_s)
         command = self.sent_x[np.maximum(held, 0) % self.R, self.rows]
         return np.where((arrived & ~stale)[:, None], command, 0.0), arrived & stale
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def _output_segments(held, paused, limited, gain, target, step, ramp, ticks, slot, seg_start,
+              seg_delta, seg_rate, seg_gain, seg_slope):  # pragma: no cover - compiled
+    """:func:`~safeteleop.device.force_segment` and its end state for every loop, in place."""
+    N, m = held.shape
+    for n in prange(N):
+        distance_sq = 0.0
+        for a in range(m):
+            if not paused[n]:  # paused: keep ramping the last target down
+                target[n, a] = held[n, a]
+            delta = target[n, a] - limited[n, a]
+            seg_start[n, slot, a] = limited[n, a]
+            seg_delta[n, slot, a] = delta
+            distance_sq += delta * delta
+        distance = math.sqrt(distance_sq)
+        rate = step / distance if distance > 0.0 else math.inf
+        slope = -ramp if paused[n] else ramp
+        seg_rate[n, slot] = rate
+        seg_gain[n, slot] = gain[n]
+        seg_slope[n, slot] = slope
+        alpha = min(1.0, ticks * rate)
+        for a in range(m):
+            limited[n, a] = limited[n, a] + seg_delta[n, slot, a] * alpha
+        g = min(1.0, max(0.0, gain[n] + slope * ticks))
+        gain[n] = 0.0 if g < 1e-12 else (1.0 if g > 1.0 - 1e-12 else g)
 
 
 @dataclass
@@ -738,16 +896,20 @@ def simulate_batch(condition: Condition, barriers: Sequence[Barrier], dt: float,
         stale_state += stale & ~was_stale
         was_stale = stale
         paused = ~usable
-        paused_steps += paused
-        energy = generator.energy
-        F = generator.step(np.where(paused[:, None], fallback, Pr),
-                           np.where(paused[:, None], 0.0, Vr), x2d)
-        F_ref = generator.reference_force
-        if paused.any():
+        any_paused = bool(paused.any())
+        if any_paused:  # the safe state for some loops: law paused (tank kept), command zero
+            paused_steps += paused
+            energy = generator.energy
+            F = generator.step(np.where(paused[:, None], fallback, Pr),
+                               np.where(paused[:, None], 0.0, Vr), x2d)
             generator.keep_energy(energy, paused)
             F = np.where(paused[:, None], 0.0, F)
-            F_ref = np.where(paused[:, None], 0.0, F_ref)
-        sent = np.where(paused[:, None], 0.0, x2d)
+            F_ref = np.where(paused[:, None], 0.0, generator.reference_force)
+            sent = np.where(paused[:, None], 0.0, x2d)
+        else:
+            F = generator.step(Pr, Vr, x2d)
+            F_ref = generator.reference_force
+            sent = x2d
         if network is None:
             command = sent
         else:
@@ -757,14 +919,11 @@ def simulate_batch(condition: Condition, barriers: Sequence[Barrier], dt: float,
         u_ref = np.where(np.isfinite(V), (command - V) / dt, 0.0)
         _bookkeep(F, F_ref, sent, population.force_scale, device.peak_force_n, held, dt,
                   force_energy, input_energy, error_energy, max_force)
-        target = np.where(paused[:, None], target, held)
-        segment = force_segment(device, limited, gain, target, ~paused, servo)
-        slot = i % H
-        seg_start[:, slot] = segment.start
-        seg_delta[:, slot] = segment.delta
-        seg_rate[:, slot] = segment.rate
-        seg_gain[:, slot] = segment.gain
-        seg_slope[:, slot] = segment.slope
+        # The device output of this period (device.force_segment, fused): writes the
+        # segment into its slot and moves limited/gain/target to the period's end.
+        _output_segments(held, paused, limited, gain, target, device.force_rate_n_per_s * servo,
+                  servo / device.force_ramp_s, period_ticks, i % H, seg_start, seg_delta,
+                  seg_rate, seg_gain, seg_slope)
         np.minimum(min_h, barrier_values(barriers, P).min(axis=1), out=min_h)
         if i >= steps - window:
             v_sum += V
@@ -776,7 +935,6 @@ def simulate_batch(condition: Condition, barriers: Sequence[Barrier], dt: float,
                  seg_delta, seg_rate, seg_gain, seg_slope, period_ticks, phi, gamma,
                  population.stiffness_n_per_m, population.reaction_gain_m_per_n, delay,
                  float(population.plan_times[0]), plan_step, plan, limit)
-        limited, gain = segment.end(period_ticks)
         speed_sq = np.einsum("ij,ij->i", V, V)
         unbounded |= ~(speed_sq <= speed_limit**2)  # also catches NaN
     k = condition.k
