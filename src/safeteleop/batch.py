@@ -279,6 +279,52 @@ def sample_population(n: int, seed: int, *, device: DeviceProfile, duration: flo
 _CHUNK = 256
 
 
+@njit(cache=True, error_model="numpy")
+def _hands(start, size, tick0, period_ticks, delay, stiffness, reaction, phi,
+           gamma):  # pragma: no cover - compiled
+    """Per-loop constants of a chunk: the delayed tick, where it switches period, the hand."""
+    first = np.empty(size, dtype=np.int64)
+    switch = np.empty(size, dtype=np.int64)
+    stiff = np.empty(size)
+    react = np.empty(size)
+    f00 = np.empty(size)
+    f01 = np.empty(size)
+    f10 = np.empty(size)
+    f11 = np.empty(size)
+    g0 = np.empty(size)
+    g1 = np.empty(size)
+    for i in range(size):
+        n = start + i
+        first[i] = tick0 - delay[n]
+        switch[i] = (first[i] // period_ticks + 1) * period_ticks - first[i]
+        stiff[i] = stiffness[n]
+        react[i] = reaction[n]
+        f00[i], f01[i] = phi[n, 0, 0], phi[n, 0, 1]
+        f10[i], f11[i] = phi[n, 1, 0], phi[n, 1, 1]
+        g0[i], g1[i] = gamma[n, 0], gamma[n, 1]
+    return first, switch, stiff, react, f00, f01, f10, f11, g0, g1
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _hand(d, d_dot, target, delayed, felt, stiff, react, f00, f01, f10, f11, g0, g1,
+          lim):  # pragma: no cover - compiled
+    """One servo tick of the hand (exact ZOH), stopped at the workspace face ``±lim``."""
+    drive = stiff * (target + react * delayed) + felt
+    d_next = f00 * d + f01 * d_dot + g0 * drive
+    rate = f10 * d + f11 * d_dot + g1 * drive
+    if d_next > lim or d_next < -lim:
+        return min(max(d_next, -lim), lim), 0.0
+    return d_next, rate
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _limit_and_ramp(clock, rate, gain, slope):  # pragma: no cover - compiled
+    """``(α, g)`` of a device-output segment after ``clock`` ticks (``device.ForceSegment``)."""
+    alpha = min(1.0, clock * rate)
+    g = min(1.0, max(0.0, gain + slope * clock))
+    return alpha, 0.0 if g < 1e-12 else (1.0 if g > 1.0 - 1e-12 else g)
+
+
 @njit(cache=True, error_model="numpy", inline="always")
 def _constant(rate, gain, slope):  # pragma: no cover - compiled
     """Whether a device-output segment is constant: limit and ramp done (or off) at tick 0."""
@@ -348,8 +394,6 @@ def _chunk_held(start, stop, tick0, ticks, h, P, V, U, D, Ddot, seg_start, seg_d
     m = P.shape[1]
     H = seg_start.shape[1]
     size = stop - start
-    first = np.empty(size, dtype=np.int64)
-    switch = np.empty(size, dtype=np.int64)
     before = np.empty(size)
     after = np.empty(size)
     felt = np.empty(size)
@@ -360,23 +404,8 @@ def _chunk_held(start, stop, tick0, ticks, h, P, V, U, D, Ddot, seg_start, seg_d
     d_dot = np.empty(size)
     low = np.empty(size)
     rise = np.empty(size)
-    stiff = np.empty(size)
-    react = np.empty(size)
-    f00 = np.empty(size)
-    f01 = np.empty(size)
-    f10 = np.empty(size)
-    f11 = np.empty(size)
-    g0 = np.empty(size)
-    g1 = np.empty(size)
-    for i in range(size):
-        n = start + i
-        first[i] = tick0 - delay[n]
-        switch[i] = (first[i] // period_ticks + 1) * period_ticks - first[i]
-        stiff[i] = stiffness[n]
-        react[i] = reaction[n]
-        f00[i], f01[i] = phi[n, 0, 0], phi[n, 0, 1]
-        f10[i], f11[i] = phi[n, 1, 0], phi[n, 1, 1]
-        g0[i], g1[i] = gamma[n, 0], gamma[n, 1]
+    first, switch, stiff, react, f00, f01, f10, f11, g0, g1 = _hands(
+        start, size, tick0, period_ticks, delay, stiffness, reaction, phi, gamma)
     for a in range(m):
         for i in range(size):
             n = start + i
@@ -413,13 +442,9 @@ def _chunk_held(start, stop, tick0, ticks, h, P, V, U, D, Ddot, seg_start, seg_d
                     delayed = after[i]
                 else:
                     delayed = 0.0
-                target = low[i] + rise[i] * ease
-                drive = stiff[i] * (target + react[i] * delayed) + felt[i]
-                d_next = f00[i] * d[i] + f01[i] * d_dot[i] + g0[i] * drive
-                rate = f10[i] * d[i] + f11[i] * d_dot[i] + g1[i] * drive
-                stopped = d_next > lim or d_next < -lim
-                d[i] = min(max(d_next, -lim), lim)
-                d_dot[i] = 0.0 if stopped else rate
+                d[i], d_dot[i] = _hand(d[i], d_dot[i], low[i] + rise[i] * ease, delayed,
+                                       felt[i], stiff[i], react[i], f00[i], f01[i], f10[i],
+                                       f11[i], g0[i], g1[i], lim)
         for i in range(size):
             n = start + i
             P[n, a] = p[i]
@@ -437,8 +462,8 @@ def _chunk_shaped(start, stop, tick0, ticks, h, P, V, U, D, Ddot, seg_start, seg
     m = P.shape[1]
     H = seg_start.shape[1]
     size = stop - start
-    first = np.empty(size, dtype=np.int64)
-    switch = np.empty(size, dtype=np.int64)
+    first, switch, stiff, react, f00, f01, f10, f11, g0, g1 = _hands(
+        start, size, tick0, period_ticks, delay, stiffness, reaction, phi, gamma)
     offset = np.empty(size)
     b_valid = np.empty(size, dtype=np.bool_)
     b_slot = np.empty(size, dtype=np.int64)
@@ -467,19 +492,9 @@ def _chunk_shaped(start, stop, tick0, ticks, h, P, V, U, D, Ddot, seg_start, seg
     d_dot = np.empty(size)
     low = np.empty(size)
     rise = np.empty(size)
-    stiff = np.empty(size)
-    react = np.empty(size)
-    f00 = np.empty(size)
-    f01 = np.empty(size)
-    f10 = np.empty(size)
-    f11 = np.empty(size)
-    g0 = np.empty(size)
-    g1 = np.empty(size)
     for i in range(size):
         n = start + i
-        first[i] = tick0 - delay[n]
         period = first[i] // period_ticks
-        switch[i] = (period + 1) * period_ticks - first[i]
         offset[i] = first[i] - period * period_ticks
         b_valid[i] = first[i] >= 0
         b_slot[i] = period % H
@@ -493,11 +508,6 @@ def _chunk_shaped(start, stop, tick0, ticks, h, P, V, U, D, Ddot, seg_start, seg
         a_rate[i] = seg_rate[n, a_slot[i]]
         a_gain[i] = seg_gain[n, a_slot[i]]
         a_slope[i] = seg_slope[n, a_slot[i]]
-        stiff[i] = stiffness[n]
-        react[i] = reaction[n]
-        f00[i], f01[i] = phi[n, 0, 0], phi[n, 0, 1]
-        f10[i], f11[i] = phi[n, 1, 0], phi[n, 1, 1]
-        g0[i], g1[i] = gamma[n, 0], gamma[n, 1]
     for a in range(m):
         for i in range(size):
             n = start + i
@@ -529,9 +539,7 @@ def _chunk_shaped(start, stop, tick0, ticks, h, P, V, U, D, Ddot, seg_start, seg
                 v[i] = v[i] + u[i] * h
                 # The device force at tick k of a segment: g_k (start + delta·α_k)
                 # (device.ForceSegment, ramp gain snapped as device.ramp_gain).
-                alpha = min(1.0, clock * f_rate[i])
-                g = min(1.0, max(0.0, f_gain[i] + f_slope[i] * clock))
-                g = 0.0 if g < 1e-12 else (1.0 if g > 1.0 - 1e-12 else g)
+                alpha, g = _limit_and_ramp(clock, f_rate[i], f_gain[i], f_slope[i])
                 felt = g * (f_start[i] + f_delta[i] * alpha)
                 early = j < switch[i]
                 past = offset[i] + clock if early else clock - switch[i]
@@ -540,18 +548,12 @@ def _chunk_shaped(start, stop, tick0, ticks, h, P, V, U, D, Ddot, seg_start, seg
                 slope_d = b_slope[i] if early else a_slope[i]
                 start_d = b_start[i] if early else a_start[i]
                 delta_d = b_delta[i] if early else a_delta[i]
-                alpha_d = min(1.0, past * rate_d)
-                g_d = min(1.0, max(0.0, gain_d + slope_d * past))
-                g_d = 0.0 if g_d < 1e-12 else (1.0 if g_d > 1.0 - 1e-12 else g_d)
+                alpha_d, g_d = _limit_and_ramp(past, rate_d, gain_d, slope_d)
                 valid = b_valid[i] if early else first[i] + j >= 0
                 delayed = g_d * (start_d + delta_d * alpha_d) if valid else 0.0
-                target = low[i] + rise[i] * ease
-                drive = stiff[i] * (target + react[i] * delayed) + felt
-                d_next = f00[i] * d[i] + f01[i] * d_dot[i] + g0[i] * drive
-                rate = f10[i] * d[i] + f11[i] * d_dot[i] + g1[i] * drive
-                stopped = d_next > lim or d_next < -lim
-                d[i] = min(max(d_next, -lim), lim)
-                d_dot[i] = 0.0 if stopped else rate
+                d[i], d_dot[i] = _hand(d[i], d_dot[i], low[i] + rise[i] * ease, delayed,
+                                       felt, stiff[i], react[i], f00[i], f01[i], f10[i],
+                                       f11[i], g0[i], g1[i], lim)
         for i in range(size):
             n = start + i
             P[n, a] = p[i]
