@@ -40,7 +40,6 @@ from typing import Any
 import numpy as np
 
 from safeteleop.channel import ChannelModel
-from safeteleop.faults import Fault
 from safeteleop.generators import Method
 from safeteleop.operator import SimulatedOperator
 from safeteleop.plants import Plant
@@ -209,7 +208,6 @@ class LiveSession:
         if arm:
             self.arm_message = self.station.arm_message
             logger.info("live loop: %s", self.arm_message)
-        self.handler.note(self.t, Fault.CONTINUOUS_FORCE, self.output.over_budget)
         if step.fault != self.fault:
             (logger.warning if step.fault and not step.fault.startswith("waiting")
              else logger.info)("live loop: %s", step.fault or "flying")

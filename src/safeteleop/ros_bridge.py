@@ -46,12 +46,12 @@ from typing import Any
 
 import numpy as np
 
-from safeteleop.device import DeviceProfile, ForceOutput
-from safeteleop.faults import Fault, FaultHandler
+from safeteleop.device import DeviceProfile
+from safeteleop.faults import Fault
 from safeteleop.operator import SimulatedOperator
 from safeteleop.plants import DoubleIntegrator
 from safeteleop.scenario import Condition, Scenario
-from safeteleop.simulation import barrier_values
+from safeteleop.simulation import Station
 from safeteleop.validation import FloatArray
 
 DEBIAN_PYTHON = "/usr/lib/python3/dist-packages"
@@ -181,8 +181,11 @@ class GeneratorNode:
         self.stale_pose_s = stale_pose_s
         self.stale_odom_s = stale_odom_s
         policy = replace(scenario.faults, stale_input_s=stale_pose_s, stale_state_s=stale_odom_s)
-        self.handler = FaultHandler(policy, on_event=self._on_fault)
-        self.output = ForceOutput(self.device, self.m, period=scenario.dt)
+        # The station of the simulation and the live loop; its output ticks at our rate.
+        self.station = Station(self.generator, self.device, scenario.barriers, self.m, policy,
+                               on_fault=self._on_fault, period=scenario.dt)
+        self.handler = self.station.handler
+        self.output = self.station.output
         self.pose: tuple[float, FloatArray] | None = None
         self.odom: tuple[float, FloatArray, FloatArray] | None = None
         self.fault = FAULT_NONE
@@ -248,27 +251,17 @@ class GeneratorNode:
         pose, odom = self.pose, self.odom
         pose_age = now - pose[0] if pose else math.inf
         odom_age = now - odom[0] if odom else math.inf
-        x2d = np.zeros(m)
-        F = np.zeros(m)
-        F_ref = np.zeros(m)
         p = odom[1] if odom else np.zeros(m)
         v = odom[2] if odom else np.zeros(m)
-        command = self.device.commanded_velocity(self.W @ pose[1]) if pose else x2d
-        if pose:
-            self.handler.input(pose[0], command)
-        if odom:
-            self.handler.state(odom[0], p, v)
-        verdict = self.handler.assess(now)
-        if verdict.enabled:
-            x2d = command
-            F = self.generator.step(p, v, x2d)
-            F_ref = self.generator.reference_force
+        step = self.station.control(now, p, v, self.W @ pose[1] if pose else np.zeros(m),
+                                    pose[0] if pose else -math.inf,
+                                    state_arrival=odom[0] if odom else -math.inf)
+        x2d, F, F_ref = step.x2d, step.F, step.F_ref
+        verdict = self.station.verdict
         fault = sum(FAULT_BITS[f] for f in verdict.active)
         if not verdict.enabled and not verdict.active:
             fault = WAITING if verdict.waiting else NOT_ARMED
         self._report(fault, verdict.reason)
-        self.output.hold(self.device.device_force(F) if verdict.enabled else None,
-                         verdict.enabled)
         command = Twist()
         command.linear.x, command.linear.y, command.linear.z = (*x2d, 0.0, 0.0)[:3]
         self.cmd.publish(command)
@@ -278,7 +271,7 @@ class GeneratorNode:
         device_force = self.W.T @ self.output.tick()
         wrench.wrench.force.x, wrench.wrench.force.y, wrench.wrench.force.z = device_force
         self.force.publish(wrench)
-        h_min = float(barrier_values(self.scenario.barriers, p).min())
+        h_min = float(step.h.min())
         values = [self.steps * self.scenario.dt, *p, *v, *x2d, *F_ref, *F,
                   float(self.generator.energy), h_min, min(pose_age, 1e9),
                   min(odom_age, 1e9), float(fault)]
@@ -315,7 +308,7 @@ class UavNode:
         self.plant.reset(scenario.start_position, scenario.start_velocity)
         self.period = 1.0 / rate_hz
         self.per_control = max(1, round(self.dt / self.period))
-        self.stale_cmd_s = stale_cmd_s
+        self.policy = replace(scenario.faults, stale_command_s=stale_cmd_s)
         self.command: tuple[float, FloatArray] | None = None
         self.u_ref = np.zeros(self.m)
         self.ticks = 0
@@ -331,7 +324,8 @@ class UavNode:
     def _tick(self, _event: Any) -> None:
         Odometry, TransformStamped = self._types
         if self.ticks % self.per_control == 0:
-            fresh = self.command and time.monotonic() - self.command[0] <= self.stale_cmd_s
+            fresh = self.command is not None and self.policy.command_fresh(
+                time.monotonic(), self.command[0])
             x2d = self.command[1] if fresh and self.command else np.zeros(self.m)
             self.u_ref = (x2d - self.plant.velocity) / self.dt
         self.plant.step(self.u_ref, self.period)

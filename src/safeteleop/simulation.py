@@ -29,7 +29,7 @@ from safeteleop import validation
 from safeteleop.barriers import Barrier
 from safeteleop.channel import LINKS, Channel, ChannelModel
 from safeteleop.device import DeviceProfile, ForceOutput
-from safeteleop.faults import Fault, FaultEvent, FaultHandler, FaultPolicy
+from safeteleop.faults import Fault, FaultEvent, FaultHandler, FaultPolicy, Verdict
 from safeteleop.generators import HapticGenerator
 from safeteleop.operator import SimulatedOperator
 from safeteleop.plants import Plant
@@ -251,7 +251,6 @@ def simulate(plant: Plant, generator: HapticGenerator, operator: SimulatedOperat
             servo_contact[index] = contact
             if on_servo is not None:
                 on_servo(tick_t + servo, d, rendered, contact)
-        station.handler.note(t + dt, Fault.CONTINUOUS_FORCE, station.output.over_budget)
     arrays = {name: np.array(values) for name, values in records.items()}
     return SimulationResult(dt=dt, servo_t=servo_t, servo_p=servo_p, servo_d_m=servo_d,
                             servo_force_n=servo_f, servo_contact=servo_contact,
@@ -292,26 +291,30 @@ class Station:
         Called with ``(t, fault, active)`` on fault onsets and clearances.
     log_level : int
         Level of the fault messages.
+    period : float, optional
+        Tick of the device output, s (default the servo period).
     """
 
     def __init__(self, generator: HapticGenerator, device: DeviceProfile,
                  barriers: Sequence[Barrier], dim: int, policy: FaultPolicy,
                  channel: ChannelModel | None = None, loop: int = 0,
                  on_fault: Callable[[float, Fault, bool], None] | None = None,
-                 log_level: int = logging.WARNING) -> None:
+                 log_level: int = logging.WARNING, period: float | None = None) -> None:
         self.generator = generator
         self.device = device
         self.barriers = tuple(barriers)
         self.policy = policy
         self.dim = dim
         self.handler = FaultHandler(policy, on_event=on_fault, log_level=log_level)
-        self.output = ForceOutput(device, self.dim)
+        self.output = ForceOutput(device, self.dim, period)
         self.links = ({name: Channel(channel, name, loop) for name in LINKS}
                       if channel is not None and not channel.ideal else None)
         self.arm_message = ""
+        self.verdict = Verdict(enabled=False, active=frozenset(), waiting=True)
 
     def control(self, t: float, p_uav: FloatArray, v_uav: FloatArray, d_m: FloatArray,
-                input_arrival: float, arm: bool = False) -> ControlStep:
+                input_arrival: float, arm: bool = False,
+                state_arrival: float | None = None) -> ControlStep:
         """Run one control instant; return its step (``u_ref`` is the UAV's).
 
         Parameters
@@ -326,6 +329,9 @@ class Station:
             When it arrived, s (-inf: no input yet).
         arm : bool
             Re-arm the operator input (after recording this input).
+        state_arrival : float, optional
+            Without a network: when ``p_uav, v_uav`` arrived (default ``t``; -inf: no
+            state yet), for a station fed by a real link (ROS).
 
         Returns
         -------
@@ -336,7 +342,9 @@ class Station:
         zero = np.zeros(self.dim)
         p, v = p_uav, v_uav
         if self.links is None:
-            self.handler.state(t, p_uav, v_uav)
+            arrival = t if state_arrival is None else state_arrival
+            if arrival > -math.inf:
+                self.handler.state(arrival, p_uav, v_uav)
         else:
             self.links["state"].send(t, (p_uav, v_uav))
             held = self.links["state"].receive(t)
@@ -349,7 +357,9 @@ class Station:
         if arm:
             refusal = self.handler.arm(t)
             self.arm_message = f"arm refused: {refusal}" if refusal else "armed"
-        verdict = self.handler.assess(t)
+        # The budget of the period that just ended (the output's ticks ran since).
+        self.handler.note(t, Fault.CONTINUOUS_FORCE, self.output.over_budget)
+        verdict = self.verdict = self.handler.assess(t)
         if verdict.enabled:
             F = self.generator.step(p, v, x2d_operator)
             F_ref = self.generator.reference_force
