@@ -227,23 +227,6 @@ class ForceSegment:
     gain: FloatArray
     slope: FloatArray
 
-    def at(self, j: int) -> FloatArray:
-        """Return the force at tick ``j`` of the period, N.
-
-        Parameters
-        ----------
-        j : int
-            Tick index (0-based).
-
-        Returns
-        -------
-        numpy.ndarray
-            ``(..., m)`` force.
-        """
-        alpha = np.minimum(1.0, (j + 1) * self.rate)
-        g = ramp_gain(self.gain + self.slope * (j + 1))
-        return g[..., None] * (self.start + self.delta * alpha[..., None])
-
     def end(self, ticks: int) -> tuple[FloatArray, FloatArray]:
         """Return the rate-limited force (before the ramp) and the gain after ``ticks`` ticks.
 
