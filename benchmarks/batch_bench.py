@@ -3,7 +3,7 @@
 Run with ``make bench``. One force law (L2 k=1 E_max=0.05) on the paper's wall,
 random operators (approach/retreat), a 5 s flight: a closed-loop step is one
 control period of one loop (the generator step and its 50 servo ticks of hand and
-plant at 1 kHz). The per-scenario loop is ``safeteleop.simulation.simulate`` of one
+plant at 1 kHz). The per-scenario loop is ``safeteleop.loop.simulation.simulate`` of one
 operator. ``γ_h`` is not computed here (``gains=False``; it is a one-off per
 population). Writes ``benchmarks/results/batch.json`` and ``.md``.
 """
@@ -16,11 +16,11 @@ import json
 import time
 from pathlib import Path
 
-from safeteleop.batch import sample_population, simulate_batch
-from safeteleop.operator import SimulatedOperator
-from safeteleop.plants import DoubleIntegrator
-from safeteleop.scenario import load_scenario
-from safeteleop.simulation import simulate
+from safeteleop.config.scenario import load_scenario
+from safeteleop.loop.batch import sample_population, simulate_batch
+from safeteleop.loop.operator import SimulatedOperator
+from safeteleop.loop.plants import DoubleIntegrator
+from safeteleop.loop.simulation import simulate
 
 RESULTS = Path(__file__).parent / "results"
 

@@ -13,8 +13,8 @@ import json
 import tempfile
 from pathlib import Path
 
-from safeteleop.live import LiveSession, condition_for
-from safeteleop.scenario import load_scenario
+from safeteleop.apps.live import LiveSession, condition_for
+from safeteleop.config.scenario import load_scenario
 
 RESULTS = Path(__file__).parent / "results"
 

@@ -16,10 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from safeteleop.operator import SimulatedOperator
-from safeteleop.reproduce import make_plant
-from safeteleop.scenario import load_scenario
-from safeteleop.simulation import simulate
+from safeteleop.config.scenario import load_scenario
+from safeteleop.loop.operator import SimulatedOperator
+from safeteleop.loop.simulation import simulate
+from safeteleop.study.reproduce import make_plant
 
 RESULTS = Path(__file__).parent / "results"
 

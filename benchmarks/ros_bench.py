@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from safeteleop import ros_bridge
+from safeteleop.apps import ros_bridge
 
 RESULTS = Path(__file__).parent / "results"
 
@@ -59,7 +59,7 @@ def main() -> None:
         rospy.Subscriber("/safeteleop/state", Float64MultiArray,
                          lambda m: states.append((rospy.get_time(), np.array(m.data))))
         for kind in ("uav", "operator", "generator"):
-            nodes.append(subprocess.Popen([sys.executable, "-m", "safeteleop.cli", "ros", kind],
+            nodes.append(subprocess.Popen([sys.executable, "-m", "safeteleop", "ros", kind],
                                           env=env, stdout=subprocess.DEVNULL,
                                           stderr=subprocess.DEVNULL, start_new_session=True))
         time.sleep(args.seconds)

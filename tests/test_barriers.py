@@ -6,7 +6,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import safeteleop as stp
-from safeteleop.barriers import as_barriers, pack
+from safeteleop.law.barriers import as_barriers, pack
 
 from .strategies import barrier_sets, vectors
 

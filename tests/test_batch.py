@@ -9,19 +9,19 @@ from hypothesis import strategies as st
 from scipy import linalg
 
 import safeteleop as stp
-import safeteleop.channel as stp_channel
-from safeteleop.baselines import (
+import safeteleop.loop.channel as stp_channel
+from safeteleop.config.scenario import Condition, load_scenario
+from safeteleop.law.baselines import (
     PassivityTankGenerator,
     RiskFieldGenerator,
     SaturationGenerator,
     TimeToCollisionGenerator,
 )
-from safeteleop.batch import expm_batch, sample_population, simulate_batch
-from safeteleop.generators import Method
-from safeteleop.operator import SimulatedOperator
-from safeteleop.plants import DoubleIntegrator
-from safeteleop.scenario import Condition, load_scenario
-from safeteleop.simulation import simulate
+from safeteleop.law.generators import Method
+from safeteleop.loop.batch import expm_batch, sample_population, simulate_batch
+from safeteleop.loop.operator import SimulatedOperator
+from safeteleop.loop.plants import DoubleIntegrator
+from safeteleop.loop.simulation import simulate
 
 SCENARIO = load_scenario()
 WALL = SCENARIO.barriers

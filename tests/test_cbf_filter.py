@@ -6,7 +6,7 @@ from hypothesis import assume, given, reject
 from hypothesis import strategies as st
 
 import safeteleop as stp
-from safeteleop.cbf_filter import constraint_rows
+from safeteleop.law.cbf_filter import constraint_rows
 
 from . import reference_solvers
 from .strategies import barrier_sets, states, vectors
@@ -179,7 +179,7 @@ def test_bad_arguments_are_rejected(call, match):
 
 def test_a_near_degenerate_conflict_that_stalls_daqp_still_gets_a_finite_answer():
     # Found by hypothesis: DAQP stops with exit flag 4 in a proximal iteration here.
-    from safeteleop.cbf_filter import solve_qp
+    from safeteleop.law.cbf_filter import solve_qp
 
     A = np.array([[1.0, 0.0, 0.0], [-0.27293915, 0.96202818, 0.00245099],
                   [0.02327054, 0.9997292, 0.0], [-0.70710678, -0.70710678, 0.0]])

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import stats
 
-from safeteleop.channel import Channel, ChannelModel, schedule
+from safeteleop.loop.channel import Channel, ChannelModel, schedule
 
 PACKETS = 40_000
 

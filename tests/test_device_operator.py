@@ -6,9 +6,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 from scipy import integrate
 
-from safeteleop.device import DeviceProfile
-from safeteleop.operator import IntentionPlan, OperatorModel, SimulatedOperator
-from safeteleop.plants import DoubleIntegrator
+from safeteleop.loop.device import DeviceProfile
+from safeteleop.loop.operator import IntentionPlan, OperatorModel, SimulatedOperator
+from safeteleop.loop.plants import DoubleIntegrator
 
 from .strategies import vectors
 

@@ -11,15 +11,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, rule
 
-from safeteleop.channel import ChannelModel
-from safeteleop.device import ForceOutput
-from safeteleop.faults import Fault, FaultHandler, FaultPolicy
-from safeteleop.generators import L2GainGenerator
-from safeteleop.live import LiveSession, condition_for
-from safeteleop.operator import SimulatedOperator
-from safeteleop.plants import DoubleIntegrator
-from safeteleop.scenario import load_scenario
-from safeteleop.simulation import simulate
+from safeteleop.apps.live import LiveSession, condition_for
+from safeteleop.config.scenario import load_scenario
+from safeteleop.law.generators import L2GainGenerator
+from safeteleop.loop.channel import ChannelModel
+from safeteleop.loop.device import ForceOutput
+from safeteleop.loop.faults import Fault, FaultHandler, FaultPolicy
+from safeteleop.loop.operator import SimulatedOperator
+from safeteleop.loop.plants import DoubleIntegrator
+from safeteleop.loop.simulation import simulate
 
 SCENARIO = load_scenario()
 DEVICE = SCENARIO.device
@@ -345,7 +345,7 @@ def test_live_loop_input_faults_and_re_arm(tmp_path):
         thread.join(timeout=10)
     counts = session.handler.summary()
     assert counts["nonfinite_input"] == 1 and counts["stale_input"] == 1
-    from safeteleop.recording import read_log, read_summary
+    from safeteleop.io.recording import read_log, read_summary
 
     messages, _ = read_log(tmp_path / "live.mcap")
     kinds = [(m["fault"], m["active"]) for m in messages["/faults"]]

@@ -8,7 +8,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import safeteleop as stp
-from safeteleop import compiled
+from safeteleop.law import compiled
 
 from .strategies import barrier_sets
 

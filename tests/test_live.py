@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from safeteleop.recording import read_log
+from safeteleop.io.recording import read_log
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 DRIVER = shutil.which("chromedriver")
@@ -49,7 +49,7 @@ def wait_for(predicate, timeout):
 
 @pytest.fixture
 def fly(tmp_path):
-    process = subprocess.Popen([sys.executable, "-m", "safeteleop.cli", "fly", "--port", "0",
+    process = subprocess.Popen([sys.executable, "-m", "safeteleop", "fly", "--port", "0",
                                 "--input", "keyboard", "--out", str(tmp_path)],
                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                start_new_session=True)
@@ -143,7 +143,7 @@ def test_keys_fly_the_uav_to_the_wall_and_closing_the_page_stops_it(fly):
 
 @pytest.mark.parametrize("stop", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_fly_finishes_its_log_on_sigint_and_sigterm(tmp_path, stop):
-    process = subprocess.Popen([sys.executable, "-m", "safeteleop.cli", "fly", "--port", "0",
+    process = subprocess.Popen([sys.executable, "-m", "safeteleop", "fly", "--port", "0",
                                 "--input", "operator", "--out", str(tmp_path),
                                 "--channel", "delay=0.05,loss=0.2,seed=1"],
                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
@@ -163,7 +163,7 @@ def test_fly_finishes_its_log_on_sigint_and_sigterm(tmp_path, stop):
     messages, metadata = read_log(log)
     assert metadata["channel"] == "delay=0.05,loss=0.2,seed=1"
     assert len(messages["/control"]) > 20 and len(messages["/servo"]) > 1000
-    from safeteleop.recording import read_summary
+    from safeteleop.io.recording import read_summary
 
     summary = read_summary(log)
     assert summary["channel"]["state"]["lost"] > 0 and "loop" in summary

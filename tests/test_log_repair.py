@@ -5,11 +5,11 @@ import subprocess
 import sys
 import time
 
-from safeteleop.recording import McapRecorder, read_log, repair
+from safeteleop.io.recording import McapRecorder, read_log, repair
 
 
 def test_sigkill_then_repair_recovers_the_flushed_messages(tmp_path):
-    process = subprocess.Popen([sys.executable, "-m", "safeteleop.cli", "reproduce", "--out",
+    process = subprocess.Popen([sys.executable, "-m", "safeteleop", "reproduce", "--out",
                                 str(tmp_path)], stdout=subprocess.DEVNULL,
                                stderr=subprocess.DEVNULL)
     logs = tmp_path / "logs" / "closed_loop"
@@ -27,7 +27,7 @@ def test_sigkill_then_repair_recovers_the_flushed_messages(tmp_path):
     process.wait(timeout=30)
     assert part.exists()                       # not finished: still under its .part name
     size = part.stat().st_size
-    result = subprocess.run([sys.executable, "-m", "safeteleop.cli", "log", "repair", str(part)],
+    result = subprocess.run([sys.executable, "-m", "safeteleop", "log", "repair", str(part)],
                             capture_output=True, text=True, timeout=60)
     assert result.returncode == 0, result.stderr
     repaired = part.with_name(part.name.removesuffix(".part"))

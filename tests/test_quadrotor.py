@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 
 import safeteleop as stp
-from safeteleop.operator import SimulatedOperator
-from safeteleop.quadrotor import MujocoQuadrotor, QuadrotorParams
-from safeteleop.recording import read_log
-from safeteleop.reproduce import reproduce, slug
-from safeteleop.scenario import load_scenario
-from safeteleop.simulation import simulate
+from safeteleop.config.scenario import load_scenario
+from safeteleop.io.recording import read_log
+from safeteleop.loop.operator import SimulatedOperator
+from safeteleop.loop.quadrotor import MujocoQuadrotor, QuadrotorParams
+from safeteleop.loop.simulation import simulate
+from safeteleop.study.reproduce import reproduce, slug
 
 WALL = stp.HalfSpace((0.0, -1.0), 4.0)
 

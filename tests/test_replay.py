@@ -10,20 +10,20 @@ import urllib.request
 
 from matplotlib import image
 
-from safeteleop.reproduce import reproduce
-from safeteleop.scenario import load_scenario
+from safeteleop.config.scenario import load_scenario
+from safeteleop.study.reproduce import reproduce
 
 
 def test_replay_writes_the_figures_and_serves_the_page(tmp_path):
     reproduce(load_scenario().shortened(3.0), tmp_path)
     log = tmp_path / "logs" / "closed_loop" / "l2_k1_e_max0p05.mcap"
-    result = subprocess.run([sys.executable, "-m", "safeteleop.cli", "replay", str(log),
+    result = subprocess.run([sys.executable, "-m", "safeteleop", "replay", str(log),
                              "--figures-only", "--out", str(tmp_path / "figures")],
                             capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr
     for name in ("states.png", "forces.png"):
         assert image.imread(tmp_path / "figures" / name).std() > 0.05
-    process = subprocess.Popen([sys.executable, "-m", "safeteleop.cli", "replay", str(log),
+    process = subprocess.Popen([sys.executable, "-m", "safeteleop", "replay", str(log),
                                 "--port", "0", "--out", str(tmp_path / "again")],
                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                start_new_session=True)

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from matplotlib import image
 
-from safeteleop.recording import read_log
-from safeteleop.reproduce import reproduce, slug
-from safeteleop.scenario import load_scenario
+from safeteleop.config.scenario import load_scenario
+from safeteleop.io.recording import read_log
+from safeteleop.study.reproduce import reproduce, slug
 
 L2 = ["L2 k=1 E_max=0", "L2 k=1 E_max=0.05", "L2 k=0.5 E_max=0"]
 
@@ -110,7 +110,7 @@ def test_figures_are_written_and_not_blank(paper):
 
 
 def run_cli(*args, **options):
-    return subprocess.run([sys.executable, "-m", "safeteleop.cli", *args], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "safeteleop", *args], capture_output=True,
                           text=True, timeout=300, **options)
 
 
@@ -132,7 +132,7 @@ def test_cli_rejects_a_malformed_scenario_by_file_and_field(tmp_path):
 
 @pytest.mark.parametrize("stop", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_ctrl_c_and_sigterm_leave_complete_logs(tmp_path, stop):
-    process = subprocess.Popen([sys.executable, "-m", "safeteleop.cli", "reproduce", "--out",
+    process = subprocess.Popen([sys.executable, "-m", "safeteleop", "reproduce", "--out",
                                 str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                text=True)
     logs = tmp_path / "logs" / "closed_loop"

@@ -11,8 +11,8 @@ import time
 import numpy as np
 import pytest
 
-from safeteleop import ros_bridge
-from safeteleop.scenario import load_scenario
+from safeteleop.apps import ros_bridge
+from safeteleop.config.scenario import load_scenario
 
 try:
     ros_bridge.import_rospy()
@@ -60,7 +60,7 @@ def ros_env(tmp_path_factory):
 
 
 def start(kind, env, *args):
-    return subprocess.Popen([sys.executable, "-m", "safeteleop.cli", "ros", kind, *args],
+    return subprocess.Popen([sys.executable, "-m", "safeteleop", "ros", kind, *args],
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             start_new_session=True)
 
@@ -200,7 +200,7 @@ def test_axis_map_round_trips():
 
 def test_the_launch_file_starts_the_three_nodes(ros_env):
     recorder = Recorder()
-    launch = subprocess.Popen([sys.executable, "-m", "safeteleop.cli", "ros", "launch"],
+    launch = subprocess.Popen([sys.executable, "-m", "safeteleop", "ros", "launch"],
                               env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                               start_new_session=True)
     try:

@@ -7,9 +7,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from safeteleop.generators import Method
-from safeteleop.scenario import ScenarioError, load_scenario, parse_scenario
-from safeteleop.storage import EnergyRate
+from safeteleop.config.scenario import ScenarioError, load_scenario, parse_scenario
+from safeteleop.law.generators import Method
+from safeteleop.law.storage import EnergyRate
 
 MINIMAL = """
 name = "tiny"

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 import safeteleop as stp
-from safeteleop.device import DeviceProfile
-from safeteleop.operator import SimulatedOperator
-from safeteleop.plants import DoubleIntegrator
-from safeteleop.scenario import load_scenario
-from safeteleop.simulation import Gust, shadow_forces, simulate
+from safeteleop.config.scenario import load_scenario
+from safeteleop.loop.device import DeviceProfile
+from safeteleop.loop.operator import SimulatedOperator
+from safeteleop.loop.plants import DoubleIntegrator
+from safeteleop.loop.simulation import Gust, shadow_forces, simulate
 
 SCENARIO = load_scenario().shortened(6.0)
 

@@ -6,8 +6,8 @@ import sys
 import numpy as np
 import pytest
 
-from safeteleop.scenario import ScenarioError
-from safeteleop.sweep import load_sweep, run_sweep, shortened
+from safeteleop.config.scenario import ScenarioError
+from safeteleop.study.sweep import load_sweep, run_sweep, shortened
 
 TINY = """
 name = "tiny"
@@ -67,7 +67,7 @@ def test_malformed_sweeps_are_rejected(tmp_path, change, match):
 def test_cli_sweep_writes_report_table_and_figure(tmp_path):
     path = tmp_path / "tiny.toml"
     path.write_text(TINY)
-    result = subprocess.run([sys.executable, "-m", "safeteleop.cli", "sweep", str(path), "--local",
+    result = subprocess.run([sys.executable, "-m", "safeteleop", "sweep", str(path), "--local",
                              "--out", str(tmp_path / "out")], capture_output=True, text=True,
                             timeout=600)
     assert result.returncode == 0, result.stderr
@@ -92,7 +92,7 @@ def test_channel_variants_are_crossed_and_reported(tmp_path):
     assert [c.describe() for c in config.channels] == [
         "burst=4.0", "loss=0.3,burst=4.0", "delay=0.4,burst=4.0", "delay=0.4,loss=0.3,burst=4.0"]
     assert len(config.tasks()) == 3 * 2 * 4
-    result = subprocess.run([sys.executable, "-m", "safeteleop.cli", "sweep", str(path),
+    result = subprocess.run([sys.executable, "-m", "safeteleop", "sweep", str(path),
                              "--local", "--out", str(tmp_path / "out")], capture_output=True,
                             text=True, timeout=600)
     assert result.returncode == 0, result.stderr
@@ -112,7 +112,7 @@ def test_channel_variants_are_crossed_and_reported(tmp_path):
 
 
 def test_critical_delay_is_the_first_unbounded_delay():
-    from safeteleop.sweep import critical_delays
+    from safeteleop.study.sweep import critical_delays
 
     n = 40
     columns = {"condition": np.array(["a"] * (3 * n) + ["b"] * (3 * n)),

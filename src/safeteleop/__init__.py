@@ -6,9 +6,9 @@ turns it into a force ``F`` that keeps the person–device–UAV loop stable
 (Zhang & Tron, arXiv 2103.11916).
 """
 
-from safeteleop.barriers import Barrier, HalfSpace, Sphere, VerticalCylinder
-from safeteleop.cbf_filter import DEFAULT_K, safe_acceleration
-from safeteleop.generators import (
+from safeteleop.law.barriers import Barrier, HalfSpace, Sphere, VerticalCylinder
+from safeteleop.law.cbf_filter import DEFAULT_K, safe_acceleration
+from safeteleop.law.generators import (
     Backend,
     HapticGenerator,
     L2GainGenerator,
@@ -17,10 +17,10 @@ from safeteleop.generators import (
     RawCBFGenerator,
     create_generator,
 )
-from safeteleop.l2_gain import l2_projection
-from safeteleop.passivity import passivity_projection
-from safeteleop.reference_force import reference_acceleration, reference_force
-from safeteleop.storage import EnergyRate, storage, storage_rate
+from safeteleop.law.l2_gain import l2_projection
+from safeteleop.law.passivity import passivity_projection
+from safeteleop.law.reference_force import reference_acceleration, reference_force
+from safeteleop.law.storage import EnergyRate, storage, storage_rate
 
 __version__ = "0.1.0"
 

@@ -1,0 +1,1 @@
+"""What a person runs: the command line, the live page, replay and the ROS 1 bridge."""

@@ -1,0 +1,424 @@
+"""The ``safeteleop`` command line."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from safeteleop.loop.channel import ChannelModel
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
+    return value
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}")
+    return value
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised like Ctrl-C so that every log is finished on the way out."""
+
+    signum = 15
+
+
+def _terminate(signum: int, _frame: object) -> None:
+    raise Terminated()
+
+
+def _channel(text: str) -> ChannelModel:
+    try:
+        return ChannelModel.parse(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+
+
+def run_reproduce(scenario_path: str | None, out: Path, duration: float | None,
+                  plant: str = "point", video: bool = False,
+                  channel: ChannelModel | None = None) -> int:
+    """Run ``safeteleop reproduce``: every condition, both evaluations, with a progress bar."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+    from rich.table import Table
+
+    from safeteleop.config.scenario import ScenarioError, load_scenario
+    from safeteleop.study.reproduce import reproduce
+
+    console = Console(width=None if sys.stdout.isatty() else 150)
+    try:
+        scenario = load_scenario(scenario_path)
+    except ScenarioError as error:
+        console.print(f"[red]error:[/red] {error}", highlight=False)
+        return 2
+    if duration is not None:
+        scenario = scenario.shortened(duration)
+    if channel is not None:
+        import dataclasses
+
+        scenario = dataclasses.replace(scenario, channel=channel)
+    units = len(scenario.conditions) + 3
+    with Progress("[progress.description]{task.description}", BarColumn(),
+                  MofNCompleteColumn(), TimeElapsedColumn(), console=console) as bar:
+        task = bar.add_task(f"reproducing {scenario.name}", total=units)
+        try:
+            metrics = reproduce(scenario, out, plant=plant, video=video,
+                                progress=lambda what: bar.update(task, advance=1,
+                                                                 description=what))
+        except KeyboardInterrupt as stop:
+            console.print("[yellow]interrupted[/yellow]: the logs written so far are closed "
+                          f"and readable under {out / 'logs'}")
+            return 128 + getattr(stop, "signum", 2)
+    for evaluation, title in (("closed_loop", "closed loop: each method flown with its own "
+                               "force"), ("shadow", "shadow: every method on one flight")):
+        table = Table(title=title, title_justify="left")
+        for column in ("condition", "max|F| m/s²", "max N", "∫|F|²dt", "L2 bound", "margin",
+                       "min h m", "collided", "C1", "C2", "C3", "C4", "c_F·γ_h/k"):
+            table.add_column(column, justify="left" if column == "condition" else "right")
+        for label, row in metrics[evaluation].items():
+            marks = ["✓" if row[c]["pass"] else "✗" for c in ("C1", "C2", "C3", "C4")]
+            small_gain = "—" if row["small_gain"] is None else f"{row['small_gain']:.2f}"
+            table.add_row(label, f"{row['max_force']:.2f}", f"{row['max_device_force_n']:.2f}",
+                          f"{row['force_energy']:.3f}", f"{row['bound']:.3f}",
+                          f"{row['margin']:.3f}", f"{row['min_distance_m']:.2f}",
+                          "yes" if row["collided"] else "no", *marks, small_gain)
+        console.print(table)
+    faults = {label: {k: v for k, v in row["faults"].items() if v}
+              for label, row in metrics["closed_loop"].items()}
+    if any(faults.values()) or metrics["scenario"]["channel"] != "ideal":
+        console.print(f"channel {metrics['scenario']['channel']}; fault onsets (closed loop): "
+                      + "; ".join(f"{label}: {counts or 'none'}"
+                                  for label, counts in faults.items()), highlight=False)
+    console.print(f"operator γ_h = {metrics['operator']['gamma_h']:.3f} (m/s)/N; "
+                  f"{metrics['runtime_s']:.1f} s; wrote {out / 'metrics.json'}, "
+                  f"{out / 'states.png'}, {out / 'forces.png'}, {out / 'closed_loop.png'}, "
+                  f"{out / 'logs'}/", highlight=False)
+    return 0
+
+
+def run_sweep_command(config_path: str | None, out: Path, scheduler: str | None, local: bool,
+                      size: int | None, channel: ChannelModel | None = None) -> int:
+    """Run ``safeteleop sweep``: tasks on all cores (or a Dask cluster), then the report."""
+    import time
+
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+
+    from safeteleop.config.scenario import ScenarioError
+    from safeteleop.study.sweep import load_sweep, run_sweep, shortened, write_csv, write_report
+
+    console = Console(width=None if sys.stdout.isatty() else 150)
+    try:
+        config = load_sweep(config_path)
+    except ScenarioError as error:
+        console.print(f"[red]error:[/red] {error}", highlight=False)
+        return 2
+    if size is not None:
+        config = shortened(config, size)
+    if channel is not None:
+        import dataclasses
+
+        config = dataclasses.replace(config, channels=(channel,))
+    out.mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
+    with Progress("[progress.description]{task.description}", BarColumn(),
+                  MofNCompleteColumn(), TimeElapsedColumn(), console=console) as bar:
+        task = bar.add_task(f"sweep {config.name}", total=len(config.tasks()))
+        columns = run_sweep(config, scheduler=scheduler, local=local,
+                            progress=lambda done, total: bar.update(task, completed=done))
+    runtime = time.perf_counter() - started
+    write_csv(columns, out / "results.csv")
+    report = write_report(config, columns, out, runtime)
+    console.print(report, highlight=False, markup=False)
+    extra = ", " + str(out / "network.png") if (out / "network.png").exists() else ""
+    console.print(f"wrote {out / 'report.md'}, {out / 'results.csv'}, "
+                  f"{out / 'stability.png'}{extra}",
+                  highlight=False)
+    return 0
+
+
+def run_ros(args: argparse.Namespace) -> int:
+    """Run ``safeteleop ros NODE``: one ROS 1 node, or ``launch`` for all three."""
+    from safeteleop.apps import ros_bridge
+    from safeteleop.config.scenario import Condition, ScenarioError, load_scenario
+    from safeteleop.law.generators import Method
+    from safeteleop.law.storage import EnergyRate
+
+    try:
+        ros_bridge.import_rospy()
+    except ImportError:
+        print("error: ROS 1 is not installed (apt-get install ros-core python3-rospy "
+              "python3-geometry-msgs python3-nav-msgs python3-tf2-ros)", file=sys.stderr)
+        return 2
+    if args.node == "launch":
+        return ros_bridge.launch(args.scenario, args.method, args.k, args.E_max,
+                                 args.energy_rate)
+    try:
+        scenario = load_scenario(args.scenario)
+        axis_map = ros_bridge.AxisMap(tuple(args.axis_map.split(",")))
+    except (ScenarioError, ValueError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    method = Method(args.method)
+    condition = Condition(args.method, method, k=args.k, E_max=args.E_max,
+                          energy_rate=EnergyRate.parse(args.energy_rate))
+    try:
+        condition.create(scenario.barriers, scenario.dt, scenario.K)  # checked before ROS
+    except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    options: dict[str, object] = {"axis_map": axis_map}
+    if args.node == "operator":
+        options["rate_hz"] = args.rate
+    if args.node == "uav":
+        options = {"rate_hz": args.rate}
+    ros_bridge.run_node(args.node, scenario, condition if args.node == "generator" else None,
+                        **options)
+    return 0
+
+
+def run_fly(args: argparse.Namespace) -> int:
+    """Run ``safeteleop fly``: the real-time session and its page, until Ctrl-C."""
+    import signal
+    import threading
+
+    from safeteleop.apps.live import LivePage, LiveSession, condition_for
+    from safeteleop.config.scenario import ScenarioError, load_scenario
+
+    try:
+        scenario = load_scenario(args.scenario)
+    except ScenarioError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    args.out.mkdir(parents=True, exist_ok=True)
+    log = args.out / time_stamped("flight", ".mcap")
+    session = LiveSession(scenario, args.plant, condition_for(args.method, args.k, args.E_max),
+                          args.input, log, channel=args.channel)
+    if args.input == "ros":
+        _connect_ros_device(session)
+    page = LivePage(session, host=args.host, port=args.port)
+    print(f"safeteleop fly: open {page.url} (3D view {page.viser_url}); "
+          f"recording to {log}; Ctrl-C to stop", flush=True)
+    finished = threading.Event()
+
+    def fly_until_stopped() -> None:
+        try:
+            session.run(duration=args.duration)
+        finally:
+            finished.set()
+
+    loop = threading.Thread(target=fly_until_stopped, daemon=True)
+    loop.start()
+    signal.signal(signal.SIGTERM, lambda *_: session.stop())
+    try:
+        # Wait on an Event, not Thread.join: an interrupted join can report a live
+        # thread as finished, and the process would exit with the log unfinished.
+        while not finished.wait(timeout=0.2):
+            pass
+    except KeyboardInterrupt:
+        print("stopping: finishing the log", flush=True)
+    finally:
+        session.stop()
+        finished.wait(timeout=30)
+        page.close()
+    stats = session.stats.summary()
+    counts = ", ".join(f"{k} {v}" for k, v in session.handler.summary().items() if v)
+    print(f"loop period p50 {stats['p50_us']:.0f} µs, p99 {stats['p99_us']:.0f} µs, "
+          f"max {stats['max_us']:.0f} µs, {stats['missed']} missed of {stats['ticks']}; "
+          f"fault onsets {session.faults} ({counts or 'none'}); log {log}", flush=True)
+    return 0
+
+
+def time_stamped(stem: str, suffix: str) -> str:
+    """Return ``stem-YYYYmmdd-HHMMSS<suffix>``."""
+    import time
+
+    return f"{stem}-{time.strftime('%Y%m%d-%H%M%S')}{suffix}"
+
+
+def _connect_ros_device(session: object) -> None:
+    """Feed a live session from a ROS haptic device (pose in, force out)."""
+    import threading
+    import time
+
+    import numpy as np
+
+    from safeteleop.apps import ros_bridge
+
+    rospy = ros_bridge.import_rospy()
+    from geometry_msgs.msg import PoseStamped, WrenchStamped
+
+    rospy.init_node("safeteleop_fly", anonymous=True, disable_signals=True)
+    topics = ros_bridge.Topics()
+    W = ros_bridge.AxisMap().matrix(session.dim)  # type: ignore[attr-defined]
+
+    def on_pose(msg: object) -> None:
+        position = msg.pose.position  # type: ignore[attr-defined]
+        session.input.update(W @ np.array([position.x, position.y, position.z]),  # type: ignore[attr-defined]
+                             "ros")
+
+    rospy.Subscriber(topics.pose, PoseStamped, on_pose, queue_size=1, tcp_nodelay=True)
+    publisher = rospy.Publisher(topics.force, WrenchStamped, queue_size=1)
+
+    def feed() -> None:
+        while not session.stop_event.is_set():  # type: ignore[attr-defined]
+            # The device output's force: limited, ramped, zero in the safe state.
+            force = W.T @ session.output.force_n  # type: ignore[attr-defined]
+            wrench = WrenchStamped()
+            wrench.header.stamp = rospy.Time.now()
+            wrench.wrench.force.x, wrench.wrench.force.y, wrench.wrench.force.z = force
+            publisher.publish(wrench)
+            time.sleep(0.01)
+
+    threading.Thread(target=feed, daemon=True).start()
+
+
+def run_replay(args: argparse.Namespace) -> int:
+    """Run ``safeteleop replay LOG``: the paper's figures from a log, and the page."""
+    from safeteleop.apps.replay import replay
+
+    try:
+        return replay(args.log, args.out, page=not args.figures_only, host=args.host,
+                      port=args.port, speed=args.speed)
+    except (OSError, ValueError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line.
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        Arguments (default: ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        Exit status.
+
+    """
+    parser = argparse.ArgumentParser(
+        prog="safeteleop",
+        description="Safe and stable haptic teleoperation of UAVs (CBF + finite L2 gain).",
+    )
+    commands = parser.add_subparsers(dest="command", required=True)
+    reproduce = commands.add_parser(
+        "reproduce", help="reproduce the paper's experiment: every condition, figures, checks")
+    reproduce.add_argument("--scenario", default=None,
+                           help="scenario TOML file (default: the paper's wall)")
+    reproduce.add_argument("--out", type=Path, default=Path("out/reproduce"),
+                           help="output folder (default: out/reproduce)")
+    reproduce.add_argument("--duration", type=_positive_float, default=None,
+                           help="fly only the first DURATION seconds of the scenario")
+    reproduce.add_argument("--plant", choices=("point", "mujoco"), default="point",
+                           help="double integrator (the paper's model) or MuJoCo quadrotor")
+    reproduce.add_argument("--channel", type=_channel, default=None,
+                           help="network between station and UAV, e.g. delay=0.1,loss=0.05 "
+                                "(keys: delay jitter distribution loss burst duplicate "
+                                "reorder seed; default: the scenario's, ideal)")
+    reproduce.add_argument("--video", action="store_true",
+                           help="with --plant mujoco: film the shadow flight's first-person "
+                                "view (video/shadow_fpv.mp4)")
+    sweep = commands.add_parser("sweep", help="batch stability study over operators and laws")
+    sweep.add_argument("config", nargs="?", default=None,
+                       help="sweep TOML file (default: the shipped stability study)")
+    sweep.add_argument("--out", type=Path, default=Path("out/sweep"),
+                       help="output folder (default: out/sweep)")
+    sweep.add_argument("--scheduler", default=None,
+                       help="address of a Dask scheduler (default: a local cluster, all cores)")
+    sweep.add_argument("--local", action="store_true",
+                       help="run the tasks in this process (no Dask)")
+    sweep.add_argument("--size", type=_positive_int, default=None,
+                       help="operators per group (overrides the file)")
+    sweep.add_argument("--channel", type=_channel, default=None,
+                       help="one network for every loop, e.g. delay=0.1,loss=0.05 "
+                            "(overrides the file's [channel])")
+    ros = commands.add_parser("ros", help="ROS 1 nodes: generator, uav, operator, or launch all")
+    ros.add_argument("node", choices=("generator", "uav", "operator", "launch"))
+    ros.add_argument("--scenario", default="paper_wall", help="scenario name or TOML file")
+    ros.add_argument("--method", default="l2", choices=("raw", "passivity", "l2"))
+    ros.add_argument("--k", type=_positive_float, default=1.0)
+    ros.add_argument("--E-max", dest="E_max", type=float, default=0.05)
+    ros.add_argument("--energy-rate", default="paper", choices=("paper", "sampled"))
+    ros.add_argument("--axis-map", default="+x,-z,+y",
+                     help="device axis of each world axis (default +x,-z,+y)")
+    ros.add_argument("--rate", type=_positive_float, default=200.0,
+                     help="loop rate of the uav and operator nodes, Hz")
+    fly = commands.add_parser("fly", help="fly live in the browser (keyboard, gamepad, ...)")
+    fly.add_argument("--scenario", default=None, help="scenario TOML (default: the wall)")
+    fly.add_argument("--plant", choices=("point", "mujoco"), default="point")
+    fly.add_argument("--method", choices=("l2", "passivity", "raw"), default="l2")
+    fly.add_argument("--k", type=_positive_float, default=1.0)
+    fly.add_argument("--E-max", dest="E_max", type=float, default=0.05)
+    fly.add_argument("--input", choices=("keyboard", "gamepad", "operator", "ros"),
+                     default="keyboard")
+    fly.add_argument("--host", default="127.0.0.1", help="interface to bind (default local)")
+    fly.add_argument("--port", type=int, default=8080, help="page port (0: any free one)")
+    fly.add_argument("--out", type=Path, default=Path("out/flights"))
+    fly.add_argument("--duration", type=_positive_float, default=None,
+                     help="stop after this many seconds")
+    fly.add_argument("--channel", type=_channel, default=None,
+                     help="network between station and UAV, e.g. delay=0.1,loss=0.05")
+    replay_parser = commands.add_parser("replay", help="re-play a flight log: page and figures")
+    replay_parser.add_argument("log", type=Path)
+    replay_parser.add_argument("--out", type=Path, default=None,
+                               help="folder for the figures (default: next to the log)")
+    replay_parser.add_argument("--figures-only", action="store_true")
+    replay_parser.add_argument("--host", default="127.0.0.1")
+    replay_parser.add_argument("--port", type=int, default=8080)
+    replay_parser.add_argument("--speed", type=_positive_float, default=1.0)
+    log_parser = commands.add_parser("log", help="flight logs: repair a log cut short")
+    log_parser.add_argument("action", choices=("repair",))
+    log_parser.add_argument("file", type=Path, help="the damaged log (e.g. NAME.mcap.part)")
+    log_parser.add_argument("-o", "--output", type=Path, default=None)
+    arguments = list(sys.argv[1:] if argv is None else argv)
+    # ROS remappings (name:=value, added by roslaunch) are rospy's, read from sys.argv.
+    args = parser.parse_args([a for a in arguments if ":=" not in a])
+    if args.command != "ros":  # rospy handles its own signals
+        import signal
+
+        signal.signal(signal.SIGTERM, _terminate)
+    if args.command == "ros":
+        return run_ros(args)
+    if args.command == "fly":
+        return run_fly(args)
+    if args.command == "replay":
+        return run_replay(args)
+    if args.command == "log":
+        from safeteleop.io.recording import repair
+
+        try:
+            path, count = repair(args.file, args.output)
+        except OSError as error:
+            print(f"error: {error}", file=sys.stderr)
+            return 2
+        print(f"recovered {count} messages into {path}")
+        return 0
+    if args.command == "sweep":
+        return run_sweep_command(args.config, args.out, args.scheduler, args.local, args.size,
+                                 args.channel)
+    if args.command == "reproduce":
+        if args.video and args.plant != "mujoco":
+            parser.error("--video needs --plant mujoco")
+        return run_reproduce(args.scenario, args.out, args.duration, args.plant, args.video,
+                             args.channel)
+    return 2  # pragma: no cover - argparse rejects unknown commands
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,170 @@
+"""Re-play a flight log: the paper's figures from it, and the flight again in the page.
+
+``safeteleop replay LOG`` reads an MCAP log written by ``fly`` or ``reproduce``,
+draws ``states.png`` and ``forces.png`` (the paper's Fig. 4a/4b) from its
+``/control`` messages, and — unless ``--figures-only`` — serves the live page and
+plays the recorded states into it at real time (``--speed`` to change).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from safeteleop.config.scenario import Condition, ScenarioError, load_scenario
+from safeteleop.io.recording import read_log
+from safeteleop.loop.simulation import SimulationResult
+from safeteleop.study.figures import plot_forces, plot_states
+
+
+def log_result(messages: dict[str, list[dict[str, Any]]], dt: float) -> SimulationResult:
+    """Return a log's ``/control`` messages as a :class:`SimulationResult`.
+
+    Parameters
+    ----------
+    messages : dict
+        From :func:`safeteleop.io.recording.read_log`.
+    dt : float
+        Control period, s.
+
+    Returns
+    -------
+    SimulationResult
+        Control-rate arrays (the servo-rate ones repeat them).
+    """
+    control = messages.get("/control", [])
+    if not control:
+        raise ValueError("the log has no /control messages")
+
+    def column(name: str) -> np.ndarray:
+        return np.array([m[name] for m in control], dtype=float)
+
+    t = column("t")
+    p = column("p")
+    return SimulationResult(dt=dt, t=t, p=p, v=column("v"), x2d=column("x2d"),
+                            u_ref=column("u_ref"), u_cbf=column("u_cbf"),
+                            F_ref=column("F_ref"), F=column("F"), energy=column("energy"),
+                            h=column("h"), d_m=column("d_m"), force_n=column("force_n"),
+                            servo_t=t, servo_p=p, servo_d_m=column("d_m"),
+                            servo_force_n=column("force_n"))
+
+
+class ReplaySession:
+    """Plays a recorded flight into :class:`safeteleop.apps.live.LivePage` like a live one."""
+
+    def __init__(self, run: SimulationResult, scenario: Any, condition: Condition,
+                 speed: float) -> None:
+        self.run = run
+        self.scenario = scenario
+        self.device = scenario.device
+        self.dim = scenario.dim
+        self.condition = condition
+        self.plant_name = "replay"
+        self.source = "replay"
+        self.lock = threading.Lock()
+        self.stop_event = threading.Event()
+        self.history: deque[tuple[float, ...]] = deque(maxlen=400)
+        self.index = 0
+        self.speed = speed
+        self.input = None
+
+    def request(self, condition: Condition | None = None, reset: bool = False) -> None:
+        """Restart the replay on reset (a replay's force law cannot change)."""
+        if reset:
+            with self.lock:
+                self.index = 0
+                self.history.clear()
+
+    def play(self) -> None:
+        """Walk through the log at ``speed`` × real time, then stop."""
+        run = self.run
+        start = time.monotonic()
+        while not self.stop_event.is_set():
+            with self.lock:
+                i = self.index
+            if i >= run.t.size:
+                break
+            wait = start + run.t[i] / self.speed - time.monotonic()
+            if wait > 0:
+                time.sleep(wait)
+            with self.lock:
+                self.history.append((run.t[i], float(run.h[i].min()),
+                                     float(np.linalg.norm(run.v[i])),
+                                     float(np.linalg.norm(run.F[i])),
+                                     float(np.linalg.norm(run.F_ref[i]))))
+                self.index = i + 1
+        self.stop_event.set()
+
+    def status(self) -> dict[str, Any]:
+        """Return the replayed state, as :meth:`LiveSession.status` does."""
+        with self.lock:
+            i = max(0, self.index - 1)
+        run = self.run
+        return {"t": float(run.t[i]), "fault": "", "faults": 0, "method": self.condition.label,
+                "input": "replay", "p": run.p[i].tolist(), "v": run.v[i].tolist(),
+                "x2d": run.x2d[i].tolist(), "F": run.F[i].tolist(),
+                "F_ref": run.F_ref[i].tolist(), "energy": float(run.energy[i]),
+                "force_n": float(np.linalg.norm(run.force_n[i])),
+                "h_min": float(run.h[i].min()),
+                "loop": {"p50_us": 0.0, "p99_us": 0.0, "max_us": 0.0, "missed": 0,
+                         "ticks": i}}
+
+
+def replay(log: Path, out: Path | None = None, page: bool = True, host: str = "127.0.0.1",
+           port: int = 8080, speed: float = 1.0) -> int:
+    """Write the figures of ``log`` and, with ``page``, play it into the live page.
+
+    Parameters
+    ----------
+    log : pathlib.Path
+        An MCAP log.
+    out : pathlib.Path, optional
+        Folder for the figures (default: next to the log).
+    page : bool
+        Serve the page and play the flight into it.
+    host, port : str, int
+        Where to serve it.
+    speed : float
+        Playback speed.
+
+    Returns
+    -------
+    int
+        Exit status.
+    """
+    messages, metadata = read_log(log)
+    try:
+        scenario = load_scenario(metadata.get("scenario_source") or metadata.get("scenario"))
+    except ScenarioError:
+        scenario = load_scenario()
+    dt = float(metadata.get("dt", scenario.dt))
+    run = log_result(messages, dt)
+    folder = out or log.with_suffix("")
+    folder.mkdir(parents=True, exist_ok=True)
+    label = metadata.get("condition", "flight")
+    plot_states(run, scenario.barriers, folder / "states.png", f"{log.name}: {label}")
+    plot_forces({label: run}, scenario.barriers, folder / "forces.png",
+                f"{log.name}: F_ref and F")
+    print(f"wrote {folder / 'states.png'} and {folder / 'forces.png'}", flush=True)
+    if not page:
+        return 0
+    from safeteleop.apps.live import LivePage, condition_for
+
+    session = ReplaySession(run, scenario, condition_for("l2", 1.0, 0.05), speed)
+    session.condition = Condition(label, session.condition.method)
+    view = LivePage(session, host=host, port=port)  # type: ignore[arg-type]
+    print(f"safeteleop replay: open {view.url}; Ctrl-C to stop", flush=True)
+    try:
+        session.play()
+        print("replay finished", flush=True)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        session.stop_event.set()
+        view.close()
+    return 0

@@ -1,0 +1,480 @@
+"""ROS 1 bridge: the haptic generator between a haptic device and a UAV, as the paper ran it.
+
+Three nodes, each its own process (``safeteleop ros NODE``):
+
+- ``generator`` subscribes to the stylus pose (``geometry_msgs/PoseStamped``, metres,
+  default ``/phantom/pose``, the Touch driver convention) and the UAV odometry
+  (``nav_msgs/Odometry``, ``/uav/odom``); every ``dt`` it maps the pose to a stylus
+  displacement in world axes, computes ``x2d`` with the device model and the force with
+  the chosen generator, and publishes the commanded velocity (``geometry_msgs/Twist``,
+  ``/uav/cmd_vel``), the device force (``geometry_msgs/WrenchStamped``, newtons, in the
+  device frame, ``/phantom/force_feedback``), its state for plotting
+  (``std_msgs/Float64MultiArray`` on ``/safeteleop/state``, layout in
+  :data:`STATE_FIELDS`) and watchdog status (``diagnostic_msgs/DiagnosticArray`` on
+  ``/diagnostics``).
+- ``uav`` is the double integrator with the paper's controller: it samples ``cmd_vel``
+  every ``dt``, holds ``u_ref = (x2d − v)/dt``, integrates exactly at ``rate`` Hz, and
+  publishes odometry and the ``world → uav`` transform.
+- ``operator`` is the simulated operator as a device: it feels the force topic and
+  publishes the stylus pose.
+
+Watchdogs (:mod:`safeteleop.loop.faults`, the same handler as the simulation and the live
+loop): odometry older than ``stale_odom_s`` (0.1 s) or non-finite, or a stylus pose
+older than ``stale_pose_s`` (0.5 s) or non-finite → zero command and the force ramped
+to zero (:class:`~safeteleop.loop.device.ForceOutput` at the node's rate). Recovery needs
+fresh data, and after a pose fault a re-arm: a ``std_msgs/Empty`` on
+``/safeteleop/arm`` with the stylus at rest. Faults are logged and published as
+diagnostics, with their counts. The ``uav`` node zeroes a command older than 0.5 s.
+
+Axes: ``axis_map`` gives, for each world axis, the device axis and sign it comes from
+(default ``("+x", "-z", "+y")``: the Touch's x is world x, pushing the stylus away from
+you (−z) flies forward (+y), up is up). Forces are mapped back with the inverse.
+
+ROS 1 comes from Debian (``apt-get install ros-core python3-rospy python3-geometry-msgs
+python3-nav-msgs python3-tf2-ros``); its Python packages live in
+``/usr/lib/python3/dist-packages``, which is appended to ``sys.path`` when needed.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from safeteleop.config.scenario import Condition, Scenario
+from safeteleop.loop.device import DeviceProfile
+from safeteleop.loop.faults import Fault
+from safeteleop.loop.operator import SimulatedOperator
+from safeteleop.loop.plants import DoubleIntegrator
+from safeteleop.loop.simulation import Station
+from safeteleop.validation import FloatArray
+
+DEBIAN_PYTHON = "/usr/lib/python3/dist-packages"
+#: Order of the values in a ``/safeteleop/state`` message (m = scenario dimension).
+STATE_FIELDS = ("t", "p[m]", "v[m]", "x2d[m]", "F_ref[m]", "F[m]", "energy", "h_min",
+                "pose_age_s", "odom_age_s", "fault")
+#: The ``fault`` field of a state message: 0 flying, else the sum of these bits
+#: (:data:`NOT_ARMED`: input fresh again but not re-armed; :data:`WAITING`: no data yet).
+FAULT_BITS = {Fault.STALE_STATE: 1, Fault.STALE_INPUT: 2, Fault.NONFINITE_STATE: 4,
+              Fault.NONFINITE_INPUT: 8}
+NOT_ARMED, WAITING = 16, 32
+FAULT_NONE = 0
+
+
+def import_rospy() -> Any:
+    """Return the ``rospy`` module, adding Debian's Python path if needed.
+
+    Returns
+    -------
+    module
+        ``rospy``.
+
+    Raises
+    ------
+    ImportError
+        When ROS 1 is not installed.
+    """
+    try:
+        import rospy
+    except ImportError:
+        if DEBIAN_PYTHON not in sys.path:
+            sys.path.append(DEBIAN_PYTHON)
+        import rospy
+    return rospy
+
+
+@dataclass(frozen=True)
+class AxisMap:
+    """Signed permutation from device axes to world axes.
+
+    Parameters
+    ----------
+    spec : tuple of str
+        For each world axis, ``"+x"``, ``"-z"``, …: the device axis it is.
+    """
+
+    spec: tuple[str, ...] = ("+x", "-z", "+y")
+
+    def __post_init__(self) -> None:
+        axes = []
+        for entry in self.spec:
+            if len(entry) != 2 or entry[0] not in "+-" or entry[1] not in "xyz":
+                raise ValueError(f"axis_map entries must look like '+x' or '-z', got {entry!r}")
+            axes.append(entry[1])
+        if len(set(axes)) != len(axes):
+            raise ValueError(f"axis_map must use each device axis once, got {self.spec!r}")
+
+    def matrix(self, m: int) -> FloatArray:
+        """Return ``W (m, 3)`` with ``world = W @ device``.
+
+        Parameters
+        ----------
+        m : int
+            World dimension.
+
+        Returns
+        -------
+        numpy.ndarray
+            The map.
+        """
+        W = np.zeros((m, 3))
+        for i, entry in enumerate(self.spec[:m]):
+            W[i, "xyz".index(entry[1])] = 1.0 if entry[0] == "+" else -1.0
+        return W
+
+
+@dataclass(frozen=True)
+class Topics:
+    """Topic names (all configurable)."""
+
+    pose: str = "/phantom/pose"
+    force: str = "/phantom/force_feedback"
+    odom: str = "/uav/odom"
+    cmd_vel: str = "/uav/cmd_vel"
+    state: str = "/safeteleop/state"
+
+
+def _vector(msg: Any) -> FloatArray:
+    return np.array([msg.x, msg.y, msg.z])
+
+
+class GeneratorNode:
+    """The haptic generator between the device and the UAV (see the module docstring).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Obstacles, dt, K and the device profile.
+    condition : Condition
+        The force law.
+    topics : Topics
+        Topic names.
+    axis_map : AxisMap
+        Device ↔ world axes.
+    home : sequence of float
+        Stylus position (device frame, m) that means zero displacement.
+    stale_pose_s, stale_odom_s : float
+        Watchdog timeouts, s.
+    """
+
+    def __init__(self, scenario: Scenario, condition: Condition, topics: Topics = Topics(),
+                 axis_map: AxisMap = AxisMap(), home: Sequence[float] = (0.0, 0.0, 0.0),
+                 stale_pose_s: float = 0.5, stale_odom_s: float = 0.1) -> None:
+        rospy = import_rospy()
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import PoseStamped, Twist, WrenchStamped
+        from nav_msgs.msg import Odometry
+        from std_msgs.msg import Float64MultiArray
+
+        self.rospy = rospy
+        self.scenario = scenario
+        self.m = scenario.dim
+        self.device = scenario.device
+        self.generator = condition.create(scenario.barriers, scenario.dt, scenario.K)
+        self.W = axis_map.matrix(self.m)
+        self.home = np.asarray(home, dtype=float)
+        self.stale_pose_s = stale_pose_s
+        self.stale_odom_s = stale_odom_s
+        policy = replace(scenario.faults, stale_input_s=stale_pose_s, stale_state_s=stale_odom_s)
+        # The station of the simulation and the live loop; its output ticks at our rate.
+        self.station = Station(self.generator, self.device, scenario.barriers, self.m, policy,
+                               on_fault=self._on_fault, period=scenario.dt)
+        self.handler = self.station.handler
+        self.output = self.station.output
+        self.pose: tuple[float, FloatArray] | None = None
+        self.odom: tuple[float, FloatArray, FloatArray] | None = None
+        self.fault = FAULT_NONE
+        self.reason = "waiting for the stylus pose and the odometry"
+        self.steps = 0
+        self._start = time.monotonic()
+        self._messages = (Twist, WrenchStamped, Float64MultiArray, DiagnosticArray)
+        from std_msgs.msg import Empty
+
+        rospy.Subscriber("/safeteleop/arm", Empty, self._on_arm, queue_size=1)
+        rospy.Subscriber(topics.pose, PoseStamped, self._on_pose, queue_size=1,
+                         tcp_nodelay=True)
+        rospy.Subscriber(topics.odom, Odometry, self._on_odom, queue_size=1, tcp_nodelay=True)
+        self.cmd = rospy.Publisher(topics.cmd_vel, Twist, queue_size=1, tcp_nodelay=True)
+        self.force = rospy.Publisher(topics.force, WrenchStamped, queue_size=1,
+                                     tcp_nodelay=True)
+        self.state = rospy.Publisher(topics.state, Float64MultiArray, queue_size=100)
+        self.diagnostics = rospy.Publisher("/diagnostics", DiagnosticArray, queue_size=10)
+        self.timer = rospy.Timer(rospy.Duration.from_sec(scenario.dt), self._tick)
+
+    def _clock(self) -> float:
+        return time.monotonic() - self._start
+
+    def _on_pose(self, msg: Any) -> None:
+        d = _vector(msg.pose.position) - self.home
+        self.pose = (self._clock(), d)
+
+    def _on_odom(self, msg: Any) -> None:
+        p = _vector(msg.pose.pose.position)[: self.m]
+        v = _vector(msg.twist.twist.linear)[: self.m]
+        self.odom = (self._clock(), p, v)
+
+    def _on_arm(self, _msg: Any) -> None:
+        refusal = self.handler.arm(self._clock())
+        (self.rospy.logwarn if refusal else self.rospy.loginfo)(
+            "safeteleop generator: %s", f"arm refused: {refusal}" if refusal else "armed")
+
+    def _on_fault(self, t: float, fault: Fault, active: bool) -> None:
+        (self.rospy.logwarn if active else self.rospy.loginfo)(
+            "safeteleop generator: %s%s", "" if active else "cleared: ", fault.value)
+
+    def _report(self, fault: int, reason: str) -> None:
+        if fault == self.fault and reason == self.reason:
+            return
+        from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+
+        level = DiagnosticStatus.OK if fault == FAULT_NONE else DiagnosticStatus.WARN
+        array = self._messages[3]()
+        array.header.stamp = self.rospy.Time.now()
+        status = DiagnosticStatus(level=level, name="safeteleop generator",
+                                  message=reason or "ok")
+        status.values = [KeyValue(key=k, value=str(v))
+                         for k, v in self.handler.summary().items()]
+        array.status.append(status)
+        self.diagnostics.publish(array)
+        self.fault = fault
+        self.reason = reason
+
+    def _tick(self, _event: Any) -> None:
+        Twist, WrenchStamped, Float64MultiArray, _ = self._messages
+        now = self._clock()
+        m = self.m
+        pose, odom = self.pose, self.odom
+        pose_age = now - pose[0] if pose else math.inf
+        odom_age = now - odom[0] if odom else math.inf
+        p = odom[1] if odom else np.zeros(m)
+        v = odom[2] if odom else np.zeros(m)
+        step = self.station.control(now, p, v, self.W @ pose[1] if pose else np.zeros(m),
+                                    pose[0] if pose else -math.inf,
+                                    state_arrival=odom[0] if odom else -math.inf)
+        x2d, F, F_ref = step.x2d, step.F, step.F_ref
+        verdict = self.station.verdict
+        fault = sum(FAULT_BITS[f] for f in verdict.active)
+        if not verdict.enabled and not verdict.active:
+            fault = WAITING if verdict.waiting else NOT_ARMED
+        self._report(fault, verdict.reason)
+        command = Twist()
+        command.linear.x, command.linear.y, command.linear.z = (*x2d, 0.0, 0.0)[:3]
+        self.cmd.publish(command)
+        wrench = WrenchStamped()
+        wrench.header.stamp = self.rospy.Time.now()
+        wrench.header.frame_id = "device"
+        device_force = self.W.T @ self.output.tick()
+        wrench.wrench.force.x, wrench.wrench.force.y, wrench.wrench.force.z = device_force
+        self.force.publish(wrench)
+        h_min = float(step.h.min())
+        values = [self.steps * self.scenario.dt, *p, *v, *x2d, *F_ref, *F,
+                  float(self.generator.energy), h_min, min(pose_age, 1e9),
+                  min(odom_age, 1e9), float(fault)]
+        self.state.publish(Float64MultiArray(data=values))
+        self.steps += 1
+
+
+class UavNode:
+    """The double-integrator UAV with the paper's controller, as a ROS node.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Start state, dimension and control period.
+    topics : Topics
+        Topic names.
+    rate_hz : float
+        Integration and odometry rate.
+    stale_cmd_s : float
+        A command older than this counts as zero.
+    """
+
+    def __init__(self, scenario: Scenario, topics: Topics = Topics(), rate_hz: float = 200.0,
+                 stale_cmd_s: float = 0.5) -> None:
+        rospy = import_rospy()
+        import tf2_ros
+        from geometry_msgs.msg import TransformStamped, Twist
+        from nav_msgs.msg import Odometry
+
+        self.rospy = rospy
+        self.m = scenario.dim
+        self.dt = scenario.dt
+        self.plant = DoubleIntegrator(self.m)
+        self.plant.reset(scenario.start_position, scenario.start_velocity)
+        self.period = 1.0 / rate_hz
+        self.per_control = max(1, round(self.dt / self.period))
+        self.policy = replace(scenario.faults, stale_command_s=stale_cmd_s)
+        self.command: tuple[float, FloatArray] | None = None
+        self.u_ref = np.zeros(self.m)
+        self.ticks = 0
+        self._types = (Odometry, TransformStamped)
+        rospy.Subscriber(topics.cmd_vel, Twist, self._on_cmd, queue_size=1, tcp_nodelay=True)
+        self.odom = rospy.Publisher(topics.odom, Odometry, queue_size=1, tcp_nodelay=True)
+        self.tf = tf2_ros.TransformBroadcaster()
+        self.timer = rospy.Timer(rospy.Duration.from_sec(self.period), self._tick)
+
+    def _on_cmd(self, msg: Any) -> None:
+        self.command = (time.monotonic(), _vector(msg.linear)[: self.m])
+
+    def _tick(self, _event: Any) -> None:
+        Odometry, TransformStamped = self._types
+        if self.ticks % self.per_control == 0:
+            fresh = self.command is not None and self.policy.command_fresh(
+                time.monotonic(), self.command[0])
+            x2d = self.command[1] if fresh and self.command else np.zeros(self.m)
+            self.u_ref = (x2d - self.plant.velocity) / self.dt
+        self.plant.step(self.u_ref, self.period)
+        self.ticks += 1
+        stamp = self.rospy.Time.now()
+        odom = Odometry()
+        odom.header.stamp = stamp
+        odom.header.frame_id = "world"
+        odom.child_frame_id = "uav"
+        p = np.zeros(3)
+        v = np.zeros(3)
+        p[: self.m] = self.plant.position
+        v[: self.m] = self.plant.velocity
+        position = odom.pose.pose.position
+        position.x, position.y, position.z = p
+        odom.pose.pose.orientation.w = 1.0
+        twist = odom.twist.twist.linear
+        twist.x, twist.y, twist.z = v
+        self.odom.publish(odom)
+        transform = TransformStamped()
+        transform.header = odom.header
+        transform.child_frame_id = "uav"
+        translation = transform.transform.translation
+        translation.x, translation.y, translation.z = p
+        transform.transform.rotation.w = 1.0
+        self.tf.sendTransform(transform)
+
+
+class OperatorNode:
+    """The simulated operator as a haptic device node (publishes pose, feels force).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The operator model, plan and device.
+    topics : Topics
+        Topic names.
+    axis_map : AxisMap
+        Device ↔ world axes.
+    home : sequence of float
+        Stylus position (device frame, m) of zero displacement.
+    rate_hz : float
+        Device loop rate here (the hand is discretised at it).
+    """
+
+    def __init__(self, scenario: Scenario, topics: Topics = Topics(),
+                 axis_map: AxisMap = AxisMap(), home: Sequence[float] = (0.0, 0.0, 0.0),
+                 rate_hz: float = 200.0) -> None:
+        rospy = import_rospy()
+        from geometry_msgs.msg import PoseStamped, WrenchStamped
+
+        self.rospy = rospy
+        self.m = scenario.dim
+        device: DeviceProfile = replace(scenario.device, servo_rate_hz=rate_hz)
+        self.operator = SimulatedOperator(scenario.operator, scenario.plan, device)
+        self.W = axis_map.matrix(self.m)
+        self.home = np.asarray(home, dtype=float)
+        self.felt = np.zeros(self.m)
+        self._pose_type = PoseStamped
+        rospy.Subscriber(topics.force, WrenchStamped, self._on_force, queue_size=1,
+                         tcp_nodelay=True)
+        self.pose = rospy.Publisher(topics.pose, PoseStamped, queue_size=1, tcp_nodelay=True)
+        self.timer = rospy.Timer(rospy.Duration.from_sec(1.0 / rate_hz), self._tick)
+
+    def _on_force(self, msg: Any) -> None:
+        self.felt = self.W @ _vector(msg.wrench.force)
+
+    def _tick(self, _event: Any) -> None:
+        d = self.operator.step(self.felt)
+        pose = self._pose_type()
+        pose.header.stamp = self.rospy.Time.now()
+        pose.header.frame_id = "device"
+        position = self.home + self.W.T @ d
+        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = position
+        pose.pose.orientation.w = 1.0
+        self.pose.publish(pose)
+
+
+def run_node(kind: str, scenario: Scenario, condition: Condition | None = None,
+             **options: Any) -> None:
+    """Start node ``kind`` (``generator``, ``uav`` or ``operator``) and spin until shutdown.
+
+    Parameters
+    ----------
+    kind : str
+        Which node.
+    scenario : Scenario
+        The experiment.
+    condition : Condition, optional
+        The force law (generator only).
+    **options : Any
+        Passed to the node's constructor.
+    """
+    rospy = import_rospy()
+    rospy.init_node(f"safeteleop_{kind}", anonymous=False)
+    # ROS private parameters override the topic names (e.g. _pose_topic:=/my/pose).
+    topics = options.get("topics", Topics())
+    overrides = {name: rospy.get_param(f"~{name}_topic", getattr(topics, name))
+                 for name in ("pose", "force", "odom", "cmd_vel", "state")}
+    options["topics"] = Topics(**overrides)
+    if kind == "uav":
+        options.pop("axis_map", None)
+        options.pop("home", None)
+    if kind == "generator":
+        assert condition is not None
+        GeneratorNode(scenario, condition, **options)
+    elif kind == "uav":
+        UavNode(scenario, **options)
+    elif kind == "operator":
+        OperatorNode(scenario, **options)
+    else:
+        raise ValueError(f"node must be generator, uav or operator, got {kind!r}")
+    rospy.spin()
+
+
+def launch(scenario: str, method: str, k: float, E_max: float, energy_rate: str) -> int:
+    """Run ``roslaunch safeteleop teleop.launch`` (the three nodes) and wait for it.
+
+    Parameters
+    ----------
+    scenario : str
+        Scenario name or file.
+    method : str
+        Force law of the generator.
+    k, E_max : float
+        Its parameters.
+    energy_rate : str
+        ``paper`` or ``sampled``.
+
+    Returns
+    -------
+    int
+        roslaunch's exit status.
+    """
+    import os
+    import shutil
+    import subprocess
+    import tempfile
+    from importlib import resources
+
+    source = resources.files("safeteleop.apps") / "ros_package"
+    with tempfile.TemporaryDirectory() as root:
+        package = os.path.join(root, "safeteleop")
+        shutil.copytree(str(source), package)
+        os.chmod(os.path.join(package, "scripts", "safeteleop_node"), 0o755)
+        env = dict(os.environ, SAFETELEOP_PYTHON=sys.executable,
+                   ROS_PACKAGE_PATH=os.pathsep.join(
+                       [root, os.environ.get("ROS_PACKAGE_PATH", "")]).strip(os.pathsep))
+        command = ["roslaunch", "safeteleop", "teleop.launch", f"scenario:={scenario}",
+                   f"method:={method}", f"k:={k}", f"E_max:={E_max}",
+                   f"energy_rate:={energy_rate}"]
+        return subprocess.call(command, env=env)

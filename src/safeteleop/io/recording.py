@@ -1,0 +1,320 @@
+"""MCAP logs of a run: JSON messages with JSON schemas (Foxglove-compatible).
+
+Channels:
+
+- ``/control`` — every control step: ``t``, ``p``, ``v``, ``x2d``, ``u_ref``,
+  ``u_cbf``, ``F_ref``, ``F`` (m/s²), ``energy`` (tank after the step), ``h`` (one
+  per barrier), ``d_m`` (stylus, m), ``force_n`` (device force, N);
+- ``/servo`` — every servo tick: ``t``, ``d_m``, ``force_n``, ``contact`` (the UAV
+  touches an obstacle; always false for the double integrator, which has none);
+- ``/faults`` — every fault onset and clearance: ``t``, ``fault`` (the
+  :class:`~safeteleop.loop.faults.Fault` name), ``reason``, ``active``, and ``counts``
+  (onsets of every kind so far).
+
+A ``safeteleop.summary`` metadata record, written when the file is finished,
+holds the run's fault counts and channel statistics (:attr:`McapRecorder.summary`).
+
+Log time is simulation time in nanoseconds. :class:`McapRecorder` is a context
+manager: leaving it for any reason, ``KeyboardInterrupt`` included, finishes the
+file (summary, index, footer), so an interrupted run leaves a complete log of
+everything up to the interruption. The file is written as ``NAME.part`` and renamed
+to ``NAME`` once finished, so a file under its final name is always complete.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import defaultdict
+from pathlib import Path
+from types import TracebackType
+from typing import IO, Any
+
+import numpy as np
+from mcap.reader import make_reader
+from mcap.writer import Writer
+
+from safeteleop.loop.faults import Fault
+from safeteleop.loop.simulation import ControlStep
+
+#: Chunk size of the logs: what a SIGKILL can lose at most (see :func:`repair`).
+CHUNK_BYTES = 64 * 1024
+
+_VECTOR = {"type": "array", "items": {"type": "number"}}
+CONTROL_FIELDS = ("p", "v", "x2d", "u_ref", "u_cbf", "F_ref", "F", "h", "d_m", "force_n")
+
+CONTROL_SCHEMA: dict[str, Any] = {
+    "title": "safeteleop.ControlStep",
+    "type": "object",
+    "properties": {"t": {"type": "number"}, "energy": {"type": "number"},
+                   **{name: _VECTOR for name in CONTROL_FIELDS}},
+    "required": ["t", "energy", *CONTROL_FIELDS],
+}
+FAULT_SCHEMA: dict[str, Any] = {
+    "title": "safeteleop.FaultEvent",
+    "type": "object",
+    "properties": {"t": {"type": "number"}, "fault": {"type": "string"},
+                   "reason": {"type": "string"}, "active": {"type": "boolean"},
+                   "counts": {"type": "object",
+                              "additionalProperties": {"type": "integer"}}},
+    "required": ["t", "fault", "reason", "active", "counts"],
+}
+SERVO_SCHEMA: dict[str, Any] = {
+    "title": "safeteleop.ServoTick",
+    "type": "object",
+    "properties": {"t": {"type": "number"}, "d_m": _VECTOR, "force_n": _VECTOR,
+                   "contact": {"type": "boolean"}},
+    "required": ["t", "d_m", "force_n", "contact"],
+}
+
+
+def _nanoseconds(t: float) -> int:
+    return round(t * 1e9)
+
+
+class McapRecorder:
+    """Write one run to an MCAP file.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The file to write (its folder is created).
+    metadata : dict of str to str, optional
+        Stored as the ``safeteleop`` metadata record (scenario, condition, ...).
+    """
+
+    def __init__(self, path: str | Path, metadata: dict[str, str] | None = None) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        # Written under a ".part" name and renamed when finished: a file at ``path`` is
+        # always complete, whenever the run was interrupted.
+        self.partial = self.path.with_name(self.path.name + ".part")
+        self.closed = False
+        self._file: IO[bytes] | None = None
+        try:
+            self._file = self.partial.open("wb")
+            # Small chunks: a run killed outright (SIGKILL) loses at most the last one.
+            self._writer = Writer(self._file, chunk_size=CHUNK_BYTES)
+            self._start(metadata)
+        except BaseException:
+            if self._file is not None:
+                self._file.close()
+            self.partial.unlink(missing_ok=True)
+            self.closed = True
+            raise
+
+    def _start(self, metadata: dict[str, str] | None) -> None:
+        self._writer.start(profile="", library="safeteleop")
+        if metadata:
+            self._writer.add_metadata("safeteleop", {k: str(v) for k, v in metadata.items()})
+        self._channels: dict[str, int] = {}
+        for topic, schema in (("/control", CONTROL_SCHEMA), ("/servo", SERVO_SCHEMA),
+                              ("/faults", FAULT_SCHEMA)):
+            schema_id = self._writer.register_schema(
+                name=schema["title"], encoding="jsonschema",
+                data=json.dumps(schema).encode())
+            self._channels[topic] = self._writer.register_channel(
+                topic=topic, message_encoding="json", schema_id=schema_id)
+        self._sequence = 0
+        self._counts: dict[str, int] = {}
+        #: Written as the ``safeteleop.summary`` metadata record when the file is finished.
+        self.summary: dict[str, Any] = {}
+
+    def write(self, topic: str, t: float, message: dict[str, Any]) -> None:
+        """Write one message at simulation time ``t`` (s).
+
+        Parameters
+        ----------
+        topic : str
+            ``/control`` or ``/servo``.
+        t : float
+            Simulation time, s.
+        message : dict
+            JSON-serialisable payload.
+        """
+        stamp = _nanoseconds(t)
+        self._writer.add_message(channel_id=self._channels[topic], log_time=stamp,
+                                 publish_time=stamp, sequence=self._sequence,
+                                 data=json.dumps(message).encode())
+        self._sequence += 1
+
+    def control(self, step: ControlStep) -> None:
+        """Write a control step on ``/control``.
+
+        Parameters
+        ----------
+        step : ControlStep
+            The step.
+        """
+        message: dict[str, Any] = {"t": step.t, "energy": step.energy}
+        for name in CONTROL_FIELDS:
+            message[name] = np.asarray(getattr(step, name), dtype=float).tolist()
+        self.write("/control", step.t, message)
+
+    def servo(self, t: float, d_m: np.ndarray, force_n: np.ndarray,
+              contact: bool = False) -> None:
+        """Write a servo tick on ``/servo``.
+
+        Parameters
+        ----------
+        t : float
+            Time, s.
+        d_m : numpy.ndarray
+            Stylus displacement, m.
+        force_n : numpy.ndarray
+            Device force, N.
+        contact : bool
+            Whether the UAV touches an obstacle (plants that sense contacts).
+        """
+        self.write("/servo", t, {"t": t, "d_m": d_m.tolist(), "force_n": force_n.tolist(),
+                                 "contact": contact})
+
+    def fault(self, t: float, fault: Fault, active: bool) -> None:
+        """Write a fault onset (``active``) or clearance on ``/faults``.
+
+        Parameters
+        ----------
+        t : float
+            Time, s.
+        fault : Fault
+            Which.
+        active : bool
+            Began (True) or cleared.
+        """
+        name = fault.name.lower()
+        if active:
+            self._counts[name] = self._counts.get(name, 0) + 1
+        self.write("/faults", t, {"t": t, "fault": name, "reason": fault.value,
+                                  "active": active, "counts": dict(self._counts)})
+
+    def close(self) -> None:
+        """Finish the file (summary, index, footer) and give it its name; safe to repeat."""
+        if not self.closed:
+            self.closed = True
+            assert self._file is not None
+            try:
+                summary = {"faults": self._counts, **self.summary}
+                self._writer.add_metadata("safeteleop.summary",
+                                          {k: json.dumps(v) for k, v in summary.items()})
+                self._writer.finish()
+            finally:
+                self._file.close()
+            self.partial.replace(self.path)
+
+    def __enter__(self) -> McapRecorder:
+        return self
+
+    def __exit__(self, kind: type[BaseException] | None, error: BaseException | None,
+                 trace: TracebackType | None) -> None:
+        self.close()
+
+
+def read_log(path: str | Path) -> tuple[dict[str, list[dict[str, Any]]], dict[str, str]]:
+    """Read an MCAP log back: messages per topic (in log order) and the metadata.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The file.
+
+    Returns
+    -------
+    tuple
+        ``({topic: [message, ...]}, metadata)``.
+    """
+    messages: dict[str, list[dict[str, Any]]] = defaultdict(list)
+    metadata: dict[str, str] = {}
+    with Path(path).open("rb") as stream:
+        reader = make_reader(stream)
+        for record in reader.iter_metadata():
+            if record.name == "safeteleop":
+                metadata = dict(record.metadata)
+        for _, channel, message in reader.iter_messages(log_time_order=True):
+            messages[channel.topic].append(json.loads(message.data))
+    return dict(messages), metadata
+
+
+def read_summary(path: str | Path) -> dict[str, Any]:
+    """Read the ``safeteleop.summary`` record of a finished log (fault counts, channel).
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The file.
+
+    Returns
+    -------
+    dict
+        The summary (empty for a log without one, e.g. a repaired one).
+    """
+    with Path(path).open("rb") as stream:
+        for record in make_reader(stream).iter_metadata():
+            if record.name == "safeteleop.summary":
+                return {k: json.loads(v) for k, v in record.metadata.items()}
+    return {}
+
+
+def repair(damaged: str | Path, output: str | Path | None = None) -> tuple[Path, int]:
+    """Recover every message of a log cut short (a ``.part`` left by a killed run).
+
+    Reads the file record by record up to the first truncated one and writes a
+    complete MCAP with the schemas, channels, metadata and messages it found.
+
+    Parameters
+    ----------
+    damaged : str or pathlib.Path
+        The incomplete file.
+    output : str or pathlib.Path, optional
+        Where to write (default: the name without ``.part``, or ``NAME.repaired.mcap``).
+
+    Returns
+    -------
+    tuple
+        ``(path written, number of messages recovered)``.
+    """
+    from mcap.exceptions import McapError
+    from mcap.records import Channel, Message, Metadata, Schema
+    from mcap.stream_reader import StreamReader
+
+    source = Path(damaged)
+    if output is None:
+        name = source.name.removesuffix(".part")
+        target = source.with_name(name if name != source.name
+                                  else source.stem + ".repaired.mcap")
+    else:
+        target = Path(output)
+    schemas: dict[int, Any] = {}
+    channels: dict[int, Any] = {}
+    metadata: list[Any] = []
+    messages: list[Any] = []
+    with source.open("rb") as stream:
+        reader = StreamReader(stream, skip_magic=False)
+        try:
+            for record in reader.records:
+                if isinstance(record, Schema):
+                    schemas[record.id] = record
+                elif isinstance(record, Channel):
+                    channels[record.id] = record
+                elif isinstance(record, Metadata):
+                    metadata.append(record)
+                elif isinstance(record, Message):
+                    messages.append(record)
+        except (McapError, EOFError, ValueError):
+            pass  # the cut: everything before it is kept
+    with target.open("wb") as stream:
+        writer = Writer(stream, chunk_size=CHUNK_BYTES)
+        writer.start(profile="", library="safeteleop (repaired)")
+        for record in metadata:
+            writer.add_metadata(record.name, dict(record.metadata))
+        schema_ids = {old: writer.register_schema(s.name, s.encoding, s.data)
+                      for old, s in schemas.items()}
+        channel_ids = {old: writer.register_channel(
+            c.topic, c.message_encoding, schema_ids.get(c.schema_id, 0), dict(c.metadata))
+            for old, c in channels.items()}
+        count = 0
+        for message in messages:
+            if message.channel_id in channel_ids:
+                writer.add_message(channel_ids[message.channel_id], message.log_time,
+                                   message.data, message.publish_time, message.sequence)
+                count += 1
+        writer.finish()
+    return target, count

@@ -1,0 +1,293 @@
+r"""Force laws of the paper's related work, under the same generator protocol.
+
+All take the state and command of the loop and return a force in m/s² (the
+package's force units), batch-first, so that the simulation loop and the batch
+simulator fly them exactly like the paper's methods. Parameters are ours (the
+papers tune them to their vehicles); they are documented on each class.
+
+- :class:`RiskFieldGenerator` — parametric risk field (Lam et al., IEEE T-SMC-B
+  2009): around each obstacle a risk zone whose depth grows with the stopping
+  distance ``v_a²/(2 a_max)`` and a look-ahead ``v_a t_ahead`` (``v_a`` the
+  approach speed), a critical radius ``r_c`` inside which the force is largest;
+  the force pushes along ``∇h`` with magnitude ``F_max · clip(1 − (h − r_c)/(d_stop +
+  d_ahead), 0, 1)``.
+- :class:`TimeToCollisionGenerator` — Brandt & Colton (2010): magnitude growing as
+  the time to collision ``τ = h / v_a`` shrinks, ``F_max · clip(1 − τ/τ_max, 0, 1)``.
+- :class:`SaturationGenerator` — the CBF reference force saturated in norm,
+  ``F_ref · min(1, F_max/‖F_ref‖)``: a static bound, no memory.
+- :class:`PassivityTankGenerator` — the passivity projection with an energy tank
+  (as the L2 method has one): ``x2dᵀF ≥ V̇ + k‖F‖² − E/Δt``, a ball of centre
+  ``x2d/(2k)``, and ``E⁺ = min(E_max, E + Δt (x2dᵀF − V̇ − k‖F‖²))``.
+"""
+
+from __future__ import annotations
+
+import abc
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from safeteleop import validation
+from safeteleop.law.barriers import Barrier, as_barriers
+from safeteleop.law.cbf_filter import DEFAULT_K
+from safeteleop.law.generators import Method, RawCBFGenerator
+from safeteleop.law.passivity import passivity_ball
+from safeteleop.law.storage import EnergyRate, storage_rate
+from safeteleop.validation import FloatArray
+
+
+def _approach(barriers: Sequence[Barrier], p: FloatArray,
+              v: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Return ``h (N, nb)``, approach speed ``v_a = max(0, −∇hᵀv)`` and ``∇h (N, nb, m)``."""
+    h = np.stack([np.asarray(b.value(p)) for b in barriers], axis=-1)
+    gradient = np.stack([b.gradient(p) for b in barriers], axis=-2)
+    speed = np.maximum(0.0, -np.einsum("nbm,nm->nb", gradient, v))
+    return h, speed, gradient
+
+
+class _FieldGenerator(abc.ABC):
+    """Shared state of the field-based laws (no reference force, no tank)."""
+
+    method: Method
+
+    def __init__(self, barriers: Barrier | Sequence[Barrier], dt: float) -> None:
+        self.barriers = as_barriers(barriers)
+        self.dt = validation.positive("dt", dt)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the last step."""
+        self._F = np.zeros(0)
+
+    @property
+    def energy(self) -> FloatArray:
+        """No tank: zeros of the batch shape."""
+        return np.zeros(self._F.shape[:-1])
+
+    def keep_energy(self, previous: FloatArray, paused: np.ndarray) -> None:  # noqa: B027
+        """No tank: nothing to keep.
+
+        Parameters
+        ----------
+        previous : numpy.ndarray
+            Ignored.
+        paused : numpy.ndarray
+            Ignored.
+        """
+
+    @property
+    def reference_force(self) -> FloatArray:
+        """The force itself (these laws have no separate reference)."""
+        return self._F.copy()
+
+    @abc.abstractmethod
+    def _magnitude(self, h: FloatArray, speed: FloatArray) -> FloatArray:
+        """Force magnitude per obstacle ``(N, nb)`` from ``h`` and the approach speed."""
+
+    def step(self, p: ArrayLike, v: ArrayLike, x2d: ArrayLike) -> FloatArray:
+        """Return the force for this state (the command does not enter).
+
+        Parameters
+        ----------
+        p, v, x2d : array_like
+            ``(m,)`` or ``(N, m)`` position, velocity and command.
+
+        Returns
+        -------
+        numpy.ndarray
+            Force, m/s².
+        """
+        position = np.atleast_2d(np.asarray(p, dtype=np.float64))
+        velocity = np.atleast_2d(np.asarray(v, dtype=np.float64))
+        h, speed, gradient = _approach(self.barriers, position, velocity)
+        magnitude = np.where(np.isfinite(h) & np.isfinite(speed), self._magnitude(h, speed), 0)
+        F = np.einsum("nb,nbm->nm", magnitude, gradient)
+        self._F = F.reshape(np.shape(p))
+        return self._F.copy()
+
+
+class RiskFieldGenerator(_FieldGenerator):
+    """Parametric risk field (Lam et al. 2009), summed over obstacles.
+
+    Parameters
+    ----------
+    barriers : Barrier or sequence of Barrier
+        Obstacles.
+    dt : float
+        Control period, s.
+    max_force : float
+        ``F_max``, m/s² (default 5).
+    max_deceleration : float
+        ``a_max`` of the stopping distance, m/s² (default 3).
+    look_ahead_s : float
+        ``t_ahead``, s (default 1).
+    critical_radius_m : float
+        ``r_c``, m (default 0.5).
+    """
+
+    method = Method.RISK_FIELD
+
+    def __init__(self, barriers: Barrier | Sequence[Barrier], dt: float, *,
+                 max_force: float = 5.0, max_deceleration: float = 3.0,
+                 look_ahead_s: float = 1.0, critical_radius_m: float = 0.5) -> None:
+        self.max_force = validation.positive("max_force", max_force)
+        self.max_deceleration = validation.positive("max_deceleration", max_deceleration)
+        self.look_ahead_s = validation.nonnegative("look_ahead_s", look_ahead_s)
+        self.critical_radius_m = validation.nonnegative("critical_radius_m", critical_radius_m)
+        super().__init__(barriers, dt)
+
+    def _magnitude(self, h: FloatArray, speed: FloatArray) -> FloatArray:
+        depth = speed**2 / (2.0 * self.max_deceleration) + speed * self.look_ahead_s
+        risk = 1.0 - (h - self.critical_radius_m) / np.maximum(depth, 1e-9)
+        inside = h <= self.critical_radius_m
+        return self.max_force * np.where(inside, 1.0, np.clip(risk, 0.0, 1.0))
+
+
+class TimeToCollisionGenerator(_FieldGenerator):
+    """Time-to-collision force (Brandt & Colton 2010), summed over obstacles.
+
+    Parameters
+    ----------
+    barriers : Barrier or sequence of Barrier
+        Obstacles.
+    dt : float
+        Control period, s.
+    max_force : float
+        ``F_max``, m/s² (default 5).
+    horizon_s : float
+        ``τ_max``: no force for a longer time to collision, s (default 3).
+    """
+
+    method = Method.TIME_TO_COLLISION
+
+    def __init__(self, barriers: Barrier | Sequence[Barrier], dt: float, *,
+                 max_force: float = 5.0, horizon_s: float = 3.0) -> None:
+        self.max_force = validation.positive("max_force", max_force)
+        self.horizon_s = validation.positive("horizon_s", horizon_s)
+        super().__init__(barriers, dt)
+
+    def _magnitude(self, h: FloatArray, speed: FloatArray) -> FloatArray:
+        tau = np.maximum(h, 0.0) / np.maximum(speed, 1e-9)
+        return self.max_force * np.clip(1.0 - tau / self.horizon_s, 0.0, 1.0) * (speed > 0)
+
+
+class SaturationGenerator(RawCBFGenerator):
+    """The CBF reference force saturated in norm at ``max_force`` (m/s², default 2).
+
+    Parameters
+    ----------
+    barriers : Barrier or sequence of Barrier
+        Obstacles.
+    dt : float
+        Control period, s.
+    max_force : float
+        Saturation level, m/s².
+    **options : Any
+        ``K`` and ``backend`` as for the CBF generators.
+    """
+
+    method = Method.SATURATION
+
+    def __init__(self, barriers: Barrier | Sequence[Barrier], dt: float, *,
+                 max_force: float = 2.0, **options: Any) -> None:
+        self.max_force = validation.positive("max_force", max_force)
+        super().__init__(barriers, dt, **options)
+
+    def step(self, p: ArrayLike, v: ArrayLike, x2d: ArrayLike) -> FloatArray:
+        """Return the saturated CBF force.
+
+        Parameters
+        ----------
+        p, v, x2d : array_like
+            ``(m,)`` or ``(N, m)`` position, velocity and command.
+
+        Returns
+        -------
+        numpy.ndarray
+            Force, m/s².
+        """
+        F_ref = super().step(p, v, x2d)
+        norm = np.sqrt(np.sum(F_ref * F_ref, axis=-1, keepdims=True))
+        return F_ref * np.minimum(1.0, self.max_force / np.maximum(norm, 1e-300))
+
+
+class PassivityTankGenerator(RawCBFGenerator):
+    """The passivity projection with an energy tank.
+
+    Parameters
+    ----------
+    barriers : Barrier or sequence of Barrier
+        Obstacles.
+    dt : float
+        Control period, s.
+    k : float
+        Passivity gain, > 0.
+    k_v : float, optional
+        Storage scale (default ``dt/(2k)``).
+    E_max, E0 : float
+        Tank capacity and initial energy.
+    K : pair of float
+        CBF gains.
+    """
+
+    method = Method.PASSIVITY_TANK
+
+    def __init__(self, barriers: Barrier | Sequence[Barrier], dt: float, *, k: float = 1.0,
+                 k_v: float | None = None, E_max: float = 0.05, E0: float = 0.0,
+                 K: Sequence[float] = DEFAULT_K) -> None:
+        super().__init__(barriers, dt, K=K, k=k, k_v=k_v, E_max=E_max, E0=E0)
+        validation.storage_ratio(self.k, self.k_v, self.dt, 1.0, "the passivity projection")
+        self._tank = np.array(self.E0)
+
+    def reset(self) -> None:
+        """Tank back to ``E0``."""
+        super().reset()
+        self._tank = np.array(self.E0)
+
+    @property
+    def energy(self) -> FloatArray:
+        """Tank energy after the last step."""
+        return np.array(self._tank, copy=True)
+
+    def keep_energy(self, previous: FloatArray, paused: np.ndarray) -> None:
+        """Put the tank back to ``previous`` where ``paused``.
+
+        Parameters
+        ----------
+        previous : numpy.ndarray
+            :attr:`energy` before the step.
+        paused : numpy.ndarray
+            Boolean: the loops whose step did not count.
+        """
+        self._tank = np.where(paused, previous, self._tank)
+
+    def step(self, p: ArrayLike, v: ArrayLike, x2d: ArrayLike) -> FloatArray:
+        """Return the passivity-with-tank force and update the tank.
+
+        Parameters
+        ----------
+        p, v, x2d : array_like
+            ``(m,)`` or ``(N, m)`` position, velocity and command.
+
+        Returns
+        -------
+        numpy.ndarray
+            Force, m/s².
+        """
+        F_ref = super().step(p, v, x2d)
+        velocity = np.asarray(v, dtype=np.float64)
+        command = np.asarray(x2d, dtype=np.float64)
+        tank = np.broadcast_to(self._tank, F_ref.shape[:-1])
+        centre, radius_sq = passivity_ball(command, velocity, self.k, self.k_v, self.dt)
+        radius = np.sqrt(np.maximum(radius_sq + tank / (self.k * self.dt), 0.0))
+        offset = F_ref - centre
+        distance = np.sqrt(np.sum(offset * offset, axis=-1))
+        scale = np.minimum(1.0, radius / np.maximum(distance, 1e-300))
+        F = centre + offset * scale[..., None]
+        supply = (np.sum(command * F, axis=-1)
+                  - storage_rate(command, velocity, self.k_v, self.dt, EnergyRate.PAPER)
+                  - self.k * np.sum(F * F, axis=-1))
+        self._tank = np.clip(tank + self.dt * supply, 0.0, self.E_max)
+        return F

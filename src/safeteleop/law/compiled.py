@@ -1,0 +1,256 @@
+"""Numba-compiled haptic step: CBF rows, filter, reference force, projection, tank.
+
+This is the same math as the pure-NumPy modules (:mod:`~safeteleop.law.barriers`,
+:mod:`~safeteleop.law.cbf_filter`, :mod:`~safeteleop.law.reference_force`,
+:mod:`~safeteleop.law.passivity`, :mod:`~safeteleop.law.l2_gain`), fused into one loop
+over samples so that a single 1 kHz step costs a few microseconds and a batch
+of 10⁵ samples a few milliseconds. Tests hold it equal to the NumPy path.
+
+A sample whose CBF-QP is not resolved by the closed forms (two or more active
+rows) is flagged ``STATUS_NEEDS_QP`` and finished by the caller with DAQP
+(:func:`safeteleop.law.cbf_filter.solve_qp`) and :func:`project_batch`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from safeteleop.law.barriers import CENTRE_TOLERANCE, BarrierKind
+from safeteleop.law.cbf_filter import SATISFIED_TOLERANCE
+
+STATUS_OK = 0
+STATUS_NEEDS_QP = 1
+STATUS_NONFINITE = 2
+STATUS_CENTRE = 3
+
+METHOD_RAW = 0
+METHOD_PASSIVITY = 1
+METHOD_L2 = 2
+
+RATE_PAPER = 0
+RATE_SAMPLED = 1
+
+_TINY = 1e-300
+#: Samples per task of the parallel kernel, and the batch size from which it pays off.
+_CHUNK = 2048
+PARALLEL_FROM = 4 * _CHUNK
+
+_HALF_SPACE = int(BarrierKind.HALF_SPACE)
+_SPHERE = int(BarrierKind.SPHERE)
+_CYLINDER = int(BarrierKind.VERTICAL_CYLINDER)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _rows(P, V, n, kinds, vectors, scalars, k0, k1, A, b):  # pragma: no cover - compiled
+    """Fill rows ``A u >= b`` for sample ``n``; return False at a round shape's centre."""
+    m = P.shape[1]
+    for i in range(kinds.shape[0]):
+        kind = kinds[i]
+        if kind == _HALF_SPACE:
+            h = scalars[i]
+            slope = 0.0
+            for j in range(m):
+                A[i, j] = vectors[i, j]
+                h += vectors[i, j] * P[n, j]
+                slope += vectors[i, j] * V[n, j]
+            b[i] = -(k0 * h + k1 * slope)
+            continue
+        planar = m if kind == _SPHERE else 2
+        dist_sq = 0.0
+        for j in range(planar):
+            delta = P[n, j] - vectors[i, j]
+            dist_sq += delta * delta
+        distance = math.sqrt(dist_sq)
+        if distance <= CENTRE_TOLERANCE:
+            return False
+        radial = 0.0
+        speed_sq = 0.0
+        for j in range(m):
+            if j < planar:
+                A[i, j] = (P[n, j] - vectors[i, j]) / distance
+                radial += A[i, j] * V[n, j]
+                speed_sq += V[n, j] * V[n, j]
+            else:
+                A[i, j] = 0.0
+        curvature = (speed_sq - radial * radial) / distance
+        h = distance - scalars[i]
+        b[i] = -(curvature + k0 * h + k1 * radial)
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def constraint_rows_batch(P, V, kinds, vectors, scalars, k0, k1, A, b):  # pragma: no cover
+    """Fill ``A (N, nb, m)`` and ``b (N, nb)`` with every sample's rows."""
+    for n in range(P.shape[0]):
+        _rows(P, V, n, kinds, vectors, scalars, k0, k1, A[n], b[n])
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _satisfies(A, b, u):  # pragma: no cover - compiled
+    for i in range(b.shape[0]):
+        slack = -b[i]
+        for j in range(u.shape[0]):
+            slack += A[i, j] * u[j]
+        if slack < -SATISFIED_TOLERANCE * (1.0 + abs(b[i])):
+            return False
+    return True
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _filter(u_ref, A, b, u):  # pragma: no cover - compiled
+    """Write the CBF-QP solution into ``u``; return False if a QP solver is needed."""
+    m = u_ref.shape[0]
+    nb = b.shape[0]
+    for j in range(m):
+        u[j] = u_ref[j]
+    if nb == 1:
+        deficit = b[0]
+        norm_sq = 0.0
+        for j in range(m):
+            deficit -= A[0, j] * u_ref[j]
+            norm_sq += A[0, j] * A[0, j]
+        step = max(deficit, 0.0) / norm_sq
+        for j in range(m):
+            u[j] = u_ref[j] + step * A[0, j]
+        return True
+    if _satisfies(A, b, u_ref):
+        return True
+    for i in range(nb):
+        deficit = b[i]
+        norm_sq = 0.0
+        for j in range(m):
+            deficit -= A[i, j] * u_ref[j]
+            norm_sq += A[i, j] * A[i, j]
+        if deficit <= 0.0:
+            continue
+        step = deficit / norm_sq
+        for j in range(m):
+            u[j] = u_ref[j] + step * A[i, j]
+        if _satisfies(A, b, u):
+            return True
+    return False
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _project(F_ref, X2D, V, n, E, method, k, k_v, dt, E_max, rate, F):  # pragma: no cover
+    """Write the rendered force of sample ``n`` into ``F[n]``; return its next tank energy."""
+    m = F_ref.shape[1]
+    if method == METHOD_RAW:
+        for j in range(m):
+            F[n, j] = F_ref[n, j]
+        return E
+    command_sq = 0.0
+    speed_sq = 0.0
+    cross = 0.0
+    for j in range(m):
+        command_sq += X2D[n, j] * X2D[n, j]
+        speed_sq += V[n, j] * V[n, j]
+        cross += V[n, j] * X2D[n, j]
+    if rate == RATE_PAPER:
+        v_rate = k_v / dt * (cross - speed_sq)
+    else:
+        v_rate = 0.5 * k_v / dt * (command_sq - speed_sq)
+    if method == METHOD_PASSIVITY:
+        centre_sq = command_sq / (4.0 * k * k)
+        radius = math.sqrt(max(centre_sq - v_rate / k, 0.0))
+        distance_sq = 0.0
+        for j in range(m):
+            offset = F_ref[n, j] - X2D[n, j] / (2.0 * k)
+            distance_sq += offset * offset
+        # min(1, r/d) is exactly 1 whenever d <= r (division is monotonic).
+        scale = min(1.0, radius / max(math.sqrt(distance_sq), _TINY))
+        for j in range(m):
+            centre = X2D[n, j] / (2.0 * k)
+            F[n, j] = centre + (F_ref[n, j] - centre) * scale
+        return E
+    supply = command_sq / (2.0 * k) - v_rate
+    radius = math.sqrt(max(2.0 / k * (E / dt + supply), 0.0))
+    norm_sq = 0.0
+    for j in range(m):
+        norm_sq += F_ref[n, j] * F_ref[n, j]
+    scale = min(1.0, radius / max(math.sqrt(norm_sq), _TINY))
+    force_sq = 0.0
+    for j in range(m):
+        F[n, j] = F_ref[n, j] * scale
+        force_sq += F[n, j] * F[n, j]
+    return min(max(E + dt * (supply - 0.5 * k * force_sq), 0.0), E_max)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _finite_sample(P, V, X2D, E, n):  # pragma: no cover - compiled
+    # x*0 is 0 for finite x and NaN otherwise: one branch for the whole sample.
+    acc = E[n] * 0.0
+    for j in range(P.shape[1]):
+        acc += P[n, j] * 0.0 + V[n, j] * 0.0 + X2D[n, j] * 0.0
+    return acc == 0.0
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _step_range(start, stop, P, V, X2D, E, kinds, vectors, scalars, k0, k1, method, k, k_v,
+                dt, E_max, rate, F, F_ref, E_next, status):  # pragma: no cover - compiled
+    m = P.shape[1]
+    nb = kinds.shape[0]
+    A = np.empty((nb, m))
+    b = np.empty(nb)
+    u_ref = np.empty(m)
+    u = np.empty(m)
+    not_ok = 0
+    for n in range(start, stop):
+        if not _finite_sample(P, V, X2D, E, n):
+            code = STATUS_NONFINITE
+        elif not _rows(P, V, n, kinds, vectors, scalars, k0, k1, A, b):
+            code = STATUS_CENTRE
+        else:
+            for j in range(m):
+                u_ref[j] = (X2D[n, j] - V[n, j]) / dt
+            code = STATUS_OK if _filter(u_ref, A, b, u) else STATUS_NEEDS_QP
+        status[n] = code
+        if code != STATUS_OK:
+            not_ok += 1
+            for j in range(m):
+                F[n, j] = 0.0
+                F_ref[n, j] = 0.0
+            E_next[n] = E[n] if math.isfinite(E[n]) else 0.0
+            continue
+        for j in range(m):
+            F_ref[n, j] = u[j] - u_ref[j]
+        E_next[n] = _project(F_ref, X2D, V, n, E[n], method, k, k_v, dt, E_max, rate, F)
+    return not_ok
+
+
+@njit(cache=True, error_model="numpy")
+def haptic_step(P, V, X2D, E, kinds, vectors, scalars, k0, k1, method, k, k_v, dt,
+                E_max, rate, F, F_ref, E_next, status):  # pragma: no cover - compiled
+    """One haptic step for ``N`` samples; return the number of samples not OK.
+
+    Inputs ``P, V, X2D (N, m)`` and ``E (N,)``; outputs ``F, F_ref (N, m)``,
+    ``E_next (N,)`` and ``status (N,)`` (``STATUS_*``). A non-finite sample or
+    one at a round shape's centre gets zero force and keeps its tank energy.
+    """
+    return _step_range(0, P.shape[0], P, V, X2D, E, kinds, vectors, scalars, k0, k1, method,
+                       k, k_v, dt, E_max, rate, F, F_ref, E_next, status)
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def haptic_step_parallel(P, V, X2D, E, kinds, vectors, scalars, k0, k1, method, k, k_v, dt,
+                         E_max, rate, F, F_ref, E_next, status):  # pragma: no cover
+    """:func:`haptic_step` over chunks of samples on all cores (for large batches)."""
+    N = P.shape[0]
+    chunks = (N + _CHUNK - 1) // _CHUNK
+    counts = np.zeros(chunks, dtype=np.int64)
+    for c in prange(chunks):
+        counts[c] = _step_range(c * _CHUNK, min(N, (c + 1) * _CHUNK), P, V, X2D, E, kinds,
+                                vectors, scalars, k0, k1, method, k, k_v, dt, E_max, rate, F,
+                                F_ref, E_next, status)
+    return counts.sum()
+
+
+@njit(cache=True, error_model="numpy")
+def project_batch(F_ref, X2D, V, E, method, k, k_v, dt, E_max, rate, F,
+                  E_next):  # pragma: no cover - compiled
+    """Project given reference forces ``F_ref (N, m)``; write ``F`` and ``E_next``."""
+    for n in range(F_ref.shape[0]):
+        E_next[n] = _project(F_ref, X2D, V, n, E[n], method, k, k_v, dt, E_max, rate, F)

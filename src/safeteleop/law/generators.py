@@ -1,0 +1,492 @@
+"""Haptic generators: the stateful objects a control loop calls once per period.
+
+One generator per method of the paper, sharing the :class:`HapticGenerator`
+protocol so that the simulation loop, the batch simulator and the live loop
+use any of them alike:
+
+- :class:`RawCBFGenerator`: ``F = F_ref`` (no projection, no guarantee);
+- :class:`PassivityGenerator`: the passivity projection (paper §III-C);
+- :class:`L2GainGenerator`: the finite-L2-gain projection with its energy
+  tank (paper §III-D), the only one with state beyond the last step.
+
+Configuration is checked once, in the constructor; :meth:`step` runs the
+compiled kernel (:mod:`safeteleop.law.compiled`) or, with ``backend="numpy"``, the
+pure-NumPy kernels, and gives the same numbers either way. A sample whose
+input is not finite (or lies at a round obstacle's centre) gets zero force,
+keeps its tank energy, is counted in :attr:`fault_count` and logged.
+"""
+
+from __future__ import annotations
+
+import abc
+import enum
+import logging
+from collections.abc import Sequence
+from typing import Any, ClassVar, Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from safeteleop import validation
+from safeteleop.law import compiled
+from safeteleop.law.barriers import (
+    CENTRE_TOLERANCE,
+    Barrier,
+    BarrierKind,
+    PackedBarriers,
+    as_barriers,
+    barriers_dim,
+    pack,
+)
+from safeteleop.law.cbf_filter import DEFAULT_K, solve_qp
+from safeteleop.law.l2_gain import l2_projection_unchecked
+from safeteleop.law.passivity import passivity_projection_unchecked
+from safeteleop.law.reference_force import reference_force_unchecked
+from safeteleop.law.storage import EnergyRate
+from safeteleop.validation import FloatArray
+
+logger = logging.getLogger(__name__)
+
+
+class Method(enum.Enum):
+    """The force-feedback laws of the paper's experiment."""
+
+    RAW = "raw"
+    PASSIVITY = "passivity"
+    L2 = "l2"
+    #: Baselines of the related work (:mod:`safeteleop.law.baselines`).
+    RISK_FIELD = "risk_field"
+    TIME_TO_COLLISION = "time_to_collision"
+    SATURATION = "saturation"
+    PASSIVITY_TANK = "passivity_tank"
+
+
+class Backend(enum.Enum):
+    """Which implementation of the kernels a generator runs."""
+
+    NUMBA = "numba"
+    NUMPY = "numpy"
+
+    @classmethod
+    def parse(cls, value: Backend | str) -> Backend:
+        """Return the member named by ``value``.
+
+        Parameters
+        ----------
+        value : Backend or str
+            ``"numba"`` or ``"numpy"``.
+
+        Returns
+        -------
+        Backend
+            The member.
+
+        """
+        return validation.member(cls, "backend", value)
+
+
+STATUS_REASONS = {
+    compiled.STATUS_NONFINITE: "non-finite p, v, x2d or tank energy",
+    compiled.STATUS_CENTRE: "position at the centre of a round obstacle (inside it)",
+}
+
+
+@runtime_checkable
+class HapticGenerator(Protocol):
+    """What a control loop needs of a force-feedback law."""
+
+    method: Method
+    dt: float
+
+    def step(self, p: ArrayLike, v: ArrayLike, x2d: ArrayLike) -> FloatArray:
+        """Advance one control period and return the rendered force ``F`` (m/s²)."""
+        ...
+
+    @property
+    def energy(self) -> FloatArray:
+        """Tank energy after the last step (zeros for methods without a tank)."""
+        ...
+
+    @property
+    def reference_force(self) -> FloatArray:
+        """``F_ref`` of the last step (m/s²)."""
+        ...
+
+    def reset(self) -> None:
+        """Return to the initial state (tank at ``E0``, no last step)."""
+        ...
+
+    def keep_energy(self, previous: FloatArray, paused: np.ndarray) -> None:
+        """Put the tank back to ``previous`` where ``paused`` (loops in the safe state)."""
+        ...
+
+
+class _CBFGenerator(abc.ABC):
+    """The shared machinery: CBF reference force, a projection, optional tank."""
+
+    method: Method
+    _method_code: ClassVar[int]
+
+    def __init__(self, barriers: Barrier | Sequence[Barrier], dt: float, *,
+                 K: Sequence[float] = DEFAULT_K, k: float = 1.0, k_v: float | None = None,
+                 E_max: float = 0.0, E0: float = 0.0,
+                 energy_rate: EnergyRate | str = EnergyRate.PAPER,
+                 backend: Backend | str = Backend.NUMBA) -> None:
+        self.barriers = as_barriers(barriers)
+        self.dim = barriers_dim(self.barriers)
+        self.dt = validation.positive("dt", dt)
+        self.K = validation.gains(K)
+        self.k = validation.positive("k", k)
+        self.k_v = (self.dt / (2.0 * self.k) if k_v is None
+                    else validation.nonnegative("k_v", k_v))
+        self.E_max = validation.nonnegative("E_max", E_max)
+        self.E0 = validation.nonnegative("E0", E0)
+        self.energy_rate = EnergyRate.parse(energy_rate)
+        self.backend = Backend.parse(backend)
+        self._rate_code = (compiled.RATE_PAPER if self.energy_rate is EnergyRate.PAPER
+                           else compiled.RATE_SAMPLED)
+        self._check_ratio()
+        self.fault_count = 0
+        self._faulted = False
+        self.reset()
+
+    def _check_ratio(self) -> None:  # noqa: B027 - a hook; the raw force has nothing to check
+        """Check ``k*k_v/dt`` for the method (nothing to check without a projection)."""
+
+    def reset(self) -> None:
+        """Return to the initial state: tank at ``E0``, no last step, batch shape unbound."""
+        self._shape: tuple[int, ...] | None = None
+        self._packed: PackedBarriers | None = None
+        self._energy = np.array([self.E0])
+        self._F_ref = np.zeros(0)
+        self._status = np.zeros(0, dtype=np.int8)
+
+    @property
+    def energy(self) -> FloatArray:
+        """Tank energy after the last step, batch shape ``(...)``."""
+        shape = self._shape[:-1] if self._shape is not None else ()
+        return self._energy.reshape(shape).copy()
+
+    def keep_energy(self, previous: FloatArray, paused: np.ndarray) -> None:
+        """Put the tank back to ``previous`` where ``paused``: a paused loop keeps its tank.
+
+        Parameters
+        ----------
+        previous : numpy.ndarray
+            :attr:`energy` before the step, batch shape.
+        paused : numpy.ndarray
+            Boolean, batch shape: the loops whose step did not count.
+        """
+        mask = np.asarray(paused, dtype=bool).reshape(-1)
+        self._energy = np.where(mask, np.asarray(previous, dtype=float).reshape(-1),
+                                self._energy)
+
+    @property
+    def reference_force(self) -> FloatArray:
+        """``F_ref`` of the last step, ``(..., m)`` in m/s² (empty before the first step)."""
+        if self._shape is None:
+            return np.zeros(0)
+        return self._F_ref.reshape(self._shape).copy()
+
+    @property
+    def status(self) -> np.ndarray:
+        """Per-sample status of the last step (``compiled.STATUS_*``; empty before a step)."""
+        if self._shape is None:
+            return np.zeros(0, dtype=np.int8)
+        return self._status.reshape(self._shape[:-1]).copy()
+
+    def _bind(self, shape: tuple[int, ...]) -> None:
+        if len(shape) == 0 or (self.dim is not None and shape[-1] != self.dim) \
+                or shape[-1] < 2:
+            expected = f"(..., {self.dim})" if self.dim is not None else "(..., m>=2)"
+            raise ValueError(f"p must have shape {expected}, got {shape}")
+        count = int(np.prod(shape[:-1], dtype=np.int64))
+        if self._shape is None:
+            self._energy = np.full(count, self.E0)
+        elif self._shape != shape:
+            raise ValueError(
+                f"p has shape {shape} but this generator runs a batch of shape {self._shape};"
+                " call reset() to change it"
+            )
+        self._shape = shape
+        self._packed = pack(self.barriers, shape[-1])
+
+    def step(self, p: ArrayLike, v: ArrayLike, x2d: ArrayLike) -> FloatArray:
+        """Advance one control period and return the rendered force ``F``.
+
+        Parameters
+        ----------
+        p : array_like
+            UAV position ``(m,)`` or a batch ``(..., m)``, metres.
+        v : array_like
+            UAV velocity, same shape, m/s.
+        x2d : array_like
+            Commanded velocity, same shape, m/s.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``F`` in m/s², same shape; zero for samples with faulty input.
+
+        """
+        position = np.asarray(p, dtype=np.float64)
+        velocity = np.asarray(v, dtype=np.float64)
+        command = np.asarray(x2d, dtype=np.float64)
+        if position.shape != self._shape:
+            self._bind(position.shape)
+        if velocity.shape != position.shape or command.shape != position.shape:
+            raise ValueError(
+                f"p, v and x2d must have one shape, got {position.shape}, "
+                f"{velocity.shape}, {command.shape}"
+            )
+        m = position.shape[-1]
+        P = position.reshape(-1, m)
+        V = velocity.reshape(-1, m)
+        X2D = command.reshape(-1, m)
+        if self.backend is Backend.NUMBA:
+            F = self._step_compiled(P, V, X2D)
+        else:
+            F = self._step_numpy(P, V, X2D)
+        return F.reshape(position.shape)
+
+    def _step_compiled(self, P: FloatArray, V: FloatArray, X2D: FloatArray) -> FloatArray:
+        packed = self._packed
+        assert packed is not None
+        F = np.empty_like(P)
+        F_ref = np.empty_like(P)
+        E_next = np.empty_like(self._energy)
+        status = np.empty(P.shape[0], dtype=np.int8)
+        kernel = (compiled.haptic_step_parallel if P.shape[0] >= compiled.PARALLEL_FROM
+                  else compiled.haptic_step)
+        not_ok = kernel(
+            P, V, X2D, self._energy, packed.kinds, packed.vectors, packed.scalars,
+            self.K[0], self.K[1], self._method_code, self.k, self.k_v, self.dt, self.E_max,
+            self._rate_code, F, F_ref, E_next, status)
+        if not_ok:
+            for n in np.flatnonzero(status == compiled.STATUS_NEEDS_QP):
+                self._finish_by_qp(int(n), P, V, X2D, F, F_ref, E_next)
+                status[n] = compiled.STATUS_OK
+        self._finish(F_ref, E_next, status)
+        return F
+
+    def _finish_by_qp(self, n: int, P: FloatArray, V: FloatArray, X2D: FloatArray,
+                      F: FloatArray, F_ref: FloatArray, E_next: FloatArray) -> None:
+        """Solve sample ``n``'s CBF-QP with DAQP, then project it (≥ 2 active rows)."""
+        packed = self._packed
+        assert packed is not None
+        row = slice(n, n + 1)
+        nb, m = packed.vectors.shape
+        A = np.empty((1, nb, m))
+        b = np.empty((1, nb))
+        compiled.constraint_rows_batch(P[row], V[row], packed.kinds, packed.vectors,
+                                       packed.scalars, self.K[0], self.K[1], A, b)
+        u_ref = (X2D[n] - V[n]) / self.dt
+        F_ref[n] = solve_qp(u_ref, A[0], b[0]) - u_ref
+        compiled.project_batch(F_ref[row], X2D[row], V[row], self._energy[row],
+                               self._method_code, self.k, self.k_v, self.dt, self.E_max,
+                               self._rate_code, F[row], E_next[row])
+
+    def _step_numpy(self, P: FloatArray, V: FloatArray, X2D: FloatArray) -> FloatArray:
+        packed = self._packed
+        assert packed is not None
+        status = np.zeros(P.shape[0], dtype=np.int8)
+        finite = (np.isfinite(P).all(axis=1) & np.isfinite(V).all(axis=1)
+                  & np.isfinite(X2D).all(axis=1) & np.isfinite(self._energy))
+        status[~finite] = compiled.STATUS_NONFINITE
+        round_shapes = packed.kinds != int(BarrierKind.HALF_SPACE)
+        if np.any(round_shapes):
+            delta = P[:, None, :] - packed.vectors[None, round_shapes, :]
+            planar = np.where(packed.kinds[round_shapes] == int(BarrierKind.SPHERE),
+                              P.shape[1], 2)
+            mask = np.arange(P.shape[1])[None, :] < planar[:, None]
+            distance = np.sqrt(np.sum(np.where(mask[None], delta, 0.0) ** 2, axis=-1))
+            centre = finite & np.any(distance <= CENTRE_TOLERANCE, axis=1)
+            status[centre] = compiled.STATUS_CENTRE
+        good = status == 0
+        F = np.zeros_like(P)
+        F_ref = np.zeros_like(P)
+        E_next = np.where(np.isfinite(self._energy), self._energy, 0.0)
+        if np.any(good):
+            F_ref[good] = reference_force_unchecked(P[good], V[good], X2D[good],
+                                                    self.barriers, self.dt, *self.K)
+            F[good], E_next[good] = self._project_numpy(F_ref[good], X2D[good], V[good],
+                                                        self._energy[good])
+        self._finish(F_ref, E_next, status)
+        return F
+
+    @abc.abstractmethod
+    def _project_numpy(self, F_ref: FloatArray, x2d: FloatArray, v: FloatArray,
+                       E: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Return ``(F, E_next)`` for checked rows (the method's NumPy projection)."""
+
+    def _finish(self, F_ref: FloatArray, E_next: FloatArray, status: np.ndarray) -> None:
+        self._F_ref = F_ref
+        self._energy = E_next
+        self._status = status
+        faults = int(np.count_nonzero(status))
+        if faults:
+            self.fault_count += faults
+            if not self._faulted:
+                codes = sorted(set(status[status != 0].tolist()))
+                reasons = "; ".join(STATUS_REASONS[code] for code in codes)
+                logger.warning("%s: zero force for %d sample(s): %s",
+                               type(self).__name__, faults, reasons)
+        self._faulted = faults > 0
+
+    def __repr__(self) -> str:
+        return (f"{type(self).__name__}(barriers={len(self.barriers)}, dt={self.dt:g}, "
+                f"K={self.K}, k={self.k:g}, k_v={self.k_v:g}, E_max={self.E_max:g}, "
+                f"energy_rate={self.energy_rate.value!r}, backend={self.backend.value!r})")
+
+
+class RawCBFGenerator(_CBFGenerator):
+    """``F = F_ref``: the CBF reference force rendered as is (no stability guarantee).
+
+    Parameters
+    ----------
+    barriers : Barrier or sequence of Barrier
+        The obstacles.
+    dt : float
+        Control period in seconds, > 0.
+    **options : Any
+        ``K`` and ``backend`` as for :class:`L2GainGenerator`.
+
+    """
+
+    method = Method.RAW
+    _method_code = compiled.METHOD_RAW
+
+    def __init__(self, barriers: Barrier | Sequence[Barrier], dt: float,
+                 **options: Any) -> None:
+        super().__init__(barriers, dt, **options)
+
+    def _project_numpy(self, F_ref: FloatArray, x2d: FloatArray, v: FloatArray,
+                       E: FloatArray) -> tuple[FloatArray, FloatArray]:
+        return F_ref.copy(), E.copy()
+
+
+class PassivityGenerator(_CBFGenerator):
+    """The passivity projection of ``F_ref`` (paper §III-C), the baseline.
+
+    Parameters
+    ----------
+    barriers : Barrier or sequence of Barrier
+        The obstacles.
+    dt : float
+        Control period in seconds, > 0.
+    **options : Any
+        ``K``, ``k``, ``k_v`` (default ``dt/(2k)``) and ``backend`` as for
+        :class:`L2GainGenerator`; ``k*k_v/dt`` must be in ``[0, 1]``.
+
+    """
+
+    method = Method.PASSIVITY
+    _method_code = compiled.METHOD_PASSIVITY
+
+    def __init__(self, barriers: Barrier | Sequence[Barrier], dt: float,
+                 **options: Any) -> None:
+        super().__init__(barriers, dt, **options)
+
+    def _check_ratio(self) -> None:
+        validation.storage_ratio(self.k, self.k_v, self.dt, 1.0, "the passivity projection")
+
+    def _project_numpy(self, F_ref: FloatArray, x2d: FloatArray, v: FloatArray,
+                       E: FloatArray) -> tuple[FloatArray, FloatArray]:
+        return passivity_projection_unchecked(F_ref, x2d, v, self.k, self.k_v,
+                                              self.dt), E.copy()
+
+
+class L2GainGenerator(_CBFGenerator):
+    """The finite-L2-gain projection with an energy tank (paper §III-D, corrected).
+
+    Parameters
+    ----------
+    barriers : Barrier or sequence of Barrier
+        The obstacles.
+    dt : float
+        Control period in seconds, > 0.
+    K : pair of float
+        CBF gains ``(k0, k1)``, both > 0.
+    k : float
+        Gain parameter, > 0: the L2 gain from ``x2d`` to ``F`` is at most ``1/k``.
+    k_v : float, optional
+        Storage scale, >= 0; default ``dt/(2k)`` (the paper's choice).
+    E_max : float
+        Tank capacity, >= 0; 0 disables the tank.
+    E0 : float
+        Initial tank energy, >= 0.
+    energy_rate : {"paper", "sampled"}
+        The storage rate balanced by the tank (:mod:`safeteleop.law.storage`).
+    backend : {"numba", "numpy"}
+        Compiled kernel or pure NumPy (same results).
+
+    """
+
+    method = Method.L2
+
+    _method_code = compiled.METHOD_L2
+
+    def __init__(self, barriers: Barrier | Sequence[Barrier], dt: float, *,
+                 K: Sequence[float] = DEFAULT_K, k: float = 1.0, k_v: float | None = None,
+                 E_max: float = 0.0, E0: float = 0.0,
+                 energy_rate: EnergyRate | str = EnergyRate.PAPER,
+                 backend: Backend | str = Backend.NUMBA) -> None:
+        super().__init__(barriers, dt, K=K, k=k, k_v=k_v, E_max=E_max, E0=E0,
+                         energy_rate=energy_rate, backend=backend)
+
+    def _check_ratio(self) -> None:
+        upper = 2.0 if self.energy_rate is EnergyRate.PAPER else 1.0
+        validation.storage_ratio(
+            self.k, self.k_v, self.dt, upper,
+            f"the L2 projection with energy_rate={self.energy_rate.value!r}")
+
+    def _project_numpy(self, F_ref: FloatArray, x2d: FloatArray, v: FloatArray,
+                       E: FloatArray) -> tuple[FloatArray, FloatArray]:
+        return l2_projection_unchecked(F_ref, x2d, v, E, self.k, self.k_v, self.dt,
+                                       self.E_max, self.energy_rate)
+
+
+_GENERATORS: dict[Method, type[_CBFGenerator]] = {
+    Method.RAW: RawCBFGenerator,
+    Method.PASSIVITY: PassivityGenerator,
+    Method.L2: L2GainGenerator,
+}
+
+
+def create_generator(method: Method | str, barriers: Barrier | Sequence[Barrier],
+                     dt: float, **options: Any) -> HapticGenerator:
+    """Return the generator of ``method`` (``"raw"``, ``"passivity"`` or ``"l2"``).
+
+    Parameters
+    ----------
+    method : Method or str
+        The force-feedback law.
+    barriers : Barrier or sequence of Barrier
+        The obstacles.
+    dt : float
+        Control period in seconds.
+    **options : Any
+        Keyword options of the generator class.
+
+    Returns
+    -------
+    HapticGenerator
+        A new generator.
+
+    """
+    if not isinstance(method, Method):
+        try:
+            method = Method(method)
+        except ValueError:
+            raise ValueError(
+                f"method must be one of {[m.value for m in Method]}, got {method!r}"
+            ) from None
+    if method in _GENERATORS:
+        return _GENERATORS[method](barriers, dt, **options)
+    from safeteleop.law import baselines
+
+    law = {Method.RISK_FIELD: baselines.RiskFieldGenerator,
+           Method.TIME_TO_COLLISION: baselines.TimeToCollisionGenerator,
+           Method.SATURATION: baselines.SaturationGenerator,
+           Method.PASSIVITY_TANK: baselines.PassivityTankGenerator}[method]
+    return law(barriers, dt, **options)

@@ -1,0 +1,176 @@
+r"""The finite-L2-gain projection with an energy tank (paper §III-D), corrected.
+
+With tank energy ``E >= 0`` the rendered force must satisfy (paper eq. new form)
+
+.. math::
+
+    \lVert F \rVert^2 \le \frac{2}{k}\Bigl(\frac{E}{\Delta t}
+        + \frac{\lVert x_{2d} \rVert^2}{2k} - \dot V\Bigr)
+    = \frac{1}{k^2}\Bigl(\frac{2kE}{\Delta t} + \lVert x_{2d}\rVert^2
+        - \frac{2 k k_v}{\Delta t} v^T x_{2d} + \frac{2 k k_v}{\Delta t}\lVert v\rVert^2\Bigr).
+
+The paper's printed eq. (L2 gain sphere) swaps ``x2ᵀx2d`` and ``x2dᵀx2d``;
+this is the form derived from the constraint above, the only one for which the
+paper's feasibility condition ``0 ≤ k k_v/Δt ≤ 2`` holds. The ball is centred
+at the origin, so ``F = F_ref · min(1, r/‖F_ref‖)``: a thresholding of the
+norm in the direction of ``F_ref``. Then the tank (paper eq. tank dynamics,
+with the cap of §III-D):
+
+.. math::
+
+    \varepsilon = \frac{\lVert x_{2d}\rVert^2}{2k} - \dot V - \frac{k}{2}\lVert F\rVert^2
+    \ \ (\ge -E/\Delta t), \qquad E^+ = \min(E_{max}, E + \Delta t\, \varepsilon).
+
+With ``energy_rate="sampled"`` the exact per-step change ``ΔV/dt`` replaces
+``V̇`` (feasible for ``0 ≤ k k_v/Δt ≤ 1``); see :mod:`safeteleop.law.storage`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from safeteleop import validation
+from safeteleop.law.storage import EnergyRate, storage_rate
+from safeteleop.validation import FloatArray
+
+
+def l2_supply(x2d: FloatArray, v: FloatArray, k: ArrayLike, k_v: ArrayLike, dt: ArrayLike,
+              energy_rate: EnergyRate = EnergyRate.PAPER) -> FloatArray:
+    """Return the supply ``‖x2d‖²/(2k) − V̇`` that the force and the tank share.
+
+    Parameters
+    ----------
+    x2d, v : numpy.ndarray
+        Commanded and actual velocity ``(..., m)``, m/s.
+    k, k_v, dt : array_like
+        Parameters.
+    energy_rate : EnergyRate
+        Which storage rate.
+
+    Returns
+    -------
+    numpy.ndarray
+        Supply rate ``(...)``.
+
+    """
+    return (np.sum(x2d * x2d, axis=-1) / (2.0 * np.asarray(k))
+            - storage_rate(x2d, v, k_v, dt, energy_rate))
+
+
+def l2_radius_sq(x2d: FloatArray, v: FloatArray, E: ArrayLike, k: ArrayLike,
+                 k_v: ArrayLike, dt: ArrayLike,
+                 energy_rate: EnergyRate = EnergyRate.PAPER) -> FloatArray:
+    """Return the squared radius of the L2 ball, ``(2/k)(E/dt + supply)``.
+
+    Parameters
+    ----------
+    x2d, v : numpy.ndarray
+        Commanded and actual velocity ``(..., m)``, m/s.
+    E : array_like
+        Tank energy, >= 0.
+    k, k_v, dt : array_like
+        Parameters.
+    energy_rate : EnergyRate
+        Which storage rate.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``r²`` ``(...)``.
+
+    """
+    supply = l2_supply(x2d, v, k, k_v, dt, energy_rate)
+    return 2.0 / np.asarray(k) * (np.asarray(E) / np.asarray(dt) + supply)
+
+
+def l2_projection_unchecked(F_ref: FloatArray, x2d: FloatArray, v: FloatArray,
+                            E: ArrayLike, k: ArrayLike, k_v: ArrayLike, dt: ArrayLike,
+                            E_max: ArrayLike,
+                            energy_rate: EnergyRate) -> tuple[FloatArray, FloatArray]:
+    """Return ``(F, E_next)`` for checked inputs (the pure-NumPy path).
+
+    Parameters
+    ----------
+    F_ref, x2d, v : numpy.ndarray
+        ``(..., m)``: reference force (m/s²), commanded and actual velocity (m/s).
+    E, k, k_v, dt, E_max : array_like
+        Tank energy and parameters, checked.
+    energy_rate : EnergyRate
+        Which storage rate.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        ``F`` ``(..., m)`` and the next tank energy ``(...)``.
+
+    """
+    k = np.asarray(k)
+    dt = np.asarray(dt)
+    E = np.asarray(E)
+    supply = l2_supply(x2d, v, k, k_v, dt, energy_rate)
+    radius = np.sqrt(np.maximum(2.0 / k * (E / dt + supply), 0.0))
+    norm = np.sqrt(np.sum(F_ref * F_ref, axis=-1))
+    outside = norm > radius
+    scale = np.where(outside, radius / np.where(outside, norm, 1.0), 1.0)
+    force = F_ref * scale[..., None]
+    tank_rate = supply - 0.5 * k * np.sum(force * force, axis=-1)
+    # ε ≥ −E/dt holds exactly; the clip only removes rounding below zero.
+    E_next = np.clip(E + dt * tank_rate, 0.0, E_max)
+    return force, E_next
+
+
+def l2_projection(F_ref: ArrayLike, x2d: ArrayLike, v: ArrayLike, E: ArrayLike,
+                  k: ArrayLike, k_v: ArrayLike, dt: ArrayLike, E_max: ArrayLike,
+                  energy_rate: EnergyRate | str = "paper") -> tuple[FloatArray, FloatArray]:
+    """Threshold ``F_ref`` to the finite-L2-gain ball and update the energy tank.
+
+    Paper eq. (new form) and (L2 gain sphere), corrected; tank of §III-D.
+
+    Parameters
+    ----------
+    F_ref : array_like
+        Reference force ``(m,)`` or ``(..., m)``, m/s².
+    x2d : array_like
+        Commanded velocity, m/s.
+    v : array_like
+        UAV velocity, m/s.
+    E : float or array_like
+        Tank energy before the step, >= 0 (batch shape).
+    k : float or array_like
+        Gain parameter, > 0: the loop's L2 gain from ``x2d`` to ``F`` is at most ``1/k``.
+    k_v : float or array_like
+        Storage scale, >= 0; the paper uses ``dt/(2k)``.
+    dt : float or array_like
+        Control period in seconds, > 0.
+    E_max : float or array_like
+        Tank capacity, >= 0; 0 disables the tank.
+    energy_rate : {"paper", "sampled"}
+        ``"paper"``: the continuous ``V̇``, needs ``k*k_v/dt`` in ``[0, 2]``;
+        ``"sampled"``: the exact step change ``ΔV/dt``, needs it in ``[0, 1]``.
+
+    Returns
+    -------
+    F : numpy.ndarray
+        The rendered force, parallel to ``F_ref`` with no larger norm, m/s².
+    E_next : numpy.ndarray
+        The tank energy after the step, in ``[0, E_max]``.
+
+    Raises
+    ------
+    ValueError
+        On non-finite or mis-shaped input, ``k <= 0``, ``dt <= 0``, ``k_v < 0``,
+        ``E < 0``, ``E_max < 0``, an unknown ``energy_rate`` or ``k*k_v/dt``
+        outside the range of the chosen rate.
+
+    """
+    rate = EnergyRate.parse(energy_rate)
+    force, command, velocity, gain, scale, period = validation.projection_inputs(
+        F_ref, x2d, v, k, k_v, dt)
+    energy = validation.scalars("E", E, minimum=0.0)
+    capacity = validation.scalars("E_max", E_max, minimum=0.0)
+    upper = 2.0 if rate is EnergyRate.PAPER else 1.0
+    validation.storage_ratio(gain, scale, period, upper,
+                             f"the L2 projection with energy_rate={rate.value!r}")
+    return l2_projection_unchecked(force, command, velocity, energy, gain, scale, period,
+                                   capacity, rate)

@@ -1,0 +1,327 @@
+"""Run-time faults in one place: stale or non-finite signals → a safe state, a reason, a count.
+
+The simulation loop, the batch simulator, the live loop and the ROS generator node
+all decide with this module (:func:`is_stale` and :class:`FaultHandler`):
+
+- **operator input** (stylus displacement or its commanded velocity) older than
+  ``stale_input_s`` (0.5 s: a page closed, a gamepad unplugged, a device driver
+  gone) or non-finite;
+- **UAV state** (position and velocity) older than ``stale_state_s`` (0.1 s) or
+  non-finite;
+
+either gives the safe state: commanded velocity zero (the UAV brakes and holds)
+and the force ramped to zero (the ramp is the device's,
+:class:`~safeteleop.loop.device.ForceOutput`). "Older" is the time since the newest
+sample *arrived*, on the receiver's clock, so a steady stream that is merely
+delayed is not stale (delay is the channel model's business, not a fault).
+
+Recovery needs fresh, finite data; for the operator input it also needs an
+explicit re-arm (:meth:`FaultHandler.arm`) with the stylus at rest in the
+dead-zone, so a person who comes back does not find the UAV flying off with
+a stale hand position. Before the first input arrives the loop waits (safe state,
+not a fault). On the UAV side a command older than ``stale_command_s`` counts as
+zero (:meth:`FaultPolicy.command_fresh`).
+
+Every fault onset is counted per kind and logged once with its reason; the
+counters go into the logs and summaries.
+"""
+
+from __future__ import annotations
+
+import enum
+import logging
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from safeteleop import validation
+
+logger = logging.getLogger(__name__)
+
+
+class Fault(enum.Enum):
+    """What went wrong (the value is the reason written to logs and pages)."""
+
+    STALE_INPUT = "operator input stale"
+    NONFINITE_INPUT = "operator input not finite"
+    STALE_STATE = "UAV state stale"
+    NONFINITE_STATE = "UAV state not finite"
+    STALE_COMMAND = "command at the UAV stale"
+    CONTINUOUS_FORCE = "device force above its continuous rating"
+
+
+SAFE_STATE = "command zero, force ramped off"
+
+
+@dataclass(frozen=True)
+class FaultPolicy:
+    """Timeouts of the watchdogs (s) and whether operator input must be re-armed.
+
+    Parameters
+    ----------
+    stale_input_s : float
+        Operator input older than this is stale (> 0).
+    stale_state_s : float
+        UAV state older than this is stale (> 0).
+    stale_command_s : float
+        At the UAV, a command older than this counts as zero (> 0).
+    rearm : bool
+        Operator input recovers only after :meth:`FaultHandler.arm`.
+    """
+
+    stale_input_s: float = 0.5
+    stale_state_s: float = 0.1
+    stale_command_s: float = 0.5
+    rearm: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("stale_input_s", "stale_state_s", "stale_command_s"):
+            validation.positive(name, getattr(self, name))
+
+    def command_fresh(self, now: float, arrival: float) -> bool:
+        """Whether the UAV may use a command that arrived at ``arrival`` (s).
+
+        Parameters
+        ----------
+        now, arrival : float
+            Times, s (``arrival`` is -inf before the first command).
+
+        Returns
+        -------
+        bool
+            False once the command is stale.
+        """
+        return not bool(is_stale(now - arrival, self.stale_command_s))
+
+
+def is_stale(age: ArrayLike, timeout: float) -> np.ndarray:
+    """Return where ``age`` exceeds ``timeout`` (NaN and inf ages are stale).
+
+    Parameters
+    ----------
+    age : array_like
+        Time since the newest sample arrived, s.
+    timeout : float
+        The watchdog's timeout, s.
+
+    Returns
+    -------
+    numpy.ndarray
+        Boolean, same shape as ``age``.
+    """
+    return ~(np.asarray(age, dtype=float) <= timeout)
+
+
+def finite(*values: ArrayLike) -> bool:
+    """Whether every entry of every value is a finite number.
+
+    Parameters
+    ----------
+    *values : array_like
+        Arrays to check.
+
+    Returns
+    -------
+    bool
+        True when all are finite.
+    """
+    try:
+        return all(bool(np.all(np.isfinite(np.asarray(v, dtype=float)))) for v in values)
+    except (TypeError, ValueError):
+        return False
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """What the loop may do now: ``enabled`` (command and force) and the active faults."""
+
+    enabled: bool
+    active: frozenset[Fault]
+    waiting: bool = False
+
+    @property
+    def reason(self) -> str:
+        """Human-readable state ("" when enabled)."""
+        if self.enabled:
+            return ""
+        if not self.active:
+            return ("waiting for operator input and UAV state" if self.waiting
+                    else "not armed: re-arm with the stylus at rest")
+        kinds = "; ".join(sorted(fault.value for fault in self.active))
+        return f"{kinds}: {SAFE_STATE}"
+
+
+FaultEvent = tuple[float, Fault, bool]
+"""``(t, fault, active)``: a fault began (True) or cleared (False) at ``t``."""
+
+
+@dataclass
+class FaultHandler:
+    """The station's watchdogs (see the module docstring). Times are seconds on one clock.
+
+    Parameters
+    ----------
+    policy : FaultPolicy
+        Timeouts and re-arming.
+    on_event : callable, optional
+        Called with ``(t, fault, active)`` on every onset and clearance.
+    log_level : int
+        Level of the onset messages (clearances are logged one level lower).
+    """
+
+    policy: FaultPolicy = field(default_factory=FaultPolicy)
+    on_event: Callable[[float, Fault, bool], None] | None = None
+    log_level: int = logging.WARNING
+    counts: dict[Fault, int] = field(default_factory=dict)
+    events: list[FaultEvent] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every sample and fault (counters included): a new run."""
+        self._input_arrival = -math.inf
+        self._state_arrival = -math.inf
+        self._input_finite = True
+        self._state_finite = True
+        self._input_at_rest = False
+        self._had_input = False
+        self._armed = True
+        self._active: set[Fault] = set()
+        self.counts = {fault: 0 for fault in Fault}
+        self.events = []
+
+    def input(self, arrival: float, x2d: ArrayLike) -> None:
+        """Record operator input that arrived at ``arrival``.
+
+        Parameters
+        ----------
+        arrival : float
+            When it arrived, s.
+        x2d : array_like
+            The commanded velocity it gives, m/s (zero: the stylus rests in the dead-zone).
+        """
+        self._input_arrival = float(arrival)
+        self._input_finite = finite(x2d)
+        self._input_at_rest = self._input_finite and not np.any(np.asarray(x2d, dtype=float))
+        self._had_input = True
+
+    def state(self, arrival: float, p: ArrayLike, v: ArrayLike) -> None:
+        """Record a UAV state that arrived at ``arrival``.
+
+        Parameters
+        ----------
+        arrival : float
+            When it arrived, s.
+        p, v : array_like
+            Position and velocity.
+        """
+        self._state_arrival = float(arrival)
+        self._state_finite = finite(p, v)
+
+    def arm(self, now: float) -> str | None:
+        """Re-arm the operator input; return why it was refused (None: armed).
+
+        Parameters
+        ----------
+        now : float
+            Time, s.
+
+        Returns
+        -------
+        str or None
+            The refusal's reason.
+        """
+        if not self._had_input or is_stale(now - self._input_arrival,
+                                           self.policy.stale_input_s):
+            return "no fresh operator input"
+        if not self._input_finite:
+            return "operator input not finite"
+        if not self._input_at_rest:
+            return "stylus not at rest (bring it into the dead-zone)"
+        self._armed = True
+        return None
+
+    @property
+    def armed(self) -> bool:
+        """Whether the operator input is armed."""
+        return self._armed
+
+    def assess(self, now: float) -> Verdict:
+        """Return what the loop may do at ``now``; count and log onsets and clearances.
+
+        Parameters
+        ----------
+        now : float
+            Time, s.
+
+        Returns
+        -------
+        Verdict
+            Enabled or the safe state, with the reasons.
+        """
+        active: set[Fault] = set()
+        if self._had_input:
+            if is_stale(now - self._input_arrival, self.policy.stale_input_s):
+                active.add(Fault.STALE_INPUT)
+            elif not self._input_finite:
+                active.add(Fault.NONFINITE_INPUT)
+        if self._state_arrival == -math.inf:
+            pass  # no state yet: waiting, not a fault
+        elif is_stale(now - self._state_arrival, self.policy.stale_state_s):
+            active.add(Fault.STALE_STATE)
+        elif not self._state_finite:
+            active.add(Fault.NONFINITE_STATE)
+        if active & {Fault.STALE_INPUT, Fault.NONFINITE_INPUT} and self.policy.rearm:
+            self._armed = False
+        self._transitions(now, active)
+        waiting = not self._had_input or self._state_arrival == -math.inf
+        return Verdict(enabled=not active and not waiting and self._armed,
+                       active=frozenset(active), waiting=waiting)
+
+    def note(self, now: float, fault: Fault, active: bool) -> None:
+        """Record a fault decided elsewhere (the UAV's stale command, the force budget).
+
+        Parameters
+        ----------
+        now : float
+            Time, s.
+        fault : Fault
+            Which.
+        active : bool
+            Began (True) or cleared (False); repeated calls with the same state are ignored.
+        """
+        current = set(self._active)
+        if active:
+            current.add(fault)
+        else:
+            current.discard(fault)
+        self._transitions(now, current, only={fault})
+
+    def _transitions(self, now: float, active: set[Fault], only: set[Fault] | None = None,
+                     ) -> None:
+        scope = set(Fault) - {Fault.STALE_COMMAND, Fault.CONTINUOUS_FORCE} if only is None \
+            else only
+        for fault in [f for f in Fault if f in scope]:  # a fixed order for the events
+            before, after = fault in self._active, fault in active
+            if before == after:
+                continue
+            if after:
+                self.counts[fault] += 1
+                self._active.add(fault)
+                logger.log(self.log_level, "t=%.3f s: %s: %s", now, fault.value,
+                               "warning only" if fault is Fault.CONTINUOUS_FORCE else SAFE_STATE)
+            else:
+                self._active.discard(fault)
+                logger.log(max(self.log_level - 10, logging.DEBUG), "t=%.3f s: cleared: %s",
+                           now, fault.value)
+            self.events.append((now, fault, after))
+            if self.on_event is not None:
+                self.on_event(now, fault, after)
+
+    def summary(self) -> dict[str, int]:
+        """Return the onset count of every fault kind (keys: the enum names, lower case)."""
+        return {fault.name.lower(): count for fault, count in self.counts.items()}

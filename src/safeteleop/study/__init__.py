@@ -1,0 +1,1 @@
+"""Studies: the paper's reproduction, its checks, sweeps over operators, reports, figures."""

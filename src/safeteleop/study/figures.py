@@ -1,0 +1,336 @@
+"""Figures of a reproduction: the paper's Fig. 4a (states) and Fig. 4b (forces).
+
+Signals are plotted along the axis the first obstacle acts on (y for the
+paper's wall), as the paper does.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")  # files only; no display is needed or assumed
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+from safeteleop.law.barriers import Barrier
+from safeteleop.loop.simulation import SimulationResult
+
+AXIS_NAMES = "xyz"
+
+
+def obstacle_axis(barriers: Sequence[Barrier], p0: np.ndarray) -> int:
+    """Return the world axis along which the first barrier's gradient is largest at ``p0``.
+
+    Parameters
+    ----------
+    barriers : sequence of Barrier
+        The obstacles.
+    p0 : numpy.ndarray
+        Start position.
+
+    Returns
+    -------
+    int
+        Axis index.
+    """
+    return int(np.argmax(np.abs(barriers[0].gradient(p0))))
+
+
+def _obstacle_level(barriers: Sequence[Barrier], axis: int, p0: np.ndarray) -> float | None:
+    """Coordinate along ``axis`` where the first barrier is zero (straight ahead of p0)."""
+    p = p0.astype(float).copy()
+    h0 = float(barriers[0].value(p))
+    slope = float(barriers[0].gradient(p)[axis])
+    return float(p[axis] - h0 / slope) if slope != 0 else None
+
+
+def plot_states(flight: SimulationResult, barriers: Sequence[Barrier], path: Path,
+                title: str) -> None:
+    """Write the UAV states along the obstacle axis (paper Fig. 4a).
+
+    Parameters
+    ----------
+    flight : SimulationResult
+        The flight.
+    barriers : sequence of Barrier
+        The obstacles.
+    path : pathlib.Path
+        PNG to write.
+    title : str
+        Figure title.
+    """
+    axis = obstacle_axis(barriers, flight.p[0])
+    name = AXIS_NAMES[axis]
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(10, 6.2), sharex=True,
+                                      constrained_layout=True)
+    top.plot(flight.servo_t, flight.servo_p[:, axis], color="tab:blue",
+             label=f"UAV position {name}")
+    level = _obstacle_level(barriers, axis, flight.p[0])
+    if level is not None:
+        top.axhline(level, color="black", linewidth=2, label=f"wall ({name} = {level:g} m)")
+    top.set_ylabel(f"position {name} (m)")
+    top.legend(loc="lower right")
+    top.grid(alpha=0.3)
+    bottom.plot(flight.t, flight.x2d[:, axis], drawstyle="steps-post", color="tab:orange",
+                label=f"commanded velocity x2d_{name}")
+    bottom.plot(flight.t, flight.v[:, axis], drawstyle="steps-post", color="tab:blue",
+                label=f"UAV velocity v_{name}")
+    bottom.axhline(0.0, color="grey", linewidth=0.8)
+    bottom.set_ylabel(f"velocity {name} (m/s)")
+    bottom.set_xlabel("time (s)")
+    bottom.legend(loc="lower right")
+    bottom.grid(alpha=0.3)
+    fig.suptitle(title)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_forces(runs: Mapping[str, SimulationResult], barriers: Sequence[Barrier],
+                path: Path, title: str) -> None:
+    """Write ``F_ref`` and ``F`` of each condition along the obstacle axis (paper Fig. 4b).
+
+    A condition labelled ``"<base> sampled"`` is drawn dotted in the panel of ``<base>``.
+
+    Parameters
+    ----------
+    runs : mapping of str to SimulationResult
+        Evaluations by condition label, in display order.
+    barriers : sequence of Barrier
+        The obstacles.
+    path : pathlib.Path
+        PNG to write.
+    title : str
+        Figure title.
+    """
+    bases = [label for label in runs if not label.endswith(" sampled")]
+    first = next(iter(runs.values()))
+    axis = obstacle_axis(barriers, first.p[0])
+    name = AXIS_NAMES[axis]
+    fig, panels = plt.subplots(len(bases), 1, figsize=(10, 1.9 * len(bases) + 1.0),
+                               sharex=True, constrained_layout=True)
+    panels = np.atleast_1d(panels)
+    for panel, label in zip(panels, bases, strict=True):
+        run = runs[label]
+        panel.plot(run.t, run.F_ref[:, axis], drawstyle="steps-post", color="grey",
+                   linestyle="--", linewidth=1.2, label="F_ref (CBF)")
+        panel.plot(run.t, run.F[:, axis], drawstyle="steps-post", color="tab:red",
+                   linewidth=1.5, label="F (rendered)")
+        sampled = runs.get(label + " sampled")
+        if sampled is not None:
+            panel.plot(sampled.t, sampled.F[:, axis], drawstyle="steps-post", color="tab:green",
+                       linestyle=":", linewidth=1.5, label="F, energy_rate=sampled")
+        panel.set_title(label, fontsize=10, loc="left")
+        panel.set_ylabel(f"F_{name} (m/s²)")
+        values = np.concatenate([run.F[:, axis], run.F_ref[:, axis], [0.0]])
+        low, high = float(values.min()), float(values.max())
+        pad = 0.1 * max(high - low, 1e-3)
+        panel.set_ylim(low - pad, high + pad)
+        panel.grid(alpha=0.3)
+        panel.legend(loc="lower left", fontsize=8, ncols=3)
+    panels[-1].set_xlabel("time (s)")
+    fig.suptitle(title)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_closed_loop(runs: Mapping[str, SimulationResult], barriers: Sequence[Barrier],
+                     path: Path, title: str) -> None:
+    """Write each condition's own flight (position along the obstacle axis, and ‖F‖).
+
+    Parameters
+    ----------
+    runs : mapping of str to SimulationResult
+        Closed-loop flights by condition label.
+    barriers : sequence of Barrier
+        The obstacles.
+    path : pathlib.Path
+        PNG to write.
+    title : str
+        Figure title.
+    """
+    first = next(iter(runs.values()))
+    axis = obstacle_axis(barriers, first.p[0])
+    name = AXIS_NAMES[axis]
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(10, 6.5), sharex=True,
+                                      constrained_layout=True)
+    for label, run in runs.items():
+        style = ":" if label.endswith(" sampled") else "-"
+        top.plot(run.servo_t, run.servo_p[:, axis], linestyle=style, label=label)
+        bottom.plot(run.t, np.linalg.norm(run.F, axis=1), drawstyle="steps-post",
+                    linestyle=style, label=label)
+    level = _obstacle_level(barriers, axis, first.p[0])
+    if level is not None:
+        top.axhline(level, color="black", linewidth=2, label="wall")
+    top.set_ylabel(f"position {name} (m)")
+    low, high = top.get_ylim()
+    top.set_ylim(low, high + 0.45 * (high - low))  # room for the legend above the flights
+    top.legend(fontsize=7, ncols=4, loc="upper left")
+    top.grid(alpha=0.3)
+    bottom.set_ylabel("|F| (m/s²)")
+    bottom.set_yscale("symlog", linthresh=0.1)
+    bottom.set_ylim(bottom=0.0)
+    bottom.set_xlabel("time (s)")
+    bottom.grid(alpha=0.3)
+    fig.suptitle(title)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_plants(runs: Mapping[str, SimulationResult], barriers: Sequence[Barrier], path: Path,
+                title: str) -> None:
+    """Write one condition flown on several plants: position, velocity and ‖F‖.
+
+    Parameters
+    ----------
+    runs : mapping of str to SimulationResult
+        Flights by plant name.
+    barriers : sequence of Barrier
+        The obstacles.
+    path : pathlib.Path
+        PNG to write.
+    title : str
+        Figure title.
+    """
+    first = next(iter(runs.values()))
+    axis = obstacle_axis(barriers, first.p[0])
+    name = AXIS_NAMES[axis]
+    fig, panels = plt.subplots(3, 1, figsize=(10, 7.5), sharex=True, constrained_layout=True)
+    for label, run in runs.items():
+        panels[0].plot(run.servo_t, run.servo_p[:, axis], label=label)
+        panels[1].plot(run.t, run.v[:, axis], drawstyle="steps-post", label=f"{label}: v_{name}")
+        panels[1].plot(run.t, run.x2d[:, axis], drawstyle="steps-post", linestyle=":",
+                       label=f"{label}: x2d_{name}")
+        panels[2].plot(run.t, np.linalg.norm(run.F, axis=1), drawstyle="steps-post",
+                       label=label)
+    level = _obstacle_level(barriers, axis, first.p[0])
+    if level is not None:
+        panels[0].axhline(level, color="black", linewidth=2, label="wall")
+    panels[0].set_ylabel(f"position {name} (m)")
+    panels[1].set_ylabel(f"velocity {name} (m/s)")
+    panels[2].set_ylabel("|F| (m/s²)")
+    panels[2].set_xlabel("time (s)")
+    for panel in panels:
+        panel.grid(alpha=0.3)
+        panel.legend(fontsize=8, loc="upper left", ncols=2)
+    fig.suptitle(title)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_stability(columns: Mapping[str, np.ndarray], rows: np.ndarray, path: Path) -> None:
+    """Write the bounded fraction against the small-gain number, per profile and law.
+
+    Parameters
+    ----------
+    columns : mapping of str to numpy.ndarray
+        Sweep results (one row per run).
+    rows : numpy.ndarray
+        Mask of the rows to use (the base scene).
+    path : pathlib.Path
+        PNG to write.
+    """
+    profiles = sorted(set(columns["profile"][rows].tolist()))
+    conditions = [c for c in dict.fromkeys(columns["condition"][rows].tolist())
+                  if not c.endswith(" sampled")]
+    edges = np.array([0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 2.0, 3.0, np.inf])
+    centres = np.array([0.125, 0.375, 0.625, 0.875, 1.125, 1.375, 1.75, 2.5, 3.25])
+    fig, panels = plt.subplots(1, len(profiles), figsize=(6.0 * len(profiles) + 2.5, 4.6),
+                               sharey=True, layout="constrained")
+    panels = np.atleast_1d(panels)
+    for panel, profile in zip(panels, profiles, strict=True):
+        for condition in conditions:
+            group = rows & (columns["profile"] == profile) & (columns["condition"] == condition)
+            number = columns["small_gain_number"][group]
+            bounded = columns["bounded"][group]
+            fraction = np.full(centres.shape, np.nan)
+            for i in range(centres.size):
+                inside = (number >= edges[i]) & (number < edges[i + 1])
+                if inside.sum() >= 5:
+                    fraction[i] = bounded[inside].mean()
+            style = "-" if condition.startswith(("L2", "raw")) else "--"
+            panel.plot(centres, fraction, marker="o", linestyle=style, label=condition)
+        panel.axvline(1.0, color="black", linewidth=1)
+        panel.text(1.02, 0.02, "small-gain limit", rotation=90, fontsize=8)
+        panel.set_title(f"profile: {profile}")
+        panel.set_xlabel("small-gain number c_F·γ_h/k (k = 1 for laws without k)")
+        panel.set_ylim(-0.02, 1.02)
+        panel.grid(alpha=0.3)
+    panels[0].set_ylabel("fraction of runs bounded")
+    handles, labels = panels[0].get_legend_handles_labels()
+    fig.legend(handles, labels, fontsize=8, loc="outside right center")
+    fig.suptitle("Stability of the person–device–UAV loop over random operators")
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_network(columns: Mapping[str, np.ndarray], rows: np.ndarray, path: Path,
+                 level: float) -> None:
+    """Write boundedness, smallest distance and L2 margin against channel delay, per law.
+
+    One row of panels per intention profile; one colour per force law, one line style
+    per loss rate.
+
+    Parameters
+    ----------
+    columns : mapping of str to numpy.ndarray
+        Sweep results (one row per run).
+    rows : numpy.ndarray
+        Mask of the rows to use (the base scene).
+    path : pathlib.Path
+        PNG to write.
+    level : float
+        Bounded fraction below which a loop counts as no longer bounded (drawn).
+    """
+    conditions = list(dict.fromkeys(columns["condition"][rows].tolist()))
+    losses = sorted(set(columns["loss"][rows].tolist()))
+    profiles = sorted(set(columns["profile"][rows].tolist()))
+    styles = ["-", "--", ":", "-."]
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    fig, grid = plt.subplots(len(profiles), 3, figsize=(17.0, 4.2 * len(profiles)),
+                             layout="constrained", squeeze=False)
+    for panels, profile in zip(grid, profiles, strict=True):
+        for c, condition in enumerate(conditions):
+            for s, loss in enumerate(losses):
+                group = rows & (columns["condition"] == condition) & (
+                    columns["loss"] == loss) & (columns["profile"] == profile)
+                delays = np.unique(columns["delay_s"][group])
+                if delays.size == 0:
+                    continue
+                bounded, distance, low, high, margin = [], [], [], [], []
+                for delay in delays:
+                    inside = group & (columns["delay_s"] == delay)
+                    bounded.append(columns["bounded"][inside].mean())
+                    values = columns["min_distance_m"][inside]
+                    distance.append(np.median(values))
+                    low.append(np.percentile(values, 25))
+                    high.append(np.percentile(values, 75))
+                    margin.append(np.median(columns["margin"][inside]))
+                style = dict(color=colours[c % len(colours)], linestyle=styles[s % len(styles)],
+                             marker="o", markersize=3)
+                panels[0].plot(delays, bounded, label=f"{condition}, loss {loss:g}", **style)
+                panels[1].plot(delays, distance, **style)
+                if s == 0:
+                    panels[1].fill_between(delays, low, high, color=style["color"], alpha=0.12)
+                panels[2].plot(delays, margin, **style)
+        panels[0].axhline(level, color="black", linewidth=0.8)
+        panels[0].set_ylabel("fraction of runs bounded")
+        panels[0].set_ylim(-0.02, 1.02)
+        panels[0].set_title(f"profile: {profile}", loc="left", fontsize=10)
+        panels[1].axhline(0.0, color="black", linewidth=0.8)
+        panels[1].set_ylabel("smallest distance, m (median, IQR)")
+        panels[2].axhline(0.0, color="black", linewidth=0.8)
+        panels[2].set_yscale("symlog", linthresh=1.0)
+        panels[2].set_ylabel("L2 margin (median; < 0: violated)")
+        for panel in panels:
+            panel.set_xlabel("one-way delay on state and command links, s")
+            panel.grid(alpha=0.3)
+    handles, labels = grid[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, fontsize=7, loc="outside right center")
+    fig.suptitle("Network delay and loss against the person–device–UAV loop "
+                 "(operators inside the small-gain condition)")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

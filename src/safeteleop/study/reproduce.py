@@ -1,0 +1,300 @@
+"""Reproduce the paper's experiment (§IV): every condition, two evaluations, checks, figures.
+
+- **Closed loop**: each condition is flown by the simulated operator with its own
+  force rendered.
+- **Shadow**: one flight, rendering the scenario's ``shadow.render`` condition;
+  every condition is then evaluated on that same recorded trajectory (the
+  paper's Fig. 4b compares the methods this way).
+
+Writes ``metrics.json``, ``states.png`` (Fig. 4a), ``forces.png`` (Fig. 4b),
+``closed_loop.png`` and one MCAP log per condition and evaluation under ``logs/``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import re
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from safeteleop.config.scenario import Condition, Scenario
+from safeteleop.io.recording import McapRecorder
+from safeteleop.law.generators import Method
+from safeteleop.loop.operator import SimulatedOperator
+from safeteleop.loop.plants import DoubleIntegrator, Plant
+from safeteleop.loop.simulation import SimulationResult, barrier_values, shadow_forces, simulate
+from safeteleop.study import characteristics as checks
+from safeteleop.study.figures import plot_closed_loop, plot_forces, plot_plants, plot_states
+
+Progress = Callable[[str], None]
+
+
+def slug(label: str) -> str:
+    """Return a file-name form of a condition label (``"L2 k=1 E_max=0.05"`` → ``l2_k1_e_max0p05``).
+
+    Parameters
+    ----------
+    label : str
+        The label.
+
+    Returns
+    -------
+    str
+        Lower-case letters, digits and underscores.
+    """
+    text = label.lower().replace(".", "p").replace("=", "")
+    return re.sub(r"[^a-z0-9]+", "_", text).strip("_")
+
+
+def condition_metrics(run: SimulationResult, condition: Condition, scenario: Scenario,
+                      gamma_h: float) -> dict[str, Any]:
+    """Return the metrics of one evaluated condition (see ``metrics.json`` in the README).
+
+    Parameters
+    ----------
+    run : SimulationResult
+        The evaluated log.
+    condition : Condition
+        Its force law.
+    scenario : Scenario
+        The experiment.
+    gamma_h : float
+        The operator's L2 gain, (m/s)/N.
+
+    Returns
+    -------
+    dict
+        JSON-ready metrics.
+    """
+    k_v = condition.storage_scale(scenario.dt)
+    inequality = checks.l2_inequality(run, condition.k, k_v, condition.E0)
+    c3 = checks.check_c3(inequality)
+    allowed = checks.allowed_force(run, condition.method.value, condition.k, k_v,
+                                   condition.energy_rate, condition.E0)
+    heights = barrier_values(scenario.barriers, run.servo_p)
+    error = run.F - run.F_ref
+    projected = condition.method is not Method.RAW
+    return {
+        **condition.as_dict(),
+        "k_v": k_v,
+        "max_force": float(np.max(np.linalg.norm(run.F, axis=1))),
+        "max_reference_force": float(np.max(np.linalg.norm(run.F_ref, axis=1))),
+        "max_device_force_n": float(np.max(np.linalg.norm(
+            scenario.device.device_force(run.F), axis=1))),
+        **inequality,
+        "bound_k": condition.k,
+        "guaranteed": projected,
+        "C1": checks.check_c1(run).as_dict(),
+        "C2": checks.check_c2(run, scenario.barriers).as_dict(),
+        "C3": c3.as_dict(),
+        "C4": checks.check_c4(run, allowed, condition.k, c3).as_dict(),
+        "min_distance_m": float(np.min(heights)),
+        "contact_ticks": int(np.count_nonzero(run.servo_contact)),
+        "collided": bool(np.any(heights < 0.0) or np.any(run.servo_contact)),
+        "rms_force_error": float(np.sqrt(np.mean(np.sum(error * error, axis=1)))),
+        "faults": run.faults,
+        "paused_fraction": float(1.0 - np.mean(run.enabled)) if run.enabled.size else 0.0,
+        "channel_packets": run.channel,
+        "small_gain": (scenario.device.force_scale * gamma_h / condition.k
+                       if projected else None),
+    }
+
+
+ServoHook = Callable[[float, np.ndarray, np.ndarray, bool], None]
+
+
+def _fly(scenario: Scenario, condition: Condition, plant: Plant, path: Path | None,
+         kind: str, plant_name: str, on_servo: ServoHook | None = None) -> SimulationResult:
+    operator = SimulatedOperator(scenario.operator, scenario.plan, scenario.device)
+    generator = condition.create(scenario.barriers, scenario.dt, scenario.K)
+    options = {"start_position": scenario.start_position,
+               "start_velocity": scenario.start_velocity, "disturbance": scenario.disturbance,
+               "channel": scenario.channel, "faults": scenario.faults}
+    if path is None:
+        return simulate(plant, generator, operator, scenario.device, scenario.barriers,
+                        scenario.duration, **options)  # type: ignore[arg-type]
+    metadata = {"scenario": scenario.name, "condition": condition.label, "evaluation": kind,
+                "plant": plant_name, "dt": str(scenario.dt),
+                "duration": str(scenario.duration), "channel": scenario.channel.describe()}
+    with McapRecorder(path, metadata) as recorder:
+
+        def servo(t: float, d: np.ndarray, force: np.ndarray, contact: bool) -> None:
+            recorder.servo(t, d, force, contact)
+            if on_servo is not None:
+                on_servo(t, d, force, contact)
+
+        run = simulate(plant, generator, operator, scenario.device, scenario.barriers,
+                       scenario.duration, on_control=recorder.control, on_servo=servo,
+                       on_fault=recorder.fault, **options)  # type: ignore[arg-type]
+        recorder.summary["channel"] = run.channel
+        return run
+
+
+PLANTS = ("point", "mujoco")
+
+
+def make_plant(scenario: Scenario, plant: str) -> Plant:
+    """Return a fresh plant of kind ``plant`` (``point``: double integrator, ``mujoco``).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The experiment.
+    plant : str
+        ``"point"`` or ``"mujoco"``.
+
+    Returns
+    -------
+    Plant
+        The plant, at the scenario's start.
+    """
+    if plant == "point":
+        return DoubleIntegrator(scenario.dim)
+    if plant == "mujoco":
+        from safeteleop.loop.quadrotor import MujocoQuadrotor
+
+        return MujocoQuadrotor(scenario.barriers, scenario.dim, scenario.start_position)
+    raise ValueError(f"plant must be one of {list(PLANTS)}, got {plant!r}")
+
+
+def _film(scenario: Scenario, condition: Condition, plant: Plant, path: Path, kind: str,
+          video_path: Path, fps: float = 15.0) -> SimulationResult:
+    """Fly like :func:`_fly` while filming the first-person camera at ``fps``."""
+    from safeteleop.io.video import VideoWriter
+    from safeteleop.loop.quadrotor import MujocoQuadrotor
+
+    assert isinstance(plant, MujocoQuadrotor)
+    every = max(1, round(scenario.device.servo_rate_hz / fps))
+    ticks = [0]
+    with VideoWriter(video_path, fps, plant.camera_size) as writer:
+
+        def frame(t: float, d: np.ndarray, force: np.ndarray, contact: bool) -> None:
+            if ticks[0] % every == 0:
+                writer.add(plant.render("fpv"))
+            ticks[0] += 1
+
+        try:
+            return _fly(scenario, condition, plant, path, kind, "mujoco", on_servo=frame)
+        finally:
+            plant.close()
+
+
+def reproduce(scenario: Scenario, out: Path, plant: str = "point", video: bool = False,
+              progress: Progress | None = None) -> dict[str, Any]:
+    """Run both evaluations of every condition; write metrics, figures and logs to ``out``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The experiment.
+    out : pathlib.Path
+        Output folder (created).
+    plant : {"point", "mujoco"}
+        The double integrator (the paper's model) or the MuJoCo quadrotor. With
+        ``mujoco`` a comparison with the double integrator is added
+        (``plant_comparison.png`` and ``metrics["plant_comparison"]``).
+    video : bool
+        With ``mujoco``: write the shadow flight's first-person view to
+        ``video/shadow_fpv.mp4``.
+    progress : callable, optional
+        Called with a description after each unit of work (for a progress bar).
+
+    Returns
+    -------
+    dict
+        The contents of ``metrics.json``.
+    """
+    started = time.perf_counter()
+    out.mkdir(parents=True, exist_ok=True)
+    if plant not in PLANTS:
+        raise ValueError(f"plant must be one of {list(PLANTS)}, got {plant!r}")
+    if video and plant != "mujoco":
+        raise ValueError("video needs plant='mujoco' (the camera is on the MuJoCo quadrotor)")
+    report = progress or (lambda _: None)
+    gamma_h = scenario.operator.l2_gain(scenario.device)
+
+    closed: dict[str, SimulationResult] = {}
+    for condition in scenario.conditions:
+        path = out / "logs" / "closed_loop" / f"{slug(condition.label)}.mcap"
+        closed[condition.label] = _fly(scenario, condition, make_plant(scenario, plant), path,
+                                       "closed_loop", plant)
+        report(f"closed loop: {condition.label}")
+
+    rendered = scenario.condition(scenario.shadow_render)
+    flight_plant = make_plant(scenario, plant)
+    flight_path = out / "logs" / "shadow" / "flight.mcap"
+    flight_kind = f"shadow flight rendering {rendered.label}"
+    if video:
+        flight = _film(scenario, rendered, flight_plant, flight_path, flight_kind,
+                       out / "video" / "shadow_fpv.mp4")
+    else:
+        flight = _fly(scenario, rendered, flight_plant, flight_path, flight_kind, plant)
+    report(f"shadow flight ({rendered.label} rendered)")
+    shadow: dict[str, SimulationResult] = {}
+    for condition in scenario.conditions:
+        generator = condition.create(scenario.barriers, scenario.dt, scenario.K)
+        path = out / "logs" / "shadow" / f"{slug(condition.label)}.mcap"
+        with McapRecorder(path, {"scenario": scenario.name, "condition": condition.label,
+                                 "evaluation": "shadow"}) as recorder:
+            shadow[condition.label] = shadow_forces(generator, flight,
+                                                    on_control=recorder.control)
+    report("shadow evaluation of every condition")
+
+    title = f"{scenario.name}: shadow flight rendering {rendered.label}"
+    plot_states(flight, scenario.barriers, out / "states.png", title)
+    plot_forces(shadow, scenario.barriers, out / "forces.png",
+                f"{scenario.name}: F_ref and F of every method on one flight")
+    plot_closed_loop(closed, scenario.barriers, out / "closed_loop.png",
+                     f"{scenario.name}: each method flown with its own force")
+    comparison = None
+    if plant == "mujoco":
+        point = _fly(scenario, rendered, make_plant(scenario, "point"), None, "comparison",
+                     "point")
+        plot_plants({"double integrator": point, "MuJoCo quadrotor": closed[rendered.label]},
+                    scenario.barriers, out / "plant_comparison.png",
+                    f"{scenario.name}: {rendered.label} flown on both plants")
+        comparison = {
+            "condition": rendered.label,
+            "point": condition_metrics(point, rendered, scenario, gamma_h),
+            "mujoco": condition_metrics(closed[rendered.label], rendered, scenario, gamma_h),
+        }
+    report("figures")
+
+    metrics: dict[str, Any] = {
+        "plant": plant,
+        "scenario": {"name": scenario.name, "source": str(scenario.source),
+                     "dt": scenario.dt, "duration": scenario.duration, "K": list(scenario.K),
+                     "shadow_render": rendered.label,
+                     "channel": scenario.channel.describe(),
+                     "faults": dataclasses.asdict(scenario.faults)},
+        "operator": {
+            "mass_kg": scenario.operator.mass_kg,
+            "damping_ns_per_m": scenario.operator.damping_ns_per_m,
+            "stiffness_n_per_m": scenario.operator.stiffness_n_per_m,
+            "reaction_gain_m_per_n": scenario.operator.reaction_gain_m_per_n,
+            "reaction_delay_s": scenario.operator.reaction_delay_s,
+            "gamma_h": gamma_h,
+            "gamma_h_units": "(m/s)/N, device force to commanded velocity",
+        },
+        "device": {"force_scale": scenario.device.force_scale,
+                   "peak_force_n": scenario.device.peak_force_n,
+                   "continuous_force_n": scenario.device.continuous_force_n,
+                   "force_rate_n_per_s": scenario.device.force_rate_n_per_s,
+                   "force_ramp_s": scenario.device.force_ramp_s,
+                   "velocity_gain": scenario.device.velocity_gain,
+                   "dead_zone_m": scenario.device.dead_zone_m},
+        "closed_loop": {label: condition_metrics(run, scenario.condition(label), scenario,
+                                                 gamma_h) for label, run in closed.items()},
+        "shadow": {label: condition_metrics(run, scenario.condition(label), scenario, gamma_h)
+                   for label, run in shadow.items()},
+    }
+    if comparison is not None:
+        metrics["plant_comparison"] = comparison
+    metrics["runtime_s"] = time.perf_counter() - started
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    return metrics
