@@ -32,17 +32,17 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=5.0)
     args = parser.parse_args()
     scenario = load_scenario()
-    condition = scenario.condition("L2 k=1 E_max=0.05")
+    law = scenario.condition("L2 k=1 E_max=0.05").law
     run = dict(start_position=scenario.start_position, gains=False)
     # Warm-up (JIT) and the per-scenario baseline.
     small = sample_population(4, 0, device=scenario.device, duration=args.duration)
-    simulate_batch(condition, scenario.barriers, scenario.dt, scenario.K, small,
+    simulate_batch(law, scenario.barriers, scenario.dt, scenario.K, small,
                    scenario.device, args.duration, **run)
     device = dataclasses.replace(scenario.device, force_scale=float(small.force_scale[0]))
     start = time.perf_counter()
     loops = 5
     for _ in range(loops):
-        simulate(DoubleIntegrator(2), condition.create(scenario.barriers, scenario.dt,
+        simulate(DoubleIntegrator(2), law.create(scenario.barriers, scenario.dt,
                                                         scenario.K),
                  SimulatedOperator(small.model(0), small.plan(0), device), device,
                  scenario.barriers, args.duration, start_position=scenario.start_position,
@@ -53,7 +53,7 @@ def main() -> None:
     for size in args.sizes:
         population = sample_population(size, 1, device=scenario.device, duration=args.duration)
         start = time.perf_counter()
-        simulate_batch(condition, scenario.barriers, scenario.dt, scenario.K, population,
+        simulate_batch(law, scenario.barriers, scenario.dt, scenario.K, population,
                        scenario.device, args.duration, **run)
         elapsed = time.perf_counter() - start
         results[f"batch N={size:,}"] = {"N": size, "wall_s": elapsed,

@@ -13,7 +13,8 @@ import json
 import tempfile
 from pathlib import Path
 
-from safeteleop.apps.live import LiveSession, condition_for
+from safeteleop.apps.live import LiveSession
+from safeteleop.config.laws import condition_for
 from safeteleop.config.scenario import load_scenario
 
 RESULTS = Path(__file__).parent / "results"
@@ -27,11 +28,12 @@ def main() -> None:
     scenario = load_scenario()
     results = {}
     with tempfile.TemporaryDirectory() as folder:
+        condition = condition_for("l2", k=1.0, E_max=0.05)
         for plant in ("point", "mujoco"):
-            session = LiveSession(scenario, plant, condition_for("l2", 1.0, 0.05), "operator",
+            session = LiveSession(scenario, plant, condition, "operator",
                                   Path(folder) / f"{plant}.mcap")
             session.run(duration=1.0)  # warm-up (JIT, first frames)
-            session = LiveSession(scenario, plant, condition_for("l2", 1.0, 0.05), "operator",
+            session = LiveSession(scenario, plant, condition, "operator",
                                   Path(folder) / f"{plant}.mcap")
             session.run(duration=args.seconds)
             results[plant] = session.stats.summary()

@@ -19,14 +19,13 @@ import numpy as np
 from safeteleop.config.scenario import load_scenario
 from safeteleop.loop.operator import SimulatedOperator
 from safeteleop.loop.simulation import simulate
-from safeteleop.study.reproduce import make_plant
 
 RESULTS = Path(__file__).parent / "results"
 
 
 def fly(scenario, plant, camera_hz=None):
     condition = scenario.condition(scenario.shadow_render)
-    generator = condition.create(scenario.barriers, scenario.dt, scenario.K)
+    generator = condition.law.create(scenario.barriers, scenario.dt, scenario.K)
     operator = SimulatedOperator(scenario.operator, scenario.plan, scenario.device)
     on_servo = None
     frames = [0]
@@ -55,14 +54,14 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
     scenario = load_scenario()
-    fly(scenario.shortened(1.0), make_plant(scenario, "mujoco"))  # JIT warm-up
+    fly(scenario.shortened(1.0), scenario.plant("mujoco"))  # JIT warm-up
     cases = {
-        "double integrator": lambda: fly(scenario, make_plant(scenario, "point")),
-        "MuJoCo, no rendering": lambda: fly(scenario, make_plant(scenario, "mujoco")),
+        "double integrator": lambda: fly(scenario, scenario.plant("point")),
+        "MuJoCo, no rendering": lambda: fly(scenario, scenario.plant("mujoco")),
         "MuJoCo, FPV camera 15 Hz (320×240)": lambda: fly(scenario,
-                                                         make_plant(scenario, "mujoco"), 15),
+                                                         scenario.plant("mujoco"), 15),
         "MuJoCo, FPV camera 30 Hz (320×240)": lambda: fly(scenario,
-                                                         make_plant(scenario, "mujoco"), 30),
+                                                         scenario.plant("mujoco"), 30),
     }
     results = {}
     for name, case in cases.items():

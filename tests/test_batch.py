@@ -10,14 +10,14 @@ from scipy import linalg
 
 import safeteleop as stp
 import safeteleop.loop.channel as stp_channel
-from safeteleop.config.scenario import Condition, load_scenario
+from safeteleop.config.scenario import load_scenario
 from safeteleop.law.baselines import (
     PassivityTankGenerator,
     RiskFieldGenerator,
     SaturationGenerator,
     TimeToCollisionGenerator,
 )
-from safeteleop.law.generators import Method
+from safeteleop.law.registry import L2Law, PassivityLaw, RawLaw, SaturationLaw
 from safeteleop.loop.batch import expm_batch, sample_population, simulate_batch
 from safeteleop.loop.operator import SimulatedOperator
 from safeteleop.loop.plants import DoubleIntegrator
@@ -25,27 +25,23 @@ from safeteleop.loop.simulation import simulate
 
 SCENARIO = load_scenario()
 WALL = SCENARIO.barriers
-CONDITIONS = [
-    Condition("raw", Method.RAW),
-    Condition("passivity", Method.PASSIVITY),
-    Condition("l2 sampled", Method.L2, k=1.0, E_max=0.05, energy_rate=stp.EnergyRate.SAMPLED),
-    Condition("saturation", Method.SATURATION),
-]
+LAWS = [RawLaw(), PassivityLaw(), L2Law(k=1.0, E_max=0.05, energy_rate="sampled"),
+        SaturationLaw()]
 
 
-@pytest.mark.parametrize("condition", CONDITIONS, ids=lambda c: c.label)
+@pytest.mark.parametrize("law", LAWS, ids=lambda law: law.label)
 @settings(max_examples=5)
 @given(seed=st.integers(0, 2**31 - 1), profile=st.sampled_from(["approach_retreat",
                                                                  "held_push"]))
-def test_batch_equals_the_single_loop(condition, seed, profile):
+def test_batch_equals_the_single_loop(law, seed, profile):
     population = sample_population(3, seed, device=SCENARIO.device, duration=8.0,
                                    profile=profile)
-    batch = simulate_batch(condition, WALL, SCENARIO.dt, SCENARIO.K, population,
+    batch = simulate_batch(law, WALL, SCENARIO.dt, SCENARIO.K, population,
                            SCENARIO.device, 8.0, start_position=[0.0, 0.0], record=[0, 1, 2])
     for i in range(3):
         device = dataclasses.replace(SCENARIO.device, force_scale=float(population.force_scale[i]))
         operator = SimulatedOperator(population.model(i), population.plan(i), device)
-        run = simulate(DoubleIntegrator(2), condition.create(WALL, SCENARIO.dt, SCENARIO.K),
+        run = simulate(DoubleIntegrator(2), law.create(WALL, SCENARIO.dt, SCENARIO.K),
                        operator, device, WALL, 8.0, start_position=[0.0, 0.0],
                        start_velocity=[0.0, 0.0])
         for name in ("p", "v", "x2d", "F", "F_ref"):
@@ -54,23 +50,23 @@ def test_batch_equals_the_single_loop(condition, seed, profile):
         assert batch.force_energy[i] == pytest.approx(np.sum(run.F**2) * SCENARIO.dt)
 
 
-@pytest.mark.parametrize("condition", CONDITIONS[:3], ids=lambda c: c.label)
+@pytest.mark.parametrize("law", LAWS[:3], ids=lambda law: law.label)
 @settings(max_examples=3)
 @given(seed=st.integers(0, 2**31 - 1))
-def test_batch_equals_the_single_loop_over_a_faulty_network(condition, seed):
+def test_batch_equals_the_single_loop_over_a_faulty_network(law, seed):
     channel = stp_channel.ChannelModel(delay_s=0.07, jitter_s=0.05, distribution="normal",
                                        loss=0.2, burst=3.0, duplicate=0.1, reorder=0.1,
                                        seed=seed % 1000)
     population = sample_population(3, seed, device=SCENARIO.device, duration=8.0,
                                    profile="held_push")
-    batch = simulate_batch(condition, WALL, SCENARIO.dt, SCENARIO.K, population,
+    batch = simulate_batch(law, WALL, SCENARIO.dt, SCENARIO.K, population,
                            SCENARIO.device, 8.0, start_position=[0.0, 0.0], record=[0, 1, 2],
                            channel=channel, loops=[7, 8, 9])
     assert batch.stale_state.sum() > 0
     for i in range(3):
         device = dataclasses.replace(SCENARIO.device, force_scale=float(population.force_scale[i]))
         operator = SimulatedOperator(population.model(i), population.plan(i), device)
-        run = simulate(DoubleIntegrator(2), condition.create(WALL, SCENARIO.dt, SCENARIO.K),
+        run = simulate(DoubleIntegrator(2), law.create(WALL, SCENARIO.dt, SCENARIO.K),
                        operator, device, WALL, 8.0, start_position=[0.0, 0.0],
                        start_velocity=[0.0, 0.0], channel=channel, loop=7 + i)
         for name in ("p", "v", "x2d", "F", "F_ref"):
@@ -99,9 +95,9 @@ def test_expm_batch_matches_scipy():
 def test_l2_keeps_runs_bounded_under_the_small_gain_condition_and_raw_does_not():
     population = sample_population(300, 11, device=SCENARIO.device, duration=20.0,
                                    profile="held_push")
-    l2 = simulate_batch(Condition("l2", Method.L2, k=1.0), WALL, SCENARIO.dt, SCENARIO.K,
+    l2 = simulate_batch(L2Law(k=1.0), WALL, SCENARIO.dt, SCENARIO.K,
                         population, SCENARIO.device, 20.0, start_position=[0.0, 0.0])
-    raw = simulate_batch(Condition("raw", Method.RAW), WALL, SCENARIO.dt, SCENARIO.K,
+    raw = simulate_batch(RawLaw(), WALL, SCENARIO.dt, SCENARIO.K,
                          population, SCENARIO.device, 20.0, start_position=[0.0, 0.0])
     well_inside = l2.small_gain < 0.9
     assert well_inside.sum() > 100
@@ -112,8 +108,7 @@ def test_l2_keeps_runs_bounded_under_the_small_gain_condition_and_raw_does_not()
 
 def test_sampled_l2_never_violates_over_random_loops():
     population = sample_population(400, 5, device=SCENARIO.device, duration=15.0)
-    sampled = simulate_batch(Condition("l2s", Method.L2, k=1.0, E_max=0.05,
-                                       energy_rate=stp.EnergyRate.SAMPLED),
+    sampled = simulate_batch(L2Law(k=1.0, E_max=0.05, energy_rate="sampled"),
                              WALL, SCENARIO.dt, SCENARIO.K, population, SCENARIO.device, 15.0,
                              start_position=[0.0, 0.0])
     assert np.all(sampled.margin >= -1e-9 * np.maximum(1.0, sampled.bound))

@@ -11,7 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, rule
 
-from safeteleop.apps.live import LiveSession, condition_for
+from safeteleop.apps.live import LiveSession
+from safeteleop.config.laws import condition_for
 from safeteleop.config.scenario import load_scenario
 from safeteleop.law.generators import L2GainGenerator
 from safeteleop.loop.channel import ChannelModel
@@ -234,7 +235,7 @@ def test_continuous_force_budget_warns_when_its_thermal_model_says():
 
 def fly(channel=None, plant=None, duration=12.0):
     operator = SimulatedOperator(SCENARIO.operator, SCENARIO.plan, DEVICE)
-    law = SCENARIO.condition("L2 k=1 E_max=0.05").create(SCENARIO.barriers, DT, SCENARIO.K)
+    law = SCENARIO.condition("L2 k=1 E_max=0.05").law.create(SCENARIO.barriers, DT, SCENARIO.K)
     events = []
     run = simulate(plant or DoubleIntegrator(2), law, operator, DEVICE, SCENARIO.barriers,
                    duration, start_position=SCENARIO.start_position,
@@ -300,7 +301,7 @@ def test_a_delay_alone_is_not_a_fault():
 
 
 def test_live_loop_input_faults_and_re_arm(tmp_path):
-    session = LiveSession(SCENARIO, "point", condition_for("l2", 1.0, 0.05), "keyboard",
+    session = LiveSession(SCENARIO, "point", condition_for("l2", k=1.0, E_max=0.05), "keyboard",
                           tmp_path / "live.mcap")
     thread = threading.Thread(target=session.run, daemon=True)
     feeding = threading.Event()

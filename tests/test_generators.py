@@ -33,7 +33,8 @@ def random_flight(rng, n_steps, batch, m):
     return P, V, X
 
 
-@pytest.mark.parametrize(("method", "options"), CONDITIONS)
+@pytest.mark.parametrize(("method", "options"),
+                         [*CONDITIONS, ("passivity_tank", {"k": 0.7, "E_max": 0.05})])
 @given(barriers=barrier_sets(m=3, max_size=5), seed=st.integers(0, 2**31 - 1))
 def test_compiled_equals_numpy(method, options, barriers, seed):
     rng = np.random.default_rng(seed)

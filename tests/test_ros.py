@@ -143,7 +143,7 @@ def test_the_loop_closes_over_ros_and_matches_the_in_process_generator(ros_env):
     # The same generator in this process, fed the inputs the node recorded.
     ok = data["fault"] == 0
     first = int(np.argmax(ok))
-    generator = SCENARIO.condition("L2 k=1 E_max=0.05").create(SCENARIO.barriers, SCENARIO.dt,
+    generator = SCENARIO.condition("L2 k=1 E_max=0.05").law.create(SCENARIO.barriers, SCENARIO.dt,
                                                                SCENARIO.K)
     for i in range(first, len(ok)):
         if not ok[i]:

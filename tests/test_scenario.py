@@ -45,7 +45,7 @@ def test_the_paper_wall_ships_with_the_package():
     assert labels == ["raw CBF", "passivity k=1", "L2 k=1 E_max=0", "L2 k=1 E_max=0 sampled",
                       "L2 k=1 E_max=0.05", "L2 k=1 E_max=0.05 sampled", "L2 k=0.5 E_max=0",
                       "L2 k=0.5 E_max=0 sampled"]
-    sampled = scenario.condition("L2 k=0.5 E_max=0 sampled")
+    sampled = scenario.condition("L2 k=0.5 E_max=0 sampled").law
     assert sampled.energy_rate is EnergyRate.SAMPLED
     assert sampled.storage_scale(scenario.dt) == pytest.approx(0.05)  # dt/(2k)
     assert scenario.shadow_render == "L2 k=1 E_max=0.05"
@@ -55,7 +55,7 @@ def test_a_minimal_file_gets_the_documented_defaults(tmp_path):
     scenario = load_scenario(write(tmp_path, MINIMAL))
     assert scenario.K == (1.0, 2.0)
     assert [c.label for c in scenario.conditions] == ["L2 k=1 E_max=0", "L2 k=1 E_max=0 sampled"]
-    assert scenario.conditions[0].method is Method.L2
+    assert scenario.conditions[0].law.method is Method.L2
     np.testing.assert_array_equal(scenario.start_velocity, [0.0, 0.0])
 
 

@@ -9,15 +9,15 @@ import safeteleop as stp
 from safeteleop.config.scenario import load_scenario
 from safeteleop.loop.device import DeviceProfile
 from safeteleop.loop.operator import SimulatedOperator
-from safeteleop.loop.plants import DoubleIntegrator
-from safeteleop.loop.simulation import Gust, shadow_forces, simulate
+from safeteleop.loop.plants import DoubleIntegrator, Gust
+from safeteleop.loop.simulation import shadow_forces, simulate
 
 SCENARIO = load_scenario().shortened(6.0)
 
 
 def fly(condition_label="L2 k=1 E_max=0.05", scenario=SCENARIO, **options):
     condition = scenario.condition(condition_label)
-    return simulate(DoubleIntegrator(2), condition.create(scenario.barriers, scenario.dt,
+    return simulate(DoubleIntegrator(2), condition.law.create(scenario.barriers, scenario.dt,
                                                           scenario.K),
                     SimulatedOperator(scenario.operator, scenario.plan, scenario.device),
                     scenario.device, scenario.barriers, scenario.duration,
@@ -56,7 +56,7 @@ def test_a_gust_pushes_the_uav_only_while_it_blows():
 
 def test_shadow_of_the_rendered_law_reproduces_the_flight():
     flight = fly()
-    again = shadow_forces(SCENARIO.condition("L2 k=1 E_max=0.05").create(
+    again = shadow_forces(SCENARIO.condition("L2 k=1 E_max=0.05").law.create(
         SCENARIO.barriers, SCENARIO.dt, SCENARIO.K), flight)
     np.testing.assert_array_equal(again.F, flight.F)
     np.testing.assert_array_equal(again.energy, flight.energy)
@@ -64,7 +64,7 @@ def test_shadow_of_the_rendered_law_reproduces_the_flight():
 
 def test_the_same_generator_objects_as_the_library():
     condition = SCENARIO.condition("passivity k=1")
-    generator = condition.create(SCENARIO.barriers, SCENARIO.dt, SCENARIO.K)
+    generator = condition.law.create(SCENARIO.barriers, SCENARIO.dt, SCENARIO.K)
     assert isinstance(generator, stp.PassivityGenerator)
     assert isinstance(generator, stp.HapticGenerator)
 

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from safeteleop.config.scenario import ScenarioError
-from safeteleop.study.sweep import load_sweep, run_sweep, shortened
+from safeteleop.config.sweep import load_sweep, shortened
+from safeteleop.study.sweep import run_sweep
 
 TINY = """
 name = "tiny"
@@ -30,11 +31,11 @@ energy_rate = ["paper", "sampled"]
 def test_the_shipped_study_loads():
     config = load_sweep()
     labels = [c.label for c in config.conditions]
-    assert "raw" in labels and "L2 k=1 E_max=0.05 sampled" in labels
+    assert "raw CBF" in labels and "L2 k=1 E_max=0.05 sampled" in labels
     assert {"risk_field", "time_to_collision", "saturation"} <= set(labels)
     assert [s.name for s in config.scenes] == ["paper_wall", "wall_pole_sphere"]
     assert config.size * len(config.profiles) * sum(
-        c.method.value == "l2" for c in config.conditions) >= 10_000
+        c.law.method.value == "l2" for c in config.conditions) >= 10_000
 
 
 def test_a_local_dask_cluster_gives_the_local_results(tmp_path):
@@ -112,7 +113,7 @@ def test_channel_variants_are_crossed_and_reported(tmp_path):
 
 
 def test_critical_delay_is_the_first_unbounded_delay():
-    from safeteleop.study.sweep import critical_delays
+    from safeteleop.study.report import critical_delays
 
     n = 40
     columns = {"condition": np.array(["a"] * (3 * n) + ["b"] * (3 * n)),

@@ -15,11 +15,11 @@ from safeteleop.law.generators import (
     Method,
     PassivityGenerator,
     RawCBFGenerator,
-    create_generator,
 )
 from safeteleop.law.l2_gain import l2_projection
 from safeteleop.law.passivity import passivity_projection
 from safeteleop.law.reference_force import reference_acceleration, reference_force
+from safeteleop.law.registry import create_generator
 from safeteleop.law.storage import EnergyRate, storage, storage_rate
 
 __version__ = "0.1.0"

@@ -7,7 +7,10 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from safeteleop.config.laws import RATES
+from safeteleop.law.registry import METHODS
 from safeteleop.loop.channel import ChannelModel
+from safeteleop.loop.plants import PLANTS
 
 
 def _positive_float(text: str) -> float:
@@ -118,7 +121,9 @@ def run_sweep_command(config_path: str | None, out: Path, scheduler: str | None,
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
     from safeteleop.config.scenario import ScenarioError
-    from safeteleop.study.sweep import load_sweep, run_sweep, shortened, write_csv, write_report
+    from safeteleop.config.sweep import load_sweep, shortened
+    from safeteleop.study.report import write_report
+    from safeteleop.study.sweep import run_sweep, write_csv
 
     console = Console(width=None if sys.stdout.isatty() else 150)
     try:
@@ -153,9 +158,8 @@ def run_sweep_command(config_path: str | None, out: Path, scheduler: str | None,
 def run_ros(args: argparse.Namespace) -> int:
     """Run ``safeteleop ros NODE``: one ROS 1 node, or ``launch`` for all three."""
     from safeteleop.apps import ros_bridge
-    from safeteleop.config.scenario import Condition, ScenarioError, load_scenario
-    from safeteleop.law.generators import Method
-    from safeteleop.law.storage import EnergyRate
+    from safeteleop.config.laws import condition_for
+    from safeteleop.config.scenario import ScenarioError, load_scenario
 
     try:
         ros_bridge.import_rospy()
@@ -172,11 +176,10 @@ def run_ros(args: argparse.Namespace) -> int:
     except (ScenarioError, ValueError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
-    method = Method(args.method)
-    condition = Condition(args.method, method, k=args.k, E_max=args.E_max,
-                          energy_rate=EnergyRate.parse(args.energy_rate))
     try:
-        condition.create(scenario.barriers, scenario.dt, scenario.K)  # checked before ROS
+        condition = condition_for(args.method, k=args.k, E_max=args.E_max,
+                                  energy_rate=args.energy_rate)
+        condition.law.create(scenario.barriers, scenario.dt, scenario.K)  # checked before ROS
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
@@ -195,7 +198,8 @@ def run_fly(args: argparse.Namespace) -> int:
     import signal
     import threading
 
-    from safeteleop.apps.live import LivePage, LiveSession, condition_for
+    from safeteleop.apps.live import LivePage, LiveSession
+    from safeteleop.config.laws import condition_for
     from safeteleop.config.scenario import ScenarioError, load_scenario
 
     try:
@@ -205,7 +209,8 @@ def run_fly(args: argparse.Namespace) -> int:
         return 2
     args.out.mkdir(parents=True, exist_ok=True)
     log = args.out / time_stamped("flight", ".mcap")
-    session = LiveSession(scenario, args.plant, condition_for(args.method, args.k, args.E_max),
+    condition = condition_for(args.method, k=args.k, E_max=args.E_max)
+    session = LiveSession(scenario, args.plant, condition,
                           args.input, log, channel=args.channel)
     if args.input == "ros":
         _connect_ros_device(session)
@@ -325,7 +330,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                            help="output folder (default: out/reproduce)")
     reproduce.add_argument("--duration", type=_positive_float, default=None,
                            help="fly only the first DURATION seconds of the scenario")
-    reproduce.add_argument("--plant", choices=("point", "mujoco"), default="point",
+    reproduce.add_argument("--plant", choices=PLANTS, default="point",
                            help="double integrator (the paper's model) or MuJoCo quadrotor")
     reproduce.add_argument("--channel", type=_channel, default=None,
                            help="network between station and UAV, e.g. delay=0.1,loss=0.05 "
@@ -351,18 +356,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     ros = commands.add_parser("ros", help="ROS 1 nodes: generator, uav, operator, or launch all")
     ros.add_argument("node", choices=("generator", "uav", "operator", "launch"))
     ros.add_argument("--scenario", default="paper_wall", help="scenario name or TOML file")
-    ros.add_argument("--method", default="l2", choices=("raw", "passivity", "l2"))
+    ros.add_argument("--method", default="l2", choices=METHODS)
     ros.add_argument("--k", type=_positive_float, default=1.0)
     ros.add_argument("--E-max", dest="E_max", type=float, default=0.05)
-    ros.add_argument("--energy-rate", default="paper", choices=("paper", "sampled"))
+    ros.add_argument("--energy-rate", default="paper", choices=RATES)
     ros.add_argument("--axis-map", default="+x,-z,+y",
                      help="device axis of each world axis (default +x,-z,+y)")
     ros.add_argument("--rate", type=_positive_float, default=200.0,
                      help="loop rate of the uav and operator nodes, Hz")
     fly = commands.add_parser("fly", help="fly live in the browser (keyboard, gamepad, ...)")
     fly.add_argument("--scenario", default=None, help="scenario TOML (default: the wall)")
-    fly.add_argument("--plant", choices=("point", "mujoco"), default="point")
-    fly.add_argument("--method", choices=("l2", "passivity", "raw"), default="l2")
+    fly.add_argument("--plant", choices=PLANTS, default="point")
+    fly.add_argument("--method", choices=METHODS, default="l2")
     fly.add_argument("--k", type=_positive_float, default=1.0)
     fly.add_argument("--E-max", dest="E_max", type=float, default=0.05)
     fly.add_argument("--input", choices=("keyboard", "gamepad", "operator", "ros"),

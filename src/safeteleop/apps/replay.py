@@ -16,8 +16,10 @@ from typing import Any
 
 import numpy as np
 
-from safeteleop.config.scenario import Condition, ScenarioError, load_scenario
+from safeteleop.config.laws import Condition
+from safeteleop.config.scenario import ScenarioError, load_scenario
 from safeteleop.io.recording import read_log
+from safeteleop.law.registry import L2Law
 from safeteleop.loop.simulation import SimulationResult
 from safeteleop.study.figures import plot_forces, plot_states
 
@@ -153,10 +155,9 @@ def replay(log: Path, out: Path | None = None, page: bool = True, host: str = "1
     print(f"wrote {folder / 'states.png'} and {folder / 'forces.png'}", flush=True)
     if not page:
         return 0
-    from safeteleop.apps.live import LivePage, condition_for
+    from safeteleop.apps.live import LivePage
 
-    session = ReplaySession(run, scenario, condition_for("l2", 1.0, 0.05), speed)
-    session.condition = Condition(label, session.condition.method)
+    session = ReplaySession(run, scenario, Condition(label, L2Law()), speed)
     view = LivePage(session, host=host, port=port)  # type: ignore[arg-type]
     print(f"safeteleop replay: open {view.url}; Ctrl-C to stop", flush=True)
     try:

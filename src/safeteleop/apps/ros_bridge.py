@@ -46,7 +46,8 @@ from typing import Any
 
 import numpy as np
 
-from safeteleop.config.scenario import Condition, Scenario
+from safeteleop.config.laws import Condition
+from safeteleop.config.scenario import Scenario
 from safeteleop.loop.device import DeviceProfile
 from safeteleop.loop.faults import Fault
 from safeteleop.loop.operator import SimulatedOperator
@@ -175,7 +176,7 @@ class GeneratorNode:
         self.scenario = scenario
         self.m = scenario.dim
         self.device = scenario.device
-        self.generator = condition.create(scenario.barriers, scenario.dt, scenario.K)
+        self.generator = condition.law.create(scenario.barriers, scenario.dt, scenario.K)
         self.W = axis_map.matrix(self.m)
         self.home = np.asarray(home, dtype=float)
         self.stale_pose_s = stale_pose_s

@@ -17,7 +17,8 @@ papers tune them to their vehicles); they are documented on each class.
   ``F_ref · min(1, F_max/‖F_ref‖)``: a static bound, no memory.
 - :class:`PassivityTankGenerator` — the passivity projection with an energy tank
   (as the L2 method has one): ``x2dᵀF ≥ V̇ + k‖F‖² − E/Δt``, a ball of centre
-  ``x2d/(2k)``, and ``E⁺ = min(E_max, E + Δt (x2dᵀF − V̇ − k‖F‖²))``.
+  ``x2d/(2k)``, and ``E⁺ = min(E_max, E + Δt (x2dᵀF − V̇ − k‖F‖²))``; the fused kernel
+  runs it like the paper's laws, with the generators' one tank.
 """
 
 from __future__ import annotations
@@ -30,9 +31,10 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from safeteleop import validation
+from safeteleop.law import compiled
 from safeteleop.law.barriers import Barrier, as_barriers
 from safeteleop.law.cbf_filter import DEFAULT_K
-from safeteleop.law.generators import Method, RawCBFGenerator
+from safeteleop.law.generators import Backend, CBFGenerator, Method, RawCBFGenerator
 from safeteleop.law.passivity import passivity_ball
 from safeteleop.law.storage import EnergyRate, storage_rate
 from safeteleop.validation import FloatArray
@@ -213,8 +215,8 @@ class SaturationGenerator(RawCBFGenerator):
         return F_ref * np.minimum(1.0, self.max_force / np.maximum(norm, 1e-300))
 
 
-class PassivityTankGenerator(RawCBFGenerator):
-    """The passivity projection with an energy tank.
+class PassivityTankGenerator(CBFGenerator):
+    """The passivity projection with an energy tank (the kernel's ``METHOD_PASSIVITY_TANK``).
 
     Parameters
     ----------
@@ -225,69 +227,35 @@ class PassivityTankGenerator(RawCBFGenerator):
     k : float
         Passivity gain, > 0.
     k_v : float, optional
-        Storage scale (default ``dt/(2k)``).
+        Storage scale (default ``dt/(2k)``); ``k*k_v/dt`` must be in ``[0, 1]``.
     E_max, E0 : float
         Tank capacity and initial energy.
     K : pair of float
         CBF gains.
+    backend : {"numba", "numpy"}
+        Compiled kernel or pure NumPy (same results).
     """
 
     method = Method.PASSIVITY_TANK
+    _method_code = compiled.METHOD_PASSIVITY_TANK
 
     def __init__(self, barriers: Barrier | Sequence[Barrier], dt: float, *, k: float = 1.0,
                  k_v: float | None = None, E_max: float = 0.05, E0: float = 0.0,
-                 K: Sequence[float] = DEFAULT_K) -> None:
-        super().__init__(barriers, dt, K=K, k=k, k_v=k_v, E_max=E_max, E0=E0)
+                 K: Sequence[float] = DEFAULT_K, backend: Backend | str = Backend.NUMBA) -> None:
+        super().__init__(barriers, dt, K=K, k=k, k_v=k_v, E_max=E_max, E0=E0, backend=backend)
+
+    def _check_ratio(self) -> None:
         validation.storage_ratio(self.k, self.k_v, self.dt, 1.0, "the passivity projection")
-        self._tank = np.array(self.E0)
 
-    def reset(self) -> None:
-        """Tank back to ``E0``."""
-        super().reset()
-        self._tank = np.array(self.E0)
-
-    @property
-    def energy(self) -> FloatArray:
-        """Tank energy after the last step."""
-        return np.array(self._tank, copy=True)
-
-    def keep_energy(self, previous: FloatArray, paused: np.ndarray) -> None:
-        """Put the tank back to ``previous`` where ``paused``.
-
-        Parameters
-        ----------
-        previous : numpy.ndarray
-            :attr:`energy` before the step.
-        paused : numpy.ndarray
-            Boolean: the loops whose step did not count.
-        """
-        self._tank = np.where(paused, previous, self._tank)
-
-    def step(self, p: ArrayLike, v: ArrayLike, x2d: ArrayLike) -> FloatArray:
-        """Return the passivity-with-tank force and update the tank.
-
-        Parameters
-        ----------
-        p, v, x2d : array_like
-            ``(m,)`` or ``(N, m)`` position, velocity and command.
-
-        Returns
-        -------
-        numpy.ndarray
-            Force, m/s².
-        """
-        F_ref = super().step(p, v, x2d)
-        velocity = np.asarray(v, dtype=np.float64)
-        command = np.asarray(x2d, dtype=np.float64)
-        tank = np.broadcast_to(self._tank, F_ref.shape[:-1])
-        centre, radius_sq = passivity_ball(command, velocity, self.k, self.k_v, self.dt)
-        radius = np.sqrt(np.maximum(radius_sq + tank / (self.k * self.dt), 0.0))
+    def _project_numpy(self, F_ref: FloatArray, x2d: FloatArray, v: FloatArray,
+                       E: FloatArray) -> tuple[FloatArray, FloatArray]:
+        centre, radius_sq = passivity_ball(x2d, v, self.k, self.k_v, self.dt)
+        radius = np.sqrt(np.maximum(radius_sq + E / (self.k * self.dt), 0.0))
         offset = F_ref - centre
         distance = np.sqrt(np.sum(offset * offset, axis=-1))
         scale = np.minimum(1.0, radius / np.maximum(distance, 1e-300))
         F = centre + offset * scale[..., None]
-        supply = (np.sum(command * F, axis=-1)
-                  - storage_rate(command, velocity, self.k_v, self.dt, EnergyRate.PAPER)
+        supply = (np.sum(x2d * F, axis=-1)
+                  - storage_rate(x2d, v, self.k_v, self.dt, EnergyRate.PAPER)
                   - self.k * np.sum(F * F, axis=-1))
-        self._tank = np.clip(tank + self.dt * supply, 0.0, self.E_max)
-        return F
+        return F, np.clip(E + self.dt * supply, 0.0, self.E_max)

@@ -29,6 +29,7 @@ STATUS_CENTRE = 3
 METHOD_RAW = 0
 METHOD_PASSIVITY = 1
 METHOD_L2 = 2
+METHOD_PASSIVITY_TANK = 3
 
 RATE_PAPER = 0
 RATE_SAMPLED = 1
@@ -153,19 +154,28 @@ def _project(F_ref, X2D, V, n, E, method, k, k_v, dt, E_max, rate, F):  # pragma
         v_rate = k_v / dt * (cross - speed_sq)
     else:
         v_rate = 0.5 * k_v / dt * (command_sq - speed_sq)
-    if method == METHOD_PASSIVITY:
+    if method == METHOD_PASSIVITY or method == METHOD_PASSIVITY_TANK:
         centre_sq = command_sq / (4.0 * k * k)
-        radius = math.sqrt(max(centre_sq - v_rate / k, 0.0))
+        radius_sq = centre_sq - v_rate / k
+        if method == METHOD_PASSIVITY_TANK:  # the tank widens the ball by E/(k dt)
+            radius_sq += E / (k * dt)
+        radius = math.sqrt(max(radius_sq, 0.0))
         distance_sq = 0.0
         for j in range(m):
             offset = F_ref[n, j] - X2D[n, j] / (2.0 * k)
             distance_sq += offset * offset
         # min(1, r/d) is exactly 1 whenever d <= r (division is monotonic).
         scale = min(1.0, radius / max(math.sqrt(distance_sq), _TINY))
+        power = 0.0
+        force_sq = 0.0
         for j in range(m):
             centre = X2D[n, j] / (2.0 * k)
             F[n, j] = centre + (F_ref[n, j] - centre) * scale
-        return E
+            power += X2D[n, j] * F[n, j]
+            force_sq += F[n, j] * F[n, j]
+        if method == METHOD_PASSIVITY:
+            return E
+        return min(max(E + dt * (power - v_rate - k * force_sq), 0.0), E_max)
     supply = command_sq / (2.0 * k) - v_rate
     radius = math.sqrt(max(2.0 / k * (E / dt + supply), 0.0))
     norm_sq = 0.0

@@ -22,7 +22,7 @@ import abc
 import enum
 import logging
 from collections.abc import Sequence
-from typing import Any, ClassVar, Protocol, runtime_checkable
+from typing import ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -42,7 +42,7 @@ from safeteleop.law.cbf_filter import DEFAULT_K, solve_qp
 from safeteleop.law.l2_gain import l2_projection_unchecked
 from safeteleop.law.passivity import passivity_projection_unchecked
 from safeteleop.law.reference_force import reference_force_unchecked
-from safeteleop.law.storage import EnergyRate
+from safeteleop.law.storage import EnergyRate, default_storage_scale
 from safeteleop.validation import FloatArray
 
 logger = logging.getLogger(__name__)
@@ -121,7 +121,7 @@ class HapticGenerator(Protocol):
         ...
 
 
-class _CBFGenerator(abc.ABC):
+class CBFGenerator(abc.ABC):
     """The shared machinery: CBF reference force, a projection, optional tank."""
 
     method: Method
@@ -137,7 +137,7 @@ class _CBFGenerator(abc.ABC):
         self.dt = validation.positive("dt", dt)
         self.K = validation.gains(K)
         self.k = validation.positive("k", k)
-        self.k_v = (self.dt / (2.0 * self.k) if k_v is None
+        self.k_v = (default_storage_scale(self.dt, self.k) if k_v is None
                     else validation.nonnegative("k_v", k_v))
         self.E_max = validation.nonnegative("E_max", E_max)
         self.E0 = validation.nonnegative("E0", E0)
@@ -339,7 +339,7 @@ class _CBFGenerator(abc.ABC):
                 f"energy_rate={self.energy_rate.value!r}, backend={self.backend.value!r})")
 
 
-class RawCBFGenerator(_CBFGenerator):
+class RawCBFGenerator(CBFGenerator):
     """``F = F_ref``: the CBF reference force rendered as is (no stability guarantee).
 
     Parameters
@@ -348,24 +348,26 @@ class RawCBFGenerator(_CBFGenerator):
         The obstacles.
     dt : float
         Control period in seconds, > 0.
-    **options : Any
-        ``K`` and ``backend`` as for :class:`L2GainGenerator`.
+    K : pair of float
+        CBF gains ``(k0, k1)``, both > 0.
+    backend : {"numba", "numpy"}
+        Compiled kernel or pure NumPy (same results).
 
     """
 
     method = Method.RAW
     _method_code = compiled.METHOD_RAW
 
-    def __init__(self, barriers: Barrier | Sequence[Barrier], dt: float,
-                 **options: Any) -> None:
-        super().__init__(barriers, dt, **options)
+    def __init__(self, barriers: Barrier | Sequence[Barrier], dt: float, *,
+                 K: Sequence[float] = DEFAULT_K, backend: Backend | str = Backend.NUMBA) -> None:
+        super().__init__(barriers, dt, K=K, backend=backend)
 
     def _project_numpy(self, F_ref: FloatArray, x2d: FloatArray, v: FloatArray,
                        E: FloatArray) -> tuple[FloatArray, FloatArray]:
         return F_ref.copy(), E.copy()
 
 
-class PassivityGenerator(_CBFGenerator):
+class PassivityGenerator(CBFGenerator):
     """The passivity projection of ``F_ref`` (paper §III-C), the baseline.
 
     Parameters
@@ -374,18 +376,24 @@ class PassivityGenerator(_CBFGenerator):
         The obstacles.
     dt : float
         Control period in seconds, > 0.
-    **options : Any
-        ``K``, ``k``, ``k_v`` (default ``dt/(2k)``) and ``backend`` as for
-        :class:`L2GainGenerator`; ``k*k_v/dt`` must be in ``[0, 1]``.
+    K : pair of float
+        CBF gains ``(k0, k1)``, both > 0.
+    k : float
+        Passivity gain, > 0.
+    k_v : float, optional
+        Storage scale, >= 0; default ``dt/(2k)``; ``k*k_v/dt`` must be in ``[0, 1]``.
+    backend : {"numba", "numpy"}
+        Compiled kernel or pure NumPy (same results).
 
     """
 
     method = Method.PASSIVITY
     _method_code = compiled.METHOD_PASSIVITY
 
-    def __init__(self, barriers: Barrier | Sequence[Barrier], dt: float,
-                 **options: Any) -> None:
-        super().__init__(barriers, dt, **options)
+    def __init__(self, barriers: Barrier | Sequence[Barrier], dt: float, *,
+                 K: Sequence[float] = DEFAULT_K, k: float = 1.0, k_v: float | None = None,
+                 backend: Backend | str = Backend.NUMBA) -> None:
+        super().__init__(barriers, dt, K=K, k=k, k_v=k_v, backend=backend)
 
     def _check_ratio(self) -> None:
         validation.storage_ratio(self.k, self.k_v, self.dt, 1.0, "the passivity projection")
@@ -396,7 +404,7 @@ class PassivityGenerator(_CBFGenerator):
                                               self.dt), E.copy()
 
 
-class L2GainGenerator(_CBFGenerator):
+class L2GainGenerator(CBFGenerator):
     """The finite-L2-gain projection with an energy tank (paper §III-D, corrected).
 
     Parameters
@@ -444,49 +452,3 @@ class L2GainGenerator(_CBFGenerator):
                        E: FloatArray) -> tuple[FloatArray, FloatArray]:
         return l2_projection_unchecked(F_ref, x2d, v, E, self.k, self.k_v, self.dt,
                                        self.E_max, self.energy_rate)
-
-
-_GENERATORS: dict[Method, type[_CBFGenerator]] = {
-    Method.RAW: RawCBFGenerator,
-    Method.PASSIVITY: PassivityGenerator,
-    Method.L2: L2GainGenerator,
-}
-
-
-def create_generator(method: Method | str, barriers: Barrier | Sequence[Barrier],
-                     dt: float, **options: Any) -> HapticGenerator:
-    """Return the generator of ``method`` (``"raw"``, ``"passivity"`` or ``"l2"``).
-
-    Parameters
-    ----------
-    method : Method or str
-        The force-feedback law.
-    barriers : Barrier or sequence of Barrier
-        The obstacles.
-    dt : float
-        Control period in seconds.
-    **options : Any
-        Keyword options of the generator class.
-
-    Returns
-    -------
-    HapticGenerator
-        A new generator.
-
-    """
-    if not isinstance(method, Method):
-        try:
-            method = Method(method)
-        except ValueError:
-            raise ValueError(
-                f"method must be one of {[m.value for m in Method]}, got {method!r}"
-            ) from None
-    if method in _GENERATORS:
-        return _GENERATORS[method](barriers, dt, **options)
-    from safeteleop.law import baselines
-
-    law = {Method.RISK_FIELD: baselines.RiskFieldGenerator,
-           Method.TIME_TO_COLLISION: baselines.TimeToCollisionGenerator,
-           Method.SATURATION: baselines.SaturationGenerator,
-           Method.PASSIVITY_TANK: baselines.PassivityTankGenerator}[method]
-    return law(barriers, dt, **options)

@@ -47,6 +47,24 @@ class EnergyRate(enum.Enum):
         return validation.member(cls, "energy_rate", value)
 
 
+def default_storage_scale(dt: float, k: float) -> float:
+    """Return the paper's storage scale ``k_v = dt/(2k)`` (§IV).
+
+    Parameters
+    ----------
+    dt : float
+        Control period, s.
+    k : float
+        Gain parameter of the projection.
+
+    Returns
+    -------
+    float
+        ``k_v``.
+    """
+    return dt / (2.0 * k)
+
+
 def storage(v: FloatArray, k_v: ArrayLike) -> FloatArray:
     """Return ``V = (k_v/2)‖v‖²``.
 

@@ -33,8 +33,8 @@ from numba import njit, prange
 from numpy.typing import ArrayLike
 
 from safeteleop import validation
-from safeteleop.config.scenario import Condition
 from safeteleop.law.barriers import Barrier
+from safeteleop.law.registry import Law
 from safeteleop.law.storage import storage
 from safeteleop.loop.channel import LINKS, ChannelModel, schedule
 from safeteleop.loop.device import DeviceProfile
@@ -772,7 +772,7 @@ class BatchResult:
         return ~(self.unbounded | self.oscillating)
 
 
-def simulate_batch(condition: Condition, barriers: Sequence[Barrier], dt: float,
+def simulate_batch(law: Law, barriers: Sequence[Barrier], dt: float,
                    K: tuple[float, float], population: OperatorPopulation,
                    device: DeviceProfile, duration: float, *,
                    start_position: ArrayLike, start_velocity: ArrayLike | None = None,
@@ -784,7 +784,7 @@ def simulate_batch(condition: Condition, barriers: Sequence[Barrier], dt: float,
 
     Parameters
     ----------
-    condition : Condition
+    law : Law
         The force law (one generator steps every loop).
     barriers : sequence of Barrier
         Obstacles.
@@ -830,8 +830,8 @@ def simulate_batch(condition: Condition, barriers: Sequence[Barrier], dt: float,
     if period_ticks < 1 or abs(period_ticks * servo - dt) > 1e-9 * dt:
         raise ValueError(f"dt ({dt:g} s) must be a whole number of servo periods ({servo:g} s)")
     steps = round(duration / dt)
-    generator = condition.create(barriers, dt, K)
-    k_v = condition.storage_scale(dt)
+    generator = law.create(barriers, dt, K)
+    k_v = law.storage_scale(dt)
     P = np.tile(np.asarray(start_position, dtype=float), (N, 1))
     V = np.zeros((N, m)) if start_velocity is None else np.tile(start_velocity, (N, 1)).astype(
         float)
@@ -939,19 +939,18 @@ def simulate_batch(condition: Condition, barriers: Sequence[Barrier], dt: float,
                  float(population.plan_times[0]), plan_step, plan, limit)
         speed_sq = np.einsum("ij,ij->i", V, V)
         unbounded |= ~(speed_sq <= speed_limit**2)  # also catches NaN
-    k = condition.k
-    bound = input_energy / k**2 + 2.0 / k * (storage(V0, k_v) + condition.E0)
+    k = law.k
+    bound = input_energy / k**2 + 2.0 / k * (storage(V0, k_v) + law.E0)
     mean = v_sum / window
     oscillation = np.sqrt(np.maximum(v_sq / window - np.sum(mean * mean, axis=1), 0.0))
     gamma_h = population.l2_gain(device) if gains else np.full(N, np.nan)
-    projected = condition.method.value != "raw"
     return BatchResult(
         force_energy=force_energy, input_energy=input_energy, bound=bound,
         margin=bound - force_energy, max_force=max_force, min_distance_m=min_h,
         collided=min_h < 0.0, rms_force_error=np.sqrt(error_energy / (steps * dt)),
         oscillation=oscillation, unbounded=unbounded,
         oscillating=oscillation > oscillation_tol, gamma_h=gamma_h,
-        small_gain=(population.force_scale * gamma_h / k if projected
+        small_gain=(population.force_scale * gamma_h / k if law.guaranteed
                     else np.full(N, np.inf)),
         steps=steps, paused_fraction=paused_steps / steps, stale_state=stale_state,
         stale_command=stale_command,

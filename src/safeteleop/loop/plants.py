@@ -1,20 +1,27 @@
-r"""Plants: what the reference acceleration ``u_ref`` drives.
+r"""Plants: what the reference acceleration ``u_ref`` drives, and what disturbs them.
 
 :class:`DoubleIntegrator` is the paper's model (eq. double integrator),
 ``ṗ = v, v̇ = u + w`` with a disturbance acceleration ``w``, integrated exactly
-under a zero-order hold. Other plants (a MuJoCo quadrotor) plug into
-:func:`safeteleop.loop.simulation.simulate` through the :class:`Plant` protocol.
+under a zero-order hold. Other plants (the MuJoCo quadrotor,
+:mod:`safeteleop.loop.quadrotor`) plug into the loops through the :class:`Plant`
+protocol; :func:`make_plant` builds either by name. A :class:`Gust` is a disturbance
+``w(t)``.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from safeteleop import validation
+from safeteleop.law.barriers import Barrier
 from safeteleop.validation import FloatArray
+
+PLANTS = ("point", "mujoco")
 
 
 @runtime_checkable
@@ -94,3 +101,77 @@ class DoubleIntegrator:
         a = u if disturbance is None else u + disturbance
         self._p = self._p + self._v * dt + 0.5 * a * dt * dt
         self._v = self._v + a * dt
+
+
+def make_plant(kind: str, barriers: Sequence[Barrier], start_position: ArrayLike) -> Plant:
+    """Return a fresh plant of ``kind``: ``point`` (double integrator) or ``mujoco``.
+
+    Parameters
+    ----------
+    kind : str
+        ``"point"`` or ``"mujoco"``.
+    barriers : sequence of Barrier
+        The obstacles (the MuJoCo model builds them).
+    start_position : array_like
+        ``(m,)`` start, m (its size is the dimension).
+
+    Returns
+    -------
+    Plant
+        The plant.
+    """
+    start = validation.vectors("start_position", start_position)
+    if kind == "point":
+        return DoubleIntegrator(start.shape[0])
+    if kind == "mujoco":
+        from safeteleop.loop.quadrotor import MujocoQuadrotor
+
+        return MujocoQuadrotor(barriers, start.shape[0], start)
+    raise ValueError(f"plant must be one of {list(PLANTS)}, got {kind!r}")
+
+
+@dataclass(frozen=True)
+class Gust:
+    """A wind gust: a half-sine disturbance acceleration on the plant.
+
+    Parameters
+    ----------
+    start_s : float
+        Onset, s.
+    duration_s : float
+        Length, s, > 0.
+    acceleration : tuple of float
+        Peak disturbance acceleration ``(m,)``, m/s².
+    """
+
+    start_s: float
+    duration_s: float
+    acceleration: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        validation.nonnegative("start_s", self.start_s)
+        validation.positive("duration_s", self.duration_s)
+        validation.vectors("acceleration", self.acceleration)
+
+    def __call__(self, t: float) -> FloatArray | None:
+        """Return the disturbance acceleration at ``t`` (None outside the gust).
+
+        Parameters
+        ----------
+        t : float
+            Time, s.
+
+        Returns
+        -------
+        numpy.ndarray or None
+            ``(m,)`` m/s².
+        """
+        phase = (t - self.start_s) / self.duration_s
+        if not 0.0 <= phase <= 1.0:
+            return None
+        return np.asarray(self.acceleration) * np.sin(np.pi * phase)
+
+
+
+
+Disturbance = Callable[[float], FloatArray | None]

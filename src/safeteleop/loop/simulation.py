@@ -32,53 +32,8 @@ from safeteleop.loop.channel import LINKS, Channel, ChannelModel
 from safeteleop.loop.device import DeviceProfile, ForceOutput
 from safeteleop.loop.faults import Fault, FaultEvent, FaultHandler, FaultPolicy, Verdict
 from safeteleop.loop.operator import SimulatedOperator
-from safeteleop.loop.plants import Plant
+from safeteleop.loop.plants import Disturbance, Plant
 from safeteleop.validation import FloatArray
-
-
-@dataclass(frozen=True)
-class Gust:
-    """A wind gust: a half-sine disturbance acceleration on the plant.
-
-    Parameters
-    ----------
-    start_s : float
-        Onset, s.
-    duration_s : float
-        Length, s, > 0.
-    acceleration : tuple of float
-        Peak disturbance acceleration ``(m,)``, m/s².
-    """
-
-    start_s: float
-    duration_s: float
-    acceleration: tuple[float, ...]
-
-    def __post_init__(self) -> None:
-        validation.nonnegative("start_s", self.start_s)
-        validation.positive("duration_s", self.duration_s)
-        validation.vectors("acceleration", self.acceleration)
-
-    def __call__(self, t: float) -> FloatArray | None:
-        """Return the disturbance acceleration at ``t`` (None outside the gust).
-
-        Parameters
-        ----------
-        t : float
-            Time, s.
-
-        Returns
-        -------
-        numpy.ndarray or None
-            ``(m,)`` m/s².
-        """
-        phase = (t - self.start_s) / self.duration_s
-        if not 0.0 <= phase <= 1.0:
-            return None
-        return np.asarray(self.acceleration) * np.sin(np.pi * phase)
-
-
-Disturbance = Callable[[float], FloatArray | None]
 
 
 @dataclass

@@ -22,11 +22,11 @@ from typing import Any
 
 import numpy as np
 
-from safeteleop.config.scenario import Condition, Scenario
+from safeteleop.config.laws import Condition
+from safeteleop.config.scenario import Scenario
 from safeteleop.io.recording import McapRecorder
-from safeteleop.law.generators import Method
 from safeteleop.loop.operator import SimulatedOperator
-from safeteleop.loop.plants import DoubleIntegrator, Plant
+from safeteleop.loop.plants import PLANTS, Plant
 from safeteleop.loop.simulation import SimulationResult, barrier_values, shadow_forces, simulate
 from safeteleop.study import characteristics as checks
 from safeteleop.study.figures import plot_closed_loop, plot_forces, plot_plants, plot_states
@@ -71,14 +71,13 @@ def condition_metrics(run: SimulationResult, condition: Condition, scenario: Sce
     dict
         JSON-ready metrics.
     """
-    k_v = condition.storage_scale(scenario.dt)
-    inequality = checks.l2_inequality(run, condition.k, k_v, condition.E0)
+    law = condition.law
+    k_v = law.storage_scale(scenario.dt)
+    inequality = checks.l2_inequality(run, law.k, k_v, law.E0)
     c3 = checks.check_c3(inequality)
-    allowed = checks.allowed_force(run, condition.method.value, condition.k, k_v,
-                                   condition.energy_rate, condition.E0)
+    allowed = checks.allowed_force(run, law.method.value, law.k, k_v, law.energy_rate, law.E0)
     heights = barrier_values(scenario.barriers, run.servo_p)
     error = run.F - run.F_ref
-    projected = condition.method is not Method.RAW
     return {
         **condition.as_dict(),
         "k_v": k_v,
@@ -87,12 +86,12 @@ def condition_metrics(run: SimulationResult, condition: Condition, scenario: Sce
         "max_device_force_n": float(np.max(np.linalg.norm(
             scenario.device.device_force(run.F), axis=1))),
         **inequality,
-        "bound_k": condition.k,
-        "guaranteed": projected,
+        "bound_k": law.k,
+        "guaranteed": law.guaranteed,
         "C1": checks.check_c1(run).as_dict(),
         "C2": checks.check_c2(run, scenario.barriers).as_dict(),
         "C3": c3.as_dict(),
-        "C4": checks.check_c4(run, allowed, condition.k, c3).as_dict(),
+        "C4": checks.check_c4(run, allowed, law.k, c3).as_dict(),
         "min_distance_m": float(np.min(heights)),
         "contact_ticks": int(np.count_nonzero(run.servo_contact)),
         "collided": bool(np.any(heights < 0.0) or np.any(run.servo_contact)),
@@ -100,8 +99,8 @@ def condition_metrics(run: SimulationResult, condition: Condition, scenario: Sce
         "faults": run.faults,
         "paused_fraction": float(1.0 - np.mean(run.enabled)) if run.enabled.size else 0.0,
         "channel_packets": run.channel,
-        "small_gain": (scenario.device.force_scale * gamma_h / condition.k
-                       if projected else None),
+        "small_gain": (scenario.device.force_scale * gamma_h / law.k
+                       if law.guaranteed else None),
     }
 
 
@@ -111,7 +110,7 @@ ServoHook = Callable[[float, np.ndarray, np.ndarray, bool], None]
 def _fly(scenario: Scenario, condition: Condition, plant: Plant, path: Path | None,
          kind: str, plant_name: str, on_servo: ServoHook | None = None) -> SimulationResult:
     operator = SimulatedOperator(scenario.operator, scenario.plan, scenario.device)
-    generator = condition.create(scenario.barriers, scenario.dt, scenario.K)
+    generator = condition.law.create(scenario.barriers, scenario.dt, scenario.K)
     options = {"start_position": scenario.start_position,
                "start_velocity": scenario.start_velocity, "disturbance": scenario.disturbance,
                "channel": scenario.channel, "faults": scenario.faults}
@@ -133,33 +132,6 @@ def _fly(scenario: Scenario, condition: Condition, plant: Plant, path: Path | No
                        on_fault=recorder.fault, **options)  # type: ignore[arg-type]
         recorder.summary["channel"] = run.channel
         return run
-
-
-PLANTS = ("point", "mujoco")
-
-
-def make_plant(scenario: Scenario, plant: str) -> Plant:
-    """Return a fresh plant of kind ``plant`` (``point``: double integrator, ``mujoco``).
-
-    Parameters
-    ----------
-    scenario : Scenario
-        The experiment.
-    plant : str
-        ``"point"`` or ``"mujoco"``.
-
-    Returns
-    -------
-    Plant
-        The plant, at the scenario's start.
-    """
-    if plant == "point":
-        return DoubleIntegrator(scenario.dim)
-    if plant == "mujoco":
-        from safeteleop.loop.quadrotor import MujocoQuadrotor
-
-        return MujocoQuadrotor(scenario.barriers, scenario.dim, scenario.start_position)
-    raise ValueError(f"plant must be one of {list(PLANTS)}, got {plant!r}")
 
 
 def _film(scenario: Scenario, condition: Condition, plant: Plant, path: Path, kind: str,
@@ -221,12 +193,12 @@ def reproduce(scenario: Scenario, out: Path, plant: str = "point", video: bool =
     closed: dict[str, SimulationResult] = {}
     for condition in scenario.conditions:
         path = out / "logs" / "closed_loop" / f"{slug(condition.label)}.mcap"
-        closed[condition.label] = _fly(scenario, condition, make_plant(scenario, plant), path,
+        closed[condition.label] = _fly(scenario, condition, scenario.plant(plant), path,
                                        "closed_loop", plant)
         report(f"closed loop: {condition.label}")
 
     rendered = scenario.condition(scenario.shadow_render)
-    flight_plant = make_plant(scenario, plant)
+    flight_plant = scenario.plant(plant)
     flight_path = out / "logs" / "shadow" / "flight.mcap"
     flight_kind = f"shadow flight rendering {rendered.label}"
     if video:
@@ -237,7 +209,7 @@ def reproduce(scenario: Scenario, out: Path, plant: str = "point", video: bool =
     report(f"shadow flight ({rendered.label} rendered)")
     shadow: dict[str, SimulationResult] = {}
     for condition in scenario.conditions:
-        generator = condition.create(scenario.barriers, scenario.dt, scenario.K)
+        generator = condition.law.create(scenario.barriers, scenario.dt, scenario.K)
         path = out / "logs" / "shadow" / f"{slug(condition.label)}.mcap"
         with McapRecorder(path, {"scenario": scenario.name, "condition": condition.label,
                                  "evaluation": "shadow"}) as recorder:
@@ -253,7 +225,7 @@ def reproduce(scenario: Scenario, out: Path, plant: str = "point", video: bool =
                      f"{scenario.name}: each method flown with its own force")
     comparison = None
     if plant == "mujoco":
-        point = _fly(scenario, rendered, make_plant(scenario, "point"), None, "comparison",
+        point = _fly(scenario, rendered, scenario.plant("point"), None, "comparison",
                      "point")
         plot_plants({"double integrator": point, "MuJoCo quadrotor": closed[rendered.label]},
                     scenario.barriers, out / "plant_comparison.png",

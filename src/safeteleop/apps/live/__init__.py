@@ -39,15 +39,13 @@ from typing import Any
 
 import numpy as np
 
-from safeteleop.config.scenario import Condition, Scenario
+from safeteleop.config.laws import Condition, condition_for
+from safeteleop.config.scenario import Scenario
 from safeteleop.io.recording import McapRecorder
-from safeteleop.law.generators import Method
-from safeteleop.law.storage import EnergyRate
 from safeteleop.loop.channel import ChannelModel
 from safeteleop.loop.operator import SimulatedOperator
 from safeteleop.loop.plants import Plant
 from safeteleop.loop.simulation import ControlStep, Station
-from safeteleop.study.reproduce import make_plant
 from safeteleop.validation import FloatArray
 
 logger = logging.getLogger(__name__)
@@ -134,10 +132,10 @@ class LiveSession:
         self.device = scenario.device
         self.dim = scenario.dim
         self.plant_name = plant
-        self.plant: Plant = make_plant(scenario, plant)
+        self.plant: Plant = scenario.plant(plant)
         self.plant.reset(scenario.start_position, scenario.start_velocity)
         self.condition = condition
-        self.generator = condition.create(scenario.barriers, scenario.dt, scenario.K)
+        self.generator = condition.law.create(scenario.barriers, scenario.dt, scenario.K)
         self.source = source
         self.input = InputChannel(self.dim)
         self.operator = (SimulatedOperator(scenario.operator, scenario.plan, self.device)
@@ -189,7 +187,7 @@ class LiveSession:
 
     def _warm(self, condition: Condition) -> None:
         scenario = self.scenario
-        condition.create(scenario.barriers, scenario.dt, scenario.K).step(
+        condition.law.create(scenario.barriers, scenario.dt, scenario.K).step(
             scenario.start_position, scenario.start_velocity, np.zeros(self.dim))
 
     def _displacement(self) -> tuple[FloatArray, float]:
@@ -281,7 +279,7 @@ class LiveSession:
             self.pending, self.reset_requested, self.arm_requested = None, False, False
         if pending is not None:
             self.condition = pending
-            self.generator = pending.create(self.scenario.barriers, self.scenario.dt,
+            self.generator = pending.law.create(self.scenario.barriers, self.scenario.dt,
                                             self.scenario.K)
             self.station.generator = self.generator
         if reset:
@@ -313,29 +311,6 @@ class LiveSession:
                         F=step.F.tolist(), F_ref=step.F_ref.tolist(), energy=step.energy,
                         h_min=float(step.h.min()))
         return base
-
-
-def condition_for(method: str, k: float, E_max: float, energy_rate: str = "paper") -> Condition:
-    """Return the :class:`Condition` of the page's controls.
-
-    Parameters
-    ----------
-    method : str
-        ``l2``, ``passivity`` or ``raw``.
-    k, E_max : float
-        Parameters.
-    energy_rate : str
-        ``paper`` or ``sampled``.
-
-    Returns
-    -------
-    Condition
-        The law.
-    """
-    law = Method(method)
-    label = {"raw": "raw CBF", "passivity": f"passivity k={k:g}",
-             "l2": f"L2 k={k:g} E_max={E_max:g}"}[method]
-    return Condition(label, law, k=k, E_max=E_max, energy_rate=EnergyRate.parse(energy_rate))
 
 
 class LivePage:
@@ -437,17 +412,17 @@ class LivePage:
         self.status_text = gui.add_markdown("starting…")
         self.tank = gui.add_progress_bar(0.0)
         self.method = gui.add_dropdown("method", ("l2", "passivity", "raw"),
-                                       initial_value=self.session.condition.method.value
-                                       if self.session.condition.method.value in
+                                       initial_value=self.session.condition.law.method.value
+                                       if self.session.condition.law.method.value in
                                        ("l2", "passivity", "raw") else "l2")
         self.k = gui.add_slider("k", min=0.2, max=3.0, step=0.1,
-                                initial_value=self.session.condition.k)
+                                initial_value=self.session.condition.law.k)
         self.e_max = gui.add_slider("E_max", min=0.0, max=0.2, step=0.01,
-                                    initial_value=self.session.condition.E_max)
+                                    initial_value=self.session.condition.law.E_max)
         reset = gui.add_button("reset")
         for control in (self.method, self.k, self.e_max):
             control.on_update(lambda _: self.session.request(condition_for(
-                str(self.method.value), float(self.k.value), float(self.e_max.value))))
+                str(self.method.value), k=float(self.k.value), E_max=float(self.e_max.value))))
         reset.on_click(lambda _: self.session.request(reset=True))
         self.plots = gui.add_uplot(
             data=(np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2)),
@@ -479,7 +454,7 @@ class LivePage:
                                      (self.reference_arrow, status["F_ref"])):
                     tip = p3 + 0.5 * _world(force, self.session, altitude=0.0)
                     arrow.points = np.array([[p3, tip]])
-                capacity = self.session.condition.E_max
+                capacity = self.session.condition.law.E_max
                 self.tank.value = (100.0 * status["energy"] / capacity  # type: ignore[misc]
                                    if capacity else 0.0)
                 loop = status["loop"]

@@ -1,0 +1,214 @@
+"""Sweep files: many operators × force laws × parameters, parsed and validated once.
+
+A sweep file (TOML, read like a scenario) names a base scenario (obstacles, start, dt,
+K, device), a population of random operators, the force laws with lists of parameters
+to cross, optional extra obstacle scenes, channel variants (lists crossed), and the
+flight length. :meth:`SweepConfig.tasks` cuts it into :class:`SweepTask` s: every
+(scene, profile, condition, dt, channel) group flies the *same* operators (paired
+comparison), in chunks of ``chunk`` loops. Running them is :mod:`safeteleop.study.sweep`'s.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, field, replace
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from safeteleop.config.laws import Condition, law_from, law_values
+from safeteleop.config.scenario import Scenario, barrier_from, channel_from, load_scenario
+from safeteleop.config.toml import ScenarioError, Table, read_toml
+from safeteleop.law.barriers import Barrier
+from safeteleop.loop.batch import PROFILES
+from safeteleop.loop.channel import ChannelModel
+
+RANGE_KEYS = ("mass_kg", "damping_ns_per_m", "stiffness_n_per_m", "reaction_gain_m_per_n",
+              "reaction_delay_s", "force_scale")
+@dataclass(frozen=True)
+class Scene:
+    """Obstacles to fly among (the base scenario's, or an extra scene of the sweep)."""
+
+    name: str
+    barriers: tuple[Barrier, ...]
+
+
+@dataclass(frozen=True)
+class SweepTask:
+    """One unit of work: a chunk of one group's operators. Pure data (picklable)."""
+
+    scene: Scene
+    profile: str
+    condition: Condition
+    dt: float
+    seed: int
+    chunk: int
+    size: int
+    duration: float
+    scenario: Scenario = field(repr=False)
+    ranges: tuple[tuple[str, tuple[float, float]], ...] = ()
+    channel: ChannelModel = field(default_factory=ChannelModel)
+
+
+@dataclass(frozen=True)
+class SweepConfig:
+    """A validated sweep file."""
+
+    name: str
+    source: Path
+    scenario: Scenario
+    duration: float
+    seed: int
+    size: int
+    chunk: int
+    profiles: tuple[str, ...]
+    ranges: tuple[tuple[str, tuple[float, float]], ...]
+    conditions: tuple[Condition, ...]
+    dts: tuple[float, ...]
+    scenes: tuple[Scene, ...]
+    channels: tuple[ChannelModel, ...] = (ChannelModel(),)
+
+    def tasks(self) -> list[SweepTask]:
+        """Return every task of the sweep, in a fixed order.
+
+        Returns
+        -------
+        list of SweepTask
+            The tasks.
+        """
+        tasks = []
+        chunks = math.ceil(self.size / self.chunk)
+        for scene, profile, condition, dt, channel in itertools.product(
+                self.scenes, self.profiles, self.conditions, self.dts, self.channels):
+            for index in range(chunks):
+                size = min(self.chunk, self.size - index * self.chunk)
+                tasks.append(SweepTask(scene, profile, condition, dt, self.seed, index, size,
+                                       self.duration, self.scenario, self.ranges, channel))
+        return tasks
+
+
+def _list(table: Table, key: str, default: list[Any]) -> list[Any]:
+    value = table.raw(key, default, "a value or a list")
+    return value if isinstance(value, list) else [value]
+
+
+def _conditions(tables: list[Table]) -> tuple[Condition, ...]:
+    """Read the ``[[methods]]``: every combination of the listed values, once per label."""
+    unique: dict[str, Condition] = {}
+    for table in tables:
+        method, combinations = law_values(table, crossed=True)
+        table.finish()
+        for values in combinations:
+            law = law_from(table, method, values)
+            unique.setdefault(law.label, Condition.of(law))
+    return tuple(unique.values())
+
+
+def load_sweep(path: str | Path | None = None) -> SweepConfig:
+    """Load a sweep file (default: the stability study shipped with the package).
+
+    Parameters
+    ----------
+    path : str or pathlib.Path, optional
+        A TOML file, or the name of a shipped sweep (``"stability"``).
+
+    Returns
+    -------
+    SweepConfig
+        The validated sweep.
+    """
+    if path is None or (isinstance(path, str) and not path.endswith(".toml")):
+        name = path or "stability"
+        source = Path(str(resources.files("safeteleop.config") / "sweeps" / f"{name}.toml"))
+    else:
+        source = Path(path)
+    data = read_toml(source)
+    top = Table(data, "", source)
+    name = top.string("name")
+    base = top.string("scenario", "paper_wall")
+    scenario_path = base if base == "paper_wall" else str((source.parent / base).resolve())
+    scenario = load_scenario(scenario_path)
+    duration = top.number("duration", scenario.duration, minimum=0.0, strict=True,
+                          maximum=3600.0)
+    seed = int(top.number("seed", 0.0, minimum=0.0))
+    chunk = int(top.number("chunk", 2000.0, minimum=1.0))
+    population = top.table("population")
+    assert population is not None
+    size = int(population.number("size", minimum=1.0, maximum=1e7))
+    profiles = _list(population, "profiles", list(PROFILES))
+    if not profiles or any(p not in PROFILES for p in profiles):
+        population.fail("population.profiles", f"a list of {list(PROFILES)}", profiles)
+    ranges = []
+    for key in RANGE_KEYS:
+        if population.has(key):
+            bounds = population.vector(key, 2)
+            if bounds[0] > bounds[1] or bounds[0] < 0 or (key not in (
+                    "reaction_gain_m_per_n", "reaction_delay_s") and bounds[0] <= 0):
+                population.fail(f"population.{key}", "[low, high] with 0 < low <= high",
+                                bounds.tolist())
+            ranges.append((key, (float(bounds[0]), float(bounds[1]))))
+    population.finish()
+    dts = _list(top, "dt", [scenario.dt])
+    if any(isinstance(d, bool) or not isinstance(d, int | float) or not 0 < d <= 1
+           for d in dts):
+        top.fail("dt", "control periods in (0, 1] s", dts)
+    conditions = _conditions(top.tables("methods"))
+    scenes = [Scene(scenario.name, scenario.barriers)]
+    if top.has("scenes"):
+        for table in top.tables("scenes"):
+            scene_name = table.string("name")
+            barriers = tuple(barrier_from(t, scenario.dim) for t in table.tables("barriers"))
+            table.finish()
+            scenes.append(Scene(scene_name, barriers))
+    channels = _channels(top.table("channel", optional=True), scenario.channel)
+    top.finish()
+    for condition, dt in itertools.product(conditions, dts):
+        try:
+            condition.law.create(scenes[0].barriers, float(dt), scenario.K)
+        except ValueError as error:
+            raise ScenarioError(f"{source}: field 'methods' ({condition.label}, dt={dt:g}): "
+                                f"{error}") from None
+    return SweepConfig(name, source, scenario, duration, seed, size, chunk, tuple(profiles),
+                       tuple(ranges), conditions, tuple(float(d) for d in dts), tuple(scenes),
+                       channels)
+
+
+def _channels(table: Table | None, base: ChannelModel) -> tuple[ChannelModel, ...]:
+    """Every channel variant of a ``[channel]`` table whose entries may be lists (crossed)."""
+    if table is None:
+        return (base,)
+    keys = list(table.data)
+    values = [table.data[key] if isinstance(table.data[key], list) else [table.data[key]]
+              for key in keys]
+    for key, options in zip(keys, values, strict=True):
+        if not options:
+            table.fail(table.where(key), "a value or a non-empty list", options)
+    variants = []
+    for combination in itertools.product(*values):
+        variant = Table(dict(zip(keys, combination, strict=True)), table.path, table.source)
+        variants.append(channel_from(variant))
+    table.used.update(keys)
+    table.finish()
+    return tuple(dict.fromkeys(variants))
+
+
+def shortened(config: SweepConfig, size: int, duration: float | None = None) -> SweepConfig:
+    """Return ``config`` with ``size`` operators (and optionally a shorter flight).
+
+    Parameters
+    ----------
+    config : SweepConfig
+        The sweep.
+    size : int
+        Operators per group.
+    duration : float, optional
+        Flight length, s.
+
+    Returns
+    -------
+    SweepConfig
+        A copy.
+    """
+    return replace(config, size=size, chunk=min(config.chunk, size),
+                   duration=duration or config.duration)

@@ -1,0 +1,191 @@
+"""TOML files read as data: a table reader whose errors name the file and the field.
+
+Every configuration file of the package (scenarios, sweeps) is parsed with
+:mod:`tomllib` — never evaluated — and read through :class:`Table`, which tracks the
+dotted path of each field so that a bad value is reported as
+``FILE: field 'operator.mass_kg': expected a finite number > 0, got -1``, and unknown
+fields are refused (:meth:`Table.finish`).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+class ScenarioError(ValueError):
+    """A configuration file (scenario or sweep) that does not describe a valid experiment."""
+
+
+def read_toml(source: Path) -> dict[str, Any]:
+    """Return the parsed TOML of ``source``.
+
+    Parameters
+    ----------
+    source : pathlib.Path
+        The file.
+
+    Returns
+    -------
+    dict
+        Its tables.
+
+    Raises
+    ------
+    ScenarioError
+        When the file cannot be read or is not valid TOML.
+    """
+    try:
+        text = source.read_text(encoding="utf-8")
+    except OSError as error:
+        raise ScenarioError(f"{source}: cannot be read: {error.strerror}") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as error:
+        raise ScenarioError(f"{source}: not valid TOML: {error}") from None
+
+
+class Table:
+    """A TOML table being read, with the dotted path of its fields for messages."""
+
+    def __init__(self, data: Any, path: str, source: Path) -> None:
+        self.source = source
+        self.path = path
+        if not isinstance(data, dict):
+            self.fail(path or "top level", "a table", data)
+        self.data: dict[str, Any] = data
+        self.used: set[str] = set()
+
+    def where(self, key: str) -> str:
+        """Return the dotted path of ``key`` in this table."""
+        return f"{self.path}.{key}" if self.path else key
+
+    def fail(self, where: str, expected: str, got: Any) -> None:
+        """Raise the :class:`ScenarioError` of field ``where``: what was expected, what came."""
+        raise ScenarioError(f"{self.source}: field '{where}': expected {expected}, got {got!r}")
+
+    def has(self, key: str) -> bool:
+        """Whether the table has ``key``."""
+        return key in self.data
+
+    def raw(self, key: str, default: Any = ..., expected: str = "a value") -> Any:
+        """Return the value of ``key`` as parsed (``default`` if absent; missing is an error).
+
+        Marks the key as read, for :meth:`finish`.
+        """
+        self.used.add(key)
+        if key not in self.data:
+            if default is ...:
+                raise ScenarioError(
+                    f"{self.source}: field '{self.where(key)}' is missing: expected {expected}")
+            return default
+        return self.data[key]
+
+    def number(self, key: str, default: Any = ..., *, minimum: float | None = None,
+               strict: bool = False, maximum: float | None = None) -> Any:
+        """Return ``key`` as a finite float within the bounds (None passes through)."""
+        bounds = ""
+        if minimum is not None:
+            bounds = f" {'>' if strict else '>='} {minimum:g}"
+        if maximum is not None:
+            bounds += f" and <= {maximum:g}"
+        expected = f"a finite number{bounds}"
+        value = self.raw(key, default, expected)
+        if value is None:
+            return None
+        if isinstance(value, bool) or not isinstance(value, int | float) \
+                or not math.isfinite(value):
+            self.fail(self.where(key), expected, value)
+        if minimum is not None and (value <= minimum if strict else value < minimum):
+            self.fail(self.where(key), expected, value)
+        if maximum is not None and value > maximum:
+            self.fail(self.where(key), expected, value)
+        return float(value)
+
+    def boolean(self, key: str, default: Any = ...) -> bool:
+        """Return ``key`` as true or false."""
+        value = self.raw(key, default, "true or false")
+        if not isinstance(value, bool):
+            self.fail(self.where(key), "true or false", value)
+        return value
+
+    def string(self, key: str, default: Any = ..., choices: Sequence[str] | None = None) -> str:
+        """Return ``key`` as a string (one of ``choices`` if given)."""
+        expected = f"one of {list(choices)}" if choices else "a string"
+        value = self.raw(key, default, expected)
+        if not isinstance(value, str) or (choices is not None and value not in choices):
+            self.fail(self.where(key), expected, value)
+        return str(value)
+
+    def vector(self, key: str, dim: int | None = None, default: Any = ...) -> np.ndarray:
+        """Return ``key`` as a non-empty list of finite numbers (of length ``dim`` if given)."""
+        expected = f"a list of {dim} finite numbers" if dim else "a list of finite numbers"
+        value = self.raw(key, default, expected)
+        if not isinstance(value, list) or not value or (dim is not None and len(value) != dim) \
+                or not all(isinstance(x, int | float) and not isinstance(x, bool)
+                           and math.isfinite(x) for x in value):
+            self.fail(self.where(key), expected, value)
+        return np.array(value, dtype=float)
+
+    def matrix(self, key: str, columns: int, rows: int | None = None) -> np.ndarray:
+        """Return ``key`` as a list of ``rows`` lists of ``columns`` finite numbers."""
+        expected = (f"a list of {rows if rows else 'n'} lists of {columns} finite numbers")
+        value = self.raw(key, ..., expected)
+        if not isinstance(value, list) or (rows is not None and len(value) != rows) or not all(
+                isinstance(row, list) and len(row) == columns
+                and all(isinstance(x, int | float) and not isinstance(x, bool)
+                        and math.isfinite(x) for x in row) for row in value):
+            self.fail(self.where(key), expected, value)
+        return np.array(value, dtype=float)
+
+    def table(self, key: str, optional: bool = False) -> Table | None:
+        """Return the sub-table ``key`` (None when ``optional`` and absent)."""
+        if optional and key not in self.data:
+            self.used.add(key)
+            return None
+        return Table(self.raw(key, ..., "a table"), self.where(key), self.source)
+
+    def tables(self, key: str) -> list[Table]:
+        """Return the non-empty array of tables ``key``."""
+        value = self.raw(key, ..., "an array of tables")
+        if not isinstance(value, list) or not value:
+            self.fail(self.where(key), "a non-empty array of tables", value)
+        return [Table(item, f"{self.where(key)}[{i}]", self.source)
+                for i, item in enumerate(value)]
+
+    def finish(self) -> None:
+        """Refuse every field of the table that was not read (a misspelt or unknown key)."""
+        unknown = sorted(set(self.data) - self.used)
+        if unknown:
+            raise ScenarioError(
+                f"{self.source}: unknown field(s) {', '.join(self.where(k) for k in unknown)}")
+
+
+def checked(table: Table, where: str, build: Any) -> Any:
+    """Run a constructor, reporting its ValueError against the field ``where``.
+
+    Parameters
+    ----------
+    table : Table
+        The table being read (for the file name).
+    where : str
+        The field's dotted path.
+    build : callable
+        What to run.
+
+    Returns
+    -------
+    Any
+        What ``build`` returned.
+    """
+    try:
+        return build()
+    except ScenarioError:
+        raise
+    except ValueError as error:
+        raise ScenarioError(f"{table.source}: field '{where}': {error}") from None
