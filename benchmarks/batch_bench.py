@@ -33,28 +33,27 @@ def main() -> None:
     args = parser.parse_args()
     scenario = load_scenario()
     law = scenario.condition("L2 k=1 E_max=0.05").law
-    run = dict(start_position=scenario.start_position, gains=False)
+    run = dict(dt=scenario.dt, K=scenario.K, start_position=scenario.start_position,
+               gains=False)
     # Warm-up (JIT) and the per-scenario baseline.
     small = sample_population(4, 0, device=scenario.device, duration=args.duration)
-    simulate_batch(law, scenario.barriers, scenario.dt, scenario.K, small,
-                   scenario.device, args.duration, **run)
+    simulate_batch(law, scenario.barriers, small, scenario.device, args.duration, **run)
     device = dataclasses.replace(scenario.device, force_scale=float(small.force_scale[0]))
     start = time.perf_counter()
     loops = 5
     for _ in range(loops):
-        simulate(DoubleIntegrator(2), law.create(scenario.barriers, scenario.dt,
-                                                        scenario.K),
+        simulate(law, scenario.barriers, DoubleIntegrator(2),
                  SimulatedOperator(small.model(0), small.plan(0), device), device,
-                 scenario.barriers, args.duration, start_position=scenario.start_position,
-                 start_velocity=scenario.start_velocity)
+                 args.duration, dt=scenario.dt, K=scenario.K,
+                 start_position=scenario.start_position)
     steps = round(args.duration / scenario.dt)
     single = loops * steps / (time.perf_counter() - start)
     results = {"per-scenario loop (simulate)": {"N": 1, "steps_per_s": single}}
     for size in args.sizes:
         population = sample_population(size, 1, device=scenario.device, duration=args.duration)
         start = time.perf_counter()
-        simulate_batch(law, scenario.barriers, scenario.dt, scenario.K, population,
-                       scenario.device, args.duration, **run)
+        simulate_batch(law, scenario.barriers, population, scenario.device, args.duration,
+                       **run)
         elapsed = time.perf_counter() - start
         results[f"batch N={size:,}"] = {"N": size, "wall_s": elapsed,
                                         "steps_per_s": size * steps / elapsed}

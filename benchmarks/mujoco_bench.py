@@ -17,16 +17,12 @@ from pathlib import Path
 import numpy as np
 
 from safeteleop.config.scenario import load_scenario
-from safeteleop.loop.operator import SimulatedOperator
-from safeteleop.loop.simulation import simulate
 
 RESULTS = Path(__file__).parent / "results"
 
 
 def fly(scenario, plant, camera_hz=None):
-    condition = scenario.condition(scenario.shadow_render)
-    generator = condition.law.create(scenario.barriers, scenario.dt, scenario.K)
-    operator = SimulatedOperator(scenario.operator, scenario.plan, scenario.device)
+    law = scenario.condition(scenario.shadow_render).law
     on_servo = None
     frames = [0]
     if camera_hz:
@@ -40,9 +36,7 @@ def fly(scenario, plant, camera_hz=None):
             ticks[0] += 1
 
     start = time.perf_counter()
-    simulate(plant, generator, operator, scenario.device, scenario.barriers, scenario.duration,
-             start_position=scenario.start_position, start_velocity=scenario.start_velocity,
-             on_servo=on_servo)
+    scenario.simulate(law, plant, on_servo=on_servo)
     elapsed = time.perf_counter() - start
     return {"wall_s": elapsed, "real_time_factor": scenario.duration / elapsed,
             "frames": frames[0]}

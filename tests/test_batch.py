@@ -18,9 +18,10 @@ from safeteleop.law.baselines import (
     TimeToCollisionGenerator,
 )
 from safeteleop.law.registry import L2Law, PassivityLaw, RawLaw, SaturationLaw
-from safeteleop.loop.batch import expm_batch, sample_population, simulate_batch
-from safeteleop.loop.operator import SimulatedOperator
+from safeteleop.loop.batch import simulate_batch
+from safeteleop.loop.operator import SimulatedOperator, expm_batch
 from safeteleop.loop.plants import DoubleIntegrator
+from safeteleop.loop.population import sample_population
 from safeteleop.loop.simulation import simulate
 
 SCENARIO = load_scenario()
@@ -36,17 +37,15 @@ LAWS = [RawLaw(), PassivityLaw(), L2Law(k=1.0, E_max=0.05, energy_rate="sampled"
 def test_batch_equals_the_single_loop(law, seed, profile):
     population = sample_population(3, seed, device=SCENARIO.device, duration=8.0,
                                    profile=profile)
-    batch = simulate_batch(law, WALL, SCENARIO.dt, SCENARIO.K, population,
-                           SCENARIO.device, 8.0, start_position=[0.0, 0.0], record=[0, 1, 2])
+    batch = simulate_batch(law, WALL, population, SCENARIO.device, 8.0, dt=SCENARIO.dt,
+                           K=SCENARIO.K, start_position=[0.0, 0.0], record=[0, 1, 2])
     for i in range(3):
         device = dataclasses.replace(SCENARIO.device, force_scale=float(population.force_scale[i]))
         operator = SimulatedOperator(population.model(i), population.plan(i), device)
-        run = simulate(DoubleIntegrator(2), law.create(WALL, SCENARIO.dt, SCENARIO.K),
-                       operator, device, WALL, 8.0, start_position=[0.0, 0.0],
-                       start_velocity=[0.0, 0.0])
-        for name in ("p", "v", "x2d", "F", "F_ref"):
-            np.testing.assert_allclose(batch.trajectories[name][:, i], getattr(run, name),
-                                       rtol=1e-9, atol=1e-9)
+        run = simulate(law, WALL, DoubleIntegrator(2), operator, device, 8.0, dt=SCENARIO.dt,
+                       K=SCENARIO.K, start_position=[0.0, 0.0])
+        for name in ("p", "v", "x2d", "F", "F_ref"):  # the same rules: the same numbers
+            np.testing.assert_array_equal(batch.trajectories[name][:, i], getattr(run, name))
         assert batch.force_energy[i] == pytest.approx(np.sum(run.F**2) * SCENARIO.dt)
 
 
@@ -59,19 +58,17 @@ def test_batch_equals_the_single_loop_over_a_faulty_network(law, seed):
                                        seed=seed % 1000)
     population = sample_population(3, seed, device=SCENARIO.device, duration=8.0,
                                    profile="held_push")
-    batch = simulate_batch(law, WALL, SCENARIO.dt, SCENARIO.K, population,
-                           SCENARIO.device, 8.0, start_position=[0.0, 0.0], record=[0, 1, 2],
+    batch = simulate_batch(law, WALL, population, SCENARIO.device, 8.0, dt=SCENARIO.dt,
+                           K=SCENARIO.K, start_position=[0.0, 0.0], record=[0, 1, 2],
                            channel=channel, loops=[7, 8, 9])
     assert batch.stale_state.sum() > 0
     for i in range(3):
         device = dataclasses.replace(SCENARIO.device, force_scale=float(population.force_scale[i]))
         operator = SimulatedOperator(population.model(i), population.plan(i), device)
-        run = simulate(DoubleIntegrator(2), law.create(WALL, SCENARIO.dt, SCENARIO.K),
-                       operator, device, WALL, 8.0, start_position=[0.0, 0.0],
-                       start_velocity=[0.0, 0.0], channel=channel, loop=7 + i)
-        for name in ("p", "v", "x2d", "F", "F_ref"):
-            np.testing.assert_allclose(batch.trajectories[name][:, i], getattr(run, name),
-                                       rtol=1e-9, atol=1e-9)
+        run = simulate(law, WALL, DoubleIntegrator(2), operator, device, 8.0, dt=SCENARIO.dt,
+                       K=SCENARIO.K, start_position=[0.0, 0.0], channel=channel, loop=7 + i)
+        for name in ("p", "v", "x2d", "F", "F_ref"):  # the same rules: the same numbers
+            np.testing.assert_array_equal(batch.trajectories[name][:, i], getattr(run, name))
         assert batch.stale_state[i] == run.faults["stale_state"]
         assert batch.stale_command[i] == run.faults["stale_command"]
         assert batch.paused_fraction[i] == pytest.approx(1.0 - run.enabled.mean())
@@ -95,10 +92,9 @@ def test_expm_batch_matches_scipy():
 def test_l2_keeps_runs_bounded_under_the_small_gain_condition_and_raw_does_not():
     population = sample_population(300, 11, device=SCENARIO.device, duration=20.0,
                                    profile="held_push")
-    l2 = simulate_batch(L2Law(k=1.0), WALL, SCENARIO.dt, SCENARIO.K,
-                        population, SCENARIO.device, 20.0, start_position=[0.0, 0.0])
-    raw = simulate_batch(RawLaw(), WALL, SCENARIO.dt, SCENARIO.K,
-                         population, SCENARIO.device, 20.0, start_position=[0.0, 0.0])
+    flight = {"dt": SCENARIO.dt, "K": SCENARIO.K, "start_position": [0.0, 0.0]}
+    l2 = simulate_batch(L2Law(k=1.0), WALL, population, SCENARIO.device, 20.0, **flight)
+    raw = simulate_batch(RawLaw(), WALL, population, SCENARIO.device, 20.0, **flight)
     well_inside = l2.small_gain < 0.9
     assert well_inside.sum() > 100
     assert l2.bounded[well_inside].all()
@@ -108,8 +104,8 @@ def test_l2_keeps_runs_bounded_under_the_small_gain_condition_and_raw_does_not()
 
 def test_sampled_l2_never_violates_over_random_loops():
     population = sample_population(400, 5, device=SCENARIO.device, duration=15.0)
-    sampled = simulate_batch(L2Law(k=1.0, E_max=0.05, energy_rate="sampled"),
-                             WALL, SCENARIO.dt, SCENARIO.K, population, SCENARIO.device, 15.0,
+    sampled = simulate_batch(L2Law(k=1.0, E_max=0.05, energy_rate="sampled"), WALL,
+                             population, SCENARIO.device, 15.0, dt=SCENARIO.dt, K=SCENARIO.K,
                              start_position=[0.0, 0.0])
     assert np.all(sampled.margin >= -1e-9 * np.maximum(1.0, sampled.bound))
 

@@ -18,9 +18,7 @@ from safeteleop.law.generators import L2GainGenerator
 from safeteleop.loop.channel import ChannelModel
 from safeteleop.loop.device import ForceOutput
 from safeteleop.loop.faults import Fault, FaultHandler, FaultPolicy
-from safeteleop.loop.operator import SimulatedOperator
 from safeteleop.loop.plants import DoubleIntegrator
-from safeteleop.loop.simulation import simulate
 
 SCENARIO = load_scenario()
 DEVICE = SCENARIO.device
@@ -234,13 +232,10 @@ def test_continuous_force_budget_warns_when_its_thermal_model_says():
 
 
 def fly(channel=None, plant=None, duration=12.0):
-    operator = SimulatedOperator(SCENARIO.operator, SCENARIO.plan, DEVICE)
-    law = SCENARIO.condition("L2 k=1 E_max=0.05").law.create(SCENARIO.barriers, DT, SCENARIO.K)
     events = []
-    run = simulate(plant or DoubleIntegrator(2), law, operator, DEVICE, SCENARIO.barriers,
-                   duration, start_position=SCENARIO.start_position,
-                   start_velocity=SCENARIO.start_velocity, channel=channel,
-                   on_fault=lambda *event: events.append(event))
+    run = SCENARIO.shortened(duration).simulate(
+        SCENARIO.condition("L2 k=1 E_max=0.05").law, plant or "point", channel=channel,
+        on_fault=lambda *event: events.append(event))
     return run, events
 
 

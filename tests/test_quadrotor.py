@@ -8,9 +8,8 @@ import pytest
 import safeteleop as stp
 from safeteleop.config.scenario import load_scenario
 from safeteleop.io.recording import read_log
-from safeteleop.loop.operator import SimulatedOperator
+from safeteleop.law.registry import RawLaw
 from safeteleop.loop.quadrotor import MujocoQuadrotor, QuadrotorParams
-from safeteleop.loop.simulation import simulate
 from safeteleop.study.reproduce import reproduce, slug
 
 WALL = stp.HalfSpace((0.0, -1.0), 4.0)
@@ -59,11 +58,7 @@ def test_flying_into_the_wall_with_the_raw_command_registers_a_collision():
     ignoring = dataclasses.replace(scenario, operator=dataclasses.replace(
         scenario.operator, reaction_gain_m_per_n=0.0))
     plant = MujocoQuadrotor(scenario.barriers, 2, scenario.start_position)
-    run = simulate(plant, stp.RawCBFGenerator(scenario.barriers, scenario.dt),
-                   SimulatedOperator(ignoring.operator, ignoring.plan, ignoring.device),
-                   scenario.device, scenario.barriers, scenario.duration,
-                   start_position=scenario.start_position,
-                   start_velocity=scenario.start_velocity)
+    run = ignoring.simulate(RawLaw(), plant)
     assert run.servo_contact.any()
     assert not run.servo_contact[: int(19.0 / 0.001)].any()   # only in the fast approach
 

@@ -8,21 +8,14 @@ import pytest
 import safeteleop as stp
 from safeteleop.config.scenario import load_scenario
 from safeteleop.loop.device import DeviceProfile
-from safeteleop.loop.operator import SimulatedOperator
-from safeteleop.loop.plants import DoubleIntegrator, Gust
-from safeteleop.loop.simulation import shadow_forces, simulate
+from safeteleop.loop.plants import Gust
+from safeteleop.loop.simulation import shadow_forces
 
 SCENARIO = load_scenario().shortened(6.0)
 
 
 def fly(condition_label="L2 k=1 E_max=0.05", scenario=SCENARIO, **options):
-    condition = scenario.condition(condition_label)
-    return simulate(DoubleIntegrator(2), condition.law.create(scenario.barriers, scenario.dt,
-                                                          scenario.K),
-                    SimulatedOperator(scenario.operator, scenario.plan, scenario.device),
-                    scenario.device, scenario.barriers, scenario.duration,
-                    start_position=scenario.start_position,
-                    start_velocity=scenario.start_velocity, **options)
+    return scenario.simulate(scenario.condition(condition_label).law, **options)
 
 
 def test_rates_and_holds():

@@ -213,7 +213,9 @@ def run_fly(args: argparse.Namespace) -> int:
     session = LiveSession(scenario, args.plant, condition,
                           args.input, log, channel=args.channel)
     if args.input == "ros":
-        _connect_ros_device(session)
+        from safeteleop.apps import ros_bridge
+
+        ros_bridge.feed_live_session(session)
     page = LivePage(session, host=args.host, port=args.port)
     print(f"safeteleop fly: open {page.url} (3D view {page.viser_url}); "
           f"recording to {log}; Ctrl-C to stop", flush=True)
@@ -252,43 +254,6 @@ def time_stamped(stem: str, suffix: str) -> str:
     import time
 
     return f"{stem}-{time.strftime('%Y%m%d-%H%M%S')}{suffix}"
-
-
-def _connect_ros_device(session: object) -> None:
-    """Feed a live session from a ROS haptic device (pose in, force out)."""
-    import threading
-    import time
-
-    import numpy as np
-
-    from safeteleop.apps import ros_bridge
-
-    rospy = ros_bridge.import_rospy()
-    from geometry_msgs.msg import PoseStamped, WrenchStamped
-
-    rospy.init_node("safeteleop_fly", anonymous=True, disable_signals=True)
-    topics = ros_bridge.Topics()
-    W = ros_bridge.AxisMap().matrix(session.dim)  # type: ignore[attr-defined]
-
-    def on_pose(msg: object) -> None:
-        position = msg.pose.position  # type: ignore[attr-defined]
-        session.input.update(W @ np.array([position.x, position.y, position.z]),  # type: ignore[attr-defined]
-                             "ros")
-
-    rospy.Subscriber(topics.pose, PoseStamped, on_pose, queue_size=1, tcp_nodelay=True)
-    publisher = rospy.Publisher(topics.force, WrenchStamped, queue_size=1)
-
-    def feed() -> None:
-        while not session.stop_event.is_set():  # type: ignore[attr-defined]
-            # The device output's force: limited, ramped, zero in the safe state.
-            force = W.T @ session.output.force_n  # type: ignore[attr-defined]
-            wrench = WrenchStamped()
-            wrench.header.stamp = rospy.Time.now()
-            wrench.wrench.force.x, wrench.wrench.force.y, wrench.wrench.force.z = force
-            publisher.publish(wrench)
-            time.sleep(0.01)
-
-    threading.Thread(target=feed, daemon=True).start()
 
 
 def run_replay(args: argparse.Namespace) -> int:

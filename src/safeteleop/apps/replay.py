@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from safeteleop.config.laws import Condition
-from safeteleop.config.scenario import ScenarioError, load_scenario
+from safeteleop.config.scenario import Scenario, ScenarioError, load_scenario
 from safeteleop.io.recording import read_log
 from safeteleop.law.registry import L2Law
 from safeteleop.loop.simulation import SimulationResult
@@ -57,9 +57,21 @@ def log_result(messages: dict[str, list[dict[str, Any]]], dt: float) -> Simulati
 
 
 class ReplaySession:
-    """Plays a recorded flight into :class:`safeteleop.apps.live.LivePage` like a live one."""
+    """Plays a recorded flight into the live page (a :class:`~safeteleop.apps.live.SessionView`).
 
-    def __init__(self, run: SimulationResult, scenario: Any, condition: Condition,
+    Parameters
+    ----------
+    run : SimulationResult
+        The recorded flight.
+    scenario : Scenario
+        Its scenario (obstacles, device).
+    condition : Condition
+        Its force law, for the labels.
+    speed : float
+        Playback speed, × real time.
+    """
+
+    def __init__(self, run: SimulationResult, scenario: Scenario, condition: Condition,
                  speed: float) -> None:
         self.run = run
         self.scenario = scenario
@@ -75,8 +87,9 @@ class ReplaySession:
         self.speed = speed
         self.input = None
 
-    def request(self, condition: Condition | None = None, reset: bool = False) -> None:
-        """Restart the replay on reset (a replay's force law cannot change)."""
+    def request(self, condition: Condition | None = None, reset: bool = False,
+                arm: bool = False) -> None:
+        """Restart the replay on reset (a replay's force law cannot change, nor be armed)."""
         if reset:
             with self.lock:
                 self.index = 0
@@ -158,7 +171,7 @@ def replay(log: Path, out: Path | None = None, page: bool = True, host: str = "1
     from safeteleop.apps.live import LivePage
 
     session = ReplaySession(run, scenario, Condition(label, L2Law()), speed)
-    view = LivePage(session, host=host, port=port)  # type: ignore[arg-type]
+    view = LivePage(session, host=host, port=port)
     print(f"safeteleop replay: open {view.url}; Ctrl-C to stop", flush=True)
     try:
         session.play()

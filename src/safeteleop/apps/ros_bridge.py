@@ -42,7 +42,7 @@ import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -52,8 +52,11 @@ from safeteleop.loop.device import DeviceProfile
 from safeteleop.loop.faults import Fault
 from safeteleop.loop.operator import SimulatedOperator
 from safeteleop.loop.plants import DoubleIntegrator
-from safeteleop.loop.simulation import Station
+from safeteleop.loop.station import Station
 from safeteleop.validation import FloatArray
+
+if TYPE_CHECKING:
+    from safeteleop.apps.live.session import LiveSession
 
 DEBIAN_PYTHON = "/usr/lib/python3/dist-packages"
 #: Order of the values in a ``/safeteleop/state`` message (m = scenario dimension).
@@ -307,6 +310,7 @@ class UavNode:
         self.dt = scenario.dt
         self.plant = DoubleIntegrator(self.m)
         self.plant.reset(scenario.start_position, scenario.start_velocity)
+        self.disturbance = scenario.disturbance
         self.period = 1.0 / rate_hz
         self.per_control = max(1, round(self.dt / self.period))
         self.policy = replace(scenario.faults, stale_command_s=stale_cmd_s)
@@ -329,7 +333,10 @@ class UavNode:
                 time.monotonic(), self.command[0])
             x2d = self.command[1] if fresh and self.command else np.zeros(self.m)
             self.u_ref = (x2d - self.plant.velocity) / self.dt
-        self.plant.step(self.u_ref, self.period)
+        # The scenario's disturbance, on the node's clock (as the simulation applies it).
+        w = (self.disturbance(self.ticks * self.period) if self.disturbance is not None
+             else None)
+        self.plant.step(self.u_ref, self.period, w)
         self.ticks += 1
         stamp = self.rospy.Time.now()
         odom = Odometry()
@@ -440,6 +447,45 @@ def run_node(kind: str, scenario: Scenario, condition: Condition | None = None,
     else:
         raise ValueError(f"node must be generator, uav or operator, got {kind!r}")
     rospy.spin()
+
+
+def feed_live_session(session: LiveSession) -> None:
+    """Feed a live session (``safeteleop fly --input ros``) from a haptic device over ROS.
+
+    The stylus pose (``Topics.pose``) becomes the session's input, and the session's
+    device output (limited, ramped, zero in the safe state) is published as the device
+    force at 100 Hz, both through the default :class:`AxisMap`.
+
+    Parameters
+    ----------
+    session : LiveSession
+        The session to feed (its input channel and device output).
+    """
+    import threading
+
+    rospy = import_rospy()
+    from geometry_msgs.msg import PoseStamped, WrenchStamped
+
+    rospy.init_node("safeteleop_fly", anonymous=True, disable_signals=True)
+    topics = Topics()
+    W = AxisMap().matrix(session.dim)
+
+    def on_pose(msg: Any) -> None:
+        session.input.update(W @ _vector(msg.pose.position), "ros")
+
+    rospy.Subscriber(topics.pose, PoseStamped, on_pose, queue_size=1, tcp_nodelay=True)
+    publisher = rospy.Publisher(topics.force, WrenchStamped, queue_size=1)
+
+    def feed() -> None:
+        while not session.stop_event.is_set():
+            force = W.T @ session.output.force_n
+            wrench = WrenchStamped()
+            wrench.header.stamp = rospy.Time.now()
+            wrench.wrench.force.x, wrench.wrench.force.y, wrench.wrench.force.z = force
+            publisher.publish(wrench)
+            time.sleep(0.01)
+
+    threading.Thread(target=feed, daemon=True).start()
 
 
 def launch(scenario: str, method: str, k: float, E_max: float, energy_rate: str) -> int:

@@ -22,13 +22,14 @@ from safeteleop.config.laws import Condition, law_from, law_values
 from safeteleop.config.toml import ScenarioError, Table, checked, read_toml
 from safeteleop.law.barriers import Barrier, HalfSpace, Sphere, VerticalCylinder, as_barriers
 from safeteleop.law.cbf_filter import DEFAULT_K
-from safeteleop.law.registry import parameter_names
+from safeteleop.law.registry import Law, parameter_names
 from safeteleop.law.storage import EnergyRate
 from safeteleop.loop.channel import DISTRIBUTIONS, ChannelModel
 from safeteleop.loop.device import DeviceProfile
 from safeteleop.loop.faults import FaultPolicy
-from safeteleop.loop.operator import IntentionPlan, OperatorModel
+from safeteleop.loop.operator import IntentionPlan, OperatorModel, SimulatedOperator
 from safeteleop.loop.plants import Gust, Plant, make_plant
+from safeteleop.loop.simulation import SimulationResult, simulate
 
 __all__ = ["PAPER_WALL", "Condition", "Scenario", "ScenarioError", "barrier_from",
            "channel_from", "load_scenario", "parse_scenario"]
@@ -127,6 +128,33 @@ class Scenario:
             The plant.
         """
         return make_plant(kind, self.barriers, self.start_position)
+
+    def simulate(self, law: Law, plant: Plant | str = "point", **options: Any,
+                 ) -> SimulationResult:
+        """Fly this scenario's operator with ``law`` (:func:`~safeteleop.loop.simulation.simulate`).
+
+        Parameters
+        ----------
+        law : Law
+            The force law.
+        plant : Plant or str
+            A plant, or the kind of a fresh one (:meth:`plant`).
+        **options : Any
+            Keyword options of ``simulate``, over the scenario's own (start state,
+            disturbance, channel, fault policy).
+
+        Returns
+        -------
+        SimulationResult
+            The recorded run.
+        """
+        settings: dict[str, Any] = {
+            "dt": self.dt, "K": self.K, "start_position": self.start_position,
+            "start_velocity": self.start_velocity, "disturbance": self.disturbance,
+            "channel": self.channel, "faults": self.faults, **options}
+        operator = SimulatedOperator(self.operator, self.plan, self.device)
+        return simulate(law, self.barriers, self.plant(plant) if isinstance(plant, str)
+                        else plant, operator, self.device, self.duration, **settings)
 
     def shortened(self, duration: float) -> Scenario:
         """Return the same scenario flown for ``duration`` seconds only.

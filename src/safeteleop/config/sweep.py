@@ -21,8 +21,8 @@ from safeteleop.config.laws import Condition, law_from, law_values
 from safeteleop.config.scenario import Scenario, barrier_from, channel_from, load_scenario
 from safeteleop.config.toml import ScenarioError, Table, read_toml
 from safeteleop.law.barriers import Barrier
-from safeteleop.loop.batch import PROFILES
 from safeteleop.loop.channel import ChannelModel
+from safeteleop.loop.population import PROFILES
 
 RANGE_KEYS = ("mass_kg", "damping_ns_per_m", "stiffness_n_per_m", "reaction_gain_m_per_n",
               "reaction_delay_s", "force_scale")

@@ -34,7 +34,7 @@ from mcap.reader import make_reader
 from mcap.writer import Writer
 
 from safeteleop.loop.faults import Fault
-from safeteleop.loop.simulation import ControlStep
+from safeteleop.loop.station import ControlStep
 
 #: Chunk size of the logs: what a SIGKILL can lose at most (see :func:`repair`).
 CHUNK_BYTES = 64 * 1024

@@ -510,3 +510,28 @@ def pack(barriers: Sequence[Barrier], m: int) -> PackedBarriers:
         vectors=np.ascontiguousarray(np.stack([vector for _, vector, _ in rows])),
         scalars=np.array([scalar for _, _, scalar in rows], dtype=np.float64),
     )
+
+
+def barrier_values(barriers: Sequence[Barrier], p: FloatArray) -> FloatArray:
+    """Return ``h_i(p)`` for every barrier, shape ``(..., nb)``.
+
+    Parameters
+    ----------
+    barriers : sequence of Barrier
+        The obstacles.
+    p : numpy.ndarray
+        Positions ``(..., m)``; a non-finite position (a faulty state) gets NaN values.
+
+    Returns
+    -------
+    numpy.ndarray
+        Barrier values.
+    """
+    p = np.asarray(p, dtype=float)
+    finite = np.all(np.isfinite(p), axis=-1)
+    if np.all(finite):
+        return np.stack([np.asarray(b.value(p)) for b in barriers], axis=-1)
+    values = np.full((*p.shape[:-1], len(barriers)), np.nan)
+    if np.any(finite):
+        values[finite] = barrier_values(barriers, p[finite])
+    return values

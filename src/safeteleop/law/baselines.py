@@ -61,23 +61,12 @@ class _FieldGenerator(abc.ABC):
 
     def reset(self) -> None:
         """Forget the last step."""
-        self._F = np.zeros(0)
+        self._F: FloatArray = np.zeros(0)
 
     @property
     def energy(self) -> FloatArray:
         """No tank: zeros of the batch shape."""
         return np.zeros(self._F.shape[:-1])
-
-    def keep_energy(self, previous: FloatArray, paused: np.ndarray) -> None:  # noqa: B027
-        """No tank: nothing to keep.
-
-        Parameters
-        ----------
-        previous : numpy.ndarray
-            Ignored.
-        paused : numpy.ndarray
-            Ignored.
-        """
 
     @property
     def reference_force(self) -> FloatArray:
@@ -88,13 +77,16 @@ class _FieldGenerator(abc.ABC):
     def _magnitude(self, h: FloatArray, speed: FloatArray) -> FloatArray:
         """Force magnitude per obstacle ``(N, nb)`` from ``h`` and the approach speed."""
 
-    def step(self, p: ArrayLike, v: ArrayLike, x2d: ArrayLike) -> FloatArray:
+    def step(self, p: ArrayLike, v: ArrayLike, x2d: ArrayLike,
+             paused: ArrayLike | None = None) -> FloatArray:
         """Return the force for this state (the command does not enter).
 
         Parameters
         ----------
         p, v, x2d : array_like
             ``(m,)`` or ``(N, m)`` position, velocity and command.
+        paused : array_like, optional
+            Loops in the safe state (zero force).
 
         Returns
         -------
@@ -103,9 +95,14 @@ class _FieldGenerator(abc.ABC):
         """
         position = np.atleast_2d(np.asarray(p, dtype=np.float64))
         velocity = np.atleast_2d(np.asarray(v, dtype=np.float64))
-        h, speed, gradient = _approach(self.barriers, position, velocity)
-        magnitude = np.where(np.isfinite(h) & np.isfinite(speed), self._magnitude(h, speed), 0)
-        F = np.einsum("nb,nbm->nm", magnitude, gradient)
+        flying = np.ones(position.shape[0], dtype=bool) if paused is None else ~np.broadcast_to(
+            np.asarray(paused, dtype=bool), np.shape(p)[:-1]).reshape(-1)
+        F: FloatArray = np.zeros_like(position)
+        if flying.any():
+            h, speed, gradient = _approach(self.barriers, position[flying], velocity[flying])
+            magnitude = np.where(np.isfinite(h) & np.isfinite(speed),
+                                 self._magnitude(h, speed), 0)
+            F[flying] = np.einsum("nb,nbm->nm", magnitude, gradient)
         self._F = F.reshape(np.shape(p))
         return self._F.copy()
 
@@ -197,20 +194,23 @@ class SaturationGenerator(RawCBFGenerator):
         self.max_force = validation.positive("max_force", max_force)
         super().__init__(barriers, dt, **options)
 
-    def step(self, p: ArrayLike, v: ArrayLike, x2d: ArrayLike) -> FloatArray:
+    def step(self, p: ArrayLike, v: ArrayLike, x2d: ArrayLike,
+             paused: ArrayLike | None = None) -> FloatArray:
         """Return the saturated CBF force.
 
         Parameters
         ----------
         p, v, x2d : array_like
             ``(m,)`` or ``(N, m)`` position, velocity and command.
+        paused : array_like, optional
+            Loops in the safe state (zero force, as for the CBF generators).
 
         Returns
         -------
         numpy.ndarray
             Force, m/s².
         """
-        F_ref = super().step(p, v, x2d)
+        F_ref = super().step(p, v, x2d, paused)
         norm = np.sqrt(np.sum(F_ref * F_ref, axis=-1, keepdims=True))
         return F_ref * np.minimum(1.0, self.max_force / np.maximum(norm, 1e-300))
 

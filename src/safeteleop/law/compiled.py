@@ -25,6 +25,8 @@ STATUS_OK = 0
 STATUS_NEEDS_QP = 1
 STATUS_NONFINITE = 2
 STATUS_CENTRE = 3
+#: Set by the generators, not the kernel: a loop in the safe state, not stepped.
+STATUS_PAUSED = 4
 
 METHOD_RAW = 0
 METHOD_PASSIVITY = 1

@@ -98,8 +98,13 @@ class HapticGenerator(Protocol):
     method: Method
     dt: float
 
-    def step(self, p: ArrayLike, v: ArrayLike, x2d: ArrayLike) -> FloatArray:
-        """Advance one control period and return the rendered force ``F`` (m/s²)."""
+    def step(self, p: ArrayLike, v: ArrayLike, x2d: ArrayLike,
+             paused: ArrayLike | None = None) -> FloatArray:
+        """Advance one control period and return the rendered force ``F`` (m/s²).
+
+        Loops where ``paused`` (batch shape) are in the safe state: zero force and
+        reference force, the tank kept as it was.
+        """
         ...
 
     @property
@@ -114,10 +119,6 @@ class HapticGenerator(Protocol):
 
     def reset(self) -> None:
         """Return to the initial state (tank at ``E0``, no last step)."""
-        ...
-
-    def keep_energy(self, previous: FloatArray, paused: np.ndarray) -> None:
-        """Put the tank back to ``previous`` where ``paused`` (loops in the safe state)."""
         ...
 
 
@@ -148,6 +149,7 @@ class CBFGenerator(abc.ABC):
         self._check_ratio()
         self.fault_count = 0
         self._faulted = False
+        self._paused: np.ndarray | None = None
         self.reset()
 
     def _check_ratio(self) -> None:  # noqa: B027 - a hook; the raw force has nothing to check
@@ -166,20 +168,6 @@ class CBFGenerator(abc.ABC):
         """Tank energy after the last step, batch shape ``(...)``."""
         shape = self._shape[:-1] if self._shape is not None else ()
         return self._energy.reshape(shape).copy()
-
-    def keep_energy(self, previous: FloatArray, paused: np.ndarray) -> None:
-        """Put the tank back to ``previous`` where ``paused``: a paused loop keeps its tank.
-
-        Parameters
-        ----------
-        previous : numpy.ndarray
-            :attr:`energy` before the step, batch shape.
-        paused : numpy.ndarray
-            Boolean, batch shape: the loops whose step did not count.
-        """
-        mask = np.asarray(paused, dtype=bool).reshape(-1)
-        self._energy = np.where(mask, np.asarray(previous, dtype=float).reshape(-1),
-                                self._energy)
 
     @property
     def reference_force(self) -> FloatArray:
@@ -211,7 +199,8 @@ class CBFGenerator(abc.ABC):
         self._shape = shape
         self._packed = pack(self.barriers, shape[-1])
 
-    def step(self, p: ArrayLike, v: ArrayLike, x2d: ArrayLike) -> FloatArray:
+    def step(self, p: ArrayLike, v: ArrayLike, x2d: ArrayLike,
+             paused: ArrayLike | None = None) -> FloatArray:
         """Advance one control period and return the rendered force ``F``.
 
         Parameters
@@ -222,6 +211,10 @@ class CBFGenerator(abc.ABC):
             UAV velocity, same shape, m/s.
         x2d : array_like
             Commanded velocity, same shape, m/s.
+        paused : array_like, optional
+            Boolean, batch shape: loops in the safe state, whose force and reference
+            force are zero and whose tank keeps its energy (status ``STATUS_PAUSED``,
+            not a fault).
 
         Returns
         -------
@@ -243,6 +236,13 @@ class CBFGenerator(abc.ABC):
         P = position.reshape(-1, m)
         V = velocity.reshape(-1, m)
         X2D = command.reshape(-1, m)
+        self._paused = None
+        if paused is not None:
+            mask = np.broadcast_to(np.asarray(paused, dtype=bool),
+                                   position.shape[:-1]).reshape(-1)
+            if mask.any():  # a non-finite sample gets zero force and keeps its tank
+                self._paused = mask
+                P = np.where(mask[:, None], np.nan, P)
         if self.backend is Backend.NUMBA:
             F = self._step_compiled(P, V, X2D)
         else:
@@ -322,12 +322,15 @@ class CBFGenerator(abc.ABC):
     def _finish(self, F_ref: FloatArray, E_next: FloatArray, status: np.ndarray) -> None:
         self._F_ref = F_ref
         self._energy = E_next
+        if self._paused is not None:
+            status[self._paused] = compiled.STATUS_PAUSED
         self._status = status
-        faults = int(np.count_nonzero(status))
+        faults = int(np.count_nonzero((status != 0) & (status != compiled.STATUS_PAUSED)))
         if faults:
             self.fault_count += faults
             if not self._faulted:
-                codes = sorted(set(status[status != 0].tolist()))
+                codes = sorted(set(status[(status != 0)
+                                          & (status != compiled.STATUS_PAUSED)].tolist()))
                 reasons = "; ".join(STATUS_REASONS[code] for code in codes)
                 logger.warning("%s: zero force for %d sample(s): %s",
                                type(self).__name__, faults, reasons)

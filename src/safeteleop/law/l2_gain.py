@@ -35,6 +35,30 @@ from safeteleop.law.storage import EnergyRate, storage_rate
 from safeteleop.validation import FloatArray
 
 
+def l2_bound(input_energy: ArrayLike, k: ArrayLike, V0: ArrayLike,
+             E0: ArrayLike) -> FloatArray:
+    """Return the guarantee's right-hand side ``(1/k²)∫‖x2d‖²dt + (2/k)(V(0) + E(0))``.
+
+    Parameters
+    ----------
+    input_energy : array_like
+        ``∫‖x2d‖²dt`` over the run.
+    k : array_like
+        The gain parameter.
+    V0 : array_like
+        The storage function at the start.
+    E0 : array_like
+        The tank's energy at the start.
+
+    Returns
+    -------
+    numpy.ndarray
+        The largest ``∫‖F‖²dt`` the L2 projection allows.
+    """
+    k = np.asarray(k)
+    return np.asarray(input_energy) / k**2 + 2.0 / k * (np.asarray(V0) + np.asarray(E0))
+
+
 def l2_supply(x2d: FloatArray, v: FloatArray, k: ArrayLike, k_v: ArrayLike, dt: ArrayLike,
               energy_rate: EnergyRate = EnergyRate.PAPER) -> FloatArray:
     """Return the supply ``‖x2d‖²/(2k) − V̇`` that the force and the tank share.

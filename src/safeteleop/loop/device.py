@@ -10,12 +10,18 @@ which is 1-Lipschitz in ``d`` times ``G`` (the shrinkage map), so it never adds 
 The rendered force ``F`` (m/s², the paper's units) becomes the device force
 ``f = c_F F`` (N), clamped by norm to the device's peak force.
 
-The device's limits shape that force at the servo rate (:class:`ForceOutput`, the
-same law in the batch simulator): the norm clamp; a force-rate limit, so the
-law's steps at the control rate reach the hand as ramps, not kicks; a ramp of the
-whole output when it is enabled (start, recovery from a fault) or disabled (a
-fault: "force ramped to zero"); and a continuous-force budget, the RMS force over
-a thermal time constant against the continuous rating, which warns.
+The device's limits shape that force at the servo rate (:class:`ForceOutput`): the
+norm clamp; a force-rate limit, so the law's steps at the control rate reach the hand
+as ramps, not kicks; a ramp of the whole output when it is enabled (start, recovery
+from a fault) or disabled (a fault: "force ramped to zero"); and a continuous-force
+budget, the RMS force over a thermal time constant against the continuous rating,
+which warns.
+
+Each rule is one compiled function, batch-first over rows ``(N, m)``, that the object
+path (:class:`DeviceProfile`, :class:`ForceOutput`) and the batch simulator's kernels
+call alike: :func:`commanded_velocities` (gain and dead-zone), :func:`device_forces`
+(scale and peak clamp), and the output stage's segments — :func:`begin_segments`,
+:func:`end_segments`, and :func:`segment_value` for the force at a tick.
 
 Displacements are expressed in the world frame's axes (the stylus axis that
 moves the UAV along world y is the device's widest one); the workspace is a box
@@ -28,6 +34,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike
 
 from safeteleop import validation
@@ -37,6 +44,124 @@ from safeteleop.validation import FloatArray
 PAPER_VELOCITY_GAIN = 20.0
 #: The paper's dead-zone radius, m.
 PAPER_DEAD_ZONE = 0.01
+
+
+#: Below this a norm counts as zero in the factors (never a division by zero).
+_TINY = 1e-300
+#: A ramp gain within this of 0 or 1 is snapped to it (round-off of the ramp's slope).
+_SNAP = 1e-12
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def dead_zone_factor(norm, dead_zone):  # pragma: no cover - compiled
+    """``max(0, 1 − δ/‖d‖)``: the radial dead-zone's shrink factor of a displacement."""
+    return max(0.0, 1.0 - dead_zone / max(norm, _TINY))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def clamp_factor(norm, peak):  # pragma: no cover - compiled
+    """``min(1, f_peak/‖f‖)``: the factor that clamps a force of norm ``norm`` to ``peak``."""
+    return min(1.0, peak / max(norm, _TINY))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def ramp_gain(value):  # pragma: no cover - compiled
+    """Clip the output gain ``value`` to [0, 1], snapping round-off to exactly 0 or 1."""
+    g = min(1.0, max(0.0, value))
+    return 0.0 if g < _SNAP else (1.0 if g > 1.0 - _SNAP else g)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def limit_and_ramp(clock, rate, gain, slope):  # pragma: no cover - compiled
+    """``(α, g)`` of a segment after ``clock`` ticks: rate-limit progress and output gain."""
+    return min(1.0, clock * rate), ramp_gain(gain + slope * clock)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def segment_value(start, delta, clock, rate, gain, slope):  # pragma: no cover - compiled
+    """One axis of a segment's force at tick ``clock`` (1, 2, …): ``g (start + Δ α)``, N."""
+    alpha, g = limit_and_ramp(clock, rate, gain, slope)
+    return g * (start + delta * alpha)
+
+
+@njit(cache=True, error_model="numpy")
+def commanded_velocities(D, gain, dead_zone, out):  # pragma: no cover - compiled
+    """``x2d = G d max(0, 1 − δ/‖d‖)`` for every row of ``D (N, m)``, into ``out``."""
+    N, m = D.shape
+    for n in range(N):
+        norm_sq = 0.0
+        for a in range(m):
+            norm_sq += D[n, a] * D[n, a]
+        shrink = dead_zone_factor(math.sqrt(norm_sq), dead_zone)
+        for a in range(m):
+            out[n, a] = gain * D[n, a] * shrink
+
+
+@njit(cache=True, error_model="numpy")
+def device_forces(F, scale, peak, out):  # pragma: no cover - compiled
+    """``f = c_F F`` clamped by norm to ``peak`` for every row (``scale (N,)``: ``c_F``), N."""
+    N, m = F.shape
+    for n in range(N):
+        norm_sq = 0.0
+        for a in range(m):
+            force = F[n, a] * scale[n]
+            norm_sq += force * force
+        clamp = clamp_factor(math.sqrt(norm_sq), peak)
+        for a in range(m):
+            out[n, a] = F[n, a] * scale[n] * clamp
+
+
+@njit(cache=True, error_model="numpy")
+def begin_segments(candidate, update, enabled, peak, limited, gain, target, step, ramp, start,
+                   delta, rate, gain0, slope):  # pragma: no cover - compiled
+    """Start every row's segment of the next control period (in place).
+
+    Where ``update``, the held ``target`` becomes ``candidate`` clamped by norm to
+    ``peak`` (elsewhere the last target is kept: a disabled output ramps it down). The
+    rate limit moves the force in a straight line from ``limited`` towards ``target``,
+    at most ``step`` newtons per tick (``rate``: the fraction of the way per tick); the
+    output gain ramps from ``gain`` by ``ramp`` per tick, up where ``enabled``, else down.
+    """
+    N, m = limited.shape
+    for n in range(N):
+        if update[n]:
+            norm_sq = 0.0
+            for a in range(m):
+                norm_sq += candidate[n, a] * candidate[n, a]
+            clamp = clamp_factor(math.sqrt(norm_sq), peak)
+            for a in range(m):
+                target[n, a] = candidate[n, a] * clamp
+        distance_sq = 0.0
+        for a in range(m):
+            start[n, a] = limited[n, a]
+            delta[n, a] = target[n, a] - limited[n, a]
+            distance_sq += delta[n, a] * delta[n, a]
+        distance = math.sqrt(distance_sq)
+        rate[n] = step / distance if distance > 0.0 else math.inf
+        gain0[n] = gain[n]
+        slope[n] = ramp if enabled[n] else -ramp
+
+
+@njit(cache=True, error_model="numpy")
+def end_segments(start, delta, rate, gain0, slope, ticks, limited,
+                 gain):  # pragma: no cover - compiled
+    """Move every row's rate-limited force and output gain to tick ``ticks`` of its segment."""
+    N, m = start.shape
+    for n in range(N):
+        alpha, g = limit_and_ramp(float(ticks), rate[n], gain0[n], slope[n])
+        for a in range(m):
+            limited[n, a] = start[n, a] + delta[n, a] * alpha
+        gain[n] = g
+
+
+@njit(cache=True, error_model="numpy")
+def segment_forces(start, delta, rate, gain0, slope, clock, out):  # pragma: no cover
+    """Every row's force at tick ``clock`` of its segment (:func:`segment_value`), N."""
+    N, m = start.shape
+    for n in range(N):
+        for a in range(m):
+            out[n, a] = segment_value(start[n, a], delta[n, a], float(clock), rate[n],
+                                      gain0[n], slope[n])
 
 
 @dataclass(frozen=True)
@@ -108,6 +233,26 @@ class DeviceProfile:
         """Device loop period, s."""
         return 1.0 / self.servo_rate_hz
 
+    def ticks_per(self, dt: float) -> int:
+        """Return the servo ticks in a control period ``dt`` (s), a whole number of them.
+
+        Parameters
+        ----------
+        dt : float
+            Control period, s.
+
+        Returns
+        -------
+        int
+            ``dt`` over the servo period.
+        """
+        servo = self.servo_period
+        ticks = round(validation.positive("dt", dt) / servo)
+        if ticks < 1 or abs(ticks * servo - dt) > 1e-9 * dt:
+            raise ValueError(f"dt ({dt:g} s) must be a whole number of servo periods "
+                             f"({servo:g} s)")
+        return ticks
+
     def workspace(self, m: int) -> FloatArray:
         """Return the workspace half-extents for the first ``m`` world axes, m.
 
@@ -154,9 +299,10 @@ class DeviceProfile:
             Commanded velocity, m/s.
         """
         d = np.asarray(d_m, dtype=np.float64)
-        norm = np.sqrt(np.sum(d * d, axis=-1, keepdims=True))
-        shrink = np.maximum(0.0, 1.0 - self.dead_zone_m / np.maximum(norm, 1e-300))
-        return self.velocity_gain * d * shrink
+        rows = np.ascontiguousarray(d.reshape(-1, d.shape[-1]))
+        out = np.empty_like(rows)
+        commanded_velocities(rows, self.velocity_gain, self.dead_zone_m, out)
+        return out.reshape(d.shape)
 
     def displacement_for(self, x2d: ArrayLike) -> FloatArray:
         """Return the stylus displacement (m) that commands ``x2d`` (inverse map).
@@ -190,7 +336,11 @@ class DeviceProfile:
         numpy.ndarray
             Force in newtons.
         """
-        return self.clamped(self.force_scale * np.asarray(F, dtype=np.float64))
+        force = np.asarray(F, dtype=np.float64)
+        rows = np.ascontiguousarray(force.reshape(-1, force.shape[-1]))
+        out = np.empty_like(rows)
+        device_forces(rows, np.full(rows.shape[0], self.force_scale), self.peak_force_n, out)
+        return out.reshape(force.shape)
 
     def clamped(self, force_n: ArrayLike) -> FloatArray:
         """Return ``force_n`` (N) clamped by norm to the peak force.
@@ -206,96 +356,10 @@ class DeviceProfile:
             The clamped force, N.
         """
         force = np.asarray(force_n, dtype=np.float64)
-        norm = np.sqrt(np.sum(force * force, axis=-1, keepdims=True))
-        return force * np.minimum(1.0, self.peak_force_n / np.maximum(norm, 1e-300))
-
-
-@dataclass(frozen=True)
-class ForceSegment:
-    """The device force over one control period, as the servo loop renders it.
-
-    At servo tick ``j = 0, 1, …`` of the period the force is
-    ``g_j (R0 + ΔR α_j)`` with ``α_j = min(1, (j+1) c)`` (the rate limit moves the
-    force in a straight line towards the held target, at most ``rate·period`` per
-    tick) and ``g_j = clip(g0 + s (j+1), 0, 1)`` (the output ramp). Batch-first:
-    arrays ``(..., m)`` and ``(...,)``.
-    """
-
-    start: FloatArray
-    delta: FloatArray
-    rate: FloatArray
-    gain: FloatArray
-    slope: FloatArray
-
-    def end(self, ticks: int) -> tuple[FloatArray, FloatArray]:
-        """Return the rate-limited force (before the ramp) and the gain after ``ticks`` ticks.
-
-        Parameters
-        ----------
-        ticks : int
-            Ticks in the period.
-
-        Returns
-        -------
-        tuple of numpy.ndarray
-            ``(R, g)``.
-        """
-        alpha = np.minimum(1.0, ticks * self.rate)
-        return (self.start + self.delta * alpha[..., None],
-                ramp_gain(self.gain + self.slope * ticks))
-
-
-def ramp_gain(value: ArrayLike) -> FloatArray:
-    """Clip a ramp gain to [0, 1], snapping round-off within 1e-12 of either end.
-
-    Parameters
-    ----------
-    value : array_like
-        The unclipped gain.
-
-    Returns
-    -------
-    numpy.ndarray
-        The gain: exactly 0 when ramped off, exactly 1 when on.
-    """
-    g = np.clip(np.asarray(value, dtype=float), 0.0, 1.0)
-    return np.where(g < 1e-12, 0.0, np.where(g > 1.0 - 1e-12, 1.0, g))
-
-
-def force_segment(device: DeviceProfile, limited: FloatArray, gain: FloatArray,
-                  target_n: FloatArray, enabled: ArrayLike, period: float) -> ForceSegment:
-    """Return the next period's :class:`ForceSegment`.
-
-    Parameters
-    ----------
-    device : DeviceProfile
-        Rate limit and ramp time.
-    limited : numpy.ndarray
-        Rate-limited force at the end of the last period ``(..., m)``, N.
-    gain : numpy.ndarray
-        Output gain at the end of the last period ``(...,)``.
-    target_n : numpy.ndarray
-        The held device force ``(..., m)``, N (already clamped to the peak).
-    enabled : array_like
-        Whether the output is on ``(...,)`` (off: ramp down).
-    period : float
-        Tick length, s.
-
-    Returns
-    -------
-    ForceSegment
-        The period's force.
-    """
-    delta = target_n - limited
-    distance = np.sqrt(np.sum(delta * delta, axis=-1))
-    step = device.force_rate_n_per_s * period
-    with np.errstate(divide="ignore"):
-        rate = np.where(distance > 0.0, step / distance, math.inf)
-    ramp = period / device.force_ramp_s
-    slope = np.where(np.asarray(enabled, dtype=bool), ramp, -ramp)
-    return ForceSegment(start=np.asarray(limited, dtype=float), delta=delta,
-                        rate=np.asarray(rate, dtype=float),
-                        gain=np.asarray(gain, dtype=float), slope=slope)
+        rows = np.ascontiguousarray(force.reshape(-1, force.shape[-1]))
+        out = np.empty_like(rows)
+        device_forces(rows, np.ones(rows.shape[0]), self.peak_force_n, out)
+        return out.reshape(force.shape)
 
 
 class ForceOutput:
@@ -324,17 +388,26 @@ class ForceOutput:
 
     def reset(self) -> None:
         """Output off, nothing held, budget cold."""
-        self._limited = np.zeros(self.dim)
-        self._gain = np.zeros(())
-        self.target_n = np.zeros(self.dim)
-        self._segment = force_segment(self.device, self._limited, self._gain, self.target_n,
-                                      False, self.period)
-        self._scalars = (float(self._segment.rate), float(self._segment.gain),
-                         float(self._segment.slope))
+        dim = self.dim
+        self._limited = np.zeros((1, dim))
+        self._gain = np.zeros(1)
+        self._target = np.zeros((1, dim))
+        # The segment of this control period (device.begin_segments), one row.
+        self._start = np.zeros((1, dim))
+        self._delta = np.zeros((1, dim))
+        self._rate = np.full(1, math.inf)
+        self._gain0 = np.zeros(1)
+        self._slope = np.full(1, -self.period / self.device.force_ramp_s)
+        self._force = np.zeros((1, dim))
         self._tick = 0
-        self.force_n = np.zeros(self.dim)
+        self.force_n = np.zeros(dim)
         self.mean_square_n2 = 0.0
         self.over_budget = False
+
+    @property
+    def target_n(self) -> FloatArray:
+        """The held device force the output moves towards, N."""
+        return self._target[0].copy()
 
     def hold(self, target_n: ArrayLike | None, enabled: bool) -> None:
         """Start a control period: render ``target_n`` (N) if ``enabled``, else ramp off.
@@ -349,25 +422,25 @@ class ForceOutput:
             Whether the output is on.
         """
         if self._tick:
-            self._limited, self._gain = self._segment.end(self._tick)
-        target = np.asarray(np.nan if target_n is None else target_n, dtype=float)
-        if target.shape == (self.dim,) and np.all(np.isfinite(target)):
-            self.target_n = self.device.clamped(target)
-        self._segment = force_segment(self.device, self._limited, self._gain, self.target_n,
-                                      enabled, self.period)
-        self._scalars = (float(self._segment.rate), float(self._segment.gain),
-                         float(self._segment.slope))
+            end_segments(self._start, self._delta, self._rate, self._gain0, self._slope,
+                         self._tick, self._limited, self._gain)
+        candidate = np.asarray(np.nan if target_n is None else target_n, dtype=float)
+        update = candidate.shape == (self.dim,) and bool(np.all(np.isfinite(candidate)))
+        device = self.device
+        begin_segments(candidate.reshape(1, self.dim) if update else self._target,
+                       np.array([update]), np.array([enabled]), device.peak_force_n,
+                       self._limited, self._gain, self._target,
+                       device.force_rate_n_per_s * self.period,
+                       self.period / device.force_ramp_s, self._start, self._delta,
+                       self._rate, self._gain0, self._slope)
         self._tick = 0
 
     def tick(self) -> FloatArray:
         """Return the force for the next servo tick, N; update the continuous budget."""
-        # ForceSegment.at in scalar arithmetic: this runs at 1 kHz in the live loop.
-        rate, gain, slope = self._scalars
         self._tick += 1
-        alpha = min(1.0, self._tick * rate)
-        g = min(1.0, max(0.0, gain + slope * self._tick))
-        g = 0.0 if g < 1e-12 else 1.0 if g > 1.0 - 1e-12 else g  # as ramp_gain
-        self.force_n = g * (self._segment.start + self._segment.delta * alpha)
+        segment_forces(self._start, self._delta, self._rate, self._gain0, self._slope,
+                       self._tick, self._force)
+        self.force_n = self._force[0].copy()
         square = float(self.force_n @ self.force_n)
         self.mean_square_n2 += (square - self.mean_square_n2) * self._decay
         limit = self.device.continuous_force_n ** 2
@@ -379,5 +452,6 @@ class ForceOutput:
     @property
     def gain(self) -> float:
         """Output gain now, in [0, 1]."""
-        _, gain, slope = self._scalars
-        return float(ramp_gain(gain + slope * self._tick))
+        _, gain = limit_and_ramp(float(self._tick), self._rate[0], self._gain0[0],
+                                 self._slope[0])
+        return float(gain)

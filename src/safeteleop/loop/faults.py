@@ -115,6 +115,33 @@ def is_stale(age: ArrayLike, timeout: float) -> np.ndarray:
     return ~(np.asarray(age, dtype=float) <= timeout)
 
 
+def signal_faults(arrived: ArrayLike, age: ArrayLike, finite_now: ArrayLike,
+                  timeout: float) -> tuple[np.ndarray, np.ndarray]:
+    """Return where a signal is stale and where it is fresh but not finite (batch-first).
+
+    A signal that never arrived is neither: the loop waits for it.
+
+    Parameters
+    ----------
+    arrived : array_like
+        Whether any sample has arrived.
+    age : array_like
+        Time since the newest one arrived, s.
+    finite_now : array_like
+        Whether the newest one is finite.
+    timeout : float
+        The watchdog's timeout, s.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        ``(stale, nonfinite)``, boolean.
+    """
+    received = np.asarray(arrived, dtype=bool)
+    stale = received & is_stale(age, timeout)
+    return stale, received & ~stale & ~np.asarray(finite_now, dtype=bool)
+
+
 def finite(*values: ArrayLike) -> bool:
     """Whether every entry of every value is a finite number.
 
@@ -264,17 +291,16 @@ class FaultHandler:
             Enabled or the safe state, with the reasons.
         """
         active: set[Fault] = set()
-        if self._had_input:
-            if is_stale(now - self._input_arrival, self.policy.stale_input_s):
-                active.add(Fault.STALE_INPUT)
-            elif not self._input_finite:
-                active.add(Fault.NONFINITE_INPUT)
-        if self._state_arrival == -math.inf:
-            pass  # no state yet: waiting, not a fault
-        elif is_stale(now - self._state_arrival, self.policy.stale_state_s):
-            active.add(Fault.STALE_STATE)
-        elif not self._state_finite:
-            active.add(Fault.NONFINITE_STATE)
+        for arrived, arrival, finite_now, timeout, (stale, nonfinite) in (
+                (self._had_input, self._input_arrival, self._input_finite,
+                 self.policy.stale_input_s, (Fault.STALE_INPUT, Fault.NONFINITE_INPUT)),
+                (self._state_arrival > -math.inf, self._state_arrival, self._state_finite,
+                 self.policy.stale_state_s, (Fault.STALE_STATE, Fault.NONFINITE_STATE))):
+            is_old, is_bad = signal_faults(arrived, now - arrival, finite_now, timeout)
+            if is_old:
+                active.add(stale)
+            elif is_bad:
+                active.add(nonfinite)
         if active & {Fault.STALE_INPUT, Fault.NONFINITE_INPUT} and self.policy.rearm:
             self._armed = False
         self._transitions(now, active)

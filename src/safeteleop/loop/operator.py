@@ -24,20 +24,208 @@ The operator's L2 gain from device force to commanded velocity is
 
 where ``G`` is the device's velocity gain (the dead-zone and the workspace stops
 are nonexpansive, so they do not add gain). The small-gain condition of the
-paper is ``c_F γ_h / k < 1``.
+paper is ``c_F γ_h / k < 1`` (:func:`small_gain_number`).
+
+The hand's tick (:func:`hand_step`), the plan's smoothstep easing
+(:func:`smoothstep_weights`) and ``γ_h`` (:func:`peak_gain`) are each one function,
+compiled where the batch simulator's kernels call them, that this module's objects
+call too.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit, prange
 from numpy.typing import ArrayLike
-from scipy import interpolate, linalg
+from scipy import interpolate
 
 from safeteleop import validation
 from safeteleop.loop.device import DeviceProfile
 from safeteleop.validation import FloatArray
+
+#: Frequencies at which :func:`peak_gain` searches, relative to the hand's natural
+#: frequency ``√(K_h/M)``: zero, then 400 points from 10⁻³ to 10².
+GAIN_GRID = np.concatenate([[0.0], np.geomspace(1e-3, 1e2, 400)])
+_GOLDEN = 0.618033988749895
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _response(w, mass, damping, stiffness, reaction, delay):  # pragma: no cover - compiled
+    """``|K_h G_v e^{-jωτ} + 1| / |K_h − Mω² + jBω|`` at ``ω = w``, m/N."""
+    re = stiffness * reaction * math.cos(w * delay) + 1.0
+    im = -stiffness * reaction * math.sin(w * delay)
+    den_re = stiffness - mass * w * w
+    den_im = damping * w
+    return math.sqrt((re * re + im * im) / (den_re * den_re + den_im * den_im))
+
+
+@njit(cache=True, error_model="numpy")
+def peak_gain(mass, damping, stiffness, reaction, delay, grid):  # pragma: no cover
+    """``sup_ω |d/f|(jω)`` (m/N): the best of ``grid`` (× ``√(K_h/M)``), refined.
+
+    The grid's best point is refined by 40 golden-section steps within ±4 % of it.
+    """
+    natural = math.sqrt(stiffness / mass)
+    best_w = 0.0
+    best = 0.0
+    for i in range(grid.shape[0]):
+        w = grid[i] * natural
+        value = _response(w, mass, damping, stiffness, reaction, delay)
+        if value > best:
+            best = value
+            best_w = w
+    low = best_w * 0.96
+    high = best_w * 1.04 + 1e-9
+    for _ in range(40):
+        a = high - _GOLDEN * (high - low)
+        b = low + _GOLDEN * (high - low)
+        value_a = _response(a, mass, damping, stiffness, reaction, delay)
+        value_b = _response(b, mass, damping, stiffness, reaction, delay)
+        if value_a > value_b:
+            high = b
+        else:
+            low = a
+        best = max(best, value_a, value_b)
+    return best
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def peak_gains(mass, damping, stiffness, reaction, delay, grid, out):  # pragma: no cover
+    """:func:`peak_gain` of every operator of a population, in parallel, into ``out``."""
+    for n in prange(mass.shape[0]):
+        out[n] = peak_gain(mass[n], damping[n], stiffness[n], reaction[n], delay[n], grid)
+
+
+def small_gain_number(force_scale: ArrayLike, gamma_h: ArrayLike, k: ArrayLike) -> FloatArray:
+    """Return ``c_F γ_h / k``: the paper's small-gain condition holds when it is below 1.
+
+    Parameters
+    ----------
+    force_scale : array_like
+        ``c_F``, N per m/s² of rendered force.
+    gamma_h : array_like
+        The operator's L2 gain, (m/s)/N.
+    k : array_like
+        The projection's gain parameter (the force's L2 gain from ``x2d`` is ``1/k``).
+
+    Returns
+    -------
+    numpy.ndarray
+        The number (dimensionless).
+    """
+    return np.asarray(force_scale) * np.asarray(gamma_h) / np.asarray(k)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def hand_step(d, d_dot, plan, delayed, felt, stiffness, reaction, f00, f01, f10, f11, g0, g1,
+              limit):  # pragma: no cover - compiled
+    """One servo tick of one axis of the hand (exact ZOH), stopped at ``±limit``.
+
+    The drive ``K_h (d_plan + G_v f(t − τ)) + f`` is held over the tick; ``[[f00, f01],
+    [f10, f11]]`` and ``(g0, g1)`` are the tick's transition matrix and input vector.
+    Returns the new ``(d, ḋ)``; at a workspace face the stylus stops (``ḋ = 0``).
+    """
+    drive = stiffness * (plan + reaction * delayed) + felt
+    d_next = f00 * d + f01 * d_dot + g0 * drive
+    rate = f10 * d + f11 * d_dot + g1 * drive
+    if d_next > limit or d_next < -limit:
+        return min(max(d_next, -limit), limit), 0.0
+    return d_next, rate
+
+
+@njit(cache=True, error_model="numpy")
+def hand_steps(d, d_dot, plan, delayed, felt, stiffness, reaction, phi, gamma, limit, d_out,
+               d_dot_out):  # pragma: no cover - compiled
+    """:func:`hand_step` for every axis of one hand, into ``d_out`` and ``d_dot_out``."""
+    for a in range(d.shape[0]):
+        d_out[a], d_dot_out[a] = hand_step(d[a], d_dot[a], plan[a], delayed[a], felt[a],
+                                           stiffness, reaction, phi[0, 0], phi[0, 1],
+                                           phi[1, 0], phi[1, 1], gamma[0], gamma[1],
+                                           limit[a])
+
+
+def expm_batch(A: FloatArray) -> FloatArray:
+    """Return ``exp(A)`` for a stack ``(N, n, n)`` by scaling, Taylor series and squaring.
+
+    Parameters
+    ----------
+    A : numpy.ndarray
+        ``(N, n, n)`` matrices.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(N, n, n)`` exponentials (to round-off: 18 Taylor terms after scaling to
+        a norm below 1/2).
+    """
+    # Each matrix is scaled by its own norm, so a matrix's exponential does not depend
+    # on the others in the stack.
+    norm = np.abs(A).sum(axis=-1).max(axis=-1) if A.size else np.zeros(A.shape[:-2])
+    squarings = np.where(norm > 0.5, np.ceil(np.log2(np.maximum(norm, 0.5) / 0.5)), 0.0)
+    scaled = A / (2.0**squarings)[:, None, None]
+    identity = np.broadcast_to(np.eye(A.shape[-1]), A.shape)
+    result = identity.copy()
+    term = identity.copy()
+    for order in range(1, 19):
+        term = term @ scaled / order
+        result = result + term
+    for count in range(int(squarings.max(initial=0.0))):
+        result = np.where((squarings > count)[:, None, None], result @ result, result)
+    return result
+
+
+def hand_transitions(mass_kg: ArrayLike, damping_ns_per_m: ArrayLike,
+                     stiffness_n_per_m: ArrayLike, period: float) -> tuple[FloatArray, FloatArray]:
+    """Return the exact zero-order-hold discretisation of hands over one tick.
+
+    The state ``z = (d, ḋ)`` moves as ``z⁺ = Φ z + Γ u`` under the held input
+    ``u = K_h d_int + f`` of ``M d̈ + B ḋ + K_h d = u``.
+
+    Parameters
+    ----------
+    mass_kg, damping_ns_per_m, stiffness_n_per_m : array_like
+        ``(N,)`` hand parameters.
+    period : float
+        Tick length, s.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        ``Φ (N, 2, 2)`` and ``Γ (N, 2)``, contiguous.
+    """
+    mass = np.atleast_1d(np.asarray(mass_kg, dtype=float))
+    augmented = np.zeros((mass.shape[0], 3, 3))
+    augmented[:, 0, 1] = 1.0
+    augmented[:, 1, 0] = -np.asarray(stiffness_n_per_m) / mass
+    augmented[:, 1, 1] = -np.asarray(damping_ns_per_m) / mass
+    augmented[:, 1, 2] = 1.0 / mass
+    transition = expm_batch(augmented * period)
+    return (np.ascontiguousarray(transition[:, :2, :2]),
+            np.ascontiguousarray(transition[:, :2, 2]))
+
+
+def smoothstep_weights(times: FloatArray, t: ArrayLike) -> tuple[np.ndarray, FloatArray]:
+    """Return the segment of ``times`` that holds each ``t`` and its eased position ``3u² − 2u³``.
+
+    Parameters
+    ----------
+    times : numpy.ndarray
+        Increasing keyframe times ``(n,)``, s.
+    t : array_like
+        Times, s; held at the first and last keyframe outside them.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        Segment indices (``0 … n−2``) and the easing in ``[0, 1]``, each shaped as ``t``.
+    """
+    t = np.clip(np.asarray(t, dtype=np.float64), times[0], times[-1])
+    index = np.clip(np.searchsorted(times, t, side="right") - 1, 0, times.size - 2)
+    u = (t - times[index]) / (times[index + 1] - times[index])
+    return index, u * u * (3.0 - 2.0 * u)
 
 
 @dataclass(frozen=True)
@@ -105,12 +293,9 @@ class OperatorModel:
         float
             ``γ_h`` in (m/s)/N.
         """
-        omega_n = np.sqrt(self.stiffness_n_per_m / self.mass_kg)
-        grid = np.concatenate([[0.0], np.geomspace(1e-3, 1e4, 40001)])
-        dense = np.linspace(0.2 * omega_n, 3.0 * omega_n, 40001)  # around the resonance
-        peak = max(float(np.max(self.frequency_response(grid))),
-                   float(np.max(self.frequency_response(dense))))
-        return device.velocity_gain * peak
+        return device.velocity_gain * peak_gain(
+            self.mass_kg, self.damping_ns_per_m, self.stiffness_n_per_m,
+            self.reaction_gain_m_per_n, self.reaction_delay_s, GAIN_GRID)
 
 
 @dataclass(frozen=True)
@@ -216,10 +401,7 @@ def smoothstep_plan(t: ArrayLike, times: FloatArray, keyframes: FloatArray) -> F
     numpy.ndarray
         ``(..., m)`` displacements.
     """
-    t = np.asarray(t, dtype=np.float64)
-    index = np.clip(np.searchsorted(times, t, side="right") - 1, 0, times.size - 2)
-    u = (t - times[index]) / (times[index + 1] - times[index])
-    ease = u * u * (3.0 - 2.0 * u)
+    index, ease = smoothstep_weights(times, t)
     start = keyframes[index]
     return start + (keyframes[index + 1] - start) * ease[..., None]
 
@@ -245,14 +427,9 @@ class SimulatedOperator:
         self.dim = plan.dim
         self.period = device.servo_period
         self._limit = device.workspace(self.dim)
-        M, B, K = model.mass_kg, model.damping_ns_per_m, model.stiffness_n_per_m
-        # Exact zero-order-hold discretisation of z = (d, ḋ), input K·d_int + f.
-        augmented = np.zeros((3, 3))
-        augmented[:2, :2] = [[0.0, 1.0], [-K / M, -B / M]]
-        augmented[1, 2] = 1.0 / M
-        transition = linalg.expm(augmented * self.period)
-        self._phi = transition[:2, :2]
-        self._gamma = transition[:2, 2]
+        phi, gamma = hand_transitions(model.mass_kg, model.damping_ns_per_m,
+                                      model.stiffness_n_per_m, self.period)
+        self._phi, self._gamma = phi[0], gamma[0]
         self._delay_ticks = round(model.reaction_delay_s / self.period)
         # The plan sampled once at the device rate (held after its last keyframe).
         ticks = np.arange(int(np.ceil(plan.times[-1] / self.period)) + 2) * self.period
@@ -285,14 +462,11 @@ class SimulatedOperator:
         delayed = self._felt[(self._head + 1) % self._felt.shape[0]]
         self._head = (self._head + 1) % self._felt.shape[0]
         plan = self._plan_ticks[min(self._tick, self._plan_ticks.shape[0] - 1)]
-        intention = plan + self.model.reaction_gain_m_per_n * delayed
-        drive = self.model.stiffness_n_per_m * intention + force_n
-        d = self._phi[0, 0] * self.d + self._phi[0, 1] * self.d_dot + self._gamma[0] * drive
-        d_dot = self._phi[1, 0] * self.d + self._phi[1, 1] * self.d_dot + self._gamma[1] * drive
-        # The workspace faces stop the stylus (an inelastic end stop).
-        stopped = np.abs(d) > self._limit
-        self.d = np.clip(d, -self._limit, self._limit)
-        self.d_dot = np.where(stopped, 0.0, d_dot)
+        d, d_dot = np.empty(self.dim), np.empty(self.dim)
+        hand_steps(self.d, self.d_dot, plan, delayed, np.asarray(force_n, dtype=float),
+                   self.model.stiffness_n_per_m, self.model.reaction_gain_m_per_n, self._phi,
+                   self._gamma, self._limit, d, d_dot)
+        self.d, self.d_dot = d, d_dot
         self._tick += 1
         self.t = self._tick * self.period
         return self.d

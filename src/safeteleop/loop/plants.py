@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike
 
 from safeteleop import validation
@@ -22,6 +23,16 @@ from safeteleop.law.barriers import Barrier
 from safeteleop.validation import FloatArray
 
 PLANTS = ("point", "mujoco")
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def integrate(p, v, a, dt):  # pragma: no cover - compiled
+    """Advance the double integrator ``dt`` under a held acceleration ``a``, exactly.
+
+    ``(p + v dt + a dt²/2, v + a dt)``, for scalars or arrays alike (the batch
+    simulator's kernels call it per axis, :class:`DoubleIntegrator` per vector).
+    """
+    return p + v * dt + 0.5 * a * dt * dt, v + a * dt
 
 
 @runtime_checkable
@@ -99,8 +110,7 @@ class DoubleIntegrator:
             Disturbance acceleration ``(m,)``, m/s².
         """
         a = u if disturbance is None else u + disturbance
-        self._p = self._p + self._v * dt + 0.5 * a * dt * dt
-        self._v = self._v + a * dt
+        self._p, self._v = integrate(self._p, self._v, np.asarray(a, dtype=float), float(dt))
 
 
 def make_plant(kind: str, barriers: Sequence[Barrier], start_position: ArrayLike) -> Plant:

@@ -22,7 +22,7 @@ import numpy as np
 from scipy import stats
 
 from safeteleop.law.barriers import Barrier
-from safeteleop.law.l2_gain import l2_radius_sq
+from safeteleop.law.l2_gain import l2_bound, l2_radius_sq
 from safeteleop.law.passivity import passivity_ball
 from safeteleop.law.storage import EnergyRate, storage
 from safeteleop.loop.simulation import SimulationResult
@@ -68,7 +68,7 @@ def l2_inequality(run: SimulationResult, k: float, k_v: float,
     """
     force_energy = float(np.sum(run.F**2) * run.dt)
     input_energy = float(np.sum(run.x2d**2) * run.dt)
-    bound = input_energy / k**2 + 2.0 / k * (float(storage(run.v[0], k_v)) + E0)
+    bound = float(l2_bound(input_energy, k, storage(run.v[0], k_v), E0))
     return {"force_energy": force_energy, "input_energy": input_energy, "bound": bound,
             "margin": bound - force_energy}
 

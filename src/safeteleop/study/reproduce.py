@@ -25,9 +25,10 @@ import numpy as np
 from safeteleop.config.laws import Condition
 from safeteleop.config.scenario import Scenario
 from safeteleop.io.recording import McapRecorder
-from safeteleop.loop.operator import SimulatedOperator
+from safeteleop.law.barriers import barrier_values
+from safeteleop.loop.operator import small_gain_number
 from safeteleop.loop.plants import PLANTS, Plant
-from safeteleop.loop.simulation import SimulationResult, barrier_values, shadow_forces, simulate
+from safeteleop.loop.simulation import SimulationResult, shadow_forces
 from safeteleop.study import characteristics as checks
 from safeteleop.study.figures import plot_closed_loop, plot_forces, plot_plants, plot_states
 
@@ -99,7 +100,7 @@ def condition_metrics(run: SimulationResult, condition: Condition, scenario: Sce
         "faults": run.faults,
         "paused_fraction": float(1.0 - np.mean(run.enabled)) if run.enabled.size else 0.0,
         "channel_packets": run.channel,
-        "small_gain": (scenario.device.force_scale * gamma_h / law.k
+        "small_gain": (float(small_gain_number(scenario.device.force_scale, gamma_h, law.k))
                        if law.guaranteed else None),
     }
 
@@ -109,14 +110,8 @@ ServoHook = Callable[[float, np.ndarray, np.ndarray, bool], None]
 
 def _fly(scenario: Scenario, condition: Condition, plant: Plant, path: Path | None,
          kind: str, plant_name: str, on_servo: ServoHook | None = None) -> SimulationResult:
-    operator = SimulatedOperator(scenario.operator, scenario.plan, scenario.device)
-    generator = condition.law.create(scenario.barriers, scenario.dt, scenario.K)
-    options = {"start_position": scenario.start_position,
-               "start_velocity": scenario.start_velocity, "disturbance": scenario.disturbance,
-               "channel": scenario.channel, "faults": scenario.faults}
     if path is None:
-        return simulate(plant, generator, operator, scenario.device, scenario.barriers,
-                        scenario.duration, **options)  # type: ignore[arg-type]
+        return scenario.simulate(condition.law, plant)
     metadata = {"scenario": scenario.name, "condition": condition.label, "evaluation": kind,
                 "plant": plant_name, "dt": str(scenario.dt),
                 "duration": str(scenario.duration), "channel": scenario.channel.describe()}
@@ -127,9 +122,8 @@ def _fly(scenario: Scenario, condition: Condition, plant: Plant, path: Path | No
             if on_servo is not None:
                 on_servo(t, d, force, contact)
 
-        run = simulate(plant, generator, operator, scenario.device, scenario.barriers,
-                       scenario.duration, on_control=recorder.control, on_servo=servo,
-                       on_fault=recorder.fault, **options)  # type: ignore[arg-type]
+        run = scenario.simulate(condition.law, plant, on_control=recorder.control,
+                                on_servo=servo, on_fault=recorder.fault)
         recorder.summary["channel"] = run.channel
         return run
 

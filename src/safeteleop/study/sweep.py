@@ -17,7 +17,9 @@ from pathlib import Path
 import numpy as np
 
 from safeteleop.config.sweep import SweepConfig, SweepTask
-from safeteleop.loop.batch import PROFILES, sample_population, simulate_batch
+from safeteleop.loop.batch import simulate_batch
+from safeteleop.loop.operator import small_gain_number
+from safeteleop.loop.population import PROFILES, sample_population
 
 
 def run_task(task: SweepTask) -> dict[str, np.ndarray]:
@@ -44,9 +46,8 @@ def run_task(task: SweepTask) -> dict[str, np.ndarray]:
                                    **dict(task.ranges))  # type: ignore[arg-type]
     # Packet fates are paired too: operator i of chunk c has the same stream in every group.
     law = task.condition.law
-    result = simulate_batch(law, task.scene.barriers, task.dt, scenario.K,
-                            population, device, task.duration,
-                            start_position=scenario.start_position,
+    result = simulate_batch(law, task.scene.barriers, population, device, task.duration,
+                            dt=task.dt, K=scenario.K, start_position=scenario.start_position,
                             start_velocity=scenario.start_velocity, channel=task.channel,
                             faults=scenario.faults,
                             loops=task.chunk * 10**7 + np.arange(task.size))
@@ -62,7 +63,7 @@ def run_task(task: SweepTask) -> dict[str, np.ndarray]:
         "reaction_gain_m_per_n": population.reaction_gain_m_per_n,
         "reaction_delay_s": population.reaction_delay_s,
         "force_scale": population.force_scale, "gamma_h": result.gamma_h,
-        "small_gain_number": population.force_scale * result.gamma_h / law.k,
+        "small_gain_number": small_gain_number(population.force_scale, result.gamma_h, law.k),
         "channel": np.full(n, task.channel.describe()),
         "delay_s": np.full(n, task.channel.delay_s),
         "jitter_s": np.full(n, task.channel.jitter_s),

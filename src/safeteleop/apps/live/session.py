@@ -1,0 +1,307 @@
+"""Fly it live: a real-time loop, a browser page, keyboard/gamepad input, recording.
+
+``safeteleop fly`` runs the one loop of :mod:`safeteleop.loop.simulation` in real time:
+
+- a 1 kHz thread reads the input (keyboard or gamepad from the page, the simulated
+  operator, or a haptic device over ROS), steps the generator every ``dt`` with the
+  force held between steps, and advances the plant; it measures its own period jitter
+  and missed deadlines;
+- the page (``http://127.0.0.1:PORT/``, bound to ``--host``) is a thin bar that turns
+  keys (↑↓←→ / WASD) or a gamepad's left stick into a stylus displacement over a
+  WebSocket (and rumbles the gamepad with ``|F|``), around a `viser
+  <https://viser.studio>`_ view: the 3D scene (UAV, obstacles, ``F`` as an arrow and
+  ``F_ref`` as a ghost one), the first-person image on the MuJoCo plant, the tank
+  gauge, live plots, and controls for the method, ``k`` and ``E_max`` and a reset;
+- every session writes an MCAP log (the schemas of ``reproduce``), finished on Ctrl-C.
+
+**Safety** is :mod:`safeteleop.loop.faults`' (the scenario's ``[faults]`` timeouts):
+input older than 0.5 s (page closed, gamepad unplugged) or non-finite, or a UAV
+state older than 0.1 s, → commanded velocity zero and the force ramped to zero by
+the device output (:class:`~safeteleop.loop.device.ForceOutput`, which also limits the
+force rate and ramps the output on at the start); the page and the log say why.
+After an input fault the operator re-arms (Space, or the page's *arm* link) with
+the stylus at rest. ``--channel`` puts a network between the station and the UAV.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from safeteleop.config.laws import Condition
+from safeteleop.config.scenario import Scenario
+from safeteleop.io.recording import McapRecorder
+from safeteleop.loop.channel import ChannelModel
+from safeteleop.loop.operator import SimulatedOperator
+from safeteleop.loop.plants import Plant
+from safeteleop.loop.station import ClosedLoop, ControlStep, Station
+from safeteleop.validation import FloatArray
+
+logger = logging.getLogger(__name__)
+INPUTS = ("keyboard", "gamepad", "operator", "ros")
+
+
+class InputChannel:
+    """The latest stylus displacement (world axes, m) and when it arrived; thread-safe."""
+
+    def __init__(self, dim: int) -> None:
+        self._lock = threading.Lock()
+        self._d = np.zeros(dim)
+        self._time = -math.inf
+        self.source = "none"
+
+    def update(self, d: FloatArray, source: str) -> None:
+        """Store a new displacement.
+
+        Parameters
+        ----------
+        d : numpy.ndarray
+            Displacement, m.
+        source : str
+            Where it came from.
+        """
+        if d.shape != self._d.shape:
+            return  # malformed input is ignored; the watchdog handles silence
+        # Non-finite values are kept: the fault handler turns them into the safe state.
+        with self._lock:
+            self._d = d.copy()
+            self._time = time.monotonic()
+            self.source = source
+
+    def latest(self) -> tuple[FloatArray, float]:
+        """Return the displacement and its age, s."""
+        with self._lock:
+            return self._d.copy(), time.monotonic() - self._time
+
+
+@dataclass
+class LoopStats:
+    """Period statistics of the real-time loop (µs)."""
+
+    periods_us: deque[float] = field(default_factory=lambda: deque(maxlen=20000))
+    missed: int = 0
+    ticks: int = 0
+
+    def summary(self) -> dict[str, float]:
+        """Return p50, p99 and max period and the missed deadlines."""
+        if not self.periods_us:
+            return {"p50_us": 0.0, "p99_us": 0.0, "max_us": 0.0, "missed": self.missed,
+                    "ticks": self.ticks}
+        values = np.array(self.periods_us)
+        return {"p50_us": float(np.percentile(values, 50)),
+                "p99_us": float(np.percentile(values, 99)), "max_us": float(values.max()),
+                "missed": self.missed, "ticks": self.ticks}
+
+
+class LiveSession:
+    """The real-time loop (see the module docstring).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Obstacles, start, dt, K, device, watchdogs and (for ``operator`` input) the
+        operator.
+    plant : str
+        ``point`` or ``mujoco``.
+    condition : Condition
+        The initial force law.
+    source : str
+        ``keyboard``, ``gamepad``, ``operator`` or ``ros``.
+    log_path : pathlib.Path
+        MCAP log to write.
+    channel : ChannelModel, optional
+        A network on the UAV state and command links (default: the scenario's).
+    """
+
+    def __init__(self, scenario: Scenario, plant: str, condition: Condition, source: str,
+                 log_path: Path, channel: ChannelModel | None = None) -> None:
+        if source not in INPUTS:
+            raise ValueError(f"input must be one of {list(INPUTS)}, got {source!r}")
+        self.scenario = scenario
+        self.device = scenario.device
+        self.dim = scenario.dim
+        self.plant_name = plant
+        self.plant: Plant = scenario.plant(plant)
+        self.plant.reset(scenario.start_position, scenario.start_velocity)
+        self.condition = condition
+        self.generator = condition.law.create(scenario.barriers, scenario.dt, scenario.K)
+        self.source = source
+        self.input = InputChannel(self.dim)
+        self.operator = (SimulatedOperator(scenario.operator, scenario.plan, self.device)
+                         if source == "operator" else None)
+        self.channel = scenario.channel if channel is None else channel
+        self.station = Station(self.generator, self.device, scenario.barriers, self.dim,
+                               scenario.faults, self.channel)
+        self.handler = self.station.handler
+        self.output = self.station.output
+        # The loop of the simulation at the servo rate: device output, plant (and its
+        # disturbance), simulated operator.
+        self.loop = ClosedLoop(self.station, self.plant, self.operator, scenario.disturbance)
+        self.log_path = log_path
+        self.stats = LoopStats()
+        self.lock = threading.Lock()
+        self.stop_event = threading.Event()
+        self.fault = ""
+        self.arm_message = ""
+        self.latest: ControlStep | None = None
+        self.pending: Condition | None = None
+        self.reset_requested = False
+        self.arm_requested = False
+        self.history: deque[tuple[float, ...]] = deque(maxlen=400)
+        self.t = 0.0
+
+    @property
+    def faults(self) -> int:
+        """Fault onsets so far, every kind together."""
+        return sum(self.handler.counts.values())
+
+    def request(self, condition: Condition | None = None, reset: bool = False,
+                arm: bool = False) -> None:
+        """Ask the loop to switch force law, reset and/or re-arm at its next control step.
+
+        Parameters
+        ----------
+        condition : Condition, optional
+            The new law.
+        reset : bool
+            Put the UAV back at the start and empty the tank.
+        arm : bool
+            Re-arm the operator input after a fault (refused unless the input is fresh
+            and the stylus at rest).
+        """
+        if condition is not None:  # compile its kernels here, not in the 1 kHz loop
+            self._warm(condition)
+        with self.lock:
+            if condition is not None:
+                self.pending = condition
+            self.reset_requested = self.reset_requested or reset
+            self.arm_requested = self.arm_requested or arm
+
+    def _warm(self, condition: Condition) -> None:
+        scenario = self.scenario
+        condition.law.create(scenario.barriers, scenario.dt, scenario.K).step(
+            scenario.start_position, scenario.start_velocity, np.zeros(self.dim))
+
+    def _displacement(self) -> tuple[FloatArray, float]:
+        """Return the stylus displacement now and when it arrived (loop time, s)."""
+        if self.operator is not None:
+            return self.operator.d.copy(), self.t
+        d, age = self.input.latest()
+        return d, self.t - age
+
+    def _control(self, recorder: McapRecorder) -> None:
+        """One control step (:class:`~safeteleop.loop.station.Station`), logged and shown."""
+        arm = self._apply_requests()
+        d, arrival = self._displacement()
+        step = self.loop.control(self.t, d, arrival, arm=arm)
+        if arm:
+            self.arm_message = self.station.arm_message
+            logger.info("live loop: %s", self.arm_message)
+        if step.fault != self.fault:
+            (logger.warning if step.fault and not step.fault.startswith("waiting")
+             else logger.info)("live loop: %s", step.fault or "flying")
+            self.fault = step.fault
+        recorder.control(step)
+        with self.lock:
+            self.latest = step
+            self.history.append((step.t, float(step.h.min()), float(np.linalg.norm(step.v)),
+                                 float(np.linalg.norm(step.F)),
+                                 float(np.linalg.norm(step.F_ref))))
+
+    def run(self, duration: float | None = None) -> None:
+        """Run the loop until :meth:`stop` (or for ``duration`` seconds).
+
+        Parameters
+        ----------
+        duration : float, optional
+            Stop after this long, s.
+        """
+        servo = self.device.servo_period
+        ticks_per_control = self.device.ticks_per(self.scenario.dt)
+        self._warm(self.condition)
+        metadata = {"scenario": self.scenario.name,
+                    "scenario_source": str(self.scenario.source),
+                    "condition": self.condition.label,
+                    "evaluation": "live", "plant": self.plant_name, "input": self.source,
+                    "dt": str(self.scenario.dt), "channel": self.channel.describe()}
+        with McapRecorder(self.log_path, metadata) as recorder:
+            self.handler.on_event = recorder.fault
+            try:
+                start = time.perf_counter()
+                deadline = start
+                previous = start
+                tick = 0
+                while not self.stop_event.is_set():
+                    now = time.perf_counter()
+                    if tick > 0:
+                        self.stats.periods_us.append((now - previous) * 1e6)
+                        if now - deadline > servo:
+                            self.stats.missed += 1
+                    previous = now
+                    if tick % ticks_per_control == 0:
+                        self._control(recorder)
+                    rendered = self.loop.servo(self.t)
+                    d, _ = self._displacement()
+                    recorder.servo(self.t + servo, d, rendered,
+                                   bool(getattr(self.plant, "in_contact", False)))
+                    tick += 1
+                    self.stats.ticks = tick
+                    self.t = tick * servo
+                    if duration is not None and self.t >= duration:
+                        break
+                    deadline = start + tick * servo
+                    remaining = deadline - time.perf_counter()
+                    if remaining > 0.0004:
+                        time.sleep(remaining - 0.0003)
+                    while time.perf_counter() < deadline:
+                        pass
+            finally:
+                recorder.summary.update(loop=self.stats.summary(),
+                                        channel=self.station.network_stats())
+
+    def _apply_requests(self) -> bool:
+        with self.lock:
+            pending, reset, arm = self.pending, self.reset_requested, self.arm_requested
+            self.pending, self.reset_requested, self.arm_requested = None, False, False
+        if pending is not None:
+            self.condition = pending
+            self.generator = pending.law.create(self.scenario.barriers, self.scenario.dt,
+                                            self.scenario.K)
+            self.station.generator = self.generator
+        if reset:
+            self.plant.reset(self.scenario.start_position, self.scenario.start_velocity)
+            self.generator.reset()
+            if self.operator is not None:
+                self.operator.reset()
+        return arm
+
+    def stop(self) -> None:
+        """Ask the loop to finish (the log is then closed)."""
+        self.stop_event.set()
+
+    def status(self) -> dict[str, Any]:
+        """Return the latest state as plain data (for the page and for tests)."""
+        with self.lock:
+            step = self.latest
+        base: dict[str, Any] = {"t": self.t, "fault": self.fault, "faults": self.faults,
+                                "fault_counts": self.handler.summary(),
+                                "armed": self.handler.armed, "arm": self.arm_message,
+                                "method": self.condition.label, "input": self.source,
+                                "channel": self.channel.describe(),
+                                "loop": self.stats.summary(),
+                                "force_n": float(np.linalg.norm(self.output.force_n)),
+                                "force_gain": self.output.gain,
+                                "continuous_rms_n": math.sqrt(self.output.mean_square_n2)}
+        if step is not None:
+            base.update(p=step.p.tolist(), v=step.v.tolist(), x2d=step.x2d.tolist(),
+                        F=step.F.tolist(), F_ref=step.F_ref.tolist(), energy=step.energy,
+                        h_min=float(step.h.min()))
+        return base

@@ -1,0 +1,283 @@
+"""The batch simulator's compiled servo kernel: every loop's hand and plant over a period.
+
+:func:`advance` moves ``N`` closed loops through the servo ticks of one control
+period, with the same rules as the single loop, called from the modules that own
+them: the device force at each tick (:func:`~safeteleop.loop.device.segment_value`,
+the output stage's rate limit and ramp), the hand
+(:func:`~safeteleop.loop.operator.hand_step`) and the plant
+(:func:`~safeteleop.loop.plants.integrate`). Each hand feels the device's output over
+this period and reacts to what it felt ``τ`` earlier (zero before the start): the
+output's segments are kept in a ring of ``H`` periods. Loops run in chunks, ticks
+outside and loops inside, so the inner loop is vectorised across loops; a chunk whose
+forces are all constant over their segments (the usual case) takes the plain
+held-force loop.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from safeteleop.loop.device import limit_and_ramp, segment_value
+from safeteleop.loop.operator import hand_step
+from safeteleop.loop.plants import integrate
+
+#: Loops per chunk of the servo kernel.
+CHUNK = 256
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _constant(rate, gain, slope):  # pragma: no cover - compiled
+    """Whether a device-output segment has one value from its first tick on (on or off)."""
+    alpha, g = limit_and_ramp(1.0, rate, gain, slope)
+    return (alpha == 1.0 and g == 1.0 and slope >= 0.0) or (g == 0.0 and slope <= 0.0)
+
+
+@njit(cache=True, error_model="numpy")
+def _hands(start, size, tick0, period_ticks, delay, stiffness, reaction, phi,
+           gamma):  # pragma: no cover - compiled
+    """Per-loop constants of a chunk: the delayed tick, where it switches period, the hand."""
+    first = np.empty(size, dtype=np.int64)
+    switch = np.empty(size, dtype=np.int64)
+    stiff = np.empty(size)
+    react = np.empty(size)
+    f00 = np.empty(size)
+    f01 = np.empty(size)
+    f10 = np.empty(size)
+    f11 = np.empty(size)
+    g0 = np.empty(size)
+    g1 = np.empty(size)
+    for i in range(size):
+        n = start + i
+        first[i] = tick0 - delay[n]
+        switch[i] = (first[i] // period_ticks + 1) * period_ticks - first[i]
+        stiff[i] = stiffness[n]
+        react[i] = reaction[n]
+        f00[i], f01[i] = phi[n, 0, 0], phi[n, 0, 1]
+        f10[i], f11[i] = phi[n, 1, 0], phi[n, 1, 1]
+        g0[i], g1[i] = gamma[n, 0], gamma[n, 1]
+    return first, switch, stiff, react, f00, f01, f10, f11, g0, g1
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def advance(tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_rate, seg_gain, seg_slope,
+            period_ticks, phi, gamma, stiffness, reaction, delay, plan, limit, segment,
+            easing):  # pragma: no cover - compiled
+    """Advance every loop ``segment.size`` servo ticks from tick ``tick0`` (see the module).
+
+    ``segment``/``easing`` are the plan segment and its smoothstep easing at each tick
+    (:func:`~safeteleop.loop.operator.smoothstep_weights`), the same for every loop.
+    """
+    N = P.shape[0]
+    H = seg_start.shape[1]
+    felt_slot = (tick0 // period_ticks) % H
+    chunks = (N + CHUNK - 1) // CHUNK
+    for c in prange(chunks):
+        start = c * CHUNK
+        stop = min(N, start + CHUNK)
+        settled = True
+        for n in range(start, stop):
+            first = tick0 - delay[n]
+            period = first // period_ticks
+            for slot in (felt_slot, period % H, (period + 1) % H):
+                if not _constant(seg_rate[n, slot], seg_gain[n, slot], seg_slope[n, slot]):
+                    settled = False
+        if settled:
+            _chunk_held(start, stop, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta,
+                        seg_rate, seg_gain, seg_slope, period_ticks, phi, gamma, stiffness,
+                        reaction, delay, plan, limit, segment, easing, felt_slot)
+        else:
+            _chunk_shaped(start, stop, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta,
+                          seg_rate, seg_gain, seg_slope, period_ticks, phi, gamma, stiffness,
+                          reaction, delay, plan, limit, segment, easing, felt_slot)
+
+
+@njit(cache=True, error_model="numpy")
+def _chunk_held(start, stop, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_rate,
+                seg_gain, seg_slope, period_ticks, phi, gamma, stiffness, reaction, delay,
+                plan, limit, segment, easing, felt_slot):  # pragma: no cover - compiled
+    """Loops ``start:stop`` whose device forces are constant over their segments."""
+    m = P.shape[1]
+    H = seg_start.shape[1]
+    size = stop - start
+    before = np.empty(size)
+    after = np.empty(size)
+    felt = np.empty(size)
+    p = np.empty(size)
+    v = np.empty(size)
+    u = np.empty(size)
+    d = np.empty(size)
+    d_dot = np.empty(size)
+    low = np.empty(size)
+    rise = np.empty(size)
+    first, switch, stiff, react, f00, f01, f10, f11, g0, g1 = _hands(
+        start, size, tick0, period_ticks, delay, stiffness, reaction, phi, gamma)
+    for a in range(m):
+        for i in range(size):
+            n = start + i
+            period = first[i] // period_ticks
+            b, s_ = period % H, (period + 1) % H
+            # A constant segment's value at any tick (its first, say).
+            before[i] = segment_value(seg_start[n, b, a], seg_delta[n, b, a], 1.0,
+                                      seg_rate[n, b], seg_gain[n, b],
+                                      seg_slope[n, b]) if first[i] >= 0 else 0.0
+            after[i] = segment_value(seg_start[n, s_, a], seg_delta[n, s_, a], 1.0,
+                                     seg_rate[n, s_], seg_gain[n, s_], seg_slope[n, s_])
+            felt[i] = segment_value(seg_start[n, felt_slot, a], seg_delta[n, felt_slot, a],
+                                    1.0, seg_rate[n, felt_slot], seg_gain[n, felt_slot],
+                                    seg_slope[n, felt_slot])
+            p[i] = P[n, a]
+            v[i] = V[n, a]
+            u[i] = U[n, a]
+            d[i] = D[n, a]
+            d_dot[i] = Ddot[n, a]
+        lim = limit[a]
+        current = -1
+        for j in range(segment.shape[0]):
+            k = segment[j]
+            ease = easing[j]
+            if k != current:  # a new plan segment: load its end points
+                for i in range(size):
+                    low[i] = plan[start + i, k, a]
+                    rise[i] = plan[start + i, k + 1, a] - low[i]
+                current = k
+            for i in range(size):
+                p[i], v[i] = integrate(p[i], v[i], u[i], h)  # the plant under the held u_ref
+                if j < switch[i]:
+                    delayed = before[i]
+                elif first[i] + j >= 0:
+                    delayed = after[i]
+                else:
+                    delayed = 0.0
+                d[i], d_dot[i] = hand_step(d[i], d_dot[i], low[i] + rise[i] * ease, delayed,
+                                           felt[i], stiff[i], react[i], f00[i], f01[i],
+                                           f10[i], f11[i], g0[i], g1[i], lim)
+        for i in range(size):
+            n = start + i
+            P[n, a] = p[i]
+            V[n, a] = v[i]
+            D[n, a] = d[i]
+            Ddot[n, a] = d_dot[i]
+
+
+@njit(cache=True, error_model="numpy")
+def _chunk_shaped(start, stop, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_rate,
+                  seg_gain, seg_slope, period_ticks, phi, gamma, stiffness, reaction, delay,
+                  plan, limit, segment, easing, felt_slot):  # pragma: no cover - compiled
+    """Loops ``start:stop`` with a force still moving (rate limit or ramp at work)."""
+    m = P.shape[1]
+    H = seg_start.shape[1]
+    size = stop - start
+    first, switch, stiff, react, f00, f01, f10, f11, g0, g1 = _hands(
+        start, size, tick0, period_ticks, delay, stiffness, reaction, phi, gamma)
+    offset = np.empty(size)
+    b_valid = np.empty(size, dtype=np.bool_)
+    b_slot = np.empty(size, dtype=np.int64)
+    a_slot = np.empty(size, dtype=np.int64)
+    # The three device-output segments a loop reads: this period's (felt) and the
+    # two its delayed reaction spans (before / after the switch).
+    f_rate = np.empty(size)
+    f_gain = np.empty(size)
+    f_slope = np.empty(size)
+    b_rate = np.empty(size)
+    b_gain = np.empty(size)
+    b_slope = np.empty(size)
+    a_rate = np.empty(size)
+    a_gain = np.empty(size)
+    a_slope = np.empty(size)
+    b_start = np.empty(size)
+    b_delta = np.empty(size)
+    a_start = np.empty(size)
+    a_delta = np.empty(size)
+    f_start = np.empty(size)
+    f_delta = np.empty(size)
+    p = np.empty(size)
+    v = np.empty(size)
+    u = np.empty(size)
+    d = np.empty(size)
+    d_dot = np.empty(size)
+    low = np.empty(size)
+    rise = np.empty(size)
+    for i in range(size):
+        n = start + i
+        period = first[i] // period_ticks
+        offset[i] = first[i] - period * period_ticks
+        b_valid[i] = first[i] >= 0
+        b_slot[i] = period % H
+        a_slot[i] = (period + 1) % H
+        f_rate[i] = seg_rate[n, felt_slot]
+        f_gain[i] = seg_gain[n, felt_slot]
+        f_slope[i] = seg_slope[n, felt_slot]
+        b_rate[i] = seg_rate[n, b_slot[i]]
+        b_gain[i] = seg_gain[n, b_slot[i]]
+        b_slope[i] = seg_slope[n, b_slot[i]]
+        a_rate[i] = seg_rate[n, a_slot[i]]
+        a_gain[i] = seg_gain[n, a_slot[i]]
+        a_slope[i] = seg_slope[n, a_slot[i]]
+    for a in range(m):
+        for i in range(size):
+            n = start + i
+            b_start[i] = seg_start[n, b_slot[i], a]
+            b_delta[i] = seg_delta[n, b_slot[i], a]
+            a_start[i] = seg_start[n, a_slot[i], a]
+            a_delta[i] = seg_delta[n, a_slot[i], a]
+            f_start[i] = seg_start[n, felt_slot, a]
+            f_delta[i] = seg_delta[n, felt_slot, a]
+            p[i] = P[n, a]
+            v[i] = V[n, a]
+            u[i] = U[n, a]
+            d[i] = D[n, a]
+            d_dot[i] = Ddot[n, a]
+        lim = limit[a]
+        current = -1
+        for j in range(segment.shape[0]):
+            k = segment[j]
+            ease = easing[j]
+            if k != current:  # a new plan segment: load its end points
+                for i in range(size):
+                    low[i] = plan[start + i, k, a]
+                    rise[i] = plan[start + i, k + 1, a] - low[i]
+                current = k
+            clock = j + 1.0
+            for i in range(size):
+                p[i], v[i] = integrate(p[i], v[i], u[i], h)  # the plant under the held u_ref
+                felt = segment_value(f_start[i], f_delta[i], clock, f_rate[i], f_gain[i],
+                                     f_slope[i])
+                early = j < switch[i]
+                past = offset[i] + clock if early else clock - switch[i]
+                if early:
+                    delayed = segment_value(b_start[i], b_delta[i], past, b_rate[i],
+                                            b_gain[i], b_slope[i]) if b_valid[i] else 0.0
+                elif first[i] + j >= 0:
+                    delayed = segment_value(a_start[i], a_delta[i], past, a_rate[i],
+                                            a_gain[i], a_slope[i])
+                else:
+                    delayed = 0.0
+                d[i], d_dot[i] = hand_step(d[i], d_dot[i], low[i] + rise[i] * ease, delayed,
+                                           felt, stiff[i], react[i], f00[i], f01[i], f10[i],
+                                           f11[i], g0[i], g1[i], lim)
+        for i in range(size):
+            n = start + i
+            P[n, a] = p[i]
+            V[n, a] = v[i]
+            D[n, a] = d[i]
+            Ddot[n, a] = d_dot[i]
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def energies(F, F_ref, X2D, dt, force_energy, input_energy, error_energy,
+             max_force):  # pragma: no cover - compiled
+    """Add each loop's ``‖F‖²dt``, ``‖x2d‖²dt`` and ``‖F − F_ref‖²dt``; keep the largest ``‖F‖``."""
+    N, m = F.shape
+    for n in prange(N):
+        force_sq = 0.0
+        command_sq = 0.0
+        error_sq = 0.0
+        for a in range(m):
+            force_sq += F[n, a] * F[n, a]
+            command_sq += X2D[n, a] * X2D[n, a]
+            error_sq += (F[n, a] - F_ref[n, a]) ** 2
+        force_energy[n] += force_sq * dt
+        input_energy[n] += command_sq * dt
+        error_energy[n] += error_sq * dt
+        max_force[n] = max(max_force[n], np.sqrt(force_sq))
