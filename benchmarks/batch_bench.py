@@ -17,9 +17,10 @@ import time
 from pathlib import Path
 
 from safeteleop.config.scenario import load_scenario
-from safeteleop.loop.batch import sample_population, simulate_batch
+from safeteleop.loop.batch import simulate_batch
 from safeteleop.loop.operator import SimulatedOperator
 from safeteleop.loop.plants import DoubleIntegrator
+from safeteleop.loop.population import sample_population
 from safeteleop.loop.simulation import simulate
 
 RESULTS = Path(__file__).parent / "results"

@@ -116,16 +116,16 @@ class _Output:
     def off(cls, N: int, H: int, m: int) -> _Output:
         """Return ``N`` outputs, off, with a ring of ``H`` segments."""
         return cls(limited=np.zeros((N, m)), gain=np.zeros(N), target=np.zeros((N, m)),
-                   start=np.zeros((N, H, m)), delta=np.zeros((N, H, m)),
-                   rate=np.full((N, H), np.inf), gain0=np.zeros((N, H)),
-                   slope=np.zeros((N, H)))
+                   start=np.zeros((H, N, m)), delta=np.zeros((H, N, m)),
+                   rate=np.full((H, N), np.inf), gain0=np.zeros((H, N)),
+                   slope=np.zeros((H, N)))
 
     def hold(self, force_n: FloatArray, enabled: np.ndarray, slot: int, device: DeviceProfile,
              ticks: int) -> None:
         """Start every loop's segment in ``slot`` and move the state to its end."""
         servo = device.servo_period
-        views = (self.start[:, slot], self.delta[:, slot], self.rate[:, slot],
-                 self.gain0[:, slot], self.slope[:, slot])
+        views = (self.start[slot], self.delta[slot], self.rate[slot], self.gain0[slot],
+                 self.slope[slot])
         begin_segments(force_n, enabled, enabled, device.peak_force_n, self.limited,
                        self.gain, self.target, device.force_rate_n_per_s * servo,
                        servo / device.force_ramp_s, *views)
@@ -285,7 +285,7 @@ def simulate_batch(law: Law, barriers: Sequence[Barrier], population: OperatorPo
         u_ref = uav_acceleration(command, V, dt)
         energies(F, F_ref, sent, dt, force_energy, input_energy, error_energy, max_force)
         device_forces(F, population.force_scale, device.peak_force_n, held)
-        output.hold(held, enabled, i % output.rate.shape[1], device, period_ticks)
+        output.hold(held, enabled, i % output.rate.shape[0], device, period_ticks)
         np.minimum(min_h, barrier_values(barriers, P).min(axis=1), out=min_h)
         if i >= steps - window:
             v_sum += V

@@ -7,7 +7,8 @@ the output stage's rate limit and ramp), the hand
 (:func:`~safeteleop.loop.operator.hand_step`) and the plant
 (:func:`~safeteleop.loop.plants.integrate`). Each hand feels the device's output over
 this period and reacts to what it felt ``τ`` earlier (zero before the start): the
-output's segments are kept in a ring of ``H`` periods. Loops run in chunks, ticks
+output's segments are kept in a ring of ``H`` periods (arrays ``(H, N, m)`` and
+``(H, N)``). Loops run in chunks, ticks
 outside and loops inside, so the inner loop is vectorised across loops; a chunk whose
 forces are all constant over their segments (the usual case) takes the plain
 held-force loop.
@@ -69,7 +70,7 @@ def advance(tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_rate, seg_gain
     (:func:`~safeteleop.loop.operator.smoothstep_weights`), the same for every loop.
     """
     N = P.shape[0]
-    H = seg_start.shape[1]
+    H = seg_start.shape[0]
     felt_slot = (tick0 // period_ticks) % H
     chunks = (N + CHUNK - 1) // CHUNK
     for c in prange(chunks):
@@ -80,7 +81,7 @@ def advance(tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_rate, seg_gain
             first = tick0 - delay[n]
             period = first // period_ticks
             for slot in (felt_slot, period % H, (period + 1) % H):
-                if not _constant(seg_rate[n, slot], seg_gain[n, slot], seg_slope[n, slot]):
+                if not _constant(seg_rate[slot, n], seg_gain[slot, n], seg_slope[slot, n]):
                     settled = False
         if settled:
             _chunk_held(start, stop, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta,
@@ -98,7 +99,7 @@ def _chunk_held(start, stop, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, s
                 plan, limit, segment, easing, felt_slot):  # pragma: no cover - compiled
     """Loops ``start:stop`` whose device forces are constant over their segments."""
     m = P.shape[1]
-    H = seg_start.shape[1]
+    H = seg_start.shape[0]
     size = stop - start
     before = np.empty(size)
     after = np.empty(size)
@@ -118,14 +119,14 @@ def _chunk_held(start, stop, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, s
             period = first[i] // period_ticks
             b, s_ = period % H, (period + 1) % H
             # A constant segment's value at any tick (its first, say).
-            before[i] = segment_value(seg_start[n, b, a], seg_delta[n, b, a], 1.0,
-                                      seg_rate[n, b], seg_gain[n, b],
-                                      seg_slope[n, b]) if first[i] >= 0 else 0.0
-            after[i] = segment_value(seg_start[n, s_, a], seg_delta[n, s_, a], 1.0,
-                                     seg_rate[n, s_], seg_gain[n, s_], seg_slope[n, s_])
-            felt[i] = segment_value(seg_start[n, felt_slot, a], seg_delta[n, felt_slot, a],
-                                    1.0, seg_rate[n, felt_slot], seg_gain[n, felt_slot],
-                                    seg_slope[n, felt_slot])
+            before[i] = segment_value(seg_start[b, n, a], seg_delta[b, n, a], 1.0,
+                                      seg_rate[b, n], seg_gain[b, n],
+                                      seg_slope[b, n]) if first[i] >= 0 else 0.0
+            after[i] = segment_value(seg_start[s_, n, a], seg_delta[s_, n, a], 1.0,
+                                     seg_rate[s_, n], seg_gain[s_, n], seg_slope[s_, n])
+            felt[i] = segment_value(seg_start[felt_slot, n, a], seg_delta[felt_slot, n, a],
+                                    1.0, seg_rate[felt_slot, n], seg_gain[felt_slot, n],
+                                    seg_slope[felt_slot, n])
             p[i] = P[n, a]
             v[i] = V[n, a]
             u[i] = U[n, a]
@@ -166,7 +167,7 @@ def _chunk_shaped(start, stop, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta,
                   plan, limit, segment, easing, felt_slot):  # pragma: no cover - compiled
     """Loops ``start:stop`` with a force still moving (rate limit or ramp at work)."""
     m = P.shape[1]
-    H = seg_start.shape[1]
+    H = seg_start.shape[0]
     size = stop - start
     first, switch, stiff, react, f00, f01, f10, f11, g0, g1 = _hands(
         start, size, tick0, period_ticks, delay, stiffness, reaction, phi, gamma)
@@ -205,24 +206,24 @@ def _chunk_shaped(start, stop, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta,
         b_valid[i] = first[i] >= 0
         b_slot[i] = period % H
         a_slot[i] = (period + 1) % H
-        f_rate[i] = seg_rate[n, felt_slot]
-        f_gain[i] = seg_gain[n, felt_slot]
-        f_slope[i] = seg_slope[n, felt_slot]
-        b_rate[i] = seg_rate[n, b_slot[i]]
-        b_gain[i] = seg_gain[n, b_slot[i]]
-        b_slope[i] = seg_slope[n, b_slot[i]]
-        a_rate[i] = seg_rate[n, a_slot[i]]
-        a_gain[i] = seg_gain[n, a_slot[i]]
-        a_slope[i] = seg_slope[n, a_slot[i]]
+        f_rate[i] = seg_rate[felt_slot, n]
+        f_gain[i] = seg_gain[felt_slot, n]
+        f_slope[i] = seg_slope[felt_slot, n]
+        b_rate[i] = seg_rate[b_slot[i], n]
+        b_gain[i] = seg_gain[b_slot[i], n]
+        b_slope[i] = seg_slope[b_slot[i], n]
+        a_rate[i] = seg_rate[a_slot[i], n]
+        a_gain[i] = seg_gain[a_slot[i], n]
+        a_slope[i] = seg_slope[a_slot[i], n]
     for a in range(m):
         for i in range(size):
             n = start + i
-            b_start[i] = seg_start[n, b_slot[i], a]
-            b_delta[i] = seg_delta[n, b_slot[i], a]
-            a_start[i] = seg_start[n, a_slot[i], a]
-            a_delta[i] = seg_delta[n, a_slot[i], a]
-            f_start[i] = seg_start[n, felt_slot, a]
-            f_delta[i] = seg_delta[n, felt_slot, a]
+            b_start[i] = seg_start[b_slot[i], n, a]
+            b_delta[i] = seg_delta[b_slot[i], n, a]
+            a_start[i] = seg_start[a_slot[i], n, a]
+            a_delta[i] = seg_delta[a_slot[i], n, a]
+            f_start[i] = seg_start[felt_slot, n, a]
+            f_delta[i] = seg_delta[felt_slot, n, a]
             p[i] = P[n, a]
             v[i] = V[n, a]
             u[i] = U[n, a]
