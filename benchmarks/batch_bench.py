@@ -10,12 +10,10 @@ population). Writes ``benchmarks/results/batch.json`` and ``.md``.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import json
 import time
-from pathlib import Path
 
+from reporting import arguments, markdown, write
 from safeteleop.config.scenario import load_scenario
 from safeteleop.loop.batch import simulate_batch
 from safeteleop.loop.operator import SimulatedOperator
@@ -23,12 +21,9 @@ from safeteleop.loop.plants import DoubleIntegrator
 from safeteleop.loop.population import sample_population
 from safeteleop.loop.simulation import simulate
 
-RESULTS = Path(__file__).parent / "results"
-
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--out", type=Path, default=RESULTS)
+    parser = arguments(__doc__)
     parser.add_argument("--sizes", type=int, nargs="+", default=[10_000, 100_000, 1_000_000])
     parser.add_argument("--duration", type=float, default=5.0)
     args = parser.parse_args()
@@ -58,19 +53,13 @@ def main() -> None:
         elapsed = time.perf_counter() - start
         results[f"batch N={size:,}"] = {"N": size, "wall_s": elapsed,
                                         "steps_per_s": size * steps / elapsed}
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "batch.json").write_text(json.dumps(results, indent=2) + "\n")
-    lines = [f"Closed-loop steps (one control period of one loop, 50 servo ticks) per second, "
-             f"{args.duration:g} s flights:", "",
-             "| simulator | N | closed-loop steps/s | servo ticks/s | speed-up |",
-             "|---|---:|---:|---:|---:|"]
-    for name, row in results.items():
-        lines.append(f"| {name} | {row['N']:,} | {row['steps_per_s'] / 1e6:.3g} M | "
-                     f"{row['steps_per_s'] * 50 / 1e6:.3g} M | "
-                     f"{row['steps_per_s'] / single:,.0f}× |")
-    table = "\n".join(lines) + "\n"
-    (args.out / "batch.md").write_text(table)
-    print(table)
+    write(args.out, "batch", results, markdown(
+        f"Closed-loop steps (one control period of one loop, 50 servo ticks) per second, "
+        f"{args.duration:g} s flights:",
+        ("simulator", "N", "closed-loop steps/s", "servo ticks/s", "speed-up"),
+        (f"| {name} | {row['N']:,} | {row['steps_per_s'] / 1e6:.3g} M | "
+         f"{row['steps_per_s'] * 50 / 1e6:.3g} M | {row['steps_per_s'] / single:,.0f}× |"
+         for name, row in results.items())))
 
 
 if __name__ == "__main__":

@@ -8,22 +8,20 @@ the ratios, not the absolute times across runs.
 
 from __future__ import annotations
 
-import argparse
-import json
 import platform
 import time
-from pathlib import Path
 
 import numpy as np
 
 import safeteleop as stp
+from reporting import arguments, write
+from safeteleop.law.cbf_filter import constraint_rows
 
 DT = 0.05
 K0, K1 = 1.0, 2.0
 K_L2 = 1.0
 K_V = DT / (2 * K_L2)
 E_MAX = 0.05
-RESULTS = Path(__file__).parent / "results"
 
 
 def wall_states(rng, n):
@@ -163,7 +161,7 @@ def run(repeats: int, batch: int) -> dict:
     field_generator = stp.L2GainGenerator(spheres, DT, k=K_L2, E_max=E_MAX)
     needs_qp = np.zeros(1000, dtype=bool)
     for i in range(1000):  # count the states that need the QP solver (≥ 2 active rows)
-        A, b = stp.cbf_filter.constraint_rows(field[0][i], field[1][i], spheres, K0, K1)
+        A, b = constraint_rows(field[0][i], field[1][i], spheres, K0, K1)
         u_ref = (field[2][i] - field[1][i]) / DT
         slack = A @ u_ref - b
         needs_qp[i] = np.count_nonzero(slack < 0) >= 2
@@ -222,17 +220,12 @@ def markdown(results: dict) -> str:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
+    parser = arguments(__doc__)
     parser.add_argument("--repeats", type=int, default=20000)
     parser.add_argument("--batch", type=int, default=100_000)
-    parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args()
     results = run(args.repeats, args.batch)
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "haptic_step.json").write_text(json.dumps(results, indent=2) + "\n")
-    table = markdown(results)
-    (args.out / "haptic_step.md").write_text(table)
-    print(table)
+    write(args.out, "haptic_step", results, markdown(results))
 
 
 if __name__ == "__main__":

@@ -8,22 +8,18 @@ simulated operator for ``--seconds`` (no browser; the page's threads are what
 
 from __future__ import annotations
 
-import argparse
-import json
 import tempfile
 from pathlib import Path
 
+from reporting import arguments, markdown, write
 from safeteleop.apps.live import LiveSession
 from safeteleop.config.laws import condition_for
 from safeteleop.config.scenario import load_scenario
 
-RESULTS = Path(__file__).parent / "results"
-
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
+    parser = arguments(__doc__)
     parser.add_argument("--seconds", type=float, default=10.0)
-    parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args()
     scenario = load_scenario()
     results = {}
@@ -37,18 +33,12 @@ def main() -> None:
                                   Path(folder) / f"{plant}.mcap")
             session.run(duration=args.seconds)
             results[plant] = session.stats.summary()
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "live.json").write_text(json.dumps(results, indent=2) + "\n")
-    lines = [f"Live loop at 1 kHz, {args.seconds:g} s, simulated operator:", "",
-             "| plant | period p50 (µs) | p99 (µs) | max (µs) | missed deadlines |",
-             "|---|---:|---:|---:|---:|"]
-    for plant, row in results.items():
-        lines.append(f"| {plant} | {row['p50_us']:.0f} | {row['p99_us']:.0f} | "
-                     f"{row['max_us']:.0f} | {row['missed']} of {row['ticks']} "
-                     f"({row['missed'] / max(row['ticks'], 1):.1%}) |")
-    table = "\n".join(lines) + "\n"
-    (args.out / "live.md").write_text(table)
-    print(table)
+    write(args.out, "live", results, markdown(
+        f"Live loop at 1 kHz, {args.seconds:g} s, simulated operator:",
+        ("plant", "period p50 (µs)", "p99 (µs)", "max (µs)", "missed deadlines"),
+        (f"| {plant} | {row['p50_us']:.0f} | {row['p99_us']:.0f} | {row['max_us']:.0f} | "
+         f"{row['missed']} of {row['ticks']} ({row['missed'] / max(row['ticks'], 1):.1%}) |"
+         for plant, row in results.items())))
 
 
 if __name__ == "__main__":

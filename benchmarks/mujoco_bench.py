@@ -9,16 +9,12 @@ camera rendered at 15 and 30 Hz, all in this one process. Writes
 
 from __future__ import annotations
 
-import argparse
-import json
 import time
-from pathlib import Path
 
 import numpy as np
 
+from reporting import arguments, markdown, write
 from safeteleop.config.scenario import load_scenario
-
-RESULTS = Path(__file__).parent / "results"
 
 
 def fly(scenario, plant, camera_hz=None):
@@ -43,8 +39,7 @@ def fly(scenario, plant, camera_hz=None):
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--out", type=Path, default=RESULTS)
+    parser = arguments(__doc__)
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
     scenario = load_scenario()
@@ -63,18 +58,12 @@ def main() -> None:
         best = max(runs, key=lambda r: r["real_time_factor"])
         results[name] = {**best, "median_real_time_factor":
                          float(np.median([r["real_time_factor"] for r in runs]))}
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "mujoco.json").write_text(json.dumps(results, indent=2) + "\n")
     baseline = results["double integrator"]["real_time_factor"]
-    lines = [f"Paper wall scenario, {scenario.duration:g} s simulated, one closed loop:", "",
-             "| plant | wall time (s) | real-time factor | vs double integrator |",
-             "|---|---:|---:|---:|"]
-    for name, row in results.items():
-        lines.append(f"| {name} | {row['wall_s']:.2f} | {row['real_time_factor']:.1f}× | "
-                     f"{row['real_time_factor'] / baseline:.2f} |")
-    table = "\n".join(lines) + "\n"
-    (args.out / "mujoco.md").write_text(table)
-    print(table)
+    write(args.out, "mujoco", results, markdown(
+        f"Paper wall scenario, {scenario.duration:g} s simulated, one closed loop:",
+        ("plant", "wall time (s)", "real-time factor", "vs double integrator"),
+        (f"| {name} | {row['wall_s']:.2f} | {row['real_time_factor']:.1f}× | "
+         f"{row['real_time_factor'] / baseline:.2f} |" for name, row in results.items())))
 
 
 if __name__ == "__main__":

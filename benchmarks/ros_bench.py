@@ -14,8 +14,6 @@ Writes ``benchmarks/results/ros.json`` and ``.md``.
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
 import signal
 import socket
@@ -26,15 +24,13 @@ from pathlib import Path
 
 import numpy as np
 
+from reporting import arguments, write
 from safeteleop.apps import ros_bridge
-
-RESULTS = Path(__file__).parent / "results"
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
+    parser = arguments(__doc__)
     parser.add_argument("--seconds", type=float, default=20.0)
-    parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args()
     with socket.socket() as probe:
         probe.bind(("127.0.0.1", 0))
@@ -82,16 +78,13 @@ def main() -> None:
                                 "p99": float(np.percentile(delivery, 99))},
         "generator_rate_hz": float(rate), "samples": int(count),
     }
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "ros.json").write_text(json.dumps(results, indent=2) + "\n")
     table = ("| measure | p50 | p99 |\n|---|---:|---:|\n"
              f"| pose → force (ms) | {results['pose_to_force_ms']['p50']:.2f} | "
              f"{results['pose_to_force_ms']['p99']:.2f} |\n"
              f"| step → delivery (ms) | {results['step_to_delivery_ms']['p50']:.2f} | "
              f"{results['step_to_delivery_ms']['p99']:.2f} |\n\n"
              f"Generator rate: {rate:.2f} Hz (target 20 Hz), {count} steps.\n")
-    (args.out / "ros.md").write_text(table)
-    print(table)
+    write(args.out, "ros", results, table)
 
 
 if __name__ == "__main__":

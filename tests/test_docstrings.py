@@ -14,7 +14,8 @@ PUBLIC = [getattr(safeteleop, name) for name in safeteleop.__all__
 
 def documented_names(doc):
     names = set()
-    for param in doc["Parameters"]:
+    # A dataclass may document its fields (its constructor's arguments) as Attributes.
+    for param in [*doc["Parameters"], *doc["Attributes"]]:
         for name in param.name.replace("*", "").split(","):
             names.add(name.strip())
     return names
@@ -30,7 +31,9 @@ def test_arguments_are_documented(item):
     else:
         doc = FunctionDoc(item)
         signature = inspect.signature(item)
-    expected = {name for name in signature.parameters if name != "self"}
+    generic = {"args", "kwargs"}  # an inherited (*args, **kwargs): nothing of its own
+    names = set(signature.parameters) - {"self"}
+    expected = set() if names == generic else names
     missing = expected - documented_names(doc)
     assert not missing, f"{item.__name__} does not document {sorted(missing)}"
     assert doc["Summary"], f"{item.__name__} has no summary line"

@@ -1,6 +1,7 @@
 """The law registry: one entry per method, its parameters, labels and generators."""
 
 import dataclasses
+import inspect
 
 import numpy as np
 import pytest
@@ -20,6 +21,8 @@ from safeteleop.law.registry import (
     RiskFieldLaw,
     make_law,
 )
+
+from .test_scenario import MINIMAL
 
 WALL = stp.HalfSpace((0.0, -1.0), 4.0)
 DT = 0.05
@@ -41,6 +44,13 @@ def test_default_labels_are_unique_and_name_the_law():
     assert L2Law(k=0.5, E_max=0.05, energy_rate="sampled").label == "L2 k=0.5 E_max=0.05 sampled"
     assert RiskFieldLaw().label == "risk_field"
     assert RiskFieldLaw(max_force=3.0).label == "risk_field max_force=3"
+
+
+@pytest.mark.parametrize("law", list(LAWS.values()), ids=lambda law: law.method.value)
+def test_every_default_is_the_generators_own(law):
+    signature = inspect.signature(law.generator).parameters
+    for spec in dataclasses.fields(law):
+        assert spec.default == signature[spec.name].default, spec.name
 
 
 def test_defaults_are_the_generators_own():
@@ -91,21 +101,8 @@ def test_a_tank_that_never_fills_is_the_passivity_projection(seed, k):
 
 
 def scenario_text(conditions):
-    return f"""
-name = "t"
-dt = 0.05
-duration = 2.0
-[start]
-position = [0.0, 0.0]
-[[barriers]]
-type = "half_space"
-normal = [0.0, -1.0]
-offset = 4.0
-[plan]
-times = [0.0, 2.0]
-velocity = [[0.0, 0.0], [0.0, 1.0]]
-{conditions}
-"""
+    """The minimal scenario of the scenario tests with other ``[[conditions]]``."""
+    return MINIMAL.replace('[[conditions]]\nmethod = "l2"\n', conditions)
 
 
 def test_scenario_conditions_read_any_law_of_the_registry(tmp_path):

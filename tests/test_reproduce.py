@@ -127,7 +127,7 @@ def test_cli_rejects_a_malformed_scenario_by_file_and_field(tmp_path):
     bad.write_text('name = "x"\ndt = -1\n')
     result = run_cli("reproduce", "--scenario", str(bad), "--out", str(tmp_path / "o"))
     assert result.returncode == 2
-    assert str(bad) in result.stdout and "'dt'" in result.stdout
+    assert str(bad) in result.stderr and "'dt'" in result.stderr
 
 
 @pytest.mark.parametrize("stop", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])

@@ -4,8 +4,15 @@ A Control Barrier Function gives a warning force ``F_ref``; a finite-L2-gain
 projection with an energy tank (or the passivity projection, the baseline)
 turns it into a force ``F`` that keeps the person–device–UAV loop stable
 (Zhang & Tron, arXiv 2103.11916).
+
+The names here are the package's stable surface: the law's kernels and generators
+(:mod:`safeteleop.law`), the laws of the registry, the two simulators with one
+signature style, the pieces of the loop a user plugs together, and the scenario
+loader. The layers and what each imports are in ``docs/architecture.md``.
 """
 
+from safeteleop.config.laws import Condition
+from safeteleop.config.scenario import Scenario, ScenarioError, load_scenario
 from safeteleop.law.barriers import Barrier, HalfSpace, Sphere, VerticalCylinder
 from safeteleop.law.cbf_filter import DEFAULT_K, safe_acceleration
 from safeteleop.law.generators import (
@@ -16,33 +23,96 @@ from safeteleop.law.generators import (
     PassivityGenerator,
     RawCBFGenerator,
 )
-from safeteleop.law.l2_gain import l2_projection
+from safeteleop.law.l2_gain import l2_bound, l2_projection
 from safeteleop.law.passivity import passivity_projection
 from safeteleop.law.reference_force import reference_acceleration, reference_force
-from safeteleop.law.registry import create_generator
+from safeteleop.law.registry import (
+    LAWS,
+    L2Law,
+    Law,
+    PassivityLaw,
+    PassivityTankLaw,
+    RawLaw,
+    RiskFieldLaw,
+    SaturationLaw,
+    TimeToCollisionLaw,
+    create_generator,
+    make_law,
+)
 from safeteleop.law.storage import EnergyRate, storage, storage_rate
+from safeteleop.loop.batch import BatchResult, simulate_batch
+from safeteleop.loop.channel import Channel, ChannelModel
+from safeteleop.loop.device import DeviceProfile, ForceOutput
+from safeteleop.loop.faults import FaultHandler, FaultPolicy
+from safeteleop.loop.operator import (
+    IntentionPlan,
+    OperatorModel,
+    SimulatedOperator,
+    small_gain_number,
+)
+from safeteleop.loop.plants import DoubleIntegrator, Gust, Plant
+from safeteleop.loop.population import OperatorPopulation, sample_population
+from safeteleop.loop.simulation import SimulationResult, shadow_forces, simulate
+from safeteleop.loop.station import ClosedLoop, Station
 
 __version__ = "0.1.0"
 
 __all__ = [
     "DEFAULT_K",
+    "LAWS",
     "Backend",
     "Barrier",
+    "BatchResult",
+    "Channel",
+    "ChannelModel",
+    "ClosedLoop",
+    "Condition",
+    "DeviceProfile",
+    "DoubleIntegrator",
     "EnergyRate",
+    "FaultHandler",
+    "FaultPolicy",
+    "ForceOutput",
+    "Gust",
     "HalfSpace",
     "HapticGenerator",
+    "IntentionPlan",
     "L2GainGenerator",
+    "L2Law",
+    "Law",
     "Method",
+    "OperatorModel",
+    "OperatorPopulation",
     "PassivityGenerator",
+    "PassivityLaw",
+    "PassivityTankLaw",
+    "Plant",
     "RawCBFGenerator",
+    "RawLaw",
+    "RiskFieldLaw",
+    "SaturationLaw",
+    "Scenario",
+    "ScenarioError",
+    "SimulatedOperator",
+    "SimulationResult",
     "Sphere",
+    "Station",
+    "TimeToCollisionLaw",
     "VerticalCylinder",
     "create_generator",
+    "l2_bound",
     "l2_projection",
+    "load_scenario",
+    "make_law",
     "passivity_projection",
     "reference_acceleration",
     "reference_force",
     "safe_acceleration",
+    "sample_population",
+    "shadow_forces",
+    "simulate",
+    "simulate_batch",
+    "small_gain_number",
     "storage",
     "storage_rate",
 ]

@@ -8,16 +8,26 @@ generators), never inside the compiled hot path.
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
+import re
 from collections.abc import Sequence
-from typing import TypeVar
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 FloatArray = NDArray[np.float64]
 E = TypeVar("E", bound=enum.Enum)
+
+
+def _floats(name: str, value: ArrayLike, what: str) -> FloatArray:
+    """``value`` as a float array, or the ValueError that says it is not ``what``."""
+    try:
+        return np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"{name} must be {what}, got {value!r}") from error
 
 
 def vectors(name: str, value: ArrayLike, dim: int | None = None) -> FloatArray:
@@ -38,10 +48,7 @@ def vectors(name: str, value: ArrayLike, dim: int | None = None) -> FloatArray:
         The input as ``float64``.
 
     """
-    try:
-        array = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as error:
-        raise ValueError(f"{name} must be an array of numbers, got {value!r}") from error
+    array = _floats(name, value, "an array of numbers")
     if array.ndim == 0:
         raise ValueError(f"{name} must be a vector (m,) or a batch (..., m), got a scalar")
     if dim is not None and array.shape[-1] != dim:
@@ -69,13 +76,10 @@ def scalars(name: str, value: ArrayLike, *, minimum: float | None = None,
     Returns
     -------
     numpy.ndarray
-        The input as ``float64``.
+        The input, finite, as ``float64``.
 
     """
-    try:
-        array = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as error:
-        raise ValueError(f"{name} must be a number, got {value!r}") from error
+    array = _floats(name, value, "a number")
     if not np.all(np.isfinite(array)):
         raise ValueError(f"{name} must be finite, got {value!r}")
     if minimum is not None:
@@ -86,8 +90,9 @@ def scalars(name: str, value: ArrayLike, *, minimum: float | None = None,
     return array
 
 
-def positive(name: str, value: float) -> float:
-    """Return ``value`` as a float, requiring it finite and ``> 0``.
+def number(name: str, value: float, minimum: float | None = None,
+           strict: bool = False) -> float:
+    """Return ``value`` as a finite float, at least ``minimum`` if given.
 
     Parameters
     ----------
@@ -95,50 +100,10 @@ def positive(name: str, value: float) -> float:
         Argument name used in the error message.
     value : float
         The number to check.
-
-    Returns
-    -------
-    float
-        The checked value.
-
-    """
-    number = real(name, value)
-    if number <= 0.0:
-        raise ValueError(f"{name} must be > 0, got {value!r}")
-    return number
-
-
-def nonnegative(name: str, value: float) -> float:
-    """Return ``value`` as a float, requiring it finite and ``>= 0``.
-
-    Parameters
-    ----------
-    name : str
-        Argument name used in the error message.
-    value : float
-        The number to check.
-
-    Returns
-    -------
-    float
-        The checked value.
-
-    """
-    number = real(name, value)
-    if number < 0.0:
-        raise ValueError(f"{name} must be >= 0, got {value!r}")
-    return number
-
-
-def real(name: str, value: float) -> float:
-    """Return ``value`` as a finite float.
-
-    Parameters
-    ----------
-    name : str
-        Argument name used in the error message.
-    value : float
-        The number to check.
+    minimum : float, optional
+        Lower bound.
+    strict : bool
+        If true the bound is strict (``> minimum``), else ``>= minimum``.
 
     Returns
     -------
@@ -149,12 +114,71 @@ def real(name: str, value: float) -> float:
     if isinstance(value, bool):
         raise ValueError(f"{name} must be a number, got {value!r}")
     try:
-        number = float(value)
+        checked = float(value)
     except (TypeError, ValueError) as error:
         raise ValueError(f"{name} must be a number, got {value!r}") from error
-    if not math.isfinite(number):
+    if not math.isfinite(checked):
         raise ValueError(f"{name} must be finite, got {value!r}")
-    return number
+    if minimum is not None and (checked <= minimum if strict else checked < minimum):
+        raise ValueError(f"{name} must be {'>' if strict else '>='} {minimum:g}, got {value!r}")
+    return checked
+
+
+def real(name: str, value: float) -> float:
+    """Return ``value`` (argument ``name``) as a finite float (:func:`number`)."""
+    return number(name, value)
+
+
+def positive(name: str, value: float) -> float:
+    """Return ``value`` (argument ``name``) as a finite float ``> 0`` (:func:`number`)."""
+    return number(name, value, 0.0, strict=True)
+
+
+def nonnegative(name: str, value: float) -> float:
+    """Return ``value`` (argument ``name``) as a finite float ``>= 0`` (:func:`number`)."""
+    return number(name, value, 0.0)
+
+
+def bounded(default: Any, minimum: float | None = 0.0, strict: bool = False,
+            optional: bool = False) -> Any:
+    """Return a dataclass field for a number at least ``minimum``, checked by :func:`check_fields`.
+
+    Parameters
+    ----------
+    default : Any
+        The field's default.
+    minimum : float, optional
+        Lower bound (None: any finite number).
+    strict : bool
+        Whether ``minimum`` itself is excluded.
+    optional : bool
+        Whether None is admissible.
+
+    Returns
+    -------
+    dataclasses.Field
+        The field, its range in its metadata (read by the configuration layer too).
+    """
+    return dataclasses.field(default=default, metadata={
+        "minimum": minimum, "strict": strict, "optional": optional})
+
+
+def check_fields(instance: Any) -> None:
+    """Check every :func:`bounded` field of a frozen dataclass, storing it as a float.
+
+    Parameters
+    ----------
+    instance : dataclass
+        The object being constructed (call from ``__post_init__``).
+    """
+    for spec in dataclasses.fields(instance):
+        if "minimum" not in spec.metadata:
+            continue
+        value = getattr(instance, spec.name)
+        if value is None and spec.metadata["optional"]:
+            continue
+        object.__setattr__(instance, spec.name, number(
+            spec.name, value, spec.metadata["minimum"], spec.metadata["strict"]))
 
 
 def gains(K: Sequence[float]) -> tuple[float, float]:
@@ -232,6 +256,23 @@ def batch_shape(**arrays: FloatArray) -> tuple[int, ...]:
     except ValueError as error:
         shapes = ", ".join(f"{name} {array.shape}" for name, array in arrays.items())
         raise ValueError(f"batch shapes do not broadcast: {shapes}") from error
+
+
+class Choice(enum.Enum):
+    """An enumeration an argument names by member or value; :meth:`parse` checks it.
+
+    The argument's name in messages is the class name in snake case
+    (``EnergyRate`` → ``energy_rate``).
+    """
+
+    @classmethod
+    def parse(cls: type[C], value: Any) -> C:
+        """Return the member named by ``value`` (a member or its value)."""
+        name = re.sub(r"(?<!^)(?=[A-Z])", "_", cls.__name__).lower()
+        return member(cls, name, value)
+
+
+C = TypeVar("C", bound=Choice)
 
 
 def member(enum_type: type[E], name: str, value: E | str) -> E:

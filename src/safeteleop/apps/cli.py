@@ -58,15 +58,11 @@ def run_reproduce(scenario_path: str | None, out: Path, duration: float | None,
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
     from rich.table import Table
 
-    from safeteleop.config.scenario import ScenarioError, load_scenario
+    from safeteleop.config.scenario import load_scenario
     from safeteleop.study.reproduce import reproduce
 
     console = Console(width=None if sys.stdout.isatty() else 150)
-    try:
-        scenario = load_scenario(scenario_path)
-    except ScenarioError as error:
-        console.print(f"[red]error:[/red] {error}", highlight=False)
-        return 2
+    scenario = load_scenario(scenario_path)
     if duration is not None:
         scenario = scenario.shortened(duration)
     if channel is not None:
@@ -120,17 +116,12 @@ def run_sweep_command(config_path: str | None, out: Path, scheduler: str | None,
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
-    from safeteleop.config.scenario import ScenarioError
     from safeteleop.config.sweep import load_sweep, shortened
     from safeteleop.study.report import write_report
     from safeteleop.study.sweep import run_sweep, write_csv
 
     console = Console(width=None if sys.stdout.isatty() else 150)
-    try:
-        config = load_sweep(config_path)
-    except ScenarioError as error:
-        console.print(f"[red]error:[/red] {error}", highlight=False)
-        return 2
+    config = load_sweep(config_path)
     if size is not None:
         config = shortened(config, size)
     if channel is not None:
@@ -159,7 +150,7 @@ def run_ros(args: argparse.Namespace) -> int:
     """Run ``safeteleop ros NODE``: one ROS 1 node, or ``launch`` for all three."""
     from safeteleop.apps import ros_bridge
     from safeteleop.config.laws import condition_for
-    from safeteleop.config.scenario import ScenarioError, load_scenario
+    from safeteleop.config.scenario import load_scenario
 
     try:
         ros_bridge.import_rospy()
@@ -170,19 +161,14 @@ def run_ros(args: argparse.Namespace) -> int:
     if args.node == "launch":
         return ros_bridge.launch(args.scenario, args.method, args.k, args.E_max,
                                  args.energy_rate)
+    scenario = load_scenario(args.scenario)
     try:
-        scenario = load_scenario(args.scenario)
         axis_map = ros_bridge.AxisMap(tuple(args.axis_map.split(",")))
-    except (ScenarioError, ValueError) as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
-    try:
         condition = condition_for(args.method, k=args.k, E_max=args.E_max,
                                   energy_rate=args.energy_rate)
         condition.law.create(scenario.barriers, scenario.dt, scenario.K)  # checked before ROS
     except ValueError as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
+        return _refuse(error)
     options: dict[str, object] = {"axis_map": axis_map}
     if args.node == "operator":
         options["rate_hz"] = args.rate
@@ -200,13 +186,9 @@ def run_fly(args: argparse.Namespace) -> int:
 
     from safeteleop.apps.live import LivePage, LiveSession
     from safeteleop.config.laws import condition_for
-    from safeteleop.config.scenario import ScenarioError, load_scenario
+    from safeteleop.config.scenario import load_scenario
 
-    try:
-        scenario = load_scenario(args.scenario)
-    except ScenarioError as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
+    scenario = load_scenario(args.scenario)
     args.out.mkdir(parents=True, exist_ok=True)
     log = args.out / time_stamped("flight", ".mcap")
     condition = condition_for(args.method, k=args.k, E_max=args.E_max)
@@ -264,8 +246,7 @@ def run_replay(args: argparse.Namespace) -> int:
         return replay(args.log, args.out, page=not args.figures_only, host=args.host,
                       port=args.port, speed=args.speed)
     except (OSError, ValueError) as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
+        return _refuse(error)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -363,6 +344,22 @@ def main(argv: Sequence[str] | None = None) -> int:
         import signal
 
         signal.signal(signal.SIGTERM, _terminate)
+    from safeteleop.config.toml import ScenarioError
+
+    try:
+        return _run(parser, args)
+    except ScenarioError as error:  # a file that does not describe the experiment
+        return _refuse(error)
+
+
+def _refuse(error: Exception) -> int:
+    """Say on stderr why a command cannot start; return its exit status, 2."""
+    print(f"error: {error}", file=sys.stderr)
+    return 2
+
+
+def _run(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
+    """Run the parsed command."""
     if args.command == "ros":
         return run_ros(args)
     if args.command == "fly":
@@ -375,8 +372,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         try:
             path, count = repair(args.file, args.output)
         except OSError as error:
-            print(f"error: {error}", file=sys.stderr)
-            return 2
+            return _refuse(error)
         print(f"recovered {count} messages into {path}")
         return 0
     if args.command == "sweep":

@@ -97,18 +97,7 @@ class Scenario:
         return int(self.start_position.shape[0])
 
     def condition(self, label: str) -> Condition:
-        """Return the condition called ``label``.
-
-        Parameters
-        ----------
-        label : str
-            The label.
-
-        Returns
-        -------
-        Condition
-            The condition.
-        """
+        """Return the condition called ``label`` (``KeyError`` if none is)."""
         for condition in self.conditions:
             if condition.label == label:
                 return condition

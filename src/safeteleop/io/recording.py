@@ -234,18 +234,7 @@ def read_log(path: str | Path) -> tuple[dict[str, list[dict[str, Any]]], dict[st
 
 
 def read_summary(path: str | Path) -> dict[str, Any]:
-    """Read the ``safeteleop.summary`` record of a finished log (fault counts, channel).
-
-    Parameters
-    ----------
-    path : str or pathlib.Path
-        The file.
-
-    Returns
-    -------
-    dict
-        The summary (empty for a log without one, e.g. a repaired one).
-    """
+    """Return the ``safeteleop.summary`` record of the log at ``path`` (empty if none)."""
     with Path(path).open("rb") as stream:
         for record in make_reader(stream).iter_metadata():
             if record.name == "safeteleop.summary":

@@ -44,7 +44,12 @@ class BarrierKind(enum.IntEnum):
 
 @runtime_checkable
 class Barrier(Protocol):
-    """What the CBF filter needs of a barrier ``h(p)``."""
+    """What the CBF filter needs of a barrier ``h(p)``.
+
+    Every method takes a position ``p`` of shape ``(m,)`` or ``(..., m)`` in metres
+    (and :meth:`curvature` a velocity ``v`` of the same shape, m/s) and answers for the
+    whole batch.
+    """
 
     @property
     def dim(self) -> int | None:
@@ -68,8 +73,19 @@ class Barrier(Protocol):
         ...
 
     def packed(self, m: int) -> tuple[BarrierKind, FloatArray, float]:
-        """Return ``(kind, vector (m,), scalar)`` for the compiled kernels."""
+        """Return ``(kind, vector (m,), scalar)`` for the compiled kernels in dimension ``m``."""
         ...
+
+
+def _frozen_vector(name: str, value: ArrayLike, size: int | None = None) -> FloatArray:
+    """Return the read-only copy of a single finite vector argument ``name``."""
+    vector = validation.vectors(name, value, size)
+    if vector.ndim != 1:
+        shape = f"({size},)" if size else "(m,)"
+        raise ValueError(f"{name} must be a single vector {shape}, got shape {vector.shape}")
+    vector = vector.copy()
+    vector.setflags(write=False)
+    return vector
 
 
 @dataclass(frozen=True)
@@ -78,7 +94,7 @@ class HalfSpace:
 
     The paper's wall is ``HalfSpace(normal=(0, -1), offset=4)``: safe for
     ``y <= 4``. The normal is used as given; a unit normal makes ``h`` the
-    signed distance to the plane.
+    signed distance to the plane. Methods as :class:`Barrier`'s.
 
     Parameters
     ----------
@@ -93,13 +109,9 @@ class HalfSpace:
     offset: float
 
     def __init__(self, normal: ArrayLike, offset: float) -> None:
-        vector = validation.vectors("normal", normal)
-        if vector.ndim != 1:
-            raise ValueError(f"normal must be a single vector (m,), got shape {vector.shape}")
+        vector = _frozen_vector("normal", normal)
         if not np.any(vector):
             raise ValueError("normal must not be the zero vector")
-        vector = vector.copy()
-        vector.setflags(write=False)
         object.__setattr__(self, "normal", vector)
         object.__setattr__(self, "offset", validation.real("offset", offset))
 
@@ -109,89 +121,27 @@ class HalfSpace:
         return int(self.normal.shape[0])
 
     def value(self, p: ArrayLike) -> FloatArray:
-        """Return ``h(p)``, shape ``(...)``.
-
-        Parameters
-        ----------
-        p : array_like
-            Position ``(..., m)`` in metres.
-
-        Returns
-        -------
-        numpy.ndarray
-            Signed value of the barrier.
-
-        """
+        """Return ``h(p) = normalᵀ p + offset``, shape ``(...)``."""
         return validation.vectors("p", p, self.dim) @ self.normal + self.offset
 
     def gradient(self, p: ArrayLike) -> FloatArray:
-        """Return ``∇h(p) = normal``, shape ``(..., m)``.
-
-        Parameters
-        ----------
-        p : array_like
-            Position ``(..., m)`` in metres.
-
-        Returns
-        -------
-        numpy.ndarray
-            The gradient, broadcast to the batch.
-
-        """
+        """Return ``∇h(p) = normal``, broadcast to the batch, shape ``(..., m)``."""
         position = validation.vectors("p", p, self.dim)
         return np.broadcast_to(self.normal, position.shape).copy()
 
     def hessian(self, p: ArrayLike) -> FloatArray:
-        """Return ``∇²h(p) = 0``, shape ``(..., m, m)``.
-
-        Parameters
-        ----------
-        p : array_like
-            Position ``(..., m)`` in metres.
-
-        Returns
-        -------
-        numpy.ndarray
-            Zeros.
-
-        """
+        """Return ``∇²h(p) = 0``, shape ``(..., m, m)``."""
         position = validation.vectors("p", p, self.dim)
         return np.zeros((*position.shape, self.dim))
 
     def curvature(self, p: ArrayLike, v: ArrayLike) -> FloatArray:
-        """Return ``vᵀ∇²h v = 0``, shape ``(...)``.
-
-        Parameters
-        ----------
-        p : array_like
-            Position ``(..., m)`` in metres.
-        v : array_like
-            Velocity ``(..., m)`` in m/s.
-
-        Returns
-        -------
-        numpy.ndarray
-            Zeros of the broadcast batch shape.
-
-        """
+        """Return ``vᵀ∇²h v = 0``, of the broadcast batch shape."""
         position = validation.vectors("p", p, self.dim)
         velocity = validation.vectors("v", v, self.dim)
         return np.zeros(validation.batch_shape(p=position, v=velocity))
 
     def packed(self, m: int) -> tuple[BarrierKind, FloatArray, float]:
-        """Return ``(kind, normal, offset)`` for the compiled kernels.
-
-        Parameters
-        ----------
-        m : int
-            Position dimension.
-
-        Returns
-        -------
-        tuple
-            Packed description.
-
-        """
+        """Return ``(HALF_SPACE, normal, offset)`` for the compiled kernels."""
         return BarrierKind.HALF_SPACE, self.normal.copy(), self.offset
 
 
@@ -200,10 +150,17 @@ class _RoundBarrier(abc.ABC):
 
     ``h = ‖q‖ − r`` with ``q`` the offset from the centre in those axes, so
     ``∇h = q/‖q‖`` and ``∇²h = (P − n nᵀ)/‖q‖`` with ``P`` the projector on them.
+    Undefined at the centre (on the axis), where the gradient raises ``ValueError``.
     """
 
     radius: float
+    kind: BarrierKind
     _where: str  # where the gradient is undefined, for messages
+
+    def _place(self, name: str, centre: ArrayLike, size: int | None, radius: float) -> None:
+        """Set the (frozen) centre field ``name`` and the radius."""
+        object.__setattr__(self, name, _frozen_vector(name, centre, size))
+        object.__setattr__(self, "radius", validation.positive("radius", radius))
 
     @abc.abstractmethod
     def _planar(self, m: int) -> int:
@@ -228,49 +185,16 @@ class _RoundBarrier(abc.ABC):
         return delta, distance, k
 
     def value(self, p: ArrayLike) -> FloatArray:
-        """Return ``h(p) = ‖q‖ − r``, shape ``(...)``.
-
-        Parameters
-        ----------
-        p : array_like
-            Position ``(..., m)`` in metres.
-
-        Returns
-        -------
-        numpy.ndarray
-            Signed distance to the surface.
-        """
+        """Return ``h(p) = ‖q‖ − r``, the signed distance to the surface, shape ``(...)``."""
         return self._offset(p, checked=False)[1] - self.radius
 
     def gradient(self, p: ArrayLike) -> FloatArray:
-        """Return ``∇h = q/‖q‖``, the outward unit normal, shape ``(..., m)``.
-
-        Parameters
-        ----------
-        p : array_like
-            Position ``(..., m)`` in metres, not at the centre (axis).
-
-        Returns
-        -------
-        numpy.ndarray
-            Outward unit normal.
-        """
+        """Return ``∇h = q/‖q‖``, the outward unit normal, shape ``(..., m)``."""
         delta, distance, _ = self._offset(p)
         return delta / distance[..., None]
 
     def hessian(self, p: ArrayLike) -> FloatArray:
-        """Return ``∇²h = (P − n nᵀ)/‖q‖``, shape ``(..., m, m)``.
-
-        Parameters
-        ----------
-        p : array_like
-            Position ``(..., m)`` in metres, not at the centre (axis).
-
-        Returns
-        -------
-        numpy.ndarray
-            Hessian of the signed distance.
-        """
+        """Return ``∇²h = (P − n nᵀ)/‖q‖``, shape ``(..., m, m)``."""
         delta, distance, k = self._offset(p)
         m = delta.shape[-1]
         normal = delta / distance[..., None]
@@ -279,24 +203,15 @@ class _RoundBarrier(abc.ABC):
         return (projector - outer) / distance[..., None, None]
 
     def curvature(self, p: ArrayLike, v: ArrayLike) -> FloatArray:
-        """Return ``vᵀ∇²h v = (‖P v‖² − (nᵀv)²)/‖q‖``, shape ``(...)``.
-
-        Parameters
-        ----------
-        p : array_like
-            Position ``(..., m)`` in metres, not at the centre (axis).
-        v : array_like
-            Velocity ``(..., m)`` in m/s.
-
-        Returns
-        -------
-        numpy.ndarray
-            The curvature term of ``L_f² h``.
-        """
+        """Return ``vᵀ∇²h v = (‖P v‖² − (nᵀv)²)/‖q‖``, the curvature term of ``L_f² h``."""
         delta, distance, k = self._offset(p)
         velocity = validation.vectors("v", v, delta.shape[-1])
         radial = np.sum(delta * velocity, axis=-1) / distance
         return (np.sum(velocity[..., :k] ** 2, axis=-1) - radial**2) / distance
+
+    def packed(self, m: int) -> tuple[BarrierKind, FloatArray, float]:
+        """Return ``(kind, centre padded to (m,), radius)`` for the compiled kernels."""
+        return self.kind, self._centre(m).copy(), self.radius
 
 
 @dataclass(frozen=True)
@@ -315,15 +230,10 @@ class Sphere(_RoundBarrier):
 
     center: FloatArray
     radius: float
+    kind = BarrierKind.SPHERE
 
     def __init__(self, center: ArrayLike, radius: float) -> None:
-        vector = validation.vectors("center", center)
-        if vector.ndim != 1:
-            raise ValueError(f"center must be a single vector (m,), got shape {vector.shape}")
-        vector = vector.copy()
-        vector.setflags(write=False)
-        object.__setattr__(self, "center", vector)
-        object.__setattr__(self, "radius", validation.positive("radius", radius))
+        self._place("center", center, None, radius)
 
     @property
     def _where(self) -> str:  # type: ignore[override]
@@ -339,21 +249,6 @@ class Sphere(_RoundBarrier):
 
     def _centre(self, m: int) -> FloatArray:
         return self.center
-
-    def packed(self, m: int) -> tuple[BarrierKind, FloatArray, float]:
-        """Return ``(kind, center, radius)`` for the compiled kernels.
-
-        Parameters
-        ----------
-        m : int
-            Position dimension.
-
-        Returns
-        -------
-        tuple
-            Packed description.
-        """
-        return BarrierKind.SPHERE, self.center.copy(), self.radius
 
 
 @dataclass(frozen=True)
@@ -373,15 +268,10 @@ class VerticalCylinder(_RoundBarrier):
 
     center_xy: FloatArray
     radius: float
+    kind = BarrierKind.VERTICAL_CYLINDER
 
     def __init__(self, center_xy: ArrayLike, radius: float) -> None:
-        vector = validation.vectors("center_xy", center_xy, 2)
-        if vector.ndim != 1:
-            raise ValueError(f"center_xy must be a single vector (2,), got shape {vector.shape}")
-        vector = vector.copy()
-        vector.setflags(write=False)
-        object.__setattr__(self, "center_xy", vector)
-        object.__setattr__(self, "radius", validation.positive("radius", radius))
+        self._place("center_xy", center_xy, 2, radius)
 
     @property
     def _where(self) -> str:  # type: ignore[override]
@@ -399,21 +289,6 @@ class VerticalCylinder(_RoundBarrier):
         centre = np.zeros(m)
         centre[:2] = self.center_xy
         return centre
-
-    def packed(self, m: int) -> tuple[BarrierKind, FloatArray, float]:
-        """Return ``(kind, center padded to (m,), radius)`` for the compiled kernels.
-
-        Parameters
-        ----------
-        m : int
-            Position dimension.
-
-        Returns
-        -------
-        tuple
-            Packed description.
-        """
-        return BarrierKind.VERTICAL_CYLINDER, self._centre(m), self.radius
 
 
 def as_barriers(barriers: Barrier | Sequence[Barrier]) -> tuple[Barrier, ...]:

@@ -79,19 +79,10 @@ class _FieldGenerator(abc.ABC):
 
     def step(self, p: ArrayLike, v: ArrayLike, x2d: ArrayLike,
              paused: ArrayLike | None = None) -> FloatArray:
-        """Return the force for this state (the command does not enter).
+        """Return the force (m/s²) for this state; the command does not enter.
 
-        Parameters
-        ----------
-        p, v, x2d : array_like
-            ``(m,)`` or ``(N, m)`` position, velocity and command.
-        paused : array_like, optional
-            Loops in the safe state (zero force).
-
-        Returns
-        -------
-        numpy.ndarray
-            Force, m/s².
+        As :meth:`HapticGenerator.step <safeteleop.law.generators.HapticGenerator.step>`:
+        ``p, v, x2d`` of shape ``(m,)`` or ``(N, m)``; paused loops get zero force.
         """
         position = np.atleast_2d(np.asarray(p, dtype=np.float64))
         velocity = np.atleast_2d(np.asarray(v, dtype=np.float64))
@@ -112,10 +103,8 @@ class RiskFieldGenerator(_FieldGenerator):
 
     Parameters
     ----------
-    barriers : Barrier or sequence of Barrier
-        Obstacles.
-    dt : float
-        Control period, s.
+    barriers, dt
+        The obstacles and the control period (s).
     max_force : float
         ``F_max``, m/s² (default 5).
     max_deceleration : float
@@ -149,10 +138,8 @@ class TimeToCollisionGenerator(_FieldGenerator):
 
     Parameters
     ----------
-    barriers : Barrier or sequence of Barrier
-        Obstacles.
-    dt : float
-        Control period, s.
+    barriers, dt
+        The obstacles and the control period (s).
     max_force : float
         ``F_max``, m/s² (default 5).
     horizon_s : float
@@ -177,10 +164,8 @@ class SaturationGenerator(RawCBFGenerator):
 
     Parameters
     ----------
-    barriers : Barrier or sequence of Barrier
-        Obstacles.
-    dt : float
-        Control period, s.
+    barriers, dt
+        The obstacles and the control period (s).
     max_force : float
         Saturation level, m/s².
     **options : Any
@@ -196,20 +181,7 @@ class SaturationGenerator(RawCBFGenerator):
 
     def step(self, p: ArrayLike, v: ArrayLike, x2d: ArrayLike,
              paused: ArrayLike | None = None) -> FloatArray:
-        """Return the saturated CBF force.
-
-        Parameters
-        ----------
-        p, v, x2d : array_like
-            ``(m,)`` or ``(N, m)`` position, velocity and command.
-        paused : array_like, optional
-            Loops in the safe state (zero force, as for the CBF generators).
-
-        Returns
-        -------
-        numpy.ndarray
-            Force, m/s².
-        """
+        """Return the CBF force saturated in norm, m/s² (arguments as the CBF generators')."""
         F_ref = super().step(p, v, x2d, paused)
         norm = np.sqrt(np.sum(F_ref * F_ref, axis=-1, keepdims=True))
         return F_ref * np.minimum(1.0, self.max_force / np.maximum(norm, 1e-300))
@@ -220,10 +192,8 @@ class PassivityTankGenerator(CBFGenerator):
 
     Parameters
     ----------
-    barriers : Barrier or sequence of Barrier
-        Obstacles.
-    dt : float
-        Control period, s.
+    barriers, dt
+        The obstacles and the control period (s).
     k : float
         Passivity gain, > 0.
     k_v : float, optional

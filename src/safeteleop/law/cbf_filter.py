@@ -240,15 +240,37 @@ def safe_acceleration(p: ArrayLike, v: ArrayLike, u_ref: ArrayLike,
         ``u_CBF`` of the broadcast batch shape, m/s².
 
     """
+    items, (k0, k1), (position, velocity, reference) = state_arguments(
+        barriers, K, p=p, v=v, u_ref=u_ref)
+    A, b = constraint_rows(position, velocity, items, k0, k1)
+    return project_rows(reference, A, b)
+
+
+def state_arguments(barriers: Barrier | Sequence[Barrier], K: Sequence[float],
+                    extra_shape: tuple[int, ...] = (), **vectors: ArrayLike,
+                    ) -> tuple[tuple[Barrier, ...], tuple[float, float], list[FloatArray]]:
+    """Check the arguments of a public CBF kernel and broadcast its vectors to one batch.
+
+    Parameters
+    ----------
+    barriers : Barrier or sequence of Barrier
+        The obstacles (they fix the dimension m, if any does).
+    K : pair of float
+        CBF gains.
+    extra_shape : tuple of int
+        A batch shape the vectors must also broadcast with (a per-sample ``dt``).
+    **vectors : array_like
+        The ``(..., m)`` arguments by name (``p``, ``v``, …), in order.
+
+    Returns
+    -------
+    tuple
+        The barriers, ``(k0, k1)``, and the vectors broadcast to ``(*batch, m)``.
+    """
     items = as_barriers(barriers)
     dim = barriers_dim(items)
-    k0, k1 = validation.gains(K)
-    position = validation.vectors("p", p, dim)
-    velocity = validation.vectors("v", v, dim)
-    reference = validation.vectors("u_ref", u_ref, dim)
-    shape = validation.batch_shape(p=position, v=velocity, u_ref=reference)
-    m = position.shape[-1]
-    position = np.broadcast_to(position, (*shape, m))
-    velocity = np.broadcast_to(velocity, (*shape, m))
-    A, b = constraint_rows(position, velocity, items, k0, k1)
-    return project_rows(np.broadcast_to(reference, (*shape, m)), A, b)
+    gains = validation.gains(K)
+    arrays = {name: validation.vectors(name, value, dim) for name, value in vectors.items()}
+    shape = np.broadcast_shapes(validation.batch_shape(**arrays), extra_shape)
+    m = next(iter(arrays.values())).shape[-1]
+    return items, gains, [np.broadcast_to(array, (*shape, m)) for array in arrays.values()]

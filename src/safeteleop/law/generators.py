@@ -61,28 +61,11 @@ class Method(enum.Enum):
     PASSIVITY_TANK = "passivity_tank"
 
 
-class Backend(enum.Enum):
+class Backend(validation.Choice):
     """Which implementation of the kernels a generator runs."""
 
     NUMBA = "numba"
     NUMPY = "numpy"
-
-    @classmethod
-    def parse(cls, value: Backend | str) -> Backend:
-        """Return the member named by ``value``.
-
-        Parameters
-        ----------
-        value : Backend or str
-            ``"numba"`` or ``"numpy"``.
-
-        Returns
-        -------
-        Backend
-            The member.
-
-        """
-        return validation.member(cls, "backend", value)
 
 
 STATUS_REASONS = {
@@ -123,7 +106,22 @@ class HapticGenerator(Protocol):
 
 
 class CBFGenerator(abc.ABC):
-    """The shared machinery: CBF reference force, a projection, optional tank."""
+    """The shared machinery: CBF reference force, a projection, optional tank.
+
+    Parameters
+    ----------
+    barriers : Barrier or sequence of Barrier
+        The obstacles.
+    dt : float
+        Control period, s, > 0.
+    K : pair of float
+        CBF gains ``(k0, k1)``, both > 0.
+    k, k_v, E_max, E0, energy_rate
+        The projection's parameters (as :class:`L2GainGenerator`'s; a law uses those
+        it has).
+    backend : {"numba", "numpy"}
+        The compiled kernel or pure NumPy, with the same results.
+    """
 
     method: Method
     _method_code: ClassVar[int]
@@ -347,14 +345,8 @@ class RawCBFGenerator(CBFGenerator):
 
     Parameters
     ----------
-    barriers : Barrier or sequence of Barrier
-        The obstacles.
-    dt : float
-        Control period in seconds, > 0.
-    K : pair of float
-        CBF gains ``(k0, k1)``, both > 0.
-    backend : {"numba", "numpy"}
-        Compiled kernel or pure NumPy (same results).
+    barriers, dt, K, backend
+        As for every :class:`CBFGenerator`.
 
     """
 
@@ -375,18 +367,12 @@ class PassivityGenerator(CBFGenerator):
 
     Parameters
     ----------
-    barriers : Barrier or sequence of Barrier
-        The obstacles.
-    dt : float
-        Control period in seconds, > 0.
-    K : pair of float
-        CBF gains ``(k0, k1)``, both > 0.
+    barriers, dt, K, backend
+        As for every :class:`CBFGenerator`.
     k : float
         Passivity gain, > 0.
     k_v : float, optional
         Storage scale, >= 0; default ``dt/(2k)``; ``k*k_v/dt`` must be in ``[0, 1]``.
-    backend : {"numba", "numpy"}
-        Compiled kernel or pure NumPy (same results).
 
     """
 
@@ -412,12 +398,8 @@ class L2GainGenerator(CBFGenerator):
 
     Parameters
     ----------
-    barriers : Barrier or sequence of Barrier
-        The obstacles.
-    dt : float
-        Control period in seconds, > 0.
-    K : pair of float
-        CBF gains ``(k0, k1)``, both > 0.
+    barriers, dt, K, backend
+        As for every :class:`CBFGenerator`.
     k : float
         Gain parameter, > 0: the L2 gain from ``x2d`` to ``F`` is at most ``1/k``.
     k_v : float, optional
@@ -428,8 +410,6 @@ class L2GainGenerator(CBFGenerator):
         Initial tank energy, >= 0.
     energy_rate : {"paper", "sampled"}
         The storage rate balanced by the tank (:mod:`safeteleop.law.storage`).
-    backend : {"numba", "numpy"}
-        Compiled kernel or pure NumPy (same results).
 
     """
 

@@ -67,10 +67,9 @@ def l2_supply(x2d: FloatArray, v: FloatArray, k: ArrayLike, k_v: ArrayLike, dt: 
     ----------
     x2d, v : numpy.ndarray
         Commanded and actual velocity ``(..., m)``, m/s.
-    k, k_v, dt : array_like
-        Parameters.
-    energy_rate : EnergyRate
-        Which storage rate.
+    k, k_v, dt, energy_rate : array_like, array_like, array_like, EnergyRate
+        The gain parameter, the storage scale, the control period (s) and which
+        storage rate.
 
     Returns
     -------
@@ -93,10 +92,9 @@ def l2_radius_sq(x2d: FloatArray, v: FloatArray, E: ArrayLike, k: ArrayLike,
         Commanded and actual velocity ``(..., m)``, m/s.
     E : array_like
         Tank energy, >= 0.
-    k, k_v, dt : array_like
-        Parameters.
-    energy_rate : EnergyRate
-        Which storage rate.
+    k, k_v, dt, energy_rate : array_like, array_like, array_like, EnergyRate
+        The gain parameter, the storage scale, the control period (s) and which
+        storage rate.
 
     Returns
     -------
@@ -155,10 +153,8 @@ def l2_projection(F_ref: ArrayLike, x2d: ArrayLike, v: ArrayLike, E: ArrayLike,
     ----------
     F_ref : array_like
         Reference force ``(m,)`` or ``(..., m)``, m/s².
-    x2d : array_like
-        Commanded velocity, m/s.
-    v : array_like
-        UAV velocity, m/s.
+    x2d, v : array_like
+        Commanded and UAV velocity, m/s.
     E : float or array_like
         Tank energy before the step, >= 0 (batch shape).
     k : float or array_like

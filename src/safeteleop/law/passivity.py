@@ -31,10 +31,8 @@ def passivity_ball(x2d: FloatArray, v: FloatArray, k: ArrayLike, k_v: ArrayLike,
 
     Parameters
     ----------
-    x2d : numpy.ndarray
-        Commanded velocity ``(..., m)``, m/s.
-    v : numpy.ndarray
-        Velocity ``(..., m)``, m/s.
+    x2d, v : numpy.ndarray
+        Commanded and actual velocity ``(..., m)``, m/s.
     k : array_like
         Passivity gain, > 0.
     k_v : array_like
@@ -91,10 +89,8 @@ def passivity_projection(F_ref: ArrayLike, x2d: ArrayLike, v: ArrayLike, k: Arra
     ----------
     F_ref : array_like
         Reference force ``(m,)`` or ``(..., m)``, m/s².
-    x2d : array_like
-        Commanded velocity, m/s.
-    v : array_like
-        UAV velocity, m/s.
+    x2d, v : array_like
+        Commanded and UAV velocity, m/s.
     k : float or array_like
         Passivity gain, > 0 (the loop's L2 gain is at most 1/k).
     k_v : float or array_like

@@ -14,8 +14,8 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from safeteleop import validation
-from safeteleop.law.barriers import Barrier, as_barriers, barriers_dim
-from safeteleop.law.cbf_filter import DEFAULT_K, constraint_rows, project_rows
+from safeteleop.law.barriers import Barrier
+from safeteleop.law.cbf_filter import DEFAULT_K, constraint_rows, project_rows, state_arguments
 from safeteleop.validation import FloatArray
 
 
@@ -24,10 +24,8 @@ def reference_acceleration(x2d: FloatArray, v: FloatArray, dt: ArrayLike) -> Flo
 
     Parameters
     ----------
-    x2d : numpy.ndarray
-        Commanded velocity ``(..., m)``, m/s.
-    v : numpy.ndarray
-        Velocity ``(..., m)``, m/s.
+    x2d, v : numpy.ndarray
+        Commanded and actual velocity ``(..., m)``, m/s.
     dt : array_like
         Control period, s.
 
@@ -66,20 +64,11 @@ def reference_force(p: ArrayLike, v: ArrayLike, x2d: ArrayLike,
         ``F_ref`` of the broadcast batch shape, m/s².
 
     """
-    items = as_barriers(barriers)
-    dim = barriers_dim(items)
-    k0, k1 = validation.gains(K)
-    position = validation.vectors("p", p, dim)
-    velocity = validation.vectors("v", v, dim)
-    command = validation.vectors("x2d", x2d, dim)
     period = validation.scalars("dt", dt, minimum=0.0, strict=True)
-    shape = validation.batch_shape(p=position, v=velocity, x2d=command)
-    shape = np.broadcast_shapes(shape, period.shape)
-    m = position.shape[-1]
-    position, velocity, command = (np.broadcast_to(x, (*shape, m))
-                                   for x in (position, velocity, command))
+    items, (k0, k1), (position, velocity, command) = state_arguments(
+        barriers, K, period.shape, p=p, v=v, x2d=x2d)
     return reference_force_unchecked(position, velocity, command, items,
-                                     np.broadcast_to(period, shape), k0, k1)
+                                     np.broadcast_to(period, position.shape[:-1]), k0, k1)
 
 
 def reference_force_unchecked(p: FloatArray, v: FloatArray, x2d: FloatArray,

@@ -33,6 +33,7 @@ from safeteleop.law.baselines import (
 from safeteleop.law.cbf_filter import DEFAULT_K
 from safeteleop.law.generators import (
     Backend,
+    CBFGenerator,
     HapticGenerator,
     L2GainGenerator,
     Method,
@@ -62,11 +63,27 @@ def parameter(generator: type, name: str, minimum: float | None = 0.0,
     Returns
     -------
     dataclasses.Field
-        The field, with its range as metadata.
+        The field (:func:`safeteleop.validation.bounded`).
     """
-    default = inspect.signature(generator).parameters[name].default
-    return dataclasses.field(default=default, metadata={
-        "minimum": minimum, "strict": strict, "optional": optional})
+    return validation.bounded(default_of(generator, name), minimum, strict, optional)
+
+
+def default_of(generator: type, name: str) -> Any:
+    """Return the default of keyword ``name`` of the ``generator`` class's constructor.
+
+    Parameters
+    ----------
+    generator : type
+        The generator class.
+    name : str
+        The keyword.
+
+    Returns
+    -------
+    Any
+        Its default.
+    """
+    return inspect.signature(generator).parameters[name].default
 
 
 class Law:
@@ -91,19 +108,9 @@ class Law:
     energy_rate: EnergyRate = EnergyRate.PAPER
 
     def __post_init__(self) -> None:
-        for spec in dataclasses.fields(self):  # type: ignore[arg-type]
-            value = getattr(self, spec.name)
-            if spec.name == "energy_rate":
-                object.__setattr__(self, spec.name, EnergyRate.parse(value))
-                continue
-            if value is None and spec.metadata.get("optional"):
-                continue
-            number = validation.real(spec.name, value)
-            minimum, strict = spec.metadata.get("minimum"), spec.metadata.get("strict")
-            if minimum is not None and (number <= minimum if strict else number < minimum):
-                raise ValueError(f"{spec.name} must be {'>' if strict else '>='} {minimum:g}, "
-                                 f"got {value!r}")
-            object.__setattr__(self, spec.name, number)
+        if "energy_rate" in self.__dataclass_fields__:  # type: ignore[attr-defined]
+            object.__setattr__(self, "energy_rate", EnergyRate.parse(self.energy_rate))
+        validation.check_fields(self)
 
     @property
     def label(self) -> str:
@@ -114,18 +121,7 @@ class Law:
         return self.method.value + "".join(changed)
 
     def storage_scale(self, dt: float) -> float:
-        """Return ``k_v`` for control period ``dt`` (default the paper's ``dt/(2k)``).
-
-        Parameters
-        ----------
-        dt : float
-            Control period, s.
-
-        Returns
-        -------
-        float
-            The storage scale.
-        """
+        """Return ``k_v`` for control period ``dt`` (s): the law's, or the paper's ``dt/(2k)``."""
         return default_storage_scale(dt, self.k) if self.k_v is None else self.k_v
 
     def create(self, barriers: Barrier | Sequence[Barrier], dt: float,
@@ -167,7 +163,7 @@ class Law:
 
 @dataclass(frozen=True)
 class RawLaw(Law):
-    """``F = F_ref``: the CBF reference force rendered as is (no guarantee)."""
+    """``F = F_ref``: the CBF reference force rendered as is (no guarantee, no parameters)."""
 
     method = Method.RAW
     generator = RawCBFGenerator
@@ -179,14 +175,38 @@ class RawLaw(Law):
 
 
 @dataclass(frozen=True)
-class PassivityLaw(Law):
-    """The passivity projection (paper §III-C), the baseline."""
+class _ProjectedLaw(Law):
+    """A projection of the CBF force, with the paper's guarantee: its gain and storage scale.
+
+    The defaults are :class:`~safeteleop.law.generators.CBFGenerator`'s, which every
+    projected generator shares (tested).
+    """
+
+    guaranteed = True
+    k: float = parameter(CBFGenerator, "k", strict=True)
+    k_v: float | None = parameter(CBFGenerator, "k_v", optional=True)
+
+
+@dataclass(frozen=True)
+class _TankLaw(_ProjectedLaw):
+    """A projection with an energy tank: its capacity and initial energy."""
+
+    E_max: float = parameter(CBFGenerator, "E_max")
+    E0: float = parameter(CBFGenerator, "E0")
+
+
+@dataclass(frozen=True)
+class PassivityLaw(_ProjectedLaw):
+    """The passivity projection (paper §III-C), the baseline.
+
+    Parameters
+    ----------
+    k, k_v
+        As for :class:`~safeteleop.law.generators.PassivityGenerator`.
+    """
 
     method = Method.PASSIVITY
     generator = PassivityGenerator
-    guaranteed = True
-    k: float = parameter(PassivityGenerator, "k", strict=True)
-    k_v: float | None = parameter(PassivityGenerator, "k_v", optional=True)
 
     @property
     def label(self) -> str:
@@ -195,18 +215,19 @@ class PassivityLaw(Law):
 
 
 @dataclass(frozen=True)
-class L2Law(Law):
-    """The finite-L2-gain projection with its energy tank (paper §III-D, corrected)."""
+class L2Law(_TankLaw):
+    """The finite-L2-gain projection with its energy tank (paper §III-D, corrected).
+
+    Parameters
+    ----------
+    k, k_v, E_max, E0, energy_rate
+        As for :class:`~safeteleop.law.generators.L2GainGenerator`.
+    """
 
     method = Method.L2
     generator = L2GainGenerator
-    guaranteed = True
-    k: float = parameter(L2GainGenerator, "k", strict=True)
-    E_max: float = parameter(L2GainGenerator, "E_max")
-    E0: float = parameter(L2GainGenerator, "E0")
-    energy_rate: EnergyRate = parameter(  # noqa: RUF009 - a Field, with the generator's default
-        L2GainGenerator, "energy_rate", minimum=None)
-    k_v: float | None = parameter(L2GainGenerator, "k_v", optional=True)
+    energy_rate: EnergyRate = default_of(  # noqa: RUF009 - an enum member, immutable
+        L2GainGenerator, "energy_rate")
 
     @property
     def label(self) -> str:
@@ -216,16 +237,18 @@ class L2Law(Law):
 
 
 @dataclass(frozen=True)
-class PassivityTankLaw(Law):
-    """The passivity projection with an energy tank (a baseline)."""
+class PassivityTankLaw(_TankLaw):
+    """The passivity projection with an energy tank (a baseline).
+
+    Parameters
+    ----------
+    k, k_v, E_max, E0
+        As for :class:`~safeteleop.law.baselines.PassivityTankGenerator`.
+    """
 
     method = Method.PASSIVITY_TANK
     generator = PassivityTankGenerator
-    guaranteed = True
-    k: float = parameter(PassivityTankGenerator, "k", strict=True)
     E_max: float = parameter(PassivityTankGenerator, "E_max")
-    E0: float = parameter(PassivityTankGenerator, "E0")
-    k_v: float | None = parameter(PassivityTankGenerator, "k_v", optional=True)
 
     @property
     def label(self) -> str:
@@ -235,7 +258,13 @@ class PassivityTankLaw(Law):
 
 @dataclass(frozen=True)
 class SaturationLaw(Law):
-    """The CBF reference force saturated in norm (a static bound, no memory)."""
+    """The CBF reference force saturated in norm (a static bound, no memory).
+
+    Parameters
+    ----------
+    max_force
+        As for :class:`~safeteleop.law.baselines.SaturationGenerator`.
+    """
 
     method = Method.SATURATION
     generator = SaturationGenerator
@@ -244,7 +273,13 @@ class SaturationLaw(Law):
 
 @dataclass(frozen=True)
 class RiskFieldLaw(Law):
-    """The parametric risk field (Lam et al. 2009)."""
+    """The parametric risk field (Lam et al. 2009).
+
+    Parameters
+    ----------
+    max_force, max_deceleration, look_ahead_s, critical_radius_m
+        As for :class:`~safeteleop.law.baselines.RiskFieldGenerator`.
+    """
 
     method = Method.RISK_FIELD
     generator = RiskFieldGenerator
@@ -257,7 +292,13 @@ class RiskFieldLaw(Law):
 
 @dataclass(frozen=True)
 class TimeToCollisionLaw(Law):
-    """The time-to-collision force (Brandt & Colton 2010)."""
+    """The time-to-collision force (Brandt & Colton 2010).
+
+    Parameters
+    ----------
+    max_force, horizon_s
+        As for :class:`~safeteleop.law.baselines.TimeToCollisionGenerator`.
+    """
 
     method = Method.TIME_TO_COLLISION
     generator = TimeToCollisionGenerator

@@ -12,8 +12,6 @@ while the exact one-step change of the sampled (deadbeat) loop is
 
 from __future__ import annotations
 
-import enum
-
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -21,30 +19,13 @@ from safeteleop import validation
 from safeteleop.validation import FloatArray
 
 
-class EnergyRate(enum.Enum):
+class EnergyRate(validation.Choice):
     """Which rate of the storage function the L2 projection balances."""
 
     #: The paper's continuous-time ``V̇``.
     PAPER = "paper"
     #: The exact per-step change ``ΔV/dt`` of the sampled loop.
     SAMPLED = "sampled"
-
-    @classmethod
-    def parse(cls, value: EnergyRate | str) -> EnergyRate:
-        """Return the member named by ``value``.
-
-        Parameters
-        ----------
-        value : EnergyRate or str
-            ``"paper"`` or ``"sampled"``.
-
-        Returns
-        -------
-        EnergyRate
-            The member.
-
-        """
-        return validation.member(cls, "energy_rate", value)
 
 
 def default_storage_scale(dt: float, k: float) -> float:
@@ -90,10 +71,8 @@ def storage_rate(x2d: FloatArray, v: FloatArray, k_v: ArrayLike, dt: ArrayLike,
 
     Parameters
     ----------
-    x2d : numpy.ndarray
-        Commanded velocity ``(..., m)``, m/s.
-    v : numpy.ndarray
-        Velocity ``(..., m)``, m/s.
+    x2d, v : numpy.ndarray
+        Commanded and actual velocity ``(..., m)``, m/s.
     k_v : array_like
         Storage scale.
     dt : array_like

@@ -136,8 +136,29 @@ class _Output:
 class BatchResult:
     """Per-loop outcome of a batch (arrays of shape ``(N,)`` unless noted).
 
-    ``trajectories`` holds ``p``, ``v``, ``x2d``, ``F``, ``F_ref`` at the control rate,
-    ``(steps, len(record), m)``, for the recorded loops only.
+    Attributes
+    ----------
+    force_energy, input_energy : numpy.ndarray
+        ``∫‖F‖²dt`` and ``∫‖x2d‖²dt``.
+    bound, margin : numpy.ndarray
+        The L2 bound and its margin (bound − force energy; negative: violated).
+    max_force, min_distance_m, rms_force_error : numpy.ndarray
+        Largest ``‖F‖`` (m/s²), smallest barrier value (m), RMS(F − F_ref) (m/s²).
+    collided : numpy.ndarray
+        Whether a barrier value went negative.
+    oscillation, oscillating, unbounded : numpy.ndarray
+        The final window's RMS velocity deviation (m/s) and the two ways of not being
+        bounded (see the module docstring).
+    gamma_h, small_gain : numpy.ndarray
+        Each operator's ``γ_h`` and ``c_F γ_h / k`` (inf for a law without a guarantee).
+    steps : int
+        Control steps flown.
+    paused_fraction, stale_state, stale_command, lost : numpy.ndarray
+        Fraction of steps in the safe state, stale-state and stale-command onsets,
+        packets lost.
+    trajectories : dict
+        ``p``, ``v``, ``x2d``, ``F``, ``F_ref`` at the control rate,
+        ``(steps, len(record), m)``, for the recorded loops only.
     """
 
     force_energy: FloatArray
@@ -164,6 +185,84 @@ class BatchResult:
     def bounded(self) -> np.ndarray:
         """Neither unbounded nor oscillating."""
         return ~(self.unbounded | self.oscillating)
+
+
+class _Hands:
+    """Every operator's hand at the servo rate: state, discretisation, reaction, plan."""
+
+    def __init__(self, population: OperatorPopulation, device: DeviceProfile) -> None:
+        servo = device.servo_period
+        self.population = population
+        self.servo = servo
+        self.phi, self.gamma = hand_transitions(population.mass_kg, population.damping_ns_per_m,
+                                                population.stiffness_n_per_m, servo)
+        self.delay = np.rint(population.reaction_delay_s / servo).astype(np.int64)
+        self.plan = np.ascontiguousarray(population.plan_displacement_m)
+        self.D = self.plan[:, 0, :].copy()
+        self.Ddot = np.zeros_like(self.D)
+        self.limit = device.workspace(population.dim)
+
+    def advance(self, tick0: int, ticks: int, P: FloatArray, V: FloatArray, u_ref: FloatArray,
+                output: _Output) -> None:
+        """Move every hand and plant ``ticks`` servo ticks from tick ``tick0``."""
+        segment, easing = smoothstep_weights(self.population.plan_times,
+                                             (tick0 + np.arange(ticks)) * self.servo)
+        advance(tick0, self.servo, P, V, u_ref, self.D, self.Ddot, output.start, output.delta,
+                output.rate, output.gain0, output.slope, ticks, self.phi, self.gamma,
+                self.population.stiffness_n_per_m, self.population.reaction_gain_m_per_n,
+                self.delay, self.plan, self.limit, segment, easing)
+
+
+class _Tally:
+    """Per-loop running sums of a batch (no histories), and the recorded loops' traces."""
+
+    def __init__(self, N: int, m: int, steps: int, window: int, record: Sequence[int]) -> None:
+        self.steps = steps
+        self.window = window
+        self.record = list(record)
+        self.force_energy = np.zeros(N)
+        self.input_energy = np.zeros(N)
+        self.error_energy = np.zeros(N)
+        self.max_force = np.zeros(N)
+        self.min_h = np.full(N, np.inf)
+        self.unbounded = np.zeros(N, dtype=bool)
+        self.paused_steps = np.zeros(N, dtype=np.int64)
+        self.onsets = {"stale_state": np.zeros(N, dtype=np.int64),
+                       "stale_command": np.zeros(N, dtype=np.int64)}
+        self._was = {name: np.zeros(N, dtype=bool) for name in self.onsets}
+        self.v_sum = np.zeros((N, m))
+        self.v_sq = np.zeros(N)
+        self.traces: dict[str, list[FloatArray]] = {
+            name: [] for name in ("p", "v", "x2d", "F", "F_ref")}
+
+    def fault(self, name: str, active: np.ndarray) -> None:
+        """Count the onsets of fault ``name`` (``active`` now, not at the last step)."""
+        self.onsets[name] += active & ~self._was[name]
+        self._was[name] = active
+
+    def control(self, i: int, dt: float, h: FloatArray, enabled: np.ndarray,
+                signals: dict[str, FloatArray]) -> None:
+        """Add control step ``i``: its energies, distances, pauses and recorded signals."""
+        energies(signals["F"], signals["F_ref"], signals["x2d"], dt, self.force_energy,
+                 self.input_energy, self.error_energy, self.max_force)
+        np.minimum(self.min_h, h.min(axis=1), out=self.min_h)
+        self.paused_steps += ~enabled
+        if i >= self.steps - self.window:
+            V = signals["v"]
+            self.v_sum += V
+            self.v_sq += np.sum(V * V, axis=1)
+        if self.record:
+            for name, value in signals.items():
+                self.traces[name].append(value[self.record].copy())
+
+    def servo(self, V: FloatArray, speed_limit: float) -> None:
+        """Note the loops whose speed left every bound over the period (NaN included)."""
+        self.unbounded |= ~(np.einsum("ij,ij->i", V, V) <= speed_limit**2)
+
+    def oscillation(self) -> FloatArray:
+        """RMS deviation of the velocity from its mean over the final window, m/s."""
+        mean = self.v_sum / self.window
+        return np.sqrt(np.maximum(self.v_sq / self.window - np.sum(mean * mean, axis=1), 0.0))
 
 
 def simulate_batch(law: Law, barriers: Sequence[Barrier], population: OperatorPopulation,
@@ -222,7 +321,6 @@ def simulate_batch(law: Law, barriers: Sequence[Barrier], population: OperatorPo
         Per-loop metrics.
     """
     N, m = population.size, population.dim
-    servo = device.servo_period
     period_ticks = device.ticks_per(dt)
     steps = round(duration / dt)
     generator = law.create(barriers, dt, K)
@@ -230,39 +328,18 @@ def simulate_batch(law: Law, barriers: Sequence[Barrier], population: OperatorPo
     V = np.zeros((N, m)) if start_velocity is None else np.tile(start_velocity, (N, 1)).astype(
         float)
     V0 = V.copy()
-    phi, gamma = hand_transitions(population.mass_kg, population.damping_ns_per_m,
-                                  population.stiffness_n_per_m, servo)
-    delay = np.rint(population.reaction_delay_s / servo).astype(np.int64)
-    output = _Output.off(N, int(delay.max()) // period_ticks + 2, m)
-    plan = np.ascontiguousarray(population.plan_displacement_m)
-    D = plan[:, 0, :].copy()
-    Ddot = np.zeros((N, m))
-    limit = device.workspace(m)
-    record = list(record)
-    traces: dict[str, list[FloatArray]] = {k: [] for k in ("p", "v", "x2d", "F", "F_ref")}
+    hands = _Hands(population, device)
+    output = _Output.off(N, int(hands.delay.max()) // period_ticks + 2, m)
     policy = faults or FaultPolicy()
     network = _Network(channel, steps, dt, N, m, loops) if channel is not None and \
         not channel.ideal else None
-    force_energy = np.zeros(N)
-    input_energy = np.zeros(N)
-    error_energy = np.zeros(N)
-    max_force = np.zeros(N)
-    min_h = np.full(N, np.inf)
-    unbounded = np.zeros(N, dtype=bool)
-    paused_steps = np.zeros(N, dtype=np.int64)
-    stale_state = np.zeros(N, dtype=np.int64)
-    stale_command = np.zeros(N, dtype=np.int64)
-    was_stale = np.zeros(N, dtype=bool)
-    was_stale_command = np.zeros(N, dtype=bool)
-    window = max(1, round(window_s / dt))
-    v_sum = np.zeros((N, m))
-    v_sq = np.zeros(N)
+    tally = _Tally(N, m, steps, max(1, round(window_s / dt)), record)
     speed_limit = 3.0 * float(np.max(device.max_speed(m)))
     x2d = np.empty((N, m))
     held = np.empty((N, m))
     for i in range(steps):
         t = i * dt
-        commanded_velocities(D, device.velocity_gain, device.dead_zone_m, x2d)
+        commanded_velocities(hands.D, device.velocity_gain, device.dead_zone_m, x2d)
         # The station (station.Station, for every loop): the newest state received and
         # the watchdogs' verdict on it (the operator's input is always fresh here).
         if network is None:
@@ -272,51 +349,32 @@ def simulate_batch(law: Law, barriers: Sequence[Barrier], population: OperatorPo
         stale, nonfinite = signal_faults(arrived, age, np.isfinite(Pr).all(axis=1)
                                          & np.isfinite(Vr).all(axis=1), policy.stale_state_s)
         enabled = arrived & ~stale & ~nonfinite
-        stale_state += stale & ~was_stale
-        was_stale = stale
-        paused_steps += ~enabled
+        tally.fault("stale_state", stale)
         F, F_ref, sent = law_or_safe_state(generator, enabled, Pr, Vr, x2d)
         command = sent
-        if network is not None:
-            payload, arrived_command, age_command = network.command(i, t, sent)
-            command, stale_now = command_at_uav(payload, arrived_command, age_command, policy)
-            stale_command += stale_now & ~was_stale_command
-            was_stale_command = stale_now
+        if network is not None:  # the UAV's side of the command link
+            command, stale_command = command_at_uav(*network.command(i, t, sent), policy)
+            tally.fault("stale_command", stale_command)
         u_ref = uav_acceleration(command, V, dt)
-        energies(F, F_ref, sent, dt, force_energy, input_energy, error_energy, max_force)
         device_forces(F, population.force_scale, device.peak_force_n, held)
         output.hold(held, enabled, i % output.rate.shape[0], device, period_ticks)
-        np.minimum(min_h, barrier_values(barriers, P).min(axis=1), out=min_h)
-        if i >= steps - window:
-            v_sum += V
-            v_sq += np.sum(V * V, axis=1)
-        if record:
-            for name, value in (("p", P), ("v", V), ("x2d", sent), ("F", F), ("F_ref", F_ref)):
-                traces[name].append(value[record].copy())
-        tick0 = i * period_ticks
-        segment, easing = smoothstep_weights(population.plan_times,
-                                             (tick0 + np.arange(period_ticks)) * servo)
-        advance(tick0, servo, P, V, u_ref, D, Ddot, output.start, output.delta, output.rate,
-                output.gain0, output.slope, period_ticks, phi, gamma,
-                population.stiffness_n_per_m, population.reaction_gain_m_per_n, delay, plan,
-                limit, segment, easing)
-        speed_sq = np.einsum("ij,ij->i", V, V)
-        unbounded |= ~(speed_sq <= speed_limit**2)  # also catches NaN
-    bound = l2_bound(input_energy, law.k, storage(V0, law.storage_scale(dt)), law.E0)
-    mean = v_sum / window
-    oscillation = np.sqrt(np.maximum(v_sq / window - np.sum(mean * mean, axis=1), 0.0))
+        tally.control(i, dt, barrier_values(barriers, P), enabled,
+                      {"p": P, "v": V, "x2d": sent, "F": F, "F_ref": F_ref})
+        hands.advance(i * period_ticks, period_ticks, P, V, u_ref, output)
+        tally.servo(V, speed_limit)
+    bound = l2_bound(tally.input_energy, law.k, storage(V0, law.storage_scale(dt)), law.E0)
+    oscillation = tally.oscillation()
     gamma_h = population.l2_gain(device) if gains else np.full(N, np.nan)
     return BatchResult(
-        force_energy=force_energy, input_energy=input_energy, bound=bound,
-        margin=bound - force_energy, max_force=max_force, min_distance_m=min_h,
-        collided=min_h < 0.0, rms_force_error=np.sqrt(error_energy / (steps * dt)),
-        oscillation=oscillation, unbounded=unbounded,
-        oscillating=oscillation > oscillation_tol, gamma_h=gamma_h,
+        force_energy=tally.force_energy, input_energy=tally.input_energy, bound=bound,
+        margin=bound - tally.force_energy, max_force=tally.max_force,
+        min_distance_m=tally.min_h, collided=tally.min_h < 0.0,
+        rms_force_error=np.sqrt(tally.error_energy / (steps * dt)), oscillation=oscillation,
+        unbounded=tally.unbounded, oscillating=oscillation > oscillation_tol, gamma_h=gamma_h,
         small_gain=(small_gain_number(population.force_scale, gamma_h, law.k)
                     if law.guaranteed else np.full(N, np.inf)),
-        steps=steps, paused_fraction=paused_steps / steps, stale_state=stale_state,
-        stale_command=stale_command,
+        steps=steps, paused_fraction=tally.paused_steps / steps, **tally.onsets,
         lost=(np.asarray(network.lost) if network is not None
               else np.zeros(N, dtype=np.int64)),
-        trajectories={name: np.array(values) for name, values in traces.items()} if record
-        else {})
+        trajectories={name: np.array(values) for name, values in tally.traces.items()}
+        if tally.record else {})

@@ -60,6 +60,37 @@ def _hands(start, size, tick0, period_ticks, delay, stiffness, reaction, phi,
     return first, switch, stiff, react, f00, f01, f10, f11, g0, g1
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _load(start, a, P, V, U, D, Ddot, p, v, u, d, d_dot):  # pragma: no cover - compiled
+    """Copy axis ``a`` of the chunk's plants and hands into the working rows."""
+    for i in range(p.shape[0]):
+        n = start + i
+        p[i] = P[n, a]
+        v[i] = V[n, a]
+        u[i] = U[n, a]
+        d[i] = D[n, a]
+        d_dot[i] = Ddot[n, a]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _store(start, a, P, V, D, Ddot, p, v, d, d_dot):  # pragma: no cover - compiled
+    """Write the working rows back to axis ``a`` of the chunk's plants and hands."""
+    for i in range(p.shape[0]):
+        n = start + i
+        P[n, a] = p[i]
+        V[n, a] = v[i]
+        D[n, a] = d[i]
+        Ddot[n, a] = d_dot[i]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _plan_segment(start, k, a, plan, low, rise):  # pragma: no cover - compiled
+    """Load the end points of plan segment ``k`` on axis ``a`` for the chunk's loops."""
+    for i in range(low.shape[0]):
+        low[i] = plan[start + i, k, a]
+        rise[i] = plan[start + i, k + 1, a] - low[i]
+
+
 @njit(cache=True, error_model="numpy", parallel=True)
 def advance(tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_rate, seg_gain, seg_slope,
             period_ticks, phi, gamma, stiffness, reaction, delay, plan, limit, segment,
@@ -127,20 +158,14 @@ def _chunk_held(start, stop, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, s
             felt[i] = segment_value(seg_start[felt_slot, n, a], seg_delta[felt_slot, n, a],
                                     1.0, seg_rate[felt_slot, n], seg_gain[felt_slot, n],
                                     seg_slope[felt_slot, n])
-            p[i] = P[n, a]
-            v[i] = V[n, a]
-            u[i] = U[n, a]
-            d[i] = D[n, a]
-            d_dot[i] = Ddot[n, a]
+        _load(start, a, P, V, U, D, Ddot, p, v, u, d, d_dot)
         lim = limit[a]
         current = -1
         for j in range(segment.shape[0]):
             k = segment[j]
             ease = easing[j]
             if k != current:  # a new plan segment: load its end points
-                for i in range(size):
-                    low[i] = plan[start + i, k, a]
-                    rise[i] = plan[start + i, k + 1, a] - low[i]
+                _plan_segment(start, k, a, plan, low, rise)
                 current = k
             for i in range(size):
                 p[i], v[i] = integrate(p[i], v[i], u[i], h)  # the plant under the held u_ref
@@ -153,12 +178,7 @@ def _chunk_held(start, stop, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, s
                 d[i], d_dot[i] = hand_step(d[i], d_dot[i], low[i] + rise[i] * ease, delayed,
                                            felt[i], stiff[i], react[i], f00[i], f01[i],
                                            f10[i], f11[i], g0[i], g1[i], lim)
-        for i in range(size):
-            n = start + i
-            P[n, a] = p[i]
-            V[n, a] = v[i]
-            D[n, a] = d[i]
-            Ddot[n, a] = d_dot[i]
+        _store(start, a, P, V, D, Ddot, p, v, d, d_dot)
 
 
 @njit(cache=True, error_model="numpy")
@@ -224,20 +244,14 @@ def _chunk_shaped(start, stop, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta,
             a_delta[i] = seg_delta[a_slot[i], n, a]
             f_start[i] = seg_start[felt_slot, n, a]
             f_delta[i] = seg_delta[felt_slot, n, a]
-            p[i] = P[n, a]
-            v[i] = V[n, a]
-            u[i] = U[n, a]
-            d[i] = D[n, a]
-            d_dot[i] = Ddot[n, a]
+        _load(start, a, P, V, U, D, Ddot, p, v, u, d, d_dot)
         lim = limit[a]
         current = -1
         for j in range(segment.shape[0]):
             k = segment[j]
             ease = easing[j]
             if k != current:  # a new plan segment: load its end points
-                for i in range(size):
-                    low[i] = plan[start + i, k, a]
-                    rise[i] = plan[start + i, k + 1, a] - low[i]
+                _plan_segment(start, k, a, plan, low, rise)
                 current = k
             clock = j + 1.0
             for i in range(size):
@@ -257,12 +271,7 @@ def _chunk_shaped(start, stop, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta,
                 d[i], d_dot[i] = hand_step(d[i], d_dot[i], low[i] + rise[i] * ease, delayed,
                                            felt, stiff[i], react[i], f00[i], f01[i], f10[i],
                                            f11[i], g0[i], g1[i], lim)
-        for i in range(size):
-            n = start + i
-            P[n, a] = p[i]
-            V[n, a] = v[i]
-            D[n, a] = d[i]
-            Ddot[n, a] = d_dot[i]
+        _store(start, a, P, V, D, Ddot, p, v, d, d_dot)
 
 
 @njit(cache=True, error_model="numpy", parallel=True)

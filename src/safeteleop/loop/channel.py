@@ -392,18 +392,7 @@ class Channel:
         self.stats.duplicated += bool(math.isfinite(copy[0]))
 
     def receive(self, t: float) -> Delivery | None:
-        """Take every packet arrived by ``t`` and return the newest one held.
-
-        Parameters
-        ----------
-        t : float
-            Now, s.
-
-        Returns
-        -------
-        Delivery or None
-            The newest packet received so far (None before the first).
-        """
+        """Take every packet arrived by ``t`` (s); return the newest one held (None: none yet)."""
         for delivery in self.deliveries(t):
             if self.held is not None and delivery.sent_s <= self.held.sent_s:
                 self.stats.out_of_date += 1
@@ -412,20 +401,10 @@ class Channel:
         return self.held
 
     def deliveries(self, t: float) -> list[Delivery]:
-        """Take and return every packet arrived by ``t``, in arrival order (copies too).
+        """Take and return every packet arrived by ``t`` (s), in arrival order, copies too.
 
         :meth:`receive` is this plus the newest-packet rule; use this one for a
         receiver that wants every message.
-
-        Parameters
-        ----------
-        t : float
-            Now, s.
-
-        Returns
-        -------
-        list of Delivery
-            The arrivals.
         """
         arrived = []
         while self._queue and self._queue[0][0] <= t + 1e-12:

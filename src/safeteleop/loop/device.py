@@ -84,30 +84,31 @@ def segment_value(start, delta, clock, rate, gain, slope):  # pragma: no cover -
     return g * (start + delta * alpha)
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _row_norm(X, n, scale):  # pragma: no cover - compiled
+    """``‖scale · X[n]‖`` (a scale of 1 changes nothing: ``x · 1.0`` is ``x``)."""
+    norm_sq = 0.0
+    for a in range(X.shape[1]):
+        value = X[n, a] * scale
+        norm_sq += value * value
+    return math.sqrt(norm_sq)
+
+
 @njit(cache=True, error_model="numpy")
 def commanded_velocities(D, gain, dead_zone, out):  # pragma: no cover - compiled
     """``x2d = G d max(0, 1 − δ/‖d‖)`` for every row of ``D (N, m)``, into ``out``."""
-    N, m = D.shape
-    for n in range(N):
-        norm_sq = 0.0
-        for a in range(m):
-            norm_sq += D[n, a] * D[n, a]
-        shrink = dead_zone_factor(math.sqrt(norm_sq), dead_zone)
-        for a in range(m):
+    for n in range(D.shape[0]):
+        shrink = dead_zone_factor(_row_norm(D, n, 1.0), dead_zone)
+        for a in range(D.shape[1]):
             out[n, a] = gain * D[n, a] * shrink
 
 
 @njit(cache=True, error_model="numpy")
 def device_forces(F, scale, peak, out):  # pragma: no cover - compiled
     """``f = c_F F`` clamped by norm to ``peak`` for every row (``scale (N,)``: ``c_F``), N."""
-    N, m = F.shape
-    for n in range(N):
-        norm_sq = 0.0
-        for a in range(m):
-            force = F[n, a] * scale[n]
-            norm_sq += force * force
-        clamp = clamp_factor(math.sqrt(norm_sq), peak)
-        for a in range(m):
+    for n in range(F.shape[0]):
+        clamp = clamp_factor(_row_norm(F, n, scale[n]), peak)
+        for a in range(F.shape[1]):
             out[n, a] = F[n, a] * scale[n] * clamp
 
 
@@ -125,10 +126,7 @@ def begin_segments(candidate, update, enabled, peak, limited, gain, target, step
     N, m = limited.shape
     for n in range(N):
         if update[n]:
-            norm_sq = 0.0
-            for a in range(m):
-                norm_sq += candidate[n, a] * candidate[n, a]
-            clamp = clamp_factor(math.sqrt(norm_sq), peak)
+            clamp = clamp_factor(_row_norm(candidate, n, 1.0), peak)
             for a in range(m):
                 target[n, a] = candidate[n, a] * clamp
         distance_sq = 0.0
@@ -197,29 +195,22 @@ class DeviceProfile:
         Window of the continuous-force budget (RMS of the force), s, > 0.
     """
 
-    velocity_gain: float = PAPER_VELOCITY_GAIN
-    dead_zone_m: float = PAPER_DEAD_ZONE
-    force_scale: float = 0.3
-    peak_force_n: float = 3.3
-    continuous_force_n: float = 0.88
+    velocity_gain: float = validation.bounded(PAPER_VELOCITY_GAIN, strict=True)
+    dead_zone_m: float = validation.bounded(PAPER_DEAD_ZONE)
+    force_scale: float = validation.bounded(0.3, strict=True)
+    peak_force_n: float = validation.bounded(3.3, strict=True)
+    continuous_force_n: float = validation.bounded(0.88, strict=True)
     workspace_half_m: tuple[float, ...] = field(default=(0.06, 0.08, 0.035))
-    servo_rate_hz: float = 1000.0
+    servo_rate_hz: float = validation.bounded(1000.0, strict=True)
     force_rate_n_per_s: float = 100.0
-    force_ramp_s: float = 0.2
-    thermal_time_constant_s: float = 30.0
+    force_ramp_s: float = validation.bounded(0.2, strict=True)
+    thermal_time_constant_s: float = validation.bounded(30.0, strict=True)
 
     def __post_init__(self) -> None:
-        validation.positive("velocity_gain", self.velocity_gain)
-        validation.nonnegative("dead_zone_m", self.dead_zone_m)
-        validation.positive("force_scale", self.force_scale)
-        validation.positive("peak_force_n", self.peak_force_n)
-        validation.positive("continuous_force_n", self.continuous_force_n)
-        validation.positive("servo_rate_hz", self.servo_rate_hz)
+        validation.check_fields(self)
         if not self.force_rate_n_per_s > 0.0:
             raise ValueError(f"force_rate_n_per_s must be > 0 (inf: no limit), "
                              f"got {self.force_rate_n_per_s!r}")
-        validation.positive("force_ramp_s", self.force_ramp_s)
-        validation.positive("thermal_time_constant_s", self.thermal_time_constant_s)
         extents = tuple(float(x) for x in self.workspace_half_m)
         if not extents or any(not np.isfinite(x) or x <= self.dead_zone_m for x in extents):
             raise ValueError(
@@ -254,35 +245,13 @@ class DeviceProfile:
         return ticks
 
     def workspace(self, m: int) -> FloatArray:
-        """Return the workspace half-extents for the first ``m`` world axes, m.
-
-        Parameters
-        ----------
-        m : int
-            Position dimension.
-
-        Returns
-        -------
-        numpy.ndarray
-            ``(m,)`` half-extents.
-        """
+        """Return the workspace half-extents ``(m,)`` for the first ``m`` world axes, m."""
         if m > len(self.workspace_half_m):
             raise ValueError(f"workspace_half_m has {len(self.workspace_half_m)} axes, need {m}")
         return np.array(self.workspace_half_m[:m])
 
     def max_speed(self, m: int) -> FloatArray:
-        """Largest commanded speed along each axis (stylus at the workspace face), m/s.
-
-        Parameters
-        ----------
-        m : int
-            Position dimension.
-
-        Returns
-        -------
-        numpy.ndarray
-            ``(m,)`` speeds.
-        """
+        """Return the largest command ``(m,)`` along each of ``m`` axes (stylus at a face), m/s."""
         return self.velocity_gain * (self.workspace(m) - self.dead_zone_m)
 
     def commanded_velocity(self, d_m: ArrayLike) -> FloatArray:

@@ -72,14 +72,13 @@ class FaultPolicy:
         Operator input recovers only after :meth:`FaultHandler.arm`.
     """
 
-    stale_input_s: float = 0.5
-    stale_state_s: float = 0.1
-    stale_command_s: float = 0.5
+    stale_input_s: float = validation.bounded(0.5, strict=True)
+    stale_state_s: float = validation.bounded(0.1, strict=True)
+    stale_command_s: float = validation.bounded(0.5, strict=True)
     rearm: bool = True
 
     def __post_init__(self) -> None:
-        for name in ("stale_input_s", "stale_state_s", "stale_command_s"):
-            validation.positive(name, getattr(self, name))
+        validation.check_fields(self)
 
     def command_fresh(self, now: float, arrival: float) -> bool:
         """Whether the UAV may use a command that arrived at ``arrival`` (s).
@@ -197,6 +196,10 @@ class FaultHandler:
         Called with ``(t, fault, active)`` on every onset and clearance.
     log_level : int
         Level of the onset messages (clearances are logged one level lower).
+    counts : dict
+        Onsets per fault kind so far (reset by :meth:`reset`).
+    events : list
+        ``(t, fault, active)`` of every onset and clearance so far.
     """
 
     policy: FaultPolicy = field(default_factory=FaultPolicy)
@@ -250,18 +253,7 @@ class FaultHandler:
         self._state_finite = finite(p, v)
 
     def arm(self, now: float) -> str | None:
-        """Re-arm the operator input; return why it was refused (None: armed).
-
-        Parameters
-        ----------
-        now : float
-            Time, s.
-
-        Returns
-        -------
-        str or None
-            The refusal's reason.
-        """
+        """Re-arm the operator input at ``now`` (s); return why it was refused (None: armed)."""
         if not self._had_input or is_stale(now - self._input_arrival,
                                            self.policy.stale_input_s):
             return "no fresh operator input"
@@ -278,17 +270,9 @@ class FaultHandler:
         return self._armed
 
     def assess(self, now: float) -> Verdict:
-        """Return what the loop may do at ``now``; count and log onsets and clearances.
+        """Return the :class:`Verdict` at ``now`` (s): enabled or the safe state, with reasons.
 
-        Parameters
-        ----------
-        now : float
-            Time, s.
-
-        Returns
-        -------
-        Verdict
-            Enabled or the safe state, with the reasons.
+        Onsets and clearances are counted and logged.
         """
         active: set[Fault] = set()
         for arrived, arrival, finite_now, timeout, (stale, nonfinite) in (

@@ -249,18 +249,14 @@ class OperatorModel:
         ``τ``, the voluntary reaction time, s.
     """
 
-    mass_kg: float = 0.554
-    damping_ns_per_m: float = 6.45
-    stiffness_n_per_m: float = 135.0
-    reaction_gain_m_per_n: float = 0.05
-    reaction_delay_s: float = 0.2
+    mass_kg: float = validation.bounded(0.554, strict=True)
+    damping_ns_per_m: float = validation.bounded(6.45, strict=True)
+    stiffness_n_per_m: float = validation.bounded(135.0, strict=True)
+    reaction_gain_m_per_n: float = validation.bounded(0.05)
+    reaction_delay_s: float = validation.bounded(0.2)
 
     def __post_init__(self) -> None:
-        validation.positive("mass_kg", self.mass_kg)
-        validation.positive("damping_ns_per_m", self.damping_ns_per_m)
-        validation.positive("stiffness_n_per_m", self.stiffness_n_per_m)
-        validation.nonnegative("reaction_gain_m_per_n", self.reaction_gain_m_per_n)
-        validation.nonnegative("reaction_delay_s", self.reaction_delay_s)
+        validation.check_fields(self)
 
     def frequency_response(self, omega: ArrayLike) -> FloatArray:
         """Return ``|d/f|(jω)`` in m/N, from device force to stylus displacement.

@@ -86,36 +86,14 @@ class OperatorPopulation:
         return int(self.plan_displacement_m.shape[2])
 
     def model(self, i: int) -> OperatorModel:
-        """Return operator ``i`` as a single :class:`OperatorModel`.
-
-        Parameters
-        ----------
-        i : int
-            Index.
-
-        Returns
-        -------
-        OperatorModel
-            The hand and reaction of operator ``i``.
-        """
+        """Return operator ``i`` as a single :class:`OperatorModel`."""
         return OperatorModel(float(self.mass_kg[i]), float(self.damping_ns_per_m[i]),
                              float(self.stiffness_n_per_m[i]),
                              float(self.reaction_gain_m_per_n[i]),
                              float(self.reaction_delay_s[i]))
 
     def plan(self, i: int) -> IntentionPlan:
-        """Return operator ``i``'s intention as an :class:`IntentionPlan`.
-
-        Parameters
-        ----------
-        i : int
-            Index.
-
-        Returns
-        -------
-        IntentionPlan
-            Smoothstep plan.
-        """
+        """Return operator ``i``'s intention as a smoothstep :class:`IntentionPlan`."""
         return IntentionPlan(self.plan_times, self.plan_displacement_m[i], "smoothstep")
 
     def select(self, index: np.ndarray | slice) -> OperatorPopulation:

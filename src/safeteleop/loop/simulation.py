@@ -9,10 +9,14 @@ Multi-rate, fixed step (SPEC §4, paper Fig. 1):
   force ``c_F F`` and moves the stylus, and the plant is advanced under the held
   ``u_ref`` plus any disturbance.
 
-Any :class:`~safeteleop.loop.plants.Plant` and any
-:class:`~safeteleop.law.generators.HapticGenerator` plug in unchanged. A recorder
-callback receives every control step and every servo tick as it happens, so a
-log is complete up to the moment a run is interrupted.
+The control instant is the :class:`~safeteleop.loop.station.Station`'s and the servo
+tick the :class:`~safeteleop.loop.station.ClosedLoop`'s, the same objects the live loop
+runs. Any :class:`~safeteleop.loop.plants.Plant` and any law of the registry
+(:mod:`safeteleop.law.registry`) plug in unchanged. A recorder callback receives every
+control step and every servo tick as it happens, so a log is complete up to the moment
+a run is interrupted. :func:`simulate` and
+:func:`~safeteleop.loop.batch.simulate_batch` take the same arguments in the same
+order (one plant and one operator, or a population).
 """
 
 from __future__ import annotations
@@ -44,6 +48,26 @@ class SimulationResult:
 
     Control-rate arrays are ``(n, m)`` (``h`` is ``(n, nb)``, ``t`` and ``energy``
     are ``(n,)``); the value at row ``i`` is what held over ``[t_i, t_i + dt)``.
+
+    Attributes
+    ----------
+    dt : float
+        Control period, s.
+    t, p, v, x2d, u_ref, u_cbf, F_ref, F, energy, h, d_m, force_n : numpy.ndarray
+        Control-rate signals (the fields of
+        :class:`~safeteleop.loop.station.ControlStep`).
+    servo_t, servo_p, servo_d_m, servo_force_n, servo_contact : numpy.ndarray
+        Servo-rate time (end of each tick), position, stylus, device force and contact.
+    final_p, final_v : numpy.ndarray
+        The plant's state at the end.
+    enabled : numpy.ndarray
+        Control steps flown (not in the safe state).
+    faults : dict
+        Fault onsets by kind; ``fault_events`` lists them with their clearances.
+    fault_events : list
+        ``(t, fault, active)`` in order.
+    channel : dict
+        Packet counts of each network link (empty without a network).
     """
 
     dt: float
@@ -187,7 +211,7 @@ def shadow_forces(generator: HapticGenerator, flight: SimulationResult,
     flight : SimulationResult
         The recorded states and commands.
     on_control : callable, optional
-        Called with each evaluated :class:`ControlStep`.
+        Called with each evaluated :class:`~safeteleop.loop.station.ControlStep`.
 
     Returns
     -------

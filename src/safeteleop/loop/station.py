@@ -146,8 +146,9 @@ class Station:
     force law or keeps the safe state, sends the command (over the command link, where
     the UAV zeroes a stale one), and hands the force to the device's output stage
     (:class:`~safeteleop.loop.device.ForceOutput`, ticked by the caller at the servo rate).
-    :func:`simulate` and the live loop both use it; the batch simulator is its
-    vectorised twin (tested equal).
+    :func:`~safeteleop.loop.simulation.simulate` and the live loop both use it; the
+    batch simulator calls its rules (:func:`law_or_safe_state`, :func:`command_at_uav`,
+    :func:`uav_acceleration`) for every loop at once.
 
     Parameters
     ----------

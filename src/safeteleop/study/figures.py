@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -48,6 +49,22 @@ def _obstacle_level(barriers: Sequence[Barrier], axis: int, p0: np.ndarray) -> f
     return float(p[axis] - h0 / slope) if slope != 0 else None
 
 
+def _ahead(barriers: Sequence[Barrier], flight: SimulationResult,
+           ) -> tuple[int, str, float | None]:
+    """Return the obstacle axis at the flight's start, its name and the wall's level on it."""
+    p0 = flight.p[0]
+    axis = obstacle_axis(barriers, p0)
+    return axis, AXIS_NAMES[axis], _obstacle_level(barriers, axis, p0)
+
+
+def _save(fig: Any, path: Path, title: str | None = None, dpi: int = 120) -> None:
+    """Title, write and close a figure."""
+    if title is not None:
+        fig.suptitle(title)
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+
+
 def plot_states(flight: SimulationResult, barriers: Sequence[Barrier], path: Path,
                 title: str) -> None:
     """Write the UAV states along the obstacle axis (paper Fig. 4a).
@@ -56,20 +73,14 @@ def plot_states(flight: SimulationResult, barriers: Sequence[Barrier], path: Pat
     ----------
     flight : SimulationResult
         The flight.
-    barriers : sequence of Barrier
-        The obstacles.
-    path : pathlib.Path
-        PNG to write.
-    title : str
-        Figure title.
+    barriers, path, title : sequence of Barrier, pathlib.Path, str
+        The obstacles, the PNG to write and its title.
     """
-    axis = obstacle_axis(barriers, flight.p[0])
-    name = AXIS_NAMES[axis]
+    axis, name, level = _ahead(barriers, flight)
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(10, 6.2), sharex=True,
                                       constrained_layout=True)
     top.plot(flight.servo_t, flight.servo_p[:, axis], color="tab:blue",
              label=f"UAV position {name}")
-    level = _obstacle_level(barriers, axis, flight.p[0])
     if level is not None:
         top.axhline(level, color="black", linewidth=2, label=f"wall ({name} = {level:g} m)")
     top.set_ylabel(f"position {name} (m)")
@@ -84,9 +95,7 @@ def plot_states(flight: SimulationResult, barriers: Sequence[Barrier], path: Pat
     bottom.set_xlabel("time (s)")
     bottom.legend(loc="lower right")
     bottom.grid(alpha=0.3)
-    fig.suptitle(title)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, path, title)
 
 
 def plot_forces(runs: Mapping[str, SimulationResult], barriers: Sequence[Barrier],
@@ -99,17 +108,11 @@ def plot_forces(runs: Mapping[str, SimulationResult], barriers: Sequence[Barrier
     ----------
     runs : mapping of str to SimulationResult
         Evaluations by condition label, in display order.
-    barriers : sequence of Barrier
-        The obstacles.
-    path : pathlib.Path
-        PNG to write.
-    title : str
-        Figure title.
+    barriers, path, title : sequence of Barrier, pathlib.Path, str
+        The obstacles, the PNG to write and its title.
     """
     bases = [label for label in runs if not label.endswith(" sampled")]
-    first = next(iter(runs.values()))
-    axis = obstacle_axis(barriers, first.p[0])
-    name = AXIS_NAMES[axis]
+    axis, name, _ = _ahead(barriers, next(iter(runs.values())))
     fig, panels = plt.subplots(len(bases), 1, figsize=(10, 1.9 * len(bases) + 1.0),
                                sharex=True, constrained_layout=True)
     panels = np.atleast_1d(panels)
@@ -132,9 +135,7 @@ def plot_forces(runs: Mapping[str, SimulationResult], barriers: Sequence[Barrier
         panel.grid(alpha=0.3)
         panel.legend(loc="lower left", fontsize=8, ncols=3)
     panels[-1].set_xlabel("time (s)")
-    fig.suptitle(title)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, path, title)
 
 
 def plot_closed_loop(runs: Mapping[str, SimulationResult], barriers: Sequence[Barrier],
@@ -145,16 +146,10 @@ def plot_closed_loop(runs: Mapping[str, SimulationResult], barriers: Sequence[Ba
     ----------
     runs : mapping of str to SimulationResult
         Closed-loop flights by condition label.
-    barriers : sequence of Barrier
-        The obstacles.
-    path : pathlib.Path
-        PNG to write.
-    title : str
-        Figure title.
+    barriers, path, title : sequence of Barrier, pathlib.Path, str
+        The obstacles, the PNG to write and its title.
     """
-    first = next(iter(runs.values()))
-    axis = obstacle_axis(barriers, first.p[0])
-    name = AXIS_NAMES[axis]
+    axis, name, level = _ahead(barriers, next(iter(runs.values())))
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(10, 6.5), sharex=True,
                                       constrained_layout=True)
     for label, run in runs.items():
@@ -162,7 +157,6 @@ def plot_closed_loop(runs: Mapping[str, SimulationResult], barriers: Sequence[Ba
         top.plot(run.servo_t, run.servo_p[:, axis], linestyle=style, label=label)
         bottom.plot(run.t, np.linalg.norm(run.F, axis=1), drawstyle="steps-post",
                     linestyle=style, label=label)
-    level = _obstacle_level(barriers, axis, first.p[0])
     if level is not None:
         top.axhline(level, color="black", linewidth=2, label="wall")
     top.set_ylabel(f"position {name} (m)")
@@ -175,9 +169,7 @@ def plot_closed_loop(runs: Mapping[str, SimulationResult], barriers: Sequence[Ba
     bottom.set_ylim(bottom=0.0)
     bottom.set_xlabel("time (s)")
     bottom.grid(alpha=0.3)
-    fig.suptitle(title)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, path, title)
 
 
 def plot_plants(runs: Mapping[str, SimulationResult], barriers: Sequence[Barrier], path: Path,
@@ -188,16 +180,10 @@ def plot_plants(runs: Mapping[str, SimulationResult], barriers: Sequence[Barrier
     ----------
     runs : mapping of str to SimulationResult
         Flights by plant name.
-    barriers : sequence of Barrier
-        The obstacles.
-    path : pathlib.Path
-        PNG to write.
-    title : str
-        Figure title.
+    barriers, path, title : sequence of Barrier, pathlib.Path, str
+        The obstacles, the PNG to write and its title.
     """
-    first = next(iter(runs.values()))
-    axis = obstacle_axis(barriers, first.p[0])
-    name = AXIS_NAMES[axis]
+    axis, name, level = _ahead(barriers, next(iter(runs.values())))
     fig, panels = plt.subplots(3, 1, figsize=(10, 7.5), sharex=True, constrained_layout=True)
     for label, run in runs.items():
         panels[0].plot(run.servo_t, run.servo_p[:, axis], label=label)
@@ -206,7 +192,6 @@ def plot_plants(runs: Mapping[str, SimulationResult], barriers: Sequence[Barrier
                        label=f"{label}: x2d_{name}")
         panels[2].plot(run.t, np.linalg.norm(run.F, axis=1), drawstyle="steps-post",
                        label=label)
-    level = _obstacle_level(barriers, axis, first.p[0])
     if level is not None:
         panels[0].axhline(level, color="black", linewidth=2, label="wall")
     panels[0].set_ylabel(f"position {name} (m)")
@@ -216,9 +201,7 @@ def plot_plants(runs: Mapping[str, SimulationResult], barriers: Sequence[Barrier
     for panel in panels:
         panel.grid(alpha=0.3)
         panel.legend(fontsize=8, loc="upper left", ncols=2)
-    fig.suptitle(title)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, path, title)
 
 
 def plot_stability(columns: Mapping[str, np.ndarray], rows: np.ndarray, path: Path) -> None:
@@ -226,12 +209,9 @@ def plot_stability(columns: Mapping[str, np.ndarray], rows: np.ndarray, path: Pa
 
     Parameters
     ----------
-    columns : mapping of str to numpy.ndarray
-        Sweep results (one row per run).
-    rows : numpy.ndarray
-        Mask of the rows to use (the base scene).
-    path : pathlib.Path
-        PNG to write.
+    columns, rows, path : mapping of str to numpy.ndarray, numpy.ndarray, pathlib.Path
+        The sweep's results (one row per run), the mask of the rows to use (the base
+        scene) and the PNG to write.
     """
     profiles = sorted(set(columns["profile"][rows].tolist()))
     conditions = [c for c in dict.fromkeys(columns["condition"][rows].tolist())
@@ -263,8 +243,7 @@ def plot_stability(columns: Mapping[str, np.ndarray], rows: np.ndarray, path: Pa
     handles, labels = panels[0].get_legend_handles_labels()
     fig.legend(handles, labels, fontsize=8, loc="outside right center")
     fig.suptitle("Stability of the person–device–UAV loop over random operators")
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, path, dpi=120)
 
 
 def plot_network(columns: Mapping[str, np.ndarray], rows: np.ndarray, path: Path,
@@ -276,12 +255,9 @@ def plot_network(columns: Mapping[str, np.ndarray], rows: np.ndarray, path: Path
 
     Parameters
     ----------
-    columns : mapping of str to numpy.ndarray
-        Sweep results (one row per run).
-    rows : numpy.ndarray
-        Mask of the rows to use (the base scene).
-    path : pathlib.Path
-        PNG to write.
+    columns, rows, path : mapping of str to numpy.ndarray, numpy.ndarray, pathlib.Path
+        The sweep's results (one row per run), the mask of the rows to use (the base
+        scene) and the PNG to write.
     level : float
         Bounded fraction below which a loop counts as no longer bounded (drawn).
     """
@@ -332,5 +308,4 @@ def plot_network(columns: Mapping[str, np.ndarray], rows: np.ndarray, path: Path
     fig.legend(handles, labels, fontsize=7, loc="outside right center")
     fig.suptitle("Network delay and loss against the person–device–UAV loop "
                  "(operators inside the small-gain condition)")
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path, dpi=110)

@@ -73,12 +73,8 @@ def write_report(config: SweepConfig, columns: dict[str, np.ndarray], out: Path,
 
     Parameters
     ----------
-    config : SweepConfig
-        The sweep.
-    columns : dict of str to numpy.ndarray
-        The results.
-    out : pathlib.Path
-        Output folder.
+    config, columns, out : SweepConfig, dict of str to numpy.ndarray, pathlib.Path
+        The sweep, its results (one row per run) and the output folder.
     runtime_s : float
         Wall time of the sweep, s.
 
@@ -189,12 +185,8 @@ def network_report(config: SweepConfig, columns: dict[str, np.ndarray], out: Pat
 
     Parameters
     ----------
-    config : SweepConfig
-        The sweep.
-    columns : dict of str to numpy.ndarray
-        The results.
-    out : pathlib.Path
-        Output folder.
+    config, columns, out : SweepConfig, dict of str to numpy.ndarray, pathlib.Path
+        The sweep, its results (one row per run) and the output folder.
 
     Returns
     -------
