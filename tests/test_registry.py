@@ -155,3 +155,22 @@ method = "passivity_tank"
     assert labels == ["risk_field max_force=3 look_ahead_s=0.5", "risk_field max_force=3",
                       "risk_field max_force=4 look_ahead_s=0.5", "risk_field max_force=4",
                       "passivity_tank k=1 E_max=0.05"]
+
+
+@pytest.mark.parametrize("law", [PassivityLaw(k=0.7), L2Law(k=0.5, E_max=0.05),
+                                 L2Law(k=2.0, E_max=0.1, energy_rate="sampled"),
+                                 PassivityTankLaw(k=1.3, E_max=0.08)], ids=lambda law: law.label)
+@settings(max_examples=15)
+@given(seed=st.integers(0, 2**31 - 1), m=st.integers(2, 3))
+def test_no_rendered_force_exceeds_what_the_law_allows(law, seed, m):
+    rng = np.random.default_rng(seed)
+    barriers = [stp.HalfSpace(np.eye(m)[1] * -1.0, 4.0), stp.Sphere(np.full(m, 1.0), 0.5)]
+    generator = law.create(barriers, DT)
+    for _ in range(40):
+        p, v, x2d = rng.uniform(-1, 4, m), rng.normal(size=m) * 1.5, rng.normal(size=m) * 1.5
+        before = np.asarray(generator.energy, dtype=float)
+        F = generator.step(p, v, x2d)
+        allowed = law.allowed_force(x2d, v, before, DT)
+        assert np.linalg.norm(F) <= allowed * (1 + 1e-9) + 1e-12
+    assert np.all(np.isinf(RawLaw().allowed_force(np.zeros((3, 2)), np.zeros((3, 2)),
+                                                  np.zeros(3), DT)))

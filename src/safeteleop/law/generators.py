@@ -320,10 +320,11 @@ class CBFGenerator(abc.ABC):
     def _finish(self, F_ref: FloatArray, E_next: FloatArray, status: np.ndarray) -> None:
         self._F_ref = F_ref
         self._energy = E_next
-        if self._paused is not None:
+        faults = int(np.count_nonzero(status))
+        if self._paused is not None:  # paused rows are not faults
             status[self._paused] = compiled.STATUS_PAUSED
+            faults -= int(np.count_nonzero(self._paused))
         self._status = status
-        faults = int(np.count_nonzero((status != 0) & (status != compiled.STATUS_PAUSED)))
         if faults:
             self.fault_count += faults
             if not self._faulted:

@@ -22,6 +22,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
+import numpy as np
+
 from safeteleop import validation
 from safeteleop.law.barriers import Barrier
 from safeteleop.law.baselines import (
@@ -40,7 +42,10 @@ from safeteleop.law.generators import (
     PassivityGenerator,
     RawCBFGenerator,
 )
+from safeteleop.law.l2_gain import l2_radius_sq
+from safeteleop.law.passivity import passivity_ball
 from safeteleop.law.storage import EnergyRate, default_storage_scale
+from safeteleop.validation import FloatArray
 
 
 def parameter(generator: type, name: str, minimum: float | None = 0.0,
@@ -123,6 +128,26 @@ class Law:
     def storage_scale(self, dt: float) -> float:
         """Return ``k_v`` for control period ``dt`` (s): the law's, or the paper's ``dt/(2k)``."""
         return default_storage_scale(dt, self.k) if self.k_v is None else self.k_v
+
+    def allowed_force(self, x2d: FloatArray, v: FloatArray, energy: FloatArray,
+                      dt: float) -> FloatArray:
+        """Return the largest ``‖F‖`` (m/s²) the law allows at each step: ``inf`` without a bound.
+
+        Parameters
+        ----------
+        x2d, v : numpy.ndarray
+            Command and velocity ``(..., m)`` at each step, m/s.
+        energy : numpy.ndarray
+            The tank before each step ``(...)``.
+        dt : float
+            Control period, s.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``(...)`` norms.
+        """
+        return np.full(np.shape(x2d)[:-1], np.inf)
 
     def create(self, barriers: Barrier | Sequence[Barrier], dt: float,
                K: Sequence[float] = DEFAULT_K,
@@ -208,6 +233,12 @@ class PassivityLaw(_ProjectedLaw):
     method = Method.PASSIVITY
     generator = PassivityGenerator
 
+    def allowed_force(self, x2d: FloatArray, v: FloatArray, energy: FloatArray,
+                      dt: float) -> FloatArray:
+        """Return ``‖x2d‖/(2k) + r``: the far side of the passivity ball, m/s²."""
+        centre, radius_sq = passivity_ball(x2d, v, self.k, self.storage_scale(dt), dt)
+        return np.linalg.norm(centre, axis=-1) + np.sqrt(np.maximum(radius_sq, 0.0))
+
     @property
     def label(self) -> str:
         """``passivity k=…``."""
@@ -229,6 +260,12 @@ class L2Law(_TankLaw):
     energy_rate: EnergyRate = default_of(  # noqa: RUF009 - an enum member, immutable
         L2GainGenerator, "energy_rate")
 
+    def allowed_force(self, x2d: FloatArray, v: FloatArray, energy: FloatArray,
+                      dt: float) -> FloatArray:
+        """Return the L2 ball's radius ``√((2/k)(E/dt + ‖x2d‖²/(2k) − V̇))``, m/s²."""
+        return np.sqrt(np.maximum(l2_radius_sq(x2d, v, energy, self.k, self.storage_scale(dt),
+                                               dt, self.energy_rate), 0.0))
+
     @property
     def label(self) -> str:
         """``L2 k=… E_max=…``, with `` sampled`` for the sampled energy rate."""
@@ -249,6 +286,13 @@ class PassivityTankLaw(_TankLaw):
     method = Method.PASSIVITY_TANK
     generator = PassivityTankGenerator
     E_max: float = parameter(PassivityTankGenerator, "E_max")
+
+    def allowed_force(self, x2d: FloatArray, v: FloatArray, energy: FloatArray,
+                      dt: float) -> FloatArray:
+        """Return the far side of the passivity ball widened by the tank, m/s²."""
+        centre, radius_sq = passivity_ball(x2d, v, self.k, self.storage_scale(dt), dt)
+        widened = radius_sq + np.asarray(energy) / (self.k * dt)
+        return np.linalg.norm(centre, axis=-1) + np.sqrt(np.maximum(widened, 0.0))
 
     @property
     def label(self) -> str:

@@ -1,7 +1,7 @@
 """Run-time faults in one place: stale or non-finite signals → a safe state, a reason, a count.
 
 The simulation loop, the batch simulator, the live loop and the ROS generator node
-all decide with this module (:func:`is_stale` and :class:`FaultHandler`):
+all decide with this module (:func:`is_stale`, :func:`signal_faults` and :class:`FaultHandler`):
 
 - **operator input** (stylus displacement or its commanded velocity) older than
   ``stale_input_s`` (0.5 s: a page closed, a gamepad unplugged, a device driver

@@ -22,9 +22,9 @@ import numpy as np
 from scipy import stats
 
 from safeteleop.law.barriers import Barrier
-from safeteleop.law.l2_gain import l2_bound, l2_radius_sq
-from safeteleop.law.passivity import passivity_ball
-from safeteleop.law.storage import EnergyRate, storage
+from safeteleop.law.l2_gain import l2_bound
+from safeteleop.law.registry import Law
+from safeteleop.law.storage import storage
 from safeteleop.loop.simulation import SimulationResult
 
 #: Force (m/s²) below which a force counts as zero.
@@ -163,39 +163,26 @@ def check_c3(inequality: dict[str, float]) -> Check:
     return Check(passed, reason)
 
 
-def allowed_force(run: SimulationResult, method: str, k: float, k_v: float,
-                  energy_rate: EnergyRate, E0: float) -> np.ndarray:
-    """Return the largest force norm each step allowed (m/s²; ``inf`` for the raw force).
+def allowed_force(run: SimulationResult, law: Law) -> np.ndarray:
+    """Return the largest force norm each step of ``run`` allowed (m/s²; ``inf``: no bound).
 
-    L2: the radius ``√((2/k)(E/dt + ‖x2d‖²/(2k) − V̇))`` with the tank before the step;
-    passivity: ``‖x2d‖/(2k) + r``, the far side of its ball.
+    It is the law's own (:meth:`~safeteleop.law.registry.Law.allowed_force`), with the
+    tank as it was before each step.
 
     Parameters
     ----------
     run : SimulationResult
         The log.
-    method : str
-        ``raw``, ``passivity`` or ``l2``.
-    k, k_v : float
-        Parameters.
-    energy_rate : EnergyRate
-        Storage rate of the L2 method.
-    E0 : float
-        Tank energy before the first step.
+    law : Law
+        Its force law.
 
     Returns
     -------
     numpy.ndarray
         ``(n,)`` allowed norms.
     """
-    if method == "raw":
-        return np.full(run.t.shape, np.inf)
-    if method == "passivity":
-        centre, radius_sq = passivity_ball(run.x2d, run.v, k, k_v, run.dt)
-        return _norms(centre) + np.sqrt(np.maximum(radius_sq, 0.0))
-    before = np.concatenate([[E0], run.energy[:-1]])
-    return np.sqrt(np.maximum(l2_radius_sq(run.x2d, run.v, before, k, k_v, run.dt,
-                                           energy_rate), 0.0))
+    before = np.concatenate([[law.E0], run.energy[:-1]])
+    return law.allowed_force(run.x2d, run.v, before, run.dt)
 
 
 def check_c4(run: SimulationResult, allowed: np.ndarray, k: float, c3: Check) -> Check:

@@ -76,7 +76,7 @@ def condition_metrics(run: SimulationResult, condition: Condition, scenario: Sce
     k_v = law.storage_scale(scenario.dt)
     inequality = checks.l2_inequality(run, law.k, k_v, law.E0)
     c3 = checks.check_c3(inequality)
-    allowed = checks.allowed_force(run, law.method.value, law.k, k_v, law.energy_rate, law.E0)
+    allowed = checks.allowed_force(run, law)
     heights = barrier_values(scenario.barriers, run.servo_p)
     error = run.F - run.F_ref
     return {
