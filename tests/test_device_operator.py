@@ -29,9 +29,10 @@ def test_dead_zone_map_adds_no_gain(d1, d2):
     assert gap <= TOUCH.velocity_gain * np.linalg.norm(d1 - d2) * (1 + 1e-12) + 1e-15
 
 
-@given(vectors(3, 2.0))
+@given(vectors(3, 0.35))   # commands within the Touch's reach on every axis
 def test_displacement_for_inverts_the_map(x2d):
     d = TOUCH.displacement_for(x2d)
+    assert np.all(np.abs(d) <= TOUCH.workspace(3))
     np.testing.assert_allclose(TOUCH.commanded_velocity(d), x2d, atol=1e-12)
 
 

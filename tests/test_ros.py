@@ -210,3 +210,38 @@ def test_the_launch_file_starts_the_three_nodes(ros_env):
         stop(launch)
         recorder.close()
     assert launch.returncode is not None
+
+
+def test_a_pose_far_outside_the_workspace_commands_no_more_than_the_device_reaches(ros_env):
+    rospy = ros_bridge.import_rospy()
+    from geometry_msgs.msg import PoseStamped
+
+    recorder = Recorder()
+    uav = start("uav", ros_env)
+    generator = start("generator", ros_env)
+    publisher = rospy.Publisher("/phantom/pose", PoseStamped, queue_size=1)
+    try:
+        def push():
+            pose = PoseStamped()
+            pose.header.stamp = rospy.Time.now()
+            pose.pose.position.z = -1000.0       # pushing the stylus away: forward (+y)
+            publisher.publish(pose)
+
+        def flying():
+            push()
+            return len(recorder.state) > 5 and columns(recorder.state)["fault"][-1] == 0
+
+        assert wait_for(flying, 30), "the generator never flew"
+        deadline = time.monotonic() + 1.5
+        while time.monotonic() < deadline:
+            push()
+            time.sleep(0.02)
+    finally:
+        for node in (uav, generator):
+            stop(node)
+        publisher.unregister()
+        recorder.close()
+    reach = SCENARIO.device.max_command_speed(M)
+    speeds = [np.hypot(m.linear.x, m.linear.y) for _, m in recorder.cmd]
+    assert speeds and max(speeds) <= reach * (1 + 1e-9)
+    assert max(speeds) > 0.5 * reach                       # flown at the device's reach

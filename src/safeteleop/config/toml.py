@@ -10,6 +10,7 @@ fields are refused (:meth:`Table.finish`).
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from collections.abc import Sequence
 from pathlib import Path
@@ -22,8 +23,94 @@ class ScenarioError(ValueError):
     """A configuration file (scenario or sweep) that does not describe a valid experiment."""
 
 
+#: Largest configuration file read, bytes.
+MAX_BYTES = 1 << 20
+#: Deepest nesting of arrays and inline tables, and of the parsed tables.
+MAX_DEPTH = 64
+#: Most parts of one dotted key (``a.b.c`` has 3).
+MAX_KEY_PARTS = 64
+_SPECIAL = re.compile(r"[#\"']")
+#: What cannot be part of a dotted key: the skeleton splits into candidate keys on it.
+_NOT_KEY = re.compile(r"[^A-Za-z0-9_\-. \t]+")
+
+
+def _outside_strings(text: str) -> str:
+    """Return ``text`` with every string replaced by ``s`` and every comment removed.
+
+    The structure TOML's parser recurses on — keys, brackets, braces — stays, so its size
+    can be checked before the parser sees it.
+    """
+    out: list[str] = []
+    i, n = 0, len(text)
+    while i < n:
+        j = _SPECIAL.search(text, i)
+        if j is None:
+            out.append(text[i:])
+            break
+        start = j.start()
+        out.append(text[i:start])
+        char = text[start]
+        if char == "#":
+            end = text.find("\n", start)
+            i = n if end < 0 else end
+            continue
+        quote = text[start:start + 3] if text[start:start + 3] in ('"""', "'''") else char
+        end = _string_end(text, start + len(quote), quote)
+        out.append("s")
+        i = end
+    return "".join(out)
+
+
+def _string_end(text: str, i: int, quote: str) -> int:
+    """Index just after the string opened by ``quote`` whose content starts at ``i``."""
+    escapes = quote[0] == '"'
+    while True:
+        end = text.find(quote, i)
+        if end < 0:
+            return len(text)
+        backslashes = 0
+        while escapes and end - backslashes - 1 >= i and text[end - backslashes - 1] == "\\":
+            backslashes += 1
+        if backslashes % 2 == 0:
+            return end + len(quote)
+        i = end + 1
+
+
+def _check_structure(source: Path, text: str) -> None:
+    """Refuse nesting and dotted keys deep enough to exhaust the parser (before it runs)."""
+    skeleton = _outside_strings(text)
+    depth = deepest = 0
+    for char in skeleton:
+        if char in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+        elif char in "]}":
+            depth -= 1
+    if deepest > MAX_DEPTH:
+        raise ScenarioError(f"{source}: nests arrays or tables {deepest} deep; at most "
+                            f"{MAX_DEPTH} are read")
+    if any(part.count(".") >= MAX_KEY_PARTS for part in _NOT_KEY.split(skeleton)):
+        raise ScenarioError(f"{source}: has a dotted key of more than {MAX_KEY_PARTS} parts")
+
+
+def _depth(value: Any) -> int:
+    """Nesting depth of parsed tables and arrays (iterative, so it cannot recurse away)."""
+    deepest, stack = 0, [(value, 0)]
+    while stack:
+        item, level = stack.pop()
+        deepest = max(deepest, level)
+        children = item.values() if isinstance(item, dict) else item if isinstance(
+            item, list) else ()
+        stack.extend((child, level + 1) for child in children)
+    return deepest
+
+
 def read_toml(source: Path) -> dict[str, Any]:
-    """Return the parsed TOML of ``source``.
+    """Return the parsed TOML of ``source``, read within the limits of this module.
+
+    At most :data:`MAX_BYTES` are read (a device file that never ends is refused), the
+    bytes must be UTF-8, and nesting and dotted keys are bounded before the parser runs
+    (:data:`MAX_DEPTH`, :data:`MAX_KEY_PARTS`).
 
     Parameters
     ----------
@@ -38,16 +125,31 @@ def read_toml(source: Path) -> dict[str, Any]:
     Raises
     ------
     ScenarioError
-        When the file cannot be read or is not valid TOML.
+        Naming the file and what is wrong with it.
     """
     try:
-        text = source.read_text(encoding="utf-8")
+        with source.open("rb") as stream:
+            raw = stream.read(MAX_BYTES + 1)
     except OSError as error:
-        raise ScenarioError(f"{source}: cannot be read: {error.strerror}") from None
+        raise ScenarioError(f"{source}: cannot be read: {error.strerror or error}") from None
+    if len(raw) > MAX_BYTES:
+        raise ScenarioError(f"{source}: larger than {MAX_BYTES // 1024} KiB; a scenario or "
+                            "sweep file is a few KiB")
     try:
-        return tomllib.loads(text)
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as error:
+        raise ScenarioError(f"{source}: not UTF-8 text (byte 0x{raw[error.start]:02x} at "
+                            f"offset {error.start})") from None
+    _check_structure(source, text)
+    try:
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:
         raise ScenarioError(f"{source}: not valid TOML: {error}") from None
+    except (RecursionError, MemoryError):
+        raise ScenarioError(f"{source}: too deeply nested or too large to read") from None
+    if _depth(data) > MAX_DEPTH:
+        raise ScenarioError(f"{source}: nests tables more than {MAX_DEPTH} deep")
+    return data
 
 
 class Table:

@@ -339,7 +339,8 @@ def simulate_batch(law: Law, barriers: Sequence[Barrier], population: OperatorPo
     held = np.empty((N, m))
     for i in range(steps):
         t = i * dt
-        commanded_velocities(hands.D, device.velocity_gain, device.dead_zone_m, x2d)
+        commanded_velocities(hands.D, device.velocity_gain, device.dead_zone_m, hands.limit,
+                             x2d)
         # The station (station.Station, for every loop): the newest state received and
         # the watchdogs' verdict on it (the operator's input is always fresh here).
         if network is None:

@@ -25,7 +25,10 @@ call alike: :func:`commanded_velocities` (gain and dead-zone), :func:`device_for
 
 Displacements are expressed in the world frame's axes (the stylus axis that
 moves the UAV along world y is the device's widest one); the workspace is a box
-of half-extents per world axis, at whose faces the stylus stops.
+of half-extents per world axis, at whose faces the stylus stops. The map clips the
+displacement to that box first, so no input commands more than the device reaches
+(``‖x2d‖ ≤ G (‖w‖ − δ)``, :meth:`DeviceProfile.max_command_speed`); :class:`InputGuard`
+also refuses glitches and flags what it clipped.
 """
 
 from __future__ import annotations
@@ -94,13 +97,29 @@ def _row_norm(X, n, scale):  # pragma: no cover - compiled
     return math.sqrt(norm_sq)
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def within(x, limit):  # pragma: no cover - compiled
+    """``x`` clipped to ``[−limit, limit]``; NaN stays NaN (for the watchdog to see)."""
+    return limit if x > limit else (-limit if x < -limit else x)
+
+
 @njit(cache=True, error_model="numpy")
-def commanded_velocities(D, gain, dead_zone, out):  # pragma: no cover - compiled
-    """``x2d = G d max(0, 1 − δ/‖d‖)`` for every row of ``D (N, m)``, into ``out``."""
+def commanded_velocities(D, gain, dead_zone, limit, out):  # pragma: no cover - compiled
+    """``x2d = G d max(0, 1 − δ/‖d‖)`` for every row of ``D (N, m)``, into ``out``.
+
+    ``d`` is first clipped to the workspace ``±limit`` (per axis), so no displacement
+    commands more than the device reaches, whatever an input path delivers.
+    """
+    m = D.shape[1]
+    reached = np.empty(m)
     for n in range(D.shape[0]):
-        shrink = dead_zone_factor(_row_norm(D, n, 1.0), dead_zone)
-        for a in range(D.shape[1]):
-            out[n, a] = gain * D[n, a] * shrink
+        norm_sq = 0.0
+        for a in range(m):
+            reached[a] = within(D[n, a], limit[a])
+            norm_sq += reached[a] * reached[a]
+        shrink = dead_zone_factor(math.sqrt(norm_sq), dead_zone)
+        for a in range(m):
+            out[n, a] = gain * reached[a] * shrink
 
 
 @njit(cache=True, error_model="numpy")
@@ -191,6 +210,10 @@ class DeviceProfile:
         the paper's control period.
     force_ramp_s : float
         Time for the whole output to ramp from off to on (and back), s, > 0.
+    max_stylus_speed_m_per_s : float
+        The fastest a hand moves the stylus, m/s, > 0: a sample further from the last
+        than this allows is a glitch (:class:`InputGuard`). The default 10 m/s is far
+        above a person's reach (≈ 2 m/s) and far below a driver's glitch at 1 kHz.
     thermal_time_constant_s : float
         Window of the continuous-force budget (RMS of the force), s, > 0.
     """
@@ -205,6 +228,7 @@ class DeviceProfile:
     force_rate_n_per_s: float = 100.0
     force_ramp_s: float = validation.bounded(0.2, strict=True)
     thermal_time_constant_s: float = validation.bounded(30.0, strict=True)
+    max_stylus_speed_m_per_s: float = validation.bounded(10.0, strict=True)
 
     def __post_init__(self) -> None:
         validation.check_fields(self)
@@ -270,8 +294,18 @@ class DeviceProfile:
         d = np.asarray(d_m, dtype=np.float64)
         rows = np.ascontiguousarray(d.reshape(-1, d.shape[-1]))
         out = np.empty_like(rows)
-        commanded_velocities(rows, self.velocity_gain, self.dead_zone_m, out)
+        commanded_velocities(rows, self.velocity_gain, self.dead_zone_m,
+                             self.workspace(rows.shape[1]), out)
         return out.reshape(d.shape)
+
+    def max_command_speed(self, m: int) -> float:
+        """Return the largest ``‖x2d‖`` the device commands in ``m`` axes: ``G (‖w‖ − δ)``, m/s.
+
+        The stylus is clipped to the workspace box of half-extents ``w`` before the map,
+        so this bound holds for any displacement (:meth:`commanded_velocity`).
+        """
+        return self.velocity_gain * max(float(np.linalg.norm(self.workspace(m))) -
+                                        self.dead_zone_m, 0.0)
 
     def displacement_for(self, x2d: ArrayLike) -> FloatArray:
         """Return the stylus displacement (m) that commands ``x2d`` (inverse map).
@@ -329,6 +363,67 @@ class DeviceProfile:
         out = np.empty_like(rows)
         device_forces(rows, np.ones(rows.shape[0]), self.peak_force_n, out)
         return out.reshape(force.shape)
+
+
+class InputGuard:
+    """The device's check of every displacement an input path delivers (page, ROS, operator).
+
+    A sample outside the workspace is clipped to it; a sample further from the last one
+    accepted than the stylus can move in the time between them
+    (``max_stylus_speed_m_per_s``) is a glitch and is refused (the last one is kept).
+    Either is flagged, for the station to raise ``input_out_of_range``. A non-finite or
+    malformed sample passes through unchanged: the watchdogs turn it into the safe state.
+
+    Parameters
+    ----------
+    device : DeviceProfile
+        Workspace and stylus speed.
+    dim : int
+        Displacement dimension.
+    """
+
+    def __init__(self, device: DeviceProfile, dim: int) -> None:
+        self.device = device
+        self.dim = dim
+        self.limit = device.workspace(dim)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the last sample."""
+        self._last: FloatArray | None = None
+        self._arrival = -math.inf
+        self._flagged = False
+
+    def check(self, arrival: float, d_m: ArrayLike) -> tuple[FloatArray, bool]:
+        """Return the displacement to fly (m) and whether the sample was out of range.
+
+        Parameters
+        ----------
+        arrival : float
+            When the sample arrived, s (the same sample may be checked again: it keeps
+            its verdict).
+        d_m : array_like
+            The displacement delivered, m.
+
+        Returns
+        -------
+        tuple
+            The displacement and the flag.
+        """
+        d = np.asarray(d_m, dtype=float)
+        if d.shape != (self.dim,) or not np.all(np.isfinite(d)):
+            return d, False
+        if arrival == self._arrival and self._last is not None:
+            return self._last.copy(), self._flagged  # the same sample as last time
+        clipped = np.clip(d, -self.limit, self.limit)
+        flagged = bool(np.any(clipped != d))
+        if self._last is not None and arrival > self._arrival:
+            reach = self.device.max_stylus_speed_m_per_s * (arrival - self._arrival)
+            if float(np.linalg.norm(clipped - self._last)) > reach:
+                self._arrival, self._flagged = arrival, True
+                return self._last.copy(), True
+        self._last, self._arrival, self._flagged = clipped, arrival, flagged
+        return clipped.copy(), flagged
 
 
 class ForceOutput:

@@ -51,9 +51,14 @@ class Fault(enum.Enum):
     NONFINITE_STATE = "UAV state not finite"
     STALE_COMMAND = "command at the UAV stale"
     CONTINUOUS_FORCE = "device force above its continuous rating"
+    INPUT_OUT_OF_RANGE = "operator input out of the device's range (clipped or refused)"
 
 
 SAFE_STATE = "command zero, force ramped off"
+#: Faults decided elsewhere and recorded with :meth:`FaultHandler.note`.
+NOTED = frozenset({Fault.STALE_COMMAND, Fault.CONTINUOUS_FORCE, Fault.INPUT_OUT_OF_RANGE})
+#: Faults that mean the safe state (the UAV zeroes a stale command itself).
+SAFE_STATE_FAULTS = frozenset(set(Fault) - {Fault.CONTINUOUS_FORCE, Fault.INPUT_OUT_OF_RANGE})
 
 
 @dataclass(frozen=True)
@@ -313,7 +318,7 @@ class FaultHandler:
 
     def _transitions(self, now: float, active: set[Fault], only: set[Fault] | None = None,
                      ) -> None:
-        scope = set(Fault) - {Fault.STALE_COMMAND, Fault.CONTINUOUS_FORCE} if only is None \
+        scope = set(Fault) - NOTED if only is None \
             else only
         for fault in [f for f in Fault if f in scope]:  # a fixed order for the events
             before, after = fault in self._active, fault in active
@@ -323,7 +328,7 @@ class FaultHandler:
                 self.counts[fault] += 1
                 self._active.add(fault)
                 logger.log(self.log_level, "t=%.3f s: %s: %s", now, fault.value,
-                               "warning only" if fault is Fault.CONTINUOUS_FORCE else SAFE_STATE)
+                               SAFE_STATE if fault in SAFE_STATE_FAULTS else "warning only")
             else:
                 self._active.discard(fault)
                 logger.log(max(self.log_level - 10, logging.DEBUG), "t=%.3f s: cleared: %s",

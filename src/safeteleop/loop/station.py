@@ -29,7 +29,7 @@ from safeteleop.law.barriers import Barrier, barrier_values
 from safeteleop.law.generators import HapticGenerator
 from safeteleop.law.reference_force import reference_acceleration
 from safeteleop.loop.channel import LINKS, Channel, ChannelModel
-from safeteleop.loop.device import DeviceProfile, ForceOutput
+from safeteleop.loop.device import DeviceProfile, ForceOutput, InputGuard
 from safeteleop.loop.faults import Fault, FaultHandler, FaultPolicy, Verdict, is_stale
 from safeteleop.loop.operator import SimulatedOperator
 from safeteleop.loop.plants import Disturbance, Plant
@@ -186,6 +186,7 @@ class Station:
         self.dim = dim
         self.handler = FaultHandler(policy, on_event=on_fault, log_level=log_level)
         self.output = ForceOutput(device, self.dim, period)
+        self.guard = InputGuard(device, self.dim)
         self.links = ({name: Channel(channel, name, loop) for name in LINKS}
                       if channel is not None and not channel.ideal else None)
         self.arm_message = ""
@@ -230,9 +231,11 @@ class Station:
             p, v = held.payload if held is not None else (zero + np.nan, zero + np.nan)
             if held is not None:
                 self.handler.state(held.arrival_s, p, v)
+        d_m, out_of_range = self.guard.check(input_arrival, d_m)
         x2d_operator = self.device.commanded_velocity(d_m)
         if input_arrival > -math.inf:
             self.handler.input(input_arrival, x2d_operator)
+            self.handler.note(t, Fault.INPUT_OUT_OF_RANGE, out_of_range)
         if arm:
             refusal = self.handler.arm(t)
             self.arm_message = f"arm refused: {refusal}" if refusal else "armed"

@@ -279,6 +279,7 @@ class LiveSession:
         if reset:
             self.plant.reset(self.scenario.start_position, self.scenario.start_velocity)
             self.generator.reset()
+            self.station.guard.reset()  # the stylus may come back anywhere
             if self.operator is not None:
                 self.operator.reset()
         return arm
