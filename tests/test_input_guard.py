@@ -84,3 +84,24 @@ def test_the_station_flies_a_huge_displacement_at_the_device_s_reach_and_counts_
     step = s.control(0.10, p, v, np.array([0.0, 0.04]), 0.10)
     assert (0.10, Fault.INPUT_OUT_OF_RANGE, False) in s.handler.events
     assert step.enabled    # a clamped input is flown; only non-finite or stale input stops
+
+
+@pytest.mark.parametrize("raw", ['{"d": 5}', '{"d": null}', '{"d": true}', '{"d": [true, 0]}',
+                                 '{"d": [0]}', '{"d": "ab"}', '[1, 2]', '5', 'not json',
+                                 '{"d": [[0, 1], 2]}', "[" * 100_000 + "]" * 100_000,
+                                 '{"d": [0, 0.01], "pad": "' + "x" * 5000 + '"}'])
+def test_a_malformed_page_message_is_ignored_not_an_error(raw):
+    from safeteleop.apps.live.page import read_message
+
+    assert read_message(raw, 2) == ("", None)
+
+
+def test_page_messages_that_mean_something():
+    from safeteleop.apps.live.page import read_message
+
+    kind, d = read_message('{"d": [0.01, 0.02, 9], "source": "gamepad"}', 2)
+    assert kind == "gamepad"
+    np.testing.assert_array_equal(d, [0.01, 0.02])
+    assert read_message('{"arm": true}', 2) == ("arm", None)
+    kind, d = read_message('{"d": [NaN, 0], "source": "evil"}', 2)   # the watchdog names it
+    assert kind == "keyboard" and np.isnan(d[0])

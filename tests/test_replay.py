@@ -43,3 +43,29 @@ def test_replay_writes_the_figures_and_serves_the_page(tmp_path):
     finally:
         os.killpg(process.pid, signal.SIGINT)
         process.wait(timeout=30)
+
+
+def test_replay_never_opens_a_path_named_inside_the_log(tmp_path):
+    import numpy as np
+
+    from safeteleop.io.recording import McapRecorder
+    from safeteleop.loop.station import ControlStep
+
+    log = tmp_path / "crafted.mcap"
+    metadata = {"scenario": "elsewhere", "scenario_source": "/dev/zero", "dt": "0.05",
+                "condition": "L2 k=1 E_max=0.05"}
+    with McapRecorder(log, metadata) as recorder:
+        for i in range(20):
+            zero = np.zeros(2)
+            recorder.control(ControlStep(
+                t=i * 0.05, p=np.array([0.0, 0.1 * i]), v=zero, x2d=zero, u_ref=zero,
+                u_cbf=zero, F_ref=zero, F=zero, energy=0.0, h=np.array([4.0 - 0.1 * i]),
+                d_m=zero, force_n=zero))
+    started = time.monotonic()
+    result = subprocess.run([sys.executable, "-m", "safeteleop", "replay", str(log),
+                             "--figures-only", "--out", str(tmp_path / "figures")],
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert "not shipped" in result.stdout
+    assert time.monotonic() - started < 60
+    assert (tmp_path / "figures" / "states.png").exists()

@@ -90,9 +90,9 @@ def scalars(name: str, value: ArrayLike, *, minimum: float | None = None,
     return array
 
 
-def number(name: str, value: float, minimum: float | None = None,
-           strict: bool = False) -> float:
-    """Return ``value`` as a finite float, at least ``minimum`` if given.
+def number(name: str, value: float, minimum: float | None = None, strict: bool = False,
+           maximum: float | None = None) -> float:
+    """Return ``value`` as a finite float, at least ``minimum`` and at most ``maximum``.
 
     Parameters
     ----------
@@ -104,6 +104,8 @@ def number(name: str, value: float, minimum: float | None = None,
         Lower bound.
     strict : bool
         If true the bound is strict (``> minimum``), else ``>= minimum``.
+    maximum : float, optional
+        Upper bound (inclusive).
 
     Returns
     -------
@@ -121,6 +123,8 @@ def number(name: str, value: float, minimum: float | None = None,
         raise ValueError(f"{name} must be finite, got {value!r}")
     if minimum is not None and (checked <= minimum if strict else checked < minimum):
         raise ValueError(f"{name} must be {'>' if strict else '>='} {minimum:g}, got {value!r}")
+    if maximum is not None and checked > maximum:
+        raise ValueError(f"{name} must be <= {maximum:g}, got {value!r}")
     return checked
 
 
@@ -140,7 +144,7 @@ def nonnegative(name: str, value: float) -> float:
 
 
 def bounded(default: Any, minimum: float | None = 0.0, strict: bool = False,
-            optional: bool = False) -> Any:
+            optional: bool = False, maximum: float | None = None) -> Any:
     """Return a dataclass field for a number at least ``minimum``, checked by :func:`check_fields`.
 
     Parameters
@@ -153,6 +157,9 @@ def bounded(default: Any, minimum: float | None = 0.0, strict: bool = False,
         Whether ``minimum`` itself is excluded.
     optional : bool
         Whether None is admissible.
+    maximum : float, optional
+        Upper bound (inclusive); what keeps a file from asking for an hour-long reaction
+        time or a gigahertz servo loop.
 
     Returns
     -------
@@ -160,7 +167,7 @@ def bounded(default: Any, minimum: float | None = 0.0, strict: bool = False,
         The field, its range in its metadata (read by the configuration layer too).
     """
     return dataclasses.field(default=default, metadata={
-        "minimum": minimum, "strict": strict, "optional": optional})
+        "minimum": minimum, "strict": strict, "optional": optional, "maximum": maximum})
 
 
 def check_fields(instance: Any) -> None:
@@ -178,7 +185,8 @@ def check_fields(instance: Any) -> None:
         if value is None and spec.metadata["optional"]:
             continue
         object.__setattr__(instance, spec.name, number(
-            spec.name, value, spec.metadata["minimum"], spec.metadata["strict"]))
+            spec.name, value, spec.metadata["minimum"], spec.metadata["strict"],
+            spec.metadata["maximum"]))
 
 
 def gains(K: Sequence[float]) -> tuple[float, float]:

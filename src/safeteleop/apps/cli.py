@@ -244,7 +244,7 @@ def run_replay(args: argparse.Namespace) -> int:
 
     try:
         return replay(args.log, args.out, page=not args.figures_only, host=args.host,
-                      port=args.port, speed=args.speed)
+                      port=args.port, speed=args.speed, scenario=args.scenario)
     except (OSError, ValueError) as error:
         return _refuse(error)
 
@@ -333,6 +333,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     replay_parser.add_argument("--host", default="127.0.0.1")
     replay_parser.add_argument("--port", type=int, default=8080)
     replay_parser.add_argument("--speed", type=_positive_float, default=1.0)
+    replay_parser.add_argument("--scenario", default=None,
+                               help="the scenario the log was flown in (default: the shipped "
+                                    "one it names, else the paper's wall)")
     log_parser = commands.add_parser("log", help="flight logs: repair a log cut short")
     log_parser.add_argument("action", choices=("repair",))
     log_parser.add_argument("file", type=Path, help="the damaged log (e.g. NAME.mcap.part)")

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from safeteleop.config.laws import Condition
-from safeteleop.config.scenario import Scenario, ScenarioError, load_scenario
+from safeteleop.config.scenario import PAPER_WALL, Scenario, load_scenario
 from safeteleop.io.recording import read_log
 from safeteleop.law.registry import L2Law
 from safeteleop.loop.simulation import SimulationResult
@@ -131,7 +131,7 @@ class ReplaySession:
 
 
 def replay(log: Path, out: Path | None = None, page: bool = True, host: str = "127.0.0.1",
-           port: int = 8080, speed: float = 1.0) -> int:
+           port: int = 8080, speed: float = 1.0, scenario: str | Path | None = None) -> int:
     """Write the figures of ``log`` and, with ``page``, play it into the live page.
 
     Parameters
@@ -146,6 +146,9 @@ def replay(log: Path, out: Path | None = None, page: bool = True, host: str = "1
         Where to serve it.
     speed : float
         Playback speed.
+    scenario : str or pathlib.Path, optional
+        The scenario the log was flown in (its obstacles). Default: the shipped scenario
+        the log names, else the paper's wall. A path written inside a log is never opened.
 
     Returns
     -------
@@ -153,24 +156,28 @@ def replay(log: Path, out: Path | None = None, page: bool = True, host: str = "1
         Exit status.
     """
     messages, metadata = read_log(log)
-    try:
-        scenario = load_scenario(metadata.get("scenario_source") or metadata.get("scenario"))
-    except ScenarioError:
-        scenario = load_scenario()
-    dt = float(metadata.get("dt", scenario.dt))
+    if scenario is None:
+        named = metadata.get("scenario")
+        if named != PAPER_WALL:
+            print(f"replay: the log was flown in scenario {named!r}, which is not shipped; "
+                  "drawing the paper's wall (--scenario FILE to give its own)", flush=True)
+        flown = load_scenario()
+    else:
+        flown = load_scenario(scenario)
+    dt = float(metadata.get("dt", flown.dt))
     run = log_result(messages, dt)
     folder = out or log.with_suffix("")
     folder.mkdir(parents=True, exist_ok=True)
     label = metadata.get("condition", "flight")
-    plot_states(run, scenario.barriers, folder / "states.png", f"{log.name}: {label}")
-    plot_forces({label: run}, scenario.barriers, folder / "forces.png",
+    plot_states(run, flown.barriers, folder / "states.png", f"{log.name}: {label}")
+    plot_forces({label: run}, flown.barriers, folder / "forces.png",
                 f"{log.name}: F_ref and F")
     print(f"wrote {folder / 'states.png'} and {folder / 'forces.png'}", flush=True)
     if not page:
         return 0
     from safeteleop.apps.live import LivePage
 
-    session = ReplaySession(run, scenario, Condition(label, L2Law()), speed)
+    session = ReplaySession(run, flown, Condition(label, L2Law()), speed)
     view = LivePage(session, host=host, port=port)
     print(f"safeteleop replay: open {view.url}; Ctrl-C to stop", flush=True)
     try:

@@ -20,7 +20,14 @@ import numpy as np
 
 from safeteleop.config.laws import Condition, law_from, law_values
 from safeteleop.config.toml import ScenarioError, Table, checked, read_toml
-from safeteleop.law.barriers import Barrier, HalfSpace, Sphere, VerticalCylinder, as_barriers
+from safeteleop.law.barriers import (
+    Barrier,
+    HalfSpace,
+    Sphere,
+    VerticalCylinder,
+    as_barriers,
+    barrier_values,
+)
 from safeteleop.law.cbf_filter import DEFAULT_K
 from safeteleop.law.registry import Law, parameter_names
 from safeteleop.law.storage import EnergyRate
@@ -32,7 +39,7 @@ from safeteleop.loop.plants import Gust, Plant, make_plant
 from safeteleop.loop.simulation import SimulationResult, simulate
 
 __all__ = ["PAPER_WALL", "Condition", "Scenario", "ScenarioError", "barrier_from",
-           "channel_from", "load_scenario", "parse_scenario"]
+           "channel_from", "check_start", "load_scenario", "parse_scenario"]
 
 PAPER_WALL = "paper_wall"
 
@@ -217,6 +224,25 @@ def _conditions(tables: list[Table], rates: list[EnergyRate]) -> tuple[Condition
     return tuple(expanded)
 
 
+def check_start(top: Table, barriers: tuple[Barrier, ...], position: np.ndarray) -> None:
+    """Refuse a start that is not strictly inside the safe set (so the set is not empty).
+
+    Parameters
+    ----------
+    top : Table
+        The table to report against (field ``start.position``).
+    barriers : tuple of Barrier
+        The obstacles.
+    position : numpy.ndarray
+        The start, m.
+    """
+    heights = barrier_values(barriers, position)
+    for index, h in enumerate(heights):
+        if not h > 0.0:
+            top.fail("start.position", f"a point strictly inside the safe set, but barriers"
+                     f"[{index}] has h = {h:.6g} m there", position.tolist())
+
+
 def parse_scenario(data: dict[str, Any], source: Path) -> Scenario:
     """Validate parsed TOML ``data`` as a scenario.
 
@@ -261,12 +287,10 @@ def parse_scenario(data: dict[str, Any], source: Path) -> Scenario:
     device_table = top.table("device", optional=True)
     device = DeviceProfile()
     if device_table is not None:
-        overrides: dict[str, Any] = {}
-        for key in ("velocity_gain", "dead_zone_m", "force_scale", "peak_force_n",
-                    "continuous_force_n", "servo_rate_hz", "force_rate_n_per_s",
-                    "force_ramp_s", "thermal_time_constant_s"):
-            if device_table.has(key):
-                overrides[key] = device_table.number(key, minimum=0.0, strict=True)
+        overrides: dict[str, Any] = device_table.bounded_fields(DeviceProfile)
+        if device_table.has("force_rate_n_per_s"):
+            overrides["force_rate_n_per_s"] = device_table.number(
+                "force_rate_n_per_s", minimum=0.0, strict=True)
         if device_table.has("workspace_half_m"):
             overrides["workspace_half_m"] = tuple(device_table.vector("workspace_half_m"))
         device_table.finish()
@@ -274,17 +298,13 @@ def parse_scenario(data: dict[str, Any], source: Path) -> Scenario:
     if len(device.workspace_half_m) < dim:
         top.fail("device.workspace_half_m", f"at least {dim} half-extents",
                  list(device.workspace_half_m))
+    checked(top, "dt", lambda: device.ticks_per(dt))
+    check_start(top, barriers, position)
 
     operator_table = top.table("operator", optional=True)
     operator = OperatorModel()
     if operator_table is not None:
-        fields = {}
-        for key in ("mass_kg", "damping_ns_per_m", "stiffness_n_per_m"):
-            if operator_table.has(key):
-                fields[key] = operator_table.number(key, minimum=0.0, strict=True)
-        for key in ("reaction_gain_m_per_n", "reaction_delay_s"):
-            if operator_table.has(key):
-                fields[key] = operator_table.number(key, minimum=0.0)
+        fields = operator_table.bounded_fields(OperatorModel)
         operator_table.finish()
         operator = OperatorModel(**fields)
 
@@ -328,10 +348,7 @@ def parse_scenario(data: dict[str, Any], source: Path) -> Scenario:
     policy = FaultPolicy()
     fault_table = top.table("faults", optional=True)
     if fault_table is not None:
-        options: dict[str, Any] = {key: fault_table.number(key, minimum=0.0, strict=True,
-                                                           maximum=60.0)
-                                   for key in ("stale_input_s", "stale_state_s",
-                                               "stale_command_s") if fault_table.has(key)}
+        options: dict[str, Any] = dict(fault_table.bounded_fields(FaultPolicy))
         if fault_table.has("rearm"):
             options["rearm"] = fault_table.boolean("rearm")
         fault_table.finish()

@@ -18,7 +18,13 @@ from pathlib import Path
 from typing import Any
 
 from safeteleop.config.laws import Condition, law_from, law_values
-from safeteleop.config.scenario import Scenario, barrier_from, channel_from, load_scenario
+from safeteleop.config.scenario import (
+    Scenario,
+    barrier_from,
+    channel_from,
+    check_start,
+    load_scenario,
+)
 from safeteleop.config.toml import ScenarioError, Table, read_toml
 from safeteleop.law.barriers import Barrier
 from safeteleop.loop.channel import ChannelModel
@@ -159,6 +165,7 @@ def load_sweep(path: str | Path | None = None) -> SweepConfig:
         for table in top.tables("scenes"):
             scene_name = table.string("name")
             barriers = tuple(barrier_from(t, scenario.dim) for t in table.tables("barriers"))
+            check_start(table, barriers, scenario.start_position)
             table.finish()
             scenes.append(Scene(scene_name, barriers))
     channels = _channels(top.table("channel", optional=True), scenario.channel)

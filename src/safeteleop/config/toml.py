@@ -9,6 +9,7 @@ fields are refused (:meth:`Table.finish`).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 import tomllib
@@ -208,6 +209,21 @@ class Table:
         if maximum is not None and value > maximum:
             self.fail(self.where(key), expected, value)
         return float(value)
+
+    def bounded_fields(self, kind: type) -> dict[str, float]:
+        """Read the fields of dataclass ``kind`` that this table gives, in their declared ranges.
+
+        The ranges are the fields' own (:func:`safeteleop.validation.bounded`), so the file
+        is checked against exactly what the object accepts.
+        """
+        values = {}
+        for spec in dataclasses.fields(kind):
+            bounds = spec.metadata
+            if "minimum" in bounds and self.has(spec.name):
+                values[spec.name] = self.number(spec.name, minimum=bounds["minimum"],
+                                                strict=bool(bounds["strict"]),
+                                                maximum=bounds["maximum"])
+        return values
 
     def boolean(self, key: str, default: Any = ...) -> bool:
         """Return ``key`` as true or false."""

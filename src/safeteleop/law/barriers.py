@@ -32,6 +32,8 @@ from safeteleop.validation import FloatArray
 #: Distance (m) below which a query counts as "at the centre" of a round shape,
 #: where the signed distance has no gradient.
 CENTRE_TOLERANCE = 1e-12
+#: Shortest normal a half-space accepts (it is normalised).
+MIN_NORMAL = 1e-9
 
 
 class BarrierKind(enum.IntEnum):
@@ -93,8 +95,9 @@ class HalfSpace:
     """Half-space ``h(p) = normalᵀ p + offset`` (the paper's ``A_h, B_h``).
 
     The paper's wall is ``HalfSpace(normal=(0, -1), offset=4)``: safe for
-    ``y <= 4``. The normal is used as given; a unit normal makes ``h`` the
-    signed distance to the plane. Methods as :class:`Barrier`'s.
+    ``y <= 4``. Normal and offset are divided by the normal's norm, so ``h`` is the
+    signed distance to the plane (the CBF gains mean the same for every shape); a
+    normal shorter than 1e-9 is refused. Methods as :class:`Barrier`'s.
 
     Parameters
     ----------
@@ -109,11 +112,16 @@ class HalfSpace:
     offset: float
 
     def __init__(self, normal: ArrayLike, offset: float) -> None:
-        vector = _frozen_vector("normal", normal)
-        if not np.any(vector):
+        given = validation.vectors("normal", normal)
+        if not np.any(given):
             raise ValueError("normal must not be the zero vector")
-        object.__setattr__(self, "normal", vector)
-        object.__setattr__(self, "offset", validation.real("offset", offset))
+        scale = float(np.linalg.norm(given / np.max(np.abs(given)))) * float(
+            np.max(np.abs(given)))  # the norm, without overflow or underflow
+        if not scale >= MIN_NORMAL:
+            raise ValueError(f"normal must have a norm >= {MIN_NORMAL:g}, got {scale:g}")
+        shift = validation.real("offset", offset)
+        object.__setattr__(self, "normal", _frozen_vector("normal", given / scale))
+        object.__setattr__(self, "offset", shift / scale)
 
     @property
     def dim(self) -> int:

@@ -139,7 +139,7 @@ class CBFGenerator(abc.ABC):
         self.k_v = (default_storage_scale(self.dt, self.k) if k_v is None
                     else validation.nonnegative("k_v", k_v))
         self.E_max = validation.nonnegative("E_max", E_max)
-        self.E0 = validation.nonnegative("E0", E0)
+        self.E0 = validation.number("E0", E0, 0.0, maximum=self.E_max)
         self.energy_rate = EnergyRate.parse(energy_rate)
         self.backend = Backend.parse(backend)
         self._rate_code = (compiled.RATE_PAPER if self.energy_rate is EnergyRate.PAPER

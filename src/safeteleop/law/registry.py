@@ -219,6 +219,12 @@ class _TankLaw(_ProjectedLaw):
     E_max: float = parameter(CBFGenerator, "E_max")
     E0: float = parameter(CBFGenerator, "E0")
 
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.E0 > self.E_max:
+            raise ValueError(f"E0 must be <= E_max (a tank holds no more than its capacity), "
+                             f"got E0={self.E0!r}, E_max={self.E_max!r}")
+
 
 @dataclass(frozen=True)
 class PassivityLaw(_ProjectedLaw):

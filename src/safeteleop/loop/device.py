@@ -218,17 +218,17 @@ class DeviceProfile:
         Window of the continuous-force budget (RMS of the force), s, > 0.
     """
 
-    velocity_gain: float = validation.bounded(PAPER_VELOCITY_GAIN, strict=True)
-    dead_zone_m: float = validation.bounded(PAPER_DEAD_ZONE)
-    force_scale: float = validation.bounded(0.3, strict=True)
-    peak_force_n: float = validation.bounded(3.3, strict=True)
-    continuous_force_n: float = validation.bounded(0.88, strict=True)
+    velocity_gain: float = validation.bounded(PAPER_VELOCITY_GAIN, strict=True, maximum=1e4)
+    dead_zone_m: float = validation.bounded(PAPER_DEAD_ZONE, maximum=1.0)
+    force_scale: float = validation.bounded(0.3, strict=True, maximum=1e3)
+    peak_force_n: float = validation.bounded(3.3, strict=True, maximum=1e4)
+    continuous_force_n: float = validation.bounded(0.88, strict=True, maximum=1e4)
     workspace_half_m: tuple[float, ...] = field(default=(0.06, 0.08, 0.035))
-    servo_rate_hz: float = validation.bounded(1000.0, strict=True)
+    servo_rate_hz: float = validation.bounded(1000.0, strict=True, maximum=10_000.0)
     force_rate_n_per_s: float = 100.0
-    force_ramp_s: float = validation.bounded(0.2, strict=True)
-    thermal_time_constant_s: float = validation.bounded(30.0, strict=True)
-    max_stylus_speed_m_per_s: float = validation.bounded(10.0, strict=True)
+    force_ramp_s: float = validation.bounded(0.2, strict=True, maximum=60.0)
+    thermal_time_constant_s: float = validation.bounded(30.0, strict=True, maximum=3600.0)
+    max_stylus_speed_m_per_s: float = validation.bounded(10.0, strict=True, maximum=1e3)
 
     def __post_init__(self) -> None:
         validation.check_fields(self)
@@ -236,9 +236,10 @@ class DeviceProfile:
             raise ValueError(f"force_rate_n_per_s must be > 0 (inf: no limit), "
                              f"got {self.force_rate_n_per_s!r}")
         extents = tuple(float(x) for x in self.workspace_half_m)
-        if not extents or any(not np.isfinite(x) or x <= self.dead_zone_m for x in extents):
+        if not extents or any(not np.isfinite(x) or x <= self.dead_zone_m or x > 10.0
+                              for x in extents):
             raise ValueError(
-                "workspace_half_m must be finite half-extents larger than dead_zone_m, "
+                "workspace_half_m must be half-extents larger than dead_zone_m and <= 10 m, "
                 f"got {self.workspace_half_m!r}"
             )
         object.__setattr__(self, "workspace_half_m", extents)

@@ -77,9 +77,9 @@ class FaultPolicy:
         Operator input recovers only after :meth:`FaultHandler.arm`.
     """
 
-    stale_input_s: float = validation.bounded(0.5, strict=True)
-    stale_state_s: float = validation.bounded(0.1, strict=True)
-    stale_command_s: float = validation.bounded(0.5, strict=True)
+    stale_input_s: float = validation.bounded(0.5, strict=True, maximum=60.0)
+    stale_state_s: float = validation.bounded(0.1, strict=True, maximum=60.0)
+    stale_command_s: float = validation.bounded(0.5, strict=True, maximum=60.0)
     rearm: bool = True
 
     def __post_init__(self) -> None:

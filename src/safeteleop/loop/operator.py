@@ -249,11 +249,11 @@ class OperatorModel:
         ``τ``, the voluntary reaction time, s.
     """
 
-    mass_kg: float = validation.bounded(0.554, strict=True)
-    damping_ns_per_m: float = validation.bounded(6.45, strict=True)
-    stiffness_n_per_m: float = validation.bounded(135.0, strict=True)
-    reaction_gain_m_per_n: float = validation.bounded(0.05)
-    reaction_delay_s: float = validation.bounded(0.2)
+    mass_kg: float = validation.bounded(0.554, strict=True, maximum=100.0)
+    damping_ns_per_m: float = validation.bounded(6.45, strict=True, maximum=1e5)
+    stiffness_n_per_m: float = validation.bounded(135.0, strict=True, maximum=1e6)
+    reaction_gain_m_per_n: float = validation.bounded(0.05, maximum=10.0)
+    reaction_delay_s: float = validation.bounded(0.2, maximum=10.0)
 
     def __post_init__(self) -> None:
         validation.check_fields(self)

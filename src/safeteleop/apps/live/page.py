@@ -33,6 +33,55 @@ from safeteleop.validation import FloatArray
 logger = logging.getLogger(__name__)
 
 
+#: Largest WebSocket message the page accepts, bytes (the page sends ~60).
+MAX_MESSAGE_BYTES = 1024
+
+
+#: The page's input sources (a message says which sent its displacement).
+SOURCES = ("keyboard", "gamepad")
+
+
+def read_message(raw: str | bytes, dim: int) -> tuple[str, Any]:
+    """Read one message of the page: ``("arm", None)``, ``(source, d)`` or ``("", None)``.
+
+    ``source`` is ``"keyboard"`` or ``"gamepad"`` (what the message says; keyboard if it
+    says nothing else) and ``d`` the stylus displacement.
+
+    A displacement is a list of ``dim`` numbers (m; the first ``dim`` of a longer list; a
+    non-finite one is passed on, for the watchdog to name the fault); anything else — not
+    JSON, too long, nested, a number where a list belongs, booleans — is ignored
+    (``("", None)``), never an error of the server.
+
+    Parameters
+    ----------
+    raw : str or bytes
+        The message as received.
+    dim : int
+        Displacement dimension.
+
+    Returns
+    -------
+    tuple
+        Its kind and value.
+    """
+    if len(raw) > MAX_MESSAGE_BYTES:
+        return "", None
+    try:
+        data = json.loads(raw)
+    except (ValueError, RecursionError):
+        return "", None
+    if not isinstance(data, dict):
+        return "", None
+    if data.get("arm") is True:
+        return "arm", None
+    d = data.get("d")
+    if not isinstance(d, list) or len(d) < dim or not all(
+            isinstance(x, int | float) and not isinstance(x, bool) for x in d[:dim]):
+        return "", None
+    source = data.get("source")
+    return (source if source in SOURCES else "keyboard"), np.array(d[:dim], dtype=float)
+
+
 class SessionView(Protocol):
     """What the page shows and drives: a live session or a replayed log."""
 
@@ -85,6 +134,7 @@ class LivePage:
         self.page = (template.replace("__VISER_URL__", self.viser_url)
                      .replace("__REACH__", json.dumps(reach)))
         self.server = serve(self._socket, host, port, process_request=self._http,
+                            max_size=MAX_MESSAGE_BYTES,
                             compression=None)
         self.port = self.server.socket.getsockname()[1]
         self.url = f"http://{host}:{self.port}/"
@@ -114,17 +164,12 @@ class LivePage:
         sender = threading.Thread(target=self._feedback, args=(connection,), daemon=True)
         sender.start()
         for message in connection:
-            try:
-                data = json.loads(message)
-                if data.get("arm") is True:
-                    session.request(arm=True)
-                    continue
-                d = np.asarray(data["d"], dtype=float)[: session.dim]
-            except (ValueError, KeyError, TypeError, AttributeError):
-                continue
+            kind, value = read_message(message, session.dim)
+            if kind == "arm":
+                session.request(arm=True)
             channel = getattr(session, "input", None)
-            if session.source in ("keyboard", "gamepad") and channel is not None:
-                channel.update(d, str(data.get("source", session.source)))
+            if kind in SOURCES and session.source in SOURCES and channel is not None:
+                channel.update(value, kind)
 
     def _feedback(self, connection: Any) -> None:
         while True:
