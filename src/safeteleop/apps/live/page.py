@@ -16,9 +16,11 @@ import http
 import json
 import logging
 import math
+import secrets
 import threading
 import time
 from collections import deque
+from dataclasses import dataclass
 from importlib import resources
 from typing import Any, Protocol
 
@@ -82,6 +84,59 @@ def read_message(raw: str | bytes, dim: int) -> tuple[str, Any]:
     return (source if source in SOURCES else "keyboard"), np.array(d[:dim], dtype=float)
 
 
+@dataclass(frozen=True)
+class PageGate:
+    """Who may reach the page: the session's secret, its own names, a few clients.
+
+    As a notebook server does it: every HTTP and WebSocket request must carry the
+    session's token as the first part of its path (``/TOKEN/``, ``/TOKEN/status``,
+    ``/TOKEN/ws``), name the page's own host in its ``Host`` header (a DNS-rebinding
+    page names another), and — for the WebSocket — come from the page's own origin (a
+    browser always says where a script runs; a client that says nothing needs the token
+    all the same).
+
+    Parameters
+    ----------
+    token : str
+        The session's secret.
+    hosts : frozenset of str
+        ``Host`` values of the page (loopback names and the bound address, with the port).
+    max_clients : int
+        Most WebSocket clients at once; one more is refused (close code 1013).
+    max_rate_hz : float
+        Most messages a client sends per second; the rest are dropped (the page sends 62).
+    """
+
+    token: str
+    hosts: frozenset[str]
+    max_clients: int = 4
+    max_rate_hz: float = 200.0
+
+    @classmethod
+    def for_address(cls, host: str, port: int, token: str | None = None) -> PageGate:
+        """Return the gate of a page bound to ``host:port`` (a new random token by default)."""
+        names = {"127.0.0.1", "localhost", "[::1]", host}
+        return cls(token or secrets.token_urlsafe(18),
+                   frozenset(f"{name}:{port}" for name in names))
+
+    def refusal(self, path: str, headers: Any, websocket: bool) -> tuple[int, str] | None:
+        """Return ``(status, reason)`` for a request that may not pass, else None."""
+        if headers.get("Host") not in self.hosts:
+            return 403, "forbidden: this page answers to its own address only\n"
+        route = path.split("?")[0]
+        prefix = f"/{self.token}/"
+        if not secrets.compare_digest(route[:len(prefix)], prefix):
+            return 403, "forbidden: open the URL safeteleop printed (it holds the token)\n"
+        origin = headers.get("Origin")
+        if websocket and origin is not None and origin.removeprefix("http://") not in self.hosts:
+            return 403, "forbidden: the flight socket serves its own page only\n"
+        return None
+
+    def route(self, path: str) -> str:
+        """Return the route of an admitted request: ``""`` (the page), ``"status"`` or ``"ws"``."""
+        return path.split("?")[0][len(self.token) + 2:]
+
+
 class SessionView(Protocol):
     """What the page shows and drives: a live session or a replayed log."""
 
@@ -108,6 +163,11 @@ class SessionView(Protocol):
 class LivePage:
     """The browser side: the flight bar and WebSocket, and the viser view.
 
+    The loop never waits for a client: one thread takes a snapshot of the session's
+    status at the view rate (20 Hz) and refreshes the 3D view from it; ``/status`` and
+    every client's feedback read that snapshot. Who may connect is the
+    :class:`PageGate`'s.
+
     Parameters
     ----------
     session : SessionView
@@ -116,42 +176,60 @@ class LivePage:
         Interface to bind (``127.0.0.1`` by default).
     port : int
         Port of the flight page (0: any free one); viser takes another free port.
+    view : bool
+        Serve the viser 3D view too (off: the flight bar alone, e.g. for benchmarks).
     """
 
-    def __init__(self, session: SessionView, host: str = "127.0.0.1", port: int = 0) -> None:
+    def __init__(self, session: SessionView, host: str = "127.0.0.1", port: int = 0,
+                 view: bool = True) -> None:
         try:
-            import viser
             from websockets.sync.server import serve
+            if view:
+                import viser
         except ImportError as error:
-            raise ImportError("the live page needs viser: pip install 'safeteleop[live]'"
-                              ) from error
+            raise ImportError("the live page needs viser and websockets (the 'live' extra: "
+                              "make demo installs it)") from error
 
         self.session = session
-        self.viser = viser.ViserServer(host=host, port=_free_port(host), verbose=False)
-        self.viser_url = f"http://{host}:{self.viser.get_port()}"
+        self.viser = (viser.ViserServer(host=host, port=_free_port(host), verbose=False)
+                      if view else None)
+        self.viser_url = (f"http://{host}:{self.viser.get_port()}" if self.viser is not None
+                          else "about:blank")
         reach = (session.device.workspace(session.dim) * 0.7).tolist()
         template = (resources.files("safeteleop.apps.live") / "web" / "flight.html").read_text()
         self.page = (template.replace("__VISER_URL__", self.viser_url)
                      .replace("__REACH__", json.dumps(reach)))
+        self._clients = 0
+        self._clients_lock = threading.Lock()
+        self.refused = 0
+        self.dropped = 0
+        self.snapshot: dict[str, Any] = session.status()
         self.server = serve(self._socket, host, port, process_request=self._http,
-                            max_size=MAX_MESSAGE_BYTES,
-                            compression=None)
+                            max_size=MAX_MESSAGE_BYTES, compression=None)
         self.port = self.server.socket.getsockname()[1]
-        self.url = f"http://{host}:{self.port}/"
+        self.gate = PageGate.for_address(host, self.port)
+        self.url = f"http://{host}:{self.port}/{self.gate.token}/"
         self._thread = threading.Thread(target=self.server.serve_forever, daemon=True)
         self._thread.start()
-        self._build_view()
+        if self.viser is not None:
+            self._build_view()
         self._ui = threading.Thread(target=self._update_view, daemon=True)
         self._ui.start()
 
     def _http(self, connection: Any, request: Any) -> Any:
-        if request.headers.get("Upgrade", "").lower() == "websocket":
-            return None
-        path = request.path.split("?")[0]
-        if path == "/":
+        websocket = request.headers.get("Upgrade", "").lower() == "websocket"
+        refusal = self.gate.refusal(request.path, request.headers, websocket)
+        if refusal is not None:
+            self.refused += 1
+            return connection.respond(http.HTTPStatus(refusal[0]), refusal[1])
+        route = self.gate.route(request.path)
+        if websocket:
+            return None if route == "ws" else connection.respond(http.HTTPStatus.NOT_FOUND,
+                                                                 "not found\n")
+        if route == "":
             body, kind = self.page, "text/html; charset=utf-8"
-        elif path == "/status":
-            body, kind = json.dumps(self.session.status()), "application/json"
+        elif route == "status":
+            body, kind = json.dumps(self.snapshot), "application/json"
         else:
             return connection.respond(http.HTTPStatus.NOT_FOUND, "not found\n")
         response = connection.respond(http.HTTPStatus.OK, body)
@@ -160,10 +238,31 @@ class LivePage:
         return response
 
     def _socket(self, connection: Any) -> None:
+        with self._clients_lock:
+            if self._clients >= self.gate.max_clients:
+                self.refused += 1
+                connection.close(1013, f"too many clients (at most {self.gate.max_clients})")
+                return
+            self._clients += 1
+        try:
+            self._serve(connection)
+        finally:
+            with self._clients_lock:
+                self._clients -= 1
+
+    def _serve(self, connection: Any) -> None:
         session = self.session
         sender = threading.Thread(target=self._feedback, args=(connection,), daemon=True)
         sender.start()
+        budget, last = self.gate.max_rate_hz, time.monotonic()
         for message in connection:
+            now = time.monotonic()  # a token bucket of one second of messages
+            budget = min(self.gate.max_rate_hz, budget + (now - last) * self.gate.max_rate_hz)
+            last = now
+            if budget < 1.0:
+                self.dropped += 1
+                continue
+            budget -= 1.0
             kind, value = read_message(message, session.dim)
             if kind == "arm":
                 session.request(arm=True)
@@ -173,24 +272,27 @@ class LivePage:
 
     def _feedback(self, connection: Any) -> None:
         while True:
-            status = self.session.status()
+            status = self.snapshot
             try:
                 connection.send(json.dumps({"force_n": status["force_n"],
                                             "fault": status["fault"],
-                                            "armed": status["armed"], "arm": status["arm"],
+                                            "armed": status.get("armed", True),
+                                            "arm": status.get("arm", ""),
                                             "input": status["input"]}))
             except Exception:  # the page went away; the watchdog takes over
                 return
             time.sleep(0.05)
 
     def _build_view(self) -> None:
-        scene, gui = self.viser.scene, self.viser.gui
+        server = self.viser
+        assert server is not None
+        scene, gui = server.scene, server.gui
         scenario = self.session.scenario
         scene.set_up_direction("+z")
         scene.add_grid("/floor", width=20.0, height=20.0, position=(0.0, 0.0, 0.0))
         start = _world(list(scenario.start_position), self.session)
-        self.viser.initial_camera.position = tuple(start + np.array([-5.0, -3.0, 4.0]))
-        self.viser.initial_camera.look_at = tuple(start + np.array([0.0, 2.5, 0.0]))
+        server.initial_camera.position = tuple(start + np.array([-5.0, -3.0, 4.0]))
+        server.initial_camera.look_at = tuple(start + np.array([0.0, 2.5, 0.0]))
         for i, barrier in enumerate(scenario.barriers):
             _add_obstacle(scene, f"/obstacles/{i}", barrier, scenario.start_position)
         self.uav = scene.add_icosphere("/uav", radius=0.15, color=(40, 70, 200))
@@ -227,14 +329,15 @@ class LivePage:
         frame = 0
         while not self.session.stop_event.is_set():
             try:
-                self._refresh(frame)
+                self.snapshot = self.session.status()  # the one status of this frame
+                if self.viser is not None:
+                    self._refresh(frame, self.snapshot)
             except Exception:  # a view glitch must not stop the view (nor the loop)
                 logger.exception("live view update failed")
             frame += 1
             time.sleep(0.05)
 
-    def _refresh(self, frame: int) -> None:
-        status = self.session.status()
+    def _refresh(self, frame: int, status: dict[str, Any]) -> None:
         if "p" in status:
             p3 = _world(status["p"], self.session)
             self.uav.position = tuple(p3)
@@ -265,7 +368,8 @@ class LivePage:
     def close(self) -> None:
         """Stop serving."""
         self.server.shutdown()
-        self.viser.stop()
+        if self.viser is not None:
+            self.viser.stop()
 
 
 def _world(vector: list[float], session: SessionView, altitude: float = 1.5) -> FloatArray:
