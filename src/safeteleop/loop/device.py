@@ -104,6 +104,14 @@ def within(x, limit):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
+def reached(D, limit, out):  # pragma: no cover - compiled
+    """Every row of ``D (N, m)`` clipped to the workspace ``±limit`` (:func:`within`)."""
+    for n in range(D.shape[0]):
+        for a in range(D.shape[1]):
+            out[n, a] = within(D[n, a], limit[a])
+
+
+@njit(cache=True, error_model="numpy")
 def commanded_velocities(D, gain, dead_zone, limit, out):  # pragma: no cover - compiled
     """``x2d = G d max(0, 1 − δ/‖d‖)`` for every row of ``D (N, m)``, into ``out``.
 
@@ -416,7 +424,9 @@ class InputGuard:
             return d, False
         if arrival == self._arrival and self._last is not None:
             return self._last.copy(), self._flagged  # the same sample as last time
-        clipped = np.clip(d, -self.limit, self.limit)
+        clipped = np.empty((1, self.dim))
+        reached(d.reshape(1, self.dim), self.limit, clipped)  # the map's own clip
+        clipped = clipped[0]
         flagged = bool(np.any(clipped != d))
         if self._last is not None and arrival > self._arrival:
             reach = self.device.max_stylus_speed_m_per_s * (arrival - self._arrival)
