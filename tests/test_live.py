@@ -131,7 +131,7 @@ def test_keys_fly_the_uav_to_the_wall_and_closing_the_page_stops_it(fly):
     assert status(url)["force_n"] == 0.0     # ramped off
     os.killpg(process.pid, signal.SIGINT)
     output, _ = process.communicate(timeout=30)
-    assert process.returncode == 0, output
+    assert process.returncode == 130, output
     logs = list(out.glob("flight-*.mcap"))
     assert len(logs) == 1, output
     messages, metadata = read_log(logs[0])
@@ -156,7 +156,7 @@ def test_fly_finishes_its_log_on_sigint_and_sigterm(tmp_path, stop):
     finally:
         if process.poll() is None:
             os.killpg(process.pid, signal.SIGKILL)
-    assert process.returncode == 0, output
+    assert process.returncode == 128 + stop, output     # stopped by the signal, cleanly
     assert "fault onsets" in output and "log" in output
     assert not list(tmp_path.glob("*.part"))           # finished and renamed
     (log,) = tmp_path.glob("flight-*.mcap")

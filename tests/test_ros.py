@@ -245,3 +245,60 @@ def test_a_pose_far_outside_the_workspace_commands_no_more_than_the_device_reach
     speeds = [np.hypot(m.linear.x, m.linear.y) for _, m in recorder.cmd]
     assert speeds and max(speeds) <= reach * (1 + 1e-9)
     assert max(speeds) > 0.5 * reach                       # flown at the device's reach
+
+
+def safeteleop_nodes(env):
+    listed = subprocess.run(["rosnode", "list"], env=env, capture_output=True, text=True,
+                            timeout=20)
+    return sorted(n for n in listed.stdout.split() if n.startswith("/safeteleop_")
+                  and "test_listener" not in n)
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["INT", "TERM"])
+def test_signalling_only_the_launcher_stops_every_node_it_started(ros_env, signum):
+    launch = subprocess.Popen([sys.executable, "-m", "safeteleop", "ros", "launch"],
+                              env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                              start_new_session=True)
+    try:
+        assert wait_for(lambda: len(safeteleop_nodes(ros_env)) == 3, 60), \
+            safeteleop_nodes(ros_env)
+        launch.send_signal(signum)                 # the launcher alone, not its group
+        code = launch.wait(timeout=90)
+    finally:
+        stop(launch)
+    output = launch.stdout.read().decode(errors="replace")
+    assert code == 128 + signum, output[-2000:]
+    assert safeteleop_nodes(ros_env) == []
+    left = subprocess.run(["pgrep", "-f", "safeteleop(.apps.cli)? ros (generator|uav|operator)"],
+                          capture_output=True, text=True)
+    assert left.stdout.strip() == "", left.stdout
+
+
+def no_master_env(ros_env):
+    return dict(ros_env, ROS_MASTER_URI=f"http://127.0.0.1:{free_port()}")
+
+
+@pytest.mark.parametrize("argv", [["ros", "generator"], ["ros", "uav"], ["ros", "operator"],
+                                  ["fly", "--input", "ros", "--port", "0"]],
+                         ids=["generator", "uav", "operator", "fly"])
+def test_without_a_master_a_node_gives_up_with_one_line(ros_env, argv, tmp_path):
+    started = time.monotonic()
+    result = subprocess.run([sys.executable, "-m", "safeteleop", *argv], cwd=tmp_path,
+                            env=no_master_env(ros_env), capture_output=True, text=True,
+                            timeout=60)
+    assert result.returncode == 1, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert "Traceback" not in result.stderr and len(lines) == 1, result.stderr
+    assert "no ROS master answered" in lines[0] and "within 5 s" in lines[0]
+    assert time.monotonic() - started < 30
+    assert not list(tmp_path.rglob("*.part"))
+
+
+def test_ctrl_c_while_waiting_for_a_master_stops_at_once(ros_env):
+    node = subprocess.Popen([sys.executable, "-m", "safeteleop", "ros", "generator"],
+                            env=no_master_env(ros_env), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    time.sleep(3.0)                                 # imported, now asking the master
+    node.send_signal(signal.SIGINT)
+    _, err = node.communicate(timeout=10)
+    assert node.returncode == 130 and "Traceback" not in err, err

@@ -9,53 +9,146 @@ The names here are the package's stable surface: the law's kernels and generator
 (:mod:`safeteleop.law`), the laws of the registry, the two simulators with one
 signature style, the pieces of the loop a user plugs together, and the scenario
 loader. The layers and what each imports are in ``docs/architecture.md``.
+The names load on first use (PEP 562), so ``import safeteleop`` and the command
+line start at once, before NumPy and the compiled kernels are imported.
 """
 
-from safeteleop.config.laws import Condition
-from safeteleop.config.scenario import Scenario, ScenarioError, load_scenario
-from safeteleop.law.barriers import Barrier, HalfSpace, Sphere, VerticalCylinder
-from safeteleop.law.cbf_filter import DEFAULT_K, safe_acceleration
-from safeteleop.law.generators import (
-    Backend,
-    HapticGenerator,
-    L2GainGenerator,
-    Method,
-    PassivityGenerator,
-    RawCBFGenerator,
-)
-from safeteleop.law.l2_gain import l2_bound, l2_projection
-from safeteleop.law.passivity import passivity_projection
-from safeteleop.law.reference_force import reference_acceleration, reference_force
-from safeteleop.law.registry import (
-    LAWS,
-    L2Law,
-    Law,
-    PassivityLaw,
-    PassivityTankLaw,
-    RawLaw,
-    RiskFieldLaw,
-    SaturationLaw,
-    TimeToCollisionLaw,
-    create_generator,
-    make_law,
-)
-from safeteleop.law.storage import EnergyRate, storage, storage_rate
-from safeteleop.loop.batch import BatchResult, simulate_batch
-from safeteleop.loop.channel import Channel, ChannelModel
-from safeteleop.loop.device import DeviceProfile, ForceOutput
-from safeteleop.loop.faults import FaultHandler, FaultPolicy
-from safeteleop.loop.operator import (
-    IntentionPlan,
-    OperatorModel,
-    SimulatedOperator,
-    small_gain_number,
-)
-from safeteleop.loop.plants import DoubleIntegrator, Gust, Plant
-from safeteleop.loop.population import OperatorPopulation, sample_population
-from safeteleop.loop.simulation import SimulationResult, shadow_forces, simulate
-from safeteleop.loop.station import ClosedLoop, Station
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from safeteleop.config.laws import (
+        Condition,
+    )
+    from safeteleop.config.scenario import (
+        Scenario,
+        ScenarioError,
+        load_scenario,
+    )
+    from safeteleop.law.barriers import (
+        Barrier,
+        HalfSpace,
+        Sphere,
+        VerticalCylinder,
+    )
+    from safeteleop.law.cbf_filter import (
+        DEFAULT_K,
+        safe_acceleration,
+    )
+    from safeteleop.law.generators import (
+        Backend,
+        HapticGenerator,
+        L2GainGenerator,
+        Method,
+        PassivityGenerator,
+        RawCBFGenerator,
+    )
+    from safeteleop.law.l2_gain import (
+        l2_bound,
+        l2_projection,
+    )
+    from safeteleop.law.passivity import (
+        passivity_projection,
+    )
+    from safeteleop.law.reference_force import (
+        reference_acceleration,
+        reference_force,
+    )
+    from safeteleop.law.registry import (
+        LAWS,
+        L2Law,
+        Law,
+        PassivityLaw,
+        PassivityTankLaw,
+        RawLaw,
+        RiskFieldLaw,
+        SaturationLaw,
+        TimeToCollisionLaw,
+        create_generator,
+        make_law,
+    )
+    from safeteleop.law.storage import (
+        EnergyRate,
+        storage,
+        storage_rate,
+    )
+    from safeteleop.loop.batch import (
+        BatchResult,
+        simulate_batch,
+    )
+    from safeteleop.loop.channel import (
+        Channel,
+        ChannelModel,
+    )
+    from safeteleop.loop.device import (
+        DeviceProfile,
+        ForceOutput,
+    )
+    from safeteleop.loop.faults import (
+        FaultHandler,
+        FaultPolicy,
+    )
+    from safeteleop.loop.operator import (
+        IntentionPlan,
+        OperatorModel,
+        SimulatedOperator,
+        small_gain_number,
+    )
+    from safeteleop.loop.plants import (
+        DoubleIntegrator,
+        Gust,
+        Plant,
+    )
+    from safeteleop.loop.population import (
+        OperatorPopulation,
+        sample_population,
+    )
+    from safeteleop.loop.simulation import (
+        SimulationResult,
+        shadow_forces,
+        simulate,
+    )
+    from safeteleop.loop.station import (
+        ClosedLoop,
+        Station,
+    )
 
 __version__ = "0.1.0"
+
+_MODULES = {
+    "safeteleop.config.laws": ("Condition",),
+    "safeteleop.config.scenario": ("Scenario", "ScenarioError", "load_scenario"),
+    "safeteleop.law.barriers": ("Barrier", "HalfSpace", "Sphere", "VerticalCylinder"),
+    "safeteleop.law.cbf_filter": ("DEFAULT_K", "safe_acceleration"),
+    "safeteleop.law.generators": (
+        "Backend", "HapticGenerator", "L2GainGenerator", "Method", "PassivityGenerator",
+        "RawCBFGenerator",
+    ),
+    "safeteleop.law.l2_gain": ("l2_bound", "l2_projection"),
+    "safeteleop.law.passivity": ("passivity_projection",),
+    "safeteleop.law.reference_force": ("reference_acceleration", "reference_force"),
+    "safeteleop.law.registry": (
+        "LAWS", "L2Law", "Law", "PassivityLaw", "PassivityTankLaw", "RawLaw",
+        "RiskFieldLaw", "SaturationLaw", "TimeToCollisionLaw", "create_generator",
+        "make_law",
+    ),
+    "safeteleop.law.storage": ("EnergyRate", "storage", "storage_rate"),
+    "safeteleop.loop.batch": ("BatchResult", "simulate_batch"),
+    "safeteleop.loop.channel": ("Channel", "ChannelModel"),
+    "safeteleop.loop.device": ("DeviceProfile", "ForceOutput"),
+    "safeteleop.loop.faults": ("FaultHandler", "FaultPolicy"),
+    "safeteleop.loop.operator": (
+        "IntentionPlan", "OperatorModel", "SimulatedOperator", "small_gain_number",
+    ),
+    "safeteleop.loop.plants": ("DoubleIntegrator", "Gust", "Plant"),
+    "safeteleop.loop.population": ("OperatorPopulation", "sample_population"),
+    "safeteleop.loop.simulation": ("SimulationResult", "shadow_forces", "simulate"),
+    "safeteleop.loop.station": ("ClosedLoop", "Station"),
+}
+_HOME = {name: module for module, names in _MODULES.items() for name in names}
+
 
 __all__ = [
     "DEFAULT_K",
@@ -116,3 +209,18 @@ __all__ = [
     "storage",
     "storage_rate",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    """Import a public name from the module it lives in, on first use."""
+    try:
+        module = _HOME[name]
+    except KeyError:
+        raise AttributeError(f"module 'safeteleop' has no attribute {name!r}") from None
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_HOME])

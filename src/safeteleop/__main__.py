@@ -1,7 +1,5 @@
 """``python -m safeteleop``: the command line."""
 
-import sys
+from safeteleop.apps.cli import entry
 
-from safeteleop.apps.cli import main
-
-sys.exit(main())
+entry()

@@ -1,36 +1,95 @@
-"""The ``safeteleop`` command line."""
+"""The ``safeteleop`` command line.
+
+It imports nothing heavy before it has taken over SIGINT and SIGTERM, so a signal at any
+moment (NumPy still loading included) ends the command cleanly: logs finished, exit
+status 130 (SIGINT) or 143 (SIGTERM), no traceback. Every bad value or file is one
+``error:`` line and exit status 2; a failure at run time (a scheduler that does not
+answer) is one ``error:`` line and exit status 1.
+"""
 
 from __future__ import annotations
 
 import argparse
+import math
+import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from safeteleop.config.laws import RATES
-from safeteleop.law.registry import METHODS
-from safeteleop.loop.channel import ChannelModel
-from safeteleop.loop.plants import PLANTS
+if TYPE_CHECKING:
+    from safeteleop.loop.channel import ChannelModel
 
 
-def _positive_float(text: str) -> float:
+def _bounded(minimum: float | None = None, strict: bool = False,
+             maximum: float | None = None) -> Callable[[str], float]:
+    """Return an argparse type: a finite number within the bounds (all limits named)."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        low = (minimum is None or value > minimum if strict else
+               minimum is None or value >= minimum)
+        if not math.isfinite(value) or not low or (maximum is not None and value > maximum):
+            limits = [f"{'>' if strict else '>='} {minimum:g}"] if minimum is not None else []
+            limits += [f"<= {maximum:g}"] if maximum is not None else []
+            raise argparse.ArgumentTypeError(
+                f"expected a finite number {' and '.join(limits)}, got {text!r}")
+        return value
+    return parse
+
+
+_positive_float = _bounded(0.0, strict=True)
+
+
+def _whole(minimum: int, maximum: int) -> Callable[[str], int]:
+    """Return an argparse type: a whole number in ``[minimum, maximum]``."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+        if not minimum <= value <= maximum:
+            raise argparse.ArgumentTypeError(
+                f"expected a whole number from {minimum} to {maximum}, got {text!r}")
+        return value
+    return parse
+
+
+_positive_int = _whole(1, 10_000_000)
+_port = _whole(0, 65535)
+
+
+def _folder(text: str) -> Path:
+    """Return an output folder that exists or can be made: refuse files and dead ends."""
+    path = Path(text)
+    if path.exists() and not path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r} is a file, not a folder")
+    parent = path
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r} cannot be made: {str(parent)!r} is "
+                                         "not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise argparse.ArgumentTypeError(f"{text!r}: {str(parent)!r} is not writable")
+    return path
+
+
+def _scheduler(text: str) -> str:
+    """Return a Dask scheduler address ``PROTOCOL://HOST:PORT`` with a valid port."""
+    from urllib.parse import urlsplit
+
     try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not value > 0 or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
-    return value
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}")
-    return value
+        parts = urlsplit(text if "://" in text else "tcp://" + text)
+        port = parts.port
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(f"not a scheduler address {text!r}: {error}") from None
+    if not parts.hostname or port is None or port == 0:
+        raise argparse.ArgumentTypeError(
+            f"expected a scheduler address PROTOCOL://HOST:PORT, got {text!r}")
+    return text
 
 
 class Terminated(KeyboardInterrupt):
@@ -44,6 +103,8 @@ def _terminate(signum: int, _frame: object) -> None:
 
 
 def _channel(text: str) -> ChannelModel:
+    from safeteleop.loop.channel import ChannelModel
+
     try:
         return ChannelModel.parse(text)
     except ValueError as error:
@@ -189,46 +250,59 @@ def run_fly(args: argparse.Namespace) -> int:
     from safeteleop.config.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
+    condition = condition_for(args.method, k=args.k, E_max=args.E_max)
+    condition.law.create(scenario.barriers, scenario.dt, scenario.K)  # checked before opening
     args.out.mkdir(parents=True, exist_ok=True)
     log = args.out / time_stamped("flight", ".mcap")
-    condition = condition_for(args.method, k=args.k, E_max=args.E_max)
+    stopped_by: list[int] = []
+
+    def stop_flying(signum: int, _frame: object) -> None:
+        stopped_by.append(signum)
+        session.stop()
+
     session = LiveSession(scenario, args.plant, condition,
                           args.input, log, channel=args.channel)
-    if args.input == "ros":
-        from safeteleop.apps import ros_bridge
-
-        ros_bridge.feed_live_session(session)
-    page = LivePage(session, host=args.host, port=args.port)
-    print(f"safeteleop fly: open {page.url} (3D view {page.viser_url}); "
-          f"recording to {log}; Ctrl-C to stop", flush=True)
+    page = None
+    loop: threading.Thread | None = None
     finished = threading.Event()
+    try:  # from here on the log exists: every way out finishes it
+        if args.input == "ros":
+            from safeteleop.apps import ros_bridge
 
-    def fly_until_stopped() -> None:
-        try:
-            session.run(duration=args.duration)
-        finally:
-            finished.set()
+            ros_bridge.feed_live_session(session)
+        page = LivePage(session, host=args.host, port=args.port)
+        print(f"safeteleop fly: open {page.url} (3D view {page.viser_url}); "
+              f"recording to {log}; Ctrl-C to stop", flush=True)
 
-    loop = threading.Thread(target=fly_until_stopped, daemon=True)
-    loop.start()
-    signal.signal(signal.SIGTERM, lambda *_: session.stop())
-    try:
+        def fly_until_stopped() -> None:
+            try:
+                session.run(duration=args.duration)
+            finally:
+                finished.set()
+
+        loop = threading.Thread(target=fly_until_stopped, daemon=True)
+        signal.signal(signal.SIGTERM, stop_flying)
+        loop.start()
         # Wait on an Event, not Thread.join: an interrupted join can report a live
         # thread as finished, and the process would exit with the log unfinished.
         while not finished.wait(timeout=0.2):
             pass
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as stop:
+        stopped_by.append(getattr(stop, "signum", 2))
         print("stopping: finishing the log", flush=True)
     finally:
+        signal.signal(signal.SIGTERM, stop_flying)  # a second signal must not cut the log
         session.stop()
-        finished.wait(timeout=30)
-        page.close()
+        if loop is not None:
+            finished.wait(timeout=30)
+        if page is not None:
+            page.close()
     stats = session.stats.summary()
     counts = ", ".join(f"{k} {v}" for k, v in session.handler.summary().items() if v)
     print(f"loop period p50 {stats['p50_us']:.0f} µs, p99 {stats['p99_us']:.0f} µs, "
           f"max {stats['max_us']:.0f} µs, {stats['missed']} missed of {stats['ticks']}; "
           f"fault onsets {session.faults} ({counts or 'none'}); log {log}", flush=True)
-    return 0
+    return 128 + stopped_by[0] if stopped_by else 0
 
 
 def time_stamped(stem: str, suffix: str) -> str:
@@ -242,11 +316,10 @@ def run_replay(args: argparse.Namespace) -> int:
     """Run ``safeteleop replay LOG``: the paper's figures from a log, and the page."""
     from safeteleop.apps.replay import replay
 
-    try:
-        return replay(args.log, args.out, page=not args.figures_only, host=args.host,
-                      port=args.port, speed=args.speed, scenario=args.scenario)
-    except (OSError, ValueError) as error:
-        return _refuse(error)
+    if not args.log.is_file():
+        return _refuse(ValueError(f"{args.log}: not a log file (missing, or a folder)"))
+    return replay(args.log, args.out, page=not args.figures_only, host=args.host,
+                  port=args.port, speed=args.speed, scenario=args.scenario)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -260,9 +333,46 @@ def main(argv: Sequence[str] | None = None) -> int:
     Returns
     -------
     int
-        Exit status.
+        Exit status: 0, 2 for a bad value or file, 1 for a failure at run time, 128 plus
+        the signal's number when stopped by SIGINT (130) or SIGTERM (143).
 
     """
+    import signal
+
+    signal.signal(signal.SIGTERM, _terminate)  # before anything heavy is imported
+    try:
+        parser = _parser()
+        arguments = list(sys.argv[1:] if argv is None else argv)
+        # ROS remappings (name:=value, added by roslaunch) are rospy's, read from sys.argv.
+        try:
+            args = parser.parse_args([a for a in arguments if ":=" not in a])
+        except SystemExit as done:  # --help, or a refused value (its line is printed)
+            return done.code if isinstance(done.code, int) else 2
+        return _run(parser, args)
+    except KeyboardInterrupt as stop:
+        print("interrupted", file=sys.stderr, flush=True)
+        return 128 + getattr(stop, "signum", 2)
+    except SystemError as error:
+        # A signal that arrived while compiled code called back into Python (Numba
+        # loading a cached kernel) surfaces as a SystemError caused by the interrupt.
+        interrupt = _interrupt_in(error)
+        if interrupt is None:
+            raise
+        print("interrupted", file=sys.stderr, flush=True)
+        return 128 + getattr(interrupt, "signum", 2)
+    except ValueError as error:  # a value or file that does not describe the experiment
+        return _refuse(error)
+    except OSError as error:  # the world at run time: a file system, a network
+        print(f"error: {error}", file=sys.stderr)
+        return 1
+
+
+def _parser() -> argparse.ArgumentParser:
+    """Return the parser of every subcommand (with help and defaults on every flag)."""
+    from safeteleop.config.laws import RATES
+    from safeteleop.law.registry import METHODS
+    from safeteleop.loop.plants import PLANTS
+
     parser = argparse.ArgumentParser(
         prog="safeteleop",
         description="Safe and stable haptic teleoperation of UAVs (CBF + finite L2 gain).",
@@ -272,10 +382,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         "reproduce", help="reproduce the paper's experiment: every condition, figures, checks")
     reproduce.add_argument("--scenario", default=None,
                            help="scenario TOML file (default: the paper's wall)")
-    reproduce.add_argument("--out", type=Path, default=Path("out/reproduce"),
+    reproduce.add_argument("--out", type=_folder, default=Path("out/reproduce"),
                            help="output folder (default: out/reproduce)")
-    reproduce.add_argument("--duration", type=_positive_float, default=None,
-                           help="fly only the first DURATION seconds of the scenario")
+    reproduce.add_argument("--duration", type=_bounded(0.0, strict=True, maximum=3600.0),
+                           default=None,
+                           help="fly only the first DURATION seconds of the scenario "
+                                "(at least one control period)")
     reproduce.add_argument("--plant", choices=PLANTS, default="point",
                            help="double integrator (the paper's model) or MuJoCo quadrotor")
     reproduce.add_argument("--channel", type=_channel, default=None,
@@ -288,9 +400,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     sweep = commands.add_parser("sweep", help="batch stability study over operators and laws")
     sweep.add_argument("config", nargs="?", default=None,
                        help="sweep TOML file (default: the shipped stability study)")
-    sweep.add_argument("--out", type=Path, default=Path("out/sweep"),
+    sweep.add_argument("--out", type=_folder, default=Path("out/sweep"),
                        help="output folder (default: out/sweep)")
-    sweep.add_argument("--scheduler", default=None,
+    sweep.add_argument("--scheduler", type=_scheduler, default=None,
                        help="address of a Dask scheduler (default: a local cluster, all cores)")
     sweep.add_argument("--local", action="store_true",
                        help="run the tasks in this process (no Dask)")
@@ -299,60 +411,71 @@ def main(argv: Sequence[str] | None = None) -> int:
     sweep.add_argument("--channel", type=_channel, default=None,
                        help="one network for every loop, e.g. delay=0.1,loss=0.05 "
                             "(overrides the file's [channel])")
-    ros = commands.add_parser("ros", help="ROS 1 nodes: generator, uav, operator, or launch all")
+    law = argparse.ArgumentParser(add_help=False)  # the force law, shared by ros and fly
+    law.add_argument("--method", default="l2", choices=METHODS,
+                     help="force law (default: l2)")
+    law.add_argument("--k", type=_bounded(0.0, strict=True, maximum=1e6), default=1.0,
+                     help="L2 gain bound k (default: 1)")
+    law.add_argument("--E-max", dest="E_max", type=_bounded(0.0, maximum=1e6), default=0.05,
+                     help="energy tank capacity, (m/s)^2 (default: 0.05)")
+    ros = commands.add_parser("ros", parents=[law],
+                              help="ROS 1 nodes: generator, uav, operator, or launch all")
     ros.add_argument("node", choices=("generator", "uav", "operator", "launch"))
     ros.add_argument("--scenario", default="paper_wall", help="scenario name or TOML file")
-    ros.add_argument("--method", default="l2", choices=METHODS)
-    ros.add_argument("--k", type=_positive_float, default=1.0)
-    ros.add_argument("--E-max", dest="E_max", type=float, default=0.05)
-    ros.add_argument("--energy-rate", default="paper", choices=RATES)
+    ros.add_argument("--energy-rate", default="paper", choices=RATES,
+                     help="tank rate: the paper's or the exact sampled one (default: paper)")
     ros.add_argument("--axis-map", default="+x,-z,+y",
                      help="device axis of each world axis (default +x,-z,+y)")
-    ros.add_argument("--rate", type=_positive_float, default=200.0,
-                     help="loop rate of the uav and operator nodes, Hz")
-    fly = commands.add_parser("fly", help="fly live in the browser (keyboard, gamepad, ...)")
+    ros.add_argument("--rate", type=_bounded(0.0, strict=True, maximum=10_000.0),
+                     default=200.0, help="loop rate of the uav and operator nodes, Hz "
+                                         "(default: 200)")
+    fly = commands.add_parser("fly", parents=[law],
+                              help="fly live in the browser (keyboard, gamepad, ...)")
     fly.add_argument("--scenario", default=None, help="scenario TOML (default: the wall)")
-    fly.add_argument("--plant", choices=PLANTS, default="point")
-    fly.add_argument("--method", choices=METHODS, default="l2")
-    fly.add_argument("--k", type=_positive_float, default=1.0)
-    fly.add_argument("--E-max", dest="E_max", type=float, default=0.05)
+    fly.add_argument("--plant", choices=PLANTS, default="point",
+                     help="double integrator or MuJoCo quadrotor (default: point)")
     fly.add_argument("--input", choices=("keyboard", "gamepad", "operator", "ros"),
-                     default="keyboard")
+                     default="keyboard", help="who flies (default: keyboard)")
     fly.add_argument("--host", default="127.0.0.1", help="interface to bind (default local)")
-    fly.add_argument("--port", type=int, default=8080, help="page port (0: any free one)")
-    fly.add_argument("--out", type=Path, default=Path("out/flights"))
-    fly.add_argument("--duration", type=_positive_float, default=None,
-                     help="stop after this many seconds")
+    fly.add_argument("--port", type=_port, default=8080,
+                     help="page port, 0 to 65535 (0: any free one; default 8080)")
+    fly.add_argument("--out", type=_folder, default=Path("out/flights"),
+                     help="folder of the flight logs (default: out/flights)")
+    fly.add_argument("--duration", type=_bounded(0.0, strict=True, maximum=86_400.0),
+                     default=None, help="stop after this many seconds (at most a day)")
     fly.add_argument("--channel", type=_channel, default=None,
                      help="network between station and UAV, e.g. delay=0.1,loss=0.05")
     replay_parser = commands.add_parser("replay", help="re-play a flight log: page and figures")
-    replay_parser.add_argument("log", type=Path)
-    replay_parser.add_argument("--out", type=Path, default=None,
+    replay_parser.add_argument("log", type=Path, help="an MCAP flight log")
+    replay_parser.add_argument("--out", type=_folder, default=None,
                                help="folder for the figures (default: next to the log)")
-    replay_parser.add_argument("--figures-only", action="store_true")
-    replay_parser.add_argument("--host", default="127.0.0.1")
-    replay_parser.add_argument("--port", type=int, default=8080)
-    replay_parser.add_argument("--speed", type=_positive_float, default=1.0)
+    replay_parser.add_argument("--figures-only", action="store_true",
+                               help="write the figures, serve no page")
+    replay_parser.add_argument("--host", default="127.0.0.1",
+                               help="interface to bind (default local)")
+    replay_parser.add_argument("--port", type=_port, default=8080,
+                               help="page port, 0 to 65535 (default 8080)")
+    replay_parser.add_argument("--speed", type=_bounded(0.0, strict=True, maximum=1000.0),
+                               default=1.0, help="playback speed, x real time (default 1)")
     replay_parser.add_argument("--scenario", default=None,
                                help="the scenario the log was flown in (default: the shipped "
                                     "one it names, else the paper's wall)")
     log_parser = commands.add_parser("log", help="flight logs: repair a log cut short")
     log_parser.add_argument("action", choices=("repair",))
     log_parser.add_argument("file", type=Path, help="the damaged log (e.g. NAME.mcap.part)")
-    log_parser.add_argument("-o", "--output", type=Path, default=None)
-    arguments = list(sys.argv[1:] if argv is None else argv)
-    # ROS remappings (name:=value, added by roslaunch) are rospy's, read from sys.argv.
-    args = parser.parse_args([a for a in arguments if ":=" not in a])
-    if args.command != "ros":  # rospy handles its own signals
-        import signal
+    log_parser.add_argument("-o", "--output", type=Path, default=None,
+                            help="where to write (default: the name without .part)")
+    return parser
 
-        signal.signal(signal.SIGTERM, _terminate)
-    from safeteleop.config.toml import ScenarioError
 
-    try:
-        return _run(parser, args)
-    except ScenarioError as error:  # a file that does not describe the experiment
-        return _refuse(error)
+def _interrupt_in(error: BaseException) -> KeyboardInterrupt | None:
+    """Return the ``KeyboardInterrupt`` (or :class:`Terminated`) behind ``error``, if any."""
+    seen: BaseException | None = error
+    while seen is not None:
+        if isinstance(seen, KeyboardInterrupt):
+            return seen
+        seen = seen.__cause__ or seen.__context__
+    return None
 
 
 def _refuse(error: Exception) -> int:
@@ -370,12 +493,11 @@ def _run(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     if args.command == "replay":
         return run_replay(args)
     if args.command == "log":
+        if not args.file.is_file():
+            return _refuse(ValueError(f"{args.file}: not a log file (missing, or a folder)"))
         from safeteleop.io.recording import repair
 
-        try:
-            path, count = repair(args.file, args.output)
-        except OSError as error:
-            return _refuse(error)
+        path, count = repair(args.file, args.output)
         print(f"recovered {count} messages into {path}")
         return 0
     if args.command == "sweep":
@@ -389,5 +511,25 @@ def _run(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     return 2  # pragma: no cover - argparse rejects unknown commands
 
 
+def entry() -> None:
+    """Run :func:`main` as a program (the ``safeteleop`` script, ``python -m safeteleop``).
+
+    A run stopped by a signal has finished its logs and closed its servers by the time
+    :func:`main` returns; it then exits at once with 130 or 143. (Exiting through the
+    interpreter's shutdown instead can turn a handled Ctrl-C into death by SIGINT: CPython
+    remembers a ``KeyboardInterrupt`` that passed through a nested code run, such as a
+    module that NumPy imports from C, even when the program caught it.)
+    """
+    code = main()
+    if code in (128 + 2, 128 + 15):
+        import logging
+
+        logging.shutdown()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

@@ -92,6 +92,59 @@ def import_rospy() -> Any:
     return rospy
 
 
+#: How long a node waits for the ROS master at start before it gives up, s.
+MASTER_TIMEOUT_S = 5.0
+
+
+def wait_for_master(timeout_s: float = MASTER_TIMEOUT_S) -> str:
+    """Return the master's URI once it answers; give up after ``timeout_s``.
+
+    ``rospy.init_node`` waits for the master forever and, while it waits, ignores
+    Ctrl-C; this asks the master first (``getPid`` over XML-RPC, each try bounded).
+
+    Parameters
+    ----------
+    timeout_s : float
+        How long to keep asking, s.
+
+    Returns
+    -------
+    str
+        ``ROS_MASTER_URI`` (default ``http://localhost:11311``).
+
+    Raises
+    ------
+    ConnectionError
+        No master answered in time.
+    """
+    import os
+    import xmlrpc.client
+
+    uri = os.environ.get("ROS_MASTER_URI", "http://localhost:11311")
+
+    class Bounded(xmlrpc.client.Transport):
+        def make_connection(self, host: Any) -> Any:
+            connection = super().make_connection(host)
+            connection.timeout = 1.0
+            return connection
+
+    deadline = time.monotonic() + timeout_s
+    reason = "no answer"
+    while True:
+        try:
+            answer: Any = xmlrpc.client.ServerProxy(uri, transport=Bounded()).getPid(
+                "/safeteleop")
+            if isinstance(answer, list | tuple) and answer and answer[0] == 1:
+                return uri
+            reason = f"getPid answered {answer!r}"
+        except (OSError, xmlrpc.client.Error, ValueError) as error:
+            reason = str(error) or type(error).__name__
+        if time.monotonic() >= deadline:
+            raise ConnectionError(f"no ROS master answered at {uri} within {timeout_s:g} s "
+                                  f"({reason}); start roscore or set ROS_MASTER_URI")
+        time.sleep(0.25)
+
+
 @dataclass(frozen=True)
 class AxisMap:
     """Signed permutation from device axes to world axes.
@@ -428,6 +481,7 @@ def run_node(kind: str, scenario: Scenario, condition: Condition | None = None,
         Passed to the node's constructor.
     """
     rospy = import_rospy()
+    wait_for_master()
     rospy.init_node(f"safeteleop_{kind}", anonymous=False)
     # ROS private parameters override the topic names (e.g. _pose_topic:=/my/pose).
     topics = options.get("topics", Topics())
@@ -466,6 +520,7 @@ def feed_live_session(session: LiveSession) -> None:
     rospy = import_rospy()
     from geometry_msgs.msg import PoseStamped, WrenchStamped
 
+    wait_for_master()
     rospy.init_node("safeteleop_fly", anonymous=True, disable_signals=True)
     topics = Topics()
     W = AxisMap().matrix(session.dim)
@@ -524,4 +579,61 @@ def launch(scenario: str, method: str, k: float, E_max: float, energy_rate: str)
         command = ["roslaunch", "safeteleop", "teleop.launch", f"scenario:={scenario}",
                    f"method:={method}", f"k:={k}", f"E_max:={E_max}",
                    f"energy_rate:={energy_rate}"]
-        return subprocess.call(command, env=env)
+        return _supervise(subprocess.Popen(command, env=env, start_new_session=True))
+
+
+def _supervise(process: Any, grace_s: float = 20.0) -> int:
+    """Wait for roslaunch; on SIGINT or SIGTERM stop it and every node it started.
+
+    roslaunch runs in its own session (its nodes in its process group), so a signal to
+    the launcher alone reaches it only through here: it is given SIGINT (its own clean
+    shutdown of the nodes), and the launcher returns only once no process of the group
+    is left, escalating to SIGTERM and SIGKILL after ``grace_s`` each.
+
+    Returns
+    -------
+    int
+        roslaunch's exit status, or 128 plus the signal that stopped the launcher.
+    """
+    import os
+    import signal
+
+    received: list[int] = []
+
+    def forward(signum: int, _frame: object) -> None:
+        received.append(signum)
+        if process.poll() is None:
+            process.send_signal(signal.SIGINT)
+
+    previous = {s: signal.signal(s, forward) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        code = process.wait()
+    finally:
+        for escalation in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+            if _group_gone(process.pid, grace_s):
+                break
+            try:
+                os.killpg(process.pid, escalation)
+            except ProcessLookupError:
+                break
+        process.wait()
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+    return 128 + received[0] if received else code
+
+
+def _group_gone(group: int, timeout_s: float) -> bool:
+    """Return whether no process of ``group`` is left, waiting up to ``timeout_s``."""
+    import os
+
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            os.killpg(group, 0)
+        except ProcessLookupError:
+            return True
+        except PermissionError:  # pragma: no cover - a group we may not signal
+            return False
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.1)

@@ -164,7 +164,15 @@ class Scenario:
         -------
         Scenario
             A copy.
+
+        Raises
+        ------
+        ValueError
+            If ``duration`` is shorter than one control period or longer than the scenario.
         """
+        if not self.dt <= duration <= self.duration:  # NaN fails too
+            raise ValueError(f"duration must be between one control period ({self.dt:g} s) "
+                             f"and the scenario's {self.duration:g} s, got {duration!r}")
         return replace(self, duration=duration)
 
 

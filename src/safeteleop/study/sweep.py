@@ -78,6 +78,10 @@ def run_task(task: SweepTask) -> dict[str, np.ndarray]:
     return columns
 
 
+#: How long ``run_sweep`` waits for a scheduler given by address before it gives up, s.
+SCHEDULER_TIMEOUT_S = 10.0
+
+
 def run_sweep(config: SweepConfig, scheduler: str | None = None, local: bool = False,
               progress: Callable[[int, int], None] | None = None) -> dict[str, np.ndarray]:
     """Run every task and return the concatenated columns.
@@ -114,7 +118,14 @@ def run_sweep(config: SweepConfig, scheduler: str | None = None, local: bool = F
 
             cluster = LocalCluster(n_workers=os.cpu_count() or 1, threads_per_worker=1,
                                    processes=True, dashboard_address=None)
-        client = Client(scheduler or cluster)
+        if scheduler is not None:
+            try:
+                client = Client(scheduler, timeout=SCHEDULER_TIMEOUT_S)
+            except OSError as error:
+                raise ConnectionError(f"no Dask scheduler answered at {scheduler} within "
+                                      f"{SCHEDULER_TIMEOUT_S:g} s ({error})") from None
+        else:
+            client = Client(cluster)
         try:
             futures = client.map(run_task, tasks, pure=True)
             index = {future.key: i for i, future in enumerate(futures)}
