@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from safeteleop import validation
 from safeteleop.config.laws import Condition
 from safeteleop.config.scenario import PAPER_WALL, Scenario, load_scenario
 from safeteleop.io.recording import read_log
@@ -24,7 +25,8 @@ from safeteleop.loop.simulation import SimulationResult
 from safeteleop.study.figures import plot_forces, plot_states
 
 
-def log_result(messages: dict[str, list[dict[str, Any]]], dt: float) -> SimulationResult:
+def log_result(messages: dict[str, list[dict[str, Any]]], dt: float,
+               dim: int | None = None) -> SimulationResult:
     """Return a log's ``/control`` messages as a :class:`SimulationResult`.
 
     Parameters
@@ -33,6 +35,8 @@ def log_result(messages: dict[str, list[dict[str, Any]]], dt: float) -> Simulati
         From :func:`safeteleop.io.recording.read_log`.
     dt : float
         Control period, s.
+    dim : int, optional
+        The scenario's position dimension, checked against the logged positions.
 
     Returns
     -------
@@ -43,17 +47,29 @@ def log_result(messages: dict[str, list[dict[str, Any]]], dt: float) -> Simulati
     if not control:
         raise ValueError("the log has no /control messages")
 
-    def column(name: str) -> np.ndarray:
-        return np.array([m[name] for m in control], dtype=float)
+    def column(name: str, width: int | None = None) -> np.ndarray:
+        try:
+            values = np.array([m[name] for m in control], dtype=float)
+        except (KeyError, TypeError, ValueError) as error:
+            raise ValueError(f"the log's /control messages are not control steps (field "
+                             f"{name!r}: {type(error).__name__} {error})") from None
+        expected = 1 if width is None else 2
+        if values.ndim != expected or (width not in (None, 0) and values.shape[1] != width):
+            shape = "steps" if width is None else f"steps, {width or 'barriers'}"
+            raise ValueError(f"the log's /control field {name!r} has shape {values.shape}, "
+                             f"expected ({shape})")
+        return values
 
+    m = 0 if dim is None else dim  # 0: any width
     t = column("t")
-    p = column("p")
-    return SimulationResult(dt=dt, t=t, p=p, v=column("v"), x2d=column("x2d"),
-                            u_ref=column("u_ref"), u_cbf=column("u_cbf"),
-                            F_ref=column("F_ref"), F=column("F"), energy=column("energy"),
-                            h=column("h"), d_m=column("d_m"), force_n=column("force_n"),
-                            servo_t=t, servo_p=p, servo_d_m=column("d_m"),
-                            servo_force_n=column("force_n"))
+    p = column("p", m)
+    d_m, force_n = column("d_m", 0), column("force_n", 0)  # the device's own axes
+    return SimulationResult(dt=dt, t=t, p=p, v=column("v", m), x2d=column("x2d", m),
+                            u_ref=column("u_ref", m), u_cbf=column("u_cbf", m),
+                            F_ref=column("F_ref", m), F=column("F", m),
+                            energy=column("energy"), h=column("h", 0), d_m=d_m,
+                            force_n=force_n, servo_t=t, servo_p=p, servo_d_m=d_m,
+                            servo_force_n=force_n)
 
 
 class ReplaySession:
@@ -164,8 +180,12 @@ def replay(log: Path, out: Path | None = None, page: bool = True, host: str = "1
         flown = load_scenario()
     else:
         flown = load_scenario(scenario)
-    dt = float(metadata.get("dt", flown.dt))
-    run = log_result(messages, dt)
+    try:
+        dt = validation.positive("the log's dt", float(metadata.get("dt", flown.dt)))
+    except ValueError:
+        raise ValueError(f"{log}: the log's dt {metadata.get('dt')!r} is not a positive "
+                         "number of seconds") from None
+    run = log_result(messages, dt, flown.dim)
     folder = out or log.with_suffix("")
     folder.mkdir(parents=True, exist_ok=True)
     label = metadata.get("condition", "flight")

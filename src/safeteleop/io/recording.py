@@ -14,6 +14,10 @@ Channels:
 A ``safeteleop.summary`` metadata record, written when the file is finished,
 holds the run's fault counts and channel statistics (:attr:`McapRecorder.summary`).
 
+Every message is strict JSON (RFC 8259): a number that is not finite (a NaN or an
+infinity from a faulted step) is written as ``null`` and the message lists the fields
+that held one in ``nonfinite``, so strict readers accept every log and nothing is hidden.
+
 Log time is simulation time in nanoseconds. :class:`McapRecorder` is a context
 manager: leaving it for any reason, ``KeyboardInterrupt`` included, finishes the
 file (summary, index, footer), so an interrupted run leaves a complete log of
@@ -24,6 +28,7 @@ to ``NAME`` once finished, so a file under its final name is always complete.
 from __future__ import annotations
 
 import json
+import struct
 from collections import defaultdict
 from pathlib import Path
 from types import TracebackType
@@ -39,14 +44,18 @@ from safeteleop.loop.station import ControlStep
 #: Chunk size of the logs: what a SIGKILL can lose at most (see :func:`repair`).
 CHUNK_BYTES = 64 * 1024
 
-_VECTOR = {"type": "array", "items": {"type": "number"}}
+_VECTOR = {"type": "array", "items": {"type": ["number", "null"]}}
+#: Present only when some field held a NaN or an infinity, written as ``null``.
+_NONFINITE = {"nonfinite": {"type": "array", "items": {"type": "string"},
+                            "description": "fields that held a non-finite number, "
+                                           "written as null"}}
 CONTROL_FIELDS = ("p", "v", "x2d", "u_ref", "u_cbf", "F_ref", "F", "h", "d_m", "force_n")
 
 CONTROL_SCHEMA: dict[str, Any] = {
     "title": "safeteleop.ControlStep",
     "type": "object",
-    "properties": {"t": {"type": "number"}, "energy": {"type": "number"},
-                   **{name: _VECTOR for name in CONTROL_FIELDS}},
+    "properties": {"t": {"type": "number"}, "energy": {"type": ["number", "null"]},
+                   **{name: _VECTOR for name in CONTROL_FIELDS}, **_NONFINITE},
     "required": ["t", "energy", *CONTROL_FIELDS],
 }
 FAULT_SCHEMA: dict[str, Any] = {
@@ -55,20 +64,93 @@ FAULT_SCHEMA: dict[str, Any] = {
     "properties": {"t": {"type": "number"}, "fault": {"type": "string"},
                    "reason": {"type": "string"}, "active": {"type": "boolean"},
                    "counts": {"type": "object",
-                              "additionalProperties": {"type": "integer"}}},
+                              "additionalProperties": {"type": "integer"}},
+                   **_NONFINITE},
     "required": ["t", "fault", "reason", "active", "counts"],
 }
 SERVO_SCHEMA: dict[str, Any] = {
     "title": "safeteleop.ServoTick",
     "type": "object",
     "properties": {"t": {"type": "number"}, "d_m": _VECTOR, "force_n": _VECTOR,
-                   "contact": {"type": "boolean"}},
+                   "contact": {"type": "boolean"}, **_NONFINITE},
     "required": ["t", "d_m", "force_n", "contact"],
 }
 
 
 def _nanoseconds(t: float) -> int:
     return round(t * 1e9)
+
+
+def finite_or_null(value: Any) -> tuple[Any, bool]:
+    """Return ``value`` with every non-finite float replaced by ``None``, and whether any was.
+
+    Parameters
+    ----------
+    value : object
+        Nested lists, dicts, floats and other JSON values.
+
+    Returns
+    -------
+    tuple
+        ``(cleaned copy, whether a NaN or an infinity was replaced)``.
+    """
+    if isinstance(value, float):
+        return (value, False) if np.isfinite(value) else (None, True)
+    if isinstance(value, list):
+        cleaned = [finite_or_null(item) for item in value]
+        return [item for item, _ in cleaned], any(flag for _, flag in cleaned)
+    if isinstance(value, dict):
+        pairs = {key: finite_or_null(item) for key, item in value.items()}
+        return {key: item for key, (item, _) in pairs.items()}, any(
+            flag for _, flag in pairs.values())
+    return value, False
+
+
+def strict_json(value: Any, indent: int | None = None) -> str:
+    """Return ``value`` as strict JSON text, every NaN or infinity written as ``null``.
+
+    Parameters
+    ----------
+    value : object
+        A JSON-serialisable value.
+    indent : int, optional
+        As for :func:`json.dumps`.
+
+    Returns
+    -------
+    str
+        JSON that strict readers (a browser's ``JSON.parse``, ``jq``) accept.
+    """
+    try:
+        return json.dumps(value, indent=indent, allow_nan=False)
+    except ValueError:
+        return json.dumps(finite_or_null(value)[0], indent=indent, allow_nan=False)
+
+
+def encode(message: dict[str, Any]) -> bytes:
+    """Return ``message`` as strict JSON: non-finite numbers as ``null``, listed in ``nonfinite``.
+
+    Parameters
+    ----------
+    message : dict
+        A JSON-serialisable payload (floats may be NaN or infinite).
+
+    Returns
+    -------
+    bytes
+        UTF-8 JSON that any strict reader accepts.
+    """
+    try:
+        return json.dumps(message, allow_nan=False).encode()
+    except ValueError:  # a NaN or an infinity somewhere: rare, so only then walk the message
+        cleaned: dict[str, Any] = {}
+        flagged = []
+        for key, value in message.items():
+            cleaned[key], nonfinite = finite_or_null(value)
+            if nonfinite:
+                flagged.append(key)
+        cleaned["nonfinite"] = flagged
+        return json.dumps(cleaned, allow_nan=False).encode()
 
 
 class McapRecorder:
@@ -134,7 +216,7 @@ class McapRecorder:
         stamp = _nanoseconds(t)
         self._writer.add_message(channel_id=self._channels[topic], log_time=stamp,
                                  publish_time=stamp, sequence=self._sequence,
-                                 data=json.dumps(message).encode())
+                                 data=encode(message))
         self._sequence += 1
 
     def control(self, step: ControlStep) -> None:
@@ -194,7 +276,7 @@ class McapRecorder:
             try:
                 summary = {"faults": self._counts, **self.summary}
                 self._writer.add_metadata("safeteleop.summary",
-                                          {k: json.dumps(v) for k, v in summary.items()})
+                                          {k: strict_json(v) for k, v in summary.items()})
                 self._writer.finish()
             finally:
                 self._file.close()
@@ -221,15 +303,24 @@ def read_log(path: str | Path) -> tuple[dict[str, list[dict[str, Any]]], dict[st
     tuple
         ``({topic: [message, ...]}, metadata)``.
     """
+    from mcap.exceptions import McapError
+
     messages: dict[str, list[dict[str, Any]]] = defaultdict(list)
     metadata: dict[str, str] = {}
     with Path(path).open("rb") as stream:
-        reader = make_reader(stream)
-        for record in reader.iter_metadata():
-            if record.name == "safeteleop":
-                metadata = dict(record.metadata)
-        for _, channel, message in reader.iter_messages(log_time_order=True):
-            messages[channel.topic].append(json.loads(message.data))
+        try:
+            reader = make_reader(stream)
+            for record in reader.iter_metadata():
+                if record.name == "safeteleop":
+                    metadata = dict(record.metadata)
+            for _, channel, message in reader.iter_messages(log_time_order=True):
+                messages[channel.topic].append(json.loads(message.data))
+        except (McapError, EOFError, ValueError, RecursionError, struct.error,
+                OSError) as error:  # OSError: a seek before the start of a tiny file
+            # A file that is not MCAP, one cut short, or messages that are not JSON.
+            reason = str(error) or type(error).__name__
+            raise ValueError(f"{path}: not a complete MCAP log ({reason}); a log cut short "
+                             "is recovered with 'safeteleop log repair'") from None
     return dict(messages), metadata
 
 
@@ -277,8 +368,13 @@ def repair(damaged: str | Path, output: str | Path | None = None) -> tuple[Path,
     messages: list[Any] = []
     with source.open("rb") as stream:
         reader = StreamReader(stream, skip_magic=False)
+        records = reader.records
         try:
-            for record in reader.records:
+            next(records)  # the header, after the magic
+        except (McapError, EOFError, ValueError, struct.error):
+            raise ValueError(f"{source}: not an MCAP log (no MCAP magic and header)") from None
+        try:
+            for record in records:
                 if isinstance(record, Schema):
                     schemas[record.id] = record
                 elif isinstance(record, Channel):
@@ -287,7 +383,7 @@ def repair(damaged: str | Path, output: str | Path | None = None) -> tuple[Path,
                     metadata.append(record)
                 elif isinstance(record, Message):
                     messages.append(record)
-        except (McapError, EOFError, ValueError):
+        except (McapError, EOFError, ValueError, struct.error):
             pass  # the cut: everything before it is kept
     with target.open("wb") as stream:
         writer = Writer(stream, chunk_size=CHUNK_BYTES)

@@ -13,10 +13,9 @@ Writes ``metrics.json``, ``states.png`` (Fig. 4a), ``forces.png`` (Fig. 4b),
 from __future__ import annotations
 
 import dataclasses
-import json
 import re
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -24,7 +23,7 @@ import numpy as np
 
 from safeteleop.config.laws import Condition
 from safeteleop.config.scenario import Scenario
-from safeteleop.io.recording import McapRecorder
+from safeteleop.io.recording import McapRecorder, strict_json
 from safeteleop.law.barriers import barrier_values
 from safeteleop.loop.operator import small_gain_number
 from safeteleop.loop.plants import PLANTS, Plant
@@ -50,6 +49,38 @@ def slug(label: str) -> str:
     """
     text = label.lower().replace(".", "p").replace("=", "")
     return re.sub(r"[^a-z0-9]+", "_", text).strip("_")
+
+
+def log_names(labels: Sequence[str], taken: Sequence[str] = ("flight",)) -> dict[str, str]:
+    """Return a distinct log file stem for every label: its :func:`slug`, made unique.
+
+    Labels that differ only in case or punctuation (``"A B"`` and ``"a-b"``) share a slug;
+    the second one met gets ``_2`` (then ``_3``, ...), so no log overwrites another. Each
+    log's metadata keeps the label itself.
+
+    Parameters
+    ----------
+    labels : sequence of str
+        Distinct condition labels, in the scenario's order.
+    taken : sequence of str
+        Stems already used in the folder (the shadow flight's ``flight``).
+
+    Returns
+    -------
+    dict of str to str
+        ``{label: stem}``.
+    """
+    used = set(taken)
+    names: dict[str, str] = {}
+    for label in labels:
+        stem = base = slug(label) or "condition"
+        copy = 1
+        while stem in used:
+            copy += 1
+            stem = f"{base}_{copy}"
+        used.add(stem)
+        names[label] = stem
+    return names
 
 
 def condition_metrics(run: SimulationResult, condition: Condition, scenario: Scenario,
@@ -184,9 +215,10 @@ def reproduce(scenario: Scenario, out: Path, plant: str = "point", video: bool =
     report = progress or (lambda _: None)
     gamma_h = scenario.operator.l2_gain(scenario.device)
 
+    names = log_names([condition.label for condition in scenario.conditions])
     closed: dict[str, SimulationResult] = {}
     for condition in scenario.conditions:
-        path = out / "logs" / "closed_loop" / f"{slug(condition.label)}.mcap"
+        path = out / "logs" / "closed_loop" / f"{names[condition.label]}.mcap"
         closed[condition.label] = _fly(scenario, condition, scenario.plant(plant), path,
                                        "closed_loop", plant)
         report(f"closed loop: {condition.label}")
@@ -204,7 +236,7 @@ def reproduce(scenario: Scenario, out: Path, plant: str = "point", video: bool =
     shadow: dict[str, SimulationResult] = {}
     for condition in scenario.conditions:
         generator = condition.law.create(scenario.barriers, scenario.dt, scenario.K)
-        path = out / "logs" / "shadow" / f"{slug(condition.label)}.mcap"
+        path = out / "logs" / "shadow" / f"{names[condition.label]}.mcap"
         with McapRecorder(path, {"scenario": scenario.name, "condition": condition.label,
                                  "evaluation": "shadow"}) as recorder:
             shadow[condition.label] = shadow_forces(generator, flight,
@@ -262,5 +294,5 @@ def reproduce(scenario: Scenario, out: Path, plant: str = "point", video: bool =
     if comparison is not None:
         metrics["plant_comparison"] = comparison
     metrics["runtime_s"] = time.perf_counter() - started
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    (out / "metrics.json").write_text(strict_json(metrics, indent=2) + "\n")
     return metrics
