@@ -211,11 +211,18 @@ class _RoundBarrier(abc.ABC):
         return (projector - outer) / distance[..., None, None]
 
     def curvature(self, p: ArrayLike, v: ArrayLike) -> FloatArray:
-        """Return ``vᵀ∇²h v = (‖P v‖² − (nᵀv)²)/‖q‖``, the curvature term of ``L_f² h``."""
+        """Return ``vᵀ∇²h v = (‖P v‖² − (nᵀv)²)/‖q‖``, the curvature term of ``L_f² h``.
+
+        Computed as ``‖P v − (nᵀv) n‖²/‖q‖``, the squared tangential speed, which is the
+        same number without the cancellation of two nearly equal squares (at 1e120 m/s
+        their difference would be rounding alone).
+        """
         delta, distance, k = self._offset(p)
         velocity = validation.vectors("v", v, delta.shape[-1])
-        radial = np.sum(delta * velocity, axis=-1) / distance
-        return (np.sum(velocity[..., :k] ** 2, axis=-1) - radial**2) / distance
+        normal = delta / distance[..., None]
+        radial = np.sum(normal * velocity, axis=-1)
+        tangential = velocity[..., :k] - radial[..., None] * normal[..., :k]
+        return np.sum(tangential * tangential, axis=-1) / distance
 
     def packed(self, m: int) -> tuple[BarrierKind, FloatArray, float]:
         """Return ``(kind, centre padded to (m,), radius)`` for the compiled kernels."""

@@ -88,6 +88,12 @@ class _FieldGenerator(abc.ABC):
         velocity = np.atleast_2d(np.asarray(v, dtype=np.float64))
         flying = np.ones(position.shape[0], dtype=bool) if paused is None else ~np.broadcast_to(
             np.asarray(paused, dtype=bool), np.shape(p)[:-1]).reshape(-1)
+        # As the CBF laws: a sample with a NaN, an infinity or an entry beyond MAX_INPUT
+        # gets zero force (the station's watchdogs name the fault).
+        with np.errstate(invalid="ignore"):
+            in_range = ((np.abs(position) <= compiled.MAX_INPUT).all(axis=1)
+                        & (np.abs(velocity) <= compiled.MAX_INPUT).all(axis=1))
+        flying &= in_range
         F: FloatArray = np.zeros_like(position)
         if flying.any():
             h, speed, gradient = _approach(self.barriers, position[flying], velocity[flying])
@@ -223,7 +229,8 @@ class PassivityTankGenerator(CBFGenerator):
         radius = np.sqrt(np.maximum(radius_sq + E / (self.k * self.dt), 0.0))
         offset = F_ref - centre
         distance = np.sqrt(np.sum(offset * offset, axis=-1))
-        scale = np.minimum(1.0, radius / np.maximum(distance, 1e-300))
+        outside = distance > radius  # 1 inside, r/d outside (also when both are infinite)
+        scale = np.where(outside, radius / np.where(outside, distance, 1.0), 1.0)
         F = centre + offset * scale[..., None]
         supply = (np.sum(x2d * F, axis=-1)
                   - storage_rate(x2d, v, self.k_v, self.dt, EnergyRate.PAPER)

@@ -34,6 +34,7 @@ kept, or, failing that, the least-violating of ``u_ref`` and its single-row proj
 from __future__ import annotations
 
 import functools
+import math
 from collections.abc import Sequence
 
 import daqp
@@ -136,6 +137,24 @@ def solve_qp(u_ref: FloatArray, A: FloatArray, b: FloatArray) -> FloatArray:
         ``(m,)`` the solution.
 
     """
+    # The QP is homogeneous: u -> u/s, b -> b/s leaves its solution u*/s. DAQP's
+    # tolerances are absolute, so large problems (up to 1e150 inputs) are solved at the
+    # scale of their solution, |u*| <= |u_ref| + max(b, 0) * sqrt(nb) (rows far below it,
+    # b << -s, stay inactive); s is a power of two, so the scaling rounds nothing.
+    finite_b = b[np.isfinite(b)]
+    largest = max(float(np.max(np.abs(u_ref))), float(np.max(finite_b, initial=0.0)))
+    if largest > _SCALE_FROM:
+        s = 2.0 ** math.ceil(math.log2(largest))
+        return s * _solve_unit(u_ref / s, A, b / s)
+    return _solve_unit(u_ref, A, b)
+
+
+#: Magnitude of ``u_ref`` or ``b`` above which :func:`solve_qp` rescales the problem.
+_SCALE_FROM = 1e6
+
+
+def _solve_unit(u_ref: FloatArray, A: FloatArray, b: FloatArray) -> FloatArray:
+    """:func:`solve_qp` for a problem of moderate magnitude."""
     m = u_ref.shape[0]
     nb = b.shape[0]
     identity, upper, sense = _daqp_constants(m, nb)

@@ -27,6 +27,13 @@ STATUS_NONFINITE = 2
 STATUS_CENTRE = 3
 #: Set by the generators, not the kernel: a loop in the safe state, not stepped.
 STATUS_PAUSED = 4
+#: An input beyond ``MAX_INPUT`` in magnitude, or a step whose result overflowed.
+STATUS_OUT_OF_RANGE = 5
+
+#: Largest input magnitude (m, m/s, tank energy) a step computes with. Up to it every
+#: square and product of the step stays finite (1e150² = 1e300 < 1.8e308); beyond it the
+#: sample is a fault with zero force, never a NaN.
+MAX_INPUT = 1e150
 
 METHOD_RAW = 0
 METHOD_PASSIVITY = 1
@@ -36,7 +43,6 @@ METHOD_PASSIVITY_TANK = 3
 RATE_PAPER = 0
 RATE_SAMPLED = 1
 
-_TINY = 1e-300
 #: Samples per task of the parallel kernel, and the batch size from which it pays off.
 _CHUNK = 2048
 PARALLEL_FROM = 4 * _CHUNK
@@ -70,15 +76,18 @@ def _rows(P, V, n, kinds, vectors, scalars, k0, k1, A, b):  # pragma: no cover -
         if distance <= CENTRE_TOLERANCE:
             return False
         radial = 0.0
-        speed_sq = 0.0
         for j in range(m):
             if j < planar:
                 A[i, j] = (P[n, j] - vectors[i, j]) / distance
                 radial += A[i, j] * V[n, j]
-                speed_sq += V[n, j] * V[n, j]
             else:
                 A[i, j] = 0.0
-        curvature = (speed_sq - radial * radial) / distance
+        # |P v|² − (nᵀv)² as the squared tangential speed: no cancellation of squares.
+        tangential_sq = 0.0
+        for j in range(planar):
+            tangential = V[n, j] - radial * A[i, j]
+            tangential_sq += tangential * tangential
+        curvature = tangential_sq / distance
         h = distance - scalars[i]
         b[i] = -(curvature + k0 * h + k1 * radial)
     return True
@@ -166,8 +175,9 @@ def _project(F_ref, X2D, V, n, E, method, k, k_v, dt, E_max, rate, F):  # pragma
         for j in range(m):
             offset = F_ref[n, j] - X2D[n, j] / (2.0 * k)
             distance_sq += offset * offset
-        # min(1, r/d) is exactly 1 whenever d <= r (division is monotonic).
-        scale = min(1.0, radius / max(math.sqrt(distance_sq), _TINY))
+        # 1 inside the ball, else r/d (< 1); also when r and d are both infinite.
+        distance = math.sqrt(distance_sq)
+        scale = 1.0 if distance <= radius else radius / distance
         power = 0.0
         force_sq = 0.0
         for j in range(m):
@@ -183,7 +193,8 @@ def _project(F_ref, X2D, V, n, E, method, k, k_v, dt, E_max, rate, F):  # pragma
     norm_sq = 0.0
     for j in range(m):
         norm_sq += F_ref[n, j] * F_ref[n, j]
-    scale = min(1.0, radius / max(math.sqrt(norm_sq), _TINY))
+    norm = math.sqrt(norm_sq)
+    scale = 1.0 if norm <= radius else radius / norm
     force_sq = 0.0
     for j in range(m):
         F[n, j] = F_ref[n, j] * scale
@@ -192,11 +203,25 @@ def _project(F_ref, X2D, V, n, E, method, k, k_v, dt, E_max, rate, F):  # pragma
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _finite_sample(P, V, X2D, E, n):  # pragma: no cover - compiled
+def _sample_code(P, V, X2D, E, n):  # pragma: no cover - compiled
+    """Return ``STATUS_NONFINITE``, ``STATUS_OUT_OF_RANGE`` or ``STATUS_OK`` for sample n."""
     # x*0 is 0 for finite x and NaN otherwise: one branch for the whole sample.
     acc = E[n] * 0.0
     for j in range(P.shape[1]):
         acc += P[n, j] * 0.0 + V[n, j] * 0.0 + X2D[n, j] * 0.0
+    if acc != 0.0:
+        return STATUS_NONFINITE
+    largest = abs(E[n])
+    for j in range(P.shape[1]):
+        largest = max(largest, abs(P[n, j]), abs(V[n, j]), abs(X2D[n, j]))
+    return STATUS_OK if largest <= MAX_INPUT else STATUS_OUT_OF_RANGE
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _finite_result(F, F_ref, E_next, n):  # pragma: no cover - compiled
+    acc = E_next[n] * 0.0
+    for j in range(F.shape[1]):
+        acc += F[n, j] * 0.0 + F_ref[n, j] * 0.0
     return acc == 0.0
 
 
@@ -211,8 +236,9 @@ def _step_range(start, stop, P, V, X2D, E, kinds, vectors, scalars, k0, k1, meth
     u = np.empty(m)
     not_ok = 0
     for n in range(start, stop):
-        if not _finite_sample(P, V, X2D, E, n):
-            code = STATUS_NONFINITE
+        code = _sample_code(P, V, X2D, E, n)
+        if code != STATUS_OK:
+            pass
         elif not _rows(P, V, n, kinds, vectors, scalars, k0, k1, A, b):
             code = STATUS_CENTRE
         else:
@@ -230,6 +256,13 @@ def _step_range(start, stop, P, V, X2D, E, kinds, vectors, scalars, k0, k1, meth
         for j in range(m):
             F_ref[n, j] = u[j] - u_ref[j]
         E_next[n] = _project(F_ref, X2D, V, n, E[n], method, k, k_v, dt, E_max, rate, F)
+        if not _finite_result(F, F_ref, E_next, n):  # an overflow: the safe state instead
+            status[n] = STATUS_OUT_OF_RANGE
+            not_ok += 1
+            for j in range(m):
+                F[n, j] = 0.0
+                F_ref[n, j] = 0.0
+            E_next[n] = E[n]
     return not_ok
 
 
@@ -239,8 +272,9 @@ def haptic_step(P, V, X2D, E, kinds, vectors, scalars, k0, k1, method, k, k_v, d
     """One haptic step for ``N`` samples; return the number of samples not OK.
 
     Inputs ``P, V, X2D (N, m)`` and ``E (N,)``; outputs ``F, F_ref (N, m)``,
-    ``E_next (N,)`` and ``status (N,)`` (``STATUS_*``). A non-finite sample or
-    one at a round shape's centre gets zero force and keeps its tank energy.
+    ``E_next (N,)`` and ``status (N,)`` (``STATUS_*``). A non-finite sample, one
+    beyond ``MAX_INPUT``, one whose step overflowed or one at a round shape's centre
+    gets zero force and keeps its tank energy.
     """
     return _step_range(0, P.shape[0], P, V, X2D, E, kinds, vectors, scalars, k0, k1, method,
                        k, k_v, dt, E_max, rate, F, F_ref, E_next, status)

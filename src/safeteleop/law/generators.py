@@ -71,7 +71,21 @@ class Backend(validation.Choice):
 STATUS_REASONS = {
     compiled.STATUS_NONFINITE: "non-finite p, v, x2d or tank energy",
     compiled.STATUS_CENTRE: "position at the centre of a round obstacle (inside it)",
+    compiled.STATUS_OUT_OF_RANGE: (f"an input beyond {compiled.MAX_INPUT:g} in magnitude, "
+                                   "or a step that overflowed"),
 }
+
+
+def _guard_overflow(F: FloatArray, F_ref: FloatArray, E_next: FloatArray, E: FloatArray,
+                    status: np.ndarray) -> None:
+    """Put samples whose step overflowed in the safe state (zero force, tank kept)."""
+    bad = (status == compiled.STATUS_OK) & ~(
+        np.isfinite(F).all(axis=1) & np.isfinite(F_ref).all(axis=1) & np.isfinite(E_next))
+    if bad.any():
+        status[bad] = compiled.STATUS_OUT_OF_RANGE
+        F[bad] = 0.0
+        F_ref[bad] = 0.0
+        E_next[bad] = E[bad]
 
 
 @runtime_checkable
@@ -261,9 +275,12 @@ class CBFGenerator(abc.ABC):
             self.K[0], self.K[1], self._method_code, self.k, self.k_v, self.dt, self.E_max,
             self._rate_code, F, F_ref, E_next, status)
         if not_ok:
-            for n in np.flatnonzero(status == compiled.STATUS_NEEDS_QP):
+            solved = np.flatnonzero(status == compiled.STATUS_NEEDS_QP)
+            for n in solved:
                 self._finish_by_qp(int(n), P, V, X2D, F, F_ref, E_next)
                 status[n] = compiled.STATUS_OK
+            if solved.size:
+                _guard_overflow(F, F_ref, E_next, self._energy, status)
         self._finish(F_ref, E_next, status)
         return F
 
@@ -291,6 +308,10 @@ class CBFGenerator(abc.ABC):
         finite = (np.isfinite(P).all(axis=1) & np.isfinite(V).all(axis=1)
                   & np.isfinite(X2D).all(axis=1) & np.isfinite(self._energy))
         status[~finite] = compiled.STATUS_NONFINITE
+        largest = np.maximum(np.abs(self._energy), np.max(np.abs(np.concatenate(
+            (P, V, X2D), axis=1)), axis=1))
+        status[finite & ~(largest <= compiled.MAX_INPUT)] = compiled.STATUS_OUT_OF_RANGE
+        finite &= status == 0
         round_shapes = packed.kinds != int(BarrierKind.HALF_SPACE)
         if np.any(round_shapes):
             delta = P[:, None, :] - packed.vectors[None, round_shapes, :]
@@ -309,6 +330,7 @@ class CBFGenerator(abc.ABC):
                                                     self.barriers, self.dt, *self.K)
             F[good], E_next[good] = self._project_numpy(F_ref[good], X2D[good], V[good],
                                                         self._energy[good])
+        _guard_overflow(F, F_ref, E_next, self._energy, status)
         self._finish(F_ref, E_next, status)
         return F
 
