@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -28,8 +28,12 @@ from safeteleop.config.scenario import (
 from safeteleop.config.toml import ScenarioError, Table, read_toml
 from safeteleop.law.barriers import Barrier
 from safeteleop.loop.channel import ChannelModel
+from safeteleop.loop.operator import OperatorModel
 from safeteleop.loop.population import PROFILES
 
+#: The largest value of each operator field (its own range, as OperatorModel declares it).
+OPERATOR_MAXIMA = {spec.name: spec.metadata["maximum"] for spec in fields(OperatorModel)
+                   if spec.metadata.get("maximum") is not None}
 RANGE_KEYS = ("mass_kg", "damping_ns_per_m", "stiffness_n_per_m", "reaction_gain_m_per_n",
               "reaction_delay_s", "force_scale")
 @dataclass(frozen=True)
@@ -137,7 +141,7 @@ def load_sweep(path: str | Path | None = None) -> SweepConfig:
     scenario = load_scenario(scenario_path)
     duration = top.number("duration", scenario.duration, minimum=0.0, strict=True,
                           maximum=3600.0)
-    seed = int(top.number("seed", 0.0, minimum=0.0))
+    seed = int(top.number("seed", 0.0, minimum=0.0, maximum=2.0**32 - 1))
     chunk = int(top.number("chunk", 2000.0, minimum=1.0))
     population = top.table("population")
     assert population is not None
@@ -149,9 +153,12 @@ def load_sweep(path: str | Path | None = None) -> SweepConfig:
     for key in RANGE_KEYS:
         if population.has(key):
             bounds = population.vector(key, 2)
+            largest = OPERATOR_MAXIMA.get(key)
             if bounds[0] > bounds[1] or bounds[0] < 0 or (key not in (
-                    "reaction_gain_m_per_n", "reaction_delay_s") and bounds[0] <= 0):
-                population.fail(f"population.{key}", "[low, high] with 0 < low <= high",
+                    "reaction_gain_m_per_n", "reaction_delay_s") and bounds[0] <= 0) or (
+                    largest is not None and bounds[1] > largest):
+                limit = f" <= {largest:g}" if largest is not None else ""
+                population.fail(f"population.{key}", f"[low, high] with 0 < low <= high{limit}",
                                 bounds.tolist())
             ranges.append((key, (float(bounds[0]), float(bounds[1]))))
     population.finish()

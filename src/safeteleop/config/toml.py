@@ -19,6 +19,11 @@ from typing import Any
 
 import numpy as np
 
+#: The largest magnitude of any number in a scenario or sweep file, unless its field says
+#: less: a million metres, seconds, hertz, kilograms, newtons per metre... is already far
+#: beyond any experiment, and it keeps every product the loop forms finite.
+LARGEST = 1e6
+
 
 class ScenarioError(ValueError):
     """A configuration file (scenario or sweep) that does not describe a valid experiment."""
@@ -191,12 +196,20 @@ class Table:
 
     def number(self, key: str, default: Any = ..., *, minimum: float | None = None,
                strict: bool = False, maximum: float | None = None) -> Any:
-        """Return ``key`` as a finite float within the bounds (None passes through)."""
+        """Return ``key`` as a finite float within the bounds (None passes through).
+
+        Without a ``maximum`` the number is still at most ``LARGEST`` in magnitude.
+        """
         bounds = ""
         if minimum is not None:
             bounds = f" {'>' if strict else '>='} {minimum:g}"
         if maximum is not None:
             bounds += f" and <= {maximum:g}"
+        else:
+            bounds += f" within ±{LARGEST:g}"
+            maximum = LARGEST
+            if minimum is None:
+                minimum = -LARGEST
         expected = f"a finite number{bounds}"
         value = self.raw(key, default, expected)
         if value is None:
@@ -242,22 +255,24 @@ class Table:
 
     def vector(self, key: str, dim: int | None = None, default: Any = ...) -> np.ndarray:
         """Return ``key`` as a non-empty list of finite numbers (of length ``dim`` if given)."""
-        expected = f"a list of {dim} finite numbers" if dim else "a list of finite numbers"
+        expected = (f"a list of {dim} finite numbers" if dim else "a list of finite numbers"
+                    ) + f" within ±{LARGEST:g}"
         value = self.raw(key, default, expected)
         if not isinstance(value, list) or not value or (dim is not None and len(value) != dim) \
                 or not all(isinstance(x, int | float) and not isinstance(x, bool)
-                           and math.isfinite(x) for x in value):
+                           and abs(x) <= LARGEST for x in value):
             self.fail(self.where(key), expected, value)
         return np.array(value, dtype=float)
 
     def matrix(self, key: str, columns: int, rows: int | None = None) -> np.ndarray:
         """Return ``key`` as a list of ``rows`` lists of ``columns`` finite numbers."""
-        expected = (f"a list of {rows if rows else 'n'} lists of {columns} finite numbers")
+        expected = (f"a list of {rows if rows else 'n'} lists of {columns} finite numbers "
+                    f"within ±{LARGEST:g}")
         value = self.raw(key, ..., expected)
         if not isinstance(value, list) or (rows is not None and len(value) != rows) or not all(
                 isinstance(row, list) and len(row) == columns
                 and all(isinstance(x, int | float) and not isinstance(x, bool)
-                        and math.isfinite(x) for x in row) for row in value):
+                        and abs(x) <= LARGEST for x in row) for row in value):
             self.fail(self.where(key), expected, value)
         return np.array(value, dtype=float)
 
