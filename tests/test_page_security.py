@@ -9,11 +9,13 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.sync.client import connect
 
 from safeteleop.apps.live import LivePage, LiveSession
-from safeteleop.apps.live.page import PageGate
+from safeteleop.apps.live.page import PageGate, read_message
 from safeteleop.config.laws import condition_for
 from safeteleop.config.scenario import load_scenario
 
@@ -110,3 +112,118 @@ def test_a_flood_of_messages_is_dropped_not_served(page):
     assert page.view.dropped > 1000
     d, _ = page.session.input.latest()
     np.testing.assert_array_equal(d, [0.0, 0.03])
+
+
+json_values = st.recursive(
+    st.none() | st.booleans() | st.integers(-10**400, 10**400)
+    | st.floats(allow_nan=True, allow_infinity=True) | st.text(max_size=20),
+    lambda children: st.lists(children, max_size=5)
+    | st.dictionaries(st.sampled_from(["d", "arm", "source", "x"]) | st.text(max_size=5),
+                      children, max_size=4), max_leaves=30)
+
+
+@given(value=json_values, dim=st.sampled_from([2, 3]))
+def test_no_json_value_is_an_error_of_the_reader(value, dim):
+    try:
+        raw = json.dumps(value)
+    except ValueError:
+        return
+    for message in (raw, json.dumps({"d": value}), json.dumps({"d": [value] * dim})):
+        kind, d = read_message(message, dim)
+        assert kind in ("", "arm", "keyboard", "gamepad")
+        if d is not None:
+            assert d.shape == (dim,) and d.dtype == float
+
+
+@given(raw=st.binary(max_size=2000) | st.text(max_size=2000))
+def test_no_bytes_are_an_error_of_the_reader(raw):
+    kind, _ = read_message(raw, 2)
+    assert kind in ("", "arm", "keyboard", "gamepad")
+
+
+def malformed_messages():
+    yield from ('{"d": 5}', '{"d": null}', '{"d": true}', '{"d": "x"}', '{"d": [1]}',
+                '{"d": [true, false]}', '{"d": [1e999, 0]}', '{"d": [NaN, 0]}',
+                '{"d": [' + "9" * 500 + ', 0]}', '{"d": [0, 1e6]}', '{"d": [0, -1e308]}',
+                '{"arm": "yes"}', '{"arm": 1}', "[]", "null", "", "{", "\x00\xff",
+                "[" * 100_000 + "]" * 100_000, '{"a":' * 50_000 + "1" + "}" * 50_000,
+                '{"d": [0, 0], "source": {"x": 1}}', "x" * 5000, b"\xff\xfe\x00")
+    rng = np.random.default_rng(7)
+    for _ in range(300):
+        size = int(rng.integers(1, 200))
+        yield bytes(rng.integers(0, 256, size=size, dtype=np.uint8))
+        yield json.dumps({"d": rng.normal(size=int(rng.integers(0, 4))).tolist(),
+                          "source": str(rng.choice(["keyboard", "gamepad", "evil"]))})
+
+
+def test_malformed_messages_never_break_the_socket_or_the_loop(page, caplog):
+    url = f"ws://{page.base}/{page.view.gate.token}/ws"
+    reach = page.session.scenario.device.max_command_speed(page.session.dim)
+    sent = 0
+    oversized = [m for m in malformed_messages() if len(m) > 1024]
+    for message in oversized:       # a clear refusal at the protocol level: 1009, too big
+        with connect(url, open_timeout=5) as greedy:
+            greedy.send(message)
+            with pytest.raises(ConnectionClosed) as closed:
+                while True:
+                    greedy.recv(timeout=5)
+        assert closed.value.rcvd.code == 1009
+    assert len(oversized) >= 3
+    with connect(url, open_timeout=5, max_size=None) as client:
+        for message in malformed_messages():
+            if len(message) > 1024:
+                continue
+            client.send(message)
+            sent += 1
+            if sent % 50 == 0:
+                time.sleep(0.3)                  # under the rate limit: all are read
+        client.send(json.dumps({"d": [0.0, 0.01], "source": "keyboard"}))
+        time.sleep(0.5)
+        assert "force_n" in json.loads(client.recv(timeout=5))   # still served
+    assert sent > 600
+    status, body = get(page.view.url + "status")
+    assert status == 200
+    state = json.loads(body)
+    assert np.linalg.norm(state["x2d"]) <= reach * (1 + 1e-9)
+    assert not [r for r in caplog.records if r.exc_info], "a message raised in the server"
+
+
+@pytest.mark.parametrize(("message", "kind"), [
+    ('{"law": {"method": "passivity", "k": 2.0, "E_max": 0.1}}', "law"),
+    ('{"law": {"method": "l2", "k": 0.2, "E_max": 0}}', "law"),
+    ('{"law": {"method": "l2", "k": 30, "E_max": 0.1}}', ""),            # beyond the slider
+    ('{"law": {"method": "l2", "k": 1, "E_max": -1}}', ""),
+    ('{"law": {"method": "l2", "k": true, "E_max": 0.1}}', ""),
+    ('{"law": {"method": "risk_field", "k": 1, "E_max": 0.1}}', ""),     # not offered
+    ('{"law": {"method": "l2", "k": NaN, "E_max": 0.1}}', ""),
+    ('{"law": "l2"}', ""),
+    ('{"reset": true}', "reset"),
+    ('{"reset": 1}', ""),
+])
+def test_law_and_reset_messages_are_read_within_the_bars_ranges(message, kind):
+    got, value = read_message(message, 2)
+    assert got == kind
+    if kind == "law":
+        law = json.loads(message)["law"]
+        assert value.law.method.value == law["method"] and value.law.k == law["k"]
+
+
+def test_the_law_changes_only_through_the_gated_socket(page):
+    url = f"ws://{page.base}/{page.view.gate.token}/ws"
+    with connect(url, open_timeout=5) as client:
+        client.send(json.dumps({"law": {"method": "passivity", "k": 2.0, "E_max": 0.0}}))
+        assert wait_until(lambda: page.session.status()["method"].startswith("passivity"))
+        client.send(json.dumps({"law": {"method": "l2", "k": 1.0, "E_max": 0.05}}))
+        assert wait_until(lambda: page.session.status()["method"] == "L2 k=1 E_max=0.05")
+    with pytest.raises(InvalidStatus, match="403"):     # another site cannot reach it
+        connect(f"ws://{page.base}/{page.view.gate.token}/ws", open_timeout=5,
+                additional_headers={"Origin": "http://evil.example"})
+
+
+def wait_until(predicate, timeout=5.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.05)
+    return False

@@ -4,8 +4,10 @@ The page (``http://HOST:PORT/``) is a thin bar that turns keys (↑↓←→ / W
 gamepad's left stick into a stylus displacement over a WebSocket (and rumbles the
 gamepad with ``|F|``), around a `viser <https://viser.studio>`_ view: the 3D scene
 (UAV, obstacles, ``F`` as an arrow and ``F_ref`` as a ghost one), the first-person
-image on the MuJoCo plant, the tank gauge, live plots, and controls for the method,
-``k`` and ``E_max`` and a reset. It shows any :class:`SessionView`: a live session
+image on the MuJoCo plant, the tank gauge and live plots. The controls that change the
+flight (the method, ``k``, ``E_max``, a reset) are on the bar, so they go through the
+page's gated WebSocket; the viser view has none (viser cannot check a token, so it only
+shows). It shows any :class:`SessionView`: a live session
 (:class:`~safeteleop.apps.live.session.LiveSession`) or a replayed log
 (:class:`~safeteleop.apps.replay.ReplaySession`).
 """
@@ -28,6 +30,7 @@ import numpy as np
 
 from safeteleop.config.laws import Condition, condition_for
 from safeteleop.config.scenario import Scenario
+from safeteleop.io.recording import strict_json
 from safeteleop.law.barriers import HalfSpace, Sphere, VerticalCylinder
 from safeteleop.loop.device import DeviceProfile
 from safeteleop.validation import FloatArray
@@ -41,6 +44,11 @@ MAX_MESSAGE_BYTES = 1024
 
 #: The page's input sources (a message says which sent its displacement).
 SOURCES = ("keyboard", "gamepad")
+
+#: The laws the bar offers, and the ranges of its k and E_max sliders.
+PAGE_METHODS = ("l2", "passivity", "raw")
+PAGE_K = (0.2, 3.0)
+PAGE_E_MAX = (0.0, 0.2)
 
 
 def read_message(raw: str | bytes, dim: int) -> tuple[str, Any]:
@@ -76,12 +84,34 @@ def read_message(raw: str | bytes, dim: int) -> tuple[str, Any]:
         return "", None
     if data.get("arm") is True:
         return "arm", None
+    if data.get("reset") is True:
+        return "reset", None
+    if "law" in data:
+        return _law_message(data["law"])
     d = data.get("d")
     if not isinstance(d, list) or len(d) < dim or not all(
             isinstance(x, int | float) and not isinstance(x, bool) for x in d[:dim]):
         return "", None
+    try:
+        displacement = np.array(d[:dim], dtype=float)
+    except OverflowError:  # a JSON integer beyond any float (10**400): no displacement
+        return "", None
     source = data.get("source")
-    return (source if source in SOURCES else "keyboard"), np.array(d[:dim], dtype=float)
+    return (source if source in SOURCES else "keyboard"), displacement
+
+
+def _law_message(law: Any) -> tuple[str, Any]:
+    """Read ``{"method": ..., "k": ..., "E_max": ...}`` within the bar's own ranges."""
+    if not isinstance(law, dict) or law.get("method") not in PAGE_METHODS:
+        return "", None
+    values = []
+    for key, (low, high) in (("k", PAGE_K), ("E_max", PAGE_E_MAX)):
+        value = law.get(key)
+        if isinstance(value, bool) or not isinstance(value, int | float) \
+                or not low <= value <= high:
+            return "", None
+        values.append(float(value))
+    return "law", condition_for(str(law["method"]), k=values[0], E_max=values[1])
 
 
 @dataclass(frozen=True)
@@ -197,8 +227,12 @@ class LivePage:
                           else "about:blank")
         reach = (session.device.workspace(session.dim) * 0.7).tolist()
         template = (resources.files("safeteleop.apps.live") / "web" / "flight.html").read_text()
+        law = session.condition.law
+        initial = {"method": law.method.value if law.method.value in PAGE_METHODS else "l2",
+                   "k": float(getattr(law, "k", 1.0)), "E_max": float(getattr(law, "E_max", 0.0))}
         self.page = (template.replace("__VISER_URL__", self.viser_url)
-                     .replace("__REACH__", json.dumps(reach)))
+                     .replace("__REACH__", json.dumps(reach))
+                     .replace("__LAW__", json.dumps(initial)))
         self._clients = 0
         self._clients_lock = threading.Lock()
         self.refused = 0
@@ -229,7 +263,7 @@ class LivePage:
         if route == "":
             body, kind = self.page, "text/html; charset=utf-8"
         elif route == "status":
-            body, kind = json.dumps(self.snapshot), "application/json"
+            body, kind = strict_json(self.snapshot), "application/json"
         else:
             return connection.respond(http.HTTPStatus.NOT_FOUND, "not found\n")
         response = connection.respond(http.HTTPStatus.OK, body)
@@ -251,9 +285,17 @@ class LivePage:
                 self._clients -= 1
 
     def _serve(self, connection: Any) -> None:
-        session = self.session
+        from websockets.exceptions import ConnectionClosed
+
         sender = threading.Thread(target=self._feedback, args=(connection,), daemon=True)
         sender.start()
+        try:
+            self._read(connection)
+        except ConnectionClosed as closed:  # a refused frame (1009: too big) or a lost page
+            logger.info("page connection closed: %s", closed)
+
+    def _read(self, connection: Any) -> None:
+        session = self.session
         budget, last = self.gate.max_rate_hz, time.monotonic()
         for message in connection:
             now = time.monotonic()  # a token bucket of one second of messages
@@ -266,6 +308,10 @@ class LivePage:
             kind, value = read_message(message, session.dim)
             if kind == "arm":
                 session.request(arm=True)
+            elif kind == "reset":
+                session.request(reset=True)
+            elif kind == "law":
+                session.request(value)
             channel = getattr(session, "input", None)
             if kind in SOURCES and session.source in SOURCES and channel is not None:
                 channel.update(value, kind)
@@ -274,7 +320,7 @@ class LivePage:
         while True:
             status = self.snapshot
             try:
-                connection.send(json.dumps({"force_n": status["force_n"],
+                connection.send(strict_json({"force_n": status["force_n"],
                                             "fault": status["fault"],
                                             "armed": status.get("armed", True),
                                             "arm": status.get("arm", ""),
@@ -302,19 +348,6 @@ class LivePage:
                                                 colors=(150, 150, 150), shaft_radius=0.015)
         self.status_text = gui.add_markdown("starting…")
         self.tank = gui.add_progress_bar(0.0)
-        self.method = gui.add_dropdown("method", ("l2", "passivity", "raw"),
-                                       initial_value=self.session.condition.law.method.value
-                                       if self.session.condition.law.method.value in
-                                       ("l2", "passivity", "raw") else "l2")
-        self.k = gui.add_slider("k", min=0.2, max=3.0, step=0.1,
-                                initial_value=self.session.condition.law.k)
-        self.e_max = gui.add_slider("E_max", min=0.0, max=0.2, step=0.01,
-                                    initial_value=self.session.condition.law.E_max)
-        reset = gui.add_button("reset")
-        for control in (self.method, self.k, self.e_max):
-            control.on_update(lambda _: self.session.request(condition_for(
-                str(self.method.value), k=float(self.k.value), E_max=float(self.e_max.value))))
-        reset.on_click(lambda _: self.session.request(reset=True))
         self.plots = gui.add_uplot(
             data=(np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2)),
             series=({"label": "t (s)"}, {"label": "distance (m)", "stroke": "black"},

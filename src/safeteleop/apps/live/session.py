@@ -30,7 +30,6 @@ import math
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -82,23 +81,52 @@ class InputChannel:
             return self._d.copy(), time.monotonic() - self._time
 
 
-@dataclass
 class LoopStats:
-    """Period statistics of the real-time loop (µs)."""
+    """Period statistics of the real-time loop (µs), over its last ``window`` periods.
 
-    periods_us: deque[float] = field(default_factory=lambda: deque(maxlen=20000))
-    missed: int = 0
-    ticks: int = 0
+    The loop writes one float into a preallocated ring (:meth:`record`, O(1), nothing
+    allocated); readers copy the ring (a memcpy) to summarise it, and :meth:`cached`
+    summarises at most twice a second, so no reader holds the interpreter for long.
+    """
+
+    def __init__(self, window: int = 20000) -> None:
+        self._ring = np.zeros(window)
+        self._count = 0
+        self.missed = 0
+        self.ticks = 0
+        self._cache: tuple[float, dict[str, float]] = (-math.inf, {})
+
+    def record(self, period_us: float, late: bool) -> None:
+        """Add one period (µs); ``late``: the tick missed its deadline."""
+        self._ring[self._count % self._ring.shape[0]] = period_us
+        self._count += 1
+        self.missed += late
+
+    @property
+    def periods_us(self) -> np.ndarray:
+        """The recorded periods (µs), oldest first, at most ``window`` of them."""
+        count, size = self._count, self._ring.shape[0]
+        values = self._ring.copy()
+        return values[:count] if count <= size else np.roll(values, -(count % size))
 
     def summary(self) -> dict[str, float]:
         """Return p50, p99 and max period and the missed deadlines."""
-        if not self.periods_us:
+        values = self.periods_us
+        if values.size == 0:
             return {"p50_us": 0.0, "p99_us": 0.0, "max_us": 0.0, "missed": self.missed,
                     "ticks": self.ticks}
-        values = np.array(self.periods_us)
-        return {"p50_us": float(np.percentile(values, 50)),
-                "p99_us": float(np.percentile(values, 99)), "max_us": float(values.max()),
+        p50, p99 = np.percentile(values, (50, 99))
+        return {"p50_us": float(p50), "p99_us": float(p99), "max_us": float(values.max()),
                 "missed": self.missed, "ticks": self.ticks}
+
+    def cached(self, max_age_s: float = 0.5) -> dict[str, float]:
+        """Return :meth:`summary`, recomputed only when older than ``max_age_s``."""
+        stamp, summary = self._cache
+        now = time.monotonic()
+        if now - stamp > max_age_s:
+            summary = self.summary()
+            self._cache = (now, summary)
+        return {**summary, "missed": self.missed, "ticks": self.ticks}
 
 
 class LiveSession:
@@ -242,9 +270,7 @@ class LiveSession:
                 while not self.stop_event.is_set():
                     now = time.perf_counter()
                     if tick > 0:
-                        self.stats.periods_us.append((now - previous) * 1e6)
-                        if now - deadline > servo:
-                            self.stats.missed += 1
+                        self.stats.record((now - previous) * 1e6, now - deadline > servo)
                     previous = now
                     if tick % ticks_per_control == 0:
                         self._control(recorder)
@@ -297,7 +323,7 @@ class LiveSession:
                                 "armed": self.handler.armed, "arm": self.arm_message,
                                 "method": self.condition.label, "input": self.source,
                                 "channel": self.channel.describe(),
-                                "loop": self.stats.summary(),
+                                "loop": self.stats.cached(),
                                 "force_n": float(np.linalg.norm(self.output.force_n)),
                                 "force_gain": self.output.gain,
                                 "continuous_rms_n": math.sqrt(self.output.mean_square_n2)}
