@@ -15,6 +15,8 @@ import pytest
 
 from safeteleop.io.recording import read_log
 
+from .waiting import wait_for
+
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 DRIVER = shutil.which("chromedriver")
 try:
@@ -34,17 +36,6 @@ def status(url):
     with urllib.request.urlopen(url + "status", timeout=5) as response:
         return json.loads(response.read())
 
-
-def wait_for(predicate, timeout):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        try:
-            if predicate():
-                return True
-        except OSError:
-            pass
-        time.sleep(0.1)
-    return False
 
 
 @pytest.fixture

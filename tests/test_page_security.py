@@ -19,6 +19,8 @@ from safeteleop.apps.live.page import PageGate, read_message
 from safeteleop.config.laws import condition_for
 from safeteleop.config.scenario import load_scenario
 
+from .waiting import wait_for
+
 GATE = PageGate.for_address("127.0.0.1", 8080, token="s3cret")
 
 
@@ -212,18 +214,10 @@ def test_the_law_changes_only_through_the_gated_socket(page):
     url = f"ws://{page.base}/{page.view.gate.token}/ws"
     with connect(url, open_timeout=5) as client:
         client.send(json.dumps({"law": {"method": "passivity", "k": 2.0, "E_max": 0.0}}))
-        assert wait_until(lambda: page.session.status()["method"].startswith("passivity"))
+        assert wait_for(lambda: page.session.status()["method"].startswith("passivity"))
         client.send(json.dumps({"law": {"method": "l2", "k": 1.0, "E_max": 0.05}}))
-        assert wait_until(lambda: page.session.status()["method"] == "L2 k=1 E_max=0.05")
+        assert wait_for(lambda: page.session.status()["method"] == "L2 k=1 E_max=0.05")
     with pytest.raises(InvalidStatus, match="403"):     # another site cannot reach it
         connect(f"ws://{page.base}/{page.view.gate.token}/ws", open_timeout=5,
                 additional_headers={"Origin": "http://evil.example"})
 
-
-def wait_until(predicate, timeout=5.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.05)
-    return False

@@ -14,6 +14,8 @@ import pytest
 from safeteleop.apps import ros_bridge
 from safeteleop.config.scenario import load_scenario
 
+from .waiting import wait_for
+
 try:
     ros_bridge.import_rospy()
     ROS_MISSING = shutil.which("roscore") is None and "roscore is not on PATH"
@@ -97,14 +99,6 @@ class Recorder:
         for subscriber in self.subscribers:
             subscriber.unregister()
 
-
-def wait_for(predicate, timeout):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.05)
-    return False
 
 
 def columns(states):
