@@ -5,7 +5,8 @@ simulated operator for ``--seconds``: the point and MuJoCo plants with no page, 
 point plant with the flight page served (without its 3D view) and 0, 1, 10 and 50
 WebSocket clients connected and reading its feedback — the page admits a few
 (``PageGate.max_clients``) and refuses the rest. Reports the loop period's p50/p99/max
-and the missed deadlines (a tick later than one period). Writes
+and the missed deadlines (a tick later than one period); the page cases are run
+``--repeats`` times, interleaved, and compared with the page without clients. Writes
 ``benchmarks/results/live.json`` and ``.md``.
 """
 
@@ -27,24 +28,33 @@ from safeteleop.config.laws import condition_for
 from safeteleop.config.scenario import load_scenario
 
 
-def reader(url: str, stop: threading.Event) -> None:
-    """A client of the page that reads its feedback until ``stop`` (or until refused)."""
+def reader(url: str, stop: threading.Event, settled: threading.Semaphore) -> None:
+    """A client of the page that reads its feedback until ``stop`` (or until refused).
+
+    ``settled`` is released once the client is served (its first message) or refused.
+    """
     try:
         with connect(url, open_timeout=10) as client:
+            client.recv(timeout=10)
+            settled.release()
             while not stop.is_set():
                 client.recv(timeout=1)
     except (ConnectionClosed, InvalidStatus, TimeoutError, OSError):
-        return
+        settled.release()  # refused (or lost): settled too (a second release is harmless)
 
 
-def clients_process(url: str, count: int, stop: Any) -> None:
+def clients_process(url: str, count: int, ready: Any, stop: Any) -> None:
     """``count`` clients in their own process (as browsers are): they cost the loop only
-    what serving them costs."""
+    what serving them costs. ``ready`` is set once every client is served or refused."""
     done = threading.Event()
-    threads = [threading.Thread(target=reader, args=(url, done), daemon=True)
+    settled = threading.Semaphore(0)
+    threads = [threading.Thread(target=reader, args=(url, done, settled), daemon=True)
                for _ in range(count)]
     for thread in threads:
         thread.start()
+    for _ in range(count):
+        settled.acquire(timeout=30)
+    ready.set()
     stop.wait()
     done.set()
     for thread in threads:
@@ -61,10 +71,12 @@ def fly(scenario, plant: str, log: Path, seconds: float, clients: int | None) ->
     page = LivePage(session, view=False)
     url = f"ws://127.0.0.1:{page.port}/{page.gate.token}/ws"
     context = multiprocessing.get_context("spawn")
-    stop = context.Event()
-    others = context.Process(target=clients_process, args=(url, clients, stop), daemon=True)
+    ready, stop = context.Event(), context.Event()
+    others = context.Process(target=clients_process, args=(url, clients, ready, stop),
+                             daemon=True)
     others.start()
-    time.sleep(2.0)  # the clients connect (and the extra ones are refused) first
+    ready.wait(timeout=60)  # every client served or refused before the loop starts
+    time.sleep(1.0)         # and the refused ones' server threads gone
     try:
         session.run(duration=seconds)
     finally:
@@ -77,24 +89,58 @@ def fly(scenario, plant: str, log: Path, seconds: float, clients: int | None) ->
 def main() -> None:
     parser = arguments(__doc__)
     parser.add_argument("--seconds", type=float, default=10.0)
+    parser.add_argument("--repeats", type=int, default=5,
+                        help="runs of each page case, interleaved (the machine is noisy)")
     args = parser.parse_args()
     scenario = load_scenario()
-    results = {}
+    results: dict[str, Any] = {}
     with tempfile.TemporaryDirectory() as folder:
         log = Path(folder) / "flight.mcap"
         for plant in ("point", "mujoco"):
             fly(scenario, plant, log, 1.0, None)  # warm-up (JIT, first frames)
             results[plant] = fly(scenario, plant, log, args.seconds, None)
-        for clients in (0, 1, 10, 50):
-            results[f"point, page, {clients} clients"] = fly(scenario, "point", log,
-                                                             args.seconds, clients)
+        runs: dict[int, list[dict]] = {count: [] for count in CLIENTS}
+        for _ in range(args.repeats):            # interleaved: drift hits every case alike
+            for count in CLIENTS:
+                runs[count].append(fly(scenario, "point", log, args.seconds, count))
+        base = pooled(runs[0])
+        for count in CLIENTS:
+            row = pooled(runs[count])
+            row["p99_ratio"] = row["p99_us"] / base["p99_us"]
+            row["missed_ratio"] = (row["missed_median"] + 1) / (base["missed_median"] + 1)
+            results[f"point, page, {count} clients"] = row
     write(args.out, "live", results, markdown(
-        f"Live loop at 1 kHz, {args.seconds:g} s, simulated operator:",
-        ("case", "period p50 (µs)", "p99 (µs)", "max (µs)", "missed deadlines",
-         "clients refused"),
+        f"Live loop at 1 kHz, simulated operator; plants {args.seconds:g} s each, page cases "
+        f"{args.repeats} × {args.seconds:g} s interleaved (p99 and the missed deadlines of the "
+        "median run, and all runs' missed deadlines together; ratios against 0 clients, "
+        "missed as (n+1)/(n0+1) of the median runs):",
+        ("case", "period p50 (µs)", "p99 (µs)", "max (µs)", "missed, median run",
+         "missed, all runs", "clients refused", "p99 / 0 clients", "missed / 0 clients"),
         (f"| {case} | {row['p50_us']:.0f} | {row['p99_us']:.0f} | {row['max_us']:.0f} | "
-         f"{row['missed']} of {row['ticks']} ({row['missed'] / max(row['ticks'], 1):.1%}) | "
-         f"{row.get('refused', '—')} |" for case, row in results.items())))
+         f"{row.get('missed_median', row['missed']):.0f} | "
+         f"{row['missed']} of {row['ticks']} ({row['missed'] / max(row['ticks'], 1):.2%}) | "
+         f"{row.get('refused', '—')} | {ratio(row, 'p99_ratio')} | "
+         f"{ratio(row, 'missed_ratio')} |" for case, row in results.items())))
+
+
+def ratio(row: dict, key: str) -> str:
+    """The ratio ``key`` of a page case, or a dash for the plants (no page, no baseline)."""
+    return f"{row[key]:.2f}" if key in row else "—"
+
+
+CLIENTS = (0, 1, 10, 50)
+
+
+def pooled(runs: list[dict]) -> dict:
+    """One row from repeated runs: median p50/p99, the worst max, summed counts."""
+    import statistics
+
+    return {"p50_us": statistics.median(r["p50_us"] for r in runs),
+            "p99_us": statistics.median(r["p99_us"] for r in runs),
+            "max_us": max(r["max_us"] for r in runs),
+            "missed": sum(r["missed"] for r in runs), "ticks": sum(r["ticks"] for r in runs),
+            "missed_median": statistics.median(r["missed"] for r in runs),
+            "refused": runs[-1].get("refused", 0), "runs": runs}
 
 
 if __name__ == "__main__":

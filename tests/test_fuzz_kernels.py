@@ -118,6 +118,13 @@ def allowed(law, x2d, v, E, dt):
     return x2d / (2 * k), np.sqrt(np.maximum(radius_sq, 0))
 
 
+def norm(x):
+    """Row norms without overflow (scaled by the largest entry), for results near 1e155."""
+    scale = np.max(np.abs(x), axis=1)
+    safe = np.where(scale > 0, scale, 1.0)
+    return scale * np.sqrt(np.sum((x / safe[:, None]) ** 2, axis=1))
+
+
 def check_steps(rng, method, m, N, backend, top=150.0):
     """Two steps of N random samples; return a dict of violation counts (all must be 0)."""
     law = random_law(rng, method)
@@ -146,15 +153,14 @@ def check_steps(rng, method, m, N, backend, top=150.0):
         u = u_ref + F_ref
         independent = np.linalg.matrix_rank(A) == len(barriers)
         slack = np.einsum("nbm,nm->nb", A, u) - b
-        scale = 1 + np.abs(b) + np.linalg.norm(u, axis=1)[:, None] + np.linalg.norm(
-            u_ref, axis=1)[:, None]
+        scale = 1 + np.abs(b) + norm(u)[:, None] + norm(u_ref)[:, None]
         with np.errstate(invalid="ignore"):
             broken = (slack < -1e-7 * scale).any(axis=1)
         counts["rows"] += int(np.count_nonzero(broken & ok & independent))
         if method in PROJECTED:
             centre, radius = allowed(law, x2d, v, E, dt)
-            distance = np.linalg.norm(F - centre, axis=1)
-            size = radius + np.linalg.norm(centre, axis=1) + np.linalg.norm(F, axis=1)
+            distance = norm(F - centre)
+            size = radius + norm(centre) + norm(F)
             counts["radius"] += int(np.count_nonzero(ok & (distance > radius + 1e-9 * size)))
         if method in ("l2", "passivity_tank"):
             counts["tank"] += int(np.count_nonzero((E_next < 0) | (E_next > law.E_max)))

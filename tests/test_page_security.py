@@ -221,3 +221,23 @@ def test_the_law_changes_only_through_the_gated_socket(page):
         connect(f"ws://{page.base}/{page.view.gate.token}/ws", open_timeout=5,
                 additional_headers={"Origin": "http://evil.example"})
 
+
+
+def test_clients_read_one_snapshot_not_the_session(page, monkeypatch):
+    calls = []
+    real = page.session.status
+    monkeypatch.setattr(page.session, "status", lambda: calls.append(1) or real())
+    url = f"ws://{page.base}/{page.view.gate.token}/ws"
+    clients = [connect(url, open_timeout=5) for _ in range(page.view.gate.max_clients)]
+    try:
+        started = time.monotonic()
+        for _ in range(20):                       # 4 clients, each fed 20 times a second
+            for client in clients:
+                client.recv(timeout=5)
+            get(page.view.url + "status")         # and /status asked 20 times
+        elapsed = time.monotonic() - started
+    finally:
+        for client in clients:
+            client.close()
+    # The session is asked at the view rate (20 Hz) however many clients read.
+    assert len(calls) <= 20 * elapsed + 3, (len(calls), elapsed)

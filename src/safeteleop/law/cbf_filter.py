@@ -141,8 +141,7 @@ def solve_qp(u_ref: FloatArray, A: FloatArray, b: FloatArray) -> FloatArray:
     # tolerances are absolute, so large problems (up to 1e150 inputs) are solved at the
     # scale of their solution, |u*| <= |u_ref| + max(b, 0) * sqrt(nb) (rows far below it,
     # b << -s, stay inactive); s is a power of two, so the scaling rounds nothing.
-    finite_b = b[np.isfinite(b)]
-    largest = max(float(np.max(np.abs(u_ref))), float(np.max(finite_b, initial=0.0)))
+    largest = max(max(map(abs, u_ref.tolist())), max(b.tolist()))  # b is never +inf
     if largest > _SCALE_FROM:
         s = 2.0 ** math.ceil(math.log2(largest))
         return s * _solve_unit(u_ref / s, A, b / s)

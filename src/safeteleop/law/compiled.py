@@ -204,17 +204,19 @@ def _project(F_ref, X2D, V, n, E, method, k, k_v, dt, E_max, rate, F):  # pragma
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _sample_code(P, V, X2D, E, n):  # pragma: no cover - compiled
-    """Return ``STATUS_NONFINITE``, ``STATUS_OUT_OF_RANGE`` or ``STATUS_OK`` for sample n."""
-    # x*0 is 0 for finite x and NaN otherwise: one branch for the whole sample.
+    """Return ``STATUS_OK``, ``STATUS_NONFINITE`` or ``STATUS_OUT_OF_RANGE`` for sample n."""
+    # |x| <= MAX_INPUT is false for NaN and infinities too: one test per entry.
+    ok = abs(E[n]) <= MAX_INPUT
+    for j in range(P.shape[1]):
+        ok = ok and abs(P[n, j]) <= MAX_INPUT and abs(V[n, j]) <= MAX_INPUT \
+            and abs(X2D[n, j]) <= MAX_INPUT
+    if ok:
+        return STATUS_OK
+    # x*0 is 0 for finite x and NaN otherwise: which of the two faults it is.
     acc = E[n] * 0.0
     for j in range(P.shape[1]):
         acc += P[n, j] * 0.0 + V[n, j] * 0.0 + X2D[n, j] * 0.0
-    if acc != 0.0:
-        return STATUS_NONFINITE
-    largest = abs(E[n])
-    for j in range(P.shape[1]):
-        largest = max(largest, abs(P[n, j]), abs(V[n, j]), abs(X2D[n, j]))
-    return STATUS_OK if largest <= MAX_INPUT else STATUS_OUT_OF_RANGE
+    return STATUS_OUT_OF_RANGE if acc == 0.0 else STATUS_NONFINITE
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -297,6 +299,18 @@ def haptic_step_parallel(P, V, X2D, E, kinds, vectors, scalars, k0, k1, method, 
 @njit(cache=True, error_model="numpy")
 def project_batch(F_ref, X2D, V, E, method, k, k_v, dt, E_max, rate, F,
                   E_next):  # pragma: no cover - compiled
-    """Project given reference forces ``F_ref (N, m)``; write ``F`` and ``E_next``."""
+    """Project given reference forces ``F_ref (N, m)``; write ``F`` and ``E_next``.
+
+    Returns the number of samples whose projection overflowed: those are put in the safe
+    state (zero ``F`` and ``F_ref``, the tank kept), as in :func:`haptic_step`.
+    """
+    overflowed = 0
     for n in range(F_ref.shape[0]):
         E_next[n] = _project(F_ref, X2D, V, n, E[n], method, k, k_v, dt, E_max, rate, F)
+        if not _finite_result(F, F_ref, E_next, n):
+            overflowed += 1
+            for j in range(F.shape[1]):
+                F[n, j] = 0.0
+                F_ref[n, j] = 0.0
+            E_next[n] = E[n]
+    return overflowed

@@ -275,18 +275,17 @@ class CBFGenerator(abc.ABC):
             self.K[0], self.K[1], self._method_code, self.k, self.k_v, self.dt, self.E_max,
             self._rate_code, F, F_ref, E_next, status)
         if not_ok:
-            solved = np.flatnonzero(status == compiled.STATUS_NEEDS_QP)
-            for n in solved:
-                self._finish_by_qp(int(n), P, V, X2D, F, F_ref, E_next)
-                status[n] = compiled.STATUS_OK
-            if solved.size:
-                _guard_overflow(F, F_ref, E_next, self._energy, status)
+            for n in np.flatnonzero(status == compiled.STATUS_NEEDS_QP):
+                status[n] = self._finish_by_qp(int(n), P, V, X2D, F, F_ref, E_next)
         self._finish(F_ref, E_next, status)
         return F
 
     def _finish_by_qp(self, n: int, P: FloatArray, V: FloatArray, X2D: FloatArray,
-                      F: FloatArray, F_ref: FloatArray, E_next: FloatArray) -> None:
-        """Solve sample ``n``'s CBF-QP with DAQP, then project it (≥ 2 active rows)."""
+                      F: FloatArray, F_ref: FloatArray, E_next: FloatArray) -> int:
+        """Solve sample ``n``'s CBF-QP with DAQP, then project it (≥ 2 active rows).
+
+        Returns its status: OK, or out of range if its projection overflowed.
+        """
         packed = self._packed
         assert packed is not None
         row = slice(n, n + 1)
@@ -297,21 +296,25 @@ class CBFGenerator(abc.ABC):
                                        packed.scalars, self.K[0], self.K[1], A, b)
         u_ref = (X2D[n] - V[n]) / self.dt
         F_ref[n] = solve_qp(u_ref, A[0], b[0]) - u_ref
-        compiled.project_batch(F_ref[row], X2D[row], V[row], self._energy[row],
-                               self._method_code, self.k, self.k_v, self.dt, self.E_max,
-                               self._rate_code, F[row], E_next[row])
+        overflowed = compiled.project_batch(
+            F_ref[row], X2D[row], V[row], self._energy[row], self._method_code, self.k,
+            self.k_v, self.dt, self.E_max, self._rate_code, F[row], E_next[row])
+        return compiled.STATUS_OUT_OF_RANGE if overflowed else compiled.STATUS_OK
 
     def _step_numpy(self, P: FloatArray, V: FloatArray, X2D: FloatArray) -> FloatArray:
         packed = self._packed
         assert packed is not None
         status = np.zeros(P.shape[0], dtype=np.int8)
-        finite = (np.isfinite(P).all(axis=1) & np.isfinite(V).all(axis=1)
-                  & np.isfinite(X2D).all(axis=1) & np.isfinite(self._energy))
-        status[~finite] = compiled.STATUS_NONFINITE
-        largest = np.maximum(np.abs(self._energy), np.max(np.abs(np.concatenate(
-            (P, V, X2D), axis=1)), axis=1))
-        status[finite & ~(largest <= compiled.MAX_INPUT)] = compiled.STATUS_OUT_OF_RANGE
-        finite &= status == 0
+        # |x| <= MAX_INPUT is false for NaN and infinities too (as in the compiled kernel).
+        limit = compiled.MAX_INPUT
+        with np.errstate(invalid="ignore"):
+            finite = ((np.abs(P) <= limit).all(axis=1) & (np.abs(V) <= limit).all(axis=1)
+                      & (np.abs(X2D) <= limit).all(axis=1) & (np.abs(self._energy) <= limit))
+        if not finite.all():
+            real = (np.isfinite(P).all(axis=1) & np.isfinite(V).all(axis=1)
+                    & np.isfinite(X2D).all(axis=1) & np.isfinite(self._energy))
+            status[~finite] = np.where(real[~finite], compiled.STATUS_OUT_OF_RANGE,
+                                       compiled.STATUS_NONFINITE)
         round_shapes = packed.kinds != int(BarrierKind.HALF_SPACE)
         if np.any(round_shapes):
             delta = P[:, None, :] - packed.vectors[None, round_shapes, :]

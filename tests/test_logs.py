@@ -1,0 +1,77 @@
+"""Logs every strict reader accepts, one file per condition, nothing overwritten."""
+
+import json
+
+import numpy as np
+from mcap.reader import make_reader
+
+from safeteleop.config.scenario import load_scenario
+from safeteleop.io.recording import CONTROL_SCHEMA, McapRecorder, read_log, strict_json
+from safeteleop.loop.station import ControlStep
+from safeteleop.study.reproduce import log_names, reproduce
+
+from .test_scenario import MINIMAL
+
+
+def refuse_constants(name):
+    raise ValueError(f"not JSON: {name}")
+
+
+def step(t, value):
+    vector = np.array([value, 0.0])
+    return ControlStep(t=t, p=vector, v=vector, x2d=vector, u_ref=vector, u_cbf=vector,
+                       F_ref=vector, F=vector, energy=value, h=np.array([value]), d_m=vector,
+                       force_n=vector)
+
+
+def test_non_finite_numbers_are_null_and_named(tmp_path):
+    path = tmp_path / "nan.mcap"
+    with McapRecorder(path) as log:
+        log.control(step(0.0, float("nan")))
+        log.control(step(0.05, float("inf")))
+        log.control(step(0.1, 1.5))
+        log.servo(0.1, np.array([np.nan, 0.0]), np.zeros(2))
+    with path.open("rb") as stream:
+        raw = [json.loads(message.data, parse_constant=refuse_constants)
+               for _, _, message in make_reader(stream).iter_messages()]
+    first, second, third, servo = raw
+    assert first["energy"] is None and first["p"] == [None, 0.0]
+    assert set(first["nonfinite"]) == {"energy", "p", "v", "x2d", "u_ref", "u_cbf", "F_ref",
+                                       "F", "h", "d_m", "force_n"}
+    assert second["F"] == [None, 0.0] and "F" in second["nonfinite"]
+    assert "nonfinite" not in third and third["energy"] == 1.5
+    assert servo["nonfinite"] == ["d_m"]
+    assert "nonfinite" in CONTROL_SCHEMA["properties"]
+    messages, _ = read_log(path)                 # and the package reads them back as NaN
+    assert np.isnan(np.array(messages["/control"][0]["p"], dtype=float)[0])
+
+
+def test_strict_json_never_writes_nan_tokens():
+    text = strict_json({"a": [1.0, float("nan")], "b": {"c": float("-inf")}, "d": 2})
+    assert json.loads(text, parse_constant=refuse_constants) == {
+        "a": [1.0, None], "b": {"c": None}, "d": 2}
+
+
+def test_labels_that_share_a_slug_get_their_own_files():
+    names = log_names(["A B", "a-b", "a_b", "flight", "L2 k=1 E_max=0.05"])
+    assert names == {"A B": "a_b", "a-b": "a_b_2", "a_b": "a_b_3", "flight": "flight_2",
+                     "L2 k=1 E_max=0.05": "l2_k1_e_max0p05"}
+    assert len(set(names.values())) == len(names)
+
+
+def test_reproduce_keeps_every_condition_of_colliding_labels(tmp_path):
+    path = tmp_path / "two.toml"
+    path.write_text(MINIMAL.replace('[[conditions]]\nmethod = "l2"\n',
+                                    '[[conditions]]\nmethod = "l2"\nlabel = "A B"\n'
+                                    '[[conditions]]\nmethod = "raw"\nlabel = "a-b"\n'))
+    scenario = load_scenario(path)
+    reproduce(scenario, tmp_path / "out")
+    for evaluation in ("closed_loop", "shadow"):
+        files = sorted(p.name for p in (tmp_path / "out" / "logs" / evaluation).glob("*.mcap"))
+        conditions = {read_log(tmp_path / "out" / "logs" / evaluation / name)[1].get(
+            "condition") for name in files if name != "flight.mcap"}
+        assert conditions == {c.label for c in scenario.conditions} >= {"A B", "a-b"}, files
+        assert len(files) == len(conditions) + (evaluation == "shadow")
+    metrics = json.loads((tmp_path / "out" / "metrics.json").read_text(),
+                         parse_constant=refuse_constants)
+    assert set(metrics["closed_loop"]) >= {"A B", "a-b"}
