@@ -296,3 +296,76 @@ def test_ctrl_c_while_waiting_for_a_master_stops_at_once(ros_env):
     node.send_signal(signal.SIGINT)
     _, err = node.communicate(timeout=10)
     assert node.returncode == 130 and "Traceback" not in err, err
+
+
+def ros_md5(text, dependency_md5):
+    """The MD5 sum of a message definition by the ROS 1 rule, written out independently.
+
+    Comments and blank lines go; constants first, then each field as ``type name`` for a
+    built-in type (arrays keep their brackets) or ``<md5 of the type> name`` for a message.
+    """
+    import hashlib
+
+    lines = []
+    for raw in text.splitlines():
+        line = raw.split("#")[0].strip()
+        if not line:
+            continue
+        field_type, name = line.split()
+        base = field_type.split("[")[0]
+        lines.append(f"{dependency_md5[base]} {name}" if base in dependency_md5
+                     else f"{field_type} {name}")
+    return hashlib.md5("\n".join(lines).encode()).hexdigest()
+
+
+VECTOR3_MD5 = ros_md5("float64 x\nfloat64 y\nfloat64 z", {})
+
+
+def test_the_driver_types_have_the_drivers_md5_sums():
+    from safeteleop.apps.driver_messages import DRIVER_TYPES, definition, message_class
+
+    assert VECTOR3_MD5 == "4a842b65f413084dc2b10fb484ea7f17"      # geometry_msgs/Vector3
+    for type_name in DRIVER_TYPES:
+        generated = message_class(type_name)
+        assert generated._type == type_name
+        assert generated._md5sum == ros_md5(definition(type_name),
+                                            {"geometry_msgs/Vector3": VECTOR3_MD5})
+    # As ROS computes it for omni_common's own omni_msgs/OmniFeedback.msg:
+    assert message_class("omni_msgs/OmniFeedback")._md5sum == \
+        "e9083ac4fd95494e94fbb0c0f90b6c00"
+    assert message_class("omni_msgs/OmniButtonEvent").__slots__ == ["grey_button",
+                                                                     "white_button"]
+    with pytest.raises(ValueError, match="type_name"):
+        definition("omni_msgs/Nope")
+
+
+def test_a_driver_type_crosses_a_real_master_with_its_name_and_md5(ros_env):
+    import io
+
+    rospy = ros_bridge.import_rospy()
+    from safeteleop.apps.driver_messages import message_class
+
+    feedback = message_class("omni_msgs/OmniFeedback")
+    received = []
+    subscriber = rospy.Subscriber("/test/force_feedback", rospy.AnyMsg, received.append)
+    publisher = rospy.Publisher("/test/force_feedback", feedback, queue_size=10)
+    try:
+        def sent():
+            message = feedback()
+            message.force.x, message.force.y, message.force.z = 0.5, -1.25, 2.0
+            message.position.z = 0.1
+            publisher.publish(message)
+            return bool(received)
+
+        assert wait_for(sent, 20)
+    finally:
+        publisher.unregister()
+        subscriber.unregister()
+    header = received[0]._connection_header
+    assert header["type"] == "omni_msgs/OmniFeedback"
+    assert header["md5sum"] == "e9083ac4fd95494e94fbb0c0f90b6c00"
+    buffer = io.BytesIO()
+    received[0].serialize(buffer)
+    decoded = feedback().deserialize(buffer.getvalue())
+    assert (decoded.force.x, decoded.force.y, decoded.force.z) == (0.5, -1.25, 2.0)
+    assert decoded.position.z == 0.1
