@@ -352,19 +352,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt as stop:
         print("interrupted", file=sys.stderr, flush=True)
         return 128 + getattr(stop, "signum", 2)
-    except SystemError as error:
-        # A signal that arrived while compiled code called back into Python (Numba
-        # loading a cached kernel) surfaces as a SystemError caused by the interrupt.
+    except Exception as error:
+        # A signal that arrived inside C code (a class being made while NumPy or Numba
+        # load, a Numba dispatcher) surfaces as another error caused by the interrupt.
         interrupt = _interrupt_in(error)
-        if interrupt is None:
-            raise
-        print("interrupted", file=sys.stderr, flush=True)
-        return 128 + getattr(interrupt, "signum", 2)
-    except ValueError as error:  # a value or file that does not describe the experiment
-        return _refuse(error)
-    except OSError as error:  # the world at run time: a file system, a network
-        print(f"error: {error}", file=sys.stderr)
-        return 1
+        if interrupt is not None:
+            print("interrupted", file=sys.stderr, flush=True)
+            return 128 + getattr(interrupt, "signum", 2)
+        if isinstance(error, ValueError):  # a value or file that is not an experiment
+            return _refuse(error)
+        if isinstance(error, OSError):  # the world at run time: a file system, a network
+            print(f"error: {error}", file=sys.stderr)
+            return 1
+        raise
 
 
 def _parser() -> argparse.ArgumentParser:
