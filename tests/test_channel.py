@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy import stats
 
@@ -113,6 +113,9 @@ def test_the_receiver_keeps_the_newest_packet_and_counts_the_late_ones():
 
 
 @settings(max_examples=30)
+# An arrival a hair after a step (jitter 1e-10 s): the batch rounded it onto the step.
+@example(seed=0, delay=0.0, jitter=1e-10, loss=0.0, burst=0.0, duplicate=0.0, reorder=0.0,
+         distribution="uniform")
 @given(seed=st.integers(0, 2**31), delay=st.floats(0.0, 0.3), jitter=st.floats(0.0, 0.2),
        loss=st.floats(0.0, 0.6), burst=st.sampled_from([0.0, 1.0, 4.0]),
        duplicate=st.floats(0.0, 1.0), reorder=st.floats(0.0, 1.0),

@@ -46,6 +46,10 @@ LINKS = ("state", "command")
 _DRAWS = 6  # uniforms per packet: loss, duplicate, reorder, jitter, copy's reorder and jitter
 
 
+#: A packet counts as arrived at time t if it arrives by t + this (s): the rounding of
+#: a send time plus a delay. One rule for the real-time channel and the batch schedule.
+ARRIVAL_SLACK_S = 1e-12
+
 @dataclass(frozen=True)
 class ChannelModel:
     """One network link (see the module docstring); the default is the ideal link.
@@ -322,8 +326,13 @@ def schedule(model: ChannelModel, link: str, steps: int, dt: float,
         first[j], copy[j] = _fates(model, u[j], losses)
     sent = np.arange(steps)[:, None] * dt
     arrival = sent + np.minimum(first, copy)
-    # A packet is seen at the first instant i·dt at or after its arrival.
-    seen = np.ceil(np.round(arrival / dt, 9))
+    # A packet is seen at the first instant i·dt with arrival <= i·dt + ARRIVAL_SLACK_S, the
+    # rule of Channel.deliveries exactly: the division's estimate, then corrected by the
+    # comparison itself (the quotient can round across the step).
+    with np.errstate(invalid="ignore"):
+        seen = np.ceil((arrival - ARRIVAL_SLACK_S) / dt)
+        seen -= (seen - 1) * dt + ARRIVAL_SLACK_S >= arrival
+        seen += seen * dt + ARRIVAL_SLACK_S < arrival
     newest = np.full((steps, n), -1, dtype=np.int64)
     column = np.broadcast_to(np.arange(n), (steps, n))
     packet = np.broadcast_to(np.arange(steps)[:, None], (steps, n))
@@ -407,7 +416,7 @@ class Channel:
         receiver that wants every message.
         """
         arrived = []
-        while self._queue and self._queue[0][0] <= t + 1e-12:
+        while self._queue and self._queue[0][0] <= t + ARRIVAL_SLACK_S:
             arrival, _, sent, payload = heapq.heappop(self._queue)
             self.stats.delivered += 1
             arrived.append(Delivery(payload, sent, arrival))
