@@ -6,6 +6,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
@@ -77,7 +78,8 @@ def stop(process):
 
 
 class Recorder:
-    def __init__(self):
+    def __init__(self, force_type=None):
+        """Record the nodes' topics; the force as ``force_type`` (default WrenchStamped)."""
         rospy = ros_bridge.import_rospy()
         from geometry_msgs.msg import Twist, WrenchStamped
         from nav_msgs.msg import Odometry
@@ -87,7 +89,7 @@ class Recorder:
         self.subscribers = [
             rospy.Subscriber("/safeteleop/state", Float64MultiArray,
                              lambda m: self.state.append((time.monotonic(), np.array(m.data)))),
-            rospy.Subscriber("/phantom/force_feedback", WrenchStamped,
+            rospy.Subscriber("/phantom/force_feedback", force_type or WrenchStamped,
                              lambda m: self.force.append((time.monotonic(), m))),
             rospy.Subscriber("/uav/odom", Odometry,
                              lambda m: self.odom.append((time.monotonic(), m))),
@@ -369,3 +371,91 @@ def test_a_driver_type_crosses_a_real_master_with_its_name_and_md5(ros_env):
     decoded = feedback().deserialize(buffer.getvalue())
     assert (decoded.force.x, decoded.force.y, decoded.force.z) == (0.5, -1.25, 2.0)
     assert decoded.position.z == 0.1
+
+
+class OmniStandIn:
+    """The omni_common Touch driver's ROS side, written against its own message types:
+    PoseStamped (metres, x right, y away from the user, z up) on /phantom/pose,
+    OmniButtonEvent on /phantom/button, OmniFeedback taken on /phantom/force_feedback."""
+
+    def __init__(self):
+        rospy = ros_bridge.import_rospy()
+        from geometry_msgs.msg import PoseStamped
+
+        from safeteleop.apps.driver_messages import message_class
+
+        self.rospy = rospy
+        self.Pose = PoseStamped
+        self.Button = message_class("omni_msgs/OmniButtonEvent")
+        self.feedback = []
+        self.position = np.zeros(3)
+        self.pose = rospy.Publisher("/phantom/pose", PoseStamped, queue_size=1)
+        self.button = rospy.Publisher("/phantom/button", self.Button, queue_size=10)
+        self.subscriber = rospy.Subscriber(
+            "/phantom/force_feedback", message_class("omni_msgs/OmniFeedback"),
+            lambda m: self.feedback.append((time.monotonic(), m)))
+        self.publishing = True
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self):
+        while self.publishing:
+            pose = self.Pose()
+            pose.header.stamp = self.rospy.Time.now()
+            pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = self.position
+            pose.pose.orientation.w = 1.0
+            self.pose.publish(pose)
+            time.sleep(0.005)
+
+    def press(self, grey=0, white=0):
+        self.button.publish(self.Button(grey_button=grey, white_button=white))
+
+    def close(self):
+        self.publishing = False
+        self.thread.join(timeout=5)
+        for handle in (self.pose, self.button, self.subscriber):
+            handle.unregister()
+
+
+def test_the_omni_preset_speaks_the_touch_drivers_topics_and_buttons(ros_env):
+    from safeteleop.apps.driver_messages import message_class
+
+    # One process has one type per topic: the recorder listens as the driver does.
+    recorder = Recorder(force_type=message_class("omni_msgs/OmniFeedback"))
+    touch = OmniStandIn()
+    uav = start("uav", ros_env)
+    generator = start("generator", ros_env, "--device", "omni")
+    try:
+        def flying():
+            return len(recorder.state) > 5 and columns(recorder.state)["fault"][-1] == 0
+
+        assert wait_for(flying, 30), "the generator never flew with the omni preset"
+        touch.position = np.array([0.0, 0.02, 0.0])       # 2 cm away from the user
+        assert wait_for(lambda: columns(recorder.state)["p"][-1, 1] > 0.3, 20), \
+            "a push away from the user did not fly the UAV forward"
+        assert touch.feedback, "no OmniFeedback reached the driver"
+        _, last = touch.feedback[-1]
+        assert last._type == "omni_msgs/OmniFeedback"
+        assert (last.position.x, last.position.y, last.position.z) == (0.0, 0.02, 0.0)
+        assert columns(recorder.state)["x2d"][-1, 1] > 0.1
+        touch.press(white=1)                                # clutch: command zero
+        assert wait_for(lambda: np.allclose(columns(recorder.state)["x2d"][-1], 0.0), 5)
+        touch.position = np.array([0.0, 0.05, 0.0])         # re-centre while held
+        time.sleep(0.3)                                     # (the poses arrive)
+        touch.press(white=0)                                # let go: the new home
+        time.sleep(0.5)
+        assert np.allclose(columns(recorder.state)["x2d"][-1], 0.0)
+        touch.publishing = False                            # the driver stops: a fault
+        assert wait_for(lambda: int(columns(recorder.state)["fault"][-1]) & 2, 5)
+        touch.publishing = True
+        touch.thread = threading.Thread(target=touch._run, daemon=True)
+        touch.thread.start()
+        assert wait_for(lambda: columns(recorder.state)["fault"][-1] == 16, 5)  # not armed
+        touch.press(grey=1)                                 # the grey button re-arms
+        touch.press(grey=0)
+        assert wait_for(lambda: columns(recorder.state)["fault"][-1] == 0, 5)
+    finally:
+        for node in (uav, generator):
+            stop(node)
+        touch.close()
+        recorder.close()

@@ -221,16 +221,20 @@ def run_ros(args: argparse.Namespace) -> int:
         return 2
     if args.node == "launch":
         return ros_bridge.launch(args.scenario, args.method, args.k, args.E_max,
-                                 args.energy_rate)
+                                 args.energy_rate, args.device)
+    from safeteleop.apps.ros_devices import DEVICES
+
     scenario = load_scenario(args.scenario)
+    device = DEVICES[args.device]
     try:
-        axis_map = ros_bridge.AxisMap(tuple(args.axis_map.split(",")))
+        axis_map = ros_bridge.AxisMap(tuple((args.axis_map or ",".join(device.axis_map))
+                                            .split(",")))
         condition = condition_for(args.method, k=args.k, E_max=args.E_max,
                                   energy_rate=args.energy_rate)
         condition.law.create(scenario.barriers, scenario.dt, scenario.K)  # checked before ROS
     except ValueError as error:
         return _refuse(error)
-    options: dict[str, object] = {"axis_map": axis_map}
+    options: dict[str, object] = {"axis_map": axis_map, "device": device}
     if args.node == "operator":
         options["rate_hz"] = args.rate
     if args.node == "uav":
@@ -268,8 +272,9 @@ def run_fly(args: argparse.Namespace) -> int:
     try:  # from here on the log exists: every way out finishes it
         if args.input == "ros":
             from safeteleop.apps import ros_bridge
+            from safeteleop.apps.ros_devices import DEVICES
 
-            ros_bridge.feed_live_session(session)
+            ros_bridge.feed_live_session(session, DEVICES[args.device])
         page = LivePage(session, host=args.host, port=args.port)
         print(f"safeteleop fly: open {page.url} (3D view {page.viser_url}); "
               f"recording to {log}; Ctrl-C to stop", flush=True)
@@ -369,6 +374,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _parser() -> argparse.ArgumentParser:
     """Return the parser of every subcommand (with help and defaults on every flag)."""
+    from safeteleop.apps.ros_devices import DEVICES
     from safeteleop.config.laws import RATES
     from safeteleop.law.registry import METHODS
     from safeteleop.loop.plants import PLANTS
@@ -424,8 +430,12 @@ def _parser() -> argparse.ArgumentParser:
     ros.add_argument("--scenario", default="paper_wall", help="scenario name or TOML file")
     ros.add_argument("--energy-rate", default="paper", choices=RATES,
                      help="tank rate: the paper's or the exact sampled one (default: paper)")
-    ros.add_argument("--axis-map", default="+x,-z,+y",
-                     help="device axis of each world axis (default +x,-z,+y)")
+    ros.add_argument("--device", choices=tuple(DEVICES), default="generic",
+                     help="haptic device driver: its topics, force type, units and axes "
+                          "(default: generic PoseStamped/WrenchStamped)")
+    ros.add_argument("--axis-map", default=None,
+                     help="device axis of each world axis, e.g. +x,-z,+y (default: the "
+                          "device preset's)")
     ros.add_argument("--rate", type=_bounded(0.0, strict=True, maximum=10_000.0),
                      default=200.0, help="loop rate of the uav and operator nodes, Hz "
                                          "(default: 200)")
@@ -436,6 +446,8 @@ def _parser() -> argparse.ArgumentParser:
                      help="double integrator or MuJoCo quadrotor (default: point)")
     fly.add_argument("--input", choices=("keyboard", "gamepad", "operator", "ros"),
                      default="keyboard", help="who flies (default: keyboard)")
+    fly.add_argument("--device", choices=tuple(DEVICES), default="generic",
+                     help="with --input ros: the device driver's preset (default: generic)")
     fly.add_argument("--host", default="127.0.0.1", help="interface to bind (default local)")
     fly.add_argument("--port", type=_port, default=8080,
                      help="page port, 0 to 65535 (0: any free one; default 8080)")

@@ -17,7 +17,7 @@ import importlib
 from importlib import resources
 from typing import Any
 
-from safeteleop.apps.ros_bridge import import_rospy
+from safeteleop.apps.rospy_env import import_rospy
 
 #: The driver message types safeteleop ships definitions of.
 DRIVER_TYPES = ("omni_msgs/OmniFeedback", "omni_msgs/OmniButtonEvent",

@@ -26,6 +26,11 @@ fresh data, and after a pose fault a re-arm: a ``std_msgs/Empty`` on
 ``/safeteleop/arm`` with the stylus at rest. Faults are logged and published as
 diagnostics, with their counts. The ``uav`` node zeroes a command older than 0.5 s.
 
+Devices: ``device`` (:data:`~safeteleop.apps.ros_devices.DEVICES`) sets the driver's pose
+and force topics, its force message type (``WrenchStamped``, ``omni_msgs/OmniFeedback``,
+``geomagic_control/DeviceFeedback``), its pose unit and axes, and its buttons (omni: grey
+re-arms, white clutches); private parameters override each (``_axis_map``, ``_scale``).
+
 Axes: ``axis_map`` gives, for each world axis, the device axis and sign it comes from
 (default ``("+x", "-z", "+y")``: the Touch's x is world x, pushing the stylus away from
 you (−z) flies forward (+y), up is up). Forces are mapped back with the inverse.
@@ -46,6 +51,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from safeteleop.apps.driver_messages import message_class
+from safeteleop.apps.ros_devices import DEVICES, DevicePreset
+from safeteleop.apps.rospy_env import import_rospy
 from safeteleop.config.laws import Condition
 from safeteleop.config.scenario import Scenario
 from safeteleop.loop.device import DeviceProfile
@@ -58,7 +66,6 @@ from safeteleop.validation import FloatArray
 if TYPE_CHECKING:
     from safeteleop.apps.live.session import LiveSession
 
-DEBIAN_PYTHON = "/usr/lib/python3/dist-packages"
 #: Order of the values in a ``/safeteleop/state`` message (m = scenario dimension).
 STATE_FIELDS = ("t", "p[m]", "v[m]", "x2d[m]", "F_ref[m]", "F[m]", "energy", "h_min",
                 "pose_age_s", "odom_age_s", "fault")
@@ -68,28 +75,6 @@ FAULT_BITS = {Fault.STALE_STATE: 1, Fault.STALE_INPUT: 2, Fault.NONFINITE_STATE:
               Fault.NONFINITE_INPUT: 8}
 NOT_ARMED, WAITING = 16, 32
 FAULT_NONE = 0
-
-
-def import_rospy() -> Any:
-    """Return the ``rospy`` module, adding Debian's Python path if needed.
-
-    Returns
-    -------
-    module
-        ``rospy``.
-
-    Raises
-    ------
-    ImportError
-        When ROS 1 is not installed.
-    """
-    try:
-        import rospy
-    except ImportError:
-        if DEBIAN_PYTHON not in sys.path:
-            sys.path.append(DEBIAN_PYTHON)
-        import rospy
-    return rospy
 
 
 #: How long a node waits for the ROS master at start before it gives up, s.
@@ -195,6 +180,11 @@ class Topics:
     cmd_vel: str = "/uav/cmd_vel"
     state: str = "/safeteleop/state"
 
+    @classmethod
+    def for_device(cls, device: DevicePreset) -> Topics:
+        """Return the default topics with the device preset's pose and force topics."""
+        return cls(pose=device.pose_topic, force=device.force_topic)
+
 
 def _vector(msg: Any) -> FloatArray:
     return np.array([msg.x, msg.y, msg.z])
@@ -217,11 +207,17 @@ class GeneratorNode:
         Stylus position (device frame, m) that means zero displacement.
     stale_pose_s, stale_odom_s : float
         Watchdog timeouts, s.
+    device : DevicePreset
+        The driver's force type, pose unit and buttons
+        (:data:`~safeteleop.apps.ros_devices.DEVICES`). With buttons, the grey one re-arms
+        after a fault (stylus at rest) and the white one is a clutch: while it is held the
+        command is zero, and where it is let go becomes the new home.
     """
 
     def __init__(self, scenario: Scenario, condition: Condition, topics: Topics = Topics(),
                  axis_map: AxisMap = AxisMap(), home: Sequence[float] = (0.0, 0.0, 0.0),
-                 stale_pose_s: float = 0.5, stale_odom_s: float = 0.1) -> None:
+                 stale_pose_s: float = 0.5, stale_odom_s: float = 0.1,
+                 device: DevicePreset = DEVICES["generic"]) -> None:
         rospy = import_rospy()
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PoseStamped, Twist, WrenchStamped
@@ -245,6 +241,9 @@ class GeneratorNode:
         self.output = self.station.output
         self.pose: tuple[float, FloatArray] | None = None
         self.odom: tuple[float, FloatArray, FloatArray] | None = None
+        self.device_preset = device
+        self.raw_position = np.zeros(3)  # the last pose, in the driver's units
+        self.clutched = False
         self.fault = FAULT_NONE
         self.reason = "waiting for the stylus pose and the odometry"
         self.steps = 0
@@ -256,8 +255,12 @@ class GeneratorNode:
         rospy.Subscriber(topics.pose, PoseStamped, self._on_pose, queue_size=1,
                          tcp_nodelay=True)
         rospy.Subscriber(topics.odom, Odometry, self._on_odom, queue_size=1, tcp_nodelay=True)
+        if device.button_topic is not None:
+            rospy.Subscriber(device.button_topic,
+                             message_class("omni_msgs/OmniButtonEvent"), self._on_button,
+                             queue_size=10)
         self.cmd = rospy.Publisher(topics.cmd_vel, Twist, queue_size=1, tcp_nodelay=True)
-        self.force = rospy.Publisher(topics.force, WrenchStamped, queue_size=1,
+        self.force = rospy.Publisher(topics.force, device.message_type(), queue_size=1,
                                      tcp_nodelay=True)
         self.state = rospy.Publisher(topics.state, Float64MultiArray, queue_size=100)
         self.diagnostics = rospy.Publisher("/diagnostics", DiagnosticArray, queue_size=10)
@@ -267,8 +270,20 @@ class GeneratorNode:
         return time.monotonic() - self._start
 
     def _on_pose(self, msg: Any) -> None:
-        d = _vector(msg.pose.position) - self.home
+        self.raw_position = _vector(msg.pose.position)
+        d = self.raw_position * self.device_preset.scale - self.home
         self.pose = (self._clock(), d)
+
+    def _on_button(self, msg: Any) -> None:
+        if msg.grey_button:
+            self._on_arm(msg)
+        held = bool(msg.white_button)
+        if self.clutched and not held:  # let go: here is the new centre
+            self.home = self.raw_position * self.device_preset.scale
+        if held != self.clutched:
+            self.rospy.loginfo("safeteleop generator: clutch %s",
+                               "held: command zero" if held else "released: new home")
+        self.clutched = held
 
     def _on_odom(self, msg: Any) -> None:
         p = _vector(msg.pose.pose.position)[: self.m]
@@ -302,7 +317,7 @@ class GeneratorNode:
         self.reason = reason
 
     def _tick(self, _event: Any) -> None:
-        Twist, WrenchStamped, Float64MultiArray, _ = self._messages
+        Twist, _, Float64MultiArray, _ = self._messages
         now = self._clock()
         m = self.m
         pose, odom = self.pose, self.odom
@@ -310,24 +325,20 @@ class GeneratorNode:
         odom_age = now - odom[0] if odom else math.inf
         p = odom[1] if odom else np.zeros(m)
         v = odom[2] if odom else np.zeros(m)
-        step = self.station.control(now, p, v, self.W @ pose[1] if pose else np.zeros(m),
-                                    pose[0] if pose else -math.inf,
+        d = self.W @ pose[1] if pose and not self.clutched else np.zeros(m)
+        step = self.station.control(now, p, v, d, pose[0] if pose else -math.inf,
                                     state_arrival=odom[0] if odom else -math.inf)
         x2d, F, F_ref = step.x2d, step.F, step.F_ref
         verdict = self.station.verdict
         fault = sum(FAULT_BITS[f] for f in verdict.active)
         if not verdict.enabled and not verdict.active:
             fault = WAITING if verdict.waiting else NOT_ARMED
-        self._report(fault, verdict.reason)
+        self._report(fault, verdict.reason + ("; clutch held" if self.clutched else ""))
         command = Twist()
         command.linear.x, command.linear.y, command.linear.z = (*x2d, 0.0, 0.0)[:3]
         self.cmd.publish(command)
-        wrench = WrenchStamped()
-        wrench.header.stamp = self.rospy.Time.now()
-        wrench.header.frame_id = "device"
-        device_force = self.W.T @ self.output.tick()
-        wrench.wrench.force.x, wrench.wrench.force.y, wrench.wrench.force.z = device_force
-        self.force.publish(wrench)
+        self.force.publish(self.device_preset.force_message(self.W.T @ self.output.tick(),
+                                                            self.raw_position))
         h_min = float(step.h.min())
         values = [self.steps * self.scenario.dt, *p, *v, *x2d, *F_ref, *F,
                   float(self.generator.energy), h_min, min(pose_age, 1e9),
@@ -430,36 +441,39 @@ class OperatorNode:
         Stylus position (device frame, m) of zero displacement.
     rate_hz : float
         Device loop rate here (the hand is discretised at it).
+    device : DevicePreset
+        The driver it stands in for: its force type and pose unit.
     """
 
     def __init__(self, scenario: Scenario, topics: Topics = Topics(),
                  axis_map: AxisMap = AxisMap(), home: Sequence[float] = (0.0, 0.0, 0.0),
-                 rate_hz: float = 200.0) -> None:
+                 rate_hz: float = 200.0, device: DevicePreset = DEVICES["generic"]) -> None:
         rospy = import_rospy()
-        from geometry_msgs.msg import PoseStamped, WrenchStamped
+        from geometry_msgs.msg import PoseStamped
 
         self.rospy = rospy
         self.m = scenario.dim
-        device: DeviceProfile = replace(scenario.device, servo_rate_hz=rate_hz)
-        self.operator = SimulatedOperator(scenario.operator, scenario.plan, device)
+        profile: DeviceProfile = replace(scenario.device, servo_rate_hz=rate_hz)
+        self.operator = SimulatedOperator(scenario.operator, scenario.plan, profile)
         self.W = axis_map.matrix(self.m)
         self.home = np.asarray(home, dtype=float)
         self.felt = np.zeros(self.m)
         self._pose_type = PoseStamped
-        rospy.Subscriber(topics.force, WrenchStamped, self._on_force, queue_size=1,
+        self.device_preset = device
+        rospy.Subscriber(topics.force, device.message_type(), self._on_force, queue_size=1,
                          tcp_nodelay=True)
         self.pose = rospy.Publisher(topics.pose, PoseStamped, queue_size=1, tcp_nodelay=True)
         self.timer = rospy.Timer(rospy.Duration.from_sec(1.0 / rate_hz), self._tick)
 
     def _on_force(self, msg: Any) -> None:
-        self.felt = self.W @ _vector(msg.wrench.force)
+        self.felt = self.W @ self.device_preset.read_force(msg)
 
     def _tick(self, _event: Any) -> None:
         d = self.operator.step(self.felt)
         pose = self._pose_type()
         pose.header.stamp = self.rospy.Time.now()
         pose.header.frame_id = "device"
-        position = self.home + self.W.T @ d
+        position = (self.home + self.W.T @ d) / self.device_preset.scale
         pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = position
         pose.pose.orientation.w = 1.0
         self.pose.publish(pose)
@@ -483,14 +497,23 @@ def run_node(kind: str, scenario: Scenario, condition: Condition | None = None,
     rospy = import_rospy()
     wait_for_master()
     rospy.init_node(f"safeteleop_{kind}", anonymous=False)
-    # ROS private parameters override the topic names (e.g. _pose_topic:=/my/pose).
-    topics = options.get("topics", Topics())
+    # ROS private parameters override the preset (e.g. _pose_topic:=/my/pose, _scale:=0.001,
+    # _axis_map:=+x,+y,+z).
+    device = options.get("device", DEVICES["generic"])
+    topics = options.get("topics", Topics.for_device(device))
     overrides = {name: rospy.get_param(f"~{name}_topic", getattr(topics, name))
                  for name in ("pose", "force", "odom", "cmd_vel", "state")}
     options["topics"] = Topics(**overrides)
+    axis_map = options.get("axis_map") or AxisMap(device.axis_map)
+    options["axis_map"] = AxisMap(tuple(str(rospy.get_param(
+        "~axis_map", ",".join(axis_map.spec))).split(",")))
+    scale = float(rospy.get_param("~scale", device.scale))
+    if not (math.isfinite(scale) and scale > 0):
+        raise ValueError(f"_scale must be a finite number > 0, got {scale!r}")
+    options["device"] = replace(device, scale=scale)
     if kind == "uav":
-        options.pop("axis_map", None)
-        options.pop("home", None)
+        for name in ("axis_map", "home", "device"):
+            options.pop(name, None)
     if kind == "generator":
         assert condition is not None
         GeneratorNode(scenario, condition, **options)
@@ -503,47 +526,52 @@ def run_node(kind: str, scenario: Scenario, condition: Condition | None = None,
     rospy.spin()
 
 
-def feed_live_session(session: LiveSession) -> None:
+def feed_live_session(session: LiveSession, device: DevicePreset = DEVICES["generic"],
+                      axis_map: AxisMap | None = None) -> None:
     """Feed a live session (``safeteleop fly --input ros``) from a haptic device over ROS.
 
-    The stylus pose (``Topics.pose``) becomes the session's input, and the session's
-    device output (limited, ramped, zero in the safe state) is published as the device
-    force at 100 Hz, both through the default :class:`AxisMap`.
+    The stylus pose (the preset's pose topic, in its unit) becomes the session's input, and
+    the session's device output (limited, ramped, zero in the safe state) is published as
+    the preset's force message at 100 Hz, both through the preset's axis map (or
+    ``axis_map``).
 
     Parameters
     ----------
     session : LiveSession
         The session to feed (its input channel and device output).
+    device : DevicePreset
+        The driver (:data:`~safeteleop.apps.ros_devices.DEVICES`).
+    axis_map : AxisMap, optional
+        Device ↔ world axes (default: the preset's).
     """
     import threading
 
     rospy = import_rospy()
-    from geometry_msgs.msg import PoseStamped, WrenchStamped
+    from geometry_msgs.msg import PoseStamped
 
     wait_for_master()
     rospy.init_node("safeteleop_fly", anonymous=True, disable_signals=True)
-    topics = Topics()
-    W = AxisMap().matrix(session.dim)
+    topics = Topics.for_device(device)
+    W = (axis_map or AxisMap(device.axis_map)).matrix(session.dim)
+    raw = np.zeros(3)
 
     def on_pose(msg: Any) -> None:
-        session.input.update(W @ _vector(msg.pose.position), "ros")
+        raw[:] = _vector(msg.pose.position)
+        session.input.update(W @ (raw * device.scale), "ros")
 
     rospy.Subscriber(topics.pose, PoseStamped, on_pose, queue_size=1, tcp_nodelay=True)
-    publisher = rospy.Publisher(topics.force, WrenchStamped, queue_size=1)
+    publisher = rospy.Publisher(topics.force, device.message_type(), queue_size=1)
 
     def feed() -> None:
         while not session.stop_event.is_set():
-            force = W.T @ session.output.force_n
-            wrench = WrenchStamped()
-            wrench.header.stamp = rospy.Time.now()
-            wrench.wrench.force.x, wrench.wrench.force.y, wrench.wrench.force.z = force
-            publisher.publish(wrench)
+            publisher.publish(device.force_message(W.T @ session.output.force_n, raw))
             time.sleep(0.01)
 
     threading.Thread(target=feed, daemon=True).start()
 
 
-def launch(scenario: str, method: str, k: float, E_max: float, energy_rate: str) -> int:
+def launch(scenario: str, method: str, k: float, E_max: float, energy_rate: str,
+           device: str = "generic") -> int:
     """Run ``roslaunch safeteleop teleop.launch`` (the three nodes) and wait for it.
 
     Parameters
@@ -556,6 +584,8 @@ def launch(scenario: str, method: str, k: float, E_max: float, energy_rate: str)
         Its parameters.
     energy_rate : str
         ``paper`` or ``sampled``.
+    device : str
+        The device preset the generator and the stand-in operator speak.
 
     Returns
     -------
@@ -578,7 +608,7 @@ def launch(scenario: str, method: str, k: float, E_max: float, energy_rate: str)
                        [root, os.environ.get("ROS_PACKAGE_PATH", "")]).strip(os.pathsep))
         command = ["roslaunch", "safeteleop", "teleop.launch", f"scenario:={scenario}",
                    f"method:={method}", f"k:={k}", f"E_max:={E_max}",
-                   f"energy_rate:={energy_rate}"]
+                   f"energy_rate:={energy_rate}", f"device:={device}"]
         return _supervise(subprocess.Popen(command, env=env, start_new_session=True))
 
 

@@ -5,11 +5,13 @@
   <arg name="k" default="1.0"/>
   <arg name="E_max" default="0.05"/>
   <arg name="energy_rate" default="paper"/>
+  <arg name="device" default="generic"/>
   <node pkg="safeteleop" type="safeteleop_node" name="safeteleop_uav" output="screen"
         args="uav --scenario $(arg scenario)" required="true"/>
   <node pkg="safeteleop" type="safeteleop_node" name="safeteleop_generator" output="screen"
         args="generator --scenario $(arg scenario) --method $(arg method) --k $(arg k)
-              --E-max $(arg E_max) --energy-rate $(arg energy_rate)" required="true"/>
+              --E-max $(arg E_max) --energy-rate $(arg energy_rate) --device $(arg device)"
+        required="true"/>
   <node pkg="safeteleop" type="safeteleop_node" name="safeteleop_operator" output="screen"
-        args="operator --scenario $(arg scenario)"/>
+        args="operator --scenario $(arg scenario) --device $(arg device)"/>
 </launch>
