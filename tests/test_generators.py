@@ -226,3 +226,8 @@ def test_bad_step_shapes_are_rejected():
         generator.step([0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
     with pytest.raises(ValueError, match="p, v and x2d must have one shape"):
         generator.step([0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0])
+
+
+def test_a_one_dimensional_scene_is_refused_by_name():
+    with pytest.raises(ValueError, match=r"m >= 2 .*got m = 1"):
+        stp.L2GainGenerator([stp.HalfSpace([1.0], -1.0)], 0.05)

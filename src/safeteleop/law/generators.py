@@ -147,6 +147,9 @@ class CBFGenerator(abc.ABC):
                  backend: Backend | str = Backend.NUMBA) -> None:
         self.barriers = as_barriers(barriers)
         self.dim = barriers_dim(self.barriers)
+        if self.dim is not None and self.dim < 2:
+            raise ValueError(f"barriers must be in m >= 2 dimensions (the UAV moves at least in "
+                             f"a plane), got m = {self.dim}")
         self.dt = validation.positive("dt", dt)
         self.K = validation.gains(K)
         self.k = validation.positive("k", k)
@@ -198,7 +201,7 @@ class CBFGenerator(abc.ABC):
     def _bind(self, shape: tuple[int, ...]) -> None:
         if len(shape) == 0 or (self.dim is not None and shape[-1] != self.dim) \
                 or shape[-1] < 2:
-            expected = f"(..., {self.dim})" if self.dim is not None else "(..., m>=2)"
+            expected = f"(..., {self.dim})" if self.dim is not None else "(..., m) with m >= 2"
             raise ValueError(f"p must have shape {expected}, got {shape}")
         count = int(np.prod(shape[:-1], dtype=np.int64))
         if self._shape is None:
