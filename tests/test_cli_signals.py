@@ -44,3 +44,43 @@ def test_fly_stops_cleanly_at_any_moment(tmp_path, signum, after_s):
     assert not list(tmp_path.rglob("*.part"))
     if after_s >= 4.0:  # flying by then: the log is there, finished
         assert list((tmp_path / "flights").glob("flight-*.mcap")), out
+
+
+def test_an_interrupt_wrapped_by_c_code_still_reads_interrupted(tmp_path, monkeypatch, capsys):
+    """A KeyboardInterrupt that a Numba dispatcher turned into a SystemError mid-run."""
+    from safeteleop.apps import cli
+    from safeteleop.io.recording import McapRecorder
+    from safeteleop.study import reproduce
+
+    def interrupted(scenario, out, **_):
+        McapRecorder(out / "logs" / "closed_loop" / "cut.mcap")  # left open by the signal
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as stop:
+            raise SystemError("<built-in function dispatch> returned a result with an "
+                              "exception set") from stop
+
+    monkeypatch.setattr(reproduce, "reproduce", interrupted)
+    assert cli.main(["reproduce", "--out", str(tmp_path)]) == 130
+    assert "interrupted" in capsys.readouterr().out
+    assert (tmp_path / "logs" / "closed_loop" / "cut.mcap").exists()
+    assert not list(tmp_path.rglob("*.part"))
+
+
+def test_a_signal_swallowed_in_a_callback_is_delivered_again(monkeypatch):
+    """A handler that ran inside a garbage collector's callback: the exception was lost."""
+    import types
+
+    from safeteleop.apps import cli
+
+    with pytest.raises(KeyboardInterrupt):
+        cli._redeliver(types.SimpleNamespace(exc_value=KeyboardInterrupt()))
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline:
+            time.sleep(0.01)
+    seen = []
+    monkeypatch.setattr(sys, "__unraisablehook__", seen.append)
+    other = types.SimpleNamespace(exc_value=ValueError("x"))
+    cli._redeliver(other)  # any other error is printed as before
+    time.sleep(0.1)
+    assert seen == [other]

@@ -75,3 +75,56 @@ def test_reproduce_keeps_every_condition_of_colliding_labels(tmp_path):
     metrics = json.loads((tmp_path / "out" / "metrics.json").read_text(),
                          parse_constant=refuse_constants)
     assert set(metrics["closed_loop"]) >= {"A B", "a-b"}
+
+
+def test_a_signal_while_a_log_is_finished_waits_until_it_has_its_name(tmp_path, monkeypatch):
+    """SIGINT or SIGTERM while the index is written: held, then delivered as before."""
+    import signal
+
+    from mcap.writer import Writer
+
+    def terminate(signum, _frame):
+        raise TimeoutError(f"signal {signum}")  # any handler: it must run, after the rename
+
+    previous = signal.signal(signal.SIGTERM, terminate)
+    interrupt = signal.getsignal(signal.SIGINT)
+    finish = Writer.finish
+
+    def finish_signalled(writer):
+        signal.raise_signal(signal.SIGINT)
+        signal.raise_signal(signal.SIGTERM)
+        assert not path.exists()  # neither handler has run yet
+        finish(writer)
+
+    monkeypatch.setattr(Writer, "finish", finish_signalled)
+    path = tmp_path / "held.mcap"
+    try:
+        recorder = McapRecorder(path)
+        recorder.control(step(0.0, 1.0))
+        try:
+            recorder.close()
+        except KeyboardInterrupt:  # the first signal caught is the one delivered
+            pass
+        else:
+            raise AssertionError("the held SIGINT was not delivered")
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    assert signal.getsignal(signal.SIGINT) is interrupt
+    assert path.exists() and not path.with_name("held.mcap.part").exists()
+    messages, _ = read_log(path)
+    assert len(messages["/control"]) == 1
+
+
+def test_logs_a_signal_left_open_are_finished_on_the_way_out(tmp_path):
+    from safeteleop.io.recording import finish_open_logs
+
+    finish_open_logs()
+    kept = McapRecorder(tmp_path / "left.mcap")  # as if a signal came before ``with``
+    kept.servo(0.0, np.zeros(2), np.zeros(2))
+    with McapRecorder(tmp_path / "done.mcap"):
+        pass
+    assert finish_open_logs() == 1
+    assert finish_open_logs() == 0 and kept.closed
+    messages, _ = read_log(tmp_path / "left.mcap")
+    assert len(messages["/servo"]) == 1
+    assert not list(tmp_path.glob("*.part"))

@@ -98,8 +98,37 @@ class Terminated(KeyboardInterrupt):
     signum = 15
 
 
+#: Every SIGINT and SIGTERM :func:`main` was sent, in order (its exit status says so).
+_RECEIVED: list[int] = []
+
+
 def _terminate(signum: int, _frame: object) -> None:
+    _RECEIVED.append(signum)
     raise Terminated()
+
+
+def _interrupt(signum: int, _frame: object) -> None:
+    _RECEIVED.append(signum)
+    raise KeyboardInterrupt()
+
+
+def _redeliver(unraisable: object) -> None:
+    """``sys.unraisablehook``: send again a signal whose exception was swallowed.
+
+    A signal's handler runs wherever the interpreter is, a garbage collector's callback
+    or a ``__del__`` included, where an exception cannot propagate: CPython prints
+    "Exception ignored" and the command would go on. The signal is delivered again from
+    another thread, so that it lands in the main program a moment later.
+    """
+    import _thread
+
+    error = getattr(unraisable, "exc_value", None)
+    if isinstance(error, KeyboardInterrupt):
+        # The low-level thread, which does not wait to be started (a wait here could be
+        # cut by the signal itself), sends it after this hook and its callback are left.
+        _thread.start_new_thread(_interrupt_main_soon, (getattr(error, "signum", 2),))
+        return
+    sys.__unraisablehook__(unraisable)  # type: ignore[arg-type]
 
 
 def _channel(text: str) -> ChannelModel:
@@ -138,7 +167,11 @@ def run_reproduce(scenario_path: str | None, out: Path, duration: float | None,
             metrics = reproduce(scenario, out, plant=plant, video=video,
                                 progress=lambda what: bar.update(task, advance=1,
                                                                  description=what))
-        except KeyboardInterrupt as stop:
+        except BaseException as error:
+            stop = _interrupt_in(error)  # also one raised inside a Numba dispatcher
+            if stop is None:
+                raise
+            _finish_logs()
             console.print("[yellow]interrupted[/yellow]: the logs written so far are closed "
                           f"and readable under {out / 'logs'}")
             return 128 + getattr(stop, "signum", 2)
@@ -345,6 +378,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     import signal
 
     signal.signal(signal.SIGTERM, _terminate)  # before anything heavy is imported
+    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # not if ignored
+        signal.signal(signal.SIGINT, _interrupt)
+    sys.unraisablehook = _redeliver
     try:
         parser = _parser()
         arguments = list(sys.argv[1:] if argv is None else argv)
@@ -355,6 +391,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             return done.code if isinstance(done.code, int) else 2
         return _run(parser, args)
     except KeyboardInterrupt as stop:
+        _finish_logs()
         print("interrupted", file=sys.stderr, flush=True)
         return 128 + getattr(stop, "signum", 2)
     except Exception as error:
@@ -362,6 +399,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         # load, a Numba dispatcher) surfaces as another error caused by the interrupt.
         interrupt = _interrupt_in(error)
         if interrupt is not None:
+            _finish_logs()
             print("interrupted", file=sys.stderr, flush=True)
             return 128 + getattr(interrupt, "signum", 2)
         if isinstance(error, ValueError):  # a value or file that is not an experiment
@@ -490,6 +528,13 @@ def _interrupt_in(error: BaseException) -> KeyboardInterrupt | None:
     return None
 
 
+def _finish_logs() -> None:
+    """Finish any log an interrupt left open (none unless the recorder was loaded)."""
+    recording = sys.modules.get("safeteleop.io.recording")
+    if recording is not None:
+        recording.finish_open_logs()
+
+
 def _refuse(error: Exception) -> int:
     """Say on stderr why a command cannot start; return its exit status, 2."""
     print(f"error: {error}", file=sys.stderr)
@@ -530,17 +575,38 @@ def entry() -> None:
     :func:`main` returns; it then exits at once with 130 or 143. (Exiting through the
     interpreter's shutdown instead can turn a handled Ctrl-C into death by SIGINT: CPython
     remembers a ``KeyboardInterrupt`` that passed through a nested code run, such as a
-    module that NumPy imports from C, even when the program caught it.)
+    module that NumPy imports from C, even when the program caught it.) A signal that
+    comes after :func:`main` has returned, while the interpreter shuts down, ends the
+    program the same way: its work is done, nothing is left to finish.
     """
-    code = main()
-    if code in (128 + 2, 128 + 15):
-        import logging
+    import signal
 
-        logging.shutdown()
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(code)
+    code = main()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, _exit_now)
+    if _RECEIVED:  # a signal came, even one the program could only note: say so
+        code = 128 + _RECEIVED[0]
+    if code in (128 + 2, 128 + 15):
+        _exit_now(code - 128, None)
     sys.exit(code)
+
+
+def _interrupt_main_soon(signum: int) -> None:
+    import _thread
+    import time
+
+    time.sleep(0.01)
+    _thread.interrupt_main(signum)
+
+
+def _exit_now(signum: int, _frame: object) -> None:
+    """Flush what was said and exit with ``128 + signum``, skipping the shutdown."""
+    import logging
+
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(128 + signum)
 
 
 if __name__ == "__main__":

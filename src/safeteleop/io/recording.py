@@ -28,8 +28,12 @@ to ``NAME`` once finished, so a file under its final name is always complete.
 from __future__ import annotations
 
 import json
+import signal
 import struct
+import threading
 from collections import defaultdict
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from types import TracebackType
 from typing import IO, Any
@@ -40,6 +44,10 @@ from mcap.writer import Writer
 
 from safeteleop.loop.faults import Fault
 from safeteleop.loop.station import ControlStep
+
+#: Recorders not yet finished: :func:`finish_open_logs` finishes them on the way out.
+#: Held strongly: a recorder that a signal separated from its ``with`` has no other owner.
+_OPEN: set[McapRecorder] = set()
 
 #: Chunk size of the logs: what a SIGKILL can lose at most (see :func:`repair`).
 CHUNK_BYTES = 64 * 1024
@@ -177,6 +185,7 @@ class McapRecorder:
             # Small chunks: a run killed outright (SIGKILL) loses at most the last one.
             self._writer = Writer(self._file, chunk_size=CHUNK_BYTES)
             self._start(metadata)
+            _OPEN.add(self)
         except BaseException:
             if self._file is not None:
                 self._file.close()
@@ -270,17 +279,21 @@ class McapRecorder:
 
     def close(self) -> None:
         """Finish the file (summary, index, footer) and give it its name; safe to repeat."""
-        if not self.closed:
-            self.closed = True
-            assert self._file is not None
-            try:
-                summary = {"faults": self._counts, **self.summary}
-                self._writer.add_metadata("safeteleop.summary",
-                                          {k: strict_json(v) for k, v in summary.items()})
-                self._writer.finish()
-            finally:
-                self._file.close()
-            self.partial.replace(self.path)
+        # A signal while the index is written would cut it short: it is held until the
+        # file has its name, then delivered as it would have been.
+        with _signals_held():
+            if not self.closed:
+                self.closed = True
+                _OPEN.discard(self)
+                assert self._file is not None
+                try:
+                    summary = {"faults": self._counts, **self.summary}
+                    self._writer.add_metadata("safeteleop.summary",
+                                              {k: strict_json(v) for k, v in summary.items()})
+                    self._writer.finish()
+                finally:
+                    self._file.close()
+                self.partial.replace(self.path)
 
     def __enter__(self) -> McapRecorder:
         return self
@@ -288,6 +301,42 @@ class McapRecorder:
     def __exit__(self, kind: type[BaseException] | None, error: BaseException | None,
                  trace: TracebackType | None) -> None:
         self.close()
+
+
+def finish_open_logs() -> int:
+    """Finish every log still open (one a signal caught between two statements left).
+
+    A program's last step on its way out after an interrupt: a ``with`` block finishes
+    its log, but a signal can arrive before the block is entered or before its exit
+    has begun. Returns how many logs were finished here.
+    """
+    left = list(_OPEN)
+    for recorder in left:
+        recorder.close()
+    return len(left)
+
+
+@contextmanager
+def _signals_held(signums: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM)) -> Iterator[None]:
+    """Hold SIGINT and SIGTERM for the block; deliver the first one caught after it."""
+    if threading.current_thread() is not threading.main_thread():
+        yield  # Python runs signal handlers in the main thread only: nothing to hold
+        return
+    caught: list[int] = []
+    previous = {}
+    try:
+        for signum in signums:
+            previous[signum] = signal.signal(signum, lambda number, _: caught.append(number))
+        yield
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+        if caught:
+            handler = previous[caught[0]]
+            if callable(handler):
+                handler(caught[0], None)
+            elif handler == signal.SIG_DFL:
+                signal.raise_signal(caught[0])
 
 
 def read_log(path: str | Path) -> tuple[dict[str, list[dict[str, Any]]], dict[str, str]]:
