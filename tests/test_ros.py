@@ -214,7 +214,7 @@ def test_a_pose_far_outside_the_workspace_commands_no_more_than_the_device_reach
 
     recorder = Recorder()
     uav = start("uav", ros_env)
-    generator = start("generator", ros_env)
+    generator = start("generator", ros_env, "_home:=0,0,0")  # fixed: the pose is 1 km off
     publisher = rospy.Publisher("/phantom/pose", PoseStamped, queue_size=1)
     try:
         def push():
@@ -378,7 +378,7 @@ class OmniStandIn:
     PoseStamped (metres, x right, y away from the user, z up) on /phantom/pose,
     OmniButtonEvent on /phantom/button, OmniFeedback taken on /phantom/force_feedback."""
 
-    def __init__(self):
+    def __init__(self, rate_hz=1000.0):
         rospy = ros_bridge.import_rospy()
         from geometry_msgs.msg import PoseStamped
 
@@ -394,18 +394,21 @@ class OmniStandIn:
         self.subscriber = rospy.Subscriber(
             "/phantom/force_feedback", message_class("omni_msgs/OmniFeedback"),
             lambda m: self.feedback.append((time.monotonic(), m)))
+        self.period = 1.0 / rate_hz
         self.publishing = True
         self.thread = threading.Thread(target=self._run, daemon=True)
         self.thread.start()
 
-    def _run(self):
+    def _run(self):  # the driver's servo loop: a pose every period, on deadlines
+        deadline = time.monotonic()
         while self.publishing:
             pose = self.Pose()
             pose.header.stamp = self.rospy.Time.now()
             pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = self.position
             pose.pose.orientation.w = 1.0
             self.pose.publish(pose)
-            time.sleep(0.005)
+            deadline += self.period
+            time.sleep(max(0.0, deadline - time.monotonic()))
 
     def press(self, grey=0, white=0):
         self.button.publish(self.Button(grey_button=grey, white_button=white))
@@ -459,3 +462,63 @@ def test_the_omni_preset_speaks_the_touch_drivers_topics_and_buttons(ros_env):
             stop(node)
         touch.close()
         recorder.close()
+
+
+def expected_forces(states, device_profile, W, per_control):
+    """The force stream the device's output stage renders for the recorded control steps."""
+    from safeteleop.loop.device import ForceOutput
+
+    output = ForceOutput(device_profile, W.shape[0])
+    data = columns(states)
+    stream = []
+    for F, fault in zip(data["F"], data["fault"], strict=True):
+        enabled = fault == 0
+        output.hold(device_profile.device_force(F) if enabled else None, enabled)
+        stream.extend(W.T @ output.tick() for _ in range(per_control))
+    return np.array(stream)
+
+
+def test_the_force_reaches_the_driver_at_1_khz_through_the_output_stage(ros_env):
+    """The omni driver's servo loop gets every tick of ForceOutput, as in simulation."""
+    from safeteleop.apps.driver_messages import message_class
+
+    recorder = Recorder(force_type=message_class("omni_msgs/OmniFeedback"))
+    touch = OmniStandIn(rate_hz=1000.0)
+    uav = start("uav", ros_env)
+    generator = start("generator", ros_env, "--device", "omni", "--method", "l2", "--k", "2")
+    try:
+        def flying():
+            return len(recorder.state) > 5 and columns(recorder.state)["fault"][-1] == 0
+
+        assert wait_for(flying, 30), "the generator never flew with the omni preset"
+        touch.position = np.array([0.0, 0.03, 0.0])       # towards the wall, 3 cm
+        assert wait_for(lambda: np.abs(columns(recorder.state)["F"][-1]).max() > 0.2, 30), \
+            "no force near the wall"
+        time.sleep(2.0)
+        window_end = time.monotonic()
+    finally:
+        stop(generator)
+        stop(uav)
+        touch.close()
+        recorder.close()
+    times = np.array([t for t, _ in touch.feedback])
+    recent = times[times > window_end - 2.0]
+    rate = (len(recent) - 1) / (recent[-1] - recent[0])
+    assert rate >= 900.0, f"the force stream reached the driver at {rate:.0f} Hz"
+    profile = SCENARIO.device
+    per_control = round(SCENARIO.dt * profile.servo_rate_hz)
+    assert columns(recorder.state)["fault"][0] != 0  # recorded from before the output was on
+    expected = expected_forces(recorder.state, profile, np.eye(3)[:M], per_control)
+    last_state = recorder.state[-1][0] - 0.1
+    received = [np.array([m.force.x, m.force.y, m.force.z]) for t, m in touch.feedback
+                if t <= last_state]
+    j = matched = 0
+    for force in received:  # every force received is the next tick's, or a later one's
+        while j < len(expected) and np.max(np.abs(expected[j] - force)) > 1e-9:
+            j += 1
+        assert j < len(expected), f"a force the output stage never rendered: {force}"
+        matched += bool(np.any(force != 0.0))
+        j += 1
+    assert matched > 1000  # of them, non-zero forces: the ramp and the wall
+    assert np.max(np.abs(np.diff(expected, axis=0))) <= profile.force_rate_n_per_s \
+        * profile.servo_period * (1 + 1e-9) + 1e-12  # the rate limit, tick by tick

@@ -593,10 +593,11 @@ def entry() -> None:
 
 def _interrupt_main_soon(signum: int) -> None:
     import _thread
+    import signal
     import time
 
     time.sleep(0.01)
-    _thread.interrupt_main(signum)
+    _thread.interrupt_main(signal.Signals(signum))
 
 
 def _exit_now(signum: int, _frame: object) -> None:

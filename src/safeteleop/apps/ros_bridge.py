@@ -18,6 +18,13 @@ Three nodes, each its own process (``safeteleop ros NODE``):
 - ``operator`` is the simulated operator as a device: it feels the force topic and
   publishes the stylus pose.
 
+The force stream runs at the device's servo rate (1 kHz for the Touch; private parameter
+``_servo_rate_hz``): every tick of the device's output stage
+(:class:`~safeteleop.loop.device.ForceOutput`: clamp, rate limit, ramps, exactly as in
+simulation) is published, with a control step every ``dt`` of ticks, so the driver's
+servo loop renders a smooth force rather than 50 ms steps. The stylus home (zero
+displacement) is the first pose received unless ``_home:=x,y,z`` (device frame, m) fixes it.
+
 Watchdogs (:mod:`safeteleop.loop.faults`, the same handler as the simulation and the live
 loop): odometry older than ``stale_odom_s`` (0.1 s) or non-finite, or a stylus pose
 older than ``stale_pose_s`` (0.5 s) or non-finite → zero command and the force ramped
@@ -44,6 +51,7 @@ from __future__ import annotations
 
 import math
 import sys
+import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
@@ -186,6 +194,35 @@ class Topics:
         return cls(pose=device.pose_topic, force=device.force_topic)
 
 
+#: A servo loop this far behind (s) starts again from now instead of catching up.
+CATCH_UP_S = 0.02
+
+
+def servo_ticks(dt: float, rate_hz: float) -> tuple[float, int]:
+    """Return the servo period and the ticks per control period ``dt``.
+
+    Raises
+    ------
+    ValueError
+        If ``rate_hz`` is not a finite number > 0, or ``dt`` is not a whole number
+        (at least one) of its periods.
+    """
+    if not (math.isfinite(rate_hz) and 0 < rate_hz <= 100_000):
+        raise ValueError(f"servo_rate_hz must be in (0, 100000], got {rate_hz!r}")
+    ticks = round(dt * rate_hz)
+    if ticks < 1 or abs(dt * rate_hz - ticks) > 1e-6:
+        raise ValueError(f"servo_rate_hz must fit a whole number of ticks in dt = {dt} s, "
+                         f"got {rate_hz!r} ({dt * rate_hz:g} ticks)")
+    return 1.0 / rate_hz, ticks
+
+
+def _home(values: Sequence[float]) -> FloatArray:
+    home = np.asarray(values, dtype=float)
+    if home.shape != (3,) or not np.all(np.isfinite(home)):
+        raise ValueError(f"home must be 3 finite numbers (device frame, m), got {values!r}")
+    return home
+
+
 def _vector(msg: Any) -> FloatArray:
     return np.array([msg.x, msg.y, msg.z])
 
@@ -203,8 +240,10 @@ class GeneratorNode:
         Topic names.
     axis_map : AxisMap
         Device ↔ world axes.
-    home : sequence of float
-        Stylus position (device frame, m) that means zero displacement.
+    home : sequence of float, optional
+        Stylus position (device frame, m, after the preset's scale) that means zero
+        displacement. Default: the first pose received, where the stylus rests when
+        the node starts (as a person expects of a Touch resting in its inkwell).
     stale_pose_s, stale_odom_s : float
         Watchdog timeouts, s.
     device : DevicePreset
@@ -212,12 +251,19 @@ class GeneratorNode:
         (:data:`~safeteleop.apps.ros_devices.DEVICES`). With buttons, the grey one re-arms
         after a fault (stylus at rest) and the white one is a clutch: while it is held the
         command is zero, and where it is let go becomes the new home.
+    servo_rate_hz : float, optional
+        Rate of the force stream (default the device profile's servo rate, 1 kHz for
+        the Touch): between control steps the device's output stage
+        (:class:`~safeteleop.loop.device.ForceOutput`: clamp, rate limit, ramps) runs at
+        this rate and every tick is published, as the driver's servo loop expects. A
+        control period must be a whole number of ticks.
     """
 
     def __init__(self, scenario: Scenario, condition: Condition, topics: Topics = Topics(),
-                 axis_map: AxisMap = AxisMap(), home: Sequence[float] = (0.0, 0.0, 0.0),
+                 axis_map: AxisMap = AxisMap(), home: Sequence[float] | None = None,
                  stale_pose_s: float = 0.5, stale_odom_s: float = 0.1,
-                 device: DevicePreset = DEVICES["generic"]) -> None:
+                 device: DevicePreset = DEVICES["generic"],
+                 servo_rate_hz: float | None = None) -> None:
         rospy = import_rospy()
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PoseStamped, Twist, WrenchStamped
@@ -230,13 +276,15 @@ class GeneratorNode:
         self.device = scenario.device
         self.generator = condition.law.create(scenario.barriers, scenario.dt, scenario.K)
         self.W = axis_map.matrix(self.m)
-        self.home = np.asarray(home, dtype=float)
+        self.home = None if home is None else _home(home)
         self.stale_pose_s = stale_pose_s
         self.stale_odom_s = stale_odom_s
+        rate = self.device.servo_rate_hz if servo_rate_hz is None else servo_rate_hz
+        self.servo_period, self.per_control = servo_ticks(scenario.dt, rate)
         policy = replace(scenario.faults, stale_input_s=stale_pose_s, stale_state_s=stale_odom_s)
-        # The station of the simulation and the live loop; its output ticks at our rate.
+        # The station of the simulation and the live loop; its output ticks at the servo rate.
         self.station = Station(self.generator, self.device, scenario.barriers, self.m, policy,
-                               on_fault=self._on_fault, period=scenario.dt)
+                               on_fault=self._on_fault, period=self.servo_period)
         self.handler = self.station.handler
         self.output = self.station.output
         self.pose: tuple[float, FloatArray] | None = None
@@ -264,15 +312,43 @@ class GeneratorNode:
                                      tcp_nodelay=True)
         self.state = rospy.Publisher(topics.state, Float64MultiArray, queue_size=100)
         self.diagnostics = rospy.Publisher("/diagnostics", DiagnosticArray, queue_size=10)
-        self.timer = rospy.Timer(rospy.Duration.from_sec(scenario.dt), self._tick)
+        #: Servo ticks run and ticks skipped because the loop fell behind by > 20 ms.
+        self.ticks = 0
+        self.skipped = 0
+        self.thread = threading.Thread(target=self._serve, name="safeteleop servo",
+                                       daemon=True)
+        self.thread.start()
 
     def _clock(self) -> float:
         return time.monotonic() - self._start
 
+    def _serve(self) -> None:
+        """Run the servo loop: a control step every ``per_control`` ticks, a force every tick."""
+        period = self.servo_period
+        deadline = time.monotonic()
+        while not self.rospy.is_shutdown():
+            if self.ticks % self.per_control == 0:
+                self._control()
+            force = self.output.tick()
+            self.force.publish(self.device_preset.force_message(self.W.T @ force,
+                                                                self.raw_position))
+            self.ticks += 1
+            deadline += period
+            late = time.monotonic() - deadline
+            if late < 0:
+                time.sleep(-late)
+            elif late > CATCH_UP_S:  # a stall: start again from now, no burst of ticks
+                self.skipped += int(late / period)
+                deadline = time.monotonic()
+
     def _on_pose(self, msg: Any) -> None:
         self.raw_position = _vector(msg.pose.position)
-        d = self.raw_position * self.device_preset.scale - self.home
-        self.pose = (self._clock(), d)
+        position = self.raw_position * self.device_preset.scale
+        if self.home is None:
+            self.home = position
+            self.rospy.loginfo("safeteleop generator: home at the first pose, %s (device "
+                               "frame, m)", np.array2string(position, precision=4))
+        self.pose = (self._clock(), position - self.home)
 
     def _on_button(self, msg: Any) -> None:
         if msg.grey_button:
@@ -311,12 +387,14 @@ class GeneratorNode:
                                   message=reason or "ok")
         status.values = [KeyValue(key=k, value=str(v))
                          for k, v in self.handler.summary().items()]
+        status.values += [KeyValue(key="servo_ticks", value=str(self.ticks)),
+                          KeyValue(key="servo_ticks_skipped", value=str(self.skipped))]
         array.status.append(status)
         self.diagnostics.publish(array)
         self.fault = fault
         self.reason = reason
 
-    def _tick(self, _event: Any) -> None:
+    def _control(self) -> None:
         Twist, _, Float64MultiArray, _ = self._messages
         now = self._clock()
         m = self.m
@@ -337,8 +415,6 @@ class GeneratorNode:
         command = Twist()
         command.linear.x, command.linear.y, command.linear.z = (*x2d, 0.0, 0.0)[:3]
         self.cmd.publish(command)
-        self.force.publish(self.device_preset.force_message(self.W.T @ self.output.tick(),
-                                                            self.raw_position))
         h_min = float(step.h.min())
         values = [self.steps * self.scenario.dt, *p, *v, *x2d, *F_ref, *F,
                   float(self.generator.energy), h_min, min(pose_age, 1e9),
@@ -516,6 +592,10 @@ def run_node(kind: str, scenario: Scenario, condition: Condition | None = None,
             options.pop(name, None)
     if kind == "generator":
         assert condition is not None
+        if rospy.has_param("~home"):  # _home:=x,y,z (device frame, m) fixes the centre
+            options["home"] = _numbers(rospy.get_param("~home"), "_home")
+        if rospy.has_param("~servo_rate_hz"):
+            options["servo_rate_hz"] = float(rospy.get_param("~servo_rate_hz"))
         GeneratorNode(scenario, condition, **options)
     elif kind == "uav":
         UavNode(scenario, **options)
@@ -524,6 +604,15 @@ def run_node(kind: str, scenario: Scenario, condition: Condition | None = None,
     else:
         raise ValueError(f"node must be generator, uav or operator, got {kind!r}")
     rospy.spin()
+
+
+def _numbers(value: Any, name: str) -> list[float]:
+    """Parse a parameter given as ``x,y,z`` (a string) or a YAML list."""
+    items = value.split(",") if isinstance(value, str) else value
+    try:
+        return [float(item) for item in items]
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be numbers separated by commas, got {value!r}") from None
 
 
 def feed_live_session(session: LiveSession, device: DevicePreset = DEVICES["generic"],
