@@ -194,18 +194,43 @@ def test_axis_map_round_trips():
         ros_bridge.AxisMap(("+x", "+x"))
 
 
-def test_the_launch_file_starts_the_three_nodes(ros_env):
-    recorder = Recorder()
-    launch = subprocess.Popen([sys.executable, "-m", "safeteleop", "ros", "launch"],
+@pytest.mark.parametrize("device, uav", [("generic", "generic"), ("omni", "mavros")])
+def test_the_launch_file_starts_the_three_nodes(ros_env, device, uav):
+    from safeteleop.apps.ros_devices import DEVICES
+
+    recorder = Recorder(force_type=DEVICES[device].message_type())
+    launch = subprocess.Popen([sys.executable, "-m", "safeteleop", "ros", "launch",
+                               "--device", device, "--uav", uav],
                               env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                               start_new_session=True)
     try:
         assert wait_for(lambda: len(recorder.state) > 40 and np.max(
             columns(recorder.state)["p"][:, 1]) > 0.5, 40), "the launched loop did not fly"
+        assert wait_for(lambda: recorder.force, 5), "no force on the device's topic"
     finally:
         stop(launch)
         recorder.close()
     assert launch.returncode is not None
+    assert recorder.force[-1][1]._type == DEVICES[device].force_type
+
+
+def test_a_hector_uav_reads_its_command_in_its_yaw_frame(ros_env):
+    """hector_quadrotor's cmd_vel is in the frame turned by the heading: sent in the
+    world frame instead, a 70° heading would fly the UAV off to the side."""
+    recorder = Recorder()
+    uav = start("uav", ros_env, "--uav", "hector", "_heading_deg:=70")
+    operator = start("operator", ros_env)
+    generator = start("generator", ros_env, "--uav", "hector", "--method", "l2")
+    try:
+        assert wait_for(lambda: len(recorder.state) > 5 and columns(recorder.state)["p"][
+            :, 1].max() > 3.0, 45), "the hector UAV never approached the wall"
+    finally:
+        for node in (uav, operator, generator):
+            stop(node)
+        recorder.close()
+    data = columns(recorder.state)
+    assert (4.0 - data["p"][:, 1]).min() > 0.0
+    assert np.abs(data["p"][:, 0]).max() < 0.05          # straight at the wall, as planned
 
 
 def test_a_pose_far_outside_the_workspace_commands_no_more_than_the_device_reaches(ros_env):
@@ -522,3 +547,81 @@ def test_the_force_reaches_the_driver_at_1_khz_through_the_output_stage(ros_env)
     assert matched > 1000  # of them, non-zero forces: the ramp and the wall
     assert np.max(np.abs(np.diff(expected, axis=0))) <= profile.force_rate_n_per_s \
         * profile.servo_period * (1 + 1e-9) + 1e-12  # the rate limit, tick by tick
+
+
+def test_a_mavros_uav_flies_to_the_wall_in_its_enu_frame_on_streamed_setpoints(ros_env):
+    """PX4 through MAVROS, played by ``ros uav --uav mavros``: the scenario sits at an
+    origin and a yaw in ENU, the vehicle heads elsewhere (its odom twist is in base_link)."""
+    from scipy.spatial.transform import Rotation
+
+    rospy = ros_bridge.import_rospy()
+    from geometry_msgs.msg import PoseStamped, TwistStamped
+    from nav_msgs.msg import Odometry
+
+    origin, yaw_deg = np.array([12.0, -7.0, 1.5]), 35.0
+    frame = ["_frame_origin:=12,-7,1.5", f"_frame_yaw_deg:={yaw_deg}"]
+    seen = {"setpoint": [], "pose": [], "odom": [], "velocity": []}
+    listeners = [rospy.Subscriber(topic, kind, lambda m, key=key: seen[key].append(
+        (time.monotonic(), m))) for key, topic, kind in (
+            ("setpoint", "/mavros/setpoint_velocity/cmd_vel", TwistStamped),
+            ("pose", "/mavros/local_position/pose", PoseStamped),
+            ("odom", "/mavros/local_position/odom", Odometry),
+            ("velocity", "/mavros/local_position/velocity_local", TwistStamped))]
+    recorder = Recorder()
+    uav = start("uav", ros_env, "--uav", "mavros", *frame, "_heading_deg:=70")
+    operator = start("operator", ros_env)
+    generator = start("generator", ros_env, "--uav", "mavros", "--method", "l2", *frame,
+                      "_setpoint_rate_hz:=40")
+    try:
+        def at_the_wall():
+            return len(recorder.state) > 5 and columns(recorder.state)["p"][:, 1].max() > 3.0
+
+        assert wait_for(at_the_wall, 45), "the MAVROS UAV never approached the wall"
+        time.sleep(3.0)                                   # held against the wall
+        window_end = time.monotonic()
+        stop(uav)                                         # the autopilot's link is lost
+        time.sleep(0.6)
+        count = len(seen["setpoint"])
+        time.sleep(1.0)
+        after_loss = len(seen["setpoint"]) - count
+        stale = columns(recorder.state)["fault"][-1]
+    finally:
+        for node in (uav, operator, generator):
+            stop(node)
+        for listener in listeners:
+            listener.unregister()
+        recorder.close()
+    times = np.array([t for t, _ in seen["setpoint"]])
+    recent = times[(times > window_end - 2.0) & (times <= window_end)]
+    rate = (len(recent) - 1) / (recent[-1] - recent[0])
+    assert 36.0 <= rate <= 44.0, f"setpoints at {rate:.1f} Hz, configured 40"
+    assert {m.header.frame_id for _, m in seen["setpoint"]} == {"map"}
+    assert after_loss == 0 and int(stale) & 1, "setpoints went on with the state stale"
+    # The flight in the scenario frame, from ENU by this test's own rotation.
+    turn = Rotation.from_euler("z", yaw_deg, degrees=True)
+    enu = np.array([[m.pose.position.x, m.pose.position.y, m.pose.position.z]
+                    for _, m in seen["pose"]])
+    scenario_p = turn.inv().apply(enu - origin)
+    h = 4.0 - scenario_p[:, 1]                              # the paper's wall, y = 4
+    assert scenario_p[:, 1].max() > 3.0 and h.min() > 0.0, h.min()
+    np.testing.assert_allclose(scenario_p[:, 2], 0.0, atol=1e-9)   # a 2-D scenario: level
+    # Each setpoint is a command of the law (a state message's x2d), turned into ENU.
+    x2d = columns(recorder.state)["x2d"]
+    first_state = recorder.state[0][0] + 0.2
+    commanded = np.array([turn.inv().apply([m.twist.linear.x, m.twist.linear.y,
+                                            m.twist.linear.z])
+                          for t, m in seen["setpoint"] if t > first_state])
+    assert np.abs(commanded[:, 2]).max() < 1e-9
+    distance = np.abs(commanded[:, None, :M] - x2d[None, :, :]).max(axis=2).min(axis=1)
+    assert distance.max() < 1e-9, distance.max()
+    speeds = np.linalg.norm(commanded, axis=1)
+    assert (speeds > 0.1).sum() > 20
+    assert speeds.max() <= SCENARIO.device.max_command_speed(M) * (1 + 1e-9)
+    # MAVROS's odom carries its twist in base_link: read by its child frame, it is ENU's.
+    from safeteleop.apps.ros_uavs import odometry_velocity
+
+    _, odom = seen["odom"][-1]
+    assert odom.child_frame_id == "base_link"
+    _, velocity = seen["velocity"][-1]
+    np.testing.assert_allclose(odometry_velocity(odom), [velocity.twist.linear.x,
+                               velocity.twist.linear.y, velocity.twist.linear.z], atol=0.05)

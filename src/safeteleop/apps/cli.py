@@ -254,8 +254,9 @@ def run_ros(args: argparse.Namespace) -> int:
         return 2
     if args.node == "launch":
         return ros_bridge.launch(args.scenario, args.method, args.k, args.E_max,
-                                 args.energy_rate, args.device)
+                                 args.energy_rate, args.device, args.uav)
     from safeteleop.apps.ros_devices import DEVICES
+    from safeteleop.apps.ros_uavs import UAVS
 
     scenario = load_scenario(args.scenario)
     device = DEVICES[args.device]
@@ -267,11 +268,12 @@ def run_ros(args: argparse.Namespace) -> int:
         condition.law.create(scenario.barriers, scenario.dt, scenario.K)  # checked before ROS
     except ValueError as error:
         return _refuse(error)
-    options: dict[str, object] = {"axis_map": axis_map, "device": device}
+    options: dict[str, object] = {"axis_map": axis_map, "device": device,
+                                  "uav": UAVS[args.uav]}
     if args.node == "operator":
         options["rate_hz"] = args.rate
     if args.node == "uav":
-        options = {"rate_hz": args.rate}
+        options = {"rate_hz": args.rate, "uav": UAVS[args.uav]}
     ros_bridge.run_node(args.node, scenario, condition if args.node == "generator" else None,
                         **options)
     return 0
@@ -413,6 +415,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 def _parser() -> argparse.ArgumentParser:
     """Return the parser of every subcommand (with help and defaults on every flag)."""
     from safeteleop.apps.ros_devices import DEVICES
+    from safeteleop.apps.ros_uavs import UAVS
     from safeteleop.config.laws import RATES
     from safeteleop.law.registry import METHODS
     from safeteleop.loop.plants import PLANTS
@@ -471,6 +474,10 @@ def _parser() -> argparse.ArgumentParser:
     ros.add_argument("--device", choices=tuple(DEVICES), default="generic",
                      help="haptic device driver: its topics, force type, units and axes "
                           "(default: generic PoseStamped/WrenchStamped)")
+    ros.add_argument("--uav", choices=tuple(UAVS), default="generic",
+                     help="UAV stack: its setpoint topic, type, frame and rate, and its "
+                          "state topics (default: generic Twist/Odometry; mavros: PX4 "
+                          "through MAVROS; hector: hector_quadrotor)")
     ros.add_argument("--axis-map", default=None,
                      help="device axis of each world axis, e.g. +x,-z,+y (default: the "
                           "device preset's)")

@@ -61,6 +61,15 @@ import numpy as np
 
 from safeteleop.apps.driver_messages import message_class
 from safeteleop.apps.ros_devices import DEVICES, DevicePreset
+from safeteleop.apps.ros_uavs import (
+    IDENTITY_FRAME,
+    UAVS,
+    ScenarioFrame,
+    UavPreset,
+    odometry_velocity,
+    yaw_of,
+    yaw_quaternion,
+)
 from safeteleop.apps.rospy_env import import_rospy
 from safeteleop.config.laws import Condition
 from safeteleop.config.scenario import Scenario
@@ -180,18 +189,22 @@ class AxisMap:
 
 @dataclass(frozen=True)
 class Topics:
-    """Topic names (all configurable)."""
+    """Topic names (all configurable; ``uav_pose`` and ``velocity``: a UAV without odometry)."""
 
     pose: str = "/phantom/pose"
     force: str = "/phantom/force_feedback"
-    odom: str = "/uav/odom"
+    odom: str | None = "/uav/odom"
     cmd_vel: str = "/uav/cmd_vel"
     state: str = "/safeteleop/state"
+    uav_pose: str | None = None
+    velocity: str | None = None
 
     @classmethod
-    def for_device(cls, device: DevicePreset) -> Topics:
-        """Return the default topics with the device preset's pose and force topics."""
-        return cls(pose=device.pose_topic, force=device.force_topic)
+    def for_presets(cls, device: DevicePreset, uav: UavPreset = UAVS["generic"]) -> Topics:
+        """Return the topics of a device preset and a UAV preset."""
+        return cls(pose=device.pose_topic, force=device.force_topic, odom=uav.odom_topic,
+                   cmd_vel=uav.command_topic, uav_pose=uav.pose_topic,
+                   velocity=uav.velocity_topic)
 
 
 #: A servo loop this far behind (s) starts again from now instead of catching up.
@@ -214,6 +227,23 @@ def servo_ticks(dt: float, rate_hz: float) -> tuple[float, int]:
         raise ValueError(f"servo_rate_hz must fit a whole number of ticks in dt = {dt} s, "
                          f"got {rate_hz!r} ({dt * rate_hz:g} ticks)")
     return 1.0 / rate_hz, ticks
+
+
+def setpoint_ticks(rate_hz: float | None, servo_period: float) -> int | None:
+    """Return the servo ticks between streamed setpoints (None: one per control step).
+
+    Raises
+    ------
+    ValueError
+        If the rate is not a whole divisor of the servo rate.
+    """
+    if rate_hz is None:
+        return None
+    ticks = 1.0 / (servo_period * rate_hz) if math.isfinite(rate_hz) and rate_hz > 0 else 0.0
+    if round(ticks) < 1 or abs(ticks - round(ticks)) > 1e-6:
+        raise ValueError(f"setpoint_rate_hz must divide the servo rate "
+                         f"({1.0 / servo_period:g} Hz) a whole number of times, got {rate_hz!r}")
+    return round(ticks)
 
 
 def _home(values: Sequence[float]) -> FloatArray:
@@ -257,16 +287,23 @@ class GeneratorNode:
         (:class:`~safeteleop.loop.device.ForceOutput`: clamp, rate limit, ramps) runs at
         this rate and every tick is published, as the driver's servo loop expects. A
         control period must be a whole number of ticks.
+    uav : UavPreset
+        The UAV stack's setpoint type, frame and rate and where its state comes from
+        (:data:`~safeteleop.apps.ros_uavs.UAVS`). A preset with ``refuse_stale``
+        (MAVROS) gets no setpoint at all while the state is stale or missing.
+    frame : ScenarioFrame
+        Where the scenario frame sits in the UAV's world frame (origin, yaw).
     """
 
     def __init__(self, scenario: Scenario, condition: Condition, topics: Topics = Topics(),
                  axis_map: AxisMap = AxisMap(), home: Sequence[float] | None = None,
                  stale_pose_s: float = 0.5, stale_odom_s: float = 0.1,
                  device: DevicePreset = DEVICES["generic"],
-                 servo_rate_hz: float | None = None) -> None:
+                 servo_rate_hz: float | None = None, uav: UavPreset = UAVS["generic"],
+                 frame: ScenarioFrame = IDENTITY_FRAME) -> None:
         rospy = import_rospy()
         from diagnostic_msgs.msg import DiagnosticArray
-        from geometry_msgs.msg import PoseStamped, Twist, WrenchStamped
+        from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
         from nav_msgs.msg import Odometry
         from std_msgs.msg import Float64MultiArray
 
@@ -287,8 +324,17 @@ class GeneratorNode:
                                on_fault=self._on_fault, period=self.servo_period)
         self.handler = self.station.handler
         self.output = self.station.output
+        self.uav = uav
+        self.frame = frame
+        self.per_setpoint = setpoint_ticks(uav.setpoint_rate_hz, self.servo_period)
         self.pose: tuple[float, FloatArray] | None = None
-        self.odom: tuple[float, FloatArray, FloatArray] | None = None
+        # The UAV's state in its world frame: (arrival, position (3,), velocity (3,),
+        # heading); from odometry, or from a pose and a velocity topic (the older arrival).
+        self.odom: tuple[float, FloatArray, FloatArray, float] | None = None
+        self._uav_pose: tuple[float, FloatArray, float] | None = None
+        self._uav_velocity: tuple[float, FloatArray] | None = None
+        self.setpoint: Any = None  # the latest setpoint message; None: refused
+        self.refusing = False
         self.device_preset = device
         self.raw_position = np.zeros(3)  # the last pose, in the driver's units
         self.clutched = False
@@ -296,18 +342,29 @@ class GeneratorNode:
         self.reason = "waiting for the stylus pose and the odometry"
         self.steps = 0
         self._start = time.monotonic()
-        self._messages = (Twist, WrenchStamped, Float64MultiArray, DiagnosticArray)
+        self._messages = (WrenchStamped, Float64MultiArray, DiagnosticArray)
         from std_msgs.msg import Empty
 
         rospy.Subscriber("/safeteleop/arm", Empty, self._on_arm, queue_size=1)
         rospy.Subscriber(topics.pose, PoseStamped, self._on_pose, queue_size=1,
                          tcp_nodelay=True)
-        rospy.Subscriber(topics.odom, Odometry, self._on_odom, queue_size=1, tcp_nodelay=True)
+        if topics.odom is not None:
+            rospy.Subscriber(topics.odom, Odometry, self._on_odom, queue_size=1,
+                             tcp_nodelay=True)
+        else:
+            if topics.uav_pose is None or topics.velocity is None:
+                raise ValueError("the UAV state needs an odometry topic, or a pose and a "
+                                 "velocity topic")
+            rospy.Subscriber(topics.uav_pose, PoseStamped, self._on_uav_pose, queue_size=1,
+                             tcp_nodelay=True)
+            rospy.Subscriber(topics.velocity, TwistStamped, self._on_uav_velocity,
+                             queue_size=1, tcp_nodelay=True)
         if device.button_topic is not None:
             rospy.Subscriber(device.button_topic,
                              message_class("omni_msgs/OmniButtonEvent"), self._on_button,
                              queue_size=10)
-        self.cmd = rospy.Publisher(topics.cmd_vel, Twist, queue_size=1, tcp_nodelay=True)
+        self.cmd = rospy.Publisher(topics.cmd_vel, uav.command_class(), queue_size=1,
+                                   tcp_nodelay=True)
         self.force = rospy.Publisher(topics.force, device.message_type(), queue_size=1,
                                      tcp_nodelay=True)
         self.state = rospy.Publisher(topics.state, Float64MultiArray, queue_size=100)
@@ -332,6 +389,11 @@ class GeneratorNode:
             force = self.output.tick()
             self.force.publish(self.device_preset.force_message(self.W.T @ force,
                                                                 self.raw_position))
+            if self.per_setpoint is not None and self.ticks % self.per_setpoint == 0:
+                setpoint = self.setpoint  # streamed: the stack's own rate, e.g. OFFBOARD's
+                if setpoint is not None:
+                    setpoint.header.stamp = self.rospy.Time.now()
+                    self.cmd.publish(setpoint)
             self.ticks += 1
             deadline += period
             late = time.monotonic() - deadline
@@ -362,9 +424,34 @@ class GeneratorNode:
         self.clutched = held
 
     def _on_odom(self, msg: Any) -> None:
-        p = _vector(msg.pose.pose.position)[: self.m]
-        v = _vector(msg.twist.twist.linear)[: self.m]
-        self.odom = (self._clock(), p, v)
+        q = msg.pose.pose.orientation
+        quaternion = (q.x, q.y, q.z, q.w)
+        try:
+            v = odometry_velocity(msg)  # its twist is in child_frame_id: into the world
+            heading = yaw_of(quaternion)
+        except ValueError:  # no orientation: the watchdog sees a non-finite state
+            v, heading = np.full(3, np.nan), 0.0
+        self.odom = (self._clock(), _vector(msg.pose.pose.position), v, heading)
+
+    def _on_uav_pose(self, msg: Any) -> None:
+        q = msg.pose.orientation
+        try:
+            heading = yaw_of((q.x, q.y, q.z, q.w))
+        except ValueError:
+            heading = math.nan
+        self._uav_pose = (self._clock(), _vector(msg.pose.position), heading)
+        self._combine_state()
+
+    def _on_uav_velocity(self, msg: Any) -> None:
+        self._uav_velocity = (self._clock(), _vector(msg.twist.linear))
+        self._combine_state()
+
+    def _combine_state(self) -> None:
+        pose, velocity = self._uav_pose, self._uav_velocity
+        if pose is not None and velocity is not None:
+            position = pose[1] if math.isfinite(pose[2]) else np.full(3, np.nan)
+            self.odom = (min(pose[0], velocity[0]), position, velocity[1],
+                         pose[2] if math.isfinite(pose[2]) else 0.0)
 
     def _on_arm(self, _msg: Any) -> None:
         refusal = self.handler.arm(self._clock())
@@ -381,7 +468,7 @@ class GeneratorNode:
         from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
         level = DiagnosticStatus.OK if fault == FAULT_NONE else DiagnosticStatus.WARN
-        array = self._messages[3]()
+        array = self._messages[2]()
         array.header.stamp = self.rospy.Time.now()
         status = DiagnosticStatus(level=level, name="safeteleop generator",
                                   message=reason or "ok")
@@ -395,14 +482,16 @@ class GeneratorNode:
         self.reason = reason
 
     def _control(self) -> None:
-        Twist, _, Float64MultiArray, _ = self._messages
+        _, Float64MultiArray, _ = self._messages
         now = self._clock()
         m = self.m
         pose, odom = self.pose, self.odom
         pose_age = now - pose[0] if pose else math.inf
         odom_age = now - odom[0] if odom else math.inf
-        p = odom[1] if odom else np.zeros(m)
-        v = odom[2] if odom else np.zeros(m)
+        if odom:
+            p, v = self.frame.to_scenario(odom[1], odom[2], m)
+        else:
+            p, v = np.zeros(m), np.zeros(m)
         d = self.W @ pose[1] if pose and not self.clutched else np.zeros(m)
         step = self.station.control(now, p, v, d, pose[0] if pose else -math.inf,
                                     state_arrival=odom[0] if odom else -math.inf)
@@ -411,10 +500,23 @@ class GeneratorNode:
         fault = sum(FAULT_BITS[f] for f in verdict.active)
         if not verdict.enabled and not verdict.active:
             fault = WAITING if verdict.waiting else NOT_ARMED
-        self._report(fault, verdict.reason + ("; clutch held" if self.clutched else ""))
-        command = Twist()
-        command.linear.x, command.linear.y, command.linear.z = (*x2d, 0.0, 0.0)[:3]
-        self.cmd.publish(command)
+        # A stack that has its own failsafe (PX4 leaves OFFBOARD without setpoints) gets
+        # none while the state is stale; any other gets the safe state, a zero command.
+        refusing = self.uav.refuse_stale and (odom is None or bool(
+            verdict.active & {Fault.STALE_STATE, Fault.NONFINITE_STATE}))
+        if refusing != self.refusing:
+            (self.rospy.logwarn if refusing else self.rospy.loginfo)(
+                "safeteleop generator: %s", "UAV state stale or missing: no setpoints "
+                "(the autopilot's own failsafe acts)" if refusing else "setpoints resumed")
+            self.refusing = refusing
+        self._report(fault, verdict.reason + ("; clutch held" if self.clutched else "")
+                     + ("; no setpoints" if refusing else ""))
+        heading = odom[3] if odom else 0.0
+        setpoint = self.uav.command_message(
+            self.frame.command(x2d, heading, self.uav.command_frame), self.rospy.Time.now())
+        self.setpoint = None if refusing else setpoint
+        if self.per_setpoint is None and not refusing:
+            self.cmd.publish(setpoint)
         h_min = float(step.h.min())
         values = [self.steps * self.scenario.dt, *p, *v, *x2d, *F_ref, *F,
                   float(self.generator.energy), h_min, min(pose_age, 1e9),
@@ -426,6 +528,12 @@ class GeneratorNode:
 class UavNode:
     """The double-integrator UAV with the paper's controller, as a ROS node.
 
+    It plays the UAV side of a preset (:data:`~safeteleop.apps.ros_uavs.UAVS`): the
+    generic ``cmd_vel``/``odom`` pair, a MAVROS-like UAV (``TwistStamped`` setpoints in
+    ENU; ``local_position/pose``, ``velocity_local`` and ``odom`` with its twist in
+    ``base_link``) or a hector-like one (``cmd_vel`` in the yaw frame), so the whole loop
+    runs with any preset on one machine.
+
     Parameters
     ----------
     scenario : Scenario
@@ -436,18 +544,30 @@ class UavNode:
         Integration and odometry rate.
     stale_cmd_s : float
         A command older than this counts as zero.
+    uav : UavPreset
+        Which stack to play.
+    frame : ScenarioFrame
+        Where the scenario frame sits in this UAV's world frame (its start is placed there).
+    heading : float
+        The vehicle's heading in its world frame, rad (held: the double integrator does
+        not turn); its body frame is rotated by it.
     """
 
     def __init__(self, scenario: Scenario, topics: Topics = Topics(), rate_hz: float = 200.0,
-                 stale_cmd_s: float = 0.5) -> None:
+                 stale_cmd_s: float = 0.5, uav: UavPreset = UAVS["generic"],
+                 frame: ScenarioFrame = IDENTITY_FRAME, heading: float = 0.0) -> None:
         rospy = import_rospy()
         import tf2_ros
-        from geometry_msgs.msg import TransformStamped, Twist
+        from geometry_msgs.msg import PoseStamped, TransformStamped, TwistStamped
         from nav_msgs.msg import Odometry
 
         self.rospy = rospy
         self.m = scenario.dim
         self.dt = scenario.dt
+        self.uav = uav
+        self.frame = frame
+        self.heading = heading
+        self.orientation = yaw_quaternion(heading)
         self.plant = DoubleIntegrator(self.m)
         self.plant.reset(scenario.start_position, scenario.start_velocity)
         self.disturbance = scenario.disturbance
@@ -457,17 +577,28 @@ class UavNode:
         self.command: tuple[float, FloatArray] | None = None
         self.u_ref = np.zeros(self.m)
         self.ticks = 0
-        self._types = (Odometry, TransformStamped)
-        rospy.Subscriber(topics.cmd_vel, Twist, self._on_cmd, queue_size=1, tcp_nodelay=True)
-        self.odom = rospy.Publisher(topics.odom, Odometry, queue_size=1, tcp_nodelay=True)
+        self._types = (Odometry, TransformStamped, PoseStamped, TwistStamped)
+        rospy.Subscriber(topics.cmd_vel, uav.command_class(), self._on_cmd, queue_size=1,
+                         tcp_nodelay=True)
+        odom_topic = topics.odom or uav.body_odom_topic
+        self.odom = (None if odom_topic is None else
+                     rospy.Publisher(odom_topic, Odometry, queue_size=1, tcp_nodelay=True))
+        self.pose = self.velocity = None
+        if topics.uav_pose is not None and topics.velocity is not None:
+            self.pose = rospy.Publisher(topics.uav_pose, PoseStamped, queue_size=1,
+                                        tcp_nodelay=True)
+            self.velocity = rospy.Publisher(topics.velocity, TwistStamped, queue_size=1,
+                                            tcp_nodelay=True)
         self.tf = tf2_ros.TransformBroadcaster()
         self.timer = rospy.Timer(rospy.Duration.from_sec(self.period), self._tick)
 
     def _on_cmd(self, msg: Any) -> None:
-        self.command = (time.monotonic(), _vector(msg.linear)[: self.m])
+        x2d = self.frame.from_command(self.uav.read_command(msg), self.m, self.heading,
+                                      self.uav.command_frame)
+        self.command = (time.monotonic(), x2d)
 
     def _tick(self, _event: Any) -> None:
-        Odometry, TransformStamped = self._types
+        Odometry, TransformStamped, PoseStamped, TwistStamped = self._types
         if self.ticks % self.per_control == 0:
             fresh = self.command is not None and self.policy.command_fresh(
                 time.monotonic(), self.command[0])
@@ -479,26 +610,45 @@ class UavNode:
         self.plant.step(self.u_ref, self.period, w)
         self.ticks += 1
         stamp = self.rospy.Time.now()
-        odom = Odometry()
-        odom.header.stamp = stamp
-        odom.header.frame_id = "world"
-        odom.child_frame_id = "uav"
-        p = np.zeros(3)
-        v = np.zeros(3)
-        p[: self.m] = self.plant.position
-        v[: self.m] = self.plant.velocity
-        position = odom.pose.pose.position
-        position.x, position.y, position.z = p
-        odom.pose.pose.orientation.w = 1.0
-        twist = odom.twist.twist.linear
-        twist.x, twist.y, twist.z = v
-        self.odom.publish(odom)
+        world, body = self.uav.world_frame, self.uav.body_frame
+        p = self.frame.to_world(self.plant.position)
+        v_world = self.frame.rotation[:, : self.m] @ self.plant.velocity
+        qx, qy, qz, qw = self.orientation
+        if self.odom is not None:  # REP 105: the twist in the body frame (child_frame_id)
+            odom = Odometry()
+            odom.header.stamp = stamp
+            odom.header.frame_id = world
+            odom.child_frame_id = body
+            position = odom.pose.pose.position
+            position.x, position.y, position.z = p
+            q = odom.pose.pose.orientation
+            q.x, q.y, q.z, q.w = qx, qy, qz, qw
+            twist = odom.twist.twist.linear
+            c, s = math.cos(self.heading), math.sin(self.heading)
+            twist.x = c * v_world[0] + s * v_world[1]
+            twist.y = -s * v_world[0] + c * v_world[1]
+            twist.z = v_world[2]
+            self.odom.publish(odom)
+        if self.pose is not None and self.velocity is not None:
+            pose = PoseStamped()
+            pose.header.stamp = stamp
+            pose.header.frame_id = world
+            pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = p
+            q = pose.pose.orientation
+            q.x, q.y, q.z, q.w = qx, qy, qz, qw
+            self.pose.publish(pose)
+            velocity = TwistStamped()
+            velocity.header = pose.header
+            velocity.twist.linear.x, velocity.twist.linear.y, velocity.twist.linear.z = v_world
+            self.velocity.publish(velocity)
         transform = TransformStamped()
-        transform.header = odom.header
-        transform.child_frame_id = "uav"
+        transform.header.stamp = stamp
+        transform.header.frame_id = world
+        transform.child_frame_id = body
         translation = transform.transform.translation
         translation.x, translation.y, translation.z = p
-        transform.transform.rotation.w = 1.0
+        rotation = transform.transform.rotation
+        rotation.x, rotation.y, rotation.z, rotation.w = qx, qy, qz, qw
         self.tf.sendTransform(transform)
 
 
@@ -573,12 +723,17 @@ def run_node(kind: str, scenario: Scenario, condition: Condition | None = None,
     rospy = import_rospy()
     wait_for_master()
     rospy.init_node(f"safeteleop_{kind}", anonymous=False)
-    # ROS private parameters override the preset (e.g. _pose_topic:=/my/pose, _scale:=0.001,
-    # _axis_map:=+x,+y,+z).
+    # ROS private parameters override the presets (e.g. _pose_topic:=/my/pose,
+    # _scale:=0.001, _axis_map:=+x,+y,+z, _setpoint_rate_hz:=30, _frame_yaw_deg:=90).
     device = options.get("device", DEVICES["generic"])
-    topics = options.get("topics", Topics.for_device(device))
+    uav = options.get("uav", UAVS["generic"])
+    if rospy.has_param("~setpoint_rate_hz"):
+        uav = replace(uav, setpoint_rate_hz=float(rospy.get_param("~setpoint_rate_hz")))
+    options["uav"] = uav
+    topics = options.get("topics", Topics.for_presets(device, uav))
     overrides = {name: rospy.get_param(f"~{name}_topic", getattr(topics, name))
-                 for name in ("pose", "force", "odom", "cmd_vel", "state")}
+                 for name in ("pose", "force", "odom", "cmd_vel", "state", "uav_pose",
+                              "velocity")}
     options["topics"] = Topics(**overrides)
     axis_map = options.get("axis_map") or AxisMap(device.axis_map)
     options["axis_map"] = AxisMap(tuple(str(rospy.get_param(
@@ -587,9 +742,17 @@ def run_node(kind: str, scenario: Scenario, condition: Condition | None = None,
     if not (math.isfinite(scale) and scale > 0):
         raise ValueError(f"_scale must be a finite number > 0, got {scale!r}")
     options["device"] = replace(device, scale=scale)
+    origin = _numbers(rospy.get_param("~frame_origin", "0,0,0"), "_frame_origin")
+    yaw = math.radians(float(rospy.get_param("~frame_yaw_deg", 0.0)))
+    frame = ScenarioFrame(tuple(origin), yaw)
+    if kind in ("generator", "uav"):
+        options["frame"] = frame
+    else:
+        options.pop("uav", None)
     if kind == "uav":
         for name in ("axis_map", "home", "device"):
             options.pop(name, None)
+        options["heading"] = math.radians(float(rospy.get_param("~heading_deg", 0.0)))
     if kind == "generator":
         assert condition is not None
         if rospy.has_param("~home"):  # _home:=x,y,z (device frame, m) fixes the centre
@@ -640,7 +803,7 @@ def feed_live_session(session: LiveSession, device: DevicePreset = DEVICES["gene
 
     wait_for_master()
     rospy.init_node("safeteleop_fly", anonymous=True, disable_signals=True)
-    topics = Topics.for_device(device)
+    topics = Topics.for_presets(device)
     W = (axis_map or AxisMap(device.axis_map)).matrix(session.dim)
     raw = np.zeros(3)
 
@@ -660,7 +823,7 @@ def feed_live_session(session: LiveSession, device: DevicePreset = DEVICES["gene
 
 
 def launch(scenario: str, method: str, k: float, E_max: float, energy_rate: str,
-           device: str = "generic") -> int:
+           device: str = "generic", uav: str = "generic") -> int:
     """Run ``roslaunch safeteleop teleop.launch`` (the three nodes) and wait for it.
 
     Parameters
@@ -675,6 +838,8 @@ def launch(scenario: str, method: str, k: float, E_max: float, energy_rate: str,
         ``paper`` or ``sampled``.
     device : str
         The device preset the generator and the stand-in operator speak.
+    uav : str
+        The UAV preset the generator and the stand-in UAV speak.
 
     Returns
     -------
@@ -697,7 +862,7 @@ def launch(scenario: str, method: str, k: float, E_max: float, energy_rate: str,
                        [root, os.environ.get("ROS_PACKAGE_PATH", "")]).strip(os.pathsep))
         command = ["roslaunch", "safeteleop", "teleop.launch", f"scenario:={scenario}",
                    f"method:={method}", f"k:={k}", f"E_max:={E_max}",
-                   f"energy_rate:={energy_rate}", f"device:={device}"]
+                   f"energy_rate:={energy_rate}", f"device:={device}", f"uav:={uav}"]
         return _supervise(subprocess.Popen(command, env=env, start_new_session=True))
 
 

@@ -1,0 +1,252 @@
+"""UAV presets for the ROS bridge: the setpoint and state topics, types and frames of real stacks.
+
+A preset is data: where the UAV takes its velocity setpoint and in which type and frame,
+where its state comes from, and whether setpoints must stream at a fixed rate.
+``safeteleop ros generator --uav NAME`` (and ``ros uav``, which plays the UAV side of a
+preset) use one; the nodes' private parameters override the topics (``_cmd_vel_topic``,
+``_odom_topic``, ``_pose_topic_uav``, ``_velocity_topic``) and the rate
+(``_setpoint_rate_hz``).
+
+- ``generic``: ``geometry_msgs/Twist`` on ``/uav/cmd_vel`` in the world frame;
+  ``nav_msgs/Odometry`` on ``/uav/odom``. A command per control step.
+- ``mavros``: MAVROS with PX4 (or ArduPilot): ``geometry_msgs/TwistStamped`` on
+  ``/mavros/setpoint_velocity/cmd_vel`` in the local ENU frame (``map``), streamed at
+  ``setpoint_rate_hz`` (50 Hz; PX4 needs more than 2 Hz to enter and stay in OFFBOARD);
+  the state from ``/mavros/local_position/pose`` (``PoseStamped``, ENU) and
+  ``/mavros/local_position/velocity_local`` (``TwistStamped``, ENU). ``local_position/odom``
+  is not used by default: its twist is in ``base_link`` (see :func:`odometry_velocity`).
+  While the state is stale the generator publishes no setpoint at all, so PX4 leaves
+  OFFBOARD by its own failsafe (``COM_OF_LOSS_T``). Arming and switching to OFFBOARD
+  stay the pilot's.
+- ``hector``: hector_quadrotor: ``geometry_msgs/Twist`` on ``/cmd_vel`` in the vehicle's
+  yaw-rotated frame (x forward along the heading, z up), state as ``nav_msgs/Odometry``
+  on ``/ground_truth/state``.
+
+Frames: the scenario's obstacles live in the scenario frame. :class:`ScenarioFrame` places
+it in the UAV's world frame (ENU for MAVROS): its origin and its yaw (a rotation about
+the vertical), private parameters ``_frame_origin:=x,y,z`` and ``_frame_yaw_deg``.
+Odometry twist is read in the frame its ``child_frame_id`` names (REP 105: the body), and
+rotated into the world by the pose's orientation.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from safeteleop.validation import FloatArray
+
+TWIST = "geometry_msgs/Twist"
+TWIST_STAMPED = "geometry_msgs/TwistStamped"
+
+
+@dataclass(frozen=True)
+class UavPreset:
+    """How one UAV stack takes setpoints and gives its state (see the module docstring).
+
+    Parameters
+    ----------
+    name : str
+        The preset's name.
+    command_topic : str
+        Where the velocity setpoint goes.
+    command_type : str
+        ``geometry_msgs/Twist`` or ``geometry_msgs/TwistStamped``.
+    command_frame : str
+        ``"world"`` (the UAV's world frame) or ``"yaw"`` (the world rotated by the
+        vehicle's heading, as hector_quadrotor reads ``cmd_vel``).
+    odom_topic : str or None
+        ``nav_msgs/Odometry`` with the state (None: pose and velocity topics).
+    pose_topic, velocity_topic : str or None
+        ``PoseStamped`` and ``TwistStamped`` (world frame) with the state.
+    setpoint_rate_hz : float or None
+        Stream the latest setpoint at this rate (None: one per control step).
+    refuse_stale : bool
+        Publish no setpoint while the state is stale (the stack's own failsafe takes
+        over) instead of a zero one.
+    world_frame, body_frame : str
+        The stack's frame names (``map``/``base_link`` for MAVROS).
+    body_odom_topic : str or None
+        Odometry the stack also publishes with its twist in the body frame (MAVROS's
+        ``local_position/odom``), not read by default; ``safeteleop ros uav`` plays it.
+    """
+
+    name: str
+    command_topic: str
+    command_type: str
+    command_frame: str = "world"
+    odom_topic: str | None = None
+    pose_topic: str | None = None
+    velocity_topic: str | None = None
+    setpoint_rate_hz: float | None = None
+    refuse_stale: bool = False
+    world_frame: str = "world"
+    body_frame: str = "base_link"
+    body_odom_topic: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.command_type not in (TWIST, TWIST_STAMPED):
+            raise ValueError(f"command_type must be {TWIST} or {TWIST_STAMPED}, "
+                             f"got {self.command_type!r}")
+        if self.command_frame not in ("world", "yaw"):
+            raise ValueError(f"command_frame must be 'world' or 'yaw', got "
+                             f"{self.command_frame!r}")
+        if (self.odom_topic is None) == (self.pose_topic is None or self.velocity_topic is None):
+            raise ValueError("a UAV preset reads its state from odom_topic, or from both "
+                             "pose_topic and velocity_topic")
+
+    def command_class(self) -> Any:
+        """Return the setpoint's message class."""
+        from geometry_msgs.msg import Twist, TwistStamped
+
+        return TwistStamped if self.command_type == TWIST_STAMPED else Twist
+
+    def command_message(self, velocity: FloatArray, stamp: Any = None) -> Any:
+        """Return the setpoint message for ``velocity`` (m/s, already in the command frame)."""
+        message = self.command_class()()
+        if self.command_type == TWIST_STAMPED:
+            message.header.stamp = stamp if stamp is not None else message.header.stamp
+            message.header.frame_id = self.world_frame
+            linear = message.twist.linear
+        else:
+            linear = message.linear
+        linear.x, linear.y, linear.z = (float(x) for x in velocity)
+        return message
+
+    def read_command(self, message: Any) -> FloatArray:
+        """Return the velocity of a setpoint message of this preset (its frame)."""
+        linear = message.twist.linear if self.command_type == TWIST_STAMPED else message.linear
+        return np.array([linear.x, linear.y, linear.z])
+
+
+UAVS = {
+    "generic": UavPreset("generic", "/uav/cmd_vel", TWIST, odom_topic="/uav/odom",
+                         body_frame="uav"),
+    "mavros": UavPreset("mavros", "/mavros/setpoint_velocity/cmd_vel", TWIST_STAMPED,
+                        pose_topic="/mavros/local_position/pose",
+                        velocity_topic="/mavros/local_position/velocity_local",
+                        setpoint_rate_hz=50.0, refuse_stale=True, world_frame="map",
+                        body_odom_topic="/mavros/local_position/odom"),
+    "hector": UavPreset("hector", "/cmd_vel", TWIST, command_frame="yaw",
+                        odom_topic="/ground_truth/state"),
+}
+
+
+def rotate(quaternion: Sequence[float], vector: FloatArray) -> FloatArray:
+    """Rotate ``vector`` (3,) by the unit quaternion ``(x, y, z, w)`` (body → world).
+
+    A quaternion that is not of unit length is normalised; a zero or non-finite one
+    raises ``ValueError``.
+    """
+    x, y, z, w = (float(q) for q in quaternion)
+    norm = math.sqrt(x * x + y * y + z * z + w * w)
+    if not (math.isfinite(norm) and norm > 1e-9):
+        raise ValueError(f"orientation must be a non-zero finite quaternion, got {quaternion!r}")
+    x, y, z, w = x / norm, y / norm, z / norm, w / norm
+    R = np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
+    return R @ np.asarray(vector, dtype=float)
+
+
+def yaw_of(quaternion: Sequence[float]) -> float:
+    """Return the heading (rad, about +z, from +x) of the orientation ``(x, y, z, w)``."""
+    forward = rotate(quaternion, np.array([1.0, 0.0, 0.0]))
+    return math.atan2(forward[1], forward[0])
+
+
+def yaw_quaternion(yaw: float) -> tuple[float, float, float, float]:
+    """Return the orientation ``(x, y, z, w)`` of a level vehicle heading ``yaw`` (rad)."""
+    return (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))
+
+
+def odometry_velocity(message: Any) -> FloatArray:
+    """Return an ``nav_msgs/Odometry``'s linear velocity in its parent (world) frame.
+
+    The twist is in ``child_frame_id`` (REP 105, MAVROS's ``base_link``); when that names
+    a frame other than ``header.frame_id`` it is rotated by the pose's orientation.
+    """
+    linear = message.twist.twist.linear
+    v = np.array([linear.x, linear.y, linear.z])
+    child = message.child_frame_id.strip("/")
+    if child and child != message.header.frame_id.strip("/"):
+        q = message.pose.pose.orientation
+        v = rotate((q.x, q.y, q.z, q.w), v)
+    return v
+
+
+def _yaw_matrix(yaw: float) -> FloatArray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+@dataclass(frozen=True)
+class ScenarioFrame:
+    """Where the scenario frame sits in the UAV's world frame (ENU for MAVROS).
+
+    Parameters
+    ----------
+    origin : sequence of float
+        The scenario's origin in world coordinates, m (3 numbers).
+    yaw : float
+        The rotation of the scenario's axes about the world's vertical, rad (the
+        scenario's +x is world ``(cos yaw, sin yaw, 0)``).
+    """
+
+    origin: tuple[float, ...] = (0.0, 0.0, 0.0)
+    yaw: float = 0.0
+
+    def __post_init__(self) -> None:
+        if len(self.origin) != 3 or not all(math.isfinite(float(o)) for o in self.origin):
+            raise ValueError(f"frame origin must be 3 finite numbers (m), got {self.origin!r}")
+        if not math.isfinite(self.yaw):
+            raise ValueError(f"frame yaw must be finite, got {self.yaw!r}")
+
+    @property
+    def rotation(self) -> FloatArray:
+        """``R`` with ``world = origin + R @ scenario``."""
+        return _yaw_matrix(self.yaw)
+
+    def to_scenario(self, position: FloatArray, velocity: FloatArray, m: int,
+                    ) -> tuple[FloatArray, FloatArray]:
+        """Return world position and velocity (3,) in the scenario frame, first ``m`` axes."""
+        R = self.rotation
+        p = R.T @ (np.asarray(position, dtype=float) - np.asarray(self.origin))
+        v = R.T @ np.asarray(velocity, dtype=float)
+        return p[:m], v[:m]
+
+    def to_world(self, position: FloatArray) -> FloatArray:
+        """Return a scenario position (m,) in world coordinates (3,)."""
+        padded = np.zeros(3)
+        padded[: len(position)] = position
+        return np.asarray(self.origin) + self.rotation @ padded
+
+    def command(self, velocity: FloatArray, heading: float = 0.0,
+                frame: str = "world") -> FloatArray:
+        """Return a scenario velocity (m,) as a setpoint (3,) in ``frame``.
+
+        ``"world"``: the world frame; ``"yaw"``: the world rotated by the vehicle's
+        ``heading`` (rad), as hector_quadrotor reads ``cmd_vel``.
+        """
+        padded = np.zeros(3)
+        padded[: len(velocity)] = velocity
+        world = self.rotation @ padded
+        return _yaw_matrix(heading).T @ world if frame == "yaw" else world
+
+    def from_command(self, setpoint: FloatArray, m: int, heading: float = 0.0,
+                     frame: str = "world") -> FloatArray:
+        """Return a setpoint (3,) in ``frame`` as a scenario velocity (first ``m`` axes)."""
+        world = np.asarray(setpoint, dtype=float)
+        if frame == "yaw":
+            world = _yaw_matrix(heading) @ world
+        return (self.rotation.T @ world)[:m]
+
+
+#: The scenario frame at the world's origin, unrotated (the default of every node).
+IDENTITY_FRAME = ScenarioFrame()
