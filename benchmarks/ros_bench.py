@@ -1,13 +1,16 @@
-"""End-to-end latency and rate of the ROS bridge against a real roscore (needs ROS 1).
+"""End-to-end latency and rates of the ROS bridge against a real roscore (needs ROS 1).
 
 Starts roscore on a free port and the three nodes (operator at 200 Hz, UAV at 200 Hz,
-generator at 1/dt = 20 Hz), records 20 s, and reports
+generator: control at 1/dt = 20 Hz, force stream at the device's servo rate, 1 kHz),
+records 20 s, and reports
 
-- pose → force: from the arrival of the stylus pose the generator used to the arrival
-  of the force message it published (the pose's age at the step, measured in the
-  generator, plus the force message's delivery to a subscriber);
-- step → delivery: from the generator's step (the force's stamp) to its arrival;
-- the achieved generator rate.
+- the force stream: messages received per second and the intervals between arrivals
+  (p50/p99), against the 1 kHz the Touch driver's servo loop runs at;
+- tick → delivery: from the servo tick that published a force (its stamp) to its arrival;
+- pose → force: the age of the stylus pose a control step used (measured in the
+  generator) plus the delivery of the force of that tick (a control step and its first
+  force tick are the same tick);
+- the achieved control rate.
 
 Writes ``benchmarks/results/ros.json`` and ``.md``.
 """
@@ -64,26 +67,38 @@ def main() -> None:
             os.killpg(process.pid, signal.SIGINT)
         for process in [*nodes, core]:
             process.wait(timeout=30)
-    arrivals = np.array([a for a, _ in forces[20:]])
-    stamps = np.array([s for _, s in forces[20:]])
+    arrivals = np.array([a for a, _ in forces[1000:]])
+    stamps = np.array([s for _, s in forces[1000:]])
     delivery = (arrivals - stamps) * 1e3
+    intervals = np.diff(arrivals) * 1e3
+    force_rate = (len(arrivals) - 1) / (arrivals[-1] - arrivals[0])
+    state_arrivals = np.array([a for a, _ in states[20:]])
     pose_age = np.array([s[-3] for _, s in states[20:]]) * 1e3
-    count = min(len(delivery), len(pose_age))
-    pose_to_force = pose_age[:count] + delivery[:count]
-    rate = (len(stamps) - 1) / (stamps[-1] - stamps[0])
+    nearest = np.clip(np.searchsorted(arrivals, state_arrivals), 0, len(arrivals) - 1)
+    pose_to_force = pose_age + delivery[nearest]
+    steps = np.array([s[0] for _, s in states[20:]])
+    control_rate = (len(steps) - 1) / (state_arrivals[-1] - state_arrivals[0])
+
+    def percentiles(values: np.ndarray) -> dict[str, float]:
+        return {"p50": float(np.percentile(values, 50)), "p99": float(np.percentile(values, 99))}
+
     results = {
-        "pose_to_force_ms": {"p50": float(np.percentile(pose_to_force, 50)),
-                             "p99": float(np.percentile(pose_to_force, 99))},
-        "step_to_delivery_ms": {"p50": float(np.percentile(delivery, 50)),
-                                "p99": float(np.percentile(delivery, 99))},
-        "generator_rate_hz": float(rate), "samples": int(count),
+        "force_rate_hz": float(force_rate),
+        "force_interval_ms": percentiles(intervals),
+        "tick_to_delivery_ms": percentiles(delivery),
+        "pose_to_force_ms": percentiles(pose_to_force),
+        "control_rate_hz": float(control_rate), "force_samples": int(len(arrivals)),
+        "control_steps": int(len(steps)),
     }
-    table = ("| measure | p50 | p99 |\n|---|---:|---:|\n"
-             f"| pose → force (ms) | {results['pose_to_force_ms']['p50']:.2f} | "
-             f"{results['pose_to_force_ms']['p99']:.2f} |\n"
-             f"| step → delivery (ms) | {results['step_to_delivery_ms']['p50']:.2f} | "
-             f"{results['step_to_delivery_ms']['p99']:.2f} |\n\n"
-             f"Generator rate: {rate:.2f} Hz (target 20 Hz), {count} steps.\n")
+    rows = (("force interval (ms)", "force_interval_ms"),
+            ("tick → delivery (ms)", "tick_to_delivery_ms"),
+            ("pose → force (ms)", "pose_to_force_ms"))
+    table = "| measure | p50 | p99 |\n|---|---:|---:|\n" + "".join(
+        f"| {label} | {results[key]['p50']:.2f} | {results[key]['p99']:.2f} |\n"
+        for label, key in rows)
+    table += (f"\nForce stream: {force_rate:.1f} Hz received (target 1000 Hz), "
+              f"{len(arrivals)} forces; control: {control_rate:.2f} Hz (target 20 Hz), "
+              f"{len(steps)} steps.\n")
     write(args.out, "ros", results, table)
 
 

@@ -38,6 +38,13 @@ and force topics, its force message type (``WrenchStamped``, ``omni_msgs/OmniFee
 ``geomagic_control/DeviceFeedback``), its pose unit and axes, and its buttons (omni: grey
 re-arms, white clutches); private parameters override each (``_axis_map``, ``_scale``).
 
+UAVs: ``uav`` (:data:`~safeteleop.apps.ros_uavs.UAVS`) sets the setpoint topic, type,
+frame and rate (MAVROS: ``TwistStamped`` in ENU, streamed; hector: ``Twist`` in the yaw
+frame) and the state topics (odometry, or MAVROS's pose + ``velocity_local``);
+:class:`~safeteleop.apps.ros_uavs.ScenarioFrame` (``_frame_origin``, ``_frame_yaw_deg``)
+places the scenario in the UAV's world frame. A preset that refuses stale state (MAVROS)
+gets no setpoint while the state is stale, so the autopilot's own failsafe acts.
+
 Axes: ``axis_map`` gives, for each world axis, the device axis and sign it comes from
 (default ``("+x", "-z", "+y")``: the Touch's x is world x, pushing the stylus away from
 you (−z) flies forward (+y), up is up). Forces are mapped back with the inverse.
