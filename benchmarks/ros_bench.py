@@ -87,8 +87,8 @@ def main() -> None:
         "force_interval_ms": percentiles(intervals),
         "tick_to_delivery_ms": percentiles(delivery),
         "pose_to_force_ms": percentiles(pose_to_force),
-        "control_rate_hz": float(control_rate), "force_samples": int(len(arrivals)),
-        "control_steps": int(len(steps)),
+        "control_rate_hz": float(control_rate), "force_samples": len(arrivals),
+        "control_steps": len(steps),
     }
     rows = (("force interval (ms)", "force_interval_ms"),
             ("tick → delivery (ms)", "tick_to_delivery_ms"),
