@@ -625,3 +625,44 @@ def test_a_mavros_uav_flies_to_the_wall_in_its_enu_frame_on_streamed_setpoints(r
     _, velocity = seen["velocity"][-1]
     np.testing.assert_allclose(odometry_velocity(odom), [velocity.twist.linear.x,
                                velocity.twist.linear.y, velocity.twist.linear.z], atol=0.05)
+
+
+def test_fly_with_a_touch_over_ros_gets_its_home_buttons_and_a_1_khz_force(ros_env, tmp_path):
+    """``fly --input ros --device omni``: the same stylus handling as the generator node."""
+    from safeteleop.apps.driver_messages import message_class
+    from safeteleop.io.recording import read_log
+
+    touch = OmniStandIn(rate_hz=1000.0)
+    touch.position = np.array([0.012, -0.02, 0.035])     # resting away from the origin
+    fly = subprocess.Popen([sys.executable, "-m", "safeteleop", "fly", "--input", "ros",
+                            "--device", "omni", "--port", "0", "--duration", "14",
+                            "--out", str(tmp_path)], env=ros_env, stdout=subprocess.PIPE,
+                           stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    try:
+        assert wait_for(lambda: len(touch.feedback) > 2000, 30), "no force reached the Touch"
+        time.sleep(1.0)                                   # at rest: armed, no command
+        touch.position = touch.position + [0.0, 0.02, 0.0]  # 2 cm away from the user
+        time.sleep(3.0)
+        t0 = time.monotonic()
+        touch.press(white=1)                              # clutch: the UAV stops
+        time.sleep(2.0)
+        touch.press(white=0)
+        window = [t for t, _ in touch.feedback if t0 - 2.0 < t <= t0]
+        out, _ = fly.communicate(timeout=40)
+    finally:
+        stop(fly)
+        touch.close()
+    assert fly.returncode == 0, out
+    rate = (len(window) - 1) / (window[-1] - window[0])
+    assert rate >= 900.0, f"the live loop's force reached the Touch at {rate:.0f} Hz"
+    assert all(m._type == "omni_msgs/OmniFeedback" for _, m in touch.feedback[-10:])
+    messages, _ = read_log(next(tmp_path.glob("flight-*.mcap")))
+    control = messages["/control"]
+    x2d = np.array([c["x2d"] for c in control])
+    p = np.array([c["p"] for c in control])
+    t = np.array([c["t"] for c in control])
+    assert p[:, 1].max() > 0.3, "a push away from the user did not fly the UAV forward"
+    moving = np.linalg.norm(x2d, axis=1) > 0.05
+    assert moving.any() and not moving[:10].any()       # the rest pose was the home
+    assert np.allclose(x2d[-20:], 0.0), "the clutch did not stop the command"
+    assert t[-1] > 10.0

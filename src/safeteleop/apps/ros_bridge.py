@@ -264,6 +264,54 @@ def _vector(msg: Any) -> FloatArray:
     return np.array([msg.x, msg.y, msg.z])
 
 
+class Stylus:
+    """A driver's stylus as an input: its pose, home, clutch and buttons.
+
+    One object for the generator node and ``fly --input ros``: a pose (the driver's
+    units) becomes a displacement from the home (device frame, m); the home is the
+    first pose unless given; with the omni buttons, the white one is a clutch (zero
+    displacement while held, the new home where it is let go) and the grey one asks for
+    a re-arm.
+
+    Parameters
+    ----------
+    device : DevicePreset
+        The driver's unit (``scale``).
+    home : sequence of float, optional
+        The fixed home (device frame, m).
+    log : callable, optional
+        ``log(message)`` for the home and clutch events.
+    """
+
+    def __init__(self, device: DevicePreset, home: Sequence[float] | None = None,
+                 log: Any = None) -> None:
+        self.scale = device.scale
+        self.home = None if home is None else _home(home)
+        self.raw_position = np.zeros(3)  # the last pose, in the driver's units
+        self.clutched = False
+        self._log = log or (lambda _message: None)
+
+    def pose(self, msg: Any) -> FloatArray:
+        """Take a ``PoseStamped``; return the displacement from home (device frame, m)."""
+        self.raw_position = _vector(msg.pose.position)
+        position = self.raw_position * self.scale
+        if self.home is None:
+            self.home = position
+            self._log("home at the first pose, "
+                      f"{np.array2string(position, precision=4)} (device frame, m)")
+        return position - self.home
+
+    def button(self, msg: Any) -> bool:
+        """Take an ``OmniButtonEvent``; return whether it asks for a re-arm (grey)."""
+        held = bool(msg.white_button)
+        if self.clutched and not held:  # let go: here is the new centre
+            self.home = self.raw_position * self.scale
+        if held != self.clutched:
+            self._log("clutch " + ("held: command zero" if held else "released: new home"))
+        self.clutched = held
+        return bool(msg.grey_button)
+
+
 class GeneratorNode:
     """The haptic generator between the device and the UAV (see the module docstring).
 
@@ -320,7 +368,8 @@ class GeneratorNode:
         self.device = scenario.device
         self.generator = condition.law.create(scenario.barriers, scenario.dt, scenario.K)
         self.W = axis_map.matrix(self.m)
-        self.home = None if home is None else _home(home)
+        self.stylus = Stylus(device, home, lambda message: rospy.loginfo(
+            "safeteleop generator: %s", message))
         self.stale_pose_s = stale_pose_s
         self.stale_odom_s = stale_odom_s
         rate = self.device.servo_rate_hz if servo_rate_hz is None else servo_rate_hz
@@ -343,8 +392,6 @@ class GeneratorNode:
         self.setpoint: Any = None  # the latest setpoint message; None: refused
         self.refusing = False
         self.device_preset = device
-        self.raw_position = np.zeros(3)  # the last pose, in the driver's units
-        self.clutched = False
         self.fault = FAULT_NONE
         self.reason = "waiting for the stylus pose and the odometry"
         self.steps = 0
@@ -395,7 +442,7 @@ class GeneratorNode:
                 self._control()
             force = self.output.tick()
             self.force.publish(self.device_preset.force_message(self.W.T @ force,
-                                                                self.raw_position))
+                                                                self.stylus.raw_position))
             if self.per_setpoint is not None and self.ticks % self.per_setpoint == 0:
                 setpoint = self.setpoint  # streamed: the stack's own rate, e.g. OFFBOARD's
                 if setpoint is not None:
@@ -411,24 +458,11 @@ class GeneratorNode:
                 deadline = time.monotonic()
 
     def _on_pose(self, msg: Any) -> None:
-        self.raw_position = _vector(msg.pose.position)
-        position = self.raw_position * self.device_preset.scale
-        if self.home is None:
-            self.home = position
-            self.rospy.loginfo("safeteleop generator: home at the first pose, %s (device "
-                               "frame, m)", np.array2string(position, precision=4))
-        self.pose = (self._clock(), position - self.home)
+        self.pose = (self._clock(), self.stylus.pose(msg))
 
     def _on_button(self, msg: Any) -> None:
-        if msg.grey_button:
+        if self.stylus.button(msg):
             self._on_arm(msg)
-        held = bool(msg.white_button)
-        if self.clutched and not held:  # let go: here is the new centre
-            self.home = self.raw_position * self.device_preset.scale
-        if held != self.clutched:
-            self.rospy.loginfo("safeteleop generator: clutch %s",
-                               "held: command zero" if held else "released: new home")
-        self.clutched = held
 
     def _on_odom(self, msg: Any) -> None:
         q = msg.pose.pose.orientation
@@ -499,7 +533,7 @@ class GeneratorNode:
             p, v = self.frame.to_scenario(odom[1], odom[2], m)
         else:
             p, v = np.zeros(m), np.zeros(m)
-        d = self.W @ pose[1] if pose and not self.clutched else np.zeros(m)
+        d = self.W @ pose[1] if pose and not self.stylus.clutched else np.zeros(m)
         step = self.station.control(now, p, v, d, pose[0] if pose else -math.inf,
                                     state_arrival=odom[0] if odom else -math.inf)
         x2d, F, F_ref = step.x2d, step.F, step.F_ref
@@ -516,7 +550,7 @@ class GeneratorNode:
                 "safeteleop generator: %s", "UAV state stale or missing: no setpoints "
                 "(the autopilot's own failsafe acts)" if refusing else "setpoints resumed")
             self.refusing = refusing
-        self._report(fault, verdict.reason + ("; clutch held" if self.clutched else "")
+        self._report(fault, verdict.reason + ("; clutch held" if self.stylus.clutched else "")
                      + ("; no setpoints" if refusing else ""))
         heading = odom[3] if odom else 0.0
         setpoint = self.uav.command_message(
@@ -789,10 +823,12 @@ def feed_live_session(session: LiveSession, device: DevicePreset = DEVICES["gene
                       axis_map: AxisMap | None = None) -> None:
     """Feed a live session (``safeteleop fly --input ros``) from a haptic device over ROS.
 
-    The stylus pose (the preset's pose topic, in its unit) becomes the session's input, and
-    the session's device output (limited, ramped, zero in the safe state) is published as
-    the preset's force message at 100 Hz, both through the preset's axis map (or
-    ``axis_map``).
+    The stylus pose (the preset's pose topic, in its unit, from its home: the first pose
+    unless ``_home`` fixes it) becomes the session's input, and every servo tick of the
+    session's device output (limited, ramped, zero in the safe state) is published as the
+    preset's force message, both through the preset's axis map. The private parameters
+    of the generator node apply (``_pose_topic``, ``_force_topic``, ``_axis_map``,
+    ``_scale``, ``_home``), and so do the omni buttons (grey re-arms, white clutches).
 
     Parameters
     ----------
@@ -801,30 +837,49 @@ def feed_live_session(session: LiveSession, device: DevicePreset = DEVICES["gene
     device : DevicePreset
         The driver (:data:`~safeteleop.apps.ros_devices.DEVICES`).
     axis_map : AxisMap, optional
-        Device ↔ world axes (default: the preset's).
+        Device ↔ world axes (default: the preset's, or ``_axis_map``).
     """
-    import threading
-
     rospy = import_rospy()
     from geometry_msgs.msg import PoseStamped
 
     wait_for_master()
     rospy.init_node("safeteleop_fly", anonymous=True, disable_signals=True)
+    scale = float(rospy.get_param("~scale", device.scale))
+    if not (math.isfinite(scale) and scale > 0):
+        raise ValueError(f"_scale must be a finite number > 0, got {scale!r}")
+    device = replace(device, scale=scale)
     topics = Topics.for_presets(device)
-    W = (axis_map or AxisMap(device.axis_map)).matrix(session.dim)
-    raw = np.zeros(3)
+    spec = ",".join((axis_map or AxisMap(device.axis_map)).spec)
+    W = AxisMap(tuple(str(rospy.get_param("~axis_map", spec)).split(","))).matrix(session.dim)
+    home = (_numbers(rospy.get_param("~home"), "_home") if rospy.has_param("~home")
+            else None)
+    stylus = Stylus(device, home, lambda message: rospy.loginfo("safeteleop fly: %s",
+                                                                message))
 
     def on_pose(msg: Any) -> None:
-        raw[:] = _vector(msg.pose.position)
-        session.input.update(W @ (raw * device.scale), "ros")
+        d = stylus.pose(msg)
+        session.input.update(np.zeros(session.dim) if stylus.clutched else W @ d, "ros")
 
-    rospy.Subscriber(topics.pose, PoseStamped, on_pose, queue_size=1, tcp_nodelay=True)
-    publisher = rospy.Publisher(topics.force, device.message_type(), queue_size=1)
+    def on_button(msg: Any) -> None:
+        if stylus.button(msg):
+            session.request(arm=True)
+
+    rospy.Subscriber(rospy.get_param("~pose_topic", topics.pose), PoseStamped, on_pose,
+                     queue_size=1, tcp_nodelay=True)
+    if device.button_topic is not None:
+        rospy.Subscriber(device.button_topic, message_class("omni_msgs/OmniButtonEvent"),
+                         on_button, queue_size=10)
+    publisher = rospy.Publisher(rospy.get_param("~force_topic", topics.force),
+                                device.message_type(), queue_size=1, tcp_nodelay=True)
+    ticked = threading.Event()
+    session.on_servo = lambda _force: ticked.set()  # the loop only signals; this publishes
 
     def feed() -> None:
         while not session.stop_event.is_set():
-            publisher.publish(device.force_message(W.T @ session.output.force_n, raw))
-            time.sleep(0.01)
+            if ticked.wait(timeout=0.1):
+                ticked.clear()
+                publisher.publish(device.force_message(W.T @ session.output.force_n,
+                                                       stylus.raw_position))
 
     threading.Thread(target=feed, daemon=True).start()
 

@@ -30,6 +30,7 @@ import math
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -185,6 +186,9 @@ class LiveSession:
         self.arm_requested = False
         self.history: deque[tuple[float, ...]] = deque(maxlen=400)
         self.t = 0.0
+        #: Called with the rendered device force (N) after every servo tick (a device
+        #: bridge's cue to send it; it must return at once).
+        self.on_servo: Callable[[FloatArray], None] | None = None
 
     @property
     def faults(self) -> int:
@@ -275,6 +279,8 @@ class LiveSession:
                     if tick % ticks_per_control == 0:
                         self._control(recorder)
                     rendered = self.loop.servo(self.t)
+                    if self.on_servo is not None:
+                        self.on_servo(rendered)
                     d, _ = self._displacement()
                     recorder.servo(self.t + servo, d, rendered,
                                    bool(getattr(self.plant, "in_contact", False)))
