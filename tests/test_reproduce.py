@@ -39,15 +39,28 @@ def test_sampled_l2_keeps_the_inequality_and_paper_rate_is_reported(paper):
                 paper_rate["input_energy"] / paper_rate["k"] ** 2, rel=1e-12)  # V(0)=E0=0
 
 
-def test_c1_holds_for_l2_and_fails_for_passivity_in_the_shadow(paper):
+def test_the_characteristics_as_the_paper_states_them(paper):
+    """What each law passes, on the paper's flight: each check can come out either way."""
     _, _, metrics = paper
-    shadow = metrics["shadow"]
-    for label in L2:
-        assert shadow[label]["C1"]["pass"], shadow[label]["C1"]["reason"]
-        assert shadow[label]["C2"]["pass"], shadow[label]["C2"]["reason"]
-        assert shadow[label]["C4"]["pass"], shadow[label]["C4"]["reason"]
-    assert not shadow["passivity k=1"]["C1"]["pass"]
-    assert not shadow["raw CBF"]["C4"]["pass"]
+    closed, shadow = metrics["closed_loop"], metrics["shadow"]
+    for rows in (closed, shadow):
+        for label in L2:
+            assert rows[label]["C1"]["pass"], rows[label]["C1"]["reason"]
+            assert rows[label]["C3"]["pass"], rows[label]["C3"]["reason"]
+        assert not rows["passivity k=1"]["C1"]["pass"]     # F with F_ref = 0
+        assert not rows["raw CBF"]["C4"]["pass"]           # no trajectory bound
+    paper_condition = closed["L2 k=1 E_max=0"]
+    assert all(paper_condition[c]["pass"] for c in ("C1", "C2", "C3", "C4")), paper_condition
+    # The raw closed loop: the force falls as the approach gets faster, and it breaks
+    # the inequality.
+    assert not closed["raw CBF"]["C2"]["pass"] and not closed["raw CBF"]["C3"]["pass"]
+    assert "approach speed -dh/dt: rho = -" in closed["raw CBF"]["C2"]["reason"]
+    # k = 0.5 allows twice |x2d|: the rendered force never needs more, so no memory shows.
+    assert not closed["L2 k=0.5 E_max=0"]["C4"]["pass"]
+    table = metrics["characteristics"]
+    assert not table["saturation"]["C4"]["pass"]          # a static bound, every instant
+    assert not table["passivity_tank k=1 E_max=0.05"]["C1"]["pass"]
+    assert {row["guaranteed"] for row in table.values()} == {True, False}
 
 
 def test_tank_and_smaller_k_allow_larger_forces(paper):

@@ -629,7 +629,6 @@ def test_a_mavros_uav_flies_to_the_wall_in_its_enu_frame_on_streamed_setpoints(r
 
 def test_fly_with_a_touch_over_ros_gets_its_home_buttons_and_a_1_khz_force(ros_env, tmp_path):
     """``fly --input ros --device omni``: the same stylus handling as the generator node."""
-    from safeteleop.apps.driver_messages import message_class
     from safeteleop.io.recording import read_log
 
     touch = OmniStandIn(rate_hz=1000.0)

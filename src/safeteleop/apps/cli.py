@@ -189,6 +189,14 @@ def run_reproduce(scenario_path: str | None, out: Path, duration: float | None,
                           f"{row['margin']:.3f}", f"{row['min_distance_m']:.2f}",
                           "yes" if row["collided"] else "no", *marks, small_gain)
         console.print(table)
+    table = Table(title="C1–C4 of every law at its defaults (closed loop; reasons in "
+                  "metrics.json)", title_justify="left")
+    for column in ("law", "guarantee", "C1", "C2", "C3", "C4"):
+        table.add_column(column, justify="left" if column == "law" else "center")
+    for label, row in metrics["characteristics"].items():
+        table.add_row(label, "yes" if row["guaranteed"] else "no",
+                      *("✓" if row[c]["pass"] else "✗" for c in ("C1", "C2", "C3", "C4")))
+    console.print(table)
     faults = {label: {k: v for k, v in row["faults"].items() if v}
               for label, row in metrics["closed_loop"].items()}
     if any(faults.values()) or metrics["scenario"]["channel"] != "ideal":

@@ -59,6 +59,34 @@ def l2_bound(input_energy: ArrayLike, k: ArrayLike, V0: ArrayLike,
     return np.asarray(input_energy) / k**2 + 2.0 / k * (np.asarray(V0) + np.asarray(E0))
 
 
+#: Rounding tolerance of a margin, relative to the bound (at least 1): a margin of
+#: −1e-15 on a bound of 14 is rounding, not a violation.
+MARGIN_RTOL = 1e-9
+
+
+def l2_holds(margin: ArrayLike, bound: ArrayLike) -> np.ndarray:
+    """Return whether the L2 inequality holds: ``margin ≥ −MARGIN_RTOL·max(1, |bound|)``.
+
+    The one test of a margin for every caller (the checks, ``reproduce``, the sweep's
+    report), so that rounding in the integrals is never counted as a violation.
+
+    Parameters
+    ----------
+    margin : array_like
+        ``bound − ∫‖F‖²dt``.
+    bound : array_like
+        :func:`l2_bound`.
+
+    Returns
+    -------
+    numpy.ndarray
+        Booleans (NaN margins: False).
+    """
+    margin = np.asarray(margin, dtype=float)
+    scale = np.maximum(1.0, np.abs(np.asarray(bound, dtype=float)))
+    return np.asarray(margin >= -MARGIN_RTOL * scale)
+
+
 def l2_supply(x2d: FloatArray, v: FloatArray, k: ArrayLike, k_v: ArrayLike, dt: ArrayLike,
               energy_rate: EnergyRate = EnergyRate.PAPER) -> FloatArray:
     """Return the supply ``‖x2d‖²/(2k) − V̇`` that the force and the tank share.

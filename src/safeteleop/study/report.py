@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from safeteleop.config.sweep import SweepConfig
+from safeteleop.law.l2_gain import l2_holds
 from safeteleop.law.registry import law_type
 
 
@@ -48,7 +49,8 @@ def summarise(columns: dict[str, np.ndarray], by: Sequence[str],
         rows.append({**dict(zip(by, key, strict=True)), "runs": int(group.sum()),
                      "bounded": float(columns["bounded"][group].mean()),
                      "collided": float(columns["collided"][group].mean()),
-                     "violated": float((columns["margin"][group] < 0).mean()),
+                     "violated": float((~l2_holds(columns["margin"][group],
+                                                  columns["bound"][group])).mean()),
                      "median_max_force": float(np.median(columns["max_force"][group])),
                      "median_rms_error": float(np.median(columns["rms_force_error"][group]))})
     return rows

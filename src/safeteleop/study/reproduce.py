@@ -25,6 +25,7 @@ from safeteleop.config.laws import Condition
 from safeteleop.config.scenario import Scenario
 from safeteleop.io.recording import McapRecorder, strict_json
 from safeteleop.law.barriers import barrier_values
+from safeteleop.law.registry import LAWS
 from safeteleop.loop.operator import small_gain_number
 from safeteleop.loop.plants import PLANTS, Plant
 from safeteleop.loop.simulation import SimulationResult, shadow_forces
@@ -107,7 +108,6 @@ def condition_metrics(run: SimulationResult, condition: Condition, scenario: Sce
     k_v = law.storage_scale(scenario.dt)
     inequality = checks.l2_inequality(run, law.k, k_v, law.E0)
     c3 = checks.check_c3(inequality)
-    allowed = checks.allowed_force(run, law)
     heights = barrier_values(scenario.barriers, run.servo_p)
     error = run.F - run.F_ref
     return {
@@ -123,7 +123,7 @@ def condition_metrics(run: SimulationResult, condition: Condition, scenario: Sce
         "C1": checks.check_c1(run).as_dict(),
         "C2": checks.check_c2(run, scenario.barriers).as_dict(),
         "C3": c3.as_dict(),
-        "C4": checks.check_c4(run, allowed, law.k, c3).as_dict(),
+        "C4": checks.check_c4(run, law, c3).as_dict(),
         "min_distance_m": float(np.min(heights)),
         "contact_ticks": int(np.count_nonzero(run.servo_contact)),
         "collided": bool(np.any(heights < 0.0) or np.any(run.servo_contact)),
@@ -134,6 +134,29 @@ def condition_metrics(run: SimulationResult, condition: Condition, scenario: Sce
         "small_gain": (float(small_gain_number(scenario.device.force_scale, gamma_h, law.k))
                        if law.guaranteed else None),
     }
+
+
+def characteristics_table(scenario: Scenario, gamma_h: float) -> dict[str, dict[str, Any]]:
+    """Return C1–C4 of every law of the registry at its defaults, flown in closed loop.
+
+    The scenario's own conditions are in ``closed_loop``; this table adds the related-work
+    baselines (saturation, risk field, time to collision, passivity with a tank), each
+    flown by the same operator on the double integrator, so that which law passes which
+    characteristic is read in one place.
+
+    Returns
+    -------
+    dict
+        ``{label: {"C1": {"pass", "reason"}, ..., "guaranteed": bool}}``.
+    """
+    table = {}
+    for law_class in LAWS.values():
+        condition = Condition.of(law_class())
+        run = scenario.simulate(condition.law, scenario.plant("point"))
+        row = condition_metrics(run, condition, scenario, gamma_h)
+        table[condition.label] = {"guaranteed": row["guaranteed"],
+                                  **{name: row[name] for name in ("C1", "C2", "C3", "C4")}}
+    return table
 
 
 ServoHook = Callable[[float, np.ndarray, np.ndarray, bool], None]
@@ -293,6 +316,7 @@ def reproduce(scenario: Scenario, out: Path, plant: str = "point", video: bool =
     }
     if comparison is not None:
         metrics["plant_comparison"] = comparison
+    metrics["characteristics"] = characteristics_table(scenario, gamma_h)
     metrics["runtime_s"] = time.perf_counter() - started
     (out / "metrics.json").write_text(strict_json(metrics, indent=2) + "\n")
     return metrics
