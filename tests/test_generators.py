@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 
 import safeteleop as stp
 from safeteleop.law import compiled
+from safeteleop.law.baselines import PassivityTankGenerator
 
 from .strategies import barrier_sets
 
@@ -22,6 +23,7 @@ CONDITIONS = [
     ("l2", {"k": 1.0, "E_max": 0.05}),
     ("l2", {"k": 0.5, "E_max": 0.0}),
     ("l2", {"k": 1.0, "E_max": 0.05, "energy_rate": "sampled"}),
+    ("passivity", {"k": 0.7, "energy_rate": "sampled"}),
 ]
 
 
@@ -34,7 +36,9 @@ def random_flight(rng, n_steps, batch, m):
 
 
 @pytest.mark.parametrize(("method", "options"),
-                         [*CONDITIONS, ("passivity_tank", {"k": 0.7, "E_max": 0.05})])
+                         [*CONDITIONS, ("passivity_tank", {"k": 0.7, "E_max": 0.05}),
+                          ("passivity_tank", {"k": 1.3, "E_max": 0.05,
+                                              "energy_rate": "sampled"})])
 @given(barriers=barrier_sets(m=3, max_size=5), seed=st.integers(0, 2**31 - 1))
 def test_compiled_equals_numpy(method, options, barriers, seed):
     rng = np.random.default_rng(seed)
@@ -65,7 +69,8 @@ def test_generator_composes_the_public_kernels(method, options):
         if method == "raw":
             expected = F_ref
         elif method == "passivity":
-            expected = stp.passivity_projection(F_ref, x, v, k, DT / (2 * k), DT)
+            expected = stp.passivity_projection(F_ref, x, v, k, DT / (2 * k), DT,
+                                                energy_rate=rate)
         else:
             expected, E = stp.l2_projection(F_ref, x, v, E, k, DT / (2 * k), DT,
                                             options["E_max"], energy_rate=rate)
@@ -128,6 +133,69 @@ def test_paper_rate_can_exceed_the_bound_on_the_sampled_loop():
                                [0, 0], k)
     assert margin_paper < 0.0
     assert margin_sampled >= -1e-12
+
+
+def passivity_prefix_margins(forces, commands, v0, k, energies=None):
+    """Σ_{i<N} (Fᵢᵀx2dᵢ − k‖Fᵢ‖²)dt − (V_N − V_0) − (E_N − E_0), for every N (deadbeat loop)."""
+    k_v = DT / (2 * k)
+    velocities = np.vstack([v0, commands])                    # v_{i+1} = x2d_i
+    V = 0.5 * k_v * np.sum(velocities**2, axis=1)
+    supply = (np.sum(forces * commands, axis=1) - k * np.sum(forces**2, axis=1)) * DT
+    tank = np.zeros(len(commands) + 1) if energies is None else np.concatenate([[0.0], energies])
+    return np.cumsum(supply) - (V[1:] - V[0]) - (tank[1:] - tank[0])
+
+
+@given(seed=st.integers(0, 2**31 - 1), k=st.floats(0.3, 2.0), E_max=st.floats(0.0, 0.2),
+       m=st.integers(2, 3))
+def test_sampled_passivity_is_strictly_output_passive_on_every_prefix(seed, k, E_max, m):
+    """With ΔV/dt the supply covers k‖F‖² and the storage's growth exactly, every step."""
+    rng = np.random.default_rng(seed)
+    wall = stp.HalfSpace(np.eye(m)[1] * -1.0, 4.0)
+    commands = rng.normal(scale=1.5, size=(150, m)) + np.eye(m)[1] * 0.8
+    v0 = rng.normal(size=m)
+    plain = stp.PassivityGenerator(wall, DT, k=k, energy_rate="sampled")
+    forces = deadbeat_flight(plain, commands, np.zeros(m), v0)
+    margins = passivity_prefix_margins(forces, commands, v0, k)
+    assert margins.min() >= -1e-9 * max(1.0, np.abs(margins).max())
+    tank = PassivityTankGenerator(wall, DT, k=k, E_max=E_max, energy_rate="sampled")
+    energies = []
+    p, v = np.zeros(m), v0.copy()
+    forces = []
+    for x in commands:
+        forces.append(tank.step(p, v, x))
+        energies.append(float(tank.energy))
+        p, v = p + DT * (v + x) / 2, x.copy()
+    margins = passivity_prefix_margins(np.array(forces), commands, v0, k, np.array(energies))
+    assert margins.min() >= -1e-9 * max(1.0, np.abs(margins).max())
+
+
+def test_the_paper_rate_breaks_passivity_on_the_sampled_loop_where_the_sampled_keeps_it():
+    k = 1.0
+    commands = np.tile([[0.0, 3.0], [0.0, -3.0]], (30, 1))    # reversing hard by the wall
+    p0, v0 = [0.0, 2.0], np.zeros(2)
+    margins = {}
+    for rate in ("paper", "sampled"):
+        forces = deadbeat_flight(stp.PassivityGenerator(WALL, DT, k=k, energy_rate=rate),
+                                 commands, p0, v0)
+        margins[rate] = passivity_prefix_margins(forces, commands, v0, k).min()
+    assert margins["paper"] < -1e-3 and margins["sampled"] >= -1e-12, margins
+
+
+def test_the_sampled_passivity_ball_needs_k_kv_over_dt_at_most_a_half():
+    stp.PassivityGenerator(WALL, DT, k=1.0, energy_rate="sampled")     # dt/(2k): exactly 1/2
+    with pytest.raises(ValueError, match=r"k\*k_v/dt must be in \[0, 0.5\].*sampled"):
+        stp.PassivityGenerator(WALL, DT, k=1.0, k_v=0.03, energy_rate="sampled")
+    stp.PassivityGenerator(WALL, DT, k=1.0, k_v=0.03)                  # paper: up to 1
+    with pytest.raises(ValueError, match=r"\[0, 0.5\]"):
+        stp.passivity_projection([0.0, 1.0], [0.0, 1.0], [0.0, 0.5], 1.0, 0.04, DT,
+                                 energy_rate="sampled")
+    rng = np.random.default_rng(3)  # at the limit the ball is never empty
+    x, v = rng.normal(size=(1000, 2)), rng.normal(size=(1000, 2))
+    from safeteleop.law.passivity import passivity_ball
+    from safeteleop.law.storage import EnergyRate
+
+    _, radius_sq = passivity_ball(x, v, 1.0, DT / 2, DT, EnergyRate.SAMPLED)
+    assert radius_sq.min() >= -1e-12
 
 
 @given(seed=st.integers(0, 2**31 - 1), E_max=st.floats(0.0, 0.5))

@@ -120,8 +120,9 @@ label = "mine"
 """))
     scenario = load_scenario(path)
     assert [c.label for c in scenario.conditions] == [
-        "passivity_tank k=1 E_max=0.1", "risk_field max_force=4", "mine", "mine sampled"]
-    assert scenario.conditions[1].law == RiskFieldLaw(max_force=4.0)
+        "passivity_tank k=1 E_max=0.1", "passivity_tank k=1 E_max=0.1 sampled",
+        "risk_field max_force=4", "mine", "mine sampled"]
+    assert scenario.conditions[2].law == RiskFieldLaw(max_force=4.0)
     assert dataclasses.asdict(scenario.conditions[0].law)["E_max"] == 0.1
 
 

@@ -42,7 +42,8 @@ def test_the_paper_wall_ships_with_the_package():
     np.testing.assert_array_equal(scenario.barriers[0].normal, [0.0, -1.0])
     assert scenario.barriers[0].offset == 4.0
     labels = [c.label for c in scenario.conditions]
-    assert labels == ["raw CBF", "passivity k=1", "L2 k=1 E_max=0", "L2 k=1 E_max=0 sampled",
+    assert labels == ["raw CBF", "passivity k=1", "passivity k=1 sampled", "L2 k=1 E_max=0",
+                      "L2 k=1 E_max=0 sampled",
                       "L2 k=1 E_max=0.05", "L2 k=1 E_max=0.05 sampled", "L2 k=0.5 E_max=0",
                       "L2 k=0.5 E_max=0 sampled"]
     sampled = scenario.condition("L2 k=0.5 E_max=0 sampled").law

@@ -35,7 +35,7 @@ from safeteleop.law import compiled
 from safeteleop.law.barriers import Barrier, as_barriers
 from safeteleop.law.cbf_filter import DEFAULT_K
 from safeteleop.law.generators import Backend, CBFGenerator, Method, RawCBFGenerator
-from safeteleop.law.passivity import passivity_ball
+from safeteleop.law.passivity import passivity_ball, passivity_ratio_limit
 from safeteleop.law.storage import EnergyRate, storage_rate
 from safeteleop.validation import FloatArray
 
@@ -203,9 +203,12 @@ class PassivityTankGenerator(CBFGenerator):
     k : float
         Passivity gain, > 0.
     k_v : float, optional
-        Storage scale (default ``dt/(2k)``); ``k*k_v/dt`` must be in ``[0, 1]``.
+        Storage scale (default ``dt/(2k)``); ``k*k_v/dt`` must be in ``[0, 1]``
+        (``[0, 1/2]`` with the sampled rate).
     E_max, E0 : float
         Tank capacity and initial energy.
+    energy_rate : {"paper", "sampled"}
+        The storage rate the supply and the tank cover (as for the passivity projection).
     K : pair of float
         CBF gains.
     backend : {"numba", "numpy"}
@@ -217,15 +220,20 @@ class PassivityTankGenerator(CBFGenerator):
 
     def __init__(self, barriers: Barrier | Sequence[Barrier], dt: float, *, k: float = 1.0,
                  k_v: float | None = None, E_max: float = 0.05, E0: float = 0.0,
+                 energy_rate: EnergyRate | str = EnergyRate.PAPER,
                  K: Sequence[float] = DEFAULT_K, backend: Backend | str = Backend.NUMBA) -> None:
-        super().__init__(barriers, dt, K=K, k=k, k_v=k_v, E_max=E_max, E0=E0, backend=backend)
+        super().__init__(barriers, dt, K=K, k=k, k_v=k_v, E_max=E_max, E0=E0,
+                         energy_rate=energy_rate, backend=backend)
 
     def _check_ratio(self) -> None:
-        validation.storage_ratio(self.k, self.k_v, self.dt, 1.0, "the passivity projection")
+        validation.storage_ratio(
+            self.k, self.k_v, self.dt, passivity_ratio_limit(self.energy_rate),
+            f"the passivity projection with energy_rate={self.energy_rate.value!r}")
 
     def _project_numpy(self, F_ref: FloatArray, x2d: FloatArray, v: FloatArray,
                        E: FloatArray) -> tuple[FloatArray, FloatArray]:
-        centre, radius_sq = passivity_ball(x2d, v, self.k, self.k_v, self.dt)
+        centre, radius_sq = passivity_ball(x2d, v, self.k, self.k_v, self.dt,
+                                           self.energy_rate)
         radius = np.sqrt(np.maximum(radius_sq + E / (self.k * self.dt), 0.0))
         offset = F_ref - centre
         distance = np.sqrt(np.sum(offset * offset, axis=-1))
@@ -233,6 +241,6 @@ class PassivityTankGenerator(CBFGenerator):
         scale = np.where(outside, radius / np.where(outside, distance, 1.0), 1.0)
         F = centre + offset * scale[..., None]
         supply = (np.sum(x2d * F, axis=-1)
-                  - storage_rate(x2d, v, self.k_v, self.dt, EnergyRate.PAPER)
+                  - storage_rate(x2d, v, self.k_v, self.dt, self.energy_rate)
                   - self.k * np.sum(F * F, axis=-1))
         return F, np.clip(E + self.dt * supply, 0.0, self.E_max)

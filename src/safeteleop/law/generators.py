@@ -40,7 +40,7 @@ from safeteleop.law.barriers import (
 )
 from safeteleop.law.cbf_filter import DEFAULT_K, solve_qp
 from safeteleop.law.l2_gain import l2_projection_unchecked
-from safeteleop.law.passivity import passivity_projection_unchecked
+from safeteleop.law.passivity import passivity_projection_unchecked, passivity_ratio_limit
 from safeteleop.law.reference_force import reference_force_unchecked
 from safeteleop.law.storage import EnergyRate, default_storage_scale
 from safeteleop.validation import FloatArray
@@ -401,7 +401,12 @@ class PassivityGenerator(CBFGenerator):
     k : float
         Passivity gain, > 0.
     k_v : float, optional
-        Storage scale, >= 0; default ``dt/(2k)``; ``k*k_v/dt`` must be in ``[0, 1]``.
+        Storage scale, >= 0; default ``dt/(2k)``; ``k*k_v/dt`` must be in ``[0, 1]``
+        (``[0, 1/2]`` with the sampled rate).
+    energy_rate : {"paper", "sampled"}
+        The storage rate the supply covers: the paper's ``V̇`` or the sampled loop's
+        exact ``ΔV/dt``, with which strict output passivity holds exactly over every
+        prefix of the deadbeat loop.
 
     """
 
@@ -410,16 +415,20 @@ class PassivityGenerator(CBFGenerator):
 
     def __init__(self, barriers: Barrier | Sequence[Barrier], dt: float, *,
                  K: Sequence[float] = DEFAULT_K, k: float = 1.0, k_v: float | None = None,
+                 energy_rate: EnergyRate | str = EnergyRate.PAPER,
                  backend: Backend | str = Backend.NUMBA) -> None:
-        super().__init__(barriers, dt, K=K, k=k, k_v=k_v, backend=backend)
+        super().__init__(barriers, dt, K=K, k=k, k_v=k_v, energy_rate=energy_rate,
+                         backend=backend)
 
     def _check_ratio(self) -> None:
-        validation.storage_ratio(self.k, self.k_v, self.dt, 1.0, "the passivity projection")
+        validation.storage_ratio(
+            self.k, self.k_v, self.dt, passivity_ratio_limit(self.energy_rate),
+            f"the passivity projection with energy_rate={self.energy_rate.value!r}")
 
     def _project_numpy(self, F_ref: FloatArray, x2d: FloatArray, v: FloatArray,
                        E: FloatArray) -> tuple[FloatArray, FloatArray]:
-        return passivity_projection_unchecked(F_ref, x2d, v, self.k, self.k_v,
-                                              self.dt), E.copy()
+        return passivity_projection_unchecked(F_ref, x2d, v, self.k, self.k_v, self.dt,
+                                              self.energy_rate), E.copy()
 
 
 class L2GainGenerator(CBFGenerator):

@@ -21,12 +21,13 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from safeteleop import validation
-from safeteleop.law.storage import storage_rate
+from safeteleop.law.storage import EnergyRate, storage_rate
 from safeteleop.validation import FloatArray
 
 
 def passivity_ball(x2d: FloatArray, v: FloatArray, k: ArrayLike, k_v: ArrayLike,
-                   dt: ArrayLike) -> tuple[FloatArray, FloatArray]:
+                   dt: ArrayLike, energy_rate: EnergyRate = EnergyRate.PAPER,
+                   ) -> tuple[FloatArray, FloatArray]:
     """Return the centre ``(..., m)`` and squared radius ``(...)`` of the passivity ball.
 
     Parameters
@@ -39,6 +40,9 @@ def passivity_ball(x2d: FloatArray, v: FloatArray, k: ArrayLike, k_v: ArrayLike,
         Storage scale.
     dt : array_like
         Control period, s.
+    energy_rate : EnergyRate
+        The storage rate the supply must cover: the paper's ``V̇`` or the sampled
+        loop's exact ``ΔV/dt`` (:mod:`safeteleop.law.storage`).
 
     Returns
     -------
@@ -48,13 +52,14 @@ def passivity_ball(x2d: FloatArray, v: FloatArray, k: ArrayLike, k_v: ArrayLike,
     """
     k = np.asarray(k)
     centre = x2d / (2.0 * k[..., None])
-    radius_sq = np.sum(centre * centre, axis=-1) - storage_rate(x2d, v, k_v, dt) / k
+    radius_sq = (np.sum(centre * centre, axis=-1)
+                 - storage_rate(x2d, v, k_v, dt, energy_rate) / k)
     return centre, radius_sq
 
 
 def passivity_projection_unchecked(F_ref: FloatArray, x2d: FloatArray, v: FloatArray,
-                                   k: ArrayLike, k_v: ArrayLike,
-                                   dt: ArrayLike) -> FloatArray:
+                                   k: ArrayLike, k_v: ArrayLike, dt: ArrayLike,
+                                   energy_rate: EnergyRate = EnergyRate.PAPER) -> FloatArray:
     """Return the projected force for checked inputs (the pure-NumPy path).
 
     Parameters
@@ -65,6 +70,8 @@ def passivity_projection_unchecked(F_ref: FloatArray, x2d: FloatArray, v: FloatA
         Commanded and actual velocity ``(..., m)``, m/s.
     k, k_v, dt : array_like
         Parameters, checked.
+    energy_rate : EnergyRate
+        As for :func:`passivity_ball`.
 
     Returns
     -------
@@ -72,7 +79,7 @@ def passivity_projection_unchecked(F_ref: FloatArray, x2d: FloatArray, v: FloatA
         ``F``, m/s².
 
     """
-    centre, radius_sq = passivity_ball(x2d, v, k, k_v, dt)
+    centre, radius_sq = passivity_ball(x2d, v, k, k_v, dt, energy_rate)
     radius = np.sqrt(np.maximum(radius_sq, 0.0))
     offset = F_ref - centre
     distance = np.sqrt(np.sum(offset * offset, axis=-1))
@@ -82,7 +89,8 @@ def passivity_projection_unchecked(F_ref: FloatArray, x2d: FloatArray, v: FloatA
 
 
 def passivity_projection(F_ref: ArrayLike, x2d: ArrayLike, v: ArrayLike, k: ArrayLike,
-                         k_v: ArrayLike, dt: ArrayLike) -> FloatArray:
+                         k_v: ArrayLike, dt: ArrayLike,
+                         energy_rate: EnergyRate | str = EnergyRate.PAPER) -> FloatArray:
     """Project ``F_ref`` on the strict-output-passivity ball (paper eq. Passivity).
 
     Parameters
@@ -97,6 +105,10 @@ def passivity_projection(F_ref: ArrayLike, x2d: ArrayLike, v: ArrayLike, k: Arra
         Storage scale, >= 0; the paper uses ``dt/(2k)``.
     dt : float or array_like
         Control period in seconds, > 0.
+    energy_rate : {"paper", "sampled"}
+        The paper's ``V̇`` or the sampled loop's exact ``ΔV/dt``: with ``"sampled"``,
+        on the deadbeat loop, ``Σ (Fᵀx2d − k‖F‖²)dt ≥ V_N − V_0`` holds exactly over
+        every prefix (strict output passivity, hence an L2 gain of at most ``1/k``).
 
     Returns
     -------
@@ -106,11 +118,23 @@ def passivity_projection(F_ref: ArrayLike, x2d: ArrayLike, v: ArrayLike, k: Arra
     Raises
     ------
     ValueError
-        On non-finite or mis-shaped input, ``k <= 0``, ``dt <= 0``, ``k_v < 0``
-        or ``k*k_v/dt`` outside ``[0, 1]``.
+        On non-finite or mis-shaped input, ``k <= 0``, ``dt <= 0``, ``k_v < 0``,
+        or ``k*k_v/dt`` outside ``[0, 1]`` (paper rate) or ``[0, 1/2]`` (sampled rate,
+        where the ball is ``‖x2d‖²(1/(4k²) − k_v/(2k dt)) + k_v‖v‖²/(2k dt)`` in radius²).
 
     """
+    rate = EnergyRate.parse(energy_rate)
     force, command, velocity, gain, scale, period = validation.projection_inputs(
         F_ref, x2d, v, k, k_v, dt)
-    validation.storage_ratio(gain, scale, period, 1.0, "the passivity projection")
-    return passivity_projection_unchecked(force, command, velocity, gain, scale, period)
+    validation.storage_ratio(gain, scale, period, passivity_ratio_limit(rate),
+                             f"the passivity projection with energy_rate={rate.value!r}")
+    return passivity_projection_unchecked(force, command, velocity, gain, scale, period, rate)
+
+
+def passivity_ratio_limit(energy_rate: EnergyRate) -> float:
+    """Return the largest ``k·k_v/dt`` for which the passivity ball is never empty.
+
+    1 with the paper's rate, 1/2 with the sampled one (the paper's ``k_v = dt/(2k)``
+    sits exactly there).
+    """
+    return 1.0 if energy_rate is EnergyRate.PAPER else 0.5

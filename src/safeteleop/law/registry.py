@@ -186,6 +186,10 @@ class Law:
                 "energy_rate": self.energy_rate.value, **own}
 
 
+def _rate_suffix(energy_rate: EnergyRate) -> str:
+    return " sampled" if energy_rate is EnergyRate.SAMPLED else ""
+
+
 @dataclass(frozen=True)
 class RawLaw(Law):
     """``F = F_ref``: the CBF reference force rendered as is (no guarantee, no parameters)."""
@@ -232,23 +236,26 @@ class PassivityLaw(_ProjectedLaw):
 
     Parameters
     ----------
-    k, k_v
+    k, k_v, energy_rate
         As for :class:`~safeteleop.law.generators.PassivityGenerator`.
     """
 
     method = Method.PASSIVITY
     generator = PassivityGenerator
+    energy_rate: EnergyRate = default_of(  # noqa: RUF009 - an enum member, immutable
+        PassivityGenerator, "energy_rate")
 
     def allowed_force(self, x2d: FloatArray, v: FloatArray, energy: FloatArray,
                       dt: float) -> FloatArray:
         """Return ``‖x2d‖/(2k) + r``: the far side of the passivity ball, m/s²."""
-        centre, radius_sq = passivity_ball(x2d, v, self.k, self.storage_scale(dt), dt)
+        centre, radius_sq = passivity_ball(x2d, v, self.k, self.storage_scale(dt), dt,
+                                           self.energy_rate)
         return np.linalg.norm(centre, axis=-1) + np.sqrt(np.maximum(radius_sq, 0.0))
 
     @property
     def label(self) -> str:
-        """``passivity k=…``."""
-        return f"passivity k={self.k:g}"
+        """``passivity k=…``, with `` sampled`` for the sampled energy rate."""
+        return f"passivity k={self.k:g}{_rate_suffix(self.energy_rate)}"
 
 
 @dataclass(frozen=True)
@@ -275,8 +282,7 @@ class L2Law(_TankLaw):
     @property
     def label(self) -> str:
         """``L2 k=… E_max=…``, with `` sampled`` for the sampled energy rate."""
-        suffix = " sampled" if self.energy_rate is EnergyRate.SAMPLED else ""
-        return f"L2 k={self.k:g} E_max={self.E_max:g}{suffix}"
+        return f"L2 k={self.k:g} E_max={self.E_max:g}{_rate_suffix(self.energy_rate)}"
 
 
 @dataclass(frozen=True)
@@ -285,25 +291,29 @@ class PassivityTankLaw(_TankLaw):
 
     Parameters
     ----------
-    k, k_v, E_max, E0
+    k, k_v, E_max, E0, energy_rate
         As for :class:`~safeteleop.law.baselines.PassivityTankGenerator`.
     """
 
     method = Method.PASSIVITY_TANK
     generator = PassivityTankGenerator
     E_max: float = parameter(PassivityTankGenerator, "E_max")
+    energy_rate: EnergyRate = default_of(  # noqa: RUF009 - an enum member, immutable
+        PassivityTankGenerator, "energy_rate")
 
     def allowed_force(self, x2d: FloatArray, v: FloatArray, energy: FloatArray,
                       dt: float) -> FloatArray:
         """Return the far side of the passivity ball widened by the tank, m/s²."""
-        centre, radius_sq = passivity_ball(x2d, v, self.k, self.storage_scale(dt), dt)
+        centre, radius_sq = passivity_ball(x2d, v, self.k, self.storage_scale(dt), dt,
+                                           self.energy_rate)
         widened = radius_sq + np.asarray(energy) / (self.k * dt)
         return np.linalg.norm(centre, axis=-1) + np.sqrt(np.maximum(widened, 0.0))
 
     @property
     def label(self) -> str:
-        """``passivity_tank k=… E_max=…``."""
-        return f"passivity_tank k={self.k:g} E_max={self.E_max:g}"
+        """``passivity_tank k=… E_max=…``, with `` sampled`` for the sampled rate."""
+        return (f"passivity_tank k={self.k:g} E_max={self.E_max:g}"
+                f"{_rate_suffix(self.energy_rate)}")
 
 
 @dataclass(frozen=True)
