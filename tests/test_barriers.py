@@ -128,3 +128,34 @@ def test_pack_keeps_every_parameter():
     np.testing.assert_array_equal(packed.kinds, [0, 1, 2])
     np.testing.assert_array_equal(packed.vectors, [[0, -1, 0], [1, 2, 3], [4, 5, 0]])
     np.testing.assert_array_equal(packed.scalars, [4, 0.5, 0.25])
+
+
+@given(barrier_sets(m=3, max_size=1), vectors(3, 8.0), st.floats(0.0, 2.0))
+def test_growing_by_the_airframe_subtracts_its_radius_from_the_signed_distance(barriers, p,
+                                                                               margin):
+    """h ≥ 0 of the grown barrier: the centre is at least ``margin`` clear of the shape."""
+    from safeteleop.law.barriers import inflate
+
+    (barrier,) = barriers
+    (grown,) = inflate(barriers, margin)
+    assert type(grown) is type(barrier)
+    assert grown.value(p) == pytest.approx(barrier.value(p) - margin, abs=1e-9)
+    if abs(barrier.value(p) + getattr(barrier, "radius", 0.0)) > 1e-6:  # off a centre
+        np.testing.assert_allclose(grown.gradient(p), barrier.gradient(p), atol=1e-12)
+    assert inflate(barriers, 0.0) == tuple(barriers)
+    assert barrier.value(p) == pytest.approx(grown.value(p) + margin)  # the original kept
+
+
+def test_growing_refuses_a_bad_margin_and_a_shape_it_cannot_grow():
+    from safeteleop.law.barriers import inflate
+
+    wall = stp.HalfSpace((0.0, -1.0), 4.0)
+    for margin in (-0.1, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="margin"):
+            inflate([wall], margin)
+
+    class Custom:
+        dim = 2
+
+    with pytest.raises(ValueError, match=r"barriers\[1\] \(Custom\) cannot be grown"):
+        inflate([wall, Custom()], 0.2)

@@ -91,3 +91,25 @@ def test_reproduce_on_mujoco_uses_the_same_force_laws(tmp_path):
     meta = next(reader)
     assert meta["size"] == (320, 240)
     assert sum(1 for _ in reader) == pytest.approx(90, abs=2)   # 6 s at 15 fps
+
+
+def test_the_airframe_radius_keeps_the_rotors_off_the_wall_with_every_l2_law():
+    """MuJoCo's barriers are grown by its rotor tips (0.23 m): no L2 law touches the wall."""
+    from safeteleop.law.barriers import barrier_values
+
+    base = load_scenario()
+    scenario = base.for_plant("mujoco")
+    assert scenario.airframe_radius == pytest.approx(QuadrotorParams().airframe_radius_m)
+    assert scenario.airframe_radius == pytest.approx(0.23)
+    assert scenario.barriers[0].offset == pytest.approx(4.0 - 0.23)
+    assert scenario.geometry[0].offset == 4.0                      # the wall MuJoCo builds
+    for condition in scenario.conditions:
+        if condition.law.method.value != "l2":
+            continue
+        run = scenario.simulate(condition.law, scenario.plant("mujoco"))
+        assert not run.servo_contact.any(), condition.label
+        centre = barrier_values(scenario.geometry, run.servo_p).min()
+        assert centre > 0.2, (condition.label, centre)           # the centre kept away
+    # Without the airframe, the same law lets the centre come within a rotor of the wall.
+    run = base.simulate(base.condition("L2 k=1 E_max=0").law, base.plant("mujoco"))
+    assert barrier_values(base.barriers, run.servo_p).min() < 0.2

@@ -174,3 +174,36 @@ def test_any_malformed_data_gives_the_documented_error(data):
         parse_scenario(data, source=__import__("pathlib").Path("fuzz.toml"))
     except ScenarioError as error:
         assert str(error).startswith("fuzz.toml: ")
+
+
+def test_a_vehicle_radius_grows_every_barrier_and_overrides_the_plants(tmp_path):
+    text = MINIMAL.replace('dt = 0.05', 'dt = 0.05\nvehicle_radius = 0.3') + """
+[[barriers]]
+type = "sphere"
+center = [2.0, 1.0]
+radius = 0.5
+"""
+    scenario = load_scenario(write(tmp_path, text))
+    assert scenario.vehicle_radius == scenario.airframe_radius == 0.3
+    assert scenario.barriers[0].offset == pytest.approx(3.7)
+    assert scenario.barriers[1].radius == pytest.approx(0.8)
+    def sizes(barriers):
+        return [b.offset if hasattr(b, "offset") else b.radius for b in barriers]
+
+    assert sizes(scenario.geometry) == [4.0, 0.5]
+    for plant in ("point", "mujoco"):                 # the file's radius wins
+        assert sizes(scenario.for_plant(plant).barriers) == sizes(scenario.barriers)
+    plain = load_scenario(write(tmp_path, MINIMAL, "plain.toml"))
+    assert plain.vehicle_radius is None and plain.airframe_radius == 0.0
+    assert sizes(plain.for_plant("point").barriers) == [4.0]      # the paper's point
+    assert plain.for_plant("mujoco").airframe_radius == pytest.approx(0.23)
+
+
+@pytest.mark.parametrize(("value", "match"), [
+    ("-0.1", "vehicle_radius"), ("nan", "vehicle_radius"), ("1e9", "vehicle_radius"),
+    ("4.5", "start.position"),          # the airframe would start inside the wall
+])
+def test_a_bad_vehicle_radius_is_refused_by_name(tmp_path, value, match):
+    text = MINIMAL.replace('dt = 0.05', f'dt = 0.05\nvehicle_radius = {value}')
+    with pytest.raises(ScenarioError, match=match):
+        load_scenario(write(tmp_path, text))

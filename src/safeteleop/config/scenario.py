@@ -27,6 +27,7 @@ from safeteleop.law.barriers import (
     VerticalCylinder,
     as_barriers,
     barrier_values,
+    inflate,
 )
 from safeteleop.law.cbf_filter import DEFAULT_K
 from safeteleop.law.registry import Law, parameter_names
@@ -61,7 +62,9 @@ class Scenario:
     start_position, start_velocity : numpy.ndarray
         Initial UAV state.
     barriers : tuple of Barrier
-        Obstacles.
+        The obstacles as the CBF, the checks and the metrics see them: grown by the
+        airframe's radius (:attr:`airframe_radius`), so ``h ≥ 0`` means the whole
+        airframe is clear.
     device : DeviceProfile
         The haptic device.
     operator : OperatorModel
@@ -78,6 +81,15 @@ class Scenario:
         The network between station and UAV (default: ideal).
     faults : FaultPolicy
         Watchdog timeouts.
+    vehicle_radius : float or None
+        The airframe's radius around its centre, m, as the file gives it (``vehicle_radius``);
+        None: the plant's own (0 for the double integrator, the rotor tips for MuJoCo),
+        resolved by :meth:`for_plant`.
+    airframe_radius : float
+        The radius the barriers are grown by, m.
+    obstacles : tuple of Barrier
+        The obstacles' own geometry (what a plant builds and a page draws); empty when
+        the barriers are not grown.
     """
 
     name: str
@@ -97,6 +109,34 @@ class Scenario:
     disturbance: Gust | None = None
     channel: ChannelModel = field(default_factory=ChannelModel)
     faults: FaultPolicy = field(default_factory=FaultPolicy)
+    vehicle_radius: float | None = None
+    airframe_radius: float = 0.0
+    obstacles: tuple[Barrier, ...] = ()
+
+    @property
+    def geometry(self) -> tuple[Barrier, ...]:
+        """The obstacles' own shapes (not grown by the airframe)."""
+        return self.obstacles or self.barriers
+
+    def for_plant(self, kind: str) -> Scenario:
+        """Return this scenario with its barriers grown by the airframe of plant ``kind``.
+
+        The file's ``vehicle_radius`` if it gives one, else the plant's own
+        (:data:`~safeteleop.loop.plants.AIRFRAME_RADII`: 0 for the double integrator, the
+        paper's point model; the rotor tips for the MuJoCo quadrotor).
+        """
+        from safeteleop.loop.plants import airframe_radius
+
+        radius = self.vehicle_radius if self.vehicle_radius is not None else airframe_radius(kind)
+        geometry = self.geometry
+        grown = inflate(geometry, radius)
+        heights = barrier_values(grown, self.start_position)
+        if not np.all(heights > 0.0):
+            index = int(np.argmin(heights))
+            raise ValueError(f"{self.name}: with an airframe radius of {radius:g} m the start "
+                             f"is not clear of barriers[{index}] (h = {heights[index]:.6g} m)")
+        return replace(self, barriers=grown, airframe_radius=radius,
+                       obstacles=geometry if radius else ())
 
     @property
     def dim(self) -> int:
@@ -123,7 +163,7 @@ class Scenario:
         Plant
             The plant.
         """
-        return make_plant(kind, self.barriers, self.start_position)
+        return make_plant(kind, self.geometry, self.start_position)
 
     def simulate(self, law: Law, plant: Plant | str = "point", **options: Any,
                  ) -> SimulationResult:
@@ -289,8 +329,12 @@ def parse_scenario(data: dict[str, Any], source: Path) -> Scenario:
     velocity = start.vector("velocity", dim, default=[0.0] * dim)
     start.finish()
 
-    barriers = tuple(barrier_from(t, dim) for t in top.tables("barriers"))
-    checked(top, "barriers", lambda: as_barriers(barriers))
+    geometry = tuple(barrier_from(t, dim) for t in top.tables("barriers"))
+    checked(top, "barriers", lambda: as_barriers(geometry))
+    # The airframe's radius around its centre: the barriers are grown by it.
+    vehicle_radius = top.number("vehicle_radius", None, minimum=0.0, maximum=100.0)
+    radius = 0.0 if vehicle_radius is None else float(vehicle_radius)
+    barriers = inflate(geometry, radius)
 
     device_table = top.table("device", optional=True)
     device = DeviceProfile()
@@ -367,7 +411,8 @@ def parse_scenario(data: dict[str, Any], source: Path) -> Scenario:
                     start_position=position, start_velocity=velocity, barriers=barriers,
                     device=device, operator=operator, plan=plan, conditions=conditions,
                     shadow_render=shadow_render, disturbance=disturbance, channel=channel,
-                    faults=policy)
+                    faults=policy, vehicle_radius=vehicle_radius, airframe_radius=radius,
+                    obstacles=geometry if radius else ())
 
 
 def channel_from(table: Table | None) -> ChannelModel:

@@ -18,6 +18,7 @@ Every method is batch-first: ``p`` and ``v`` are ``(m,)`` or ``(..., m)``.
 from __future__ import annotations
 
 import abc
+import copy
 import enum
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -152,6 +153,18 @@ class HalfSpace:
         """Return ``(HALF_SPACE, normal, offset)`` for the compiled kernels."""
         return BarrierKind.HALF_SPACE, self.normal.copy(), self.offset
 
+    def inflated(self, margin: float) -> HalfSpace:
+        """Return the obstacle grown by ``margin`` (m, >= 0): ``h − margin``.
+
+        With ``margin`` the vehicle's radius, ``h ≥ 0`` of the result means the whole
+        airframe is clear of the plane.
+        """
+        return HalfSpace(self.normal, self.offset - _margin(margin))
+
+
+def _margin(margin: float) -> float:
+    return validation.number("margin", margin, 0.0, maximum=1e6)
+
 
 class _RoundBarrier(abc.ABC):
     """Signed distance to a round shape in the first ``k`` axes (sphere: all, pole: x, y).
@@ -191,6 +204,16 @@ class _RoundBarrier(abc.ABC):
             raise ValueError(f"p must not be {self._where}: the signed distance has no "
                              "gradient there")
         return delta, distance, k
+
+    def inflated(self, margin: float) -> _RoundBarrier:
+        """Return the obstacle grown by ``margin`` (m, >= 0): radius ``r + margin``.
+
+        With ``margin`` the vehicle's radius, ``h ≥ 0`` of the result means the whole
+        airframe is clear of the shape.
+        """
+        grown = copy.copy(self)
+        object.__setattr__(grown, "radius", self.radius + _margin(margin))
+        return grown
 
     def value(self, p: ArrayLike) -> FloatArray:
         """Return ``h(p) = ‖q‖ − r``, the signed distance to the surface, shape ``(...)``."""
@@ -336,6 +359,41 @@ def as_barriers(barriers: Barrier | Sequence[Barrier]) -> tuple[Barrier, ...]:
     if len(dims) > 1:
         raise ValueError(f"barriers must share one position dimension, got {sorted(dims)}")
     return items  # type: ignore[return-value]
+
+
+def inflate(barriers: Sequence[Barrier], margin: float) -> tuple[Barrier, ...]:
+    """Return every barrier grown by ``margin`` (m): the vehicle's radius around its centre.
+
+    Every barrier here is a signed distance, so growing it by the airframe's radius
+    makes ``h ≥ 0`` mean that the whole airframe is clear.
+
+    Parameters
+    ----------
+    barriers : sequence of Barrier
+        The obstacles (each with an ``inflated`` method).
+    margin : float
+        The vehicle's radius, m, in ``[0, 1e6]``.
+
+    Returns
+    -------
+    tuple of Barrier
+        The grown barriers (the same ones for a margin of 0).
+
+    Raises
+    ------
+    ValueError
+        For a margin out of range or a barrier that cannot be grown.
+    """
+    if _margin(margin) == 0.0:
+        return tuple(barriers)
+    grown = []
+    for index, barrier in enumerate(barriers):
+        method = getattr(barrier, "inflated", None)
+        if method is None:
+            raise ValueError(f"barriers[{index}] ({type(barrier).__name__}) cannot be grown "
+                             "by a vehicle radius: it has no inflated(margin) method")
+        grown.append(method(margin))
+    return tuple(grown)
 
 
 def barriers_dim(barriers: Sequence[Barrier]) -> int | None:

@@ -113,6 +113,21 @@ class DoubleIntegrator:
         self._p, self._v = integrate(self._p, self._v, np.asarray(a, dtype=float), float(dt))
 
 
+def airframe_radius(kind: str) -> float:
+    """Return the airframe's radius of plant ``kind`` around its centre, m.
+
+    0 for the double integrator (the paper's point model); for the MuJoCo quadrotor its
+    rotor tips (:attr:`~safeteleop.loop.quadrotor.QuadrotorParams.airframe_radius_m`).
+    """
+    if kind == "point":
+        return 0.0
+    if kind == "mujoco":
+        from safeteleop.loop.quadrotor import QuadrotorParams
+
+        return QuadrotorParams().airframe_radius_m
+    raise ValueError(f"plant must be one of {list(PLANTS)}, got {kind!r}")
+
+
 def make_plant(kind: str, barriers: Sequence[Barrier], start_position: ArrayLike) -> Plant:
     """Return a fresh plant of ``kind``: ``point`` (double integrator) or ``mujoco``.
 

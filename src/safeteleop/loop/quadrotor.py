@@ -41,6 +41,10 @@ from safeteleop.validation import FloatArray
 GRAVITY = 9.81
 
 
+#: Radius of each rotor disc, m.
+ROTOR_RADIUS_M = 0.06
+
+
 @dataclass(frozen=True)
 class QuadrotorParams:
     """Airframe and controller parameters.
@@ -73,6 +77,11 @@ class QuadrotorParams:
     attitude_damping: float = 0.8
     altitude_gain: float = 4.0
     timestep_s: float = 0.001
+
+    @property
+    def airframe_radius_m(self) -> float:
+        """The radius of the airframe around its centre: arm plus rotor disc, m."""
+        return self.arm_m + ROTOR_RADIUS_M
 
     def __post_init__(self) -> None:
         for name in ("arm_m", "max_thrust_n", "drag_torque_m", "attitude_bandwidth",
@@ -154,7 +163,7 @@ def model_xml(barriers: Sequence[Barrier], start: np.ndarray, forward: np.ndarra
     rotor_xml = "\n".join(
         f'''      <geom type="capsule" fromto="0 0 0 {x:.4f} {y:.4f} 0" size="0.012" mass="0.05"
             material="frame"/>
-      <geom type="cylinder" pos="{x:.4f} {y:.4f} 0.02" size="0.06 0.005" mass="0.05"
+      <geom type="cylinder" pos="{x:.4f} {y:.4f} 0.02" size="{ROTOR_RADIUS_M} 0.005" mass="0.05"
             material="rotor"/>
       <site name="rotor{i}" pos="{x:.4f} {y:.4f} 0.02"/>'''
         for i, (x, y, _) in enumerate(rotors))

@@ -236,6 +236,9 @@ def reproduce(scenario: Scenario, out: Path, plant: str = "point", video: bool =
     if video and plant != "mujoco":
         raise ValueError("video needs plant='mujoco' (the camera is on the MuJoCo quadrotor)")
     report = progress or (lambda _: None)
+    # Every barrier grown by the airframe (the file's vehicle_radius, else the plant's:
+    # 0 for the double integrator, the rotor tips for MuJoCo): h >= 0 means it is clear.
+    scenario = scenario.for_plant(plant)
     gamma_h = scenario.operator.l2_gain(scenario.device)
 
     names = log_names([condition.label for condition in scenario.conditions])
@@ -291,6 +294,7 @@ def reproduce(scenario: Scenario, out: Path, plant: str = "point", video: bool =
         "scenario": {"name": scenario.name, "source": str(scenario.source),
                      "dt": scenario.dt, "duration": scenario.duration, "K": list(scenario.K),
                      "shadow_render": rendered.label,
+                     "airframe_radius_m": scenario.airframe_radius,
                      "channel": scenario.channel.describe(),
                      "faults": dataclasses.asdict(scenario.faults)},
         "operator": {

@@ -339,7 +339,7 @@ class LivePage:
         start = _world(list(scenario.start_position), self.session)
         server.initial_camera.position = tuple(start + np.array([-5.0, -3.0, 4.0]))
         server.initial_camera.look_at = tuple(start + np.array([0.0, 2.5, 0.0]))
-        for i, barrier in enumerate(scenario.barriers):
+        for i, barrier in enumerate(scenario.geometry):  # the shapes, not grown
             _add_obstacle(scene, f"/obstacles/{i}", barrier, scenario.start_position)
         self.uav = scene.add_icosphere("/uav", radius=0.15, color=(40, 70, 200))
         self.force_arrow = scene.add_arrows("/force", points=np.zeros((1, 2, 3)),

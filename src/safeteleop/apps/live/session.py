@@ -154,6 +154,8 @@ class LiveSession:
                  log_path: Path, channel: ChannelModel | None = None) -> None:
         if source not in INPUTS:
             raise ValueError(f"input must be one of {list(INPUTS)}, got {source!r}")
+        # The barriers grown by this plant's airframe (h >= 0: the whole airframe clear).
+        scenario = scenario.for_plant(plant)
         self.scenario = scenario
         self.device = scenario.device
         self.dim = scenario.dim
