@@ -1,11 +1,15 @@
 """Logs every strict reader accepts, one file per condition, nothing overwritten."""
 
 import json
+import time
 
 import numpy as np
+import pytest
 from mcap.reader import make_reader
+from scipy.spatial.transform import Rotation
 
 from safeteleop.config.scenario import load_scenario
+from safeteleop.io.foxglove import ARROW_M_PER_MS2
 from safeteleop.io.recording import CONTROL_SCHEMA, McapRecorder, read_log, strict_json
 from safeteleop.loop.station import ControlStep
 from safeteleop.study.reproduce import log_names, reproduce
@@ -128,3 +132,79 @@ def test_logs_a_signal_left_open_are_finished_on_the_way_out(tmp_path):
     messages, _ = read_log(tmp_path / "left.mcap")
     assert len(messages["/servo"]) == 1
     assert not list(tmp_path.glob("*.part"))
+
+
+def foxglove_messages(path):
+    """Decode the Foxglove channels with the maintained schema classes; return them."""
+    from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
+    from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+
+    kinds = {"foxglove.SceneUpdate": SceneUpdate, "foxglove.FrameTransform": FrameTransform}
+    decoded = {"/foxglove/scene": [], "/foxglove/tf": [], "/control": []}
+    with path.open("rb") as stream:
+        for schema, channel, message in make_reader(stream).iter_messages(
+                log_time_order=True):
+            if channel.topic not in decoded:
+                continue
+            if channel.message_encoding == "protobuf":
+                assert schema.encoding == "protobuf" and schema.name in kinds
+                decoded[channel.topic].append((message.log_time,
+                                               kinds[schema.name].FromString(message.data)))
+            else:
+                decoded[channel.topic].append((message.log_time, json.loads(message.data)))
+    return decoded
+
+
+def check_foxglove_log(path, scenario, before_ns):
+    decoded = foxglove_messages(path)
+    control = decoded["/control"]
+    origin = int(read_log(path)[1]["log_time_origin_ns"])
+    assert before_ns <= origin <= time.time_ns()                 # the wall clock, not 1970
+    for log_time, message in control:
+        assert log_time == origin + round(message["t"] * 1e9)    # simulation time kept
+    _, first = decoded["/foxglove/scene"][0]
+    (obstacles,) = first.entities
+    assert obstacles.id == "obstacles" and obstacles.frame_id == "world"
+    (wall,) = obstacles.cubes                                   # the paper's wall, y = 4
+    assert wall.pose.position.y == pytest.approx(4.0)
+    normal = Rotation.from_quat([wall.pose.orientation.x, wall.pose.orientation.y,
+                                 wall.pose.orientation.z, wall.pose.orientation.w]).apply(
+        [1.0, 0.0, 0.0])
+    np.testing.assert_allclose(normal, [0.0, -1.0, 0.0], atol=1e-12)
+    transforms = decoded["/foxglove/tf"]
+    assert len(transforms) == len(control)
+    for (stamp, transform), (_, step) in zip(transforms, control, strict=True):
+        assert transform.child_frame_id == "uav" and transform.parent_frame_id == "world"
+        assert transform.timestamp.ToNanoseconds() == stamp
+        assert [transform.translation.x, transform.translation.y] == pytest.approx(step["p"])
+    updates = [m for _, m in decoded["/foxglove/scene"][1:]]
+    assert len(updates) == len(control)
+    longest = 0.0
+    for update, (_, step) in zip(updates, control, strict=True):
+        (uav,) = update.entities
+        lengths = sorted(a.shaft_length + a.head_length for a in uav.arrows)
+        norms = sorted(x for x in (np.linalg.norm(step["F"]), np.linalg.norm(step["F_ref"]))
+                       if x * ARROW_M_PER_MS2 > 1e-6)
+        np.testing.assert_allclose(lengths, np.array(norms) * ARROW_M_PER_MS2, rtol=1e-9)
+        longest = max(longest, *lengths, 0.0)
+    assert longest > 0.2                                        # arrows one can see
+    assert len(read_log(path)[0]["/control"]) == len(control)   # the JSON reader unharmed
+
+
+def test_reproduce_logs_carry_foxglove_schemas_with_epoch_times(tmp_path):
+    scenario = load_scenario().shortened(12.0)
+    before = time.time_ns()
+    reproduce(scenario, tmp_path)
+    check_foxglove_log(tmp_path / "logs" / "closed_loop" / "l2_k1_e_max0.mcap", scenario,
+                       before)
+
+
+def test_a_live_flight_log_carries_foxglove_schemas(tmp_path):
+    from safeteleop.apps.live.session import LiveSession
+
+    scenario = load_scenario()
+    before = time.time_ns()
+    session = LiveSession(scenario, "point", scenario.condition("L2 k=1 E_max=0"),
+                          "operator", tmp_path / "flight.mcap")
+    session.run(duration=12.0)
+    check_foxglove_log(tmp_path / "flight.mcap", scenario, before)

@@ -18,7 +18,12 @@ Every message is strict JSON (RFC 8259): a number that is not finite (a NaN or a
 infinity from a faulted step) is written as ``null`` and the message lists the fields
 that held one in ``nonfinite``, so strict readers accept every log and nothing is hidden.
 
-Log time is simulation time in nanoseconds. :class:`McapRecorder` is a context
+Log and publish times are on the wall clock: the Unix time (ns) at which the recorder was
+opened plus the simulation time, so Foxglove shows the date of the run; every message
+keeps the simulation time in ``t``, and the metadata record ``safeteleop`` holds the
+origin (``log_time_origin_ns``). With a :class:`~safeteleop.io.foxglove.FoxgloveScene`
+the log also carries Foxglove's well-known schemas (``/foxglove/scene``,
+``/foxglove/tf``) for its 3-D panel. :class:`McapRecorder` is a context
 manager: leaving it for any reason, ``KeyboardInterrupt`` included, finishes the
 file (summary, index, footer), so an interrupted run leaves a complete log of
 everything up to the interruption. The file is written as ``NAME.part`` and renamed
@@ -31,6 +36,7 @@ import json
 import signal
 import struct
 import threading
+import time
 from collections import defaultdict
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -42,6 +48,7 @@ import numpy as np
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
+from safeteleop.io.foxglove import FoxgloveScene
 from safeteleop.loop.faults import Fault
 from safeteleop.loop.station import ControlStep
 
@@ -170,10 +177,16 @@ class McapRecorder:
         The file to write (its folder is created).
     metadata : dict of str to str, optional
         Stored as the ``safeteleop`` metadata record (scenario, condition, ...).
+    scene : FoxgloveScene, optional
+        The obstacles and the airframe, for the Foxglove channels (none without it).
     """
 
-    def __init__(self, path: str | Path, metadata: dict[str, str] | None = None) -> None:
+    def __init__(self, path: str | Path, metadata: dict[str, str] | None = None,
+                 scene: FoxgloveScene | None = None) -> None:
         self.path = Path(path)
+        #: Wall-clock origin of the log's times, ns since the Unix epoch.
+        self.origin_ns = time.time_ns()
+        self.scene = scene
         self.path.parent.mkdir(parents=True, exist_ok=True)
         # Written under a ".part" name and renamed when finished: a file at ``path`` is
         # always complete, whenever the run was interrupted.
@@ -195,8 +208,9 @@ class McapRecorder:
 
     def _start(self, metadata: dict[str, str] | None) -> None:
         self._writer.start(profile="", library="safeteleop")
-        if metadata:
-            self._writer.add_metadata("safeteleop", {k: str(v) for k, v in metadata.items()})
+        self._writer.add_metadata("safeteleop", {
+            **{k: str(v) for k, v in (metadata or {}).items()},
+            "log_time_origin_ns": str(self.origin_ns)})
         self._channels: dict[str, int] = {}
         for topic, schema in (("/control", CONTROL_SCHEMA), ("/servo", SERVO_SCHEMA),
                               ("/faults", FAULT_SCHEMA)):
@@ -206,6 +220,9 @@ class McapRecorder:
             self._channels[topic] = self._writer.register_channel(
                 topic=topic, message_encoding="json", schema_id=schema_id)
         self._sequence = 0
+        if self.scene is not None:
+            self._channels.update(self.scene.register(self._writer))
+            self._raw("/foxglove/scene", self.origin_ns, self.scene.obstacles(self.origin_ns))
         self._counts: dict[str, int] = {}
         #: Written as the ``safeteleop.summary`` metadata record when the file is finished.
         self.summary: dict[str, Any] = {}
@@ -222,10 +239,11 @@ class McapRecorder:
         message : dict
             JSON-serialisable payload.
         """
-        stamp = _nanoseconds(t)
+        self._raw(topic, self.origin_ns + _nanoseconds(t), encode(message))
+
+    def _raw(self, topic: str, stamp: int, data: bytes) -> None:
         self._writer.add_message(channel_id=self._channels[topic], log_time=stamp,
-                                 publish_time=stamp, sequence=self._sequence,
-                                 data=encode(message))
+                                 publish_time=stamp, sequence=self._sequence, data=data)
         self._sequence += 1
 
     def control(self, step: ControlStep) -> None:
@@ -240,6 +258,10 @@ class McapRecorder:
         for name in CONTROL_FIELDS:
             message[name] = np.asarray(getattr(step, name), dtype=float).tolist()
         self.write("/control", step.t, message)
+        if self.scene is not None:
+            stamp = self.origin_ns + _nanoseconds(step.t)
+            self._raw("/foxglove/tf", stamp, self.scene.transform(stamp, step.p))
+            self._raw("/foxglove/scene", stamp, self.scene.uav(stamp, step.F, step.F_ref))
 
     def servo(self, t: float, d_m: np.ndarray, force_n: np.ndarray,
               contact: bool = False) -> None:
@@ -363,7 +385,8 @@ def read_log(path: str | Path) -> tuple[dict[str, list[dict[str, Any]]], dict[st
                 if record.name == "safeteleop":
                     metadata = dict(record.metadata)
             for _, channel, message in reader.iter_messages(log_time_order=True):
-                messages[channel.topic].append(json.loads(message.data))
+                if channel.message_encoding == "json":  # not the Foxglove channels
+                    messages[channel.topic].append(json.loads(message.data))
         except (McapError, EOFError, ValueError, RecursionError, struct.error,
                 OSError) as error:  # OSError: a seek before the start of a tiny file
             # A file that is not MCAP, one cut short, or messages that are not JSON.

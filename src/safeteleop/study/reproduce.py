@@ -23,6 +23,7 @@ import numpy as np
 
 from safeteleop.config.laws import Condition
 from safeteleop.config.scenario import Scenario
+from safeteleop.io.foxglove import FoxgloveScene
 from safeteleop.io.recording import McapRecorder, strict_json
 from safeteleop.law.barriers import barrier_values
 from safeteleop.law.registry import LAWS
@@ -169,7 +170,7 @@ def _fly(scenario: Scenario, condition: Condition, plant: Plant, path: Path | No
     metadata = {"scenario": scenario.name, "condition": condition.label, "evaluation": kind,
                 "plant": plant_name, "dt": str(scenario.dt),
                 "duration": str(scenario.duration), "channel": scenario.channel.describe()}
-    with McapRecorder(path, metadata) as recorder:
+    with McapRecorder(path, metadata, scene=foxglove_scene(scenario)) as recorder:
 
         def servo(t: float, d: np.ndarray, force: np.ndarray, contact: bool) -> None:
             recorder.servo(t, d, force, contact)
@@ -180,6 +181,11 @@ def _fly(scenario: Scenario, condition: Condition, plant: Plant, path: Path | No
                                 on_servo=servo, on_fault=recorder.fault)
         recorder.summary["channel"] = run.channel
         return run
+
+
+def foxglove_scene(scenario: Scenario) -> FoxgloveScene:
+    """Return the Foxglove view of ``scenario``: its obstacles and its airframe."""
+    return FoxgloveScene(scenario.geometry, scenario.airframe_radius)
 
 
 def _film(scenario: Scenario, condition: Condition, plant: Plant, path: Path, kind: str,
@@ -264,7 +270,8 @@ def reproduce(scenario: Scenario, out: Path, plant: str = "point", video: bool =
         generator = condition.law.create(scenario.barriers, scenario.dt, scenario.K)
         path = out / "logs" / "shadow" / f"{names[condition.label]}.mcap"
         with McapRecorder(path, {"scenario": scenario.name, "condition": condition.label,
-                                 "evaluation": "shadow"}) as recorder:
+                                 "evaluation": "shadow"},
+                          scene=foxglove_scene(scenario)) as recorder:
             shadow[condition.label] = shadow_forces(generator, flight,
                                                     on_control=recorder.control)
     report("shadow evaluation of every condition")

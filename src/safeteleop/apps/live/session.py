@@ -38,6 +38,7 @@ import numpy as np
 
 from safeteleop.config.laws import Condition
 from safeteleop.config.scenario import Scenario
+from safeteleop.io.foxglove import FoxgloveScene
 from safeteleop.io.recording import McapRecorder
 from safeteleop.loop.channel import ChannelModel
 from safeteleop.loop.operator import SimulatedOperator
@@ -266,7 +267,8 @@ class LiveSession:
                     "condition": self.condition.label,
                     "evaluation": "live", "plant": self.plant_name, "input": self.source,
                     "dt": str(self.scenario.dt), "channel": self.channel.describe()}
-        with McapRecorder(self.log_path, metadata) as recorder:
+        scene = FoxgloveScene(self.scenario.geometry, self.scenario.airframe_radius)
+        with McapRecorder(self.log_path, metadata, scene=scene) as recorder:
             self.handler.on_event = recorder.fault
             try:
                 start = time.perf_counter()

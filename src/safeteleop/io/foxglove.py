@@ -1,0 +1,171 @@
+"""Foxglove well-known schemas in the logs: a run as Foxglove's 3-D panel shows it.
+
+Beside the JSON channels of :mod:`safeteleop.io.recording`, a log of a flight among
+obstacles carries, in Protobuf with the maintained ``foxglove-schemas-protobuf`` types:
+
+- ``/foxglove/scene`` — ``foxglove.SceneUpdate``: the obstacles once (entity
+  ``obstacles``, frame ``world``, kept for the whole log), and at every control step the
+  UAV (entity ``uav``, frame ``uav``: a sphere of the airframe's size) with two arrows
+  from its centre, the rendered force ``F`` (orange) and the CBF's ``F_ref`` (grey,
+  translucent), :data:`ARROW_M_PER_MS2` metres per m/s²;
+- ``/foxglove/tf`` — ``foxglove.FrameTransform`` ``world → uav`` at every control step.
+
+A planar scenario's plane is the world's x–y plane (z = 0). Open the file in Foxglove
+(or Lichtblick), add a 3D panel, and follow frame ``uav`` or ``world``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from safeteleop.law.barriers import Barrier, HalfSpace, Sphere, VerticalCylinder
+from safeteleop.validation import FloatArray
+
+#: Arrow length per unit of force: metres per m/s² (a 2 m/s² force is a 1 m arrow).
+ARROW_M_PER_MS2 = 0.5
+#: How large a half-space is drawn (a wall): extent along the plane and height, m.
+WALL_EXTENT_M, WALL_HEIGHT_M, WALL_THICKNESS_M = 20.0, 6.0, 0.05
+#: A pole's drawn height, m.
+POLE_HEIGHT_M = 10.0
+#: The UAV's drawn diameter when it has no airframe radius (the point model), m.
+POINT_DIAMETER_M = 0.1
+
+
+def _padded(vector: FloatArray) -> FloatArray:
+    out = np.zeros(3)
+    values = np.asarray(vector, dtype=float)
+    out[: min(3, values.shape[0])] = values[:3]
+    return out
+
+
+def _turn_x_to(direction: FloatArray) -> tuple[float, float, float, float]:
+    """Return the quaternion ``(x, y, z, w)`` turning +x onto ``direction`` (3,)."""
+    norm = float(np.linalg.norm(direction))
+    if norm == 0.0 or not math.isfinite(norm):
+        return (0.0, 0.0, 0.0, 1.0)
+    d = direction / norm
+    w = 1.0 + d[0]  # cross(x̂, d) = (0, −d_z, d_y); the half-angle quaternion, unnormalised
+    if w < 1e-12:  # pointing along −x: half a turn about z
+        return (0.0, 0.0, 1.0, 0.0)
+    q = np.array([0.0, -d[2], d[1], w])
+    q /= np.linalg.norm(q)
+    return (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
+
+
+class FoxgloveScene:
+    """The Foxglove channels of one log (see the module docstring).
+
+    Parameters
+    ----------
+    geometry : sequence of Barrier
+        The obstacles' shapes (not grown by the airframe).
+    airframe_radius : float
+        The UAV's radius, m (0: drawn as a small sphere).
+    """
+
+    def __init__(self, geometry: Sequence[Barrier], airframe_radius: float = 0.0) -> None:
+        from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
+        from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+
+        self.geometry = tuple(geometry)
+        self.airframe_radius = float(airframe_radius)
+        self._types = (SceneUpdate, FrameTransform)
+
+    def register(self, writer: Any) -> dict[str, int]:
+        """Register the Protobuf schemas and channels on an MCAP ``writer``; return them."""
+        from mcap_protobuf.schema import build_file_descriptor_set
+
+        channels = {}
+        for topic, kind in (("/foxglove/scene", self._types[0]),
+                            ("/foxglove/tf", self._types[1])):
+            schema = writer.register_schema(
+                name=kind.DESCRIPTOR.full_name, encoding="protobuf",
+                data=build_file_descriptor_set(kind).SerializeToString())
+            channels[topic] = writer.register_channel(topic=topic,
+                                                      message_encoding="protobuf",
+                                                      schema_id=schema)
+        return channels
+
+    def obstacles(self, stamp_ns: int) -> bytes:
+        """Return the ``SceneUpdate`` with the obstacles (kept: lifetime zero)."""
+        update = self._types[0]()
+        entity = update.entities.add()
+        entity.timestamp.FromNanoseconds(stamp_ns)
+        entity.frame_id = "world"
+        entity.id = "obstacles"
+        for barrier in self.geometry:
+            if isinstance(barrier, HalfSpace):
+                normal = _padded(barrier.normal)
+                cube = entity.cubes.add()
+                # The plane nᵀp + offset = 0 passes through −offset·n (n has unit norm).
+                centre = -barrier.offset * normal
+                if abs(normal[2]) < 0.5:  # a wall: from 1 m below the plane of flight up
+                    centre = centre + [0.0, 0.0, WALL_HEIGHT_M / 2 - 1.0]
+                cube.pose.position.x, cube.pose.position.y, cube.pose.position.z = centre
+                q = _turn_x_to(normal)
+                (cube.pose.orientation.x, cube.pose.orientation.y, cube.pose.orientation.z,
+                 cube.pose.orientation.w) = q
+                cube.size.x, cube.size.y, cube.size.z = (WALL_THICKNESS_M, WALL_EXTENT_M,
+                                                         WALL_HEIGHT_M)
+                cube.color.r, cube.color.g, cube.color.b, cube.color.a = 0.6, 0.6, 0.65, 0.8
+            elif isinstance(barrier, Sphere):
+                sphere = entity.spheres.add()
+                centre = _padded(barrier.center)
+                sphere.pose.position.x, sphere.pose.position.y, sphere.pose.position.z = centre
+                sphere.pose.orientation.w = 1.0
+                sphere.size.x = sphere.size.y = sphere.size.z = 2 * barrier.radius
+                sphere.color.r, sphere.color.g, sphere.color.b, sphere.color.a = 0.6, 0.6, 0.65, 0.8
+            elif isinstance(barrier, VerticalCylinder):
+                cylinder = entity.cylinders.add()
+                centre = _padded(barrier.center_xy)
+                (cylinder.pose.position.x, cylinder.pose.position.y,
+                 cylinder.pose.position.z) = centre
+                cylinder.pose.orientation.w = 1.0
+                cylinder.size.x = cylinder.size.y = 2 * barrier.radius
+                cylinder.size.z = POLE_HEIGHT_M
+                cylinder.bottom_scale = cylinder.top_scale = 1.0
+                (cylinder.color.r, cylinder.color.g, cylinder.color.b,
+                 cylinder.color.a) = 0.6, 0.6, 0.65, 0.8
+        return bytes(update.SerializeToString())
+
+    def transform(self, stamp_ns: int, position: FloatArray) -> bytes:
+        """Return the ``FrameTransform`` ``world → uav`` at ``position`` (m)."""
+        transform = self._types[1]()
+        transform.timestamp.FromNanoseconds(stamp_ns)
+        transform.parent_frame_id = "world"
+        transform.child_frame_id = "uav"
+        p = _padded(position)
+        transform.translation.x, transform.translation.y, transform.translation.z = p
+        transform.rotation.w = 1.0
+        return bytes(transform.SerializeToString())
+
+    def uav(self, stamp_ns: int, F: FloatArray, F_ref: FloatArray) -> bytes:
+        """Return the ``SceneUpdate`` of the UAV and its two force arrows (frame ``uav``)."""
+        update = self._types[0]()
+        entity = update.entities.add()
+        entity.timestamp.FromNanoseconds(stamp_ns)
+        entity.frame_id = "uav"
+        entity.id = "uav"
+        body = entity.spheres.add()
+        body.pose.orientation.w = 1.0
+        size = 2 * self.airframe_radius if self.airframe_radius > 0 else POINT_DIAMETER_M
+        body.size.x = body.size.y = body.size.z = size
+        body.color.r, body.color.g, body.color.b, body.color.a = 0.2, 0.45, 0.9, 0.9
+        for force, color in ((F_ref, (0.55, 0.55, 0.55, 0.5)), (F, (1.0, 0.55, 0.0, 1.0))):
+            vector = _padded(force)
+            length = float(np.linalg.norm(vector)) * ARROW_M_PER_MS2
+            if not (math.isfinite(length) and length > 1e-6):
+                continue
+            arrow = entity.arrows.add()
+            q = _turn_x_to(vector)
+            (arrow.pose.orientation.x, arrow.pose.orientation.y, arrow.pose.orientation.z,
+             arrow.pose.orientation.w) = q
+            arrow.shaft_length = max(length - 0.08, 0.0)
+            arrow.head_length = min(0.08, length)
+            arrow.shaft_diameter, arrow.head_diameter = 0.03, 0.08
+            arrow.color.r, arrow.color.g, arrow.color.b, arrow.color.a = color
+        return bytes(update.SerializeToString())
