@@ -11,8 +11,9 @@ $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 
+# The extras every README command needs: the live page, MP4 video, sweeps on a Dask cluster.
 $(STAMP): pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install --quiet -e .
+	$(BIN)/python -m pip install --quiet -e ".[live,video,sweep]"
 	touch $(STAMP)
 
 $(DEV): pyproject.toml $(STAMP)

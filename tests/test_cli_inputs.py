@@ -10,6 +10,7 @@ Signals at any moment of start-up are in ``test_cli_signals.py``.
 """
 
 import argparse
+import os
 import struct
 
 import pytest
@@ -155,3 +156,39 @@ def test_a_duration_inside_the_scenario_is_still_accepted():
     assert scenario.shortened(scenario.duration).duration == scenario.duration
     with pytest.raises(ValueError, match="duration"):
         scenario.shortened(float("nan"))
+
+
+def test_reproduce_on_mujoco_has_its_own_folder_and_says_all_it_wrote(tmp_path):
+    """``reproduce --plant mujoco`` leaves the demo's folder alone; the last line lists all."""
+    import subprocess
+    import sys
+
+    run = subprocess.run([sys.executable, "-m", "safeteleop", "reproduce", "--plant", "mujoco",
+                          "--video", "--duration", "1"], cwd=tmp_path, capture_output=True,
+                         text=True, timeout=300, env={**os.environ, "MUJOCO_GL": "egl"})
+    assert run.returncode == 0, run.stderr
+    out = tmp_path / "out" / "reproduce-mujoco"
+    assert (out / "plant_comparison.png").exists() and not (tmp_path / "out" / "reproduce").exists()
+    last = " ".join(run.stdout.split())
+    for name in ("metrics.json", "states.png", "forces.png", "closed_loop.png",
+                 "plant_comparison.png", "video/shadow_fpv.mp4", "logs/"):
+        assert f"out/reproduce-mujoco/{name}" in last.replace(" ", ""), (name, last[-400:])
+
+
+def test_a_missing_optional_piece_is_one_line(monkeypatch, capsys):
+    import builtins
+
+    from safeteleop.apps import cli
+
+    real = builtins.__import__
+
+    def no_dask(name, *args, **kwargs):
+        if name.startswith("dask"):
+            raise ModuleNotFoundError(f"No module named {name!r}")
+        return real(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_dask)
+    assert cli.main(["sweep", "--size", "2"]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("error: a sweep on a Dask cluster needs dask.distributed")
+    assert "Traceback" not in err and err.count("\n") == 1

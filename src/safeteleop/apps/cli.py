@@ -203,9 +203,11 @@ def run_reproduce(scenario_path: str | None, out: Path, duration: float | None,
         console.print(f"channel {metrics['scenario']['channel']}; fault onsets (closed loop): "
                       + "; ".join(f"{label}: {counts or 'none'}"
                                   for label, counts in faults.items()), highlight=False)
+    names = ("metrics.json", "states.png", "forces.png", "closed_loop.png",
+             "plant_comparison.png", "video/shadow_fpv.mp4", "video/shadow_fpv")
+    written = [str(out / name) for name in names if (out / name).exists()]
     console.print(f"operator γ_h = {metrics['operator']['gamma_h']:.3f} (m/s)/N; "
-                  f"{metrics['runtime_s']:.1f} s; wrote {out / 'metrics.json'}, "
-                  f"{out / 'states.png'}, {out / 'forces.png'}, {out / 'closed_loop.png'}, "
+                  f"{metrics['runtime_s']:.1f} s; wrote {', '.join(written)}, "
                   f"{out / 'logs'}/", highlight=False)
     return 0
 
@@ -417,6 +419,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         if isinstance(error, OSError):  # the world at run time: a file system, a network
             print(f"error: {error}", file=sys.stderr)
             return 1
+        if isinstance(error, ImportError):  # an optional piece missing: its one line says which
+            print(f"error: {error}", file=sys.stderr)
+            return 1
         raise
 
 
@@ -437,8 +442,9 @@ def _parser() -> argparse.ArgumentParser:
         "reproduce", help="reproduce the paper's experiment: every condition, figures, checks")
     reproduce.add_argument("--scenario", default=None,
                            help="scenario TOML file (default: the paper's wall)")
-    reproduce.add_argument("--out", type=_folder, default=Path("out/reproduce"),
-                           help="output folder (default: out/reproduce)")
+    reproduce.add_argument("--out", type=_folder, default=None,
+                           help="output folder (default: out/reproduce, or "
+                                "out/reproduce-mujoco with --plant mujoco)")
     reproduce.add_argument("--duration", type=_bounded(0.0, strict=True, maximum=3600.0),
                            default=None,
                            help="fly only the first DURATION seconds of the scenario "
@@ -578,7 +584,9 @@ def _run(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     if args.command == "reproduce":
         if args.video and args.plant != "mujoco":
             parser.error("--video needs --plant mujoco")
-        return run_reproduce(args.scenario, args.out, args.duration, args.plant, args.video,
+        out = args.out or Path("out/reproduce" if args.plant == "point"
+                               else f"out/reproduce-{args.plant}")
+        return run_reproduce(args.scenario, out, args.duration, args.plant, args.video,
                              args.channel)
     return 2  # pragma: no cover - argparse rejects unknown commands
 

@@ -6,6 +6,7 @@ the frames are written as PNG files in a folder next to the requested path.
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -37,6 +38,10 @@ class VideoWriter:
             import imageio_ffmpeg
         except ImportError:
             self.folder: Path | None = self.path.with_suffix("")
+            logging.getLogger(__name__).warning(
+                "imageio-ffmpeg is not installed: writing PNG frames to %s/ instead of %s "
+                "(pip install 'safeteleop[video]'; in a clone, make demo installs it)",
+                self.folder, self.path)
             self.folder.mkdir(parents=True, exist_ok=True)
             self.written = self.folder
         else:

@@ -110,7 +110,12 @@ def run_sweep(config: SweepConfig, scheduler: str | None = None, local: bool = F
             results.append(run_task(task))
             report(i + 1, len(tasks))
     else:
-        from dask.distributed import Client, LocalCluster, as_completed
+        try:
+            from dask.distributed import Client, LocalCluster, as_completed
+        except ImportError as error:
+            raise ImportError("a sweep on a Dask cluster needs dask.distributed (pip install "
+                              "'safeteleop[sweep]'; in a clone, make demo installs it); "
+                              "--local runs it in this process") from error
 
         cluster = None
         if scheduler is None:
