@@ -188,7 +188,7 @@ def test_a_missing_optional_piece_is_one_line(monkeypatch, capsys):
         return real(name, *args, **kwargs)
 
     monkeypatch.setattr(builtins, "__import__", no_dask)
-    assert cli.main(["sweep", "--size", "2"]) == 1
+    assert cli.main(["sweep", "--size", "2", "--cluster"]) == 1
     err = capsys.readouterr().err
     assert err.startswith("error: a sweep on a Dask cluster needs dask.distributed")
     assert "Traceback" not in err and err.count("\n") == 1

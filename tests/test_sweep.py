@@ -141,3 +141,35 @@ def test_malformed_channel_tables_are_rejected(tmp_path, change, match):
 def test_shortened_keeps_the_grid():
     config = shortened(load_sweep(), 10, 2.0)
     assert config.size == 10 and config.duration == 2.0
+
+
+def test_a_sweep_runs_where_it_pays():
+    """In this process on a small machine or a small sweep; a cluster only where it pays."""
+    from safeteleop.study.sweep import CLUSTER_MIN_CORES, CLUSTER_MIN_LOOPS, where_to_run
+
+    big = load_sweep()
+    small = shortened(big, 2)
+    loops = sum(task.size for task in big.tasks())
+    assert loops >= CLUSTER_MIN_LOOPS
+    assert where_to_run(big, cores=2)[0] == "local"                      # 2 cores: never
+    assert where_to_run(big, cores=CLUSTER_MIN_CORES)[0] == "cluster"
+    assert where_to_run(small, cores=64)[0] == "local"                   # too small to pay
+    assert where_to_run(small, cluster=True, cores=2)[0] == "cluster"    # as asked
+    assert where_to_run(big, local=True, cores=64)[0] == "local"
+    mode, reason = where_to_run(big, scheduler="tcp://10.0.0.1:8786", local=False)
+    assert mode == "scheduler" and "tcp://10.0.0.1:8786" in reason
+    assert "--cluster" in where_to_run(big, cores=2)[1]
+
+
+def test_the_terminal_gets_a_summary_and_the_report_its_file(tmp_path):
+    path = tmp_path / "tiny.toml"
+    path.write_text(TINY)
+    result = subprocess.run([sys.executable, "-m", "safeteleop", "sweep", str(path), "--out",
+                             str(tmp_path / "out")], capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr
+    out = " ".join(result.stdout.split())
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert "## " in report and "## " not in result.stdout        # the sections stay in the file
+    assert report.splitlines()[0] in result.stdout                # the title is said
+    assert "in this process" in out                               # too small for a cluster
+    assert "report.md" in out

@@ -213,16 +213,23 @@ def run_reproduce(scenario_path: str | None, out: Path, duration: float | None,
 
 
 def run_sweep_command(config_path: str | None, out: Path, scheduler: str | None, local: bool,
-                      size: int | None, channel: ChannelModel | None = None) -> int:
-    """Run ``safeteleop sweep``: tasks on all cores (or a Dask cluster), then the report."""
+                      size: int | None, channel: ChannelModel | None = None,
+                      cluster: bool = False) -> int:
+    """Run ``safeteleop sweep``: in this process or on Dask (as it pays), then the report."""
     import time
 
     from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
 
     from safeteleop.config.sweep import load_sweep, shortened
     from safeteleop.study.report import write_report
-    from safeteleop.study.sweep import run_sweep, write_csv
+    from safeteleop.study.sweep import run_sweep, where_to_run, write_csv
 
     console = Console(width=None if sys.stdout.isatty() else 150)
     config = load_sweep(config_path)
@@ -233,16 +240,21 @@ def run_sweep_command(config_path: str | None, out: Path, scheduler: str | None,
 
         config = dataclasses.replace(config, channels=(channel,))
     out.mkdir(parents=True, exist_ok=True)
+    mode, reason = where_to_run(config, scheduler, local, cluster)
+    console.print(f"sweep {config.name}: {reason}", highlight=False)
     started = time.perf_counter()
     with Progress("[progress.description]{task.description}", BarColumn(),
-                  MofNCompleteColumn(), TimeElapsedColumn(), console=console) as bar:
+                  MofNCompleteColumn(), TimeElapsedColumn(), "eta", TimeRemainingColumn(),
+                  console=console) as bar:
         task = bar.add_task(f"sweep {config.name}", total=len(config.tasks()))
-        columns = run_sweep(config, scheduler=scheduler, local=local,
-                            progress=lambda done, total: bar.update(task, completed=done))
+        columns = run_sweep(config, scheduler=scheduler, local=mode == "local",
+                            progress=lambda done, total: bar.update(task, completed=done),
+                            status=lambda line: bar.console.print(line, highlight=False))
     runtime = time.perf_counter() - started
     write_csv(columns, out / "results.csv")
     report = write_report(config, columns, out, runtime)
-    console.print(report, highlight=False, markup=False)
+    summary = report.split("\n## ")[0].strip()  # title and criterion; the rest: the file
+    console.print(summary, highlight=False, markup=False)
     extra = ", " + str(out / "network.png") if (out / "network.png").exists() else ""
     console.print(f"wrote {out / 'report.md'}, {out / 'results.csv'}, "
                   f"{out / 'stability.png'}{extra}",
@@ -466,7 +478,10 @@ def _parser() -> argparse.ArgumentParser:
     sweep.add_argument("--scheduler", type=_scheduler, default=None,
                        help="address of a Dask scheduler (default: a local cluster, all cores)")
     sweep.add_argument("--local", action="store_true",
-                       help="run the tasks in this process (no Dask)")
+                       help="run the tasks in this process (no Dask; the default unless a "
+                            "local cluster pays: at least 4 cores and 50,000 closed loops)")
+    sweep.add_argument("--cluster", action="store_true",
+                       help="run the tasks on a local Dask cluster, one worker per core")
     sweep.add_argument("--size", type=_positive_int, default=None,
                        help="operators per group (overrides the file)")
     sweep.add_argument("--channel", type=_channel, default=None,
@@ -579,8 +594,10 @@ def _run(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
         print(f"recovered {count} messages into {path}")
         return 0
     if args.command == "sweep":
+        if args.local and (args.cluster or args.scheduler):
+            parser.error("--local runs in this process: not with --cluster or --scheduler")
         return run_sweep_command(args.config, args.out, args.scheduler, args.local, args.size,
-                                 args.channel)
+                                 args.channel, args.cluster)
     if args.command == "reproduce":
         if args.video and args.plant != "mujoco":
             parser.error("--video needs --plant mujoco")

@@ -82,8 +82,41 @@ def run_task(task: SweepTask) -> dict[str, np.ndarray]:
 SCHEDULER_TIMEOUT_S = 10.0
 
 
+#: A local Dask cluster pays only with at least this many cores and closed loops: below,
+#: its start-up costs more than it saves (measured here: 58.8 s on 2 cores for a sweep that
+#: ran in 7.9 s in this process, with byte-identical results).
+CLUSTER_MIN_CORES = 4
+CLUSTER_MIN_LOOPS = 50_000
+
+
+def where_to_run(config: SweepConfig, scheduler: str | None = None, local: bool = False,
+                 cluster: bool = False, cores: int | None = None) -> tuple[str, str]:
+    """Decide where a sweep runs: ``"scheduler"``, ``"cluster"`` or ``"local"``, and why.
+
+    A scheduler address wins, then ``local`` or ``cluster`` as asked; by default the sweep
+    runs in this process unless the machine has :data:`CLUSTER_MIN_CORES` cores and the
+    sweep :data:`CLUSTER_MIN_LOOPS` closed loops, where a local cluster pays.
+    """
+    import os
+
+    cores = cores or os.cpu_count() or 1
+    loops = sum(task.size for task in config.tasks())
+    if scheduler is not None:
+        return "scheduler", f"{loops:,} closed loops on the Dask scheduler at {scheduler}"
+    if local:
+        return "local", f"{loops:,} closed loops in this process (--local)"
+    if cluster:
+        return "cluster", f"{loops:,} closed loops on a local Dask cluster of {cores} workers"
+    if cores >= CLUSTER_MIN_CORES and loops >= CLUSTER_MIN_LOOPS:
+        return "cluster", (f"{loops:,} closed loops on a local Dask cluster of {cores} "
+                           "workers (--local to stay in this process)")
+    return "local", (f"{loops:,} closed loops in this process ({cores} cores: a Dask cluster "
+                     "would not pay; --cluster to start one)")
+
+
 def run_sweep(config: SweepConfig, scheduler: str | None = None, local: bool = False,
-              progress: Callable[[int, int], None] | None = None) -> dict[str, np.ndarray]:
+              progress: Callable[[int, int], None] | None = None,
+              status: Callable[[str], None] | None = None) -> dict[str, np.ndarray]:
     """Run every task and return the concatenated columns.
 
     Parameters
@@ -96,6 +129,8 @@ def run_sweep(config: SweepConfig, scheduler: str | None = None, local: bool = F
         Run the tasks in this process instead (no Dask).
     progress : callable, optional
         Called with ``(done, total)``.
+    status : callable, optional
+        Called with a line on the cluster's start and its dashboard link.
 
     Returns
     -------
@@ -117,12 +152,19 @@ def run_sweep(config: SweepConfig, scheduler: str | None = None, local: bool = F
                               "'safeteleop[sweep]'; in a clone, make demo installs it); "
                               "--local runs it in this process") from error
 
+        say = status or (lambda _line: None)
         cluster = None
         if scheduler is None:
+            import importlib.util
             import os
 
-            cluster = LocalCluster(n_workers=os.cpu_count() or 1, threads_per_worker=1,
-                                   processes=True, dashboard_address=None)
+            workers = os.cpu_count() or 1
+            say(f"starting a local Dask cluster of {workers} workers")
+            # Its dashboard needs bokeh; it binds to this machine only.
+            dashboard = ("127.0.0.1:0" if importlib.util.find_spec("bokeh") is not None
+                         else None)
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1,
+                                   processes=True, dashboard_address=dashboard)
         if scheduler is not None:
             try:
                 client = Client(scheduler, timeout=SCHEDULER_TIMEOUT_S)
@@ -131,6 +173,9 @@ def run_sweep(config: SweepConfig, scheduler: str | None = None, local: bool = F
                                       f"{SCHEDULER_TIMEOUT_S:g} s ({error})") from None
         else:
             client = Client(cluster)
+        link = getattr(client, "dashboard_link", None)
+        say(f"Dask dashboard: {link}" if link and (cluster is None or dashboard)
+            else "Dask dashboard: none (pip install bokeh for one)")
         try:
             futures = client.map(run_task, tasks, pure=True)
             index = {future.key: i for i, future in enumerate(futures)}
