@@ -208,3 +208,37 @@ def test_a_live_flight_log_carries_foxglove_schemas(tmp_path):
                           "operator", tmp_path / "flight.mcap")
     session.run(duration=12.0)
     check_foxglove_log(tmp_path / "flight.mcap", scenario, before)
+    assert session.collision_summary() == "none" and not session.status()["colliding"]
+    assert "/collisions" not in read_log(tmp_path / "flight.mcap")[0]
+
+
+def test_a_collision_is_said_on_the_status_in_the_log_and_in_the_summary(tmp_path):
+    """The passivity cue lets the operator fly into the paper's wall: every place says so."""
+    from safeteleop.apps.live.session import LiveSession
+
+    import dataclasses
+
+    from safeteleop.loop.operator import IntentionPlan
+
+    paper = load_scenario()
+    push = 0.9 * paper.device.workspace_half_m[1]     # stylus pushed forward, and held
+    scenario = dataclasses.replace(paper, plan=IntentionPlan(
+        np.array([0.0, 0.5, 30.0]), np.array([[0.0, 0.0], [0.0, push], [0.0, push]])))
+    session = LiveSession(scenario, "point", scenario.condition("passivity k=1"), "operator",
+                          tmp_path / "crash.mcap")
+    session.run(duration=8.0)
+    status = session.status()
+    assert status["collisions"] >= 1 and status["deepest_m"] > 0.05
+    onset, deepest, _ = session.collisions[0]
+    assert 1.0 < onset < 8.0
+    assert session.collision_summary().startswith(f"{len(session.collisions)} (deepest")
+    messages, _ = read_log(tmp_path / "crash.mcap")
+    events = messages["/collisions"]
+    assert events[0]["active"] and events[0]["t"] == pytest.approx(onset)
+    control = messages["/control"]
+    inside = [c["t"] for c in control if min(c["h"]) < 0.0]
+    assert inside and inside[0] == pytest.approx(onset)           # the first step inside
+    assert max(-min(c["h"]) for c in control) == pytest.approx(deepest)
+    from safeteleop.io.recording import read_summary
+
+    assert read_summary(tmp_path / "crash.mcap")["collisions"][0]["t"] == pytest.approx(onset)

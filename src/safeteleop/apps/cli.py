@@ -363,7 +363,8 @@ def run_fly(args: argparse.Namespace) -> int:
     counts = ", ".join(f"{k} {v}" for k, v in session.handler.summary().items() if v)
     print(f"loop period p50 {stats['p50_us']:.0f} µs, p99 {stats['p99_us']:.0f} µs, "
           f"max {stats['max_us']:.0f} µs, {stats['missed']} missed of {stats['ticks']}; "
-          f"fault onsets {session.faults} ({counts or 'none'}); log {log}", flush=True)
+          f"fault onsets {session.faults} ({counts or 'none'}); collisions "
+          f"{session.collision_summary()}; log {log}", flush=True)
     return 128 + stopped_by[0] if stopped_by else 0
 
 

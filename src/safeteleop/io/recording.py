@@ -7,6 +7,9 @@ Channels:
   per barrier), ``d_m`` (stylus, m), ``force_n`` (device force, N);
 - ``/servo`` — every servo tick: ``t``, ``d_m``, ``force_n``, ``contact`` (the UAV
   touches an obstacle; always false for the double integrator, which has none);
+- ``/collisions`` — every collision's onset and end: ``t``, ``active``, ``depth_m`` (how
+  far the airframe is inside the grown barrier at the onset, its deepest at the end),
+  ``contact`` (the plant sensed one);
 - ``/faults`` — every fault onset and clearance: ``t``, ``fault`` (the
   :class:`~safeteleop.loop.faults.Fault` name), ``reason``, ``active``, and ``counts``
   (onsets of every kind so far).
@@ -89,6 +92,16 @@ SERVO_SCHEMA: dict[str, Any] = {
     "properties": {"t": {"type": "number"}, "d_m": _VECTOR, "force_n": _VECTOR,
                    "contact": {"type": "boolean"}, **_NONFINITE},
     "required": ["t", "d_m", "force_n", "contact"],
+}
+
+
+COLLISION_SCHEMA: dict[str, Any] = {
+    "title": "safeteleop.Collision",
+    "type": "object",
+    "properties": {"t": {"type": "number"}, "active": {"type": "boolean"},
+                   "depth_m": {"type": ["number", "null"]}, "contact": {"type": "boolean"},
+                   **_NONFINITE},
+    "required": ["t", "active", "depth_m", "contact"],
 }
 
 
@@ -213,7 +226,7 @@ class McapRecorder:
             "log_time_origin_ns": str(self.origin_ns)})
         self._channels: dict[str, int] = {}
         for topic, schema in (("/control", CONTROL_SCHEMA), ("/servo", SERVO_SCHEMA),
-                              ("/faults", FAULT_SCHEMA)):
+                              ("/faults", FAULT_SCHEMA), ("/collisions", COLLISION_SCHEMA)):
             schema_id = self._writer.register_schema(
                 name=schema["title"], encoding="jsonschema",
                 data=json.dumps(schema).encode())
@@ -298,6 +311,23 @@ class McapRecorder:
             self._counts[name] = self._counts.get(name, 0) + 1
         self.write("/faults", t, {"t": t, "fault": name, "reason": fault.value,
                                   "active": active, "counts": dict(self._counts)})
+
+    def collision(self, t: float, active: bool, depth_m: float, contact: bool) -> None:
+        """Write a collision's onset (``active``) or end on ``/collisions``.
+
+        Parameters
+        ----------
+        t : float
+            Time, s.
+        active : bool
+            Began (True) or ended.
+        depth_m : float
+            How far inside (m): at the onset, then the deepest at the end.
+        contact : bool
+            Whether the plant sensed a contact.
+        """
+        self.write("/collisions", t, {"t": t, "active": active, "depth_m": depth_m,
+                                      "contact": contact})
 
     def close(self) -> None:
         """Finish the file (summary, index, footer) and give it its name; safe to repeat."""

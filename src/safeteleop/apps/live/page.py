@@ -322,6 +322,9 @@ class LivePage:
             try:
                 connection.send(strict_json({"force_n": status["force_n"],
                                             "fault": status["fault"],
+                                            "colliding": status.get("colliding", False),
+                                            "collisions": status.get("collisions", 0),
+                                            "deepest_m": status.get("deepest_m", 0.0),
                                             "armed": status.get("armed", True),
                                             "arm": status.get("arm", ""),
                                             "input": status["input"]}))
@@ -389,7 +392,10 @@ class LivePage:
                 f" m/s² ({status['force_n']:.2f} N) · tank {status['energy']:.3f}  \n"
                 f"loop period p50 {loop['p50_us']:.0f} µs, p99 {loop['p99_us']:.0f} µs, "
                 f"max {loop['max_us']:.0f} µs, missed {loop['missed']}  \n"
-                + (f"**⚠ {status['fault']}**" if status["fault"] else ""))
+                + (f"**⚠ {status['fault']}**  \n" if status["fault"] else "")
+                + ("**⛔ COLLISION: the airframe is inside an obstacle**" if status.get(
+                    "colliding") else f"{status['collisions']} collision(s), deepest "
+                   f"{status['deepest_m']:.2f} m" if status.get("collisions") else ""))
             with self.session.lock:
                 history = np.array(self.session.history)
             if len(history) > 1:

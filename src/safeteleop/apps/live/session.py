@@ -188,6 +188,9 @@ class LiveSession:
         self.reset_requested = False
         self.arm_requested = False
         self.history: deque[tuple[float, ...]] = deque(maxlen=400)
+        #: Every collision: ``[onset t, deepest depth (m), ended t or None]``; the airframe
+        #: inside a (grown) barrier, or the plant's contact.
+        self.collisions: list[list[Any]] = []
         self.t = 0.0
         #: Called with the rendered device force (N) after every servo tick (a device
         #: bridge's cue to send it; it must return at once).
@@ -245,11 +248,43 @@ class LiveSession:
              else logger.info)("live loop: %s", step.fault or "flying")
             self.fault = step.fault
         recorder.control(step)
+        self._watch_collision(recorder, step)
         with self.lock:
             self.latest = step
             self.history.append((step.t, float(step.h.min()), float(np.linalg.norm(step.v)),
                                  float(np.linalg.norm(step.F)),
                                  float(np.linalg.norm(step.F_ref))))
+
+    @property
+    def colliding(self) -> bool:
+        """Whether a collision is going on now."""
+        return bool(self.collisions) and self.collisions[-1][2] is None
+
+    def _watch_collision(self, recorder: McapRecorder, step: ControlStep) -> None:
+        """Log a collision's onset and end (the page, the log and the summary say it)."""
+        depth = float(-np.min(step.h)) if step.h.size else 0.0
+        contact = bool(getattr(self.plant, "in_contact", False))
+        inside = depth > 0.0 or contact
+        if inside and not self.colliding:
+            self.collisions.append([step.t, max(depth, 0.0), None])
+            recorder.collision(step.t, True, max(depth, 0.0), contact)
+            logger.warning("live loop: COLLISION at t = %.2f s, the airframe %.3f m inside "
+                           "an obstacle", step.t, max(depth, 0.0))
+        elif inside:
+            self.collisions[-1][1] = max(self.collisions[-1][1], depth)
+        elif self.colliding:
+            self.collisions[-1][2] = step.t
+            recorder.collision(step.t, False, self.collisions[-1][1], contact)
+            logger.info("live loop: collision over at t = %.2f s (deepest %.3f m)", step.t,
+                        self.collisions[-1][1])
+
+    def collision_summary(self) -> str:
+        """Return one line on the collisions of the run (``none`` without one)."""
+        if not self.collisions:
+            return "none"
+        onset, deepest, _ = max(self.collisions, key=lambda c: c[1])
+        return (f"{len(self.collisions)} (deepest {deepest:.3f} m inside, at t = "
+                f"{onset:.2f} s)")
 
     def run(self, duration: float | None = None) -> None:
         """Run the loop until :meth:`stop` (or for ``duration`` seconds).
@@ -301,7 +336,11 @@ class LiveSession:
                         pass
             finally:
                 recorder.summary.update(loop=self.stats.summary(),
-                                        channel=self.station.network_stats())
+                                        channel=self.station.network_stats(),
+                                        collisions=[{"t": onset, "deepest_m": deepest,
+                                                     "ended_t": ended}
+                                                    for onset, deepest, ended
+                                                    in self.collisions])
 
     def _apply_requests(self) -> bool:
         with self.lock:
@@ -336,7 +375,10 @@ class LiveSession:
                                 "loop": self.stats.cached(),
                                 "force_n": float(np.linalg.norm(self.output.force_n)),
                                 "force_gain": self.output.gain,
-                                "continuous_rms_n": math.sqrt(self.output.mean_square_n2)}
+                                "continuous_rms_n": math.sqrt(self.output.mean_square_n2),
+                                "colliding": self.colliding,
+                                "collisions": len(self.collisions),
+                                "deepest_m": max((c[1] for c in self.collisions), default=0.0)}
         if step is not None:
             base.update(p=step.p.tolist(), v=step.v.tolist(), x2d=step.x2d.tolist(),
                         F=step.F.tolist(), F_ref=step.F_ref.tolist(), energy=step.energy,
