@@ -214,10 +214,9 @@ def test_a_live_flight_log_carries_foxglove_schemas(tmp_path):
 
 def test_a_collision_is_said_on_the_status_in_the_log_and_in_the_summary(tmp_path):
     """The passivity cue lets the operator fly into the paper's wall: every place says so."""
-    from safeteleop.apps.live.session import LiveSession
-
     import dataclasses
 
+    from safeteleop.apps.live.session import LiveSession
     from safeteleop.loop.operator import IntentionPlan
 
     paper = load_scenario()
