@@ -591,8 +591,11 @@ def test_a_mavros_uav_flies_to_the_wall_in_its_enu_frame_on_streamed_setpoints(r
         for listener in listeners:
             listener.unregister()
         recorder.close()
+    # The rate the generator published at, from the setpoints' own stamps (arrival times
+    # here bunch up whenever this test's process is descheduled).
     times = np.array([t for t, _ in seen["setpoint"]])
-    recent = times[(times > window_end - 2.0) & (times <= window_end)]
+    stamps = np.array([m.header.stamp.to_sec() for _, m in seen["setpoint"]])
+    recent = stamps[(times > window_end - 2.0) & (times <= window_end)]
     rate = (len(recent) - 1) / (recent[-1] - recent[0])
     assert 36.0 <= rate <= 44.0, f"setpoints at {rate:.1f} Hz, configured 40"
     assert {m.header.frame_id for _, m in seen["setpoint"]} == {"map"}
