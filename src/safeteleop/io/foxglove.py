@@ -7,7 +7,7 @@ obstacles carries, in Protobuf with the maintained ``foxglove-schemas-protobuf``
   ``obstacles``, frame ``world``, kept for the whole log), and at every control step the
   UAV (entity ``uav``, frame ``uav``: a sphere of the airframe's size) with two arrows
   from its centre, the rendered force ``F`` (orange) and the CBF's ``F_ref`` (grey,
-  translucent), :data:`ARROW_M_PER_MS2` metres per m/s²;
+  translucent), :data:`ARROW_M_PER_MS2` metre per m/s²;
 - ``/foxglove/tf`` — ``foxglove.FrameTransform`` ``world → uav`` at every control step.
 
 A planar scenario's plane is the world's x–y plane (z = 0). Open the file in Foxglove
@@ -25,8 +25,8 @@ import numpy as np
 from safeteleop.law.barriers import Barrier, HalfSpace, Sphere, VerticalCylinder
 from safeteleop.validation import FloatArray
 
-#: Arrow length per unit of force: metres per m/s² (a 2 m/s² force is a 1 m arrow).
-ARROW_M_PER_MS2 = 0.5
+#: Arrow length per unit of force, in the logs and on the live page: metres per m/s².
+ARROW_M_PER_MS2 = 1.0
 #: How large a half-space is drawn (a wall): extent along the plane and height, m.
 WALL_EXTENT_M, WALL_HEIGHT_M, WALL_THICKNESS_M = 20.0, 6.0, 0.05
 #: A pole's drawn height, m.

@@ -30,6 +30,7 @@ import numpy as np
 
 from safeteleop.config.laws import Condition, condition_for
 from safeteleop.config.scenario import Scenario
+from safeteleop.io.foxglove import ARROW_M_PER_MS2
 from safeteleop.io.recording import strict_json
 from safeteleop.law.barriers import HalfSpace, Sphere, VerticalCylinder
 from safeteleop.loop.device import DeviceProfile
@@ -346,18 +347,26 @@ class LivePage:
             _add_obstacle(scene, f"/obstacles/{i}", barrier, scenario.start_position)
         self.uav = scene.add_icosphere("/uav", radius=0.15, color=(40, 70, 200))
         self.force_arrow = scene.add_arrows("/force", points=np.zeros((1, 2, 3)),
-                                            colors=(230, 40, 40), shaft_radius=0.03)
+                                            colors=(230, 40, 40), shaft_radius=0.05)
         self.reference_arrow = scene.add_arrows("/force_ref", points=np.zeros((1, 2, 3)),
-                                                colors=(150, 150, 150), shaft_radius=0.015)
+                                                colors=(150, 150, 150), shaft_radius=0.03)
         self.status_text = gui.add_markdown("starting…")
+        self.tank_label = gui.add_markdown("**tank** E / E_max")
         self.tank = gui.add_progress_bar(0.0)
+        # One axis per unit: distance (m) on the left, speed (m/s) and forces (m/s²) right.
         self.plots = gui.add_uplot(
             data=(np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2)),
-            series=({"label": "t (s)"}, {"label": "distance (m)", "stroke": "black"},
-                    {"label": "|v| (m/s)", "stroke": "blue"},
-                    {"label": "|F| (m/s²)", "stroke": "red"},
-                    {"label": "|F_ref| (m/s²)", "stroke": "grey"}),
-            scales={"x": {"time": False}}, aspect=1.6)
+            series=({"label": "t (s)"},
+                    {"label": "distance (m)", "stroke": "black", "scale": "m"},
+                    {"label": "|v| (m/s)", "stroke": "blue", "scale": "m/s"},
+                    {"label": "|F| (m/s²)", "stroke": "red", "scale": "m/s²"},
+                    {"label": "|F_ref| (m/s²)", "stroke": "grey", "scale": "m/s²"}),
+            scales={"x": {"time": False}, "m": {}, "m/s": {}, "m/s²": {}},
+            axes=({"label": "t (s)"}, {"scale": "m", "label": "distance (m)", "side": 3},
+                  {"scale": "m/s", "label": "|v| (m/s)", "side": 1, "stroke": "blue"},
+                  {"scale": "m/s²", "label": "|F|, |F_ref| (m/s²)", "side": 1,
+                   "stroke": "red"}),
+            aspect=1.6)
         self.fpv = (gui.add_image(np.zeros((120, 160, 3), dtype=np.uint8), label="first person")
                     if self.session.plant_name == "mujoco" else None)
 
@@ -379,19 +388,23 @@ class LivePage:
             self.uav.position = tuple(p3)
             for arrow, force in ((self.force_arrow, status["F"]),
                                  (self.reference_arrow, status["F_ref"])):
-                tip = p3 + 0.5 * _world(force, self.session, altitude=0.0)
+                tip = p3 + ARROW_M_PER_MS2 * _world(force, self.session, altitude=0.0)
                 arrow.points = np.array([[p3, tip]])
             capacity = self.session.condition.law.E_max
             self.tank.value = (100.0 * status["energy"] / capacity  # type: ignore[misc]
                                if capacity else 0.0)
+            self.tank_label.content = (
+                f"**tank** E / E_max = {status['energy']:.3f} / {capacity:.3f}"
+                if capacity else "**tank** none (E_max = 0)")
             loop = status["loop"]
             self.status_text.content = (
                 f"**{status['method']}** · input {status['input']} · "
                 f"t = {status['t']:.1f} s  \n"
                 f"distance {status['h_min']:.2f} m · |F| {np.linalg.norm(status['F']):.2f}"
-                f" m/s² ({status['force_n']:.2f} N) · tank {status['energy']:.3f}  \n"
+                f" m/s² ({status['force_n']:.2f} N)  \n"
                 f"loop period p50 {loop['p50_us']:.0f} µs, p99 {loop['p99_us']:.0f} µs, "
                 f"max {loop['max_us']:.0f} µs, missed {loop['missed']}  \n"
+                f"arrows: F red, F_ref grey, {ARROW_M_PER_MS2:g} m per m/s²  \n"
                 + (f"**⚠ {status['fault']}**  \n" if status["fault"] else "")
                 + ("**⛔ COLLISION: the airframe is inside an obstacle**" if status.get(
                     "colliding") else f"{status['collisions']} collision(s), deepest "
