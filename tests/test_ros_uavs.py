@@ -28,10 +28,23 @@ quaternions = st.tuples(*[st.floats(-1, 1) for _ in range(4)]).filter(
 angles = st.floats(-10.0, 10.0)
 
 
+def hamilton(a, b):
+    """The quaternion product a·b, (x, y, z, w) order, written out."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return np.array([aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw,
+                     aw * bw - ax * bx - ay * by - az * bz])
+
+
 @given(quaternions, vectors)
-def test_rotation_is_scipys(q, v):
-    np.testing.assert_allclose(rotate(q, v), Rotation.from_quat(q).apply(v),
-                               atol=1e-9 * (1 + np.abs(v).max()))
+def test_rotation_is_q_v_q_conjugate(q, v):
+    """Body → world as the quaternion sandwich q·(v, 0)·q*, independently of SciPy."""
+    unit = np.array(q) / np.linalg.norm(q)
+    conjugate = unit * [-1, -1, -1, 1]
+    expected = hamilton(hamilton(unit, [*v, 0.0]), conjugate)[:3]
+    np.testing.assert_allclose(rotate(q, v), expected, atol=1e-9 * (1 + np.abs(v).max()))
 
 
 @pytest.mark.filterwarnings("ignore:Gimbal lock")

@@ -74,6 +74,7 @@ from safeteleop.apps.ros_uavs import (
     ScenarioFrame,
     UavPreset,
     odometry_velocity,
+    yaw_matrix,
     yaw_of,
     yaw_quaternion,
 )
@@ -665,10 +666,7 @@ class UavNode:
             q = odom.pose.pose.orientation
             q.x, q.y, q.z, q.w = qx, qy, qz, qw
             twist = odom.twist.twist.linear
-            c, s = math.cos(self.heading), math.sin(self.heading)
-            twist.x = c * v_world[0] + s * v_world[1]
-            twist.y = -s * v_world[0] + c * v_world[1]
-            twist.z = v_world[2]
+            twist.x, twist.y, twist.z = yaw_matrix(self.heading).T @ v_world
             self.odom.publish(odom)
         if self.pose is not None and self.velocity is not None:
             pose = PoseStamped()
@@ -776,13 +774,8 @@ def run_node(kind: str, scenario: Scenario, condition: Condition | None = None,
                  for name in ("pose", "force", "odom", "cmd_vel", "state", "uav_pose",
                               "velocity")}
     options["topics"] = Topics(**overrides)
-    axis_map = options.get("axis_map") or AxisMap(device.axis_map)
-    options["axis_map"] = AxisMap(tuple(str(rospy.get_param(
-        "~axis_map", ",".join(axis_map.spec))).split(",")))
-    scale = float(rospy.get_param("~scale", device.scale))
-    if not (math.isfinite(scale) and scale > 0):
-        raise ValueError(f"_scale must be a finite number > 0, got {scale!r}")
-    options["device"] = replace(device, scale=scale)
+    options["device"], options["axis_map"], home = _device_parameters(
+        rospy, device, options.get("axis_map"))
     origin = _numbers(rospy.get_param("~frame_origin", "0,0,0"), "_frame_origin")
     yaw = math.radians(float(rospy.get_param("~frame_yaw_deg", 0.0)))
     frame = ScenarioFrame(tuple(origin), yaw)
@@ -796,8 +789,8 @@ def run_node(kind: str, scenario: Scenario, condition: Condition | None = None,
         options["heading"] = math.radians(float(rospy.get_param("~heading_deg", 0.0)))
     if kind == "generator":
         assert condition is not None
-        if rospy.has_param("~home"):  # _home:=x,y,z (device frame, m) fixes the centre
-            options["home"] = _numbers(rospy.get_param("~home"), "_home")
+        if home is not None:  # _home:=x,y,z (device frame, m) fixes the centre
+            options["home"] = home
         if rospy.has_param("~servo_rate_hz"):
             options["servo_rate_hz"] = float(rospy.get_param("~servo_rate_hz"))
         GeneratorNode(scenario, condition, **options)
@@ -808,6 +801,23 @@ def run_node(kind: str, scenario: Scenario, condition: Condition | None = None,
     else:
         raise ValueError(f"node must be generator, uav or operator, got {kind!r}")
     rospy.spin()
+
+
+def _device_parameters(rospy: Any, device: DevicePreset, axis_map: AxisMap | None,
+                       ) -> tuple[DevicePreset, AxisMap, list[float] | None]:
+    """Return the device preset, axes and home with the node's private parameters applied.
+
+    ``_scale`` (metres per pose unit), ``_axis_map:=+x,+y,+z`` and ``_home:=x,y,z``
+    (device frame, m; None: the first pose), for the nodes and ``fly --input ros``.
+    """
+    spec = ",".join((axis_map or AxisMap(device.axis_map)).spec)
+    axes = AxisMap(tuple(str(rospy.get_param("~axis_map", spec)).split(",")))
+    scale = float(rospy.get_param("~scale", device.scale))
+    if not (math.isfinite(scale) and scale > 0):
+        raise ValueError(f"_scale must be a finite number > 0, got {scale!r}")
+    home = (_numbers(rospy.get_param("~home"), "_home") if rospy.has_param("~home")
+            else None)
+    return replace(device, scale=scale), axes, home
 
 
 def _numbers(value: Any, name: str) -> list[float]:
@@ -844,15 +854,9 @@ def feed_live_session(session: LiveSession, device: DevicePreset = DEVICES["gene
 
     wait_for_master()
     rospy.init_node("safeteleop_fly", anonymous=True, disable_signals=True)
-    scale = float(rospy.get_param("~scale", device.scale))
-    if not (math.isfinite(scale) and scale > 0):
-        raise ValueError(f"_scale must be a finite number > 0, got {scale!r}")
-    device = replace(device, scale=scale)
+    device, axes, home = _device_parameters(rospy, device, axis_map)
     topics = Topics.for_presets(device)
-    spec = ",".join((axis_map or AxisMap(device.axis_map)).spec)
-    W = AxisMap(tuple(str(rospy.get_param("~axis_map", spec)).split(","))).matrix(session.dim)
-    home = (_numbers(rospy.get_param("~home"), "_home") if rospy.has_param("~home")
-            else None)
+    W = axes.matrix(session.dim)
     stylus = Stylus(device, home, lambda message: rospy.loginfo("safeteleop fly: %s",
                                                                 message))
 

@@ -37,6 +37,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from safeteleop.validation import FloatArray
 
@@ -136,23 +137,21 @@ UAVS = {
 }
 
 
+def _rotation(quaternion: Sequence[float]) -> Rotation:
+    q = np.asarray(quaternion, dtype=float)
+    norm = float(np.linalg.norm(q)) if q.shape == (4,) else math.nan
+    if not (math.isfinite(norm) and norm > 1e-9):
+        raise ValueError(f"orientation must be a non-zero finite quaternion, got {quaternion!r}")
+    return Rotation.from_quat(q / norm)
+
+
 def rotate(quaternion: Sequence[float], vector: FloatArray) -> FloatArray:
-    """Rotate ``vector`` (3,) by the unit quaternion ``(x, y, z, w)`` (body → world).
+    """Rotate ``vector`` (3,) by the quaternion ``(x, y, z, w)`` (body → world; SciPy's).
 
     A quaternion that is not of unit length is normalised; a zero or non-finite one
     raises ``ValueError``.
     """
-    x, y, z, w = (float(q) for q in quaternion)
-    norm = math.sqrt(x * x + y * y + z * z + w * w)
-    if not (math.isfinite(norm) and norm > 1e-9):
-        raise ValueError(f"orientation must be a non-zero finite quaternion, got {quaternion!r}")
-    x, y, z, w = x / norm, y / norm, z / norm, w / norm
-    R = np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
-    return R @ np.asarray(vector, dtype=float)
+    return np.asarray(_rotation(quaternion).apply(np.asarray(vector, dtype=float)))
 
 
 def yaw_of(quaternion: Sequence[float]) -> float:
@@ -164,6 +163,11 @@ def yaw_of(quaternion: Sequence[float]) -> float:
 def yaw_quaternion(yaw: float) -> tuple[float, float, float, float]:
     """Return the orientation ``(x, y, z, w)`` of a level vehicle heading ``yaw`` (rad)."""
     return (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))
+
+
+def yaw_matrix(yaw: float) -> FloatArray:
+    """Return the rotation by ``yaw`` (rad) about the vertical, ``(3, 3)``."""
+    return np.asarray(Rotation.from_euler("z", yaw).as_matrix())
 
 
 def odometry_velocity(message: Any) -> FloatArray:
@@ -179,11 +183,6 @@ def odometry_velocity(message: Any) -> FloatArray:
         q = message.pose.pose.orientation
         v = rotate((q.x, q.y, q.z, q.w), v)
     return v
-
-
-def _yaw_matrix(yaw: float) -> FloatArray:
-    c, s = math.cos(yaw), math.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 @dataclass(frozen=True)
@@ -211,7 +210,7 @@ class ScenarioFrame:
     @property
     def rotation(self) -> FloatArray:
         """``R`` with ``world = origin + R @ scenario``."""
-        return _yaw_matrix(self.yaw)
+        return yaw_matrix(self.yaw)
 
     def to_scenario(self, position: FloatArray, velocity: FloatArray, m: int,
                     ) -> tuple[FloatArray, FloatArray]:
@@ -237,14 +236,14 @@ class ScenarioFrame:
         padded = np.zeros(3)
         padded[: len(velocity)] = velocity
         world = self.rotation @ padded
-        return _yaw_matrix(heading).T @ world if frame == "yaw" else world
+        return yaw_matrix(heading).T @ world if frame == "yaw" else world
 
     def from_command(self, setpoint: FloatArray, m: int, heading: float = 0.0,
                      frame: str = "world") -> FloatArray:
         """Return a setpoint (3,) in ``frame`` as a scenario velocity (first ``m`` axes)."""
         world = np.asarray(setpoint, dtype=float)
         if frame == "yaw":
-            world = _yaw_matrix(heading) @ world
+            world = yaw_matrix(heading) @ world
         return (self.rotation.T @ world)[:m]
 
 
