@@ -1,13 +1,22 @@
-"""Period jitter of the live real-time loop (1 kHz): the plants, and clients of the page.
+"""Period jitter of the live real-time loop (1 kHz): the plants, a browser, clients.
 
 Run with ``make bench``. Each case flies the paper's wall in real time with the
-simulated operator for ``--seconds``: the point and MuJoCo plants with no page, then the
-point plant with the flight page served (without its 3D view) and 0, 1, 10 and 50
-WebSocket clients connected and reading its feedback — the page admits a few
-(``PageGate.max_clients``) and refuses the rest. Reports the loop period's p50/p99/max
-and the missed deadlines (a tick later than one period); the page cases are run
-``--repeats`` times, interleaved, and compared with the page without clients. Writes
-``benchmarks/results/live.json`` and ``.md``.
+simulated operator for ``--seconds``:
+
+- the point and MuJoCo plants with no page;
+- the page open in a real headless Chromium (its 3D view and, on MuJoCo, the
+  first-person image), served as ``fly`` serves it — from a process of its own
+  (:class:`~safeteleop.apps.live.process.PageProcess`) — and, for comparison, from the
+  loop's own process (:class:`~safeteleop.apps.live.page.LivePage`, the arrangement
+  before);
+- the flight bar alone (no 3D view) with 0, 1, 10 and 50 WebSocket clients connected
+  and reading its feedback (the page admits a few, ``PageGate.max_clients``, and
+  refuses the rest), ``--repeats`` times, interleaved, compared with 0 clients.
+
+Reports the loop period's p50/p99/max, the missed deadlines (a tick more than one
+period late, or skipped when the loop fell behind) and the loop thread's scheduling
+(``SCHED_FIFO`` where the user may, see :func:`~safeteleop.apps.live.session.loop_priority`).
+Writes ``benchmarks/results/live.json`` and ``.md``.
 """
 
 from __future__ import annotations
@@ -23,7 +32,7 @@ from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.sync.client import connect
 
 from reporting import arguments, markdown, write
-from safeteleop.apps.live import LivePage, LiveSession
+from safeteleop.apps.live import LivePage, LiveSession, PageProcess
 from safeteleop.config.laws import condition_for
 from safeteleop.config.scenario import load_scenario
 
@@ -61,15 +70,50 @@ def clients_process(url: str, count: int, ready: Any, stop: Any) -> None:
         thread.join(timeout=5)
 
 
-def fly(scenario, plant: str, log: Path, seconds: float, clients: int | None) -> dict:
-    """Run one session; with ``clients`` (not None) serve the page and connect that many."""
+def chromium(url: str, folder: Path) -> Any:
+    """Open ``url`` in a headless Chromium (selenium), as the browser test does."""
+    import shutil
+
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+
+    options = webdriver.ChromeOptions()
+    options.binary_location = shutil.which("chromium") or shutil.which("chromium-browser")
+    for flag in ("--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
+                 "--disable-background-networking", "--disable-component-update",
+                 "--disable-sync", "--enable-unsafe-swiftshader", "--window-size=1400,900",
+                 f"--user-data-dir={folder / 'chromium'}"):
+        options.add_argument(flag)
+    driver = webdriver.Chrome(service=Service(shutil.which("chromedriver")), options=options)
+    driver.get(url)
+    return driver
+
+
+def fly(scenario, plant: str, log: Path, seconds: float, clients: int | None = None,
+        browser: str | None = None) -> dict:
+    """Run one session.
+
+    With ``clients`` (not None) serve the flight bar from the page's process and connect
+    that many; with ``browser`` (``"own process"`` or ``"in process"``) serve the whole
+    page (3D view too) from there and open it in Chromium.
+    """
     condition = condition_for("l2", k=1.0, E_max=0.05)
     session = LiveSession(scenario, plant, condition, "operator", log)
-    if clients is None:
+    if clients is None and browser is None:
         session.run(duration=seconds)
-        return session.stats.summary()
-    page = LivePage(session, view=False)
-    url = f"ws://127.0.0.1:{page.port}/{page.gate.token}/ws"
+        return {**session.stats.summary(), "priority": session.priority}
+    if browser is not None:
+        page = (PageProcess(session) if browser == "own process" else LivePage(session))
+        driver = chromium(page.url, log.parent)
+        time.sleep(5.0)  # the page loaded, its 3D view drawing
+        try:
+            session.run(duration=seconds)
+        finally:
+            driver.quit()
+            page.close()
+        return {**session.stats.summary(), "priority": session.priority}
+    page = PageProcess(session, view=False)
+    url = f"ws://127.0.0.1:{page.port}/{page.token}/ws"
     context = multiprocessing.get_context("spawn")
     ready, stop = context.Event(), context.Event()
     others = context.Process(target=clients_process, args=(url, clients, ready, stop),
@@ -83,7 +127,7 @@ def fly(scenario, plant: str, log: Path, seconds: float, clients: int | None) ->
         stop.set()
         others.join(timeout=20)
         page.close()
-    return {**session.stats.summary(), "refused": page.refused}
+    return {**session.stats.summary(), "refused": page.refused, "priority": session.priority}
 
 
 def main() -> None:
@@ -97,8 +141,12 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as folder:
         log = Path(folder) / "flight.mcap"
         for plant in ("point", "mujoco"):
-            fly(scenario, plant, log, 1.0, None)  # warm-up (JIT, first frames)
-            results[plant] = fly(scenario, plant, log, args.seconds, None)
+            fly(scenario, plant, log, 1.0)  # warm-up (JIT, first frames)
+            results[plant] = fly(scenario, plant, log, args.seconds)
+        for plant in ("point", "mujoco"):
+            for where in ("own process", "in process"):
+                results[f"{plant}, page in Chromium, served {where}"] = fly(
+                    scenario, plant, log, args.seconds, browser=where)
         runs: dict[int, list[dict]] = {count: [] for count in CLIENTS}
         for _ in range(args.repeats):            # interleaved: drift hits every case alike
             for count in CLIENTS:
@@ -110,10 +158,11 @@ def main() -> None:
             row["missed_ratio"] = (row["missed_median"] + 1) / (base["missed_median"] + 1)
             results[f"point, page, {count} clients"] = row
     write(args.out, "live", results, markdown(
-        f"Live loop at 1 kHz, simulated operator; plants {args.seconds:g} s each, page cases "
-        f"{args.repeats} × {args.seconds:g} s interleaved (p99 and the missed deadlines of the "
-        "median run, and all runs' missed deadlines together; ratios against 0 clients, "
-        "missed as (n+1)/(n0+1) of the median runs):",
+        f"Live loop at 1 kHz, simulated operator; plants and Chromium cases {args.seconds:g} s "
+        f"each, client cases {args.repeats} × {args.seconds:g} s interleaved (p99 and the "
+        "missed deadlines of the median run, and all runs' missed deadlines together; "
+        "ratios against 0 clients, missed as (n+1)/(n0+1) of the median runs); the loop "
+        f"thread ran at {results['point']['priority']}:",
         ("case", "period p50 (µs)", "p99 (µs)", "max (µs)", "missed, median run",
          "missed, all runs", "clients refused", "p99 / 0 clients", "missed / 0 clients"),
         (f"| {case} | {row['p50_us']:.0f} | {row['p99_us']:.0f} | {row['max_us']:.0f} | "

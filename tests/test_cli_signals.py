@@ -37,7 +37,7 @@ def test_reproduce_stops_cleanly_at_any_moment(tmp_path, signum, after_s):
 @pytest.mark.parametrize("after_s", (0.3, 1.5, 4.0))
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["INT", "TERM"])
 def test_fly_stops_cleanly_at_any_moment(tmp_path, signum, after_s):
-    code, out, err = signalled(["fly", "--input", "operator", "--port", "0", "--out",
+    code, out, err = signalled(["fly", "--input", "keyboard", "--port", "0", "--out",
                                 str(tmp_path / "flights")], signum, after_s, tmp_path)
     assert "Traceback" not in err + out, err
     assert code == 128 + signum, (code, out, err)

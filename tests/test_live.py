@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -38,19 +39,26 @@ def status(url):
 
 
 
-@pytest.fixture
-def fly(tmp_path):
-    process = subprocess.Popen([sys.executable, "-m", "safeteleop", "fly", "--port", "0",
-                                "--input", "keyboard", "--out", str(tmp_path)],
+def served(argv):
+    """Start ``safeteleop ARGV`` (its own session) and return it with the URL it prints."""
+    process = subprocess.Popen([sys.executable, "-m", "safeteleop", *argv],
                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                start_new_session=True)
-    url = None
     deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and url is None:
+    while time.monotonic() < deadline:
         line = process.stdout.readline()
-        if "open http" in line:
-            url = line.split("open ")[1].split(" ")[0]
-    assert url, "fly did not print its URL"
+        assert line, f"{argv[0]} ended before serving"
+        found = re.search(r"open (http\S+/)[ ;]", line)
+        if found:
+            return process, found.group(1)
+    os.killpg(process.pid, signal.SIGKILL)
+    raise AssertionError(f"{argv[0]} did not print its URL")
+
+
+@pytest.fixture
+def fly(tmp_path):
+    process, url = served(["fly", "--port", "0", "--input", "keyboard", "--out",
+                           str(tmp_path)])
     yield process, url, tmp_path
     if process.poll() is None:
         os.killpg(process.pid, signal.SIGKILL)
@@ -82,6 +90,7 @@ def test_keys_fly_the_uav_to_the_wall_and_closing_the_page_stops_it(fly):
         driver.get(url)
         driver.find_element(By.ID, "bar").click()
         assert wait_for(lambda: status(url)["input"] == "keyboard", 20), "no input from the page"
+        time.sleep(6.0)        # the 3D view loaded (a software renderer), for the pictures
 
         holding = [False]
 
@@ -107,12 +116,21 @@ def test_keys_fly_the_uav_to_the_wall_and_closing_the_page_stops_it(fly):
         assert wait_for(lambda: armed() and status(url)["force_n"] > 0.05, 20), \
             "no force near the wall"
         forward = status(url)
-        ActionChains(driver).key_up(Keys.ARROW_UP).perform()
-        holding[0] = False
-        time.sleep(1.5)                      # let the 3D view catch up for the picture
+        time.sleep(0.6)                      # the chase camera and the arrows caught up
         SCREENSHOTS.mkdir(exist_ok=True)
         driver.save_screenshot(str(SCREENSHOTS / "fly_page.png"))
-        assert forward["h_min"] > 0.0        # the L2 cue and the operator kept it off the wall
+        assert forward["h_min"] > 0.0        # stopped at the first cue: still off the wall
+        # The keys command velocity whatever the cue says: held on, the UAV hits the wall,
+        # and the page says so while it lasts.
+        assert wait_for(lambda: armed() and status(url)["colliding"], 30), status(url)
+        assert wait_for(lambda: "COLLISION" in driver.find_element(By.ID, "alarm").text, 5)
+        time.sleep(0.6)
+        driver.save_screenshot(str(SCREENSHOTS / "fly_collision.png"))
+        ActionChains(driver).key_up(Keys.ARROW_UP).perform()
+        holding[0] = False
+        # Keyboard input: the bar shows the keys; a refused re-arm is said, "armed" is not.
+        assert driver.find_element(By.ID, "keys").is_displayed()
+        assert "(armed)" not in driver.find_element(By.ID, "fault").text
     finally:
         driver.quit()                        # the page goes away: the watchdog must act
     assert wait_for(lambda: "input stale" in status(url)["fault"], 5)
@@ -130,12 +148,75 @@ def test_keys_fly_the_uav_to_the_wall_and_closing_the_page_stops_it(fly):
     y = np.array([m["p"][1] for m in messages["/control"]])
     assert y.max() > start + 2.0
     assert len(messages["/servo"]) > 1000
+    assert messages["/collisions"] and messages["/collisions"][0]["active"] is True
+
+
+#: A gamepad for a browser without one: ``navigator.getGamepads`` replaced before the
+#: page's script runs; the stick is ``window.stick``, and every rumble the page asks for
+#: is kept with the force the page had then (``window.rumbles``: [magnitude, |F| N]).
+VIRTUAL_GAMEPAD = """
+window.stick = [0, 0];
+window.rumbles = [];
+const pad = {id: "virtual pad", index: 0, connected: true, buttons: [],
+  get axes() { return window.stick; },
+  vibrationActuator: {playEffect: (kind, effect) => {
+    window.rumbles.push([effect.strongMagnitude, lastForce]);
+    return Promise.resolve("complete");
+  }}};
+navigator.getGamepads = () => [pad];
+"""
+
+
+def test_a_gamepad_flies_the_uav_and_rumbles_with_the_force(tmp_path):
+    process, url = served(["fly", "--port", "0", "--input", "gamepad", "--out",
+                           str(tmp_path)])
+    driver = None
+    try:
+        driver = browser(tmp_path)
+        driver.execute_cdp_cmd("Page.addScriptToEvaluateOnNewDocument",
+                               {"source": VIRTUAL_GAMEPAD})
+        driver.get(url)
+        assert wait_for(lambda: status(url)["input"] == "gamepad", 20), status(url)
+
+        def armed():
+            if status(url)["fault"] != "":
+                driver.execute_script("window.stick = [0, 0];")   # at rest to re-arm
+                time.sleep(0.2)
+                driver.execute_script(
+                    "dispatchEvent(new KeyboardEvent('keydown', {key: ' '}));")
+                time.sleep(0.3)
+            return status(url)["fault"] == "" and status(url)["armed"]
+
+        assert wait_for(armed, 20), status(url)
+        start = status(url)["p"][1]
+        d_forward = 0.0
+        for _ in range(100):                     # stick forward: the stylus forward
+            driver.execute_script("window.stick = [0, -1];")
+            if armed():
+                d_forward = max(d_forward, status(url)["x2d"][1])
+                if status(url)["force_n"] > 0.15:
+                    break
+            time.sleep(0.2)
+        assert d_forward > 0.0 and status(url)["p"][1] > start + 1.0, status(url)
+        assert status(url)["force_n"] > 0.15, "no force near the wall"
+        rumbles = driver.execute_script("return window.rumbles;")
+        driver.execute_script("window.stick = [0, 0];")
+    finally:
+        if driver is not None:
+            driver.quit()
+        os.killpg(process.pid, signal.SIGINT)
+        process.communicate(timeout=30)
+    assert rumbles, "the page never asked the gamepad to rumble"
+    magnitude, force = np.array(rumbles).T
+    assert np.all(force > 0.05)                  # only with a force to feel
+    np.testing.assert_allclose(magnitude, np.minimum(1.0, force / 3.3), rtol=1e-12)
+    assert magnitude.max() > 0.15 / 3.3
 
 
 @pytest.mark.parametrize("stop", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_fly_finishes_its_log_on_sigint_and_sigterm(tmp_path, stop):
     process = subprocess.Popen([sys.executable, "-m", "safeteleop", "fly", "--port", "0",
-                                "--input", "operator", "--out", str(tmp_path),
+                                "--input", "operator", "--no-page", "--out", str(tmp_path),
                                 "--channel", "delay=0.05,loss=0.2,seed=1"],
                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                start_new_session=True)

@@ -136,11 +136,13 @@ def test_logs_a_signal_left_open_are_finished_on_the_way_out(tmp_path):
 
 def foxglove_messages(path):
     """Decode the Foxglove channels with the maintained schema classes; return them."""
+    from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
     from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
     from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 
-    kinds = {"foxglove.SceneUpdate": SceneUpdate, "foxglove.FrameTransform": FrameTransform}
-    decoded = {"/foxglove/scene": [], "/foxglove/tf": [], "/control": []}
+    kinds = {"foxglove.SceneUpdate": SceneUpdate, "foxglove.FrameTransform": FrameTransform,
+             "foxglove.CompressedImage": CompressedImage}
+    decoded = {"/foxglove/scene": [], "/foxglove/tf": [], "/foxglove/fpv": [], "/control": []}
     with path.open("rb") as stream:
         for schema, channel, message in make_reader(stream).iter_messages(
                 log_time_order=True):
@@ -241,3 +243,46 @@ def test_a_collision_is_said_on_the_status_in_the_log_and_in_the_summary(tmp_pat
     from safeteleop.io.recording import read_summary
 
     assert read_summary(tmp_path / "crash.mcap")["collisions"][0]["t"] == pytest.approx(onset)
+
+
+def check_fpv_frames(path, size, at_least):
+    """The log's first-person frames decode as JPEG of the camera's size, in time order."""
+    import io
+
+    from PIL import Image
+
+    frames = foxglove_messages(path)["/foxglove/fpv"]
+    assert len(frames) >= at_least
+    stamps = [stamp for stamp, _ in frames]
+    assert stamps == sorted(stamps)
+    for stamp, frame in frames:
+        assert frame.format == "jpeg" and frame.frame_id == "fpv"
+        assert frame.timestamp.ToNanoseconds() == stamp
+        picture = np.asarray(Image.open(io.BytesIO(frame.data)))
+        assert picture.shape == (size[1], size[0], 3) and picture.std() > 5.0
+
+
+def test_a_filmed_mujoco_run_logs_its_first_person_frames(tmp_path):
+    from safeteleop.study.reproduce import _film
+
+    scenario = load_scenario().shortened(1.0).for_plant("mujoco")
+    plant = scenario.plant("mujoco")
+    _film(scenario, scenario.condition("L2 k=1 E_max=0"), plant, tmp_path / "run.mcap",
+          "shadow", tmp_path / "run.mp4", fps=10.0)
+    check_fpv_frames(tmp_path / "run.mcap", plant.camera_size, at_least=10)
+
+
+def test_the_page_process_logs_the_first_person_frames_of_a_live_mujoco_flight(tmp_path):
+    import threading
+
+    from safeteleop.apps.live import LiveSession, PageProcess
+
+    scenario = load_scenario()
+    session = LiveSession(scenario, "mujoco", scenario.condition("L2 k=1 E_max=0"),
+                          "operator", tmp_path / "flight.mcap")
+    page = PageProcess(session)          # the 3D view on: its process renders the frames
+    loop = threading.Thread(target=session.run, kwargs={"duration": 6.0})
+    loop.start()
+    loop.join()
+    page.close()
+    check_fpv_frames(tmp_path / "flight.mcap", session.plant.camera_size, at_least=10)

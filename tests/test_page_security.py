@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.sync.client import connect
 
-from safeteleop.apps.live import LivePage, LiveSession
+from safeteleop.apps.live import LivePage, LiveSession, PageProcess
 from safeteleop.apps.live.page import PageGate, read_message
 from safeteleop.config.laws import condition_for
 from safeteleop.config.scenario import load_scenario
@@ -46,16 +46,24 @@ def test_every_session_has_its_own_token():
         "127.0.0.1", 1).token
 
 
-@pytest.fixture(scope="module")
-def page(tmp_path_factory):
+@pytest.fixture(scope="module", params=["own process", "in process"])
+def page(tmp_path_factory, request):
+    """The page as ``fly`` serves it (a process of its own) and as a library user may."""
     scenario = load_scenario()
     session = LiveSession(scenario, "point", condition_for("l2", k=1.0, E_max=0.05),
                           "keyboard", tmp_path_factory.mktemp("log") / "flight.mcap")
-    view = LivePage(session, view=False)
+    if request.param == "own process":
+        view = PageProcess(session, view=False)
+        token, max_clients = view.token, PageGate.max_clients
+    else:
+        view = LivePage(session, view=False)
+        token, max_clients = view.gate.token, view.gate.max_clients
     loop = threading.Thread(target=session.run, daemon=True)
     loop.start()
     time.sleep(0.5)  # a few control steps: the status has the state
-    yield SimpleNamespace(session=session, view=view, base=f"127.0.0.1:{view.port}")
+    yield SimpleNamespace(session=session, view=view, base=f"127.0.0.1:{view.port}",
+                          url=view.url, token=token, max_clients=max_clients,
+                          own_process=request.param == "own process")
     session.stop()
     loop.join(timeout=10)
     view.close()
@@ -71,25 +79,25 @@ def get(url, headers=None):
 
 
 def test_the_page_and_its_status_need_the_token(page):
-    assert get(page.view.url)[0] == 200
-    status, body = get(page.view.url + "status")
+    assert get(page.url)[0] == 200
+    status, body = get(page.url + "status")
     assert status == 200 and {"x2d", "fault", "armed", "force_n"} <= set(json.loads(body))
     assert get(f"http://{page.base}/")[0] == 403
     assert get(f"http://{page.base}/status")[0] == 403
-    assert get(page.view.url + "status", {"Host": "evil.example"})[0] == 403
+    assert get(page.url + "status", {"Host": "evil.example"})[0] == 403
 
 
 def test_a_foreign_page_cannot_open_the_socket(page):
     with pytest.raises(InvalidStatus, match="403"):
         connect(f"ws://{page.base}/ws", open_timeout=5)
     with pytest.raises(InvalidStatus, match="403"):
-        connect(f"ws://{page.base}/{page.view.gate.token}/ws",
+        connect(f"ws://{page.base}/{page.token}/ws",
                 additional_headers={"Origin": "http://evil.example"}, open_timeout=5)
 
 
 def test_a_few_clients_at_most_and_the_next_is_told_why(page):
-    url = f"ws://{page.base}/{page.view.gate.token}/ws"
-    clients = [connect(url, open_timeout=5) for _ in range(page.view.gate.max_clients)]
+    url = f"ws://{page.base}/{page.token}/ws"
+    clients = [connect(url, open_timeout=5) for _ in range(page.max_clients)]
     try:
         for client in clients:
             assert "force_n" in json.loads(client.recv(timeout=5))
@@ -103,7 +111,7 @@ def test_a_few_clients_at_most_and_the_next_is_told_why(page):
 
 
 def test_a_flood_of_messages_is_dropped_not_served(page):
-    url = f"ws://{page.base}/{page.view.gate.token}/ws"
+    url = f"ws://{page.base}/{page.token}/ws"
     with connect(url, open_timeout=5) as client:
         message = json.dumps({"d": [0.0, 0.03], "source": "keyboard"})
         started = time.monotonic()
@@ -111,7 +119,7 @@ def test_a_flood_of_messages_is_dropped_not_served(page):
             client.send(message)
         time.sleep(0.5)
     assert time.monotonic() - started < 5
-    assert page.view.dropped > 1000
+    assert wait_for(lambda: page.view.dropped > 1000)
     d, _ = page.session.input.latest()
     np.testing.assert_array_equal(d, [0.0, 0.03])
 
@@ -159,7 +167,7 @@ def malformed_messages():
 
 
 def test_malformed_messages_never_break_the_socket_or_the_loop(page, caplog):
-    url = f"ws://{page.base}/{page.view.gate.token}/ws"
+    url = f"ws://{page.base}/{page.token}/ws"
     reach = page.session.scenario.device.max_command_speed(page.session.dim)
     sent = 0
     oversized = [m for m in malformed_messages() if len(m) > 1024]
@@ -183,7 +191,7 @@ def test_malformed_messages_never_break_the_socket_or_the_loop(page, caplog):
         time.sleep(0.5)
         assert "force_n" in json.loads(client.recv(timeout=5))   # still served
     assert sent > 600
-    status, body = get(page.view.url + "status")
+    status, body = get(page.url + "status")
     assert status == 200
     state = json.loads(body)
     assert np.linalg.norm(state["x2d"]) <= reach * (1 + 1e-9)
@@ -211,14 +219,14 @@ def test_law_and_reset_messages_are_read_within_the_bars_ranges(message, kind):
 
 
 def test_the_law_changes_only_through_the_gated_socket(page):
-    url = f"ws://{page.base}/{page.view.gate.token}/ws"
+    url = f"ws://{page.base}/{page.token}/ws"
     with connect(url, open_timeout=5) as client:
         client.send(json.dumps({"law": {"method": "passivity", "k": 2.0, "E_max": 0.0}}))
         assert wait_for(lambda: page.session.status()["method"].startswith("passivity"))
         client.send(json.dumps({"law": {"method": "l2", "k": 1.0, "E_max": 0.05}}))
         assert wait_for(lambda: page.session.status()["method"] == "L2 k=1 E_max=0.05")
     with pytest.raises(InvalidStatus, match="403"):     # another site cannot reach it
-        connect(f"ws://{page.base}/{page.view.gate.token}/ws", open_timeout=5,
+        connect(f"ws://{page.base}/{page.token}/ws", open_timeout=5,
                 additional_headers={"Origin": "http://evil.example"})
 
 
@@ -227,14 +235,14 @@ def test_clients_read_one_snapshot_not_the_session(page, monkeypatch):
     calls = []
     real = page.session.status
     monkeypatch.setattr(page.session, "status", lambda: calls.append(1) or real())
-    url = f"ws://{page.base}/{page.view.gate.token}/ws"
-    clients = [connect(url, open_timeout=5) for _ in range(page.view.gate.max_clients)]
+    url = f"ws://{page.base}/{page.token}/ws"
+    clients = [connect(url, open_timeout=5) for _ in range(page.max_clients)]
     try:
         started = time.monotonic()
         for _ in range(20):                       # 4 clients, each fed 20 times a second
             for client in clients:
                 client.recv(timeout=5)
-            get(page.view.url + "status")         # and /status asked 20 times
+            get(page.url + "status")         # and /status asked 20 times
         elapsed = time.monotonic() - started
     finally:
         for client in clients:

@@ -13,6 +13,9 @@ from matplotlib import image
 from safeteleop.config.scenario import load_scenario
 from safeteleop.study.reproduce import reproduce
 
+from .test_live import MISSING as BROWSER
+from .test_live import SCREENSHOTS, served
+
 
 def test_replay_writes_the_figures_and_serves_the_page(tmp_path):
     reproduce(load_scenario().shortened(3.0), tmp_path)
@@ -23,23 +26,39 @@ def test_replay_writes_the_figures_and_serves_the_page(tmp_path):
     assert result.returncode == 0, result.stderr
     for name in ("states.png", "forces.png"):
         assert image.imread(tmp_path / "figures" / name).std() > 0.05
-    process = subprocess.Popen([sys.executable, "-m", "safeteleop", "replay", str(log),
-                                "--port", "0", "--out", str(tmp_path / "again")],
-                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                               start_new_session=True)
+    process, url = served(["replay", str(log), "--port", "0", "--out", str(tmp_path / "again"),
+                           "--speed", "0.2"])      # 15 s of page for the browser to see
     try:
-        url = None
-        while url is None:
-            line = process.stdout.readline()
-            assert line, "replay ended before serving"
-            if "open http" in line:
-                url = line.split("open ")[1].split(";")[0]
         time.sleep(1.0)
         with urllib.request.urlopen(url + "status", timeout=5) as response:
             status = json.loads(response.read())
         assert status["input"] == "replay" and status["t"] > 0
         with urllib.request.urlopen(url, timeout=5) as response:
             assert b"safeteleop" in response.read()
+        assert status["E_max"] == 0.05              # the flight's tank, from the log
+        assert status["armed"] and status["collisions"] == 0
+        if BROWSER is None:
+            from .test_live import browser
+
+            driver = browser(tmp_path)
+            try:                                    # only a replay's controls, its values
+                driver.get(url)
+                time.sleep(4.0)
+                from selenium.webdriver.common.by import By
+
+                assert not driver.find_element(By.ID, "law").is_displayed()
+                assert not driver.find_element(By.ID, "keys").is_displayed()
+                assert not driver.find_element(By.ID, "arm").is_displayed()
+                assert "input: replay" in driver.find_element(By.ID, "source").text
+                driver.switch_to.frame("view")
+                text = driver.find_element(By.TAG_NAME, "body").text
+                assert "replayed from the log" in text and "loop period" not in text
+                assert "E / E_max" in text and "/ 0.050" in text
+                driver.switch_to.default_content()
+                SCREENSHOTS.mkdir(exist_ok=True)
+                driver.save_screenshot(str(SCREENSHOTS / "replay_page.png"))
+            finally:
+                driver.quit()
     finally:
         os.killpg(process.pid, signal.SIGINT)
         process.wait(timeout=30)

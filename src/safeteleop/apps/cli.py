@@ -301,12 +301,21 @@ def run_ros(args: argparse.Namespace) -> int:
     return 0
 
 
+#: How long ``fly --input operator`` waits for its page before flying unseen, s.
+PAGE_WAIT_S = 60.0
+
+
 def run_fly(args: argparse.Namespace) -> int:
-    """Run ``safeteleop fly``: the real-time session and its page, until Ctrl-C."""
+    """Run ``safeteleop fly``: the real-time session and its page, until Ctrl-C.
+
+    The loop runs in this process; the page is served from a process of its own
+    (:class:`~safeteleop.apps.live.process.PageProcess`), so no view can disturb it.
+    """
     import signal
     import threading
+    import time
 
-    from safeteleop.apps.live import LivePage, LiveSession
+    from safeteleop.apps.live import LiveSession, PageProcess
     from safeteleop.config.laws import condition_for
     from safeteleop.config.scenario import load_scenario
 
@@ -323,18 +332,30 @@ def run_fly(args: argparse.Namespace) -> int:
 
     session = LiveSession(scenario, args.plant, condition,
                           args.input, log, channel=args.channel)
-    page = None
+    page: PageProcess | None = None
     loop: threading.Thread | None = None
     finished = threading.Event()
-    try:  # from here on the log exists: every way out finishes it
+    signal.signal(signal.SIGTERM, stop_flying)
+    try:  # from here on the log may exist: every way out finishes it
         if args.input == "ros":
             from safeteleop.apps import ros_bridge
             from safeteleop.apps.ros_devices import DEVICES
 
             ros_bridge.feed_live_session(session, DEVICES[args.device])
-        page = LivePage(session, host=args.host, port=args.port)
-        print(f"safeteleop fly: open {page.url} (3D view {page.viser_url}); "
-              f"recording to {log}; Ctrl-C to stop", flush=True)
+        if not args.no_page:
+            page = PageProcess(session, host=args.host, port=args.port)
+            print(f"safeteleop fly: open {page.url} (3D view {page.viser_url}); "
+                  f"recording to {log}; Ctrl-C to stop", flush=True)
+        else:
+            print(f"safeteleop fly: no page; recording to {log}; Ctrl-C to stop", flush=True)
+        if page is not None and args.input == "operator":  # the plan starts when seen
+            print(f"safeteleop fly: the simulated operator starts when the page is open "
+                  f"(at most {PAGE_WAIT_S:g} s from now; --no-page: at once)", flush=True)
+            waited = time.monotonic() + PAGE_WAIT_S
+            while not page.opened.wait(timeout=0.2) and not session.stop_event.is_set():
+                if time.monotonic() > waited:
+                    print("safeteleop fly: no page opened: flying unseen", flush=True)
+                    break
 
         def fly_until_stopped() -> None:
             try:
@@ -342,13 +363,13 @@ def run_fly(args: argparse.Namespace) -> int:
             finally:
                 finished.set()
 
-        loop = threading.Thread(target=fly_until_stopped, daemon=True)
-        signal.signal(signal.SIGTERM, stop_flying)
-        loop.start()
-        # Wait on an Event, not Thread.join: an interrupted join can report a live
-        # thread as finished, and the process would exit with the log unfinished.
-        while not finished.wait(timeout=0.2):
-            pass
+        if not session.stop_event.is_set():
+            loop = threading.Thread(target=fly_until_stopped, daemon=True, name="loop")
+            loop.start()
+            # Wait on an Event, not Thread.join: an interrupted join can report a live
+            # thread as finished, and the process would exit with the log unfinished.
+            while not finished.wait(timeout=0.2):
+                pass
     except KeyboardInterrupt as stop:
         stopped_by.append(getattr(stop, "signum", 2))
         print("stopping: finishing the log", flush=True)
@@ -359,12 +380,16 @@ def run_fly(args: argparse.Namespace) -> int:
             finished.wait(timeout=30)
         if page is not None:
             page.close()
-    stats = session.stats.summary()
-    counts = ", ".join(f"{k} {v}" for k, v in session.handler.summary().items() if v)
-    print(f"loop period p50 {stats['p50_us']:.0f} µs, p99 {stats['p99_us']:.0f} µs, "
-          f"max {stats['max_us']:.0f} µs, {stats['missed']} missed of {stats['ticks']}; "
-          f"fault onsets {session.faults} ({counts or 'none'}); collisions "
-          f"{session.collision_summary()}; log {log}", flush=True)
+    if loop is None:
+        print("stopped before flying: no log written", flush=True)
+    else:
+        stats = session.stats.summary()
+        counts = ", ".join(f"{k} {v}" for k, v in session.handler.summary().items() if v)
+        print(f"loop period p50 {stats['p50_us']:.0f} µs, p99 {stats['p99_us']:.0f} µs, "
+              f"max {stats['max_us']:.0f} µs, {stats['missed']} missed of "
+              f"{stats['ticks'] + stats['skipped']} ({stats['skipped']} skipped); fault "
+              f"onsets {session.faults} ({counts or 'none'}); collisions "
+              f"{session.collision_summary()}; log {log}", flush=True)
     return 128 + stopped_by[0] if stopped_by else 0
 
 
@@ -532,6 +557,8 @@ def _parser() -> argparse.ArgumentParser:
                      default=None, help="stop after this many seconds (at most a day)")
     fly.add_argument("--channel", type=_channel, default=None,
                      help="network between station and UAV, e.g. delay=0.1,loss=0.05")
+    fly.add_argument("--no-page", action="store_true",
+                     help="serve no page (with --input operator: fly at once, unseen)")
     replay_parser = commands.add_parser("replay", help="re-play a flight log: page and figures")
     replay_parser.add_argument("log", type=Path, help="an MCAP flight log")
     replay_parser.add_argument("--out", type=_folder, default=None,

@@ -8,6 +8,7 @@ plays the recorded states into it at real time (``--speed`` to change).
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections import deque
@@ -85,11 +86,19 @@ class ReplaySession:
         Its force law, for the labels.
     speed : float
         Playback speed, × real time.
+    E_max : float
+        The tank's capacity in the flight (its gauge's full scale; 0: no tank).
     """
 
     def __init__(self, run: SimulationResult, scenario: Scenario, condition: Condition,
-                 speed: float) -> None:
+                 speed: float, E_max: float = 0.0) -> None:
         self.run = run
+        self.E_max = E_max
+        # The collisions so far at each step (h < 0 of the grown barriers): count, depth.
+        inside = run.h.min(axis=1) < 0.0 if run.h.size else np.zeros(run.t.size, bool)
+        self._collisions = np.cumsum(inside & ~np.concatenate(([False], inside[:-1])))
+        self._deepest = np.maximum.accumulate(
+            np.maximum(-run.h.min(axis=1), 0.0)) if run.h.size else np.zeros(run.t.size)
         self.scenario = scenario
         self.device = scenario.device
         self.dim = scenario.dim
@@ -141,7 +150,9 @@ class ReplaySession:
                 "x2d": run.x2d[i].tolist(), "F": run.F[i].tolist(),
                 "F_ref": run.F_ref[i].tolist(), "energy": float(run.energy[i]),
                 "force_n": float(np.linalg.norm(run.force_n[i])),
-                "h_min": float(run.h[i].min()),
+                "h_min": float(run.h[i].min()), "E_max": self.E_max, "armed": True,
+                "arm": "", "colliding": bool(run.h[i].min() < 0.0),
+                "collisions": int(self._collisions[i]), "deepest_m": float(self._deepest[i]),
                 "loop": {"p50_us": 0.0, "p99_us": 0.0, "max_us": 0.0, "missed": 0,
                          "ticks": i}}
 
@@ -197,7 +208,8 @@ def replay(log: Path, out: Path | None = None, page: bool = True, host: str = "1
         return 0
     from safeteleop.apps.live import LivePage
 
-    session = ReplaySession(run, flown, Condition(label, L2Law()), speed)
+    session = ReplaySession(run, flown, Condition(label, L2Law()), speed,
+                            E_max=_capacity(metadata))
     view = LivePage(session, host=host, port=port)
     print(f"safeteleop replay: open {view.url}; Ctrl-C to stop", flush=True)
     try:
@@ -209,3 +221,18 @@ def replay(log: Path, out: Path | None = None, page: bool = True, host: str = "1
         session.stop_event.set()
         view.close()
     return 0
+
+
+def _capacity(metadata: dict[str, str]) -> float:
+    """Return the flight's tank capacity: its ``E_max`` record, else the label's, else 0."""
+    import re
+
+    found = re.search(r"E_max=([0-9.eE+-]+)", metadata.get("condition", ""))
+    for text in (metadata.get("E_max"), found.group(1) if found else None):
+        try:
+            value = float(text)  # type: ignore[arg-type]
+        except (TypeError, ValueError):
+            continue
+        if math.isfinite(value) and value >= 0.0:
+            return value
+    return 0.0

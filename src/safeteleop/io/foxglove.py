@@ -8,7 +8,10 @@ obstacles carries, in Protobuf with the maintained ``foxglove-schemas-protobuf``
   UAV (entity ``uav``, frame ``uav``: a sphere of the airframe's size) with two arrows
   from its centre, the rendered force ``F`` (orange) and the CBF's ``F_ref`` (grey,
   translucent), :data:`ARROW_M_PER_MS2` metre per m/s²;
-- ``/foxglove/tf`` — ``foxglove.FrameTransform`` ``world → uav`` at every control step.
+- ``/foxglove/tf`` — ``foxglove.FrameTransform`` ``world → uav`` at every control step;
+- ``/foxglove/fpv`` — ``foxglove.CompressedImage`` (JPEG, frame ``fpv``): the MuJoCo
+  first-person camera, when a run renders it (``reproduce --video``, ``fly --plant
+  mujoco`` with its page open).
 
 A planar scenario's plane is the world's x–y plane (z = 0). Open the file in Foxglove
 (or Lichtblick), add a 3D panel, and follow frame ``uav`` or ``world``.
@@ -68,12 +71,13 @@ class FoxgloveScene:
     """
 
     def __init__(self, geometry: Sequence[Barrier], airframe_radius: float = 0.0) -> None:
+        from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
         from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
         from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 
         self.geometry = tuple(geometry)
         self.airframe_radius = float(airframe_radius)
-        self._types = (SceneUpdate, FrameTransform)
+        self._types = (SceneUpdate, FrameTransform, CompressedImage)
 
     def register(self, writer: Any) -> dict[str, int]:
         """Register the Protobuf schemas and channels on an MCAP ``writer``; return them."""
@@ -81,7 +85,8 @@ class FoxgloveScene:
 
         channels = {}
         for topic, kind in (("/foxglove/scene", self._types[0]),
-                            ("/foxglove/tf", self._types[1])):
+                            ("/foxglove/tf", self._types[1]),
+                            ("/foxglove/fpv", self._types[2])):
             schema = writer.register_schema(
                 name=kind.DESCRIPTOR.full_name, encoding="protobuf",
                 data=build_file_descriptor_set(kind).SerializeToString())
@@ -143,6 +148,15 @@ class FoxgloveScene:
         transform.rotation.w = 1.0
         return bytes(transform.SerializeToString())
 
+    def image(self, stamp_ns: int, jpeg: bytes) -> bytes:
+        """Return the ``CompressedImage`` of one first-person frame (JPEG bytes)."""
+        image = self._types[2]()
+        image.timestamp.FromNanoseconds(stamp_ns)
+        image.frame_id = "fpv"
+        image.format = "jpeg"
+        image.data = jpeg
+        return bytes(image.SerializeToString())
+
     def uav(self, stamp_ns: int, F: FloatArray, F_ref: FloatArray) -> bytes:
         """Return the ``SceneUpdate`` of the UAV and its two force arrows (frame ``uav``)."""
         update = self._types[0]()
@@ -169,3 +183,15 @@ class FoxgloveScene:
             arrow.shaft_diameter, arrow.head_diameter = 0.03, 0.08
             arrow.color.r, arrow.color.g, arrow.color.b, arrow.color.a = color
         return bytes(update.SerializeToString())
+
+
+def jpeg(rgb: np.ndarray, quality: int = 80) -> bytes:
+    """Return an RGB frame ``(height, width, 3)`` ``uint8`` as JPEG bytes (Pillow)."""
+    import io
+
+    from PIL import Image
+
+    buffer = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(rgb, dtype=np.uint8)).save(buffer, format="JPEG",
+                                                                    quality=quality)
+    return buffer.getvalue()

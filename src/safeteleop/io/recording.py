@@ -205,6 +205,7 @@ class McapRecorder:
         # always complete, whenever the run was interrupted.
         self.partial = self.path.with_name(self.path.name + ".part")
         self.closed = False
+        self._lock = threading.RLock()  # re-entrant: an interrupt may close mid-write
         self._file: IO[bytes] | None = None
         try:
             self._file = self.partial.open("wb")
@@ -255,9 +256,29 @@ class McapRecorder:
         self._raw(topic, self.origin_ns + _nanoseconds(t), encode(message))
 
     def _raw(self, topic: str, stamp: int, data: bytes) -> None:
-        self._writer.add_message(channel_id=self._channels[topic], log_time=stamp,
-                                 publish_time=stamp, sequence=self._sequence, data=data)
-        self._sequence += 1
+        with self._lock:  # the loop's thread and (for images) the page's may write
+            if self.closed:
+                return
+            self._writer.add_message(channel_id=self._channels[topic], log_time=stamp,
+                                     publish_time=stamp, sequence=self._sequence, data=data)
+            self._sequence += 1
+
+    def image(self, t: float, jpeg: bytes) -> None:
+        """Write a first-person frame (JPEG) at time ``t`` (s) on ``/foxglove/fpv``.
+
+        Without a scene (no Foxglove channels) nothing is written. Safe to call from
+        another thread than the one writing the steps.
+
+        Parameters
+        ----------
+        t : float
+            Simulation time of the frame, s.
+        jpeg : bytes
+            The encoded frame.
+        """
+        if self.scene is not None:
+            stamp = self.origin_ns + _nanoseconds(t)
+            self._raw("/foxglove/fpv", stamp, self.scene.image(stamp, jpeg))
 
     def control(self, step: ControlStep) -> None:
         """Write a control step on ``/control``.
@@ -333,7 +354,7 @@ class McapRecorder:
         """Finish the file (summary, index, footer) and give it its name; safe to repeat."""
         # A signal while the index is written would cut it short: it is held until the
         # file has its name, then delivered as it would have been.
-        with _signals_held():
+        with _signals_held(), self._lock:
             if not self.closed:
                 self.closed = True
                 _OPEN.discard(self)

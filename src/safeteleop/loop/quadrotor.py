@@ -418,6 +418,18 @@ class MujocoQuadrotor:
             self.data.ctrl[:] = self._thrusts
             mujoco.mj_step(self.model, self.data)
 
+    def pose(self, qpos: ArrayLike) -> None:
+        """Put the model in the configuration ``qpos`` (position, attitude), for drawing.
+
+        Parameters
+        ----------
+        qpos : array_like
+            ``(model.nq,)`` MuJoCo configuration, as another copy's ``data.qpos``.
+        """
+        self.data.qpos[:] = validation.vectors("qpos", qpos, self.model.nq)
+        mujoco.mj_kinematics(self.model, self.data)
+        mujoco.mj_camlight(self.model, self.data)  # the cameras and lights follow
+
     def render(self, camera: str = "fpv") -> np.ndarray:
         """Return an RGB frame ``(height, width, 3)`` from ``camera`` (``fpv`` or ``chase``).
 

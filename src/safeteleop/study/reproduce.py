@@ -23,7 +23,7 @@ import numpy as np
 
 from safeteleop.config.laws import Condition
 from safeteleop.config.scenario import Scenario
-from safeteleop.io.foxglove import FoxgloveScene
+from safeteleop.io.foxglove import FoxgloveScene, jpeg
 from safeteleop.io.recording import McapRecorder, strict_json
 from safeteleop.law.barriers import barrier_values
 from safeteleop.law.registry import LAWS
@@ -164,13 +164,17 @@ ServoHook = Callable[[float, np.ndarray, np.ndarray, bool], None]
 
 
 def _fly(scenario: Scenario, condition: Condition, plant: Plant, path: Path | None,
-         kind: str, plant_name: str, on_servo: ServoHook | None = None) -> SimulationResult:
+         kind: str, plant_name: str, on_servo: ServoHook | None = None,
+         on_recorder: Callable[[McapRecorder], None] | None = None) -> SimulationResult:
     if path is None:
         return scenario.simulate(condition.law, plant)
     metadata = {"scenario": scenario.name, "condition": condition.label, "evaluation": kind,
+                "E_max": str(getattr(condition.law, "E_max", 0.0)),
                 "plant": plant_name, "dt": str(scenario.dt),
                 "duration": str(scenario.duration), "channel": scenario.channel.describe()}
     with McapRecorder(path, metadata, scene=foxglove_scene(scenario)) as recorder:
+        if on_recorder is not None:
+            on_recorder(recorder)
 
         def servo(t: float, d: np.ndarray, force: np.ndarray, contact: bool) -> None:
             recorder.servo(t, d, force, contact)
@@ -197,15 +201,20 @@ def _film(scenario: Scenario, condition: Condition, plant: Plant, path: Path, ki
     assert isinstance(plant, MujocoQuadrotor)
     every = max(1, round(scenario.device.servo_rate_hz / fps))
     ticks = [0]
+    log: list[McapRecorder] = []
     with VideoWriter(video_path, fps, plant.camera_size) as writer:
 
         def frame(t: float, d: np.ndarray, force: np.ndarray, contact: bool) -> None:
             if ticks[0] % every == 0:
-                writer.add(plant.render("fpv"))
+                rgb = plant.render("fpv")
+                writer.add(rgb)
+                if log:  # the same frame in the log, for Foxglove's image panel
+                    log[0].image(t, jpeg(rgb))
             ticks[0] += 1
 
         try:
-            return _fly(scenario, condition, plant, path, kind, "mujoco", on_servo=frame)
+            return _fly(scenario, condition, plant, path, kind, "mujoco", on_servo=frame,
+                        on_recorder=log.append)
         finally:
             plant.close()
 

@@ -1,6 +1,8 @@
-"""Fly it live: the real-time session (:mod:`.session`) and the browser page (:mod:`.page`)."""
+"""Fly it live: the real-time session, the browser page and the page's own process."""
 
 from safeteleop.apps.live.page import LivePage, SessionView
+from safeteleop.apps.live.process import PageProcess
 from safeteleop.apps.live.session import INPUTS, InputChannel, LiveSession, LoopStats
 
-__all__ = ["INPUTS", "InputChannel", "LivePage", "LiveSession", "LoopStats", "SessionView"]
+__all__ = ["INPUTS", "InputChannel", "LivePage", "LiveSession", "LoopStats", "PageProcess",
+           "SessionView"]

@@ -25,12 +25,13 @@ the stylus at rest. ``--channel`` puts a network between the station and the UAV
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -95,8 +96,16 @@ class LoopStats:
         self._ring = np.zeros(window)
         self._count = 0
         self.missed = 0
+        #: Ticks not run because the loop fell behind (simulated time follows wall
+        #: time without bursts; these are among :attr:`missed`).
+        self.skipped = 0
         self.ticks = 0
         self._cache: tuple[float, dict[str, float]] = (-math.inf, {})
+
+    def skip(self, ticks: int) -> None:
+        """Count ``ticks`` the loop did not run (it fell behind; each is a missed deadline)."""
+        self.skipped += ticks
+        self.missed += ticks
 
     def record(self, period_us: float, late: bool) -> None:
         """Add one period (µs); ``late``: the tick missed its deadline."""
@@ -116,10 +125,10 @@ class LoopStats:
         values = self.periods_us
         if values.size == 0:
             return {"p50_us": 0.0, "p99_us": 0.0, "max_us": 0.0, "missed": self.missed,
-                    "ticks": self.ticks}
+                    "skipped": self.skipped, "ticks": self.ticks}
         p50, p99 = np.percentile(values, (50, 99))
         return {"p50_us": float(p50), "p99_us": float(p99), "max_us": float(values.max()),
-                "missed": self.missed, "ticks": self.ticks}
+                "missed": self.missed, "skipped": self.skipped, "ticks": self.ticks}
 
     def cached(self, max_age_s: float = 0.5) -> dict[str, float]:
         """Return :meth:`summary`, recomputed only when older than ``max_age_s``."""
@@ -128,7 +137,58 @@ class LoopStats:
         if now - stamp > max_age_s:
             summary = self.summary()
             self._cache = (now, summary)
-        return {**summary, "missed": self.missed, "ticks": self.ticks}
+        return {**summary, "missed": self.missed, "skipped": self.skipped, "ticks": self.ticks}
+
+
+#: Real-time priority of the loop's thread (``SCHED_FIFO``, 1-99), where allowed.
+LOOP_PRIORITY = 50
+#: Else, its niceness (lower runs first; below 0 needs the same privilege).
+LOOP_NICENESS = -10
+
+
+@contextlib.contextmanager
+def loop_priority(priority: int = LOOP_PRIORITY) -> Iterator[str]:
+    """Run the calling thread at the loop's priority, as far as the system allows.
+
+    A haptic servo loop shares the machine with a browser and its 3D view: at the
+    ordinary priority a busy browser delays its wake-ups by milliseconds. This tries the
+    real-time policy ``SCHED_FIFO`` (:data:`LOOP_PRIORITY`; root or ``CAP_SYS_NICE``, or
+    an ``rtprio`` limit), then a negative niceness, else leaves the thread as it is; on
+    exit the thread's own scheduling is restored.
+
+    The other threads of the loop's process that take the interpreter's lock (the
+    page's status and input threads) run so too, a little lower: a thread preempted by
+    the browser while it holds that lock would stall the loop however high it runs.
+
+    Parameters
+    ----------
+    priority : int
+        The ``SCHED_FIFO`` priority (1-99).
+
+    Yields
+    ------
+    str
+        What the thread got, e.g. ``"SCHED_FIFO priority 50"`` (logged and summarised).
+    """
+    import os
+
+    tid = threading.get_native_id()
+    policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+    niceness = os.getpriority(os.PRIO_PROCESS, tid)
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        got = f"SCHED_FIFO priority {priority}"
+    except OSError:
+        try:
+            os.setpriority(os.PRIO_PROCESS, tid, LOOP_NICENESS)
+            got = f"niceness {LOOP_NICENESS}"
+        except OSError:
+            got = "ordinary priority (no privilege for a real-time one)"
+    try:
+        yield got
+    finally:
+        os.sched_setscheduler(0, policy, param)
+        os.setpriority(os.PRIO_PROCESS, tid, niceness)
 
 
 class LiveSession:
@@ -188,10 +248,16 @@ class LiveSession:
         self.reset_requested = False
         self.arm_requested = False
         self.history: deque[tuple[float, ...]] = deque(maxlen=400)
+        #: Control steps so far (rows appended to :attr:`history`).
+        self.steps = 0
         #: Every collision: ``[onset t, deepest depth (m), ended t or None]``; the airframe
         #: inside a (grown) barrier, or the plant's contact.
         self.collisions: list[list[Any]] = []
         self.t = 0.0
+        #: The loop thread's scheduling (:func:`loop_priority`), once it runs.
+        self.priority = ""
+        #: The log being written (while :meth:`run` runs).
+        self.recorder: McapRecorder | None = None
         #: Called with the rendered device force (N) after every servo tick (a device
         #: bridge's cue to send it; it must return at once).
         self.on_servo: Callable[[FloatArray], None] | None = None
@@ -216,14 +282,15 @@ class LiveSession:
             and the stylus at rest).
         """
         if condition is not None:  # compile its kernels here, not in the 1 kHz loop
-            self._warm(condition)
+            self.warm(condition)
         with self.lock:
             if condition is not None:
                 self.pending = condition
             self.reset_requested = self.reset_requested or reset
             self.arm_requested = self.arm_requested or arm
 
-    def _warm(self, condition: Condition) -> None:
+    def warm(self, condition: Condition) -> None:
+        """Compile the kernels of ``condition`` (once per law; never in the 1 kHz loop)."""
         scenario = self.scenario
         condition.law.create(scenario.barriers, scenario.dt, scenario.K).step(
             scenario.start_position, scenario.start_velocity, np.zeros(self.dim))
@@ -254,6 +321,15 @@ class LiveSession:
             self.history.append((step.t, float(step.h.min()), float(np.linalg.norm(step.v)),
                                  float(np.linalg.norm(step.F)),
                                  float(np.linalg.norm(step.F_ref))))
+            self.steps += 1
+
+    def history_since(self, steps: int) -> list[tuple[float, ...]]:
+        """Return the plot rows of the control steps after the first ``steps``.
+
+        At most the rows :attr:`history` still keeps; the caller holds :attr:`lock`.
+        """
+        new = self.steps - steps
+        return list(self.history)[-new:] if new > 0 else []
 
     @property
     def colliding(self) -> bool:
@@ -296,19 +372,26 @@ class LiveSession:
         """
         servo = self.device.servo_period
         ticks_per_control = self.device.ticks_per(self.scenario.dt)
-        self._warm(self.condition)
+        self.warm(self.condition)
+        # The plant's first step allocates and compiles (MuJoCo: ~10 ms): done before the
+        # first deadline, then the plant is put back at the start.
+        self.plant.step(np.zeros(self.dim), servo)
+        self.plant.reset(self.scenario.start_position, self.scenario.start_velocity)
         metadata = {"scenario": self.scenario.name,
                     "scenario_source": str(self.scenario.source),
                     "condition": self.condition.label,
+                    "E_max": str(getattr(self.condition.law, "E_max", 0.0)),
                     "evaluation": "live", "plant": self.plant_name, "input": self.source,
                     "dt": str(self.scenario.dt), "channel": self.channel.describe()}
         scene = FoxgloveScene(self.scenario.geometry, self.scenario.airframe_radius)
-        with McapRecorder(self.log_path, metadata, scene=scene) as recorder:
+        with loop_priority() as priority, \
+                McapRecorder(self.log_path, metadata, scene=scene) as recorder:
+            self.recorder = recorder
+            self.priority = priority
+            logger.info("live loop: %s", priority)
             self.handler.on_event = recorder.fault
             try:
-                start = time.perf_counter()
-                deadline = start
-                previous = start
+                deadline = previous = time.perf_counter()
                 tick = 0
                 while not self.stop_event.is_set():
                     now = time.perf_counter()
@@ -328,14 +411,20 @@ class LiveSession:
                     self.t = tick * servo
                     if duration is not None and self.t >= duration:
                         break
-                    deadline = start + tick * servo
+                    deadline += servo
+                    behind = time.perf_counter() - deadline
+                    if behind > servo:  # fell behind: skip the lost ticks, never burst
+                        skipped = int(behind // servo)
+                        deadline += skipped * servo
+                        self.stats.skip(skipped)
                     remaining = deadline - time.perf_counter()
                     if remaining > 0.0004:
                         time.sleep(remaining - 0.0003)
                     while time.perf_counter() < deadline:
                         pass
             finally:
-                recorder.summary.update(loop=self.stats.summary(),
+                recorder.summary.update(loop={**self.stats.summary(),
+                                              "priority": self.priority},
                                         channel=self.station.network_stats(),
                                         collisions=[{"t": onset, "deepest_m": deepest,
                                                      "ended_t": ended}
@@ -359,6 +448,16 @@ class LiveSession:
                 self.operator.reset()
         return arm
 
+    def log_image(self, t: float, jpeg: bytes) -> None:
+        """Log a first-person frame (JPEG) of loop time ``t`` (s), from any thread.
+
+        The page's process renders the frames (never the loop); a frame that arrives
+        before or after the flight is dropped.
+        """
+        recorder = self.recorder
+        if recorder is not None:
+            recorder.image(t, jpeg)
+
     def stop(self) -> None:
         """Ask the loop to finish (the log is then closed)."""
         self.stop_event.set()
@@ -378,7 +477,11 @@ class LiveSession:
                                 "continuous_rms_n": math.sqrt(self.output.mean_square_n2),
                                 "colliding": self.colliding,
                                 "collisions": len(self.collisions),
-                                "deepest_m": max((c[1] for c in self.collisions), default=0.0)}
+                                "deepest_m": max((c[1] for c in self.collisions), default=0.0),
+                                "E_max": float(getattr(self.condition.law, "E_max", 0.0))}
+        data = getattr(self.plant, "data", None)
+        if data is not None:  # the MuJoCo pose, for the page's own first-person camera
+            base["qpos"] = data.qpos.tolist()
         if step is not None:
             base.update(p=step.p.tolist(), v=step.v.tolist(), x2d=step.x2d.tolist(),
                         F=step.F.tolist(), F_ref=step.F_ref.tolist(), energy=step.energy,
