@@ -111,6 +111,7 @@ def fly(scenario, plant: str, log: Path, seconds: float, clients: int | None = N
         finally:
             driver.quit()
             page.close()
+            time.sleep(3.0)  # the browser's processes gone before the next case
         return {**session.stats.summary(), "priority": session.priority}
     page = PageProcess(session, view=False)
     url = f"ws://127.0.0.1:{page.port}/{page.token}/ws"
@@ -143,10 +144,10 @@ def main() -> None:
         for plant in ("point", "mujoco"):
             fly(scenario, plant, log, 1.0)  # warm-up (JIT, first frames)
             results[plant] = fly(scenario, plant, log, args.seconds)
-        for plant in ("point", "mujoco"):
+        chromium_cases = {}
+        for plant in ("point", "mujoco"):  # after the client cases: a browser leaves load
             for where in ("own process", "in process"):
-                results[f"{plant}, page in Chromium, served {where}"] = fly(
-                    scenario, plant, log, args.seconds, browser=where)
+                chromium_cases[f"{plant}, page in Chromium, served {where}"] = (plant, where)
         runs: dict[int, list[dict]] = {count: [] for count in CLIENTS}
         for _ in range(args.repeats):            # interleaved: drift hits every case alike
             for count in CLIENTS:
@@ -157,6 +158,8 @@ def main() -> None:
             row["p99_ratio"] = row["p99_us"] / base["p99_us"]
             row["missed_ratio"] = (row["missed_median"] + 1) / (base["missed_median"] + 1)
             results[f"point, page, {count} clients"] = row
+        for case, (plant, where) in chromium_cases.items():
+            results[case] = fly(scenario, plant, log, args.seconds, browser=where)
     write(args.out, "live", results, markdown(
         f"Live loop at 1 kHz, simulated operator; plants and Chromium cases {args.seconds:g} s "
         f"each, client cases {args.repeats} × {args.seconds:g} s interleaved (p99 and the "
