@@ -369,6 +369,9 @@ class LivePage:
         self.status_text = gui.add_markdown("starting…")
         self.tank_label = gui.add_markdown("**tank** E / E_max")
         self.tank = gui.add_progress_bar(0.0)
+        # The first-person image above the plots: in the panel's first screen.
+        self.fpv = (gui.add_image(np.zeros((120, 160, 3), dtype=np.uint8), label="first person")
+                    if self.session.plant_name == "mujoco" else None)
         # One plot per unit, each with its labelled axis: distance (m), speed (m/s), the
         # forces (m/s²); all from the same snapshots as the text above them.
         self.plots = [gui.add_uplot(
@@ -376,10 +379,8 @@ class LivePage:
             series=({"label": "t (s)"}, *({"label": label, "stroke": color}  # type: ignore[arg-type]
                                           for label, color in series)),
             scales={"x": {"time": False}, "y": {}},
-            axes=({"label": "t (s)"}, {"label": unit}), aspect=2.4)
+            axes=({"label": "t (s)"}, {"label": unit}), aspect=3.0)
             for unit, series in PLOTS]
-        self.fpv = (gui.add_image(np.zeros((120, 160, 3), dtype=np.uint8), label="first person")
-                    if self.session.plant_name == "mujoco" else None)
 
     def _update_view(self) -> None:
         frame = 0
