@@ -155,3 +155,33 @@ def test_the_pages_first_person_camera_sees_what_the_loops_model_would(tmp_path)
     assert np.mean(np.abs(image.astype(int) - expected.astype(int))) < 1.0
     start = live.scenario.plant("mujoco").render("fpv")   # a model left at the start differs
     assert np.mean(np.abs(start.astype(int) - expected.astype(int))) > 1.0
+
+
+class Exploit:
+    """Unpickling this would run code in the loop's process."""
+
+    def __reduce__(self):
+        return (os.system, ("touch /tmp/safeteleop-pwned",))
+
+
+def test_the_loops_process_reads_the_page_process_as_untrusted(tmp_path):
+    """The page process talks to browsers: its messages are parsed, never unpickled."""
+    import multiprocessing
+    import pickle
+
+    live = session(tmp_path)
+    receiver = PageProcess.__new__(PageProcess)    # only its reading side, on a test pipe
+    receiver.session, receiver.opened = live, threading.Event()
+    receiver._inbox, writer = multiprocessing.Pipe(duplex=False)
+    for frame in (pickle.dumps(Exploit()), b"\xff\x00", b"[1, 2, 3]",
+                  json.dumps({"law": {"method": "l2", "k": 30.0, "E_max": 0.1}}).encode(),
+                  json.dumps({"d": [0.0, 0.01], "source": "evil"}).encode(),
+                  json.dumps({"d": [0.0, 0.02], "source": "keyboard"}).encode(),
+                  json.dumps(["opened", None]).encode(), json.dumps(["closed", [3, 4]]).encode()):
+        writer.send_bytes(frame)
+    receiver._feed()                               # returns at "closed"
+    assert not os.path.exists("/tmp/safeteleop-pwned")
+    assert live.pending is None                    # k = 30 is beyond the bar's range
+    d, _ = live.input.latest()
+    np.testing.assert_array_equal(d, [0.0, 0.02])  # the last input (any source reads as keys)
+    assert receiver.opened.is_set() and (receiver.refused, receiver.dropped) == (3, 4)

@@ -101,6 +101,29 @@ def read_message(raw: str | bytes, dim: int) -> tuple[str, Any]:
     return (source if source in SOURCES else "keyboard"), displacement
 
 
+def deliver(session: Any, kind: str, value: Any) -> None:
+    """Hand one read message (:func:`read_message`) to ``session``: a request or input.
+
+    Input reaches a session flown from the page (keyboard or gamepad) only.
+    """
+    if kind == "arm":
+        session.request(arm=True)
+    elif kind == "reset":
+        session.request(reset=True)
+    elif kind == "law":
+        session.request(value)
+    channel = getattr(session, "input", None)
+    if kind in SOURCES and session.source in SOURCES and channel is not None:
+        channel.update(value, kind)
+
+
+def law_message(condition: Condition) -> dict[str, Any]:
+    """Return the page's message that asks for ``condition`` (what the bar sends)."""
+    law = condition.law
+    return {"law": {"method": law.method.value, "k": float(getattr(law, "k", 1.0)),
+                    "E_max": float(getattr(law, "E_max", 0.0))}}
+
+
 def _law_message(law: Any) -> tuple[str, Any]:
     """Read ``{"method": ..., "k": ..., "E_max": ...}`` within the bar's own ranges."""
     if not isinstance(law, dict) or law.get("method") not in PAGE_METHODS:
@@ -313,16 +336,7 @@ class LivePage:
                 self.dropped += 1
                 continue
             budget -= 1.0
-            kind, value = read_message(message, session.dim)
-            if kind == "arm":
-                session.request(arm=True)
-            elif kind == "reset":
-                session.request(reset=True)
-            elif kind == "law":
-                session.request(value)
-            channel = getattr(session, "input", None)
-            if kind in SOURCES and session.source in SOURCES and channel is not None:
-                channel.update(value, kind)
+            deliver(session, *read_message(message, session.dim))
 
     def _feedback(self, connection: Any) -> None:
         while True:

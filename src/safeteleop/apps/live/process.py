@@ -10,7 +10,10 @@ exchange small messages over two pipes:
   the first-person image from its own copy of the MuJoCo model, posed from the snapshot;
 - page → loop: each displacement the bar sends (stamped when the loop's process receives
   it, so input staleness is judged on the loop's side, from the input stream alone), and
-  the requests (a law, a reset, a re-arm), as the in-process page sends them.
+  the requests (a law, a reset, a re-arm) — as the bar's own JSON messages, read again by
+  :func:`~safeteleop.apps.live.page.read_message` on the loop's side (the process that
+  talks to browsers is never trusted with a pickle); the page process's own news (ready,
+  counts, a client opened, a first-person JPEG) as JSON lists.
 
 The page process runs at a lower priority (``nice`` + :data:`PAGE_NICENESS`), ignores
 Ctrl-C (the loop's process finishes the log, then stops it) and ends by itself when the
@@ -19,6 +22,7 @@ loop's process goes away (its pipe closes).
 
 from __future__ import annotations
 
+import json
 import logging
 import multiprocessing
 import os
@@ -33,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from safeteleop.apps.live.page import deliver, law_message, read_message
 from safeteleop.apps.live.session import LOOP_PRIORITY, loop_priority
 from safeteleop.config.laws import Condition, condition_for
 from safeteleop.config.scenario import Scenario
@@ -46,6 +51,8 @@ logger = logging.getLogger(__name__)
 VIEW_RATE_HZ = 20.0
 #: How long the page process may take to start (imports, viser), s.
 START_TIMEOUT_S = 60.0
+#: Largest message the page process may send the loop's (a first-person JPEG is ~20 kB).
+MAX_NEWS_BYTES = 4 * 1024 * 1024
 #: How much lower the page process runs than the loop's (``os.nice``).
 PAGE_NICENESS = 10
 #: The real-time priority of the loop process's page threads (below the loop's own).
@@ -145,7 +152,7 @@ class PageProcess:
             if time.monotonic() > deadline:
                 self._process.kill()
                 raise RuntimeError(f"the page process did not start in {START_TIMEOUT_S:g} s")
-        kind, value = self._inbox.recv()
+        kind, value = json.loads(self._inbox.recv_bytes(MAX_NEWS_BYTES))
         if kind == "ready":
             return dict(value)
         self._process.wait(timeout=5)
@@ -162,24 +169,24 @@ class PageProcess:
         session = self.session
         while True:
             try:
-                kind, value = self._inbox.recv()
+                raw = self._inbox.recv_bytes(MAX_NEWS_BYTES)
+                data = json.loads(raw)
+                if not isinstance(data, list):  # the bar's message, read as the page reads it
+                    deliver(session, *read_message(raw, session.dim))
+                    continue
+                kind, value = data
+                if kind == "image":  # the frame follows as bytes of its own
+                    session.log_image(float(value), self._inbox.recv_bytes(MAX_NEWS_BYTES))
+                elif kind == "opened":
+                    self.opened.set()
+                elif kind in ("counts", "closed"):
+                    self.refused, self.dropped = (int(n) for n in value)
+                    if kind == "closed":
+                        return
             except (EOFError, OSError):
                 return
-            if kind == "input":
-                d, source = value
-                session.input.update(np.asarray(d, dtype=float), source)
-            elif kind == "request":
-                condition, reset, arm = value
-                session.request(condition, reset=reset, arm=arm)
-            elif kind == "image":
-                session.log_image(*value)
-            elif kind == "opened":
-                self.opened.set()
-            elif kind == "counts":
-                self.refused, self.dropped = value
-            elif kind == "closed":
-                self.refused, self.dropped = value
-                return
+            except (ValueError, TypeError):  # not news of the page process: ignored
+                logger.warning("page process: a message that is not news ignored")
 
     def _publish(self) -> None:
         """Send the session's status and new plot rows at the view rate."""
@@ -244,11 +251,16 @@ class RemoteSession:
         #: The first-person camera's own copy of the MuJoCo model (posed from the status).
         self.plant = (_PosedModel(spec.scenario) if spec.plant_name == "mujoco" else None)
 
-    def send(self, message: tuple[str, Any]) -> None:
-        """Send a message to the loop's process (from any thread of the page)."""
+    def send(self, *frames: Any) -> None:
+        """Send one message to the loop's process, from any thread of the page.
+
+        Each frame is JSON (a dict: the bar's message; a list: news) or raw bytes.
+        """
         with self._send_lock:
             try:
-                self._outbox.send(message)
+                for frame in frames:
+                    self._outbox.send_bytes(frame if isinstance(frame, bytes)
+                                            else json.dumps(frame).encode())
             except (OSError, ValueError):  # the loop's process is gone: nothing to fly
                 self.stop_event.set()
 
@@ -267,18 +279,23 @@ class RemoteSession:
 
     def request(self, condition: Condition | None = None, reset: bool = False,
                 arm: bool = False) -> None:
-        """Pass a request on to the loop."""
-        self.send(("request", (condition, reset, arm)))
+        """Pass a request on to the loop, as the bar's message."""
+        if condition is not None:
+            self.send(law_message(condition))
+        if reset:
+            self.send({"reset": True})
+        if arm:
+            self.send({"arm": True})
 
     def frame_rendered(self, t: float, rgb: np.ndarray) -> None:
         """Send a first-person frame (JPEG) of time ``t`` to the loop's log."""
-        self.send(("image", (t, jpeg(rgb))))
+        self.send(["image", t], jpeg(rgb))
 
     def page_opened(self) -> None:
         """Tell the loop that a client connected (once)."""
         if not self._opened:
             self._opened = True
-            self.send(("opened", None))
+            self.send(["opened", None])
 
 
 class _RemoteInput:
@@ -288,7 +305,7 @@ class _RemoteInput:
         self._session = session
 
     def update(self, d: FloatArray, source: str) -> None:
-        self._session.send(("input", (d.tolist(), source)))
+        self._session.send({"d": d.tolist(), "source": source})
 
 
 class _PosedModel:
@@ -330,14 +347,14 @@ def serve_page(inbox: Any, outbox: Any) -> None:
     try:
         page = LivePage(session, host=spec.host, port=spec.port, view=spec.view)
     except (ImportError, OSError) as error:
-        session.send(("error", (type(error).__name__ if isinstance(error, ImportError)
-                                else "OSError", str(error))))
+        session.send(["error", ["ImportError" if isinstance(error, ImportError)
+                                else "OSError", str(error)]])
         return
     except Exception as error:  # reported to the loop's process, which says it
-        session.send(("error", ("RuntimeError", f"{type(error).__name__}: {error}")))
+        session.send(["error", ["RuntimeError", f"{type(error).__name__}: {error}"]])
         return
-    session.send(("ready", {"url": page.url, "viser_url": page.viser_url, "port": page.port,
-                            "token": page.gate.token}))
+    session.send(["ready", {"url": page.url, "viser_url": page.viser_url, "port": page.port,
+                            "token": page.gate.token}])
     counts = (0, 0)
     try:
         while True:
@@ -348,13 +365,13 @@ def serve_page(inbox: Any, outbox: Any) -> None:
                 session.receive(*value)
                 if (page.refused, page.dropped) != counts:  # the loop's side shows them
                     counts = (page.refused, page.dropped)
-                    session.send(("counts", counts))
+                    session.send(["counts", counts])
     except (EOFError, OSError):  # the loop's process went away
         pass
     finally:
         session.stop_event.set()
         page.close()
-        session.send(("closed", (page.refused, page.dropped)))
+        session.send(["closed", [page.refused, page.dropped]])
 
 
 
