@@ -141,6 +141,13 @@ def run(repeats: int, batch: int) -> dict:
     def plain(p, v, x2d):
         _, tank[0] = plain_numpy_step(p, v, x2d, tank[0], wall.normal, wall.offset)
 
+    public_tank = [0.0]
+
+    def public(p, v, x2d):  # the public functions on one sample, arguments checked
+        F_ref = stp.reference_force(p, v, x2d, wall, DT, (K0, K1))
+        _, public_tank[0] = stp.l2_projection(F_ref, x2d, v, public_tank[0], K_L2, K_V, DT,
+                                              E_MAX)
+
     cvx = cvxpy_step_factory(2, [wall])
     cvx_tank = [0.0]
 
@@ -152,6 +159,8 @@ def run(repeats: int, batch: int) -> dict:
         "safeteleop (numpy backend)": summary(latencies_us(numpy_generator.step, states,
                                                            repeats // 4)),
         "plain NumPy": summary(latencies_us(plain, states, repeats)),
+        "public functions (reference_force + l2_projection)": summary(
+            latencies_us(public, states, repeats // 4)),
         "CVXPY (Clarabel)": summary(latencies_us(cvxpy_call, states, max(200, repeats // 100))),
     }
     results["one_wall"] = one_wall

@@ -53,7 +53,7 @@ def vectors(name: str, value: ArrayLike, dim: int | None = None) -> FloatArray:
         raise ValueError(f"{name} must be a vector (m,) or a batch (..., m), got a scalar")
     if dim is not None and array.shape[-1] != dim:
         raise ValueError(f"{name} must have last dimension {dim}, got shape {array.shape}")
-    if not np.all(np.isfinite(array)):
+    if not np.isfinite(array).all():  # the method: no Python wrapper on the hot path
         raise ValueError(f"{name} must be finite, got non-finite entries")
     return array
 
@@ -80,11 +80,11 @@ def scalars(name: str, value: ArrayLike, *, minimum: float | None = None,
 
     """
     array = _floats(name, value, "a number")
-    if not np.all(np.isfinite(array)):
+    if not np.isfinite(array).all():
         raise ValueError(f"{name} must be finite, got {value!r}")
     if minimum is not None:
         bad = array <= minimum if strict else array < minimum
-        if np.any(bad):
+        if bad.any():
             relation = ">" if strict else ">="
             raise ValueError(f"{name} must be {relation} {minimum:g}, got {value!r}")
     return array

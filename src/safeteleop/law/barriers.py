@@ -329,6 +329,15 @@ class VerticalCylinder(_RoundBarrier):
         return centre
 
 
+def _is_barrier(item: object) -> bool:
+    """Whether ``item`` is a barrier: a shipped one at once, else by the protocol.
+
+    (A ``runtime_checkable`` protocol's ``isinstance`` walks its attributes on every
+    call, tens of microseconds on the one-sample path.)
+    """
+    return type(item) in (HalfSpace, Sphere, VerticalCylinder) or isinstance(item, Barrier)
+
+
 def as_barriers(barriers: Barrier | Sequence[Barrier]) -> tuple[Barrier, ...]:
     """Return one barrier or a sequence of them as a non-empty tuple.
 
@@ -344,7 +353,9 @@ def as_barriers(barriers: Barrier | Sequence[Barrier]) -> tuple[Barrier, ...]:
 
     """
     items: tuple[object, ...]
-    if isinstance(barriers, Barrier):
+    if type(barriers) in (list, tuple):  # the usual case, without the protocol's walk
+        items = tuple(barriers)  # type: ignore[arg-type]
+    elif _is_barrier(barriers):
         items = (barriers,)
     elif isinstance(barriers, Sequence) and not isinstance(barriers, str):
         items = tuple(barriers)
@@ -353,7 +364,7 @@ def as_barriers(barriers: Barrier | Sequence[Barrier]) -> tuple[Barrier, ...]:
     if not items:
         raise ValueError("barriers must contain at least one barrier")
     for index, item in enumerate(items):
-        if not isinstance(item, Barrier):
+        if not _is_barrier(item):
             raise ValueError(f"barriers[{index}] must be a barrier, got {item!r}")
     dims = {item.dim for item in items if item.dim is not None}  # type: ignore[attr-defined]
     if len(dims) > 1:
