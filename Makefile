@@ -34,13 +34,17 @@ lint: $(DEV)
 	$(BIN)/mypy
 
 ## make bench: benchmarks, results in benchmarks/results/.
+## The batch simulator is also flown by BENCH_BASELINE, side by side (empty: not);
+## 6e93528 is the main before the batch kernel's vectorised and subnormal-free rewrite.
+BENCH_BASELINE ?= 6e93528
 bench: $(DEV)
 	$(BIN)/python benchmarks/haptic_step_bench.py
 	$(BIN)/python benchmarks/mujoco_bench.py
-	$(BIN)/python benchmarks/batch_bench.py
+	$(BIN)/python benchmarks/batch_bench.py $(if $(BENCH_BASELINE),--baseline $(BENCH_BASELINE))
 	$(BIN)/python benchmarks/live_bench.py
 	if command -v roscore >/dev/null; then $(BIN)/python benchmarks/ros_bench.py; \
 	else echo "ros_bench: skipped (ROS 1 is not installed)"; fi
 
 clean:
 	rm -rf $(VENV) build src/*.egg-info .pytest_cache .hypothesis .mypy_cache .ruff_cache
+	find src -name '*.nbi' -delete -o -name '*.nbc' -delete

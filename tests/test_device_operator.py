@@ -8,7 +8,8 @@ from scipy import integrate
 
 from safeteleop.loop.device import DeviceProfile
 from safeteleop.loop.operator import IntentionPlan, OperatorModel, SimulatedOperator
-from safeteleop.loop.plants import DoubleIntegrator
+from safeteleop.loop.plants import NEGLIGIBLE, DoubleIntegrator, settled
+from safeteleop.validation import finite_rows
 
 from .strategies import vectors
 
@@ -145,6 +146,44 @@ def test_double_integrator_is_exact_under_constant_acceleration():
     np.testing.assert_allclose(plant.position, [1 + 0.5 * t + 0.1 * t**2,
                                                 2 - t + 0.2 * t**2], atol=1e-12)
     np.testing.assert_allclose(plant.velocity, [0.5 + 0.2, -1.0 + 0.4], atol=1e-12)
+
+
+@given(st.floats(allow_nan=True, allow_infinity=True))
+def test_settled_zeroes_only_the_negligible(x):
+    out = float(settled(x))
+    if np.isnan(x):
+        assert np.isnan(out)
+    elif abs(x) < NEGLIGIBLE:
+        assert out == 0.0
+    else:
+        assert out == x
+    np.testing.assert_array_equal(settled(np.array([x, 1.0])), [out, 1.0])
+
+
+def test_a_velocity_that_converges_to_zero_never_goes_subnormal():
+    # u = (0 − v)/dt held over 50 ticks leaves a round-off residue each period, which
+    # decays into subnormal numbers (5x slower arithmetic) unless it is settled to 0.
+    plant = DoubleIntegrator(3)
+    plant.reset([0.0, 0.0, 0.0], [0.3, -0.7, 1e-3])
+    speeds = []
+    for _ in range(400):
+        u = (0.0 - plant.velocity) / 0.05
+        for _ in range(50):
+            plant.step(u, 0.001)
+        speeds.append(plant.velocity.copy())
+    speeds = np.abs(np.array(speeds))
+    assert not np.any((speeds > 0) & (speeds < np.finfo(float).tiny))
+    np.testing.assert_array_equal(speeds[-1], 0.0)
+
+
+@given(st.integers(1, 3), st.integers(1, 3), st.integers(0, 2**31 - 1))
+def test_finite_rows_matches_numpy(m, count, seed):
+    rng = np.random.default_rng(seed)
+    arrays = [rng.normal(size=(17, m)) for _ in range(count)]
+    for array in arrays:
+        array[rng.random(array.shape) < 0.1] = rng.choice([np.nan, np.inf, -np.inf])
+    expected = np.logical_and.reduce([np.isfinite(a).all(axis=1) for a in arrays])
+    np.testing.assert_array_equal(finite_rows(*arrays), expected)
 
 
 @given(st.floats(0.0, 3.0))

@@ -30,6 +30,19 @@ def _floats(name: str, value: ArrayLike, what: str) -> FloatArray:
         raise ValueError(f"{name} must be {what}, got {value!r}") from error
 
 
+def finite_rows(*arrays: FloatArray) -> np.ndarray:
+    """Return whether every entry of each row is finite in all ``arrays`` ``(N, m)``.
+
+    ``np.isfinite(A).all(axis=1)``, column by column: a reduction over a short last
+    axis is ~15x slower in NumPy than the elementwise ``&`` of its columns.
+    """
+    finite = np.ones(arrays[0].shape[0], dtype=bool)
+    for array in arrays:
+        for column in range(array.shape[1]):
+            finite &= np.isfinite(array[:, column])
+    return finite
+
+
 def vectors(name: str, value: ArrayLike, dim: int | None = None) -> FloatArray:
     """Return ``value`` as a finite float array of vectors, shape ``(..., m)``.
 

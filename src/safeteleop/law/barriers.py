@@ -33,6 +33,10 @@ from safeteleop.validation import FloatArray
 #: Distance (m) below which a query counts as "at the centre" of a round shape,
 #: where the signed distance has no gradient.
 CENTRE_TOLERANCE = 1e-12
+
+#: Relative slack with which a CBF row ``a·u ≥ b`` counts as satisfied when screening
+#: (the filters of :mod:`~safeteleop.law.cbf_filter` and :mod:`~safeteleop.law.compiled`).
+SATISFIED_TOLERANCE = 1e-10
 #: Shortest normal a half-space accepts (it is normalised).
 MIN_NORMAL = 1e-9
 
@@ -487,9 +491,9 @@ def barrier_values(barriers: Sequence[Barrier], p: FloatArray) -> FloatArray:
         Barrier values.
     """
     p = np.asarray(p, dtype=float)
-    finite = np.all(np.isfinite(p), axis=-1)
-    if np.all(finite):
+    if np.isfinite(p).all():
         return np.stack([np.asarray(b.value(p)) for b in barriers], axis=-1)
+    finite = np.all(np.isfinite(p), axis=-1)
     values = np.full((*p.shape[:-1], len(barriers)), np.nan)
     if np.any(finite):
         values[finite] = barrier_values(barriers, p[finite])

@@ -42,14 +42,12 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from safeteleop import validation
-from safeteleop.law.barriers import Barrier, as_barriers, barriers_dim
+from safeteleop.law import one_sample
+from safeteleop.law.barriers import SATISFIED_TOLERANCE, Barrier, as_barriers, barriers_dim
 from safeteleop.validation import FloatArray
 
 #: Default CBF gains (k0, k1): a double pole at −1 s⁻¹ (the paper does not give K).
 DEFAULT_K = (1.0, 2.0)
-
-#: Relative slack with which a row counts as satisfied when screening.
-SATISFIED_TOLERANCE = 1e-10
 
 #: Weight of ‖u − u_ref‖² against the violation in the least-violation phase.
 _LEAST_VIOLATION_REGULARISATION = 1e-8
@@ -258,6 +256,9 @@ def safe_acceleration(p: ArrayLike, v: ArrayLike, u_ref: ArrayLike,
         ``u_CBF`` of the broadcast batch shape, m/s².
 
     """
+    fast = one_sample.cbf(p, v, u_ref, False, barriers, 1.0, K)
+    if fast is not None:
+        return fast
     items, (k0, k1), (position, velocity, reference) = state_arguments(
         barriers, K, p=p, v=v, u_ref=u_ref)
     A, b = constraint_rows(position, velocity, items, k0, k1)

@@ -18,8 +18,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from safeteleop.law.barriers import CENTRE_TOLERANCE, BarrierKind
-from safeteleop.law.cbf_filter import SATISFIED_TOLERANCE
+from safeteleop.law.barriers import CENTRE_TOLERANCE, SATISFIED_TOLERANCE, BarrierKind
 
 STATUS_OK = 0
 STATUS_NEEDS_QP = 1
@@ -314,3 +313,88 @@ def project_batch(F_ref, X2D, V, E, method, k, k_v, dt, E_max, rate, F,
                 F_ref[n, j] = 0.0
             E_next[n] = E[n]
     return overflowed
+
+
+@njit(cache=True, error_model="numpy")
+def filter_one(p, v, reference, is_command, kinds, vectors, scalars, k0, k1,
+               dt):  # pragma: no cover - compiled
+    """Run the CBF filter of one sample (1-D ``p``, ``v``, ``reference``): ``(out, status)``.
+
+    ``reference`` is the command ``x2d`` (``is_command``: ``out`` is ``F_ref = u_CBF −
+    u_ref`` with ``u_ref = (x2d − v)/dt``) or ``u_ref`` itself (``out`` is ``u_CBF``).
+    ``status`` is :func:`haptic_step`'s; ``out`` means something only when it is OK.
+    """
+    m = p.shape[0]
+    P = np.ascontiguousarray(p).reshape((1, m))
+    V = np.ascontiguousarray(v).reshape((1, m))
+    R = np.ascontiguousarray(reference).reshape((1, m))
+    out = np.empty(m)
+    code = _sample_code(P, V, R, np.zeros(1), 0)
+    if code != STATUS_OK:
+        return out, code
+    nb = kinds.shape[0]
+    A = np.empty((nb, m))
+    b = np.empty(nb)
+    if not _rows(P, V, 0, kinds, vectors, scalars, k0, k1, A, b):
+        return out, STATUS_CENTRE
+    u_ref = np.empty(m)
+    for j in range(m):
+        u_ref[j] = (R[0, j] - V[0, j]) / dt if is_command else R[0, j]
+    u = np.empty(m)
+    if not _filter(u_ref, A, b, u):
+        return out, STATUS_NEEDS_QP
+    finite = 0.0
+    for j in range(m):
+        out[j] = u[j] - u_ref[j] if is_command else u[j]
+        finite += out[j] * 0.0
+    return out, STATUS_OK if finite == 0.0 else STATUS_OUT_OF_RANGE
+
+
+@njit(cache=True, error_model="numpy")
+def project_one(F_ref, x2d, v, E, method, k, k_v, dt, E_max,
+                rate):  # pragma: no cover - compiled
+    """:func:`project_batch` of one sample (1-D vectors): ``(F, E_next, finite)``."""
+    m = F_ref.shape[0]
+    F_ref_ = np.ascontiguousarray(F_ref).reshape((1, m))
+    X2D = np.ascontiguousarray(x2d).reshape((1, m))
+    V = np.ascontiguousarray(v).reshape((1, m))
+    F = np.empty((1, m))
+    E_next = np.empty(1)
+    E_next[0] = _project(F_ref_, X2D, V, 0, E, method, k, k_v, dt, E_max, rate, F)
+    return F[0], E_next[0], _finite_result(F, F_ref_, E_next, 0)
+
+
+@njit(cache=True, error_model="numpy")
+def step_one(p, v, x2d, F_ref, status, state, rows):  # pragma: no cover - compiled
+    """:func:`haptic_step` of one sample (1-D vectors); return ``F`` ``(m,)``, or None.
+
+    Few arguments, since each one costs ~0.07 µs to pass: ``state`` is ``(E, k0, k1,
+    method, k, k_v, dt, E_max, rate)``, the tank first; ``rows`` is ``(nb, m + 2)``, each
+    barrier's ``(kind, vector, scalar)``. ``F_ref (1, m)``, ``status (1,)`` and the tank
+    are written in place, unless the step is not OK: then the tank is left as it was,
+    and None returned (the caller takes the general path).
+    """
+    m = p.shape[0]
+    P = np.ascontiguousarray(p).reshape((1, m))
+    V = np.ascontiguousarray(v).reshape((1, m))
+    X2D = np.ascontiguousarray(x2d).reshape((1, m))
+    nb = rows.shape[0]
+    kinds = np.empty(nb, dtype=np.int64)
+    vectors = np.empty((nb, m))
+    scalars = np.empty(nb)
+    for i in range(nb):
+        kinds[i] = int(rows[i, 0])
+        for j in range(m):
+            vectors[i, j] = rows[i, 1 + j]
+        scalars[i] = rows[i, 1 + m]
+    F = np.empty((1, m))
+    E = state[0:1]
+    before = state[0]
+    # The tank is the step's input and output: its energy is read before it is written.
+    _step_range(0, 1, P, V, X2D, E, kinds, vectors, scalars, state[1], state[2],
+                int(state[3]), state[4], state[5], state[6], state[7], int(state[8]), F,
+                F_ref, E, status)
+    if status[0] != STATUS_OK:
+        state[0] = before
+        return None
+    return F[0]

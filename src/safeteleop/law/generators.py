@@ -39,11 +39,13 @@ from safeteleop.law.barriers import (
     pack,
 )
 from safeteleop.law.cbf_filter import DEFAULT_K, solve_qp
+from safeteleop.law.compiled import step_one
 from safeteleop.law.l2_gain import l2_projection_unchecked
+from safeteleop.law.one_sample import vectors_of
 from safeteleop.law.passivity import passivity_projection_unchecked, passivity_ratio_limit
 from safeteleop.law.reference_force import reference_force_unchecked
 from safeteleop.law.storage import EnergyRate, default_storage_scale
-from safeteleop.validation import FloatArray
+from safeteleop.validation import FloatArray, finite_rows
 
 logger = logging.getLogger(__name__)
 
@@ -76,11 +78,15 @@ STATUS_REASONS = {
 }
 
 
+#: Attributes whose change makes the one-sample path's cached constants stale.
+_PARAMETERS = frozenset({"barriers", "dt", "K", "k", "k_v", "E_max", "energy_rate", "backend",
+                         "_packed", "_rate_code", "_method_code"})
+
+
 def _guard_overflow(F: FloatArray, F_ref: FloatArray, E_next: FloatArray, E: FloatArray,
                     status: np.ndarray) -> None:
     """Put samples whose step overflowed in the safe state (zero force, tank kept)."""
-    bad = (status == compiled.STATUS_OK) & ~(
-        np.isfinite(F).all(axis=1) & np.isfinite(F_ref).all(axis=1) & np.isfinite(E_next))
+    bad = (status == compiled.STATUS_OK) & ~(finite_rows(F, F_ref) & np.isfinite(E_next))
     if bad.any():
         status[bad] = compiled.STATUS_OUT_OF_RANGE
         F[bad] = 0.0
@@ -177,6 +183,7 @@ class CBFGenerator(abc.ABC):
         self._energy = np.array([self.E0])
         self._F_ref = np.zeros(0)
         self._status = np.zeros(0, dtype=np.int8)
+        self._one_sample = False
 
     @property
     def energy(self) -> FloatArray:
@@ -237,6 +244,12 @@ class CBFGenerator(abc.ABC):
             ``F`` in m/s², same shape; zero for samples with faulty input.
 
         """
+        if self._one_sample and paused is None and vectors_of(
+                self._shape, p, v, x2d):  # type: ignore[arg-type]
+            # One sample, as in the last step: the compiled one-sample path.
+            F = step_one(p, v, x2d, *self._one_args)
+            if F is not None:  # OK; anything else takes the general path
+                return F
         position = np.asarray(p, dtype=np.float64)
         velocity = np.asarray(v, dtype=np.float64)
         command = np.asarray(x2d, dtype=np.float64)
@@ -345,7 +358,27 @@ class CBFGenerator(abc.ABC):
                        E: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Return ``(F, E_next)`` for checked rows (the method's NumPy projection)."""
 
+    def __setattr__(self, name: str, value: object) -> None:
+        object.__setattr__(self, name, value)
+        if name in _PARAMETERS:  # the one-sample path's constants are stale
+            object.__setattr__(self, "_one_sample", False)
+
     def _finish(self, F_ref: FloatArray, E_next: FloatArray, status: np.ndarray) -> None:
+        # After a compiled step of one sample that is not paused nor a fault, the next
+        # steps of one sample take the one-sample path, with these constants.
+        one = self.backend is Backend.NUMBA and F_ref.shape[0] == 1 and \
+            self._shape is not None and len(self._shape) == 1 and self._paused is None \
+            and not status[0]
+        if one:  # the one-sample kernel's tank and constants in one array, the tank first
+            packed = self._packed
+            assert packed is not None
+            state = np.array([E_next[0], self.K[0], self.K[1], self._method_code, self.k,
+                              self.k_v, self.dt, self.E_max, self._rate_code])
+            E_next = state[:1]  # the tank is a view: the kernel updates it in place
+            rows = np.column_stack([packed.kinds, packed.vectors, packed.scalars]).astype(
+                np.float64)
+            self._one_args = (F_ref, status, state, rows)
+        self._one_sample = one
         self._F_ref = F_ref
         self._energy = E_next
         faults = int(np.count_nonzero(status))

@@ -31,6 +31,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from safeteleop import validation
+from safeteleop.law import compiled, one_sample
 from safeteleop.law.storage import EnergyRate, storage_rate
 from safeteleop.validation import FloatArray
 
@@ -212,6 +213,10 @@ def l2_projection(F_ref: ArrayLike, x2d: ArrayLike, v: ArrayLike, E: ArrayLike,
         outside the range of the chosen rate.
 
     """
+    fast = one_sample.projection(compiled.METHOD_L2, F_ref, x2d, v, E, k, k_v, dt, E_max,
+                                 energy_rate)
+    if fast is not None:
+        return fast
     rate = EnergyRate.parse(energy_rate)
     force, command, velocity, gain, scale, period = validation.projection_inputs(
         F_ref, x2d, v, k, k_v, dt)

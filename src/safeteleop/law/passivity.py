@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from safeteleop import validation
+from safeteleop.law import compiled, one_sample
 from safeteleop.law.storage import EnergyRate, storage_rate
 from safeteleop.validation import FloatArray
 
@@ -123,6 +124,10 @@ def passivity_projection(F_ref: ArrayLike, x2d: ArrayLike, v: ArrayLike, k: Arra
         where the ball is ``‖x2d‖²(1/(4k²) − k_v/(2k dt)) + k_v‖v‖²/(2k dt)`` in radius²).
 
     """
+    fast = one_sample.projection(compiled.METHOD_PASSIVITY, F_ref, x2d, v, 0.0, k, k_v, dt,
+                                 0.0, energy_rate)
+    if fast is not None:
+        return fast[0]
     rate = EnergyRate.parse(energy_rate)
     force, command, velocity, gain, scale, period = validation.projection_inputs(
         F_ref, x2d, v, k, k_v, dt)

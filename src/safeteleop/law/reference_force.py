@@ -14,6 +14,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from safeteleop import validation
+from safeteleop.law import one_sample
 from safeteleop.law.barriers import Barrier
 from safeteleop.law.cbf_filter import DEFAULT_K, constraint_rows, project_rows, state_arguments
 from safeteleop.validation import FloatArray
@@ -64,6 +65,9 @@ def reference_force(p: ArrayLike, v: ArrayLike, x2d: ArrayLike,
         ``F_ref`` of the broadcast batch shape, m/s².
 
     """
+    fast = one_sample.cbf(p, v, x2d, True, barriers, dt, K)
+    if fast is not None:
+        return fast
     period = validation.scalars("dt", dt, minimum=0.0, strict=True)
     items, (k0, k1), (position, velocity, command) = state_arguments(
         barriers, K, period.shape, p=p, v=v, x2d=x2d)

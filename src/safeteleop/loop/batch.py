@@ -49,7 +49,7 @@ from safeteleop.loop.faults import FaultPolicy, signal_faults
 from safeteleop.loop.operator import hand_transitions, small_gain_number, smoothstep_weights
 from safeteleop.loop.population import OperatorPopulation
 from safeteleop.loop.station import command_at_uav, law_or_safe_state, uav_acceleration
-from safeteleop.validation import FloatArray
+from safeteleop.validation import FloatArray, finite_rows
 
 
 class _Network:
@@ -245,12 +245,13 @@ class _Tally:
         """Add control step ``i``: its energies, distances, pauses and recorded signals."""
         energies(signals["F"], signals["F_ref"], signals["x2d"], dt, self.force_energy,
                  self.input_energy, self.error_energy, self.max_force)
-        np.minimum(self.min_h, h.min(axis=1), out=self.min_h)
+        for column in range(h.shape[1]):  # h.min(axis=1), without NumPy's slow short axis
+            np.minimum(self.min_h, h[:, column], out=self.min_h)
         self.paused_steps += ~enabled
         if i >= self.steps - self.window:
             V = signals["v"]
             self.v_sum += V
-            self.v_sq += np.sum(V * V, axis=1)
+            self.v_sq += np.einsum("ij,ij->i", V, V)
         if self.record:
             for name, value in signals.items():
                 self.traces[name].append(value[self.record].copy())
@@ -347,8 +348,8 @@ def simulate_batch(law: Law, barriers: Sequence[Barrier], population: OperatorPo
             Pr, Vr, arrived, age = P, V, np.ones(N, dtype=bool), np.zeros(N)
         else:
             Pr, Vr, arrived, age = network.state(i, t, P, V)
-        stale, nonfinite = signal_faults(arrived, age, np.isfinite(Pr).all(axis=1)
-                                         & np.isfinite(Vr).all(axis=1), policy.stale_state_s)
+        stale, nonfinite = signal_faults(arrived, age, finite_rows(Pr, Vr),
+                                         policy.stale_state_s)
         enabled = arrived & ~stale & ~nonfinite
         tally.fault("stale_state", stale)
         F, F_ref, sent = law_or_safe_state(generator, enabled, Pr, Vr, x2d)

@@ -9,9 +9,10 @@ the output stage's rate limit and ramp), the hand
 this period and reacts to what it felt ``τ`` earlier (zero before the start): the
 output's segments are kept in a ring of ``H`` periods (arrays ``(H, N, m)`` and
 ``(H, N)``). Loops run in chunks, ticks
-outside and loops inside, so the inner loop is vectorised across loops; a chunk whose
-forces are all constant over their segments (the usual case) takes the plain
-held-force loop.
+outside and loops inside, so the inner loop is vectorised across loops (its choices
+are selects, not branches); in each chunk the loops whose forces are constant over
+their segments (the usual case) take the plain held-force loop, the others the
+shaped one.
 """
 
 from __future__ import annotations
@@ -35,9 +36,10 @@ def _constant(rate, gain, slope):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def _hands(start, size, tick0, period_ticks, delay, stiffness, reaction, phi,
+def _hands(index, tick0, period_ticks, delay, stiffness, reaction, phi,
            gamma):  # pragma: no cover - compiled
-    """Per-loop constants of a chunk: the delayed tick, where it switches period, the hand."""
+    """Per-loop constants of loops ``index``: the delayed tick, its period switch, the hand."""
+    size = index.shape[0]
     first = np.empty(size, dtype=np.int64)
     switch = np.empty(size, dtype=np.int64)
     stiff = np.empty(size)
@@ -49,7 +51,7 @@ def _hands(start, size, tick0, period_ticks, delay, stiffness, reaction, phi,
     g0 = np.empty(size)
     g1 = np.empty(size)
     for i in range(size):
-        n = start + i
+        n = index[i]
         first[i] = tick0 - delay[n]
         switch[i] = (first[i] // period_ticks + 1) * period_ticks - first[i]
         stiff[i] = stiffness[n]
@@ -61,10 +63,10 @@ def _hands(start, size, tick0, period_ticks, delay, stiffness, reaction, phi,
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _load(start, a, P, V, U, D, Ddot, p, v, u, d, d_dot):  # pragma: no cover - compiled
-    """Copy axis ``a`` of the chunk's plants and hands into the working rows."""
-    for i in range(p.shape[0]):
-        n = start + i
+def _load(index, a, P, V, U, D, Ddot, p, v, u, d, d_dot):  # pragma: no cover - compiled
+    """Copy axis ``a`` of loops ``index``'s plants and hands into the working rows."""
+    for i in range(index.shape[0]):
+        n = index[i]
         p[i] = P[n, a]
         v[i] = V[n, a]
         u[i] = U[n, a]
@@ -73,10 +75,10 @@ def _load(start, a, P, V, U, D, Ddot, p, v, u, d, d_dot):  # pragma: no cover - 
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _store(start, a, P, V, D, Ddot, p, v, d, d_dot):  # pragma: no cover - compiled
-    """Write the working rows back to axis ``a`` of the chunk's plants and hands."""
-    for i in range(p.shape[0]):
-        n = start + i
+def _store(index, a, P, V, D, Ddot, p, v, d, d_dot):  # pragma: no cover - compiled
+    """Write the working rows back to axis ``a`` of loops ``index``'s plants and hands."""
+    for i in range(index.shape[0]):
+        n = index[i]
         P[n, a] = p[i]
         V[n, a] = v[i]
         D[n, a] = d[i]
@@ -84,11 +86,12 @@ def _store(start, a, P, V, D, Ddot, p, v, d, d_dot):  # pragma: no cover - compi
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _plan_segment(start, k, a, plan, low, rise):  # pragma: no cover - compiled
-    """Load the end points of plan segment ``k`` on axis ``a`` for the chunk's loops."""
-    for i in range(low.shape[0]):
-        low[i] = plan[start + i, k, a]
-        rise[i] = plan[start + i, k + 1, a] - low[i]
+def _plan_segment(index, k, a, plan, low, rise):  # pragma: no cover - compiled
+    """Load the end points of plan segment ``k`` on axis ``a`` for loops ``index``."""
+    for i in range(index.shape[0]):
+        n = index[i]
+        low[i] = plan[n, k, a]
+        rise[i] = plan[n, k + 1, a] - low[i]
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
@@ -99,6 +102,8 @@ def advance(tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_rate, seg_gain
 
     ``segment``/``easing`` are the plan segment and its smoothstep easing at each tick
     (:func:`~safeteleop.loop.operator.smoothstep_weights`), the same for every loop.
+    Each chunk's loops are split in two: those whose three device-output segments are
+    all constant take the held-force loop, the others the shaped one.
     """
     N = P.shape[0]
     H = seg_start.shape[0]
@@ -107,31 +112,41 @@ def advance(tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_rate, seg_gain
     for c in prange(chunks):
         start = c * CHUNK
         stop = min(N, start + CHUNK)
-        settled = True
+        held = np.empty(stop - start, dtype=np.int64)
+        shaped = np.empty(stop - start, dtype=np.int64)
+        n_held = 0
+        n_shaped = 0
         for n in range(start, stop):
             first = tick0 - delay[n]
             period = first // period_ticks
+            settled = True
             for slot in (felt_slot, period % H, (period + 1) % H):
                 if not _constant(seg_rate[slot, n], seg_gain[slot, n], seg_slope[slot, n]):
                     settled = False
-        if settled:
-            _chunk_held(start, stop, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta,
+            if settled:
+                held[n_held] = n
+                n_held += 1
+            else:
+                shaped[n_shaped] = n
+                n_shaped += 1
+        if n_held:
+            _loops_held(held[:n_held], tick0, h, P, V, U, D, Ddot, seg_start, seg_delta,
                         seg_rate, seg_gain, seg_slope, period_ticks, phi, gamma, stiffness,
                         reaction, delay, plan, limit, segment, easing, felt_slot)
-        else:
-            _chunk_shaped(start, stop, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta,
-                          seg_rate, seg_gain, seg_slope, period_ticks, phi, gamma, stiffness,
-                          reaction, delay, plan, limit, segment, easing, felt_slot)
+        if n_shaped:
+            _loops_shaped(shaped[:n_shaped], tick0, h, P, V, U, D, Ddot, seg_start,
+                          seg_delta, seg_rate, seg_gain, seg_slope, period_ticks, phi, gamma,
+                          stiffness, reaction, delay, plan, limit, segment, easing, felt_slot)
 
 
 @njit(cache=True, error_model="numpy")
-def _chunk_held(start, stop, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_rate,
-                seg_gain, seg_slope, period_ticks, phi, gamma, stiffness, reaction, delay,
-                plan, limit, segment, easing, felt_slot):  # pragma: no cover - compiled
-    """Loops ``start:stop`` whose device forces are constant over their segments."""
+def _loops_held(index, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_rate, seg_gain,
+                seg_slope, period_ticks, phi, gamma, stiffness, reaction, delay, plan, limit,
+                segment, easing, felt_slot):  # pragma: no cover - compiled
+    """Loops ``index`` whose device forces are constant over their segments."""
     m = P.shape[1]
     H = seg_start.shape[0]
-    size = stop - start
+    size = index.shape[0]
     before = np.empty(size)
     after = np.empty(size)
     felt = np.empty(size)
@@ -143,10 +158,10 @@ def _chunk_held(start, stop, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, s
     low = np.empty(size)
     rise = np.empty(size)
     first, switch, stiff, react, f00, f01, f10, f11, g0, g1 = _hands(
-        start, size, tick0, period_ticks, delay, stiffness, reaction, phi, gamma)
+        index, tick0, period_ticks, delay, stiffness, reaction, phi, gamma)
     for a in range(m):
         for i in range(size):
-            n = start + i
+            n = index[i]
             period = first[i] // period_ticks
             b, s_ = period % H, (period + 1) % H
             # A constant segment's value at any tick (its first, say).
@@ -158,39 +173,36 @@ def _chunk_held(start, stop, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, s
             felt[i] = segment_value(seg_start[felt_slot, n, a], seg_delta[felt_slot, n, a],
                                     1.0, seg_rate[felt_slot, n], seg_gain[felt_slot, n],
                                     seg_slope[felt_slot, n])
-        _load(start, a, P, V, U, D, Ddot, p, v, u, d, d_dot)
+        _load(index, a, P, V, U, D, Ddot, p, v, u, d, d_dot)
         lim = limit[a]
         current = -1
         for j in range(segment.shape[0]):
             k = segment[j]
             ease = easing[j]
             if k != current:  # a new plan segment: load its end points
-                _plan_segment(start, k, a, plan, low, rise)
+                _plan_segment(index, k, a, plan, low, rise)
                 current = k
             for i in range(size):
                 p[i], v[i] = integrate(p[i], v[i], u[i], h)  # the plant under the held u_ref
-                if j < switch[i]:
-                    delayed = before[i]
-                elif first[i] + j >= 0:
-                    delayed = after[i]
-                else:
-                    delayed = 0.0
+                # Values loaded first, so that the choice is a select and the loop vectorises.
+                early, late = before[i], after[i]
+                delayed = early if j < switch[i] else (late if first[i] + j >= 0 else 0.0)
                 d[i], d_dot[i] = hand_step(d[i], d_dot[i], low[i] + rise[i] * ease, delayed,
                                            felt[i], stiff[i], react[i], f00[i], f01[i],
                                            f10[i], f11[i], g0[i], g1[i], lim)
-        _store(start, a, P, V, D, Ddot, p, v, d, d_dot)
+        _store(index, a, P, V, D, Ddot, p, v, d, d_dot)
 
 
 @njit(cache=True, error_model="numpy")
-def _chunk_shaped(start, stop, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_rate,
-                  seg_gain, seg_slope, period_ticks, phi, gamma, stiffness, reaction, delay,
-                  plan, limit, segment, easing, felt_slot):  # pragma: no cover - compiled
-    """Loops ``start:stop`` with a force still moving (rate limit or ramp at work)."""
+def _loops_shaped(index, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_rate, seg_gain,
+                  seg_slope, period_ticks, phi, gamma, stiffness, reaction, delay, plan, limit,
+                  segment, easing, felt_slot):  # pragma: no cover - compiled
+    """Loops ``index`` with a force still moving (rate limit or ramp at work)."""
     m = P.shape[1]
     H = seg_start.shape[0]
-    size = stop - start
+    size = index.shape[0]
     first, switch, stiff, react, f00, f01, f10, f11, g0, g1 = _hands(
-        start, size, tick0, period_ticks, delay, stiffness, reaction, phi, gamma)
+        index, tick0, period_ticks, delay, stiffness, reaction, phi, gamma)
     offset = np.empty(size)
     b_valid = np.empty(size, dtype=np.bool_)
     b_slot = np.empty(size, dtype=np.int64)
@@ -220,7 +232,7 @@ def _chunk_shaped(start, stop, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta,
     low = np.empty(size)
     rise = np.empty(size)
     for i in range(size):
-        n = start + i
+        n = index[i]
         period = first[i] // period_ticks
         offset[i] = first[i] - period * period_ticks
         b_valid[i] = first[i] >= 0
@@ -237,41 +249,41 @@ def _chunk_shaped(start, stop, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta,
         a_slope[i] = seg_slope[a_slot[i], n]
     for a in range(m):
         for i in range(size):
-            n = start + i
+            n = index[i]
             b_start[i] = seg_start[b_slot[i], n, a]
             b_delta[i] = seg_delta[b_slot[i], n, a]
             a_start[i] = seg_start[a_slot[i], n, a]
             a_delta[i] = seg_delta[a_slot[i], n, a]
             f_start[i] = seg_start[felt_slot, n, a]
             f_delta[i] = seg_delta[felt_slot, n, a]
-        _load(start, a, P, V, U, D, Ddot, p, v, u, d, d_dot)
+        _load(index, a, P, V, U, D, Ddot, p, v, u, d, d_dot)
         lim = limit[a]
         current = -1
         for j in range(segment.shape[0]):
             k = segment[j]
             ease = easing[j]
             if k != current:  # a new plan segment: load its end points
-                _plan_segment(start, k, a, plan, low, rise)
+                _plan_segment(index, k, a, plan, low, rise)
                 current = k
             clock = j + 1.0
             for i in range(size):
                 p[i], v[i] = integrate(p[i], v[i], u[i], h)  # the plant under the held u_ref
                 felt = segment_value(f_start[i], f_delta[i], clock, f_rate[i], f_gain[i],
                                      f_slope[i])
+                # Both reaction spans' values, then a select: the loop vectorises.
                 early = j < switch[i]
                 past = offset[i] + clock if early else clock - switch[i]
-                if early:
-                    delayed = segment_value(b_start[i], b_delta[i], past, b_rate[i],
-                                            b_gain[i], b_slope[i]) if b_valid[i] else 0.0
-                elif first[i] + j >= 0:
-                    delayed = segment_value(a_start[i], a_delta[i], past, a_rate[i],
-                                            a_gain[i], a_slope[i])
-                else:
-                    delayed = 0.0
+                span_before = segment_value(b_start[i], b_delta[i], past, b_rate[i],
+                                            b_gain[i], b_slope[i])
+                span_after = segment_value(a_start[i], a_delta[i], past, a_rate[i],
+                                           a_gain[i], a_slope[i])
+                valid = b_valid[i]
+                delayed = (span_before if valid else 0.0) if early else (
+                    span_after if first[i] + j >= 0 else 0.0)
                 d[i], d_dot[i] = hand_step(d[i], d_dot[i], low[i] + rise[i] * ease, delayed,
                                            felt, stiff[i], react[i], f00[i], f01[i], f10[i],
                                            f11[i], g0[i], g1[i], lim)
-        _store(start, a, P, V, D, Ddot, p, v, d, d_dot)
+        _store(index, a, P, V, D, Ddot, p, v, d, d_dot)
 
 
 @njit(cache=True, error_model="numpy", parallel=True)

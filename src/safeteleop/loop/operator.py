@@ -43,7 +43,8 @@ from numpy.typing import ArrayLike
 from scipy import interpolate
 
 from safeteleop import validation
-from safeteleop.loop.device import DeviceProfile
+from safeteleop.loop.device import DeviceProfile, within
+from safeteleop.loop.plants import settled
 from safeteleop.validation import FloatArray
 
 #: Frequencies at which :func:`peak_gain` searches, relative to the hand's natural
@@ -131,9 +132,9 @@ def hand_step(d, d_dot, plan, delayed, felt, stiffness, reaction, f00, f01, f10,
     drive = stiffness * (plan + reaction * delayed) + felt
     d_next = f00 * d + f01 * d_dot + g0 * drive
     rate = f10 * d + f11 * d_dot + g1 * drive
-    if d_next > limit or d_next < -limit:
-        return min(max(d_next, -limit), limit), 0.0
-    return d_next, rate
+    # Selects, not branches, so that the batch kernel's loop over loops vectorises.
+    stopped = (d_next > limit) | (d_next < -limit)
+    return settled(within(d_next, limit)), 0.0 if stopped else settled(rate)
 
 
 @njit(cache=True, error_model="numpy")

@@ -24,15 +24,28 @@ from safeteleop.validation import FloatArray
 
 PLANTS = ("point", "mujoco")
 
+#: A velocity or hand state below this (m/s, m) is the round-off residue of one that
+#: converges to zero, and is set to zero: left alone it decays geometrically into
+#: subnormal numbers, whose arithmetic is 5x slower on x86 (measured in the batch
+#: simulator), at a size with no physical meaning.
+NEGLIGIBLE = 1e-150
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def settled(x):  # pragma: no cover - compiled
+    """``x``, or 0 where ``|x| <`` :data:`NEGLIGIBLE` (NaN stays NaN); scalars or arrays."""
+    return x * (np.abs(x) >= NEGLIGIBLE)
+
 
 @njit(cache=True, error_model="numpy", inline="always")
 def integrate(p, v, a, dt):  # pragma: no cover - compiled
     """Advance the double integrator ``dt`` under a held acceleration ``a``, exactly.
 
     ``(p + v dt + a dt²/2, v + a dt)``, for scalars or arrays alike (the batch
-    simulator's kernels call it per axis, :class:`DoubleIntegrator` per vector).
+    simulator's kernels call it per axis, :class:`DoubleIntegrator` per vector); the new
+    velocity is :func:`settled`.
     """
-    return p + v * dt + 0.5 * a * dt * dt, v + a * dt
+    return p + v * dt + 0.5 * a * dt * dt, settled(v + a * dt)
 
 
 @runtime_checkable
