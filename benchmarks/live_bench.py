@@ -90,12 +90,13 @@ def chromium(url: str, folder: Path) -> Any:
 
 
 def fly(scenario, plant: str, log: Path, seconds: float, clients: int | None = None,
-        browser: str | None = None) -> dict:
+        browser: str | None = None, fpv: bool = True) -> dict:
     """Run one session.
 
     With ``clients`` (not None) serve the flight bar from the page's process and connect
     that many; with ``browser`` (``"own process"`` or ``"in process"``) serve the whole
-    page (3D view too) from there and open it in Chromium.
+    page (3D view too) from there and open it in Chromium; ``fpv``: with the MuJoCo
+    first-person image (own process: its frames per second are counted).
     """
     condition = condition_for("l2", k=1.0, E_max=0.05)
     session = LiveSession(scenario, plant, condition, "operator", log)
@@ -103,16 +104,21 @@ def fly(scenario, plant: str, log: Path, seconds: float, clients: int | None = N
         session.run(duration=seconds)
         return {**session.stats.summary(), "priority": session.priority}
     if browser is not None:
-        page = (PageProcess(session) if browser == "own process" else LivePage(session))
+        page = (PageProcess(session, fpv=fpv) if browser == "own process"
+                else LivePage(session, fpv=fpv))
         driver = chromium(page.url, log.parent)
         time.sleep(5.0)  # the page loaded, its 3D view drawing
+        frames = getattr(page, "frames", 0)
         try:
             session.run(duration=seconds)
         finally:
             driver.quit()
             page.close()
             time.sleep(3.0)  # the browser's processes gone before the next case
-        return {**session.stats.summary(), "priority": session.priority}
+        row = {**session.stats.summary(), "priority": session.priority}
+        if fpv and plant == "mujoco" and browser == "own process":
+            row["fpv_hz"] = (page.frames - frames) / seconds
+        return row
     page = PageProcess(session, view=False)
     url = f"ws://127.0.0.1:{page.port}/{page.token}/ws"
     context = multiprocessing.get_context("spawn")
@@ -144,10 +150,16 @@ def main() -> None:
         for plant in ("point", "mujoco"):
             fly(scenario, plant, log, 1.0)  # warm-up (JIT, first frames)
             results[plant] = fly(scenario, plant, log, args.seconds)
-        chromium_cases = {}
-        for plant in ("point", "mujoco"):  # after the client cases: a browser leaves load
-            for where in ("own process", "in process"):
-                chromium_cases[f"{plant}, page in Chromium, served {where}"] = (plant, where)
+        # After the client cases (a browser leaves load), and the pages served in this
+        # process last: their servers' threads outlive close() and load the cases after.
+        chromium_cases = {
+            "point, page in Chromium, served own process": ("point", "own process", True),
+            "mujoco, page in Chromium, served own process": ("mujoco", "own process", True),
+            "mujoco, page in Chromium, served own process, no FPV": ("mujoco", "own process",
+                                                                     False),
+            "point, page in Chromium, served in process": ("point", "in process", True),
+            "mujoco, page in Chromium, served in process": ("mujoco", "in process", True),
+        }
         runs: dict[int, list[dict]] = {count: [] for count in CLIENTS}
         for _ in range(args.repeats):            # interleaved: drift hits every case alike
             for count in CLIENTS:
@@ -158,8 +170,10 @@ def main() -> None:
             row["p99_ratio"] = row["p99_us"] / base["p99_us"]
             row["missed_ratio"] = (row["missed_median"] + 1) / (base["missed_median"] + 1)
             results[f"point, page, {count} clients"] = row
-        for case, (plant, where) in chromium_cases.items():
-            results[case] = fly(scenario, plant, log, args.seconds, browser=where)
+        for case, (plant, where, fpv) in chromium_cases.items():
+            results[case] = fly(scenario, plant, log, args.seconds, browser=where, fpv=fpv)
+    frames = [f"{case}: first-person frames at {row['fpv_hz']:.1f} Hz (the page's rate: "
+              "every fifth view update)" for case, row in results.items() if "fpv_hz" in row]
     write(args.out, "live", results, markdown(
         f"Live loop at 1 kHz, simulated operator; plants and Chromium cases {args.seconds:g} s "
         f"each, client cases {args.repeats} × {args.seconds:g} s interleaved (p99 and the "
@@ -172,7 +186,8 @@ def main() -> None:
          f"{row.get('missed_median', row['missed']):.0f} | "
          f"{row['missed']} of {row['ticks']} ({row['missed'] / max(row['ticks'], 1):.2%}) | "
          f"{row.get('refused', '—')} | {ratio(row, 'p99_ratio')} | "
-         f"{ratio(row, 'missed_ratio')} |" for case, row in results.items())))
+         f"{ratio(row, 'missed_ratio')} |" for case, row in results.items()))
+          + "".join(f"\n{line}\n" for line in frames))
 
 
 def ratio(row: dict, key: str) -> str:

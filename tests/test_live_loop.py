@@ -137,7 +137,7 @@ def test_the_loop_asks_for_a_real_time_priority_and_says_what_it_got(tmp_path):
 
 
 def test_the_pages_first_person_camera_sees_what_the_loops_model_would(tmp_path):
-    pytest.importorskip("mujoco")
+    pytest.importorskip("safeteleop.loop.quadrotor")  # sets MUJOCO_GL first
     live = session(tmp_path, source="operator", plant="mujoco")
     run(live, 6.0)                              # somewhere along the plan
     status = live.status()
@@ -155,6 +155,23 @@ def test_the_pages_first_person_camera_sees_what_the_loops_model_would(tmp_path)
     assert np.mean(np.abs(image.astype(int) - expected.astype(int))) < 1.0
     start = live.scenario.plant("mujoco").render("fpv")   # a model left at the start differs
     assert np.mean(np.abs(start.astype(int) - expected.astype(int))) > 1.0
+
+
+@pytest.mark.parametrize("fpv", [True, False])
+def test_the_first_person_image_is_rendered_into_the_log_or_switched_off(tmp_path, fpv):
+    pytest.importorskip("safeteleop.loop.quadrotor")  # sets MUJOCO_GL first
+    pytest.importorskip("viser")
+    live = session(tmp_path, source="operator", plant="mujoco")
+    page = PageProcess(live, fpv=fpv)
+    try:
+        run(live, 4.0)
+    finally:
+        page.close()
+    # Every fifth update of the 20 Hz view, when the page process keeps up: 4 Hz at most.
+    if fpv:
+        assert 2 <= page.frames <= 4.0 * 4 + 2
+    else:
+        assert page.frames == 0
 
 
 class Exploit:

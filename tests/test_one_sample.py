@@ -110,6 +110,16 @@ def test_the_fast_path_is_taken_for_the_common_case_and_not_otherwise():
                  (P, V, X, True, WALL, True, (1.0, 2.0))):            # a bool dt
         assert one_sample.cbf(*args) is None
     assert one_sample.projection(2, P, V, X, 0.0, 1.0, 0.025, 0.05, 0.05, "paper") is not None
+    # The chain of a 1 kHz loop: the reference force a compiled kernel made, projected.
+    F_ref = stp.reference_force(P, V, X, WALL, 0.05)
+    assert one_sample.projection(2, F_ref, X, V, 0.0, 1.0, 0.025, 0.05, 0.05,
+                                 "paper") is not None
+    generator = stp.L2GainGenerator(WALL, 0.05)
+    generator.step(P, V, X)
+    assert generator._one_sample  # the next step of one sample takes the compiled path
+    F_again = generator.step(P, V, X)
+    assert one_sample.projection(2, F_again, X, V, 0.0, 1.0, 0.025, 0.05, 0.05,
+                                 "paper") is not None
     assert one_sample.projection(2, P, V, X, 0.0, 1.0, 0.025, 0.05, 0.05, "bogus") is None
 
 
@@ -154,12 +164,18 @@ def fly_both(one, batch, rng, m):
         x2d = v + rng.normal(0, 1.0, m)
         if i in (20, 21):  # a fault, twice: zero force, the tank kept, one warning
             p = np.full(m, np.nan)
-        if i == 40:  # a parameter changed between steps reaches both paths
-            for generator in (one, batch):
-                generator.K = (2.0, 3.0)
         F = one.step(p, v, x2d)
         F_batch = batch.step(p[None], v[None], x2d[None])[0]
         np.testing.assert_array_equal(F, F_batch)  # the same compiled math: the same bits
         np.testing.assert_array_equal(one.energy, batch.energy[0])
         np.testing.assert_array_equal(one.reference_force, batch.reference_force[0])
         np.testing.assert_array_equal(one.status, batch.status[0])
+
+
+def test_a_generators_parameters_are_fixed_when_it_is_made():
+    generator = stp.L2GainGenerator(WALL, 0.05, k=2.0)
+    generator.step(P, V, X)
+    for name, value in (("k", 1.0), ("dt", 0.01), ("K", (2.0, 3.0)), ("E_max", 1.0)):
+        with pytest.raises(AttributeError, match=f"{name} is fixed"):
+            setattr(generator, name, value)
+    assert generator.k == 2.0 and generator.dt == 0.05

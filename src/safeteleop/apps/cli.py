@@ -343,7 +343,7 @@ def run_fly(args: argparse.Namespace) -> int:
 
             ros_bridge.feed_live_session(session, DEVICES[args.device])
         if not args.no_page:
-            page = PageProcess(session, host=args.host, port=args.port)
+            page = PageProcess(session, host=args.host, port=args.port, fpv=not args.no_fpv)
             print(f"safeteleop fly: open {page.url} (3D view {page.viser_url}); "
                   f"recording to {log}; Ctrl-C to stop", flush=True)
         else:
@@ -559,6 +559,8 @@ def _parser() -> argparse.ArgumentParser:
                      help="network between station and UAV, e.g. delay=0.1,loss=0.05")
     fly.add_argument("--no-page", action="store_true",
                      help="serve no page (with --input operator: fly at once, unseen)")
+    fly.add_argument("--no-fpv", action="store_true",
+                     help="no first-person image on the page or in the log (MuJoCo)")
     replay_parser = commands.add_parser("replay", help="re-play a flight log: page and figures")
     replay_parser.add_argument("log", type=Path, help="an MCAP flight log")
     replay_parser.add_argument("--out", type=_folder, default=None,

@@ -22,7 +22,8 @@ import abc
 import enum
 import logging
 from collections.abc import Sequence
-from typing import ClassVar, Protocol, runtime_checkable
+from operator import attrgetter
+from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -78,9 +79,18 @@ STATUS_REASONS = {
 }
 
 
-#: Attributes whose change makes the one-sample path's cached constants stale.
-_PARAMETERS = frozenset({"barriers", "dt", "K", "k", "k_v", "E_max", "energy_rate", "backend",
-                         "_packed", "_rate_code", "_method_code"})
+def _fixed(name: str, doc: str) -> Any:
+    """Return a parameter read as an attribute, fixed at construction (stored as ``_name``).
+
+    Its getter is C (``attrgetter``), as fast as a plain attribute; setting it raises, as
+    a changed parameter would bypass the constructor's checks and the one-sample path's
+    constants.
+    """
+    def refuse(self: object, value: object) -> None:
+        raise AttributeError(f"{name} is fixed when the generator is made; make a new "
+                             f"generator (got {value!r})")
+
+    return property(attrgetter(f"_{name}"), refuse, doc=doc)
 
 
 def _guard_overflow(F: FloatArray, F_ref: FloatArray, E_next: FloatArray, E: FloatArray,
@@ -145,26 +155,36 @@ class CBFGenerator(abc.ABC):
 
     method: Method
     _method_code: ClassVar[int]
+    barriers: tuple[Barrier, ...] = _fixed("barriers", "The obstacles.")
+    dim: int | None = _fixed("dim", "The position dimension the barriers fix (None: any).")
+    dt: float = _fixed("dt", "Control period, s.")
+    K: tuple[float, float] = _fixed("K", "CBF gains ``(k0, k1)``.")
+    k: float = _fixed("k", "The projection's gain parameter.")
+    k_v: float = _fixed("k_v", "Storage scale.")
+    E_max: float = _fixed("E_max", "Tank capacity.")
+    E0: float = _fixed("E0", "Initial tank energy.")
+    energy_rate: EnergyRate = _fixed("energy_rate", "The storage rate balanced.")
+    backend: Backend = _fixed("backend", "Compiled kernel or pure NumPy.")
 
     def __init__(self, barriers: Barrier | Sequence[Barrier], dt: float, *,
                  K: Sequence[float] = DEFAULT_K, k: float = 1.0, k_v: float | None = None,
                  E_max: float = 0.0, E0: float = 0.0,
                  energy_rate: EnergyRate | str = EnergyRate.PAPER,
                  backend: Backend | str = Backend.NUMBA) -> None:
-        self.barriers = as_barriers(barriers)
-        self.dim = barriers_dim(self.barriers)
+        self._barriers = as_barriers(barriers)
+        self._dim = barriers_dim(self.barriers)
         if self.dim is not None and self.dim < 2:
             raise ValueError(f"barriers must be in m >= 2 dimensions (the UAV moves at least in "
                              f"a plane), got m = {self.dim}")
-        self.dt = validation.positive("dt", dt)
-        self.K = validation.gains(K)
-        self.k = validation.positive("k", k)
-        self.k_v = (default_storage_scale(self.dt, self.k) if k_v is None
-                    else validation.nonnegative("k_v", k_v))
-        self.E_max = validation.nonnegative("E_max", E_max)
-        self.E0 = validation.number("E0", E0, 0.0, maximum=self.E_max)
-        self.energy_rate = EnergyRate.parse(energy_rate)
-        self.backend = Backend.parse(backend)
+        self._dt = validation.positive("dt", dt)
+        self._K = validation.gains(K)
+        self._k = validation.positive("k", k)
+        self._k_v = (default_storage_scale(self.dt, self.k) if k_v is None
+                     else validation.nonnegative("k_v", k_v))
+        self._E_max = validation.nonnegative("E_max", E_max)
+        self._E0 = validation.number("E0", E0, 0.0, maximum=self.E_max)
+        self._energy_rate = EnergyRate.parse(energy_rate)
+        self._backend = Backend.parse(backend)
         self._rate_code = (compiled.RATE_PAPER if self.energy_rate is EnergyRate.PAPER
                            else compiled.RATE_SAMPLED)
         self._check_ratio()
@@ -184,6 +204,7 @@ class CBFGenerator(abc.ABC):
         self._F_ref = np.zeros(0)
         self._status = np.zeros(0, dtype=np.int8)
         self._one_sample = False
+        self._one_constants: tuple[PackedBarriers, FloatArray, FloatArray] | None = None
 
     @property
     def energy(self) -> FloatArray:
@@ -293,7 +314,7 @@ class CBFGenerator(abc.ABC):
         if not_ok:
             for n in np.flatnonzero(status == compiled.STATUS_NEEDS_QP):
                 status[n] = self._finish_by_qp(int(n), P, V, X2D, F, F_ref, E_next)
-        self._finish(F_ref, E_next, status)
+        self._finish(F_ref, E_next, status, closed_form=not not_ok)
         return F
 
     def _finish_by_qp(self, n: int, P: FloatArray, V: FloatArray, X2D: FloatArray,
@@ -358,26 +379,33 @@ class CBFGenerator(abc.ABC):
                        E: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Return ``(F, E_next)`` for checked rows (the method's NumPy projection)."""
 
-    def __setattr__(self, name: str, value: object) -> None:
-        object.__setattr__(self, name, value)
-        if name in _PARAMETERS:  # the one-sample path's constants are stale
-            object.__setattr__(self, "_one_sample", False)
-
-    def _finish(self, F_ref: FloatArray, E_next: FloatArray, status: np.ndarray) -> None:
-        # After a compiled step of one sample that is not paused nor a fault, the next
-        # steps of one sample take the one-sample path, with these constants.
-        one = self.backend is Backend.NUMBA and F_ref.shape[0] == 1 and \
-            self._shape is not None and len(self._shape) == 1 and self._paused is None \
-            and not status[0]
-        if one:  # the one-sample kernel's tank and constants in one array, the tank first
-            packed = self._packed
-            assert packed is not None
-            state = np.array([E_next[0], self.K[0], self.K[1], self._method_code, self.k,
+    def _one_sample_args(self, F_ref: FloatArray, E_next: FloatArray, status: np.ndarray,
+                         ) -> FloatArray:
+        """Set the one-sample kernel's arguments; return the tank, a view it updates."""
+        packed = self._packed
+        assert packed is not None
+        constants = self._one_constants
+        if constants is None or constants[0] is not packed:  # built once per binding
+            state = np.array([0.0, self.K[0], self.K[1], self._method_code, self.k,
                               self.k_v, self.dt, self.E_max, self._rate_code])
-            E_next = state[:1]  # the tank is a view: the kernel updates it in place
             rows = np.column_stack([packed.kinds, packed.vectors, packed.scalars]).astype(
                 np.float64)
-            self._one_args = (F_ref, status, state, rows)
+            constants = self._one_constants = (packed, state, rows)
+        state = constants[1]
+        state[0] = E_next[0]  # the tank first, then the constants
+        self._one_args = (F_ref, status, state, constants[2])
+        return state[:1]
+
+    def _finish(self, F_ref: FloatArray, E_next: FloatArray, status: np.ndarray,
+                closed_form: bool = False) -> None:
+        # After a compiled step of one sample that needed no QP and is not paused nor a
+        # fault, the next steps of one sample take the one-sample path (which hands a
+        # step that needs the QP back to the general path).
+        one = closed_form and self.backend is Backend.NUMBA and F_ref.shape[0] == 1 and \
+            self._shape is not None and len(self._shape) == 1 and self._paused is None \
+            and not status[0]
+        if one:
+            E_next = self._one_sample_args(F_ref, E_next, status)
         self._one_sample = one
         self._F_ref = F_ref
         self._energy = E_next

@@ -46,7 +46,8 @@ def vectors_of(shape: tuple[int, ...], a: object, b: object, c: object) -> bool:
     """Whether ``a``, ``b``, ``c`` are float64 arrays of ``shape`` (checks of a few 0.1 µs)."""
     return (type(a) is _ARRAY and type(b) is _ARRAY and type(c) is _ARRAY
             and a.shape == shape and b.shape == shape and c.shape == shape
-            and a.dtype is _FLOAT and b.dtype is _FLOAT and c.dtype is _FLOAT)
+            # == not is: an array a compiled kernel made has an equal, not the same, dtype
+            and a.dtype == _FLOAT and b.dtype == _FLOAT and c.dtype == _FLOAT)
 
 
 def _length(a: object, b: object, c: object) -> int:

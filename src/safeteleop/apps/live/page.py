@@ -232,10 +232,13 @@ class LivePage:
         Port of the flight page (0: any free one); viser takes another free port.
     view : bool
         Serve the viser 3D view too (off: the flight bar alone, e.g. for benchmarks).
+    fpv : bool
+        Show the first-person image of a MuJoCo session (rendered here, every fifth view
+        update: 4 Hz).
     """
 
     def __init__(self, session: SessionView, host: str = "127.0.0.1", port: int = 0,
-                 view: bool = True) -> None:
+                 view: bool = True, fpv: bool = True) -> None:
         try:
             from websockets.sync.server import serve
             if view:
@@ -245,6 +248,8 @@ class LivePage:
                               "make demo installs it)") from error
 
         self.session = session
+        self.fpv: Any = None
+        self._show_fpv = fpv
         self.viser = (viser.ViserServer(host=host, port=_free_port(host), verbose=False)
                       if view else None)
         # On this machine the view is named "localhost", the bar "127.0.0.1": two sites, so
@@ -385,7 +390,7 @@ class LivePage:
         self.tank = gui.add_progress_bar(0.0)
         # The first-person image above the plots: in the panel's first screen.
         self.fpv = (gui.add_image(np.zeros((120, 160, 3), dtype=np.uint8), label="first person")
-                    if self.session.plant_name == "mujoco" else None)
+                    if self.session.plant_name == "mujoco" and self._show_fpv else None)
         # One plot per unit, each with its labelled axis: distance (m), speed (m/s), the
         # forces (m/s²); all from the same snapshots as the text above them.
         self.plots = [gui.add_uplot(

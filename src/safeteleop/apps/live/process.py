@@ -72,6 +72,7 @@ class PageSpec:
     host: str
     port: int
     view: bool
+    fpv: bool
     status: dict[str, Any]
 
 
@@ -89,6 +90,8 @@ class PageProcess:
         Port of the flight page (0: any free one).
     view : bool
         Serve the viser 3D view too.
+    fpv : bool
+        Render the first-person image (MuJoCo) on the page and into the log.
 
     Raises
     ------
@@ -101,7 +104,7 @@ class PageProcess:
     """
 
     def __init__(self, session: Any, host: str = "127.0.0.1", port: int = 0,
-                 view: bool = True) -> None:
+                 view: bool = True, fpv: bool = True) -> None:
         self.session = session
         for method in ("l2", "passivity", "raw"):  # the bar's laws, compiled before flying
             session.warm(condition_for(method))
@@ -118,12 +121,14 @@ class PageProcess:
         child_outbox.close()
         self._outbox.send(PageSpec(session.scenario, session.device, session.dim,
                                    session.condition, session.plant_name, session.source,
-                                   host, port, view, session.status()))
+                                   host, port, view, fpv, session.status()))
         self._send_lock = threading.Lock()
         #: Set once a client of the page connected (a browser opened it).
         self.opened = threading.Event()
         self.refused = 0
         self.dropped = 0
+        #: First-person frames received (and logged).
+        self.frames = 0
         try:
             ready = self._first_message()
         except BaseException:  # refused, or interrupted (Ctrl-C) while it started
@@ -177,6 +182,7 @@ class PageProcess:
                 kind, value = data
                 if kind == "image":  # the frame follows as bytes of its own
                     session.log_image(float(value), self._inbox.recv_bytes(MAX_NEWS_BYTES))
+                    self.frames += 1
                 elif kind == "opened":
                     self.opened.set()
                 elif kind in ("counts", "closed"):
@@ -345,7 +351,8 @@ def serve_page(inbox: Any, outbox: Any) -> None:
         return
     session = RemoteSession(spec, outbox)
     try:
-        page = LivePage(session, host=spec.host, port=spec.port, view=spec.view)
+        page = LivePage(session, host=spec.host, port=spec.port, view=spec.view,
+                        fpv=spec.fpv)
     except (ImportError, OSError) as error:
         session.send(["error", ["ImportError" if isinstance(error, ImportError)
                                 else "OSError", str(error)]])
