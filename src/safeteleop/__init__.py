@@ -76,7 +76,9 @@ if TYPE_CHECKING:
     )
     from safeteleop.loop.batch import (
         BatchResult,
+        ProbeResult,
         simulate_batch,
+        stability_probe,
     )
     from safeteleop.loop.channel import (
         Channel,
@@ -92,6 +94,7 @@ if TYPE_CHECKING:
     )
     from safeteleop.loop.operator import (
         IntentionPlan,
+        Nudge,
         OperatorModel,
         SimulatedOperator,
         small_gain_number,
@@ -135,12 +138,13 @@ _MODULES = {
         "make_law",
     ),
     "safeteleop.law.storage": ("EnergyRate", "storage", "storage_rate"),
-    "safeteleop.loop.batch": ("BatchResult", "simulate_batch"),
+    "safeteleop.loop.batch": ("BatchResult", "ProbeResult", "simulate_batch",
+                              "stability_probe"),
     "safeteleop.loop.channel": ("Channel", "ChannelModel"),
     "safeteleop.loop.device": ("DeviceProfile", "ForceOutput"),
     "safeteleop.loop.faults": ("FaultHandler", "FaultPolicy"),
     "safeteleop.loop.operator": (
-        "IntentionPlan", "OperatorModel", "SimulatedOperator", "small_gain_number",
+        "IntentionPlan", "Nudge", "OperatorModel", "SimulatedOperator", "small_gain_number",
     ),
     "safeteleop.loop.plants": ("DoubleIntegrator", "Gust", "Plant"),
     "safeteleop.loop.population": ("OperatorPopulation", "sample_population"),
@@ -174,12 +178,14 @@ __all__ = [
     "L2Law",
     "Law",
     "Method",
+    "Nudge",
     "OperatorModel",
     "OperatorPopulation",
     "PassivityGenerator",
     "PassivityLaw",
     "PassivityTankLaw",
     "Plant",
+    "ProbeResult",
     "RawCBFGenerator",
     "RawLaw",
     "RiskFieldLaw",
@@ -206,6 +212,7 @@ __all__ = [
     "simulate",
     "simulate_batch",
     "small_gain_number",
+    "stability_probe",
     "storage",
     "storage_rate",
 ]

@@ -25,12 +25,13 @@ is *bounded* when it is neither.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike
 
+from safeteleop import validation
 from safeteleop.law.barriers import Barrier, barrier_values
 from safeteleop.law.cbf_filter import DEFAULT_K
 from safeteleop.law.l2_gain import l2_bound
@@ -46,7 +47,12 @@ from safeteleop.loop.device import (
     end_segments,
 )
 from safeteleop.loop.faults import FaultPolicy, signal_faults
-from safeteleop.loop.operator import hand_transitions, small_gain_number, smoothstep_weights
+from safeteleop.loop.operator import (
+    Nudge,
+    hand_transitions,
+    small_gain_number,
+    smoothstep_weights,
+)
 from safeteleop.loop.population import OperatorPopulation
 from safeteleop.loop.station import command_at_uav, law_or_safe_state, uav_acceleration
 from safeteleop.validation import FloatArray, finite_rows
@@ -190,7 +196,8 @@ class BatchResult:
 class _Hands:
     """Every operator's hand at the servo rate: state, discretisation, reaction, plan."""
 
-    def __init__(self, population: OperatorPopulation, device: DeviceProfile) -> None:
+    def __init__(self, population: OperatorPopulation, device: DeviceProfile,
+                 nudge: Nudge | None, pushed: np.ndarray) -> None:
         servo = device.servo_period
         self.population = population
         self.servo = servo
@@ -201,6 +208,9 @@ class _Hands:
         self.D = self.plan[:, 0, :].copy()
         self.Ddot = np.zeros_like(self.D)
         self.limit = device.workspace(population.dim)
+        self.nudge = (nudge.ticks(servo) if nudge is not None
+                      else np.zeros((1, population.dim)))
+        self.pushed = pushed
 
     def advance(self, tick0: int, ticks: int, P: FloatArray, V: FloatArray, u_ref: FloatArray,
                 output: _Output) -> None:
@@ -210,7 +220,7 @@ class _Hands:
         advance(tick0, self.servo, P, V, u_ref, self.D, self.Ddot, output.start, output.delta,
                 output.rate, output.gain0, output.slope, ticks, self.phi, self.gamma,
                 self.population.stiffness_n_per_m, self.population.reaction_gain_m_per_n,
-                self.delay, self.plan, self.limit, segment, easing)
+                self.delay, self.plan, self.limit, segment, easing, self.nudge, self.pushed)
 
 
 class _Tally:
@@ -272,7 +282,10 @@ def simulate_batch(law: Law, barriers: Sequence[Barrier], population: OperatorPo
                    start_velocity: ArrayLike | None = None, channel: ChannelModel | None = None,
                    faults: FaultPolicy | None = None, loops: ArrayLike | None = None,
                    window_s: float = 2.0, oscillation_tol: float = 0.1,
-                   record: Sequence[int] = (), gains: bool = True) -> BatchResult:
+                   record: Sequence[int] = (), gains: bool = True, nudge: Nudge | None = None,
+                   pushed: ArrayLike | None = None,
+                   observe: Callable[[int, dict[str, FloatArray]], None] | None = None,
+                   ) -> BatchResult:
     """Fly ``N`` closed loops of one force law, one per operator of ``population``.
 
     The same arguments, in the same order, as :func:`~safeteleop.loop.simulation.simulate`,
@@ -315,6 +328,13 @@ def simulate_batch(law: Law, barriers: Sequence[Barrier], population: OperatorPo
         Loops whose control-rate trajectories are kept.
     gains : bool
         Compute each operator's ``γ_h`` and small-gain number (NaN otherwise).
+    nudge : Nudge, optional
+        A push on the stylus (:class:`~safeteleop.loop.operator.SimulatedOperator`'s).
+    pushed : array_like of bool, optional
+        The loops that feel ``nudge`` (default: every loop, when there is one).
+    observe : callable, optional
+        Called at every control step ``i`` with the step's ``p``, ``v``, ``x2d``, ``F``
+        and ``F_ref`` of every loop (views: copy what you keep).
 
     Returns
     -------
@@ -329,7 +349,12 @@ def simulate_batch(law: Law, barriers: Sequence[Barrier], population: OperatorPo
     V = np.zeros((N, m)) if start_velocity is None else np.tile(start_velocity, (N, 1)).astype(
         float)
     V0 = V.copy()
-    hands = _Hands(population, device)
+    if nudge is not None and len(nudge.force_n) != m:
+        raise ValueError(f"nudge.force_n must have {m} entries, got {len(nudge.force_n)}")
+    felt = np.ones(N) if pushed is None else np.asarray(pushed, dtype=bool).astype(np.float64)
+    if felt.shape != (N,):
+        raise ValueError(f"pushed must have one flag per loop ({N}), got shape {felt.shape}")
+    hands = _Hands(population, device, nudge, felt if nudge is not None else np.zeros(N))
     output = _Output.off(N, int(hands.delay.max()) // period_ticks + 2, m)
     policy = faults or FaultPolicy()
     network = _Network(channel, steps, dt, N, m, loops) if channel is not None and \
@@ -360,8 +385,10 @@ def simulate_batch(law: Law, barriers: Sequence[Barrier], population: OperatorPo
         u_ref = uav_acceleration(command, V, dt)
         device_forces(F, population.force_scale, device.peak_force_n, held)
         output.hold(held, enabled, i % output.rate.shape[0], device, period_ticks)
-        tally.control(i, dt, barrier_values(barriers, P), enabled,
-                      {"p": P, "v": V, "x2d": sent, "F": F, "F_ref": F_ref})
+        signals = {"p": P, "v": V, "x2d": sent, "F": F, "F_ref": F_ref}
+        tally.control(i, dt, barrier_values(barriers, P), enabled, signals)
+        if observe is not None:
+            observe(i, signals)
         hands.advance(i * period_ticks, period_ticks, P, V, u_ref, output)
         tally.servo(V, speed_limit)
     bound = l2_bound(tally.input_energy, law.k, storage(V0, law.storage_scale(dt)), law.E0)
@@ -380,3 +407,124 @@ def simulate_batch(law: Law, barriers: Sequence[Barrier], population: OperatorPo
               else np.zeros(N, dtype=np.int64)),
         trajectories={name: np.array(values) for name, values in tally.traces.items()}
         if tally.record else {})
+
+
+@dataclass
+class ProbeResult:
+    """What :func:`stability_probe` measured, per operator (arrays ``(N,)`` unless noted).
+
+    Attributes
+    ----------
+    runs : BatchResult
+        Both flights of every operator: loops ``0 … N−1`` without the nudge, ``N … 2N−1``
+        with it.
+    nudge_energy : float
+        ``∫‖w‖² dt`` of the push, N² s.
+    horizons_s : numpy.ndarray
+        ``(H,)`` ends of the growing horizons: the push's end, then every window.
+    response_energy : numpy.ndarray
+        ``(N, H)`` ``∫_0^T ‖Δx2d‖² dt`` up to each horizon, (m/s)² s: ``Δx2d`` is the pushed
+        flight's command minus the quiet one's.
+    empirical_gain : numpy.ndarray
+        ``√(response energy / nudge energy)`` over the whole flight, (m/s)/N.
+    diverging : numpy.ndarray
+        The response's energy about its mean in the last window is at least
+        ``growth_tol`` times that in the first window after the push (an oscillation or a
+        growth that does not die out; a lasting offset is not one, nor round-off), or the
+        response is not finite.
+    collided : numpy.ndarray
+        Either flight's airframe went into an obstacle (kept out of stability statistics).
+    small_gain : numpy.ndarray
+        ``c_F γ_h / k`` of each operator.
+    """
+
+    runs: BatchResult
+    nudge_energy: float
+    horizons_s: FloatArray
+    response_energy: FloatArray
+    empirical_gain: FloatArray
+    diverging: np.ndarray
+    collided: np.ndarray
+    small_gain: FloatArray
+
+
+def stability_probe(law: Law, barriers: Sequence[Barrier], population: OperatorPopulation,
+                    device: DeviceProfile, duration: float, *, nudge: Nudge, dt: float,
+                    window_s: float = 1.0, growth_tol: float = 0.1,
+                    **options: object) -> ProbeResult:
+    """Measure the closed loop's response to a finite-energy push on the stylus.
+
+    Every operator flies twice, the same in all but the push (paired: the same hand,
+    plan, network and start), and the difference of the two flights' commands is the
+    loop's response to the push alone: in a loop that is stable about its trajectory
+    it dies out and its energy over growing horizons converges (the empirical gain
+    from the push to the command), in one that is not it persists or grows. The
+    criterion needs no speed bound, so it sees instability on every plant.
+
+    Parameters
+    ----------
+    law, barriers, population, device, duration
+        As for :func:`simulate_batch`.
+    nudge : Nudge
+        The push (it must end before ``duration − window_s``).
+    dt : float
+        Control period, s.
+    window_s : float
+        Length of the windows after the push, s.
+    growth_tol : float
+        The last window's share of the first window's energy above which the response
+        is diverging.
+    **options
+        Further keywords of :func:`simulate_batch` (``K``, ``start_position``, ``channel``, …).
+
+    Returns
+    -------
+    ProbeResult
+        The response energies, gains and verdicts.
+    """
+    validation.positive("window_s", window_s)
+    validation.positive("growth_tol", growth_tol)
+    N = population.size
+    end = nudge.start_s + nudge.duration_s
+    windows = int(np.floor((duration - end) / window_s + 1e-9))
+    if windows < 2:
+        raise ValueError(f"the flight ({duration:g} s) must last at least two windows of "
+                         f"{window_s:g} s after the nudge ends ({end:g} s)")
+    both = population.select(np.concatenate([np.arange(N), np.arange(N)]))
+    streams = np.asarray(options.pop("loops", np.arange(N)), dtype=np.int64)
+    # Per slot (during the push, then each window): the response's energy, its sum and
+    # its sample count, for the energy about each window's mean.
+    energy = np.zeros((N, windows + 1))
+    total = np.zeros((N, windows + 1, population.dim))
+    count = np.zeros(windows + 1)
+
+    def observe(i: int, signals: dict[str, FloatArray]) -> None:
+        t = i * dt
+        slot = 0 if t < end else 1 + int((t - end) // window_s)
+        if slot <= windows:
+            difference = signals["x2d"][N:] - signals["x2d"][:N]
+            energy[:, slot] += np.einsum("ij,ij->i", difference, difference) * dt
+            total[:, slot] += difference
+            count[slot] += 1
+
+    runs = simulate_batch(law, barriers, both, device, duration, dt=dt, nudge=nudge,
+                          pushed=np.arange(2 * N) >= N, observe=observe,
+                          loops=np.concatenate([streams, streams]),
+                          **options)  # type: ignore[arg-type]
+    cumulative = np.cumsum(energy, axis=1)
+    # The energy about each window's mean: a lasting offset (the UAV displaced for good,
+    # so the obstacle's force differs for good) is not an instability, an oscillation or
+    # a growth is.
+    mean_sq = np.einsum("nwj,nwj->nw", total, total) / np.maximum(count, 1.0)
+    swing = np.maximum(energy - mean_sq * dt, 0.0)
+    first, last = swing[:, 1], swing[:, -1]
+    # A last window of round-off (1e-9 of the whole response) is no response at all.
+    lasting = (last >= growth_tol * first) & (last > 1e-9 * cumulative[:, -1])
+    return ProbeResult(
+        runs=runs, nudge_energy=nudge.energy,
+        horizons_s=np.asarray(end + np.arange(windows + 1) * window_s, dtype=np.float64),
+        response_energy=cumulative,
+        empirical_gain=np.sqrt(cumulative[:, -1] / nudge.energy),
+        diverging=lasting | ~np.isfinite(last),
+        collided=runs.collided[:N] | runs.collided[N:], small_gain=runs.small_gain[:N])
+

@@ -97,11 +97,14 @@ def _plan_segment(index, k, a, plan, low, rise):  # pragma: no cover - compiled
 @njit(cache=True, error_model="numpy", parallel=True)
 def advance(tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_rate, seg_gain, seg_slope,
             period_ticks, phi, gamma, stiffness, reaction, delay, plan, limit, segment,
-            easing):  # pragma: no cover - compiled
+            easing, nudge, pushed):  # pragma: no cover - compiled
     """Advance every loop ``segment.size`` servo ticks from tick ``tick0`` (see the module).
 
     ``segment``/``easing`` are the plan segment and its smoothstep easing at each tick
-    (:func:`~safeteleop.loop.operator.smoothstep_weights`), the same for every loop.
+    (:func:`~safeteleop.loop.operator.smoothstep_weights`), the same for every loop;
+    ``nudge`` is a push on the stylus at every tick (:meth:`Nudge.ticks
+    <safeteleop.loop.operator.Nudge.ticks>`, its last row zero), felt by the loops whose
+    ``pushed`` is 1 (0: not).
     Each chunk's loops are split in two: those whose three device-output segments are
     all constant take the held-force loop, the others the shaped one.
     """
@@ -132,17 +135,19 @@ def advance(tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_rate, seg_gain
         if n_held:
             _loops_held(held[:n_held], tick0, h, P, V, U, D, Ddot, seg_start, seg_delta,
                         seg_rate, seg_gain, seg_slope, period_ticks, phi, gamma, stiffness,
-                        reaction, delay, plan, limit, segment, easing, felt_slot)
+                        reaction, delay, plan, limit, segment, easing, felt_slot, nudge,
+                        pushed)
         if n_shaped:
             _loops_shaped(shaped[:n_shaped], tick0, h, P, V, U, D, Ddot, seg_start,
                           seg_delta, seg_rate, seg_gain, seg_slope, period_ticks, phi, gamma,
-                          stiffness, reaction, delay, plan, limit, segment, easing, felt_slot)
+                          stiffness, reaction, delay, plan, limit, segment, easing, felt_slot,
+                          nudge, pushed)
 
 
 @njit(cache=True, error_model="numpy")
 def _loops_held(index, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_rate, seg_gain,
                 seg_slope, period_ticks, phi, gamma, stiffness, reaction, delay, plan, limit,
-                segment, easing, felt_slot):  # pragma: no cover - compiled
+                segment, easing, felt_slot, nudge, pushed):  # pragma: no cover - compiled
     """Loops ``index`` whose device forces are constant over their segments."""
     m = P.shape[1]
     H = seg_start.shape[0]
@@ -159,6 +164,10 @@ def _loops_held(index, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_rat
     rise = np.empty(size)
     first, switch, stiff, react, f00, f01, f10, f11, g0, g1 = _hands(
         index, tick0, period_ticks, delay, stiffness, reaction, phi, gamma)
+    push = np.empty(size)
+    for i in range(size):
+        push[i] = pushed[index[i]]
+    last = nudge.shape[0] - 1
     for a in range(m):
         for i in range(size):
             n = index[i]
@@ -182,27 +191,35 @@ def _loops_held(index, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_rat
             if k != current:  # a new plan segment: load its end points
                 _plan_segment(index, k, a, plan, low, rise)
                 current = k
+            now = nudge[min(tick0 + j, last), a]
             for i in range(size):
                 p[i], v[i] = integrate(p[i], v[i], u[i], h)  # the plant under the held u_ref
                 # Values loaded first, so that the choice is a select and the loop vectorises.
                 early, late = before[i], after[i]
-                delayed = early if j < switch[i] else (late if first[i] + j >= 0 else 0.0)
+                then = first[i] + j
+                pushed_then = nudge[min(max(then, 0), last), a]
+                delayed = early if j < switch[i] else (late if then >= 0 else 0.0)
+                delayed = delayed + push[i] * (pushed_then if then >= 0 else 0.0)
                 d[i], d_dot[i] = hand_step(d[i], d_dot[i], low[i] + rise[i] * ease, delayed,
-                                           felt[i], stiff[i], react[i], f00[i], f01[i],
-                                           f10[i], f11[i], g0[i], g1[i], lim)
+                                           felt[i] + push[i] * now, stiff[i], react[i], f00[i],
+                                           f01[i], f10[i], f11[i], g0[i], g1[i], lim)
         _store(index, a, P, V, D, Ddot, p, v, d, d_dot)
 
 
 @njit(cache=True, error_model="numpy")
 def _loops_shaped(index, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_rate, seg_gain,
                   seg_slope, period_ticks, phi, gamma, stiffness, reaction, delay, plan, limit,
-                  segment, easing, felt_slot):  # pragma: no cover - compiled
+                  segment, easing, felt_slot, nudge, pushed):  # pragma: no cover - compiled
     """Loops ``index`` with a force still moving (rate limit or ramp at work)."""
     m = P.shape[1]
     H = seg_start.shape[0]
     size = index.shape[0]
     first, switch, stiff, react, f00, f01, f10, f11, g0, g1 = _hands(
         index, tick0, period_ticks, delay, stiffness, reaction, phi, gamma)
+    push = np.empty(size)
+    for i in range(size):
+        push[i] = pushed[index[i]]
+    last = nudge.shape[0] - 1
     offset = np.empty(size)
     b_valid = np.empty(size, dtype=np.bool_)
     b_slot = np.empty(size, dtype=np.int64)
@@ -266,10 +283,11 @@ def _loops_shaped(index, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_r
                 _plan_segment(index, k, a, plan, low, rise)
                 current = k
             clock = j + 1.0
+            now = nudge[min(tick0 + j, last), a]
             for i in range(size):
                 p[i], v[i] = integrate(p[i], v[i], u[i], h)  # the plant under the held u_ref
                 felt = segment_value(f_start[i], f_delta[i], clock, f_rate[i], f_gain[i],
-                                     f_slope[i])
+                                     f_slope[i]) + push[i] * now
                 # Both reaction spans' values, then a select: the loop vectorises.
                 early = j < switch[i]
                 past = offset[i] + clock if early else clock - switch[i]
@@ -278,8 +296,11 @@ def _loops_shaped(index, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_r
                 span_after = segment_value(a_start[i], a_delta[i], past, a_rate[i],
                                            a_gain[i], a_slope[i])
                 valid = b_valid[i]
+                then = first[i] + j
+                pushed_then = nudge[min(max(then, 0), last), a]
                 delayed = (span_before if valid else 0.0) if early else (
-                    span_after if first[i] + j >= 0 else 0.0)
+                    span_after if then >= 0 else 0.0)
+                delayed = delayed + push[i] * (pushed_then if then >= 0 else 0.0)
                 d[i], d_dot[i] = hand_step(d[i], d_dot[i], low[i] + rise[i] * ease, delayed,
                                            felt, stiff[i], react[i], f00[i], f01[i], f10[i],
                                            f11[i], g0[i], g1[i], lim)

@@ -403,6 +403,52 @@ def smoothstep_plan(t: ArrayLike, times: FloatArray, keyframes: FloatArray) -> F
     return start + (keyframes[index + 1] - start) * ease[..., None]
 
 
+@dataclass(frozen=True)
+class Nudge:
+    """A finite-energy push on the stylus: a half-sine force added to what the hand feels.
+
+    The stability probe's excitation (:func:`~safeteleop.loop.batch.stability_probe`):
+    it enters the loop where the device force does, so the hand feels it and reacts to it
+    as to the cue, and the loop's response to it is what the small-gain condition bounds.
+
+    Parameters
+    ----------
+    start_s : float
+        Onset, s (>= 0).
+    duration_s : float
+        Length, s, > 0.
+    force_n : tuple of float
+        Peak force ``(m,)``, N.
+    """
+
+    start_s: float
+    duration_s: float
+    force_n: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        validation.number("start_s", self.start_s, 0.0, maximum=1e6)
+        validation.number("duration_s", self.duration_s, 0.0, strict=True, maximum=1e6)
+        validation.vectors("force_n", self.force_n)
+
+    @property
+    def energy(self) -> float:
+        """``∫‖w‖² dt = ‖force‖² duration / 2``, N² s."""
+        return float(np.sum(np.square(self.force_n))) * self.duration_s / 2.0
+
+    def ticks(self, period: float) -> FloatArray:
+        """Return the force at every servo tick ``k · period`` until it ends, then a zero row.
+
+        Both loops read these samples (the batch's kernel and
+        :class:`SimulatedOperator`), so they feel the same numbers.
+        """
+        count = int(np.ceil((self.start_s + self.duration_s) / period)) + 1
+        phase = (np.arange(count) * period - self.start_s) / self.duration_s
+        inside = (phase >= 0.0) & (phase <= 1.0)
+        shape = np.where(inside, np.sin(np.pi * np.clip(phase, 0.0, 1.0)), 0.0)
+        samples = shape[:, None] * np.asarray(self.force_n, dtype=np.float64)
+        return np.vstack([samples, np.zeros((1, samples.shape[1]))])
+
+
 class SimulatedOperator:
     """The operator as a device-rate dynamical system: force in, stylus displacement out.
 
@@ -414,13 +460,16 @@ class SimulatedOperator:
         The intention ``d_plan(t)``.
     device : DeviceProfile
         The device (servo period, workspace).
+    nudge : Nudge, optional
+        A push on the stylus, felt with the device's force.
     """
 
     def __init__(self, model: OperatorModel, plan: IntentionPlan,
-                 device: DeviceProfile) -> None:
+                 device: DeviceProfile, nudge: Nudge | None = None) -> None:
         self.model = model
         self.plan = plan
         self.device = device
+        self.nudge = nudge
         self.dim = plan.dim
         self.period = device.servo_period
         self._limit = device.workspace(self.dim)
@@ -431,6 +480,10 @@ class SimulatedOperator:
         # The plan sampled once at the device rate (held after its last keyframe).
         ticks = np.arange(int(np.ceil(plan.times[-1] / self.period)) + 2) * self.period
         self._plan_ticks = plan(ticks)
+        if nudge is not None and len(nudge.force_n) != self.dim:
+            raise ValueError(f"nudge.force_n must have {self.dim} entries, got "
+                             f"{len(nudge.force_n)}")
+        self._nudge_ticks = nudge.ticks(self.period) if nudge is not None else None
         self.reset()
 
     def reset(self) -> None:
@@ -455,6 +508,9 @@ class SimulatedOperator:
         numpy.ndarray
             Stylus displacement after the period, m.
         """
+        if self._nudge_ticks is not None:  # pushed: felt with the device's force
+            force_n = force_n + self._nudge_ticks[min(self._tick,
+                                                      self._nudge_ticks.shape[0] - 1)]
         self._felt[self._head] = force_n
         delayed = self._felt[(self._head + 1) % self._felt.shape[0]]
         self._head = (self._head + 1) % self._felt.shape[0]

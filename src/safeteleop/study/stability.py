@@ -1,0 +1,192 @@
+r"""Where the loop loses stability: the measured critical small-gain number of a law.
+
+The small-gain theorem says the person–device–UAV loop is stable when
+``c_F γ_h / k < 1`` (a sufficient condition). :func:`critical_number` measures where it
+actually stops being stable: one hand (the scenario's, by default the paper's), held
+pushes against the obstacle, ``c_F`` spread so that the small-gain numbers cover an
+interval, each operator probed with a push on the stylus once the force is saturated
+(:func:`~safeteleop.loop.batch.stability_probe`), and the number at which half the
+responses last, with a bootstrap interval.
+
+The saturated push is the regime the condition is about: the projection renders
+``F = x2d/k`` against the push, the loop is the linear one the small-gain number
+bounds. On the point plant the push reaches it only once the UAV is past the wall
+(the person keeps authority; every run collides), so these runs are not encounters and
+say nothing about collisions: they measure the loop's gain margin.
+
+Run as ``python -m safeteleop.study.stability`` for the paper's hand.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from safeteleop import validation
+from safeteleop.config.scenario import Scenario, load_scenario
+from safeteleop.law.registry import L2Law, Law
+from safeteleop.law.storage import EnergyRate
+from safeteleop.loop.batch import ProbeResult, stability_probe
+from safeteleop.loop.operator import Nudge
+from safeteleop.loop.population import OperatorPopulation, sample_population
+from safeteleop.validation import FloatArray
+
+#: The probe's flight: held pushes of 24 s, pushed at 14 s (the force saturated by then).
+DURATION_S = 24.0
+NUDGE = Nudge(14.0, 0.3, (0.0, -0.5))
+
+
+@dataclass(frozen=True)
+class CriticalNumber:
+    """A measured critical small-gain number.
+
+    Attributes
+    ----------
+    estimate : float
+        The small-gain number at which half the probed loops' responses last.
+    low, high : float
+        Its 95 % bootstrap interval.
+    numbers : numpy.ndarray
+        Each probed operator's small-gain number.
+    probe : ProbeResult
+        The probe.
+    """
+
+    estimate: float
+    low: float
+    high: float
+    numbers: FloatArray
+    probe: ProbeResult
+
+
+def one_hand(scenario: Scenario, numbers: FloatArray, k: float, seed: int = 7,
+             duration: float = DURATION_S) -> OperatorPopulation:
+    """Held pushes by the scenario's hand, with ``c_F`` set for each small-gain number."""
+    N = len(numbers)
+    base = sample_population(N, seed, device=scenario.device, duration=duration,
+                             profile="held_push")
+    hand = scenario.operator
+    population = dataclasses.replace(
+        base, mass_kg=np.full(N, hand.mass_kg),
+        damping_ns_per_m=np.full(N, hand.damping_ns_per_m),
+        stiffness_n_per_m=np.full(N, hand.stiffness_n_per_m),
+        reaction_gain_m_per_n=np.full(N, hand.reaction_gain_m_per_n),
+        reaction_delay_s=np.full(N, hand.reaction_delay_s))
+    gamma = hand.l2_gain(scenario.device)
+    return dataclasses.replace(population, force_scale=np.asarray(numbers) * k / gamma)
+
+
+def half_crossing(numbers: FloatArray, lasting: np.ndarray, width: int) -> float:
+    """Return the smallest number where the running share of lasting responses is 1/2."""
+    order = np.argsort(numbers)
+    share = np.convolve(lasting[order].astype(float), np.ones(width) / width, mode="same")
+    above = np.flatnonzero(share >= 0.5)
+    return float(numbers[order][above[0]]) if above.size else float("nan")
+
+
+def critical_number(law: Law, scenario: Scenario | None = None, *, low: float = 0.85,
+                    high: float = 1.15, size: int = 2000, seed: int = 7,
+                    resamples: int = 400) -> CriticalNumber:
+    """Measure ``law``'s critical small-gain number on the scenario's hand.
+
+    Parameters
+    ----------
+    law : Law
+        A law with a guarantee (its ``k`` sets ``c_F`` for each number).
+    scenario : Scenario, optional
+        The hand, device and obstacle (default: the paper's).
+    low, high : float
+        The interval of small-gain numbers probed.
+    size : int
+        Operators probed, spread evenly over the interval.
+    seed : int
+        Seed of their pushes' plans.
+    resamples : int
+        Bootstrap resamples of the interval.
+
+    Returns
+    -------
+    CriticalNumber
+        The estimate and its interval.
+    """
+    validation.number("low", low, 0.0, strict=True)
+    validation.number("high", high, low, strict=True)
+    if size < 100:
+        raise ValueError(f"size must be >= 100 (a running share of 5 % of them), got {size}")
+    scenario = scenario or load_scenario()
+    numbers = np.linspace(low, high, size)
+    probe = stability_probe(law, scenario.barriers, one_hand(scenario, numbers, law.k, seed),
+                            scenario.device, DURATION_S, nudge=NUDGE, dt=scenario.dt,
+                            K=scenario.K, start_position=scenario.start_position)
+    width = max(5, size // 20) | 1
+    estimate = half_crossing(numbers, probe.diverging, width)
+    rng = np.random.default_rng(seed)
+    boot = [half_crossing(numbers[pick], probe.diverging[pick], width)
+            for pick in (rng.integers(0, size, size) for _ in range(resamples))]
+    lower, upper = np.nanpercentile(boot, [2.5, 97.5])
+    return CriticalNumber(estimate, float(lower), float(upper), numbers, probe)
+
+
+def linear_critical_number(scenario: Scenario | None = None, points: int = 100_001) -> float:
+    """Return the critical small-gain number of the linearised saturated loop (Nyquist).
+
+    In the saturated push the L2 projection renders ``F = −r F_ref/‖F_ref‖`` with
+    ``r = √((‖x2d‖² + ‖v‖²)/2)/k`` (both rates, ``E_max = 0``, ``k_v = dt/(2k)``); about a
+    steady push, with the deadbeat plant's ``v_i = x2d_{i−1}``, its change is
+    ``ΔF_i = −(Δx2d_i + Δx2d_{i−1})/(2k)``, held over the period. The hand turns the
+    device force ``c_F F`` into a displacement through ``M d̈ + B ḋ + K_h d = f + K_h G_v
+    f(t − τ)`` (its ZOH discretisation at the control period, ``τ`` a whole number of
+    periods or rounded to one), and ``x2d = G d``. The loop ``1 + c_F P(z) = 0`` with
+    ``P = G (1 + z⁻¹) H(z) (1 + K_h G_v z^{−τ/dt}) / (2k)`` (``H`` strictly proper: a
+    force held over period ``i`` moves ``x2d_{i+1}``) loses stability at the
+    smallest ``c_F`` where ``c_F P`` reaches −1 on the unit circle; returned as
+    ``c_F γ_h / k``, which does not depend on ``k``.
+    """
+    from scipy import signal
+
+    scenario = scenario or load_scenario()
+    hand, device, dt = scenario.operator, scenario.device, scenario.dt
+    A = np.array([[0.0, 1.0], [-hand.stiffness_n_per_m / hand.mass_kg,
+                               -hand.damping_ns_per_m / hand.mass_kg]])
+    B = np.array([[0.0], [1.0 / hand.mass_kg]])
+    Ad, Bd, _, _, _ = signal.cont2discrete((A, B, np.eye(2), np.zeros((2, 1))), dt, "zoh")
+    theta = np.linspace(1e-6, np.pi, points)
+    z = np.exp(1j * theta)
+    resolvent = np.linalg.inv(z[:, None, None] * np.eye(2) - Ad)  # (zI − A_d)⁻¹
+    H = (resolvent @ Bd)[:, 0, 0]                                  # force → d, m/N
+    lag = round(hand.reaction_delay_s / dt)
+    reaction = 1.0 + hand.stiffness_n_per_m * hand.reaction_gain_m_per_n * z**-lag
+    P = device.velocity_gain * (1.0 + 1.0 / z) * H * reaction / 2.0  # times c_F/k
+    flips = np.flatnonzero((np.sign(P.imag[:-1]) != np.sign(P.imag[1:]))
+                           & (P.real[:-1] < 0.0))
+    if not flips.size:
+        return float("inf")
+    scale = min(-1.0 / P.real[i] for i in flips)  # c_F / k at the first encirclement
+    return float(scale * hand.l2_gain(device))
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Print the paper's hand's critical numbers for L2 laws (``--k``, both rates)."""
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--k", type=float, nargs="+", default=[1.0],
+                        help="gain parameters of the L2 laws (default 1)")
+    parser.add_argument("--size", type=int, default=2000, help="operators per law")
+    args = parser.parse_args(argv)
+    print(f"small-gain theorem: 1 (sufficient); linearised saturated loop (Nyquist): "
+          f"{linear_critical_number():.3f}")
+    for k in args.k:
+        for rate in (EnergyRate.SAMPLED, EnergyRate.PAPER):
+            law = L2Law(k=k, E_max=0.0, energy_rate=rate)
+            found = critical_number(law, size=args.size)
+            inside = found.numbers < 0.95
+            print(f"{law.label}: critical small-gain number {found.estimate:.3f} "
+                  f"(95 % {found.low:.3f}–{found.high:.3f}); lasting responses below "
+                  f"0.95: {found.probe.diverging[inside].mean():.1%}, above 1.05: "
+                  f"{found.probe.diverging[found.numbers > 1.05].mean():.1%}")
+
+
+if __name__ == "__main__":
+    main()
