@@ -34,6 +34,7 @@ def test_the_shipped_study_loads():
     assert "raw CBF" in labels and "L2 k=1 E_max=0.05 sampled" in labels
     assert {"risk_field", "time_to_collision", "saturation"} <= set(labels)
     assert [s.name for s in config.scenes] == ["paper_wall", "wall_pole_sphere"]
+    assert config.probe is not None and config.probe.fits(config.duration)
     assert config.size * len(config.profiles) * sum(
         c.law.method.value == "l2" for c in config.conditions) >= 10_000
 
@@ -173,3 +174,51 @@ def test_the_terminal_gets_a_summary_and_the_report_its_file(tmp_path):
     assert report.splitlines()[0] in result.stdout                # the title is said
     assert "in this process" in out                               # too small for a cluster
     assert "report.md" in out
+
+
+PROBED = TINY.replace("duration = 4.0", "duration = 9.0") + """
+[probe]
+start_s = 5.0
+force_n = 0.4
+"""
+
+
+def test_a_probed_sweep_flies_every_run_twice_and_keeps_the_quiet_ones_metrics(tmp_path):
+    from safeteleop.study.report import write_report
+
+    path = tmp_path / "probed.toml"
+    path.write_text(PROBED)
+    config = load_sweep(path)
+    assert config.probe is not None and config.probe.force_n == 0.4
+    probed = run_sweep(config, local=True)
+    quiet = run_sweep(load_sweep(_without_probe(tmp_path)), local=True)
+    n = len(quiet["bounded"])
+    for name in ("empirical_gain", "lasting", "linear_boundary", "probe_collided"):
+        assert probed[name].shape == (n,)
+    for name in quiet:  # the pushed flights change nothing of the quiet ones' metrics
+        np.testing.assert_array_equal(probed[name], quiet[name])
+    assert np.all(probed["empirical_gain"] >= 0) and np.all(probed["linear_boundary"] > 1.0)
+    report = write_report(config, probed, tmp_path, 1.0)
+    assert "## Responses to a push: the stability probe" in report
+    assert "0.4 N half-sine" in report
+    # A shorter flight drops the probe that no longer fits, rather than failing.
+    assert shortened(config, 10, duration=4.0).probe is None
+    assert shortened(config, 10).probe == config.probe
+
+
+def _without_probe(tmp_path):
+    path = tmp_path / "quiet.toml"
+    path.write_text(PROBED.split("[probe]")[0])
+    return path
+
+
+@pytest.mark.parametrize(("change", "match"), [
+    (("start_s = 5.0", "start_s = 8.0"), r"probe.start_s.*two windows"),
+    (("force_n = 0.4", "force_n = -1.0"), "probe.force_n"),
+    (("force_n = 0.4", "force_n = 0.4\nkick = 1"), "unknown field"),
+])
+def test_malformed_probes_are_rejected(tmp_path, change, match):
+    path = tmp_path / "bad.toml"
+    path.write_text(PROBED.replace(*change))
+    with pytest.raises(ScenarioError, match=match):
+        load_sweep(path)

@@ -45,6 +45,26 @@ class Scene:
 
 
 @dataclass(frozen=True)
+class ProbeSpec:
+    """The ``[probe]`` of a sweep: every run is flown twice, once pushed on the stylus.
+
+    The push (:class:`~safeteleop.loop.operator.Nudge`) is a half-sine of ``force_n`` N
+    away from the scene's first obstacle, from ``start_s`` for ``duration_s``; the
+    response is judged over windows of ``window_s``
+    (:func:`~safeteleop.loop.batch.stability_probe`).
+    """
+
+    start_s: float = 14.0
+    duration_s: float = 0.3
+    force_n: float = 0.5
+    window_s: float = 1.0
+
+    def fits(self, duration: float) -> bool:
+        """Whether a flight of ``duration`` s has two windows after the push."""
+        return self.start_s + self.duration_s + 2 * self.window_s <= duration + 1e-9
+
+
+@dataclass(frozen=True)
 class SweepTask:
     """One unit of work: a chunk of one group's operators. Pure data (picklable)."""
 
@@ -59,6 +79,7 @@ class SweepTask:
     scenario: Scenario = field(repr=False)
     ranges: tuple[tuple[str, tuple[float, float]], ...] = ()
     channel: ChannelModel = field(default_factory=ChannelModel)
+    probe: ProbeSpec | None = None
 
 
 @dataclass(frozen=True)
@@ -78,6 +99,7 @@ class SweepConfig:
     dts: tuple[float, ...]
     scenes: tuple[Scene, ...]
     channels: tuple[ChannelModel, ...] = (ChannelModel(),)
+    probe: ProbeSpec | None = None
 
     def tasks(self) -> list[SweepTask]:
         """Return every task of the sweep, in a fixed order.
@@ -94,7 +116,8 @@ class SweepConfig:
             for index in range(chunks):
                 size = min(self.chunk, self.size - index * self.chunk)
                 tasks.append(SweepTask(scene, profile, condition, dt, self.seed, index, size,
-                                       self.duration, self.scenario, self.ranges, channel))
+                                       self.duration, self.scenario, self.ranges, channel,
+                                       self.probe))
         return tasks
 
 
@@ -176,6 +199,7 @@ def load_sweep(path: str | Path | None = None) -> SweepConfig:
             table.finish()
             scenes.append(Scene(scene_name, barriers))
     channels = _channels(top.table("channel", optional=True), scenario.channel)
+    probe = _probe(top.table("probe", optional=True), duration)
     top.finish()
     for condition, dt in itertools.product(conditions, dts):
         try:
@@ -185,7 +209,26 @@ def load_sweep(path: str | Path | None = None) -> SweepConfig:
                                 f"{error}") from None
     return SweepConfig(name, source, scenario, duration, seed, size, chunk, tuple(profiles),
                        tuple(ranges), conditions, tuple(float(d) for d in dts), tuple(scenes),
-                       channels)
+                       channels, probe)
+
+
+def _probe(table: Table | None, duration: float) -> ProbeSpec | None:
+    """Return the ``[probe]`` table, checked to fit in the flight (None: no probe)."""
+    if table is None:
+        return None
+    spec = ProbeSpec(
+        start_s=table.number("start_s", ProbeSpec.start_s, minimum=0.0, maximum=3600.0),
+        duration_s=table.number("duration_s", ProbeSpec.duration_s, minimum=0.0, strict=True,
+                                maximum=60.0),
+        force_n=table.number("force_n", ProbeSpec.force_n, minimum=0.0, strict=True,
+                             maximum=100.0),
+        window_s=table.number("window_s", ProbeSpec.window_s, minimum=0.0, strict=True,
+                              maximum=60.0))
+    table.finish()
+    if not spec.fits(duration):
+        table.fail("probe.start_s", f"a push that ends two windows before the flight's end "
+                   f"({duration:g} s)", spec.start_s)
+    return spec
 
 
 def _channels(table: Table | None, base: ChannelModel) -> tuple[ChannelModel, ...]:
@@ -217,12 +260,14 @@ def shortened(config: SweepConfig, size: int, duration: float | None = None) -> 
     size : int
         Operators per group.
     duration : float, optional
-        Flight length, s.
+        Flight length, s (a probe that no longer fits in it is dropped).
 
     Returns
     -------
     SweepConfig
         A copy.
     """
-    return replace(config, size=size, chunk=min(config.chunk, size),
-                   duration=duration or config.duration)
+    flight = duration or config.duration
+    probe = config.probe if config.probe is not None and config.probe.fits(flight) else None
+    return replace(config, size=size, chunk=min(config.chunk, size), duration=flight,
+                   probe=probe)

@@ -26,7 +26,7 @@ is *bounded* when it is neither.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -191,6 +191,14 @@ class BatchResult:
     def bounded(self) -> np.ndarray:
         """Neither unbounded nor oscillating."""
         return ~(self.unbounded | self.oscillating)
+
+    def select(self, index: np.ndarray) -> BatchResult:
+        """Return the result of loops ``index`` (the recorded trajectories as they are)."""
+        N = self.force_energy.shape[0]
+        picked = {spec.name: value[index] if isinstance(value, np.ndarray)
+                  and value.shape[:1] == (N,) else value
+                  for spec in fields(self) for value in (getattr(self, spec.name),)}
+        return BatchResult(**picked)
 
 
 class _Hands:

@@ -127,6 +127,8 @@ def write_report(config: SweepConfig, columns: dict[str, np.ndarray], out: Path,
             "Near the limit (0.9–1) the small-gain theorem still bounds the loop's L2 gain, "
             "but an oscillation can decay too slowly to fade within the flight, so the "
             "finite-time criterion may flag it.", ""]
+    if "lasting" in columns:
+        text += probe_report(config, columns, base)
     if rates:
         text += ["## The L2 inequality: paper rate against sampled rate", "",
                  _table(rates, ("energy_rate", "runs", "violated", "bounded")), ""]
@@ -247,4 +249,77 @@ def network_report(config: SweepConfig, columns: dict[str, np.ndarray], out: Pat
             "holds by construction; this is what the table measures. *paused*: fraction of "
             "control steps in the safe state (or waiting for the first state).", ""]
 
+
+def probe_report(config: SweepConfig, columns: dict[str, np.ndarray],
+                 base: np.ndarray) -> list[str]:
+    """Return the ``[probe]`` section: lasting responses to a push, by small-gain number.
+
+    Per profile and guaranteed law: the share of runs whose response to the push lasts,
+    below the small-gain theorem's 1, between 1 and the run's own linearised boundary
+    (:func:`~safeteleop.study.stability.linear_boundaries`, the hand's Nyquist number)
+    and beyond it; the measured critical number (where half the responses last, with a
+    bootstrap interval) beside the hands' median linear boundary; and the median
+    empirical gain of the runs inside the condition. Runs whose airframe went into an
+    obstacle (in either flight) are counted apart.
+    """
+    from safeteleop.study.stability import half_crossing
+
+    assert config.probe is not None
+    probe = config.probe
+    number, boundary = columns["small_gain_number"], columns["linear_boundary"]
+    rows = []
+    rng = np.random.default_rng(0)
+    for profile in config.profiles:
+        for condition in config.conditions:
+            group = base & (columns["profile"] == profile) & (
+                columns["condition"] == condition.label)
+            if not group.any() or not condition.law.guaranteed:
+                continue
+            lasting = columns["lasting"]
+            cells: dict[str, Any] = {"profile": profile, "condition": condition.label,
+                                     "runs": int(group.sum()),
+                                     "collided": float(columns["probe_collided"][group].mean())}
+            for name, band in (("lasting, < 1", number < 1.0),
+                               ("lasting, 1 to the linear boundary",
+                                (number >= 1.0) & (number < boundary)),
+                               ("lasting, beyond it", number >= boundary)):
+                inside = group & band
+                cells[name] = (f"{lasting[inside].mean():.1%} of {int(inside.sum())}"
+                               if inside.any() else "—")
+            x, y = number[group], lasting[group]
+            width = max(5, x.size // 20) | 1
+            estimate = half_crossing(x, y, width)
+            boot = [half_crossing(x[pick], y[pick], width)
+                    for pick in (rng.integers(0, x.size, x.size) for _ in range(200))]
+            low, high = (np.nanpercentile(boot, [2.5, 97.5]) if np.isfinite(boot).any()
+                         else (np.nan, np.nan))
+            cells["measured critical number"] = (
+                f"{estimate:.2f} ({low:.2f}–{high:.2f})" if np.isfinite(estimate) else "none")
+            cells["median linear boundary"] = f"{np.median(boundary[group]):.2f}"
+            inside = group & (number < 1.0)
+            cells["median gain, < 1"] = (f"{np.median(columns['empirical_gain'][inside]):.2f}"
+                                         if inside.any() else "—")
+            rows.append(cells)
+    names = ("profile", "condition", "runs", "lasting, < 1",
+             "lasting, 1 to the linear boundary", "lasting, beyond it",
+             "measured critical number", "median linear boundary", "median gain, < 1",
+             "collided")
+    return ["## Responses to a push: the stability probe", "",
+            "Every run is flown twice, the same in all but a push on the stylus "
+            f"({probe.force_n:g} N half-sine away from the obstacle, {probe.start_s:g}–"
+            f"{probe.start_s + probe.duration_s:g} s); the difference of the two flights' "
+            "commands is the loop's response to the push. It *lasts* when its energy about "
+            f"its mean in the last {probe.window_s:g} s window is still a tenth of the first "
+            "window's after the push (no speed bound: it sees instability on every plant). "
+            "The *empirical gain* is √(response energy / push energy), (m/s)/N. The small-gain "
+            "theorem guarantees stability below 1; each run's *linear boundary* is the "
+            "Nyquist number of its hand's linearised saturated loop "
+            "(`safeteleop.study.stability.linear_boundaries`). The *measured critical number* "
+            "is where half the responses last (95 % bootstrap interval; none: fewer than half "
+            "last anywhere). The probe tests stability only where the loop is closed when "
+            "pushed: in a held push the L2 force is saturated, in approaches and retreats the "
+            "loop is mostly open (no force) and every response dies out. *Collided*: either "
+            "flight's airframe entered an obstacle (on the point plant the saturated push "
+            "is reached behind the wall: the person keeps authority).", "",
+            _table(rows, names), ""]
 

@@ -24,13 +24,15 @@ import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from safeteleop import validation
 from safeteleop.config.scenario import Scenario, load_scenario
 from safeteleop.law.registry import L2Law, Law
 from safeteleop.law.storage import EnergyRate
 from safeteleop.loop.batch import ProbeResult, stability_probe
-from safeteleop.loop.operator import Nudge
+from safeteleop.loop.device import DeviceProfile
+from safeteleop.loop.operator import GAIN_GRID, Nudge, expm_batch, peak_gains
 from safeteleop.loop.population import OperatorPopulation, sample_population
 from safeteleop.validation import FloatArray
 
@@ -130,42 +132,66 @@ def critical_number(law: Law, scenario: Scenario | None = None, *, low: float = 
     return CriticalNumber(estimate, float(lower), float(upper), numbers, probe)
 
 
-def linear_critical_number(scenario: Scenario | None = None, points: int = 100_001) -> float:
-    """Return the critical small-gain number of the linearised saturated loop (Nyquist).
+def linear_boundaries(mass_kg: ArrayLike, damping_ns_per_m: ArrayLike,
+                      stiffness_n_per_m: ArrayLike, reaction_gain_m_per_n: ArrayLike,
+                      reaction_delay_s: ArrayLike, device: DeviceProfile, dt: float,
+                      points: int = 1001) -> FloatArray:
+    """Return each hand's critical small-gain number of the linearised saturated loop.
 
     In the saturated push the L2 projection renders ``F = −r F_ref/‖F_ref‖`` with
     ``r = √((‖x2d‖² + ‖v‖²)/2)/k`` (both rates, ``E_max = 0``, ``k_v = dt/(2k)``); about a
     steady push, with the deadbeat plant's ``v_i = x2d_{i−1}``, its change is
     ``ΔF_i = −(Δx2d_i + Δx2d_{i−1})/(2k)``, held over the period. The hand turns the
     device force ``c_F F`` into a displacement through ``M d̈ + B ḋ + K_h d = f + K_h G_v
-    f(t − τ)`` (its ZOH discretisation at the control period, ``τ`` a whole number of
-    periods or rounded to one), and ``x2d = G d``. The loop ``1 + c_F P(z) = 0`` with
-    ``P = G (1 + z⁻¹) H(z) (1 + K_h G_v z^{−τ/dt}) / (2k)`` (``H`` strictly proper: a
-    force held over period ``i`` moves ``x2d_{i+1}``) loses stability at the
-    smallest ``c_F`` where ``c_F P`` reaches −1 on the unit circle; returned as
-    ``c_F γ_h / k``, which does not depend on ``k``.
+    f(t − τ)`` (its ZOH discretisation at the control period, ``τ`` rounded to whole
+    periods), and ``x2d = G d``. The loop ``1 + c_F P(z) = 0`` with ``P = G (1 + z⁻¹)
+    H(z) (1 + K_h G_v z^{−τ/dt}) / (2k)`` (``H`` strictly proper: a force held over period
+    ``i`` moves ``x2d_{i+1}``) loses stability at the smallest ``c_F`` where ``c_F P``
+    reaches −1 on the unit circle (a discrete Nyquist test, the crossings of the real
+    axis interpolated between ``points`` frequencies); returned as ``c_F γ_h / k``, which
+    does not depend on ``k`` (inf: it never does).
     """
-    from scipy import signal
-
-    scenario = scenario or load_scenario()
-    hand, device, dt = scenario.operator, scenario.device, scenario.dt
-    A = np.array([[0.0, 1.0], [-hand.stiffness_n_per_m / hand.mass_kg,
-                               -hand.damping_ns_per_m / hand.mass_kg]])
-    B = np.array([[0.0], [1.0 / hand.mass_kg]])
-    Ad, Bd, _, _, _ = signal.cont2discrete((A, B, np.eye(2), np.zeros((2, 1))), dt, "zoh")
+    mass, damping, stiffness, gain, delay = (np.atleast_1d(np.asarray(x, dtype=np.float64))
+                                             for x in (mass_kg, damping_ns_per_m,
+                                                       stiffness_n_per_m,
+                                                       reaction_gain_m_per_n,
+                                                       reaction_delay_s))
+    N = mass.shape[0]
+    # The exact ZOH over dt: exp([[A, B], [0, 0]] dt) = [[A_d, B_d], [0, 1]].
+    augmented = np.zeros((N, 3, 3))
+    augmented[:, 0, 1] = 1.0
+    augmented[:, 1, 0] = -stiffness / mass
+    augmented[:, 1, 1] = -damping / mass
+    augmented[:, 1, 2] = 1.0 / mass
+    exact = expm_batch(augmented * dt)
+    a, b, c, d = (exact[:, i, j][:, None] for i, j in ((0, 0), (0, 1), (1, 0), (1, 1)))
+    b0, b1 = exact[:, 0, 2][:, None], exact[:, 1, 2][:, None]
     theta = np.linspace(1e-6, np.pi, points)
-    z = np.exp(1j * theta)
-    resolvent = np.linalg.inv(z[:, None, None] * np.eye(2) - Ad)  # (zI − A_d)⁻¹
-    H = (resolvent @ Bd)[:, 0, 0]                                  # force → d, m/N
-    lag = round(hand.reaction_delay_s / dt)
-    reaction = 1.0 + hand.stiffness_n_per_m * hand.reaction_gain_m_per_n * z**-lag
-    P = device.velocity_gain * (1.0 + 1.0 / z) * H * reaction / 2.0  # times c_F/k
-    flips = np.flatnonzero((np.sign(P.imag[:-1]) != np.sign(P.imag[1:]))
-                           & (P.real[:-1] < 0.0))
-    if not flips.size:
-        return float("inf")
-    scale = min(-1.0 / P.real[i] for i in flips)  # c_F / k at the first encirclement
-    return float(scale * hand.l2_gain(device))
+    z = np.exp(1j * theta)[None, :]
+    # First row of (zI − A_d)⁻¹ B_d for the 2×2 A_d: the displacement's response.
+    H = ((z - d) * b0 + b * b1) / ((z - a) * (z - d) - b * c)
+    lag = np.rint(delay / dt)
+    reaction = 1.0 + (stiffness * gain)[:, None] * np.exp(-1j * np.outer(lag, theta))
+    P = device.velocity_gain * (1.0 + 1.0 / z) * H * reaction / 2.0  # times c_F / k
+    before, after = P[:, :-1], P[:, 1:]
+    # Where the imaginary part changes sign: the real part there, interpolated.
+    share = before.imag / np.where(before.imag == after.imag, 1.0, before.imag - after.imag)
+    real = before.real + (after.real - before.real) * share
+    crossing = (np.sign(before.imag) != np.sign(after.imag)) & (real < 0.0)
+    scale = np.where(crossing, -1.0 / np.where(crossing, real, -1.0), np.inf)
+    peaks = np.empty(N)
+    peak_gains(mass, damping, stiffness, gain, delay, GAIN_GRID, peaks)
+    return np.asarray(scale.min(axis=1) * device.velocity_gain * peaks, dtype=np.float64)
+
+
+def linear_critical_number(scenario: Scenario | None = None, points: int = 20_001) -> float:
+    """Return :func:`linear_boundaries` of the scenario's hand (the paper's: 1.060)."""
+    scenario = scenario or load_scenario()
+    hand = scenario.operator
+    return float(linear_boundaries(hand.mass_kg, hand.damping_ns_per_m,
+                                   hand.stiffness_n_per_m, hand.reaction_gain_m_per_n,
+                                   hand.reaction_delay_s, scenario.device, scenario.dt,
+                                   points)[0])
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -17,9 +17,10 @@ from pathlib import Path
 import numpy as np
 
 from safeteleop.config.sweep import SweepConfig, SweepTask
-from safeteleop.loop.batch import simulate_batch
-from safeteleop.loop.operator import small_gain_number
+from safeteleop.loop.batch import simulate_batch, stability_probe
+from safeteleop.loop.operator import Nudge, small_gain_number
 from safeteleop.loop.population import PROFILES, sample_population
+from safeteleop.study.stability import linear_boundaries
 
 
 def run_task(task: SweepTask) -> dict[str, np.ndarray]:
@@ -46,12 +47,27 @@ def run_task(task: SweepTask) -> dict[str, np.ndarray]:
                                    **dict(task.ranges))  # type: ignore[arg-type]
     # Packet fates are paired too: operator i of chunk c has the same stream in every group.
     law = task.condition.law
-    result = simulate_batch(law, task.scene.barriers, population, device, task.duration,
-                            dt=task.dt, K=scenario.K, start_position=scenario.start_position,
-                            start_velocity=scenario.start_velocity, channel=task.channel,
-                            faults=scenario.faults,
-                            loops=task.chunk * 10**7 + np.arange(task.size))
     n = task.size
+    flight = dict(dt=task.dt, K=scenario.K, start_position=scenario.start_position,
+                  start_velocity=scenario.start_velocity, channel=task.channel,
+                  faults=scenario.faults, loops=task.chunk * 10**7 + np.arange(n))
+    probed: dict[str, np.ndarray] = {}
+    if task.probe is None:
+        result = simulate_batch(law, task.scene.barriers, population, device, task.duration,
+                                **flight)  # type: ignore[arg-type]
+    else:  # every run twice, once pushed away from the obstacle; the quiet one's metrics
+        spec = task.probe
+        nudge = Nudge(spec.start_s, spec.duration_s, tuple(-spec.force_n * direction))
+        probe = stability_probe(law, task.scene.barriers, population, device, task.duration,
+                                nudge=nudge, window_s=spec.window_s,
+                                **flight)  # type: ignore[arg-type]
+        result = probe.runs.select(np.arange(n))
+        probed = {"empirical_gain": probe.empirical_gain, "lasting": probe.diverging,
+                  "probe_collided": probe.collided,
+                  "linear_boundary": linear_boundaries(
+                      population.mass_kg, population.damping_ns_per_m,
+                      population.stiffness_n_per_m, population.reaction_gain_m_per_n,
+                      population.reaction_delay_s, device, task.dt)}
     columns: dict[str, np.ndarray] = {
         "scene": np.full(n, task.scene.name), "profile": np.full(n, task.profile),
         "method": np.full(n, law.method.value),
@@ -75,6 +91,7 @@ def run_task(task: SweepTask) -> dict[str, np.ndarray]:
                  "collided", "rms_force_error", "oscillation", "unbounded", "oscillating",
                  "bounded"):
         columns[name] = np.asarray(getattr(result, name))
+    columns.update(probed)
     return columns
 
 
