@@ -216,9 +216,9 @@ class _Hands:
         self.D = self.plan[:, 0, :].copy()
         self.Ddot = np.zeros_like(self.D)
         self.limit = device.workspace(population.dim)
-        self.nudge = (nudge.ticks(servo) if nudge is not None
-                      else np.zeros((1, population.dim)))
-        self.pushed = pushed
+        # No push: None, for which the servo kernel is compiled without the push's code.
+        self.nudge = nudge.ticks(servo) if nudge is not None else None
+        self.pushed = pushed if nudge is not None else None
 
     def advance(self, tick0: int, ticks: int, P: FloatArray, V: FloatArray, u_ref: FloatArray,
                 output: _Output) -> None:

@@ -164,10 +164,12 @@ def _loops_held(index, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_rat
     rise = np.empty(size)
     first, switch, stiff, react, f00, f01, f10, f11, g0, g1 = _hands(
         index, tick0, period_ticks, delay, stiffness, reaction, phi, gamma)
-    push = np.empty(size)
-    for i in range(size):
-        push[i] = pushed[index[i]]
-    last = nudge.shape[0] - 1
+    push = np.zeros(size)
+    last = 0
+    if nudge is not None:  # (without a push this code is pruned when compiled)
+        for i in range(size):
+            push[i] = pushed[index[i]]
+        last = nudge.shape[0] - 1
     for a in range(m):
         for i in range(size):
             n = index[i]
@@ -191,10 +193,19 @@ def _loops_held(index, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_rat
             if k != current:  # a new plan segment: load its end points
                 _plan_segment(index, k, a, plan, low, rise)
                 current = k
+            if nudge is None:  # no push: this loop alone is compiled
+                for i in range(size):
+                    p[i], v[i] = integrate(p[i], v[i], u[i], h)  # the plant under held u_ref
+                    # Values loaded first: the choice is a select and the loop vectorises.
+                    early, late = before[i], after[i]
+                    delayed = early if j < switch[i] else (late if first[i] + j >= 0 else 0.0)
+                    d[i], d_dot[i] = hand_step(d[i], d_dot[i], low[i] + rise[i] * ease,
+                                               delayed, felt[i], stiff[i], react[i], f00[i],
+                                               f01[i], f10[i], f11[i], g0[i], g1[i], lim)
+                continue
             now = nudge[min(tick0 + j, last), a]
-            for i in range(size):
-                p[i], v[i] = integrate(p[i], v[i], u[i], h)  # the plant under the held u_ref
-                # Values loaded first, so that the choice is a select and the loop vectorises.
+            for i in range(size):  # pushed: the push felt now and in the delayed reaction
+                p[i], v[i] = integrate(p[i], v[i], u[i], h)
                 early, late = before[i], after[i]
                 then = first[i] + j
                 pushed_then = nudge[min(max(then, 0), last), a]
@@ -204,6 +215,25 @@ def _loops_held(index, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_rat
                                            felt[i] + push[i] * now, stiff[i], react[i], f00[i],
                                            f01[i], f10[i], f11[i], g0[i], g1[i], lim)
         _store(index, a, P, V, D, Ddot, p, v, d, d_dot)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _shaped_forces(i, j, clock, offset, switch, first, b_valid, f_start, f_delta, f_rate,
+                   f_gain, f_slope, b_start, b_delta, b_rate, b_gain, b_slope, a_start,
+                   a_delta, a_rate, a_gain, a_slope):  # pragma: no cover - compiled
+    """Loop ``i``'s felt and delayed device force at tick ``j`` of a shaped period, N."""
+    felt = segment_value(f_start[i], f_delta[i], clock, f_rate[i], f_gain[i], f_slope[i])
+    # Both reaction spans' values, then a select: the loop vectorises.
+    early = j < switch[i]
+    past = offset[i] + clock if early else clock - switch[i]
+    span_before = segment_value(b_start[i], b_delta[i], past, b_rate[i], b_gain[i],
+                                b_slope[i])
+    span_after = segment_value(a_start[i], a_delta[i], past, a_rate[i], a_gain[i],
+                               a_slope[i])
+    valid = b_valid[i]
+    delayed = (span_before if valid else 0.0) if early else (
+        span_after if first[i] + j >= 0 else 0.0)
+    return felt, delayed
 
 
 @njit(cache=True, error_model="numpy")
@@ -216,10 +246,12 @@ def _loops_shaped(index, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_r
     size = index.shape[0]
     first, switch, stiff, react, f00, f01, f10, f11, g0, g1 = _hands(
         index, tick0, period_ticks, delay, stiffness, reaction, phi, gamma)
-    push = np.empty(size)
-    for i in range(size):
-        push[i] = pushed[index[i]]
-    last = nudge.shape[0] - 1
+    push = np.zeros(size)
+    last = 0
+    if nudge is not None:  # (without a push this code is pruned when compiled)
+        for i in range(size):
+            push[i] = pushed[index[i]]
+        last = nudge.shape[0] - 1
     offset = np.empty(size)
     b_valid = np.empty(size, dtype=np.bool_)
     b_slot = np.empty(size, dtype=np.int64)
@@ -283,27 +315,30 @@ def _loops_shaped(index, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_r
                 _plan_segment(index, k, a, plan, low, rise)
                 current = k
             clock = j + 1.0
+            if nudge is None:  # no push: a loop with nothing else, so that it vectorises
+                for i in range(size):
+                    p[i], v[i] = integrate(p[i], v[i], u[i], h)  # the plant under held u_ref
+                    felt, delayed = _shaped_forces(
+                        i, j, clock, offset, switch, first, b_valid, f_start, f_delta, f_rate,
+                        f_gain, f_slope, b_start, b_delta, b_rate, b_gain, b_slope, a_start,
+                        a_delta, a_rate, a_gain, a_slope)
+                    d[i], d_dot[i] = hand_step(d[i], d_dot[i], low[i] + rise[i] * ease,
+                                               delayed, felt, stiff[i], react[i], f00[i],
+                                               f01[i], f10[i], f11[i], g0[i], g1[i], lim)
+                continue
             now = nudge[min(tick0 + j, last), a]
-            for i in range(size):
-                p[i], v[i] = integrate(p[i], v[i], u[i], h)  # the plant under the held u_ref
-                felt = segment_value(f_start[i], f_delta[i], clock, f_rate[i], f_gain[i],
-                                     f_slope[i]) + push[i] * now
-                # Both reaction spans' values, then a select: the loop vectorises.
-                early = j < switch[i]
-                past = offset[i] + clock if early else clock - switch[i]
-                span_before = segment_value(b_start[i], b_delta[i], past, b_rate[i],
-                                            b_gain[i], b_slope[i])
-                span_after = segment_value(a_start[i], a_delta[i], past, a_rate[i],
-                                           a_gain[i], a_slope[i])
-                valid = b_valid[i]
+            for i in range(size):  # pushed: the push felt now and in the delayed reaction
+                p[i], v[i] = integrate(p[i], v[i], u[i], h)
+                felt, delayed = _shaped_forces(i, j, clock, offset, switch, first, b_valid,
+                                               f_start, f_delta, f_rate, f_gain, f_slope,
+                                               b_start, b_delta, b_rate, b_gain, b_slope,
+                                               a_start, a_delta, a_rate, a_gain, a_slope)
                 then = first[i] + j
                 pushed_then = nudge[min(max(then, 0), last), a]
-                delayed = (span_before if valid else 0.0) if early else (
-                    span_after if then >= 0 else 0.0)
                 delayed = delayed + push[i] * (pushed_then if then >= 0 else 0.0)
                 d[i], d_dot[i] = hand_step(d[i], d_dot[i], low[i] + rise[i] * ease, delayed,
-                                           felt, stiff[i], react[i], f00[i], f01[i], f10[i],
-                                           f11[i], g0[i], g1[i], lim)
+                                           felt + push[i] * now, stiff[i], react[i], f00[i],
+                                           f01[i], f10[i], f11[i], g0[i], g1[i], lim)
         _store(index, a, P, V, D, Ddot, p, v, d, d_dot)
 
 
