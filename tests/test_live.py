@@ -188,17 +188,21 @@ def test_a_gamepad_flies_the_uav_and_rumbles_with_the_force(tmp_path):
             return status(url)["fault"] == "" and status(url)["armed"]
 
         assert wait_for(armed, 20), status(url)
-        start = status(url)["p"][1]
+        now = status(url)
+        start = now["p"][1]
         d_forward = 0.0
         for _ in range(100):                     # stick forward: the stylus forward
             driver.execute_script("window.stick = [0, -1];")
             if armed():
-                d_forward = max(d_forward, status(url)["x2d"][1])
-                if status(url)["force_n"] > 0.15:
+                now = status(url)
+                d_forward = max(d_forward, now["x2d"][1])
+                # Near the wall (the step of the stick alone asks the CBF for a brief force:
+                # u_ref = x2d/dt is more acceleration than it allows 4 m from the wall).
+                if now["force_n"] > 0.15 and now["p"][1] > start + 1.0:
                     break
             time.sleep(0.2)
-        assert d_forward > 0.0 and status(url)["p"][1] > start + 1.0, status(url)
-        assert status(url)["force_n"] > 0.15, "no force near the wall"
+        assert d_forward > 0.0 and now["p"][1] > start + 1.0, now
+        assert now["force_n"] > 0.15, "no force near the wall"
         rumbles = driver.execute_script("return window.rumbles;")
         driver.execute_script("window.stick = [0, 0];")
     finally:
