@@ -63,6 +63,18 @@ def _hands(index, tick0, period_ticks, delay, stiffness, reaction, phi,
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def _pushes(index, nudge, pushed):  # pragma: no cover - compiled
+    """Which of loops ``index`` feel the push (1, else 0), and the push's last tick."""
+    push = np.zeros(index.shape[0])
+    last = 0
+    if nudge is not None:  # (without a push this code is pruned when compiled)
+        for i in range(index.shape[0]):
+            push[i] = pushed[index[i]]
+        last = nudge.shape[0] - 1
+    return push, last
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _load(index, a, P, V, U, D, Ddot, p, v, u, d, d_dot):  # pragma: no cover - compiled
     """Copy axis ``a`` of loops ``index``'s plants and hands into the working rows."""
     for i in range(index.shape[0]):
@@ -164,12 +176,7 @@ def _loops_held(index, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_rat
     rise = np.empty(size)
     first, switch, stiff, react, f00, f01, f10, f11, g0, g1 = _hands(
         index, tick0, period_ticks, delay, stiffness, reaction, phi, gamma)
-    push = np.zeros(size)
-    last = 0
-    if nudge is not None:  # (without a push this code is pruned when compiled)
-        for i in range(size):
-            push[i] = pushed[index[i]]
-        last = nudge.shape[0] - 1
+    push, last = _pushes(index, nudge, pushed)
     for a in range(m):
         for i in range(size):
             n = index[i]
@@ -246,12 +253,7 @@ def _loops_shaped(index, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_r
     size = index.shape[0]
     first, switch, stiff, react, f00, f01, f10, f11, g0, g1 = _hands(
         index, tick0, period_ticks, delay, stiffness, reaction, phi, gamma)
-    push = np.zeros(size)
-    last = 0
-    if nudge is not None:  # (without a push this code is pruned when compiled)
-        for i in range(size):
-            push[i] = pushed[index[i]]
-        last = nudge.shape[0] - 1
+    push, last = _pushes(index, nudge, pushed)
     offset = np.empty(size)
     b_valid = np.empty(size, dtype=np.bool_)
     b_slot = np.empty(size, dtype=np.int64)

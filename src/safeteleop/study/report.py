@@ -262,7 +262,7 @@ def probe_report(config: SweepConfig, columns: dict[str, np.ndarray],
     empirical gain of the runs inside the condition. Runs whose airframe went into an
     obstacle (in either flight) are counted apart.
     """
-    from safeteleop.study.stability import half_crossing
+    from safeteleop.study.stability import crossing_interval
 
     assert config.probe is not None
     probe = config.probe
@@ -286,13 +286,7 @@ def probe_report(config: SweepConfig, columns: dict[str, np.ndarray],
                 inside = group & band
                 cells[name] = (f"{lasting[inside].mean():.1%} of {int(inside.sum())}"
                                if inside.any() else "—")
-            x, y = number[group], lasting[group]
-            width = max(5, x.size // 20) | 1
-            estimate = half_crossing(x, y, width)
-            boot = [half_crossing(x[pick], y[pick], width)
-                    for pick in (rng.integers(0, x.size, x.size) for _ in range(200))]
-            low, high = (np.nanpercentile(boot, [2.5, 97.5]) if np.isfinite(boot).any()
-                         else (np.nan, np.nan))
+            estimate, low, high = crossing_interval(number[group], lasting[group], rng, 200)
             cells["measured critical number"] = (
                 f"{estimate:.2f} ({low:.2f}–{high:.2f})" if np.isfinite(estimate) else "none")
             cells["median linear boundary"] = f"{np.median(boundary[group]):.2f}"

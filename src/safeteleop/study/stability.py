@@ -89,6 +89,20 @@ def half_crossing(numbers: FloatArray, lasting: np.ndarray, width: int) -> float
     return float(numbers[order][above[0]]) if above.size else float("nan")
 
 
+def crossing_interval(numbers: FloatArray, lasting: np.ndarray, rng: np.random.Generator,
+                      resamples: int) -> tuple[float, float, float]:
+    """Return :func:`half_crossing` and its 95 % bootstrap interval (NaN where none)."""
+    size = numbers.shape[0]
+    width = max(5, size // 20) | 1  # a running share of 5 % of the runs, odd
+    estimate = half_crossing(numbers, lasting, width)
+    boot = np.array([half_crossing(numbers[pick], lasting[pick], width)
+                     for pick in (rng.integers(0, size, size) for _ in range(resamples))])
+    if not np.isfinite(boot).any():
+        return estimate, float("nan"), float("nan")
+    low, high = np.nanpercentile(boot, [2.5, 97.5])
+    return estimate, float(low), float(high)
+
+
 def critical_number(law: Law, scenario: Scenario | None = None, *, low: float = 0.85,
                     high: float = 1.15, size: int = 2000, seed: int = 7,
                     resamples: int = 400) -> CriticalNumber:
@@ -123,13 +137,9 @@ def critical_number(law: Law, scenario: Scenario | None = None, *, low: float = 
     probe = stability_probe(law, scenario.barriers, one_hand(scenario, numbers, law.k, seed),
                             scenario.device, DURATION_S, nudge=NUDGE, dt=scenario.dt,
                             K=scenario.K, start_position=scenario.start_position)
-    width = max(5, size // 20) | 1
-    estimate = half_crossing(numbers, probe.diverging, width)
-    rng = np.random.default_rng(seed)
-    boot = [half_crossing(numbers[pick], probe.diverging[pick], width)
-            for pick in (rng.integers(0, size, size) for _ in range(resamples))]
-    lower, upper = np.nanpercentile(boot, [2.5, 97.5])
-    return CriticalNumber(estimate, float(lower), float(upper), numbers, probe)
+    estimate, lower, upper = crossing_interval(numbers, probe.diverging,
+                                               np.random.default_rng(seed), resamples)
+    return CriticalNumber(estimate, lower, upper, numbers, probe)
 
 
 def linear_boundaries(mass_kg: ArrayLike, damping_ns_per_m: ArrayLike,
