@@ -5,10 +5,18 @@ import dataclasses
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy import stats as scipy_stats
 
 from safeteleop.config.scenario import load_scenario
 from safeteleop.law.l2_gain import MARGIN_RTOL, l2_holds
-from safeteleop.law.registry import L2Law, RawLaw
+from safeteleop.law.registry import L2Law, PassivityLaw, RawLaw, SaturationLaw
+from safeteleop.loop.batch import simulate_batch
+from safeteleop.loop.operator import SimulatedOperator
+from safeteleop.loop.plants import DoubleIntegrator
+from safeteleop.loop.population import sample_population
+from safeteleop.loop.simulation import simulate
 from safeteleop.study import characteristics as checks
 
 SCENARIO = load_scenario()
@@ -24,9 +32,13 @@ def norms(x):
     return np.linalg.norm(x, axis=-1)
 
 
+def stats(run, law=LAW):
+    return checks.run_characteristics(run, SCENARIO.barriers, law.k)
+
+
 def c3_and_c4(run, law=LAW):
     c3 = checks.check_c3(checks.l2_inequality(run, law.k, law.storage_scale(run.dt), law.E0))
-    return c3, checks.check_c4(run, law, c3)
+    return c3, checks.check_c4(stats(run, law), law, c3)
 
 
 def nearest(run):
@@ -38,8 +50,8 @@ def nearest(run):
 
 
 def test_the_paper_condition_passes_all_four(flight):
-    assert checks.check_c1(flight).passed
-    assert checks.check_c2(flight, SCENARIO.barriers).passed
+    assert checks.check_c1(stats(flight)).passed
+    assert checks.check_c2(stats(flight)).passed
     c3, c4 = c3_and_c4(flight)
     assert c3.passed and c4.passed, c4.reason
 
@@ -48,7 +60,7 @@ def test_c1_fails_on_a_force_far_from_every_obstacle(flight):
     F = flight.F.copy()
     quiet = np.flatnonzero(norms(flight.F_ref) == 0)
     F[quiet[len(quiet) // 2]] = [0.0, 0.01]
-    check = checks.check_c1(dataclasses.replace(flight, F=F))
+    check = checks.check_c1(stats(dataclasses.replace(flight, F=F)))
     assert not check.passed and "far" in check.reason.split("FAILS")[0]
 
 
@@ -58,7 +70,7 @@ def test_c1_fails_on_a_force_while_stationary_even_where_the_cbf_asks_for_it(fli
     assert len(still) > 10
     F, F_ref = flight.F.copy(), flight.F_ref.copy()
     F[still[:5]] = F_ref[still[:5]] = [0.0, -0.2]  # a law with memory, still pushing
-    check = checks.check_c1(dataclasses.replace(flight, F=F, F_ref=F_ref))
+    check = checks.check_c1(stats(dataclasses.replace(flight, F=F, F_ref=F_ref)))
     assert not check.passed
     assert check.reason.count("FAILS") == 1 and check.reason.endswith("FAILS")
 
@@ -69,7 +81,7 @@ def test_c2_fails_on_a_force_that_falls_as_the_uav_gets_closer(flight):
     warned = norms(F_ref) > 0
     F = np.zeros_like(F_ref)
     F[warned] = F_ref[warned] / norms(F_ref[warned])[:, None] * h[warned, None]
-    check = checks.check_c2(dataclasses.replace(flight, F=F), SCENARIO.barriers)
+    check = checks.check_c2(stats(dataclasses.replace(flight, F=F)))
     assert not check.passed and "closeness -h: rho = -" in check.reason
 
 
@@ -79,7 +91,7 @@ def test_c2_fails_on_a_force_that_falls_as_the_approach_gets_faster(flight):
     warned = norms(F_ref) > 0
     F = np.zeros_like(F_ref)
     F[warned] = F_ref[warned] / norms(F_ref[warned])[:, None] * np.exp(-speed[warned, None])
-    check = checks.check_c2(dataclasses.replace(flight, F=F), SCENARIO.barriers)
+    check = checks.check_c2(stats(dataclasses.replace(flight, F=F)))
     assert not check.passed and "approach speed -dh/dt: rho = -" in check.reason
 
 
@@ -88,7 +100,7 @@ def test_c2_fails_on_a_force_while_moving_away(flight):
     assert len(retreating)
     F = flight.F.copy()
     F[retreating[0]] = [0.0, -0.05]
-    check = checks.check_c2(dataclasses.replace(flight, F=F), SCENARIO.barriers)
+    check = checks.check_c2(stats(dataclasses.replace(flight, F=F)))
     assert not check.passed and check.reason.endswith("FAILS")
 
 
@@ -115,3 +127,54 @@ def test_c4_fails_on_a_static_saturation_at_the_instants_own_bound(flight):
 def test_c4_fails_for_a_law_without_a_trajectory_bound(flight):
     c3, c4 = c3_and_c4(flight, RawLaw())   # C3 holds on this log, by accident
     assert c3.passed and not c4.passed and "guarantees no" in c4.reason
+
+
+@settings(max_examples=60, deadline=None)
+@given(data=st.data(), T=st.integers(1, 40), N=st.integers(1, 5))
+def test_the_runs_rank_correlation_is_scipys_spearman(data, T, N):
+    """Ties (small integers), masks and constants included."""
+    values = st.integers(-3, 3).map(float) | st.floats(-1e3, 1e3)
+    x = np.array(data.draw(st.lists(values, min_size=T * N, max_size=T * N))).reshape(T, N)
+    y = np.array(data.draw(st.lists(values, min_size=T * N, max_size=T * N))).reshape(T, N)
+    mask = np.array(data.draw(st.lists(st.booleans(), min_size=T * N,
+                                       max_size=T * N))).reshape(T, N)
+    rho, p_value, count = checks.spearman_columns(x, y, mask)
+    for j in range(N):
+        a, b = x[mask[:, j], j], y[mask[:, j], j]
+        assert count[j] == len(a)
+        if len(a) < 3 or np.ptp(a) == 0 or np.ptp(b) == 0:
+            assert np.isnan(rho[j]) and np.isnan(p_value[j])
+            continue
+        expected = scipy_stats.spearmanr(a, b)
+        assert rho[j] == pytest.approx(expected.statistic, abs=1e-12)
+        assert p_value[j] == pytest.approx(expected.pvalue, rel=1e-9, abs=1e-15)
+
+
+@pytest.mark.parametrize("law", [RawLaw(), PassivityLaw(), SaturationLaw(),
+                                 L2Law(k=1.6, E_max=0.05, energy_rate="sampled"),
+                                 L2Law(k=0.7)], ids=lambda law: law.label)
+def test_a_batchs_characteristics_are_each_runs_own(law):
+    """The tally fed at every control step of a batch gives every run's single-log checks."""
+    population = sample_population(4, 11, device=SCENARIO.device, duration=12.0,
+                                   profile="approach_retreat")
+    tally = checks.CharacteristicsTally(SCENARIO.barriers, 4, law.k)
+    batch = simulate_batch(law, SCENARIO.barriers, population, SCENARIO.device, 12.0,
+                           dt=SCENARIO.dt, K=SCENARIO.K, start_position=[0.0, 0.0],
+                           observe=lambda i, s: tally.add(s["p"], s["v"], s["x2d"], s["F"],
+                                                          s["F_ref"]))
+    many = tally.result()
+    c3 = l2_holds(batch.margin, batch.bound)
+    verdicts = {"C1": many.c1(), "C2": many.c2(), "C3": c3, "C4": many.c4(law.guaranteed, c3)}
+    for i in range(4):
+        device = dataclasses.replace(SCENARIO.device,
+                                     force_scale=float(population.force_scale[i]))
+        operator = SimulatedOperator(population.model(i), population.plan(i), device)
+        run = simulate(law, SCENARIO.barriers, DoubleIntegrator(2), operator, device, 12.0,
+                       dt=SCENARIO.dt, K=SCENARIO.K, start_position=[0.0, 0.0])
+        one = checks.check_all(run, law, SCENARIO.barriers)
+        assert {name: bool(v[i]) for name, v in verdicts.items()} == \
+            {name: check.passed for name, check in one.items()}
+        alone = checks.run_characteristics(run, SCENARIO.barriers, law.k)
+        for spec in dataclasses.fields(alone):
+            np.testing.assert_allclose(getattr(many, spec.name)[i],
+                                       getattr(alone, spec.name)[0], rtol=1e-12, atol=0)

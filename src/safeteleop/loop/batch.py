@@ -459,6 +459,7 @@ class ProbeResult:
 def stability_probe(law: Law, barriers: Sequence[Barrier], population: OperatorPopulation,
                     device: DeviceProfile, duration: float, *, nudge: Nudge, dt: float,
                     window_s: float = 1.0, growth_tol: float = 0.1,
+                    observe: Callable[[int, dict[str, FloatArray]], None] | None = None,
                     **options: object) -> ProbeResult:
     """Measure the closed loop's response to a finite-energy push on the stylus.
 
@@ -482,6 +483,9 @@ def stability_probe(law: Law, barriers: Sequence[Barrier], population: OperatorP
     growth_tol : float
         The last window's share of the first window's energy above which the response
         is diverging.
+    observe : callable, optional
+        As for :func:`simulate_batch`, with the signals of both flights (``0 … N−1``
+        quiet, ``N … 2N−1`` pushed).
     **options
         Further keywords of :func:`simulate_batch` (``K``, ``start_position``, ``channel``, …).
 
@@ -506,7 +510,9 @@ def stability_probe(law: Law, barriers: Sequence[Barrier], population: OperatorP
     total = np.zeros((N, windows + 1, population.dim))
     count = np.zeros(windows + 1)
 
-    def observe(i: int, signals: dict[str, FloatArray]) -> None:
+    def respond(i: int, signals: dict[str, FloatArray]) -> None:
+        if observe is not None:
+            observe(i, signals)
         t = i * dt
         slot = 0 if t < end else 1 + int((t - end) // window_s)
         if slot <= windows:
@@ -516,7 +522,7 @@ def stability_probe(law: Law, barriers: Sequence[Barrier], population: OperatorP
             count[slot] += 1
 
     runs = simulate_batch(law, barriers, both, device, duration, dt=dt, nudge=nudge,
-                          pushed=np.arange(2 * N) >= N, observe=observe,
+                          pushed=np.arange(2 * N) >= N, observe=respond,
                           loops=np.concatenate([streams, streams]),
                           **options)  # type: ignore[arg-type]
     cumulative = np.cumsum(energy, axis=1)

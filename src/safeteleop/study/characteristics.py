@@ -11,10 +11,11 @@ give every check a law or a log that fails it):
 - **C2** — "The force is approximately proportional to the distance and the velocity of
   the quadrotor in the direction of the obstacle (the faster and the closer, the higher
   the force). If the robot is moving away from an obstacle, no force should be
-  generated." Over the warned samples (``F_ref ≠ 0``), ``|F|`` grows with closeness
+  generated." Over the warned samples (``F_ref ≠ 0``) in front of the obstacles
+  (``h ≥ 0``: behind one the airframe has already hit it), ``|F|`` grows with closeness
   ``−h`` *and* with approach speed ``−ḣ = −∇hᵀv`` of the nearest obstacle (Spearman
-  ρ > 0 at the 5 % level, each), in the direction of ``F_ref``; and ``F = 0`` while
-  moving away from every obstacle.
+  ρ > 0 at the 5 % level, each); at every warned sample ``F`` points along ``F_ref``; and
+  ``F = 0`` while moving away from every obstacle.
 - **C3** — "The total amount of force received by the user should be bounded and
   approximately proportional for bounded inputs": the L2 inequality
   ``∫‖F‖²dt ≤ (1/k²)∫‖x2d‖²dt + (2/k)(V(0) + E(0))`` holds, up to a rounding tolerance
@@ -91,86 +92,265 @@ def _norms(x: np.ndarray) -> np.ndarray:
     return np.sqrt(np.sum(x * x, axis=-1))
 
 
-def check_c1(run: SimulationResult) -> Check:
+def spearman_columns(x: np.ndarray, y: np.ndarray,
+                     mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Spearman's ρ of ``x`` against ``y`` in every column, over the samples of ``mask``.
+
+    The statistic and two-sided p-value of :func:`scipy.stats.spearmanr` (average ranks
+    for ties, the t-distribution with ``n − 2`` degrees of freedom), for many runs at once.
+
+    Parameters
+    ----------
+    x, y : numpy.ndarray
+        Samples, ``(T, N)``: column ``j`` is run ``j``.
+    mask : numpy.ndarray of bool
+        ``(T, N)``: the samples of each run that count.
+
+    Returns
+    -------
+    rho, p_value : numpy.ndarray
+        ``(N,)``; NaN where a run has fewer than 3 samples or either variable is constant.
+    count : numpy.ndarray of int
+        ``(N,)``: the samples of each run.
+    """
+    count = mask.sum(axis=0)
+    ranked = [stats.rankdata(np.where(mask, value, np.nan), axis=0, nan_policy="omit")
+              for value in (x, y)]
+    centred = [np.where(mask, r - np.nansum(r, axis=0) / np.maximum(count, 1), 0.0)
+               for r in ranked]
+    spread = np.sqrt(np.sum(centred[0] ** 2, axis=0) * np.sum(centred[1] ** 2, axis=0))
+    defined = (count >= 3) & (spread > 0.0)
+    rho = np.full(count.shape, np.nan)
+    rho[defined] = np.clip(np.sum(centred[0] * centred[1], axis=0)[defined]
+                           / spread[defined], -1.0, 1.0)
+    dof = count - 2.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = rho * np.sqrt(dof / ((rho + 1.0) * (1.0 - rho)))
+    p_value = np.where(defined, 2.0 * stats.t.sf(np.abs(t), np.maximum(dof, 1.0)), np.nan)
+    return rho, p_value, count
+
+
+@dataclass(frozen=True)
+class RunCharacteristics:
+    """C1–C4's statistics of ``N`` runs (arrays ``(N,)``), from :class:`CharacteristicsTally`.
+
+    Attributes
+    ----------
+    quiet, worst_quiet : numpy.ndarray
+        Samples with ``F_ref = 0`` and the largest ``|F|`` among them, m/s².
+    still, worst_still : numpy.ndarray
+        Samples stationary with a zero command and the largest ``|F|`` among them.
+    away, worst_away : numpy.ndarray
+        Samples moving away from every obstacle and the largest ``|F|`` among them.
+    warned, graded : numpy.ndarray
+        Samples with ``F_ref ≠ 0``, and those of them in front of every obstacle (``h ≥ 0``).
+    rho_closeness, p_closeness, rho_speed, p_speed : numpy.ndarray
+        Spearman's ρ of ``|F|`` against ``−h`` and against ``−ḣ`` of the nearest obstacle,
+        over the graded samples, and its p-value (NaN where undefined).
+    aligned : numpy.ndarray of bool
+        ``F · F_ref ≥ 0`` at every warned sample.
+    above, above_without_input : numpy.ndarray
+        Samples where ``|F|`` exceeds ``‖x2d‖/k``, and those of them with ``x2d = 0``.
+    above_ratio : numpy.ndarray
+        The largest ``|F| k/‖x2d‖`` where ``x2d ≠ 0`` (0 where never above).
+    """
+
+    quiet: np.ndarray
+    worst_quiet: np.ndarray
+    still: np.ndarray
+    worst_still: np.ndarray
+    away: np.ndarray
+    worst_away: np.ndarray
+    warned: np.ndarray
+    graded: np.ndarray
+    rho_closeness: np.ndarray
+    p_closeness: np.ndarray
+    rho_speed: np.ndarray
+    p_speed: np.ndarray
+    aligned: np.ndarray
+    above: np.ndarray
+    above_without_input: np.ndarray
+    above_ratio: np.ndarray
+
+    def c1(self) -> np.ndarray:
+        """C1 of every run: no force where ``F_ref = 0``, none while stationary."""
+        return (self.worst_quiet <= ZERO_FORCE) & (self.worst_still <= ZERO_FORCE)
+
+    def grows(self) -> tuple[np.ndarray, np.ndarray]:
+        """Whether ``|F|`` grows with closeness and with approach speed (ρ > 0, p < 0.05).
+
+        Vacuously true for a run with fewer than 3 graded samples.
+        """
+        vacuous = self.graded < 3
+        return tuple(vacuous | ((rho > 0.0) & (p < 0.05))  # type: ignore[return-value]
+                     for rho, p in ((self.rho_closeness, self.p_closeness),
+                                    (self.rho_speed, self.p_speed)))
+
+    def c2(self) -> np.ndarray:
+        """C2 of every run: growth with closeness and speed, along ``F_ref``, none away."""
+        closeness, speed = self.grows()
+        return (self.worst_away <= ZERO_FORCE) & closeness & speed & self.aligned
+
+    def c4(self, guaranteed: bool, c3: np.ndarray) -> np.ndarray:
+        """C4 of every run: a guaranteed law, C3 holding, the force above ``‖x2d‖/k``."""
+        return np.asarray(c3, dtype=bool) & (self.above > 0) & guaranteed
+
+
+class CharacteristicsTally:
+    """C1–C4's statistics of ``N`` runs, added as the runs are flown (vectorised over runs).
+
+    Everything but C2's rank correlations is a running count or maximum; for those the
+    tally keeps ``|F|``, closeness and approach speed at the warned samples (three numbers
+    per sample and run).
+
+    Parameters
+    ----------
+    barriers : sequence of Barrier
+        The obstacles.
+    N : int
+        Runs.
+    k : float
+        The law's gain parameter (the static bound ``‖x2d‖/k`` of C4).
+    """
+
+    def __init__(self, barriers: Sequence[Barrier], N: int, k: float) -> None:
+        self.barriers = tuple(barriers)
+        self.k = float(k)
+        counts = ("quiet", "still", "away", "warned", "graded", "above", "above_without_input")
+        self._count = {name: np.zeros(N, dtype=np.int64) for name in counts}
+        self._worst = {name: np.zeros(N) for name in ("quiet", "still", "away", "ratio")}
+        self._misaligned = np.zeros(N, dtype=bool)
+        self._series: list[tuple[np.ndarray, ...]] = []
+
+    def add(self, p: np.ndarray, v: np.ndarray, x2d: np.ndarray, F: np.ndarray,
+            F_ref: np.ndarray, h: np.ndarray | None = None) -> None:
+        """Add samples: arrays ``(N, m)`` (one step) or ``(T, N, m)`` (``T`` steps).
+
+        ``h``, ``(…, N, nb)``, is computed from ``p`` when not given.
+        """
+        p, v, x2d, F, F_ref = (np.asarray(a, dtype=float).reshape((-1,) + np.shape(a)[-2:])
+                               for a in (p, v, x2d, F, F_ref))
+        if h is None:
+            h = np.stack([b.value(p) for b in self.barriers], axis=-1)
+        h = np.asarray(h, dtype=float).reshape(p.shape[:2] + (-1,))
+        gradients = [b.gradient(p) for b in self.barriers]
+        rate = np.stack([np.sum(g * v, axis=-1) for g in gradients], axis=-1)
+        commanded = np.stack([np.sum(g * x2d, axis=-1) for g in gradients], axis=-1)
+        force, reference = _norms(F), _norms(F_ref)
+        command = _norms(x2d)
+        masks = {"quiet": reference <= ZERO_FORCE,
+                 "still": (_norms(v) <= STATIONARY_SPEED) & (command <= STATIONARY_SPEED),
+                 "away": np.all((rate >= 0.0) & (commanded >= rate) & (h >= 0.0), axis=-1)}
+        for name, mask in masks.items():
+            self._count[name] += mask.sum(axis=0)
+            np.maximum(self._worst[name], np.max(np.where(mask, force, 0.0), axis=0),
+                       out=self._worst[name])
+        warned = ~masks["quiet"]
+        self._count["warned"] += warned.sum(axis=0)
+        self._misaligned |= np.any(warned & (np.sum(F * F_ref, axis=-1) < -ZERO_FORCE), axis=0)
+        static = command / self.k
+        above = force > static * (1 + 1e-6) + ZERO_FORCE
+        without_input = above & (static <= ZERO_FORCE)
+        with_input = above & ~without_input
+        self._count["above"] += above.sum(axis=0)
+        self._count["above_without_input"] += without_input.sum(axis=0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.where(with_input, force / static, 0.0)
+        np.maximum(self._worst["ratio"], np.max(ratio, axis=0), out=self._worst["ratio"])
+        nearest = np.argmin(h, axis=-1)[..., None]
+        closeness = -np.take_along_axis(h, nearest, axis=-1)[..., 0]
+        speed = -np.take_along_axis(rate, nearest, axis=-1)[..., 0]
+        # Closeness grades a warning only in front of the obstacles (behind one, the airframe
+        # has hit it: a held push through the wall is not "closer").
+        graded = warned & (closeness <= 0.0)
+        self._count["graded"] += graded.sum(axis=0)
+        self._series.append((graded, force, closeness, speed))
+
+    def result(self) -> RunCharacteristics:
+        """Return every run's statistics so far."""
+        warned, force, closeness, speed = (np.concatenate(parts, axis=0)
+                                           for parts in zip(*self._series, strict=True))
+        rho_close, p_close, _ = spearman_columns(force, closeness, warned)
+        rho_speed, p_speed, _ = spearman_columns(force, speed, warned)
+        c, w = self._count, self._worst
+        return RunCharacteristics(
+            quiet=c["quiet"], worst_quiet=w["quiet"], still=c["still"], worst_still=w["still"],
+            away=c["away"], worst_away=w["away"], warned=c["warned"], graded=c["graded"],
+            rho_closeness=rho_close, p_closeness=p_close, rho_speed=rho_speed,
+            p_speed=p_speed, aligned=~self._misaligned, above=c["above"],
+            above_without_input=c["above_without_input"], above_ratio=w["ratio"])
+
+
+def run_characteristics(run: SimulationResult, barriers: Sequence[Barrier],
+                        k: float) -> RunCharacteristics:
+    """Return C1–C4's statistics of one log (arrays of one run)."""
+    tally = CharacteristicsTally(barriers, 1, k)
+    tally.add(run.p[:, None], run.v[:, None], run.x2d[:, None], run.F[:, None],
+              run.F_ref[:, None], run.h[:, None])
+    return tally.result()
+
+
+def _verdict(passed: bool) -> str:
+    return "ok" if passed else "FAILS"
+
+
+def _one(value: np.ndarray) -> float:
+    return float(np.asarray(value).reshape(-1)[0])
+
+
+def check_c1(run: RunCharacteristics) -> Check:
     """C1: no force where the CBF asks for none, and none while stationary.
 
     Parameters
     ----------
-    run : SimulationResult
-        The log.
+    run : RunCharacteristics
+        The statistics of one log (:func:`run_characteristics`).
 
     Returns
     -------
     Check
         The outcome; its reason gives both parts.
     """
-    F = _norms(run.F)
-    quiet = _norms(run.F_ref) <= ZERO_FORCE
-    still = (_norms(run.v) <= STATIONARY_SPEED) & (_norms(run.x2d) <= STATIONARY_SPEED)
-    worst_quiet = float(F[quiet].max()) if quiet.any() else 0.0
-    worst_still = float(F[still].max()) if still.any() else 0.0
-    far_ok, still_ok = worst_quiet <= ZERO_FORCE, worst_still <= ZERO_FORCE
-    reason = (f"far (F_ref = 0, {int(quiet.sum())} samples): max |F| = {worst_quiet:.3g} m/s² "
-              f"{'ok' if far_ok else 'FAILS'}; stationary with zero command "
-              f"({int(still.sum())} samples): max |F| = {worst_still:.3g} "
-              f"{'ok' if still_ok else 'FAILS'}")
-    return Check(far_ok and still_ok, reason)
+    far_ok = _one(run.worst_quiet) <= ZERO_FORCE
+    still_ok = _one(run.worst_still) <= ZERO_FORCE
+    reason = (f"far (F_ref = 0, {int(_one(run.quiet))} samples): max |F| = "
+              f"{_one(run.worst_quiet):.3g} m/s² {_verdict(far_ok)}; stationary with zero "
+              f"command ({int(_one(run.still))} samples): max |F| = "
+              f"{_one(run.worst_still):.3g} {_verdict(still_ok)}")
+    return Check(bool(run.c1()[0]), reason)
 
 
-def _approach_rates(barriers: Sequence[Barrier], p: np.ndarray,
-                    x: np.ndarray) -> np.ndarray:
-    """Return ``∇h_iᵀ x`` for every sample and barrier, ``(n, nb)``."""
-    return np.stack([np.sum(b.gradient(p) * x, axis=-1) for b in barriers], axis=-1)
-
-
-def _grows(force: np.ndarray, variable: np.ndarray) -> tuple[bool, str]:
-    """Return whether ``force`` grows with ``variable`` (Spearman ρ > 0, p < 0.05)."""
-    if np.ptp(force) == 0 or np.ptp(variable) == 0:
-        return False, "rho undefined (a constant)"
-    test = stats.spearmanr(force, variable)
-    rho, p_value = float(test.statistic), float(test.pvalue)
-    return rho > 0.0 and p_value < 0.05, f"rho = {rho:.2f} (p = {p_value:.2g})"
-
-
-def check_c2(run: SimulationResult, barriers: Sequence[Barrier]) -> Check:
+def check_c2(run: RunCharacteristics) -> Check:
     """C2: the force grows with closeness and approach speed; none while moving away.
 
     Parameters
     ----------
-    run : SimulationResult
-        The log.
-    barriers : sequence of Barrier
-        The obstacles.
+    run : RunCharacteristics
+        The statistics of one log (:func:`run_characteristics`).
 
     Returns
     -------
     Check
         The outcome; its reason gives every part.
     """
-    rate = _approach_rates(barriers, run.p, run.v)
-    commanded = _approach_rates(barriers, run.p, run.x2d)
-    away = np.all((rate >= 0.0) & (commanded >= rate) & (run.h >= 0.0), axis=1)
-    F = _norms(run.F)
-    worst_away = float(F[away].max()) if away.any() else 0.0
-    away_ok = worst_away <= ZERO_FORCE
-    warned = _norms(run.F_ref) > ZERO_FORCE
-    nearest = np.argmin(run.h, axis=1)
-    rows = np.arange(len(nearest))
-    closeness = -run.h[rows, nearest]
-    approach_speed = -rate[rows, nearest]
-    if warned.sum() < 3:
-        close_ok = speed_ok = True
-        close_text = speed_text = f"vacuous ({int(warned.sum())} warned samples)"
+    warned, graded = int(_one(run.warned)), int(_one(run.graded))
+    close_ok, speed_ok = (bool(g[0]) for g in run.grows())
+    if graded < 3:
+        close_text = speed_text = f"vacuous ({graded} graded samples)"
     else:
-        close_ok, close_text = _grows(F[warned], closeness[warned])
-        speed_ok, speed_text = _grows(F[warned], approach_speed[warned])
-    aligned = bool(np.all(np.sum(run.F * run.F_ref, axis=-1)[warned] >= -ZERO_FORCE))
-    reason = (f"over {int(warned.sum())} warned samples |F| against closeness -h: "
-              f"{close_text} {'ok' if close_ok else 'FAILS'}, against approach speed -dh/dt: "
-              f"{speed_text} {'ok' if speed_ok else 'FAILS'}; F along F_ref: "
-              f"{'yes' if aligned else 'no, FAILS'}; moving away ({int(away.sum())} samples): "
-              f"max |F| = {worst_away:.3g} m/s² {'ok' if away_ok else 'FAILS'}")
-    return Check(away_ok and close_ok and speed_ok and aligned, reason)
+        close_text, speed_text = (
+            "rho undefined (a constant)" if np.isnan(_one(rho))
+            else f"rho = {_one(rho):.2f} (p = {_one(p):.2g})"
+            for rho, p in ((run.rho_closeness, run.p_closeness), (run.rho_speed, run.p_speed)))
+    aligned = bool(run.aligned[0])
+    away_ok = _one(run.worst_away) <= ZERO_FORCE
+    reason = (f"over {graded} of {warned} warned samples (those in front of the obstacles) "
+              f"|F| against closeness -h: "
+              f"{close_text} {_verdict(close_ok)}, against approach speed -dh/dt: "
+              f"{speed_text} {_verdict(speed_ok)}; F along F_ref: "
+              f"{'yes' if aligned else 'no, FAILS'}; moving away ({int(_one(run.away))} "
+              f"samples): max |F| = {_one(run.worst_away):.3g} m/s² {_verdict(away_ok)}")
+    return Check(bool(run.c2()[0]), reason)
 
 
 def check_c3(inequality: dict[str, float]) -> Check:
@@ -192,7 +372,7 @@ def check_c3(inequality: dict[str, float]) -> Check:
     return Check(passed, reason)
 
 
-def check_c4(run: SimulationResult, law: Law, c3: Check) -> Check:
+def check_c4(run: RunCharacteristics, law: Law, c3: Check) -> Check:
     """C4: a bound over the trajectory, not one applied at every instant.
 
     Passes when the law guarantees the trajectory bound, C3 holds on the log, and the
@@ -202,10 +382,10 @@ def check_c4(run: SimulationResult, law: Law, c3: Check) -> Check:
 
     Parameters
     ----------
-    run : SimulationResult
-        The log.
+    run : RunCharacteristics
+        The statistics of one log (:func:`run_characteristics`, with the law's ``k``).
     law : Law
-        Its force law (whether it guarantees the L2 inequality, and its ``k``).
+        Its force law (whether it guarantees the L2 inequality).
     c3 : Check
         The outcome of C3 on the same log.
 
@@ -218,14 +398,33 @@ def check_c4(run: SimulationResult, law: Law, c3: Check) -> Check:
         return Check(False, "no trajectory bound: the law guarantees no L2 inequality")
     if not c3.passed:
         return Check(False, "the trajectory bound does not hold on this log (C3 fails)")
-    F = _norms(run.F)
-    static = _norms(run.x2d) / law.k
-    above = F > static * (1 + 1e-6) + ZERO_FORCE
-    without_input = above & (static <= ZERO_FORCE)
-    with_input = above & ~without_input
-    ratio = float(np.max(F[with_input] / static[with_input])) if with_input.any() else 0.0
-    reason = (f"the rendered |F| exceeds the static |x2d|/k at {int(above.sum())} samples "
-              f"({int(without_input.sum())} of them with x2d = 0"
-              + (f"; elsewhere at most {ratio:.3g} times it" if with_input.any() else "")
+    above, without = int(_one(run.above)), int(_one(run.above_without_input))
+    reason = (f"the rendered |F| exceeds the static |x2d|/k at {above} samples "
+              f"({without} of them with x2d = 0"
+              + (f"; elsewhere at most {_one(run.above_ratio):.3g} times it"
+                 if above > without else "")
               + "), the trajectory bound holding")
-    return Check(bool(above.any()), reason)
+    return Check(bool(run.c4(law.guaranteed, np.array([c3.passed]))[0]), reason)
+
+
+def check_all(run: SimulationResult, law: Law, barriers: Sequence[Barrier]) -> dict[str, Check]:
+    """Return C1–C4 of one log flown with ``law`` among ``barriers``.
+
+    Parameters
+    ----------
+    run : SimulationResult
+        The log.
+    law : Law
+        Its force law (``k``, the storage scale, ``E0``, whether it is guaranteed).
+    barriers : sequence of Barrier
+        The obstacles.
+
+    Returns
+    -------
+    dict
+        ``{"C1": Check, "C2": …, "C3": …, "C4": …}``.
+    """
+    stats_ = run_characteristics(run, barriers, law.k)
+    c3 = check_c3(l2_inequality(run, law.k, law.storage_scale(run.dt), law.E0))
+    return {"C1": check_c1(stats_), "C2": check_c2(stats_), "C3": c3,
+            "C4": check_c4(stats_, law, c3)}

@@ -204,6 +204,67 @@ def plot_plants(runs: Mapping[str, SimulationResult], barriers: Sequence[Barrier
     _save(fig, path, title)
 
 
+def _binned_share(number: np.ndarray, flag: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Return the share of ``flag`` in each bin of ``number`` (NaN with under 5 runs)."""
+    share = np.full(edges.size - 1, np.nan)
+    for i in range(edges.size - 1):
+        inside = (number >= edges[i]) & (number < edges[i + 1])
+        if inside.sum() >= 5:
+            share[i] = flag[inside].mean()
+    return share
+
+
+def plot_probe(columns: Mapping[str, np.ndarray], rows: np.ndarray, path: Path) -> None:
+    """Write the share of lasting responses to the push, against theory, per profile and law.
+
+    Left: against the small-gain number ``c_F γ_h / k`` (the theorem guarantees below 1);
+    right: against that number over each run's linear boundary (its hand's Nyquist
+    number, :func:`~safeteleop.study.stability.linear_boundaries`), where 1 is the
+    linearised loop's own limit.
+
+    Parameters
+    ----------
+    columns, rows, path : mapping of str to numpy.ndarray, numpy.ndarray, pathlib.Path
+        The sweep's results with the probe's columns, the mask of the rows to use (the
+        base scene) and the PNG to write.
+    """
+    profiles = sorted(set(columns["profile"][rows].tolist()))
+    from safeteleop.law.registry import law_type
+
+    methods = [m for m in set(columns["method"][rows].tolist()) if law_type(m).guaranteed]
+    guaranteed = rows & np.isin(columns["method"], methods)
+    conditions = list(dict.fromkeys(columns["condition"][guaranteed].tolist()))
+    edges = np.array([0.0, 0.25, 0.5, 0.75, 0.9, 1.0, 1.1, 1.25, 1.5, 2.0, 2.5, 3.0])
+    centres = (edges[:-1] + edges[1:]) / 2
+    fig, panels = plt.subplots(len(profiles), 2, figsize=(12.5, 3.9 * len(profiles)),
+                               sharey=True, squeeze=False, layout="constrained")
+    for row, profile in zip(panels, profiles, strict=True):
+        for condition in conditions:
+            group = guaranteed & (columns["profile"] == profile) & (
+                columns["condition"] == condition)
+            number = columns["small_gain_number"][group]
+            lasting = columns["lasting"][group]
+            style = "--" if condition.endswith(" sampled") else "-"
+            for panel, x in zip(row, (number, number / columns["linear_boundary"][group]),
+                                strict=True):
+                panel.plot(centres, _binned_share(x, lasting, edges), marker="o",
+                           linestyle=style, label=condition)
+        for panel, label in zip(row, ("small-gain number c_F·γ_h/k",
+                                      "small-gain number / the hand's linear boundary"),
+                                strict=True):
+            panel.axvline(1.0, color="black", linewidth=1)
+            panel.set_xlim(0.0, 3.0)
+            panel.set_xlabel(label)
+            panel.set_title(f"profile: {profile}")
+            panel.set_ylim(-0.02, 1.02)
+            panel.grid(alpha=0.3)
+        row[0].set_ylabel("share of responses lasting")
+    handles, labels = panels[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, fontsize=8, loc="outside right center")
+    fig.suptitle("Responses to a push on the stylus: where the loop stops being stable")
+    _save(fig, path, dpi=120)
+
+
 def plot_stability(columns: Mapping[str, np.ndarray], rows: np.ndarray, path: Path) -> None:
     """Write the bounded fraction against the small-gain number, per profile and law.
 
@@ -224,13 +285,8 @@ def plot_stability(columns: Mapping[str, np.ndarray], rows: np.ndarray, path: Pa
     for panel, profile in zip(panels, profiles, strict=True):
         for condition in conditions:
             group = rows & (columns["profile"] == profile) & (columns["condition"] == condition)
-            number = columns["small_gain_number"][group]
-            bounded = columns["bounded"][group]
-            fraction = np.full(centres.shape, np.nan)
-            for i in range(centres.size):
-                inside = (number >= edges[i]) & (number < edges[i + 1])
-                if inside.sum() >= 5:
-                    fraction[i] = bounded[inside].mean()
+            fraction = _binned_share(columns["small_gain_number"][group],
+                                     columns["bounded"][group], edges)
             style = "-" if condition.startswith(("L2", "raw")) else "--"
             panel.plot(centres, fraction, marker="o", linestyle=style, label=condition)
         panel.axvline(1.0, color="black", linewidth=1)

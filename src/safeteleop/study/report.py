@@ -1,7 +1,9 @@
 """The sweep's report: summaries per group, Markdown tables, and the figures.
 
 ``report.md`` gives the bounded fraction of every force law against the small-gain
-number, the L2 inequality's violations per energy rate, every law on every scene and,
+number, the responses to the stability probe's push against theory (when the sweep has a
+``[probe]``), the share of runs passing each of the paper's characteristics C1–C4, the L2
+inequality's violations per energy rate, every law on every scene and,
 when the sweep crosses channel variants, the delay at which each law stops being
 bounded (:func:`network_report`).
 """
@@ -17,6 +19,10 @@ import numpy as np
 from safeteleop.config.sweep import SweepConfig
 from safeteleop.law.l2_gain import l2_holds
 from safeteleop.law.registry import law_type
+
+#: The per-run characteristics' columns and their titles in the report.
+CHARACTERISTICS = {"c1": "C1", "c2": "C2", "c2_closeness": "C2 closeness",
+                   "c2_speed": "C2 speed", "c3": "C3", "c4": "C4"}
 
 
 def summarise(columns: dict[str, np.ndarray], by: Sequence[str],
@@ -63,7 +69,8 @@ def _table(rows: Iterable[dict[str, Any]], names: Sequence[str]) -> str:
         for name in names:
             value = row[name]
             cells.append(f"{value:.1%}" if name in ("bounded", "collided", "violated", "paused",
-                                                     "diverged")
+                                                     "diverged", "all four",
+                                                     *CHARACTERISTICS.values())
                          else f"{value:.3g}" if isinstance(value, float) else str(value))
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
@@ -128,7 +135,9 @@ def write_report(config: SweepConfig, columns: dict[str, np.ndarray], out: Path,
             "but an oscillation can decay too slowly to fade within the flight, so the "
             "finite-time criterion may flag it.", ""]
     if "lasting" in columns:
-        text += probe_report(config, columns, base)
+        text += probe_report(config, columns, base, out)
+    if "c1" in columns:
+        text += characteristics_report(columns, base)
     if rates:
         text += ["## The L2 inequality: paper rate against sampled rate", "",
                  _table(rates, ("energy_rate", "runs", "violated", "bounded")), ""]
@@ -250,8 +259,41 @@ def network_report(config: SweepConfig, columns: dict[str, np.ndarray], out: Pat
             "control steps in the safe state (or waiting for the first state).", ""]
 
 
+def characteristics_report(columns: dict[str, np.ndarray], base: np.ndarray) -> list[str]:
+    """Return the section of the paper's characteristics: the share of runs passing each.
+
+    Per profile and law, over the base scene, the share of runs whose log passes C1, C2,
+    C3 and C4 (:mod:`safeteleop.study.characteristics`, the checks of ``reproduce``, run
+    on every run of the batch) and all four.
+    """
+    rows = []
+    for row in summarise(columns, ("profile", "condition"), base):
+        group = base & (columns["profile"] == row["profile"]) & (
+            columns["condition"] == row["condition"])
+        cells = {title: float(columns[name][group].mean())
+                 for name, title in CHARACTERISTICS.items()}
+        every = columns["c1"] & columns["c2"] & columns["c3"] & columns["c4"]
+        rows.append({**row, **cells, "all four": float(every[group].mean())})
+    return ["## The paper's characteristics C1–C4, run by run", "",
+            "The share of runs whose log passes each characteristic as the paper states it "
+            "(`safeteleop.study.characteristics`, the checks `reproduce` prints, on every "
+            "run): **C1** no force where the CBF asks for none and none while stationary with "
+            "a zero command; **C2** |F| grows with closeness −h and with approach speed −ḣ "
+            "(Spearman ρ > 0 at the 5 % level, each, over the warned samples in front of the "
+            "obstacles), along F_ref, "
+            "and no force while moving away; **C3** the L2 inequality (up to rounding); "
+            "**C4** a law with the trajectory bound, C3 holding, rendering more than the "
+            "static ‖x2d‖/k at some sample (memory). A run with under three such samples passes "
+            "C2's growth tests vacuously; *C2 closeness* and *C2 speed* are the shares "
+            "passing each growth test alone. Each column can fail: the raw force fails C3, a "
+            "static saturation C4, passivity C1; a marginal rank correlation over a random "
+            "operator's flight also mixes fast approaches far away with slow ones near.", "",
+            _table(rows, ("profile", "condition", "runs", *CHARACTERISTICS.values(),
+                          "all four")), ""]
+
+
 def probe_report(config: SweepConfig, columns: dict[str, np.ndarray],
-                 base: np.ndarray) -> list[str]:
+                 base: np.ndarray, out: Path) -> list[str]:
     """Return the ``[probe]`` section: lasting responses to a push, by small-gain number.
 
     Per profile and guaranteed law: the share of runs whose response to the push lasts,
@@ -262,9 +304,12 @@ def probe_report(config: SweepConfig, columns: dict[str, np.ndarray],
     empirical gain of the runs inside the condition. Runs whose airframe went into an
     obstacle (in either flight) are counted apart.
     """
+    from safeteleop.study.figures import plot_probe
     from safeteleop.study.stability import crossing_interval
 
     assert config.probe is not None
+    figure = out / "probe.png"
+    plot_probe(columns, base, figure)
     probe = config.probe
     number, boundary = columns["small_gain_number"], columns["linear_boundary"]
     rows = []
@@ -315,5 +360,6 @@ def probe_report(config: SweepConfig, columns: dict[str, np.ndarray],
             "loop is mostly open (no force) and every response dies out. *Collided*: either "
             "flight's airframe entered an obstacle (on the point plant the saturated push "
             "is reached behind the wall: the person keeps authority).", "",
+            f"![lasting responses against the small-gain number]({figure.name})", "",
             _table(rows, names), ""]
 

@@ -108,7 +108,7 @@ def condition_metrics(run: SimulationResult, condition: Condition, scenario: Sce
     law = condition.law
     k_v = law.storage_scale(scenario.dt)
     inequality = checks.l2_inequality(run, law.k, k_v, law.E0)
-    c3 = checks.check_c3(inequality)
+    characteristics = checks.check_all(run, law, scenario.barriers)
     heights = barrier_values(scenario.barriers, run.servo_p)
     error = run.F - run.F_ref
     return {
@@ -121,10 +121,7 @@ def condition_metrics(run: SimulationResult, condition: Condition, scenario: Sce
         **inequality,
         "bound_k": law.k,
         "guaranteed": law.guaranteed,
-        "C1": checks.check_c1(run).as_dict(),
-        "C2": checks.check_c2(run, scenario.barriers).as_dict(),
-        "C3": c3.as_dict(),
-        "C4": checks.check_c4(run, law, c3).as_dict(),
+        **{name: check.as_dict() for name, check in characteristics.items()},
         "min_distance_m": float(np.min(heights)),
         "contact_ticks": int(np.count_nonzero(run.servo_contact)),
         "collided": bool(np.any(heights < 0.0) or np.any(run.servo_contact)),

@@ -17,9 +17,11 @@ from pathlib import Path
 import numpy as np
 
 from safeteleop.config.sweep import SweepConfig, SweepTask
+from safeteleop.law.l2_gain import l2_holds
 from safeteleop.loop.batch import simulate_batch, stability_probe
 from safeteleop.loop.operator import Nudge, small_gain_number
 from safeteleop.loop.population import PROFILES, sample_population
+from safeteleop.study.characteristics import CharacteristicsTally
 from safeteleop.study.stability import linear_boundaries
 
 
@@ -52,14 +54,19 @@ def run_task(task: SweepTask) -> dict[str, np.ndarray]:
                   start_velocity=scenario.start_velocity, channel=task.channel,
                   faults=scenario.faults, loops=task.chunk * 10**7 + np.arange(n))
     probed: dict[str, np.ndarray] = {}
+    tally = CharacteristicsTally(task.scene.barriers, n, law.k)
+
+    def observe(i: int, signals: dict[str, np.ndarray]) -> None:  # the quiet flights'
+        tally.add(*(signals[name][:n] for name in ("p", "v", "x2d", "F", "F_ref")))
+
     if task.probe is None:
         result = simulate_batch(law, task.scene.barriers, population, device, task.duration,
-                                **flight)  # type: ignore[arg-type]
+                                observe=observe, **flight)  # type: ignore[arg-type]
     else:  # every run twice, once pushed away from the obstacle; the quiet one's metrics
         spec = task.probe
         nudge = Nudge(spec.start_s, spec.duration_s, tuple(-spec.force_n * direction))
         probe = stability_probe(law, task.scene.barriers, population, device, task.duration,
-                                nudge=nudge, window_s=spec.window_s,
+                                nudge=nudge, window_s=spec.window_s, observe=observe,
                                 **flight)  # type: ignore[arg-type]
         result = probe.runs.select(np.arange(n))
         probed = {"empirical_gain": probe.empirical_gain, "lasting": probe.diverging,
@@ -91,6 +98,12 @@ def run_task(task: SweepTask) -> dict[str, np.ndarray]:
                  "collided", "rms_force_error", "oscillation", "unbounded", "oscillating",
                  "bounded"):
         columns[name] = np.asarray(getattr(result, name))
+    characteristics = tally.result()
+    c3 = l2_holds(result.margin, result.bound)
+    closeness, speed = characteristics.grows()
+    columns.update(c1=characteristics.c1(), c2=characteristics.c2(), c3=c3,
+                   c4=characteristics.c4(law.guaranteed, c3), c2_closeness=closeness,
+                   c2_speed=speed)
     columns.update(probed)
     return columns
 
