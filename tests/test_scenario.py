@@ -8,6 +8,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from safeteleop.config.scenario import ScenarioError, load_scenario, parse_scenario
+from safeteleop.law.authority import Authority
 from safeteleop.law.generators import Method
 from safeteleop.law.storage import EnergyRate
 
@@ -42,10 +43,12 @@ def test_the_paper_wall_ships_with_the_package():
     np.testing.assert_array_equal(scenario.barriers[0].normal, [0.0, -1.0])
     assert scenario.barriers[0].offset == 4.0
     labels = [c.label for c in scenario.conditions]
-    assert labels == ["raw CBF", "passivity k=1", "passivity k=1 sampled", "L2 k=1 E_max=0",
-                      "L2 k=1 E_max=0 sampled",
-                      "L2 k=1 E_max=0.05", "L2 k=1 E_max=0.05 sampled", "L2 k=0.5 E_max=0",
-                      "L2 k=0.5 E_max=0 sampled"]
+    paper = ["raw CBF", "passivity k=1", "passivity k=1 sampled", "L2 k=1 E_max=0",
+             "L2 k=1 E_max=0 sampled", "L2 k=1 E_max=0.05", "L2 k=1 E_max=0.05 sampled",
+             "L2 k=0.5 E_max=0", "L2 k=0.5 E_max=0 sampled"]
+    # The paper's conditions, then each under shared autonomy (the file's authorities).
+    assert labels == paper + [f"{label} shared" for label in paper]
+    assert scenario.authorities == (Authority.OPERATOR, Authority.SHARED)
     sampled = scenario.condition("L2 k=0.5 E_max=0 sampled").law
     assert sampled.energy_rate is EnergyRate.SAMPLED
     assert sampled.storage_scale(scenario.dt) == pytest.approx(0.05)  # dt/(2k)
@@ -56,6 +59,7 @@ def test_a_minimal_file_gets_the_documented_defaults(tmp_path):
     scenario = load_scenario(write(tmp_path, MINIMAL))
     assert scenario.K == (1.0, 2.0)
     assert [c.label for c in scenario.conditions] == ["L2 k=1 E_max=0", "L2 k=1 E_max=0 sampled"]
+    assert scenario.authorities == (Authority.OPERATOR,)  # the paper's, by default
     assert scenario.conditions[0].law.method is Method.L2
     np.testing.assert_array_equal(scenario.start_velocity, [0.0, 0.0])
 

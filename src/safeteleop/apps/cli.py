@@ -142,7 +142,7 @@ def _channel(text: str) -> ChannelModel:
 
 def run_reproduce(scenario_path: str | None, out: Path, duration: float | None,
                   plant: str = "point", video: bool = False,
-                  channel: ChannelModel | None = None) -> int:
+                  channel: ChannelModel | None = None, authority: str = "both") -> int:
     """Run ``safeteleop reproduce``: every condition, both evaluations, with a progress bar."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
@@ -159,7 +159,12 @@ def run_reproduce(scenario_path: str | None, out: Path, duration: float | None,
         import dataclasses
 
         scenario = dataclasses.replace(scenario, channel=channel)
-    units = len(scenario.conditions) + 3
+    if authority != "both":
+        try:
+            scenario = scenario.with_authority(authority)
+        except ValueError as error:
+            return _refuse(error)
+    units = len(scenario.conditions) + 2 * len(scenario.authorities) + 1
     with Progress("[progress.description]{task.description}", BarColumn(),
                   MofNCompleteColumn(), TimeElapsedColumn(), console=console) as bar:
         task = bar.add_task(f"reproducing {scenario.name}", total=units)
@@ -203,8 +208,9 @@ def run_reproduce(scenario_path: str | None, out: Path, duration: float | None,
         console.print(f"channel {metrics['scenario']['channel']}; fault onsets (closed loop): "
                       + "; ".join(f"{label}: {counts or 'none'}"
                                   for label, counts in faults.items()), highlight=False)
-    names = ("metrics.json", "states.png", "forces.png", "closed_loop.png",
-             "plant_comparison.png", "video/shadow_fpv.mp4", "video/shadow_fpv")
+    names = ("metrics.json", "states.png", "forces.png", "closed_loop.png", "forces_shared.png",
+             "closed_loop_shared.png", "authority.png", "plant_comparison.png",
+             "video/shadow_fpv.mp4", "video/shadow_fpv")
     written = [str(out / name) for name in names if (out / name).exists()]
     console.print(f"operator γ_h = {metrics['operator']['gamma_h']:.3f} (m/s)/N; "
                   f"{metrics['runtime_s']:.1f} s; wrote {', '.join(written)}, "
@@ -214,7 +220,7 @@ def run_reproduce(scenario_path: str | None, out: Path, duration: float | None,
 
 def run_sweep_command(config_path: str | None, out: Path, scheduler: str | None, local: bool,
                       size: int | None, channel: ChannelModel | None = None,
-                      cluster: bool = False) -> int:
+                      cluster: bool = False, authority: str | None = None) -> int:
     """Run ``safeteleop sweep``: in this process or on Dask (as it pays), then the report."""
     import time
 
@@ -227,7 +233,7 @@ def run_sweep_command(config_path: str | None, out: Path, scheduler: str | None,
         TimeRemainingColumn,
     )
 
-    from safeteleop.config.sweep import load_sweep, shortened
+    from safeteleop.config.sweep import load_sweep, shortened, under_authorities
     from safeteleop.study.report import write_report
     from safeteleop.study.sweep import run_sweep, where_to_run, write_csv
 
@@ -239,6 +245,8 @@ def run_sweep_command(config_path: str | None, out: Path, scheduler: str | None,
         import dataclasses
 
         config = dataclasses.replace(config, channels=(channel,))
+    if authority is not None:
+        config = under_authorities(config, AUTHORITY_CHOICES[authority])
     out.mkdir(parents=True, exist_ok=True)
     mode, reason = where_to_run(config, scheduler, local, cluster)
     console.print(f"sweep {config.name}: {reason}", highlight=False)
@@ -276,7 +284,7 @@ def run_ros(args: argparse.Namespace) -> int:
         return 2
     if args.node == "launch":
         return ros_bridge.launch(args.scenario, args.method, args.k, args.E_max,
-                                 args.energy_rate, args.device, args.uav)
+                                 args.energy_rate, args.device, args.uav, args.authority)
     from safeteleop.apps.ros_devices import DEVICES
     from safeteleop.apps.ros_uavs import UAVS
 
@@ -286,7 +294,7 @@ def run_ros(args: argparse.Namespace) -> int:
         axis_map = ros_bridge.AxisMap(tuple((args.axis_map or ",".join(device.axis_map))
                                             .split(",")))
         condition = condition_for(args.method, k=args.k, E_max=args.E_max,
-                                  energy_rate=args.energy_rate)
+                                  energy_rate=args.energy_rate, authority=args.authority)
         condition.law.create(scenario.barriers, scenario.dt, scenario.K)  # checked before ROS
     except ValueError as error:
         return _refuse(error)
@@ -320,7 +328,8 @@ def run_fly(args: argparse.Namespace) -> int:
     from safeteleop.config.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
-    condition = condition_for(args.method, k=args.k, E_max=args.E_max)
+    condition = condition_for(args.method, k=args.k, E_max=args.E_max,
+                              authority=args.authority)
     condition.law.create(scenario.barriers, scenario.dt, scenario.K)  # checked before opening
     args.out.mkdir(parents=True, exist_ok=True)
     log = args.out / time_stamped("flight", ".mcap")
@@ -463,11 +472,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise
 
 
+#: ``--authority`` of reproduce and sweep: one authority, or both in turn.
+AUTHORITY_CHOICES = {"operator": ("operator",), "shared": ("shared",),
+                     "both": ("operator", "shared")}
+
+
 def _parser() -> argparse.ArgumentParser:
     """Return the parser of every subcommand (with help and defaults on every flag)."""
     from safeteleop.apps.ros_devices import DEVICES
     from safeteleop.apps.ros_uavs import UAVS
-    from safeteleop.config.laws import RATES
+    from safeteleop.config.laws import AUTHORITIES, RATES
     from safeteleop.law.registry import METHODS
     from safeteleop.loop.plants import PLANTS
 
@@ -496,6 +510,10 @@ def _parser() -> argparse.ArgumentParser:
     reproduce.add_argument("--video", action="store_true",
                            help="with --plant mujoco: film the shadow flight's first-person "
                                 "view (video/shadow_fpv.mp4)")
+    reproduce.add_argument("--authority", choices=tuple(AUTHORITY_CHOICES), default="both",
+                           help="who flies the UAV: the person (operator, the paper), the "
+                                "CBF-filtered command (shared autonomy), or both (default: "
+                                "the scenario's conditions under every authority it lists)")
     sweep = commands.add_parser("sweep", help="batch stability study over operators and laws")
     sweep.add_argument("config", nargs="?", default=None,
                        help="sweep TOML file (default: the shipped stability study)")
@@ -513,6 +531,9 @@ def _parser() -> argparse.ArgumentParser:
     sweep.add_argument("--channel", type=_channel, default=None,
                        help="one network for every loop, e.g. delay=0.1,loss=0.05 "
                             "(overrides the file's [channel])")
+    sweep.add_argument("--authority", choices=tuple(AUTHORITY_CHOICES), default=None,
+                       help="fly every law under this authority, or both (overrides the "
+                            "file's authority values)")
     law = argparse.ArgumentParser(add_help=False)  # the force law, shared by ros and fly
     law.add_argument("--method", default="l2", choices=METHODS,
                      help="force law (default: l2)")
@@ -520,6 +541,10 @@ def _parser() -> argparse.ArgumentParser:
                      help="L2 gain bound k (default: 1)")
     law.add_argument("--E-max", dest="E_max", type=_bounded(0.0, maximum=1e6), default=0.05,
                      help="energy tank capacity, (m/s)^2 (default: 0.05)")
+    law.add_argument("--authority", choices=AUTHORITIES, default="operator",
+                     help="who flies the UAV: the person's command (operator, the paper; "
+                          "default) or the CBF-filtered one (shared: haptic shared autonomy, "
+                          "the UAV stops at the obstacle whatever the command)")
     ros = commands.add_parser("ros", parents=[law],
                               help="ROS 1 nodes: generator, uav, operator, or launch all")
     ros.add_argument("node", choices=("generator", "uav", "operator", "launch"))
@@ -627,14 +652,14 @@ def _run(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
         if args.local and (args.cluster or args.scheduler):
             parser.error("--local runs in this process: not with --cluster or --scheduler")
         return run_sweep_command(args.config, args.out, args.scheduler, args.local, args.size,
-                                 args.channel, args.cluster)
+                                 args.channel, args.cluster, args.authority)
     if args.command == "reproduce":
         if args.video and args.plant != "mujoco":
             parser.error("--video needs --plant mujoco")
         out = args.out or Path("out/reproduce" if args.plant == "point"
                                else f"out/reproduce-{args.plant}")
         return run_reproduce(args.scenario, out, args.duration, args.plant, args.video,
-                             args.channel)
+                             args.channel, args.authority)
     return 2  # pragma: no cover - argparse rejects unknown commands
 
 

@@ -538,6 +538,8 @@ class GeneratorNode:
         step = self.station.control(now, p, v, d, pose[0] if pose else -math.inf,
                                     state_arrival=odom[0] if odom else -math.inf)
         x2d, F, F_ref = step.x2d, step.F, step.F_ref
+        # What the UAV flies: the person's command, or with shared autonomy the filtered one.
+        command = step.command if step.command is not None else x2d
         verdict = self.station.verdict
         fault = sum(FAULT_BITS[f] for f in verdict.active)
         if not verdict.enabled and not verdict.active:
@@ -555,7 +557,8 @@ class GeneratorNode:
                      + ("; no setpoints" if refusing else ""))
         heading = odom[3] if odom else 0.0
         setpoint = self.uav.command_message(
-            self.frame.command(x2d, heading, self.uav.command_frame), self.rospy.Time.now())
+            self.frame.command(command, heading, self.uav.command_frame),
+            self.rospy.Time.now())
         self.setpoint = None if refusing else setpoint
         if self.per_setpoint is None and not refusing:
             self.cmd.publish(setpoint)
@@ -889,7 +892,7 @@ def feed_live_session(session: LiveSession, device: DevicePreset = DEVICES["gene
 
 
 def launch(scenario: str, method: str, k: float, E_max: float, energy_rate: str,
-           device: str = "generic", uav: str = "generic") -> int:
+           device: str = "generic", uav: str = "generic", authority: str = "operator") -> int:
     """Run ``roslaunch safeteleop teleop.launch`` (the three nodes) and wait for it.
 
     Parameters
@@ -906,6 +909,9 @@ def launch(scenario: str, method: str, k: float, E_max: float, energy_rate: str,
         The device preset the generator and the stand-in operator speak.
     uav : str
         The UAV preset the generator and the stand-in UAV speak.
+    authority : str
+        Who flies the UAV: ``operator`` (the paper) or ``shared`` (the generator sends
+        the CBF-filtered command).
 
     Returns
     -------
@@ -928,7 +934,8 @@ def launch(scenario: str, method: str, k: float, E_max: float, energy_rate: str,
                        [root, os.environ.get("ROS_PACKAGE_PATH", "")]).strip(os.pathsep))
         command = ["roslaunch", "safeteleop", "teleop.launch", f"scenario:={scenario}",
                    f"method:={method}", f"k:={k}", f"E_max:={E_max}",
-                   f"energy_rate:={energy_rate}", f"device:={device}", f"uav:={uav}"]
+                   f"energy_rate:={energy_rate}", f"device:={device}", f"uav:={uav}",
+                   f"authority:={authority}"]
         return _supervise(subprocess.Popen(command, env=env, start_new_session=True))
 
 

@@ -14,10 +14,14 @@ from dataclasses import dataclass
 from typing import Any
 
 from safeteleop.config.toml import Table, checked
+from safeteleop.law.authority import Authority
 from safeteleop.law.registry import METHODS, Law, law_type, make_law
 from safeteleop.law.storage import EnergyRate
 
 RATES = tuple(rate.value for rate in EnergyRate)
+AUTHORITIES = tuple(authority.value for authority in Authority)
+#: The parameters that name a choice, and their choices.
+_CHOICES = {"energy_rate": RATES, "authority": AUTHORITIES}
 
 
 @dataclass(frozen=True)
@@ -78,9 +82,9 @@ def condition_for(method: str, **values: Any) -> Condition:
 
 def _value(table: Table, spec: dataclasses.Field[Any], value: Any) -> Any:
     """Check one value of parameter ``spec`` read from ``table`` against the law's range."""
-    if spec.name == "energy_rate":
-        if value not in RATES:
-            table.fail(table.where(spec.name), f"one of {list(RATES)}", value)
+    if spec.name in _CHOICES:
+        if value not in _CHOICES[spec.name]:
+            table.fail(table.where(spec.name), f"one of {list(_CHOICES[spec.name])}", value)
         return value
     probe = Table({spec.name: value}, table.path, table.source)
     return probe.number(spec.name, minimum=spec.metadata.get("minimum"),
@@ -104,7 +108,7 @@ def law_values(table: Table, crossed: bool = False) -> tuple[str, list[dict[str,
     """
     method = table.string("method", choices=METHODS)
     options: dict[str, list[Any]] = {}
-    for spec in dataclasses.fields(law_type(method)):  # type: ignore[arg-type]
+    for spec in dataclasses.fields(law_type(method)):
         if not table.has(spec.name):
             continue
         given = table.raw(spec.name)

@@ -11,6 +11,7 @@ Files are parsed with :mod:`tomllib`, never evaluated.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
@@ -18,8 +19,9 @@ from typing import Any
 
 import numpy as np
 
-from safeteleop.config.laws import Condition, law_from, law_values
+from safeteleop.config.laws import AUTHORITIES, Condition, law_from, law_values
 from safeteleop.config.toml import ScenarioError, Table, checked, read_toml
+from safeteleop.law.authority import Authority
 from safeteleop.law.barriers import (
     Barrier,
     HalfSpace,
@@ -72,7 +74,9 @@ class Scenario:
     plan : IntentionPlan
         Their intention.
     conditions : tuple of Condition
-        Force laws, with each L2 law expanded over ``energy_rates``.
+        Force laws, with each L2 law expanded over ``energy_rates`` and every law over
+        ``authorities`` (who flies the UAV: ``"operator"``, the paper, by default;
+        ``"shared"`` conditions are labelled `` shared``).
     shadow_render : str
         Label of the condition rendered during the shadow flight.
     disturbance : Gust or None
@@ -142,6 +146,54 @@ class Scenario:
     def dim(self) -> int:
         """Position dimension m."""
         return int(self.start_position.shape[0])
+
+    @property
+    def authorities(self) -> tuple[Authority, ...]:
+        """The authorities the conditions fly under, in order."""
+        return tuple(dict.fromkeys(c.law.authority for c in self.conditions))
+
+    def with_authority(self, authority: Authority | str) -> Scenario:
+        """Return this scenario with only the conditions flown under ``authority``.
+
+        Parameters
+        ----------
+        authority : Authority or str
+            ``"operator"`` or ``"shared"``.
+
+        Returns
+        -------
+        Scenario
+            A copy; its shadow flight renders the shadow condition's twin under
+            ``authority``.
+
+        Raises
+        ------
+        ValueError
+            If no condition flies under ``authority``.
+        """
+        who = Authority.parse(authority)
+        kept = tuple(c for c in self.conditions if c.law.authority is who)
+        if not kept:
+            raise ValueError(f"{self.name}: no condition flies under authority "
+                             f"{who.value!r} (the file's authorities: "
+                             f"{[a.value for a in self.authorities]})")
+        return replace(self, conditions=kept, shadow_render=self.shadow_label(who))
+
+    def shadow_label(self, authority: Authority | str) -> str:
+        """Return the label of the condition the shadow flight renders under ``authority``.
+
+        The shadow condition itself, or its twin with the same law under ``authority``
+        (the first condition of that authority when it has none).
+        """
+        who = Authority.parse(authority)
+        rendered = self.condition(self.shadow_render).law
+        if rendered.authority is who:
+            return self.shadow_render
+        twin = dataclasses.replace(rendered, authority=who)
+        for condition in self.conditions:
+            if condition.law == twin:
+                return condition.label
+        return next(c.label for c in self.conditions if c.law.authority is who)
 
     def condition(self, label: str) -> Condition:
         """Return the condition called ``label`` (``KeyError`` if none is)."""
@@ -250,20 +302,30 @@ def barrier_from(table: Table, dim: int) -> Barrier:
     return barrier
 
 
-def _conditions(tables: list[Table], rates: list[EnergyRate]) -> tuple[Condition, ...]:
-    """Read the ``[[conditions]]``; a law with an ``energy_rate`` flies each of ``rates``."""
+def _conditions(tables: list[Table], rates: list[EnergyRate],
+                authorities: list[Authority]) -> tuple[Condition, ...]:
+    """Read the ``[[conditions]]``, each law under each of ``authorities``.
+
+    A law with an ``energy_rate`` flies each of ``rates``; a table that names its own
+    ``authority`` is flown once, under it.
+    """
     expanded: list[Condition] = []
-    for table in tables:
-        method, (values,) = law_values(table)
-        label = table.string("label") if table.has("label") else None
-        table.finish()
-        variants = [values]
-        if "energy_rate" in parameter_names(method) and "energy_rate" not in values:
-            variants = [{**values, "energy_rate": rate.value} for rate in rates]
-        for options in variants:
-            law = law_from(table, method, options)
-            suffix = " sampled" if law.energy_rate is EnergyRate.SAMPLED else ""
-            expanded.append(Condition(law.label if label is None else label + suffix, law))
+    for turn, who in enumerate(authorities):
+        for table in tables:
+            method, (values,) = law_values(table)
+            label = table.string("label") if table.has("label") else None
+            table.finish()
+            if "authority" in values and turn:
+                continue  # a condition that names its authority is flown once, under it
+            variants = [{"authority": who.value, **values}]
+            if "energy_rate" in parameter_names(method) and "energy_rate" not in values:
+                variants = [{**variants[0], "energy_rate": rate.value} for rate in rates]
+            for options in variants:
+                law = law_from(table, method, options)
+                suffix = (" sampled" if law.energy_rate is EnergyRate.SAMPLED else "") + (
+                    " shared" if law.authority is Authority.SHARED else "")
+                expanded.append(Condition(law.label if label is None else label + suffix,
+                                          law))
     labels = [c.label for c in expanded]
     duplicates = sorted({x for x in labels if labels.count(x) > 1})
     if duplicates:
@@ -319,6 +381,13 @@ def parse_scenario(data: dict[str, Any], source: Path) -> Scenario:
             r not in ("paper", "sampled") for r in rate_names):
         top.fail("energy_rates", "a non-empty list of 'paper' and/or 'sampled'", rate_names)
     rates = [EnergyRate(r) for r in rate_names]
+    authority_names = top.raw("authorities", ["operator"], "a list of authorities")
+    if not isinstance(authority_names, list) or not authority_names or any(
+            a not in AUTHORITIES for a in authority_names) or len(
+            set(authority_names)) != len(authority_names):
+        top.fail("authorities", f"a non-empty list of distinct {list(AUTHORITIES)}",
+                 authority_names)
+    authorities = [Authority(a) for a in authority_names]
 
     start = top.table("start")
     assert start is not None
@@ -376,7 +445,7 @@ def parse_scenario(data: dict[str, Any], source: Path) -> Scenario:
     else:
         plan = checked(plan_table, "plan.times", lambda: IntentionPlan(times, keyframes))
 
-    conditions = _conditions(top.tables("conditions"), rates)
+    conditions = _conditions(top.tables("conditions"), rates, authorities)
     for condition in conditions:
         checked(top, f"conditions ({condition.label})",
                  lambda c=condition: c.law.create(barriers, dt, (gains[0], gains[1])))

@@ -10,8 +10,10 @@ comparison), in chunks of ``chunk`` loops. Running them is :mod:`safeteleop.stud
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field, fields, replace
 from importlib import resources
 from pathlib import Path
@@ -26,6 +28,7 @@ from safeteleop.config.scenario import (
     load_scenario,
 )
 from safeteleop.config.toml import ScenarioError, Table, read_toml
+from safeteleop.law.authority import Authority
 from safeteleop.law.barriers import Barrier
 from safeteleop.loop.channel import ChannelModel
 from safeteleop.loop.operator import OperatorModel
@@ -248,6 +251,29 @@ def _channels(table: Table | None, base: ChannelModel) -> tuple[ChannelModel, ..
     table.used.update(keys)
     table.finish()
     return tuple(dict.fromkeys(variants))
+
+
+def under_authorities(config: SweepConfig, authorities: Sequence[str]) -> SweepConfig:
+    """Return ``config`` with every force law flown under each of ``authorities``.
+
+    Parameters
+    ----------
+    config : SweepConfig
+        The sweep.
+    authorities : sequence of str
+        ``"operator"`` and/or ``"shared"`` (in this order in the result).
+
+    Returns
+    -------
+    SweepConfig
+        A copy whose conditions are the file's laws, once per authority (labels of
+        shared laws end in `` shared``).
+    """
+    laws = list(dict.fromkeys(dataclasses.replace(c.law, authority=Authority.OPERATOR)
+                              for c in config.conditions))
+    conditions = tuple(Condition.of(dataclasses.replace(law, authority=Authority.parse(who)))
+                       for who in authorities for law in laws)
+    return replace(config, conditions=conditions)
 
 
 def shortened(config: SweepConfig, size: int, duration: float | None = None) -> SweepConfig:

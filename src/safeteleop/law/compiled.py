@@ -41,6 +41,9 @@ METHOD_PASSIVITY_TANK = 3
 
 RATE_PAPER = 0
 RATE_SAMPLED = 1
+#: Added to a rate code: haptic shared autonomy, the UAV flies ``x2d + dt·F_ref``
+#: (:mod:`safeteleop.law.authority`): the storage rate along that loop, the tank's debt.
+RATE_SHARED = 2
 
 #: Samples per task of the parallel kernel, and the batch size from which it pays off.
 _CHUNK = 2048
@@ -147,23 +150,32 @@ def _filter(u_ref, A, b, u):  # pragma: no cover - compiled
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _project(F_ref, X2D, V, n, E, method, k, k_v, dt, E_max, rate, F):  # pragma: no cover
-    """Write the rendered force of sample ``n`` into ``F[n]``; return its next tank energy."""
+    """Write the rendered force of sample ``n`` into ``F[n]``; return its next tank energy.
+
+    ``rate`` is ``RATE_PAPER`` or ``RATE_SAMPLED``, plus ``RATE_SHARED`` with shared
+    autonomy: the storage rate is then taken along ``v⁺ = x2d + dt·F_ref``.
+    """
     m = F_ref.shape[1]
     if method == METHOD_RAW:
         for j in range(m):
             F[n, j] = F_ref[n, j]
         return E
+    shared = rate >= RATE_SHARED
+    reach = dt if shared else 0.0  # v⁺ = x2d + reach·F_ref
     command_sq = 0.0
+    reached_sq = 0.0
     speed_sq = 0.0
     cross = 0.0
     for j in range(m):
+        reached = X2D[n, j] + reach * F_ref[n, j]
         command_sq += X2D[n, j] * X2D[n, j]
+        reached_sq += reached * reached
         speed_sq += V[n, j] * V[n, j]
-        cross += V[n, j] * X2D[n, j]
-    if rate == RATE_PAPER:
+        cross += V[n, j] * reached
+    if rate - (RATE_SHARED if shared else 0) == RATE_PAPER:
         v_rate = k_v / dt * (cross - speed_sq)
     else:
-        v_rate = 0.5 * k_v / dt * (command_sq - speed_sq)
+        v_rate = 0.5 * k_v / dt * (reached_sq - speed_sq)
     if method == METHOD_PASSIVITY or method == METHOD_PASSIVITY_TANK:
         centre_sq = command_sq / (4.0 * k * k)
         radius_sq = centre_sq - v_rate / k
@@ -198,7 +210,9 @@ def _project(F_ref, X2D, V, n, E, method, k, k_v, dt, E_max, rate, F):  # pragma
     for j in range(m):
         F[n, j] = F_ref[n, j] * scale
         force_sq += F[n, j] * F[n, j]
-    return min(max(E + dt * (supply - 0.5 * k * force_sq), 0.0), E_max)
+    # Where the ball is empty (shared autonomy only) F = 0 and the tank keeps the debt.
+    floor = min(0.0, E + dt * supply) if shared else 0.0
+    return min(max(E + dt * (supply - 0.5 * k * force_sq), floor), E_max)
 
 
 @njit(cache=True, error_model="numpy", inline="always")

@@ -30,6 +30,7 @@ from numpy.typing import ArrayLike
 
 from safeteleop import validation
 from safeteleop.law import compiled
+from safeteleop.law.authority import Authority, reached_velocity
 from safeteleop.law.barriers import (
     CENTRE_TOLERANCE,
     Barrier,
@@ -62,6 +63,8 @@ class Method(enum.Enum):
     TIME_TO_COLLISION = "time_to_collision"
     SATURATION = "saturation"
     PASSIVITY_TANK = "passivity_tank"
+    #: No force (with shared autonomy: a plain CBF safety filter).
+    NONE = "none"
 
 
 class Backend(validation.Choice):
@@ -130,6 +133,14 @@ class HapticGenerator(Protocol):
         """``F_ref`` of the last step (m/s²)."""
         ...
 
+    @property
+    def command(self) -> FloatArray:
+        """The velocity command the UAV flies after the last step (m/s).
+
+        The person's ``x2d``, or with shared autonomy the CBF-filtered ``x2d + dt·F_ref``.
+        """
+        ...
+
     def reset(self) -> None:
         """Return to the initial state (tank at ``E0``, no last step)."""
         ...
@@ -151,6 +162,10 @@ class CBFGenerator(abc.ABC):
         it has).
     backend : {"numba", "numpy"}
         The compiled kernel or pure NumPy, with the same results.
+    authority : {"operator", "shared"}
+        Who flies the UAV (:mod:`safeteleop.law.authority`): the person's command (the
+        paper) or the CBF-filtered one, :attr:`command`; the projections balance the
+        storage along that loop.
     """
 
     method: Method
@@ -165,12 +180,14 @@ class CBFGenerator(abc.ABC):
     E0: float = _fixed("E0", "Initial tank energy.")
     energy_rate: EnergyRate = _fixed("energy_rate", "The storage rate balanced.")
     backend: Backend = _fixed("backend", "Compiled kernel or pure NumPy.")
+    authority: Authority = _fixed("authority", "Who flies the UAV.")
 
     def __init__(self, barriers: Barrier | Sequence[Barrier], dt: float, *,
                  K: Sequence[float] = DEFAULT_K, k: float = 1.0, k_v: float | None = None,
                  E_max: float = 0.0, E0: float = 0.0,
                  energy_rate: EnergyRate | str = EnergyRate.PAPER,
-                 backend: Backend | str = Backend.NUMBA) -> None:
+                 backend: Backend | str = Backend.NUMBA,
+                 authority: Authority | str = Authority.OPERATOR) -> None:
         self._barriers = as_barriers(barriers)
         self._dim = barriers_dim(self.barriers)
         if self.dim is not None and self.dim < 2:
@@ -185,8 +202,10 @@ class CBFGenerator(abc.ABC):
         self._E0 = validation.number("E0", E0, 0.0, maximum=self.E_max)
         self._energy_rate = EnergyRate.parse(energy_rate)
         self._backend = Backend.parse(backend)
+        self._authority = Authority.parse(authority)
         self._rate_code = (compiled.RATE_PAPER if self.energy_rate is EnergyRate.PAPER
-                           else compiled.RATE_SAMPLED)
+                           else compiled.RATE_SAMPLED) + (
+            compiled.RATE_SHARED if self.authority is Authority.SHARED else 0)
         self._check_ratio()
         self.fault_count = 0
         self._faulted = False
@@ -202,6 +221,7 @@ class CBFGenerator(abc.ABC):
         self._packed: PackedBarriers | None = None
         self._energy = np.array([self.E0])
         self._F_ref = np.zeros(0)
+        self._x2d: FloatArray = np.zeros(0)
         self._status = np.zeros(0, dtype=np.int8)
         self._one_sample = False
         self._one_constants: tuple[PackedBarriers, FloatArray, FloatArray] | None = None
@@ -218,6 +238,18 @@ class CBFGenerator(abc.ABC):
         if self._shape is None:
             return np.zeros(0)
         return self._F_ref.reshape(self._shape).copy()
+
+    @property
+    def command(self) -> FloatArray:
+        """The velocity command the UAV flies after the last step, ``(..., m)`` in m/s.
+
+        The person's ``x2d`` (operator authority), or ``x2d + dt·F_ref`` (shared
+        autonomy: the UAV then flies ``u_cbf``); empty before the first step.
+        """
+        if self._shape is None:
+            return np.zeros(0)
+        x2d = np.array(self._x2d).reshape(self._shape)
+        return reached_velocity(x2d, self.reference_force, self.dt, self.authority)
 
     @property
     def status(self) -> np.ndarray:
@@ -270,6 +302,7 @@ class CBFGenerator(abc.ABC):
             # One sample, as in the last step: the compiled one-sample path.
             F = step_one(p, v, x2d, *self._one_args)
             if F is not None:  # OK; anything else takes the general path
+                self._x2d = x2d  # type: ignore[assignment]  # a float64 vector (checked)
                 return F
         position = np.asarray(p, dtype=np.float64)
         velocity = np.asarray(v, dtype=np.float64)
@@ -296,6 +329,7 @@ class CBFGenerator(abc.ABC):
             F = self._step_compiled(P, V, X2D)
         else:
             F = self._step_numpy(P, V, X2D)
+        self._x2d = X2D
         return F.reshape(position.shape)
 
     def _step_compiled(self, P: FloatArray, V: FloatArray, X2D: FloatArray) -> FloatArray:
@@ -427,7 +461,8 @@ class CBFGenerator(abc.ABC):
     def __repr__(self) -> str:
         return (f"{type(self).__name__}(barriers={len(self.barriers)}, dt={self.dt:g}, "
                 f"K={self.K}, k={self.k:g}, k_v={self.k_v:g}, E_max={self.E_max:g}, "
-                f"energy_rate={self.energy_rate.value!r}, backend={self.backend.value!r})")
+                f"energy_rate={self.energy_rate.value!r}, backend={self.backend.value!r}, "
+                f"authority={self.authority.value!r})")
 
 
 class RawCBFGenerator(CBFGenerator):
@@ -444,8 +479,9 @@ class RawCBFGenerator(CBFGenerator):
     _method_code = compiled.METHOD_RAW
 
     def __init__(self, barriers: Barrier | Sequence[Barrier], dt: float, *,
-                 K: Sequence[float] = DEFAULT_K, backend: Backend | str = Backend.NUMBA) -> None:
-        super().__init__(barriers, dt, K=K, backend=backend)
+                 K: Sequence[float] = DEFAULT_K, backend: Backend | str = Backend.NUMBA,
+                 authority: Authority | str = Authority.OPERATOR) -> None:
+        super().__init__(barriers, dt, K=K, backend=backend, authority=authority)
 
     def _project_numpy(self, F_ref: FloatArray, x2d: FloatArray, v: FloatArray,
                        E: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -477,9 +513,10 @@ class PassivityGenerator(CBFGenerator):
     def __init__(self, barriers: Barrier | Sequence[Barrier], dt: float, *,
                  K: Sequence[float] = DEFAULT_K, k: float = 1.0, k_v: float | None = None,
                  energy_rate: EnergyRate | str = EnergyRate.PAPER,
-                 backend: Backend | str = Backend.NUMBA) -> None:
+                 backend: Backend | str = Backend.NUMBA,
+                 authority: Authority | str = Authority.OPERATOR) -> None:
         super().__init__(barriers, dt, K=K, k=k, k_v=k_v, energy_rate=energy_rate,
-                         backend=backend)
+                         backend=backend, authority=authority)
 
     def _check_ratio(self) -> None:
         validation.storage_ratio(
@@ -489,7 +526,7 @@ class PassivityGenerator(CBFGenerator):
     def _project_numpy(self, F_ref: FloatArray, x2d: FloatArray, v: FloatArray,
                        E: FloatArray) -> tuple[FloatArray, FloatArray]:
         return passivity_projection_unchecked(F_ref, x2d, v, self.k, self.k_v, self.dt,
-                                              self.energy_rate), E.copy()
+                                              self.energy_rate, self.authority), E.copy()
 
 
 class L2GainGenerator(CBFGenerator):
@@ -509,6 +546,9 @@ class L2GainGenerator(CBFGenerator):
         Initial tank energy, >= 0.
     energy_rate : {"paper", "sampled"}
         The storage rate balanced by the tank (:mod:`safeteleop.law.storage`).
+    authority : {"operator", "shared"}
+        Who flies the UAV (:mod:`safeteleop.law.authority`); with shared autonomy the
+        tank carries a debt where the ball is empty (docs/theory/shared_autonomy.md).
 
     """
 
@@ -520,9 +560,10 @@ class L2GainGenerator(CBFGenerator):
                  K: Sequence[float] = DEFAULT_K, k: float = 1.0, k_v: float | None = None,
                  E_max: float = 0.0, E0: float = 0.0,
                  energy_rate: EnergyRate | str = EnergyRate.PAPER,
-                 backend: Backend | str = Backend.NUMBA) -> None:
+                 backend: Backend | str = Backend.NUMBA,
+                 authority: Authority | str = Authority.OPERATOR) -> None:
         super().__init__(barriers, dt, K=K, k=k, k_v=k_v, E_max=E_max, E0=E0,
-                         energy_rate=energy_rate, backend=backend)
+                         energy_rate=energy_rate, backend=backend, authority=authority)
 
     def _check_ratio(self) -> None:
         upper = 2.0 if self.energy_rate is EnergyRate.PAPER else 1.0
@@ -533,4 +574,4 @@ class L2GainGenerator(CBFGenerator):
     def _project_numpy(self, F_ref: FloatArray, x2d: FloatArray, v: FloatArray,
                        E: FloatArray) -> tuple[FloatArray, FloatArray]:
         return l2_projection_unchecked(F_ref, x2d, v, E, self.k, self.k_v, self.dt,
-                                       self.E_max, self.energy_rate)
+                                       self.E_max, self.energy_rate, self.authority)

@@ -23,6 +23,13 @@ with the cap of §III-D):
 
 With ``energy_rate="sampled"`` the exact per-step change ``ΔV/dt`` replaces
 ``V̇`` (feasible for ``0 ≤ k k_v/Δt ≤ 1``); see :mod:`safeteleop.law.storage`.
+
+With ``authority="shared"`` (haptic shared autonomy, :mod:`safeteleop.law.authority`)
+the UAV flies the CBF-filtered command and reaches ``v⁺ = x2d + Δt F_ref``: the storage
+rate is taken along that loop, the ball is the same thresholding, and where the ball is
+empty (the filter injected more energy than the person supplied) ``F = 0`` and the tank
+goes into debt, ``E⁺ = E + Δt (‖x2d‖²/(2k) − V̇) < 0``, repaid before any force is
+rendered again (docs/theory/shared_autonomy.md, eqs. (S3)–(S6)).
 """
 
 from __future__ import annotations
@@ -32,6 +39,7 @@ from numpy.typing import ArrayLike
 
 from safeteleop import validation
 from safeteleop.law import compiled, one_sample
+from safeteleop.law.authority import Authority, reached_velocity
 from safeteleop.law.storage import EnergyRate, storage_rate
 from safeteleop.validation import FloatArray
 
@@ -89,7 +97,8 @@ def l2_holds(margin: ArrayLike, bound: ArrayLike) -> np.ndarray:
 
 
 def l2_supply(x2d: FloatArray, v: FloatArray, k: ArrayLike, k_v: ArrayLike, dt: ArrayLike,
-              energy_rate: EnergyRate = EnergyRate.PAPER) -> FloatArray:
+              energy_rate: EnergyRate = EnergyRate.PAPER,
+              reached: FloatArray | None = None) -> FloatArray:
     """Return the supply ``‖x2d‖²/(2k) − V̇`` that the force and the tank share.
 
     Parameters
@@ -99,6 +108,10 @@ def l2_supply(x2d: FloatArray, v: FloatArray, k: ArrayLike, k_v: ArrayLike, dt: 
     k, k_v, dt, energy_rate : array_like, array_like, array_like, EnergyRate
         The gain parameter, the storage scale, the control period (s) and which
         storage rate.
+    reached : numpy.ndarray, optional
+        The velocity the UAV reaches in the period
+        (:func:`~safeteleop.law.authority.reached_velocity`; default ``x2d``, the
+        paper's loop).
 
     Returns
     -------
@@ -107,12 +120,13 @@ def l2_supply(x2d: FloatArray, v: FloatArray, k: ArrayLike, k_v: ArrayLike, dt: 
 
     """
     return (np.sum(x2d * x2d, axis=-1) / (2.0 * np.asarray(k))
-            - storage_rate(x2d, v, k_v, dt, energy_rate))
+            - storage_rate(x2d if reached is None else reached, v, k_v, dt, energy_rate))
 
 
 def l2_radius_sq(x2d: FloatArray, v: FloatArray, E: ArrayLike, k: ArrayLike,
                  k_v: ArrayLike, dt: ArrayLike,
-                 energy_rate: EnergyRate = EnergyRate.PAPER) -> FloatArray:
+                 energy_rate: EnergyRate = EnergyRate.PAPER,
+                 reached: FloatArray | None = None) -> FloatArray:
     """Return the squared radius of the L2 ball, ``(2/k)(E/dt + supply)``.
 
     Parameters
@@ -124,21 +138,24 @@ def l2_radius_sq(x2d: FloatArray, v: FloatArray, E: ArrayLike, k: ArrayLike,
     k, k_v, dt, energy_rate : array_like, array_like, array_like, EnergyRate
         The gain parameter, the storage scale, the control period (s) and which
         storage rate.
+    reached : numpy.ndarray, optional
+        As for :func:`l2_supply`.
 
     Returns
     -------
     numpy.ndarray
-        ``r²`` ``(...)``.
+        ``r²`` ``(...)`` (negative where the ball is empty).
 
     """
-    supply = l2_supply(x2d, v, k, k_v, dt, energy_rate)
+    supply = l2_supply(x2d, v, k, k_v, dt, energy_rate, reached)
     return 2.0 / np.asarray(k) * (np.asarray(E) / np.asarray(dt) + supply)
 
 
 def l2_projection_unchecked(F_ref: FloatArray, x2d: FloatArray, v: FloatArray,
                             E: ArrayLike, k: ArrayLike, k_v: ArrayLike, dt: ArrayLike,
-                            E_max: ArrayLike,
-                            energy_rate: EnergyRate) -> tuple[FloatArray, FloatArray]:
+                            E_max: ArrayLike, energy_rate: EnergyRate,
+                            authority: Authority = Authority.OPERATOR,
+                            ) -> tuple[FloatArray, FloatArray]:
     """Return ``(F, E_next)`` for checked inputs (the pure-NumPy path).
 
     Parameters
@@ -149,6 +166,8 @@ def l2_projection_unchecked(F_ref: FloatArray, x2d: FloatArray, v: FloatArray,
         Tank energy and parameters, checked.
     energy_rate : EnergyRate
         Which storage rate.
+    authority : Authority
+        Who flies the UAV (with shared autonomy the tank can go into debt).
 
     Returns
     -------
@@ -159,21 +178,25 @@ def l2_projection_unchecked(F_ref: FloatArray, x2d: FloatArray, v: FloatArray,
     k = np.asarray(k)
     dt = np.asarray(dt)
     E = np.asarray(E)
-    supply = l2_supply(x2d, v, k, k_v, dt, energy_rate)
+    supply = l2_supply(x2d, v, k, k_v, dt, energy_rate,
+                       reached_velocity(x2d, F_ref, dt, authority))
     radius = np.sqrt(np.maximum(2.0 / k * (E / dt + supply), 0.0))
     norm = np.sqrt(np.sum(F_ref * F_ref, axis=-1))
     outside = norm > radius
     scale = np.where(outside, radius / np.where(outside, norm, 1.0), 1.0)
     force = F_ref * scale[..., None]
     tank_rate = supply - 0.5 * k * np.sum(force * force, axis=-1)
-    # ε ≥ −E/dt holds exactly; the clip only removes rounding below zero.
-    E_next = np.clip(E + dt * tank_rate, 0.0, E_max)
+    # ε ≥ −E/dt holds exactly where the ball is not empty; the floor only removes rounding
+    # below zero. Where it is empty (shared autonomy only), F = 0 and the debt is kept.
+    floor = 0.0 if authority is Authority.OPERATOR else np.minimum(0.0, E + dt * supply)
+    E_next = np.minimum(np.maximum(E + dt * tank_rate, floor), E_max)
     return force, E_next
 
 
 def l2_projection(F_ref: ArrayLike, x2d: ArrayLike, v: ArrayLike, E: ArrayLike,
                   k: ArrayLike, k_v: ArrayLike, dt: ArrayLike, E_max: ArrayLike,
-                  energy_rate: EnergyRate | str = "paper") -> tuple[FloatArray, FloatArray]:
+                  energy_rate: EnergyRate | str = "paper",
+                  authority: Authority | str = "operator") -> tuple[FloatArray, FloatArray]:
     """Threshold ``F_ref`` to the finite-L2-gain ball and update the energy tank.
 
     Paper eq. (new form) and (L2 gain sphere), corrected; tank of §III-D.
@@ -185,7 +208,8 @@ def l2_projection(F_ref: ArrayLike, x2d: ArrayLike, v: ArrayLike, E: ArrayLike,
     x2d, v : array_like
         Commanded and UAV velocity, m/s.
     E : float or array_like
-        Tank energy before the step, >= 0 (batch shape).
+        Tank energy before the step, >= 0 (batch shape); with shared autonomy a
+        negative energy is a debt.
     k : float or array_like
         Gain parameter, > 0: the loop's L2 gain from ``x2d`` to ``F`` is at most ``1/k``.
     k_v : float or array_like
@@ -197,13 +221,17 @@ def l2_projection(F_ref: ArrayLike, x2d: ArrayLike, v: ArrayLike, E: ArrayLike,
     energy_rate : {"paper", "sampled"}
         ``"paper"``: the continuous ``V̇``, needs ``k*k_v/dt`` in ``[0, 2]``;
         ``"sampled"``: the exact step change ``ΔV/dt``, needs it in ``[0, 1]``.
+    authority : {"operator", "shared"}
+        Who flies the UAV: the person's ``x2d`` (the paper) or the CBF-filtered
+        ``x2d + dt·F_ref`` (haptic shared autonomy, :mod:`safeteleop.law.authority`).
 
     Returns
     -------
     F : numpy.ndarray
         The rendered force, parallel to ``F_ref`` with no larger norm, m/s².
     E_next : numpy.ndarray
-        The tank energy after the step, in ``[0, E_max]``.
+        The tank energy after the step, in ``[0, E_max]`` (with shared autonomy, a
+        debt below 0 where the ball was empty).
 
     Raises
     ------
@@ -214,16 +242,18 @@ def l2_projection(F_ref: ArrayLike, x2d: ArrayLike, v: ArrayLike, E: ArrayLike,
 
     """
     fast = one_sample.projection(compiled.METHOD_L2, F_ref, x2d, v, E, k, k_v, dt, E_max,
-                                 energy_rate)
+                                 energy_rate, authority)
     if fast is not None:
         return fast
     rate = EnergyRate.parse(energy_rate)
+    who = Authority.parse(authority)
     force, command, velocity, gain, scale, period = validation.projection_inputs(
         F_ref, x2d, v, k, k_v, dt)
-    energy = validation.scalars("E", E, minimum=0.0)
+    # With shared autonomy the tank can hold a debt (a negative energy).
+    energy = validation.scalars("E", E, minimum=0.0 if who is Authority.OPERATOR else None)
     capacity = validation.scalars("E_max", E_max, minimum=0.0)
     upper = 2.0 if rate is EnergyRate.PAPER else 1.0
     validation.storage_ratio(gain, scale, period, upper,
                              f"the L2 projection with energy_rate={rate.value!r}")
     return l2_projection_unchecked(force, command, velocity, energy, gain, scale, period,
-                                   capacity, rate)
+                                   capacity, rate, who)

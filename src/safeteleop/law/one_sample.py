@@ -23,6 +23,7 @@ from typing import cast
 import numpy as np
 
 from safeteleop.law import compiled
+from safeteleop.law.authority import Authority
 from safeteleop.law.barriers import Barrier, HalfSpace, Sphere, VerticalCylinder
 from safeteleop.law.storage import EnergyRate
 from safeteleop.validation import FloatArray
@@ -33,6 +34,8 @@ _FLOAT = np.dtype(np.float64)
 _NUMBERS = (float, int, np.float64)
 _RATES = {"paper": compiled.RATE_PAPER, "sampled": compiled.RATE_SAMPLED,
           EnergyRate.PAPER: compiled.RATE_PAPER, EnergyRate.SAMPLED: compiled.RATE_SAMPLED}
+_SHARED = {"operator": 0, Authority.OPERATOR: 0, "shared": compiled.RATE_SHARED,
+           Authority.SHARED: compiled.RATE_SHARED}
 #: The projections' largest ``k k_v / dt`` per rate: L2 and passivity.
 _L2_RATIO = {compiled.RATE_PAPER: 2.0, compiled.RATE_SAMPLED: 1.0}
 _PASSIVITY_RATIO = {compiled.RATE_PAPER: 1.0, compiled.RATE_SAMPLED: 0.5}
@@ -116,12 +119,14 @@ def cbf(p: object, v: object, reference: object, is_command: bool, barriers: obj
 
 
 def projection(method: int, F_ref: object, x2d: object, v: object, E: object, k: object,
-               k_v: object, dt: object, E_max: object,
-               energy_rate: object) -> tuple[FloatArray, FloatArray] | None:
+               k_v: object, dt: object, E_max: object, energy_rate: object,
+               authority: object = "operator") -> tuple[FloatArray, FloatArray] | None:
     """``(F, E_next)`` of the L2 projection or the passivity projection of one sample."""
     m = _length(F_ref, x2d, v)
     rate = _RATES.get(energy_rate) if isinstance(energy_rate, str | EnergyRate) else None
-    if not m or rate is None or not all(map(_number, (E, k, k_v, dt, E_max))):
+    shared = _SHARED.get(authority) if isinstance(authority, str | Authority) else None
+    if not m or rate is None or shared is None or not all(
+            map(_number, (E, k, k_v, dt, E_max))):
         return None
     if not (k > 0.0 and k_v >= 0.0 and dt > 0.0 and E >= 0.0  # type: ignore[operator]
             and E_max >= 0.0):  # type: ignore[operator]
@@ -132,6 +137,7 @@ def projection(method: int, F_ref: object, x2d: object, v: object, E: object, k:
         return None
     F, E_next, finite = compiled.project_one(F_ref, x2d, v, float(E), method,  # type: ignore
                                              float(k), float(k_v), float(dt),  # type: ignore
-                                             float(E_max), rate)  # type: ignore[arg-type]
+                                             float(E_max),  # type: ignore[arg-type]
+                                             rate + shared)
     # E_next as the general path gives it for a scalar tank: a NumPy float.
     return (F, cast(FloatArray, np.float64(E_next))) if finite else None

@@ -22,13 +22,14 @@ from numpy.typing import ArrayLike
 
 from safeteleop import validation
 from safeteleop.law import compiled, one_sample
+from safeteleop.law.authority import Authority, reached_velocity
 from safeteleop.law.storage import EnergyRate, storage_rate
 from safeteleop.validation import FloatArray
 
 
 def passivity_ball(x2d: FloatArray, v: FloatArray, k: ArrayLike, k_v: ArrayLike,
                    dt: ArrayLike, energy_rate: EnergyRate = EnergyRate.PAPER,
-                   ) -> tuple[FloatArray, FloatArray]:
+                   reached: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
     """Return the centre ``(..., m)`` and squared radius ``(...)`` of the passivity ball.
 
     Parameters
@@ -44,23 +45,29 @@ def passivity_ball(x2d: FloatArray, v: FloatArray, k: ArrayLike, k_v: ArrayLike,
     energy_rate : EnergyRate
         The storage rate the supply must cover: the paper's ``V̇`` or the sampled
         loop's exact ``ΔV/dt`` (:mod:`safeteleop.law.storage`).
+    reached : numpy.ndarray, optional
+        The velocity the UAV reaches in the period
+        (:func:`~safeteleop.law.authority.reached_velocity`; default ``x2d``).
 
     Returns
     -------
     tuple of numpy.ndarray
-        ``(centre, radius²)``; the radius² may be slightly negative from rounding.
+        ``(centre, radius²)``; the radius² may be slightly negative from rounding (and
+        negative with shared autonomy where the filter injects energy).
 
     """
     k = np.asarray(k)
     centre = x2d / (2.0 * k[..., None])
     radius_sq = (np.sum(centre * centre, axis=-1)
-                 - storage_rate(x2d, v, k_v, dt, energy_rate) / k)
+                 - storage_rate(x2d if reached is None else reached, v, k_v, dt,
+                                energy_rate) / k)
     return centre, radius_sq
 
 
 def passivity_projection_unchecked(F_ref: FloatArray, x2d: FloatArray, v: FloatArray,
                                    k: ArrayLike, k_v: ArrayLike, dt: ArrayLike,
-                                   energy_rate: EnergyRate = EnergyRate.PAPER) -> FloatArray:
+                                   energy_rate: EnergyRate = EnergyRate.PAPER,
+                                   authority: Authority = Authority.OPERATOR) -> FloatArray:
     """Return the projected force for checked inputs (the pure-NumPy path).
 
     Parameters
@@ -73,6 +80,8 @@ def passivity_projection_unchecked(F_ref: FloatArray, x2d: FloatArray, v: FloatA
         Parameters, checked.
     energy_rate : EnergyRate
         As for :func:`passivity_ball`.
+    authority : Authority
+        Who flies the UAV (:mod:`safeteleop.law.authority`).
 
     Returns
     -------
@@ -80,7 +89,8 @@ def passivity_projection_unchecked(F_ref: FloatArray, x2d: FloatArray, v: FloatA
         ``F``, m/s².
 
     """
-    centre, radius_sq = passivity_ball(x2d, v, k, k_v, dt, energy_rate)
+    centre, radius_sq = passivity_ball(x2d, v, k, k_v, dt, energy_rate,
+                                       reached_velocity(x2d, F_ref, dt, authority))
     radius = np.sqrt(np.maximum(radius_sq, 0.0))
     offset = F_ref - centre
     distance = np.sqrt(np.sum(offset * offset, axis=-1))
@@ -91,7 +101,8 @@ def passivity_projection_unchecked(F_ref: FloatArray, x2d: FloatArray, v: FloatA
 
 def passivity_projection(F_ref: ArrayLike, x2d: ArrayLike, v: ArrayLike, k: ArrayLike,
                          k_v: ArrayLike, dt: ArrayLike,
-                         energy_rate: EnergyRate | str = EnergyRate.PAPER) -> FloatArray:
+                         energy_rate: EnergyRate | str = EnergyRate.PAPER,
+                         authority: Authority | str = Authority.OPERATOR) -> FloatArray:
     """Project ``F_ref`` on the strict-output-passivity ball (paper eq. Passivity).
 
     Parameters
@@ -110,6 +121,10 @@ def passivity_projection(F_ref: ArrayLike, x2d: ArrayLike, v: ArrayLike, k: Arra
         The paper's ``V̇`` or the sampled loop's exact ``ΔV/dt``: with ``"sampled"``,
         on the deadbeat loop, ``Σ (Fᵀx2d − k‖F‖²)dt ≥ V_N − V_0`` holds exactly over
         every prefix (strict output passivity, hence an L2 gain of at most ``1/k``).
+    authority : {"operator", "shared"}
+        Who flies the UAV: with ``"shared"`` the storage rate is taken along the
+        CBF-filtered loop (:mod:`safeteleop.law.authority`); where the ball is empty the
+        force is its centre ``x2d/(2k)``, the nearest to passive.
 
     Returns
     -------
@@ -125,15 +140,17 @@ def passivity_projection(F_ref: ArrayLike, x2d: ArrayLike, v: ArrayLike, k: Arra
 
     """
     fast = one_sample.projection(compiled.METHOD_PASSIVITY, F_ref, x2d, v, 0.0, k, k_v, dt,
-                                 0.0, energy_rate)
+                                 0.0, energy_rate, authority)
     if fast is not None:
         return fast[0]
     rate = EnergyRate.parse(energy_rate)
+    who = Authority.parse(authority)
     force, command, velocity, gain, scale, period = validation.projection_inputs(
         F_ref, x2d, v, k, k_v, dt)
     validation.storage_ratio(gain, scale, period, passivity_ratio_limit(rate),
                              f"the passivity projection with energy_rate={rate.value!r}")
-    return passivity_projection_unchecked(force, command, velocity, gain, scale, period, rate)
+    return passivity_projection_unchecked(force, command, velocity, gain, scale, period, rate,
+                                          who)
 
 
 def passivity_ratio_limit(energy_rate: EnergyRate) -> float:

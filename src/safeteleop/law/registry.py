@@ -19,14 +19,16 @@ from __future__ import annotations
 import dataclasses
 import inspect
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
 
 from safeteleop import validation
+from safeteleop.law.authority import Authority
 from safeteleop.law.barriers import Barrier
 from safeteleop.law.baselines import (
+    NoForceGenerator,
     PassivityTankGenerator,
     RiskFieldGenerator,
     SaturationGenerator,
@@ -91,13 +93,31 @@ def default_of(generator: type, name: str) -> Any:
     return inspect.signature(generator).parameters[name].default
 
 
-class Law:
+@dataclass(frozen=True)
+class _Flown:
+    """Who flies the UAV, a field of every law (keyword-only, after its own parameters)."""
+
+    authority: Authority = field(default=Authority.OPERATOR, kw_only=True)
+
+
+class Law(_Flown):
     """Base of every law's parameter dataclass (see the module docstring).
 
     The parameters of the L2 bound ``∫‖F‖²dt ≤ (1/k²)∫‖x2d‖²dt + (2/k)(V(0) + E0)``
     are attributes of every law: a law without a gain parameter or a tank is measured
     against ``k = 1``, ``E0 = 0`` and the paper's storage scale, and guarantees nothing
     (:attr:`guaranteed` False).
+
+    Every law has an ``authority`` (:class:`~safeteleop.law.authority.Authority`): the
+    paper's ``"operator"`` (the UAV flies the person's command) or ``"shared"`` (haptic
+    shared autonomy: it flies the CBF-filtered command, the projections balance the
+    storage along that loop; docs/theory/shared_autonomy.md). Labels of shared laws end
+    in `` shared``.
+
+    Parameters
+    ----------
+    authority : {"operator", "shared"}
+        Who flies the UAV (:class:`~safeteleop.law.authority.Authority`; keyword only).
     """
 
     method: ClassVar[Method]
@@ -113,17 +133,22 @@ class Law:
     energy_rate: EnergyRate = EnergyRate.PAPER
 
     def __post_init__(self) -> None:
-        if "energy_rate" in self.__dataclass_fields__:  # type: ignore[attr-defined]
+        if "energy_rate" in self.__dataclass_fields__:
             object.__setattr__(self, "energy_rate", EnergyRate.parse(self.energy_rate))
+        object.__setattr__(self, "authority", Authority.parse(self.authority))
         validation.check_fields(self)
 
     @property
     def label(self) -> str:
         """Name in tables, figures and file names: the method and its non-default values."""
         changed = [f" {spec.name}={getattr(self, spec.name):g}"
-                   for spec in dataclasses.fields(self)  # type: ignore[arg-type]
-                   if getattr(self, spec.name) != spec.default]
-        return self.method.value + "".join(changed)
+                   for spec in dataclasses.fields(self)
+                   if spec.name != "authority" and getattr(self, spec.name) != spec.default]
+        return self.method.value + "".join(changed) + self._shared_suffix
+
+    @property
+    def _shared_suffix(self) -> str:
+        return " shared" if self.authority is Authority.SHARED else ""
 
     def storage_scale(self, dt: float) -> float:
         """Return ``k_v`` for control period ``dt`` (s): the law's, or the paper's ``dt/(2k)``."""
@@ -171,19 +196,21 @@ class Law:
             The generator.
         """
         options: dict[str, Any] = {spec.name: getattr(self, spec.name)
-                                   for spec in dataclasses.fields(self)}  # type: ignore[arg-type]
+                                   for spec in dataclasses.fields(self)}
+        options.update(K=K)  # every law: with shared autonomy the UAV flies the CBF filter
         if self.cbf:
-            options.update(K=K, backend=backend)
+            options.update(backend=backend)
         generator: HapticGenerator = self.generator(barriers, dt, **options)
         return generator
 
     def as_dict(self) -> dict[str, Any]:
         """Return the method and the parameters as plain data (the bound's first)."""
         own = {spec.name: getattr(self, spec.name)
-               for spec in dataclasses.fields(self)  # type: ignore[arg-type]
-               if spec.name not in ("k", "E_max", "E0", "energy_rate", "k_v")}
-        return {"method": self.method.value, "k": self.k, "E_max": self.E_max, "E0": self.E0,
-                "energy_rate": self.energy_rate.value, **own}
+               for spec in dataclasses.fields(self)
+               if spec.name not in ("k", "E_max", "E0", "energy_rate", "k_v", "authority")}
+        return {"method": self.method.value, "authority": self.authority.value, "k": self.k,
+                "E_max": self.E_max, "E0": self.E0, "energy_rate": self.energy_rate.value,
+                **own}
 
 
 def _rate_suffix(energy_rate: EnergyRate) -> str:
@@ -192,15 +219,21 @@ def _rate_suffix(energy_rate: EnergyRate) -> str:
 
 @dataclass(frozen=True)
 class RawLaw(Law):
-    """``F = F_ref``: the CBF reference force rendered as is (no guarantee, no parameters)."""
+    """``F = F_ref``: the CBF reference force rendered as is (no guarantee).
+
+    Parameters
+    ----------
+    authority : {"operator", "shared"}
+        Who flies the UAV (:class:`~safeteleop.law.authority.Authority`; keyword only).
+    """
 
     method = Method.RAW
     generator = RawCBFGenerator
 
     @property
     def label(self) -> str:
-        """``raw CBF``."""
-        return "raw CBF"
+        """``raw CBF`` (`` shared`` with shared autonomy)."""
+        return "raw CBF" + self._shared_suffix
 
 
 @dataclass(frozen=True)
@@ -238,6 +271,8 @@ class PassivityLaw(_ProjectedLaw):
     ----------
     k, k_v, energy_rate
         As for :class:`~safeteleop.law.generators.PassivityGenerator`.
+    authority : {"operator", "shared"}
+        Who flies the UAV (:class:`~safeteleop.law.authority.Authority`; keyword only).
     """
 
     method = Method.PASSIVITY
@@ -255,7 +290,7 @@ class PassivityLaw(_ProjectedLaw):
     @property
     def label(self) -> str:
         """``passivity k=…``, with `` sampled`` for the sampled energy rate."""
-        return f"passivity k={self.k:g}{_rate_suffix(self.energy_rate)}"
+        return f"passivity k={self.k:g}{_rate_suffix(self.energy_rate)}{self._shared_suffix}"
 
 
 @dataclass(frozen=True)
@@ -266,6 +301,8 @@ class L2Law(_TankLaw):
     ----------
     k, k_v, E_max, E0, energy_rate
         As for :class:`~safeteleop.law.generators.L2GainGenerator`.
+    authority : {"operator", "shared"}
+        Who flies the UAV (:class:`~safeteleop.law.authority.Authority`; keyword only).
     """
 
     method = Method.L2
@@ -282,7 +319,8 @@ class L2Law(_TankLaw):
     @property
     def label(self) -> str:
         """``L2 k=… E_max=…``, with `` sampled`` for the sampled energy rate."""
-        return f"L2 k={self.k:g} E_max={self.E_max:g}{_rate_suffix(self.energy_rate)}"
+        return (f"L2 k={self.k:g} E_max={self.E_max:g}{_rate_suffix(self.energy_rate)}"
+                f"{self._shared_suffix}")
 
 
 @dataclass(frozen=True)
@@ -293,6 +331,8 @@ class PassivityTankLaw(_TankLaw):
     ----------
     k, k_v, E_max, E0, energy_rate
         As for :class:`~safeteleop.law.baselines.PassivityTankGenerator`.
+    authority : {"operator", "shared"}
+        Who flies the UAV (:class:`~safeteleop.law.authority.Authority`; keyword only).
     """
 
     method = Method.PASSIVITY_TANK
@@ -313,7 +353,7 @@ class PassivityTankLaw(_TankLaw):
     def label(self) -> str:
         """``passivity_tank k=… E_max=…``, with `` sampled`` for the sampled rate."""
         return (f"passivity_tank k={self.k:g} E_max={self.E_max:g}"
-                f"{_rate_suffix(self.energy_rate)}")
+                f"{_rate_suffix(self.energy_rate)}{self._shared_suffix}")
 
 
 @dataclass(frozen=True)
@@ -324,6 +364,8 @@ class SaturationLaw(Law):
     ----------
     max_force
         As for :class:`~safeteleop.law.baselines.SaturationGenerator`.
+    authority : {"operator", "shared"}
+        Who flies the UAV (:class:`~safeteleop.law.authority.Authority`; keyword only).
     """
 
     method = Method.SATURATION
@@ -339,6 +381,8 @@ class RiskFieldLaw(Law):
     ----------
     max_force, max_deceleration, look_ahead_s, critical_radius_m
         As for :class:`~safeteleop.law.baselines.RiskFieldGenerator`.
+    authority : {"operator", "shared"}
+        Who flies the UAV (:class:`~safeteleop.law.authority.Authority`; keyword only).
     """
 
     method = Method.RISK_FIELD
@@ -358,6 +402,8 @@ class TimeToCollisionLaw(Law):
     ----------
     max_force, horizon_s
         As for :class:`~safeteleop.law.baselines.TimeToCollisionGenerator`.
+    authority : {"operator", "shared"}
+        Who flies the UAV (:class:`~safeteleop.law.authority.Authority`; keyword only).
     """
 
     method = Method.TIME_TO_COLLISION
@@ -367,10 +413,29 @@ class TimeToCollisionLaw(Law):
     horizon_s: float = parameter(TimeToCollisionGenerator, "horizon_s", strict=True)
 
 
+@dataclass(frozen=True)
+class NoForceLaw(Law):
+    """No force at all (``F = 0``): with shared autonomy, a plain CBF safety filter.
+
+    Parameters
+    ----------
+    authority : {"operator", "shared"}
+        Who flies the UAV (:class:`~safeteleop.law.authority.Authority`; keyword only).
+    """
+
+    method = Method.NONE
+    generator = NoForceGenerator
+
+    @property
+    def label(self) -> str:
+        """``no force`` (`` shared`` with shared autonomy)."""
+        return "no force" + self._shared_suffix
+
+
 #: Every law, by method.
 LAWS: dict[Method, type[Law]] = {law.method: law for law in (
     RawLaw, PassivityLaw, L2Law, RiskFieldLaw, TimeToCollisionLaw, SaturationLaw,
-    PassivityTankLaw)}
+    PassivityTankLaw, NoForceLaw)}
 #: The method names, for command-line choices and file checks.
 METHODS: tuple[str, ...] = tuple(method.value for method in LAWS)
 
@@ -406,7 +471,7 @@ def parameter_names(method: Method | str) -> tuple[str, ...]:
     tuple of str
         The names.
     """
-    return tuple(spec.name for spec in dataclasses.fields(law_type(method)))  # type: ignore[arg-type]
+    return tuple(spec.name for spec in dataclasses.fields(law_type(method)))
 
 
 def make_law(method: Method | str, values: Mapping[str, Any] | None = None, *,

@@ -138,6 +138,11 @@ class _Output:
         end_segments(*views, ticks, self.limited, self.gain)
 
 
+#: The distance from an obstacle (m, of the airframe) at which a flight towards it has
+#: reached its goal (``BatchResult.time_to_goal_s``).
+GOAL_DISTANCE_M = 0.5
+
+
 @dataclass
 class BatchResult:
     """Per-loop outcome of a batch (arrays of shape ``(N,)`` unless noted).
@@ -162,8 +167,18 @@ class BatchResult:
     paused_fraction, stale_state, stale_command, lost : numpy.ndarray
         Fraction of steps in the safe state, stale-state and stale-command onsets,
         packets lost.
+    override_energy : numpy.ndarray
+        ``∫‖u_uav − u_ref‖²dt``, (m/s²)² s: how much the CBF changed what the person
+        commanded (zero with the person in authority).
+    time_to_goal_s : numpy.ndarray
+        When the airframe first came within :data:`GOAL_DISTANCE_M` of an obstacle, s
+        (NaN: never): how soon the person reached the obstacle they flew towards.
+    max_debt : numpy.ndarray
+        The largest debt of the L2 law's tank, ``max(0, −E)`` (shared autonomy only:
+        where the L2 ball was empty, docs/theory/shared_autonomy.md).
     trajectories : dict
-        ``p``, ``v``, ``x2d``, ``F``, ``F_ref`` at the control rate,
+        ``p``, ``v``, ``x2d`` (the person's command as the law saw it), ``F``, ``F_ref``
+        and ``command`` (what the UAV flies) at the control rate,
         ``(steps, len(record), m)``, for the recorded loops only.
     """
 
@@ -185,6 +200,9 @@ class BatchResult:
     stale_state: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     stale_command: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     lost: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    override_energy: FloatArray = field(default_factory=lambda: np.zeros(0))
+    max_debt: FloatArray = field(default_factory=lambda: np.zeros(0))
+    time_to_goal_s: FloatArray = field(default_factory=lambda: np.zeros(0))
     trajectories: dict[str, FloatArray] = field(default_factory=dict)
 
     @property
@@ -251,7 +269,10 @@ class _Tally:
         self.v_sum = np.zeros((N, m))
         self.v_sq = np.zeros(N)
         self.traces: dict[str, list[FloatArray]] = {
-            name: [] for name in ("p", "v", "x2d", "F", "F_ref")}
+            name: [] for name in ("p", "v", "x2d", "F", "F_ref", "command")}
+        self.override_energy = np.zeros(N)
+        self.max_debt = np.zeros(N)
+        self.time_to_goal = np.full(N, np.nan)
 
     def fault(self, name: str, active: np.ndarray) -> None:
         """Count the onsets of fault ``name`` (``active`` now, not at the last step)."""
@@ -259,12 +280,17 @@ class _Tally:
         self._was[name] = active
 
     def control(self, i: int, dt: float, h: FloatArray, enabled: np.ndarray,
-                signals: dict[str, FloatArray]) -> None:
+                signals: dict[str, FloatArray], tank: FloatArray) -> None:
         """Add control step ``i``: its energies, distances, pauses and recorded signals."""
         energies(signals["F"], signals["F_ref"], signals["x2d"], dt, self.force_energy,
                  self.input_energy, self.error_energy, self.max_force)
+        override = signals["command"] - signals["x2d"]  # dt·(u_uav − u_ref): shared only
+        self.override_energy += np.einsum("ij,ij->i", override, override) / dt
+        np.maximum(self.max_debt, -tank, out=self.max_debt)
         for column in range(h.shape[1]):  # h.min(axis=1), without NumPy's slow short axis
             np.minimum(self.min_h, h[:, column], out=self.min_h)
+        arrived = np.isnan(self.time_to_goal) & (self.min_h <= GOAL_DISTANCE_M)
+        self.time_to_goal[arrived] = i * dt
         self.paused_steps += ~enabled
         if i >= self.steps - self.window:
             V = signals["v"]
@@ -341,8 +367,8 @@ def simulate_batch(law: Law, barriers: Sequence[Barrier], population: OperatorPo
     pushed : array_like of bool, optional
         The loops that feel ``nudge`` (default: every loop, when there is one).
     observe : callable, optional
-        Called at every control step ``i`` with the step's ``p``, ``v``, ``x2d``, ``F``
-        and ``F_ref`` of every loop (views: copy what you keep).
+        Called at every control step ``i`` with the step's ``p``, ``v``, ``x2d``, ``F``,
+        ``F_ref`` and ``command`` of every loop (views: copy what you keep).
 
     Returns
     -------
@@ -385,7 +411,7 @@ def simulate_batch(law: Law, barriers: Sequence[Barrier], population: OperatorPo
                                          policy.stale_state_s)
         enabled = arrived & ~stale & ~nonfinite
         tally.fault("stale_state", stale)
-        F, F_ref, sent = law_or_safe_state(generator, enabled, Pr, Vr, x2d)
+        F, F_ref, x2d_law, sent = law_or_safe_state(generator, enabled, Pr, Vr, x2d)
         command = sent
         if network is not None:  # the UAV's side of the command link
             command, stale_command = command_at_uav(*network.command(i, t, sent), policy)
@@ -393,8 +419,8 @@ def simulate_batch(law: Law, barriers: Sequence[Barrier], population: OperatorPo
         u_ref = uav_acceleration(command, V, dt)
         device_forces(F, population.force_scale, device.peak_force_n, held)
         output.hold(held, enabled, i % output.rate.shape[0], device, period_ticks)
-        signals = {"p": P, "v": V, "x2d": sent, "F": F, "F_ref": F_ref}
-        tally.control(i, dt, barrier_values(barriers, P), enabled, signals)
+        signals = {"p": P, "v": V, "x2d": x2d_law, "F": F, "F_ref": F_ref, "command": sent}
+        tally.control(i, dt, barrier_values(barriers, P), enabled, signals, generator.energy)
         if observe is not None:
             observe(i, signals)
         hands.advance(i * period_ticks, period_ticks, P, V, u_ref, output)
@@ -413,6 +439,8 @@ def simulate_batch(law: Law, barriers: Sequence[Barrier], population: OperatorPo
         steps=steps, paused_fraction=tally.paused_steps / steps, **tally.onsets,
         lost=(np.asarray(network.lost) if network is not None
               else np.zeros(N, dtype=np.int64)),
+        override_energy=tally.override_energy, max_debt=tally.max_debt,
+        time_to_goal_s=tally.time_to_goal,
         trajectories={name: np.array(values) for name, values in tally.traces.items()}
         if tally.record else {})
 
@@ -435,11 +463,13 @@ class ProbeResult:
         flight's command minus the quiet one's.
     empirical_gain : numpy.ndarray
         ``√(response energy / nudge energy)`` over the whole flight, (m/s)/N.
+    decay : numpy.ndarray
+        The factor by which the response's energy about its window mean changes from one
+        window to the next after the push (:func:`decay_factor`; < 1 dies out, ≈ 1
+        persists, > 1 grows; 0 where it has died out to round-off).
     diverging : numpy.ndarray
-        The response's energy about its mean in the last window is at least
-        ``growth_tol`` times that in the first window after the push (an oscillation or a
-        growth that does not die out; a lasting offset is not one, nor round-off), or the
-        response is not finite.
+        ``decay ≥ decay_tol``: an oscillation or a growth that does not die out (a lasting
+        offset is not one, nor round-off), or the response is not finite.
     collided : numpy.ndarray
         Either flight's airframe went into an obstacle (kept out of stability statistics).
     small_gain : numpy.ndarray
@@ -451,14 +481,45 @@ class ProbeResult:
     horizons_s: FloatArray
     response_energy: FloatArray
     empirical_gain: FloatArray
+    decay: FloatArray
     diverging: np.ndarray
     collided: np.ndarray
     small_gain: FloatArray
 
 
+def decay_factor(swing: FloatArray, total: FloatArray) -> FloatArray:
+    """Return the window-to-window factor of a response's energy.
+
+    The mean energy of the later half of the windows over that of the earlier half, to
+    the power one over the windows between the halves' centres: for a response that
+    dies out geometrically its factor per window, and ≈ 1 for one that persists (an
+    oscillation whose energy swings from window to window is averaged over each half).
+
+    Parameters
+    ----------
+    swing : numpy.ndarray
+        ``(N, W)`` energy of each response about its mean in ``W ≥ 2`` windows.
+    total : numpy.ndarray
+        ``(N,)`` each response's whole energy: a later half below ``1e-9`` of it is
+        round-off, a response that has died out (factor 0).
+
+    Returns
+    -------
+    numpy.ndarray
+        The factor, ``(N,)``.
+    """
+    half = swing.shape[1] // 2
+    early = swing[:, :half].mean(axis=1)
+    late = swing[:, swing.shape[1] - half:].mean(axis=1)
+    distance = swing.shape[1] - half
+    with np.errstate(divide="ignore", invalid="ignore"):
+        factor = (late / early) ** (1.0 / distance)
+    return np.where(late <= 1e-9 * total, 0.0, factor)
+
+
 def stability_probe(law: Law, barriers: Sequence[Barrier], population: OperatorPopulation,
                     device: DeviceProfile, duration: float, *, nudge: Nudge, dt: float,
-                    window_s: float = 1.0, growth_tol: float = 0.1,
+                    window_s: float = 1.0, decay_tol: float = 0.9,
                     observe: Callable[[int, dict[str, FloatArray]], None] | None = None,
                     **options: object) -> ProbeResult:
     """Measure the closed loop's response to a finite-energy push on the stylus.
@@ -480,9 +541,11 @@ def stability_probe(law: Law, barriers: Sequence[Barrier], population: OperatorP
         Control period, s.
     window_s : float
         Length of the windows after the push, s.
-    growth_tol : float
-        The last window's share of the first window's energy above which the response
-        is diverging.
+    decay_tol : float
+        The window-to-window factor of the response's energy at and above which it is
+        diverging (default 0.9: it falls by less than 10 % a window). Near the stability
+        boundary a stable loop's response decays slowly, so a finite flight places the
+        boundary a little early; the factor itself is continuous across it.
     observe : callable, optional
         As for :func:`simulate_batch`, with the signals of both flights (``0 … N−1``
         quiet, ``N … 2N−1`` pushed).
@@ -495,7 +558,7 @@ def stability_probe(law: Law, barriers: Sequence[Barrier], population: OperatorP
         The response energies, gains and verdicts.
     """
     validation.positive("window_s", window_s)
-    validation.positive("growth_tol", growth_tol)
+    validation.positive("decay_tol", decay_tol)
     N = population.size
     end = nudge.start_s + nudge.duration_s
     windows = int(np.floor((duration - end) / window_s + 1e-9))
@@ -531,14 +594,13 @@ def stability_probe(law: Law, barriers: Sequence[Barrier], population: OperatorP
     # a growth is.
     mean_sq = np.einsum("nwj,nwj->nw", total, total) / np.maximum(count, 1.0)
     swing = np.maximum(energy - mean_sq * dt, 0.0)
-    first, last = swing[:, 1], swing[:, -1]
-    # A last window of round-off (1e-9 of the whole response) is no response at all.
-    lasting = (last >= growth_tol * first) & (last > 1e-9 * cumulative[:, -1])
+    decay = decay_factor(swing[:, 1:], cumulative[:, -1])
+    last = swing[:, -1]
     return ProbeResult(
         runs=runs, nudge_energy=nudge.energy,
         horizons_s=np.asarray(end + np.arange(windows + 1) * window_s, dtype=np.float64),
         response_energy=cumulative,
-        empirical_gain=np.sqrt(cumulative[:, -1] / nudge.energy),
-        diverging=lasting | ~np.isfinite(last),
+        empirical_gain=np.sqrt(cumulative[:, -1] / nudge.energy), decay=decay,
+        diverging=(decay >= decay_tol) | ~np.isfinite(last),
         collided=runs.collided[:N] | runs.collided[N:], small_gain=runs.small_gain[:N])
 

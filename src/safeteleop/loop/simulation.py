@@ -68,6 +68,9 @@ class SimulationResult:
         ``(t, fault, active)`` in order.
     channel : dict
         Packet counts of each network link (empty without a network).
+    command : numpy.ndarray
+        The velocity command the UAV flew at each control step, m/s (``x2d`` with the
+        person in authority over an ideal link; empty where not recorded).
     """
 
     dt: float
@@ -94,6 +97,7 @@ class SimulationResult:
     faults: dict[str, int] = field(default_factory=dict)
     fault_events: list[FaultEvent] = field(default_factory=list)
     channel: dict[str, dict[str, int]] = field(default_factory=dict)
+    command: FloatArray = field(default_factory=lambda: np.zeros(0))
 
 
 def simulate(law: Law, barriers: Sequence[Barrier], plant: Plant,
@@ -164,7 +168,7 @@ def simulate(law: Law, barriers: Sequence[Barrier], plant: Plant,
     m = operator.dim
     records: dict[str, list] = {name: [] for name in (
         "t", "p", "v", "x2d", "u_ref", "u_cbf", "F_ref", "F", "energy", "h", "d_m", "force_n",
-        "enabled")}
+        "enabled", "command")}
     servo = closed.period
     servo_t = np.empty(steps * ticks)
     servo_p = np.empty((steps * ticks, m))

@@ -38,11 +38,14 @@ from safeteleop.validation import FloatArray
 
 def law_or_safe_state(generator: HapticGenerator, enabled: ArrayLike, p: FloatArray,
                       v: FloatArray, x2d: FloatArray,
-                      ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Return ``(F, F_ref, x2d)``: the law where ``enabled``, the safe state elsewhere.
+                      ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Return ``(F, F_ref, x2d, command)``: the law where ``enabled``, the safe state elsewhere.
 
-    In the safe state the command and both forces are zero and the law is paused: its
-    tank keeps its energy. Batch-first: ``enabled`` has the batch shape of ``p``.
+    The command sent is the generator's (:attr:`HapticGenerator.command
+    <safeteleop.law.generators.HapticGenerator.command>`): the person's ``x2d``, or with
+    shared autonomy the CBF-filtered one. In the safe state the command and both forces
+    are zero and the law is paused: its tank keeps its energy. Batch-first: ``enabled``
+    has the batch shape of ``p``.
 
     Parameters
     ----------
@@ -58,16 +61,20 @@ def law_or_safe_state(generator: HapticGenerator, enabled: ArrayLike, p: FloatAr
     Returns
     -------
     tuple of numpy.ndarray
-        The rendered force, the reference force (m/s²) and the command sent (m/s).
+        The rendered force and the reference force (m/s²), the person's command as the
+        law saw it and the command sent (m/s; both zero in the safe state).
     """
     flying = np.asarray(enabled, dtype=bool)
     if not flying.any():  # nothing flies: the law is not stepped at all
         zero = np.zeros_like(np.asarray(x2d, dtype=float))
-        return zero, zero.copy(), zero.copy()
+        return zero, zero.copy(), zero.copy(), zero.copy()
     paused = None if flying.all() else ~flying
     F = generator.step(p, v, x2d, paused=paused)
-    sent = x2d if paused is None else np.where(flying[..., None], x2d, 0.0)
-    return F, generator.reference_force, sent
+    command = generator.command
+    if paused is not None:
+        x2d = np.where(flying[..., None], x2d, 0.0)
+        command = np.where(flying[..., None], command, 0.0)
+    return F, generator.reference_force, x2d, command
 
 
 def command_at_uav(payload: ArrayLike, arrived: ArrayLike, age: ArrayLike,
@@ -136,6 +143,12 @@ class ControlStep:
     force_n: FloatArray
     enabled: bool = True
     fault: str = ""
+    #: The velocity command the UAV flies (after the link), m/s: ``x2d``, or with shared
+    #: autonomy the CBF-filtered command (None: as ``x2d``).
+    command: FloatArray | None = None
+    #: The acceleration the UAV flies, m/s²: ``u_ref`` (the paper), or ``u_cbf`` with
+    #: shared autonomy (None: as ``u_ref``).
+    u_uav: FloatArray | None = None
 
 
 class Station:
@@ -242,10 +255,11 @@ class Station:
         # The budget of the period that just ended (the output's ticks ran since).
         self.handler.note(t, Fault.CONTINUOUS_FORCE, self.output.over_budget)
         verdict = self.verdict = self.handler.assess(t)
-        F, F_ref, x2d = law_or_safe_state(self.generator, verdict.enabled, p, v, x2d_operator)
-        command = x2d
+        F, F_ref, x2d, sent = law_or_safe_state(self.generator, verdict.enabled, p, v,
+                                                x2d_operator)
+        command = sent
         if self.links is not None:
-            self.links["command"].send(t, x2d)
+            self.links["command"].send(t, sent)
             held_command = self.links["command"].receive(t)
             arrived = held_command is not None
             command, stale = command_at_uav(
@@ -253,14 +267,18 @@ class Station:
                 t - held_command.arrival_s if held_command is not None else math.inf,
                 self.policy)
             self.handler.note(t, Fault.STALE_COMMAND, bool(stale))
-        u_ref = uav_acceleration(command, v_uav, dt)
+        u_uav = uav_acceleration(command, v_uav, dt)
+        # The paper's u_ref on the person's command; what the UAV flies is u_uav (equal
+        # to it with the person in authority over an ideal link).
+        u_ref = uav_acceleration(x2d, v_uav, dt)
         force_n = self.device.device_force(F)
         self.output.hold(force_n if verdict.enabled else None, verdict.enabled)
         return ControlStep(t=t, p=p_uav, v=v_uav, x2d=x2d, u_ref=u_ref, u_cbf=u_ref + F_ref,
                            F_ref=F_ref, F=F, energy=float(self.generator.energy),
                            h=barrier_values(self.barriers, p_uav),
                            d_m=np.array(d_m, dtype=float), force_n=force_n,
-                           enabled=verdict.enabled, fault=verdict.reason)
+                           enabled=verdict.enabled, fault=verdict.reason, command=command,
+                           u_uav=u_uav)
 
     def network_stats(self) -> dict[str, dict[str, int]]:
         """Return each link's packet counts (empty without a network)."""
@@ -318,7 +336,7 @@ class ClosedLoop:
         """
         step = self.station.control(t, self.plant.position.copy(), self.plant.velocity.copy(),
                                     d_m, input_arrival, arm=arm)
-        self.u_ref = step.u_ref
+        self.u_ref = step.u_uav if step.u_uav is not None else step.u_ref
         return step
 
     def servo(self, t: float) -> FloatArray:

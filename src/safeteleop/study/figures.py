@@ -172,6 +172,50 @@ def plot_closed_loop(runs: Mapping[str, SimulationResult], barriers: Sequence[Ba
     _save(fig, path, title)
 
 
+def plot_authority(runs: Mapping[str, SimulationResult], barriers: Sequence[Barrier],
+                   path: Path, title: str) -> None:
+    """Write one law flown under each authority: position, force and the CBF's override.
+
+    Panels along the obstacle axis: the position (with the wall), the person's command
+    ``x2d`` and the command the UAV flew, the rendered force ``F``, and the override
+    ``‖u_uav − u_ref‖`` — zero with the person in authority, the CBF's correction with
+    shared autonomy.
+
+    Parameters
+    ----------
+    runs : mapping of str to SimulationResult
+        Closed-loop flights by label (one per authority).
+    barriers, path, title : sequence of Barrier, pathlib.Path, str
+        The obstacles, the PNG to write and its title.
+    """
+    axis, name, level = _ahead(barriers, next(iter(runs.values())))
+    fig, panels = plt.subplots(4, 1, figsize=(10, 9.0), sharex=True, constrained_layout=True)
+    for (label, run), colour in zip(runs.items(), ("tab:blue", "tab:orange", "tab:green"),
+                                    strict=False):
+        command = run.command if run.command.size else run.x2d
+        panels[0].plot(run.servo_t, run.servo_p[:, axis], color=colour, label=label)
+        panels[1].plot(run.t, run.x2d[:, axis], drawstyle="steps-post", color=colour,
+                       linestyle=":", label=f"{label}: the person's x2d_{name}")
+        panels[1].plot(run.t, command[:, axis], drawstyle="steps-post", color=colour,
+                       label=f"{label}: flown")
+        panels[2].plot(run.t, run.F[:, axis], drawstyle="steps-post", color=colour,
+                       label=label)
+        override = np.linalg.norm(command - run.x2d, axis=1) / run.dt
+        panels[3].plot(run.t, override, drawstyle="steps-post", color=colour, label=label)
+    if level is not None:
+        panels[0].axhline(level, color="black", linewidth=2, label="wall")
+    panels[0].set_ylabel(f"position {name} (m)")
+    panels[1].set_ylabel(f"command {name} (m/s)")
+    panels[2].set_ylabel(f"F_{name} (m/s²)")
+    panels[3].set_ylabel("|u_uav − u_ref| (m/s²)")
+    panels[3].set_yscale("symlog", linthresh=0.1)
+    panels[3].set_xlabel("time (s)")
+    for panel in panels:
+        panel.grid(alpha=0.3)
+        panel.legend(fontsize=7, loc="upper left", ncols=2)
+    _save(fig, path, title)
+
+
 def plot_plants(runs: Mapping[str, SimulationResult], barriers: Sequence[Barrier], path: Path,
                 title: str) -> None:
     """Write one condition flown on several plants: position, velocity and ‖F‖.

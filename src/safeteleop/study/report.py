@@ -138,6 +138,8 @@ def write_report(config: SweepConfig, columns: dict[str, np.ndarray], out: Path,
         text += probe_report(config, columns, base, out)
     if "c1" in columns:
         text += characteristics_report(columns, base)
+    if "authority" in columns and len(set(columns["authority"].tolist())) > 1:
+        text += authority_report(columns)
     if rates:
         text += ["## The L2 inequality: paper rate against sampled rate", "",
                  _table(rates, ("energy_rate", "runs", "violated", "bounded")), ""]
@@ -257,6 +259,78 @@ def network_report(config: SweepConfig, columns: dict[str, np.ndarray], out: Pat
             "velocity the UAV had, not the one it has, so the paper's guarantee no longer "
             "holds by construction; this is what the table measures. *paused*: fraction of "
             "control steps in the safe state (or waiting for the first state).", ""]
+
+
+def _base_label(label: str) -> str:
+    return label[: -len(" shared")] if label.endswith(" shared") else label
+
+
+def authority_report(columns: dict[str, np.ndarray]) -> list[str]:
+    """Return the section that sets shared autonomy beside the person in authority.
+
+    Per scene, profile, law and authority: collisions of the airframe, the bounded share
+    and the lasting share of the probe's responses inside the small-gain condition, the L2
+    inequality's violations (all runs, and the runs whose tank never went into debt, where
+    the derivation guarantees it), the person's effort ``∫‖F‖²dt``, the CBF's override
+    ``∫‖u_uav − u_ref‖²dt``, the time to reach the obstacle flown towards, and the share of
+    runs whose L2 ball was ever empty (a debt).
+    """
+    rows = []
+    number = columns["small_gain_number"]
+    keys = sorted({(str(columns["scene"][i]), str(columns["profile"][i]),
+                    _base_label(str(columns["condition"][i])))
+                   for i in range(len(columns["condition"]))})
+    inside_condition = number < 1.0
+    for scene, profile, label in keys:
+        for who in ("operator", "shared"):
+            group = ((columns["scene"] == scene) & (columns["profile"] == profile)
+                     & (columns["authority"] == who)
+                     & (columns["condition"] == (label if who == "operator"
+                                                 else f"{label} shared")))
+            if not group.any():
+                continue
+            guaranteed = law_type(str(columns["method"][group][0])).guaranteed
+            held = l2_holds(columns["margin"][group], columns["bound"][group])
+            debt = columns["max_debt"][group] > 0.0
+            inside = group & inside_condition
+            reached = columns["time_to_goal_s"][group]
+            cells: dict[str, Any] = {
+                "scene": scene, "profile": profile, "law": label, "authority": who,
+                "runs": int(group.sum()), "collided": float(columns["collided"][group].mean()),
+                "bounded, < 1": (f"{columns['bounded'][inside].mean():.1%}"
+                                 if guaranteed and inside.any() else "—"),
+                "lasting, < 1": (f"{columns['lasting'][inside].mean():.1%}"
+                                 if guaranteed and inside.any() and "lasting" in columns
+                                 else "—"),
+                "violated": float((~held).mean()),
+                "violated without debt": (f"{(~held & ~debt).mean():.2%}" if guaranteed
+                                          else "—"),
+                "debt": f"{debt.mean():.1%}" if guaranteed else "—",
+                "median ∫F²dt": float(np.median(columns["force_energy"][group])),
+                "median override": float(np.median(columns["override_energy"][group])),
+                "median time to goal s": (float(np.nanmedian(reached))
+                                          if np.isfinite(reached).any() else "never"),
+            }
+            rows.append(cells)
+    names = ("scene", "profile", "law", "authority", "runs", "collided", "bounded, < 1",
+             "lasting, < 1", "violated", "violated without debt", "debt", "median ∫F²dt",
+             "median override", "median time to goal s")
+    return ["## Who flies the UAV: the person, or shared autonomy", "",
+            "Every law flown by the same operators under both authorities: the person flies "
+            "the UAV (*operator*, the paper: the CBF only makes the cue) or the UAV flies the "
+            "CBF-filtered command (*shared*, haptic shared autonomy, "
+            "docs/theory/shared_autonomy.md), with the L2 ball and the tank balanced along "
+            "that loop. *Collided*: the airframe entered an obstacle. *Bounded, < 1* and "
+            "*lasting, < 1*: over the runs inside the small-gain condition "
+            "c_F·γ_h/k < 1 (the probe's criterion above). *Violated*: the L2 inequality "
+            "beyond rounding, over all runs; *without debt*: over the runs whose L2 ball was "
+            "never empty (the tank never in debt), where the derivation guarantees the "
+            "inequality (with the sampled rate; the paper's rate is not exact on the "
+            "sampled loop). *Debt*: runs whose ball was empty at some step. *Override*: "
+            "∫‖u_uav − u_ref‖²dt, how much the CBF changed the person's command, "
+            "(m/s²)² s. *Time to goal*: until the airframe was within 0.5 m of an obstacle "
+            "(the median over the runs that got there).", "",
+            _table(rows, names), ""]
 
 
 def characteristics_report(columns: dict[str, np.ndarray], base: np.ndarray) -> list[str]:

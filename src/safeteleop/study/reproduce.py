@@ -7,7 +7,10 @@
   paper's Fig. 4b compares the methods this way).
 
 Writes ``metrics.json``, ``states.png`` (Fig. 4a), ``forces.png`` (Fig. 4b),
-``closed_loop.png`` and one MCAP log per condition and evaluation under ``logs/``.
+``closed_loop.png`` and one MCAP log per condition and evaluation under ``logs/``. A
+scenario whose conditions fly under both authorities (the shipped one) also gets one
+shadow flight per authority, ``forces_shared.png``, ``closed_loop_shared.png`` and
+``authority.png`` (the shadow condition's law flown under each).
 """
 
 from __future__ import annotations
@@ -25,13 +28,20 @@ from safeteleop.config.laws import Condition
 from safeteleop.config.scenario import Scenario
 from safeteleop.io.foxglove import FoxgloveScene, jpeg
 from safeteleop.io.recording import McapRecorder, strict_json
+from safeteleop.law.authority import Authority
 from safeteleop.law.barriers import barrier_values
 from safeteleop.law.registry import LAWS
 from safeteleop.loop.operator import small_gain_number
 from safeteleop.loop.plants import PLANTS, Plant
 from safeteleop.loop.simulation import SimulationResult, shadow_forces
 from safeteleop.study import characteristics as checks
-from safeteleop.study.figures import plot_closed_loop, plot_forces, plot_plants, plot_states
+from safeteleop.study.figures import (
+    plot_authority,
+    plot_closed_loop,
+    plot_forces,
+    plot_plants,
+    plot_states,
+)
 
 Progress = Callable[[str], None]
 
@@ -111,9 +121,13 @@ def condition_metrics(run: SimulationResult, condition: Condition, scenario: Sce
     characteristics = checks.check_all(run, law, scenario.barriers)
     heights = barrier_values(scenario.barriers, run.servo_p)
     error = run.F - run.F_ref
+    command = run.command if run.command.size else run.x2d
+    override = command - run.x2d
     return {
         **condition.as_dict(),
         "k_v": k_v,
+        "override_energy": float(np.sum(override * override) / run.dt),
+        "max_debt": float(max(0.0, -np.min(run.energy))) if run.energy.size else 0.0,
         "max_force": float(np.max(np.linalg.norm(run.F, axis=1))),
         "max_reference_force": float(np.max(np.linalg.norm(run.F_ref, axis=1))),
         "max_device_force_n": float(np.max(np.linalg.norm(
@@ -261,33 +275,59 @@ def reproduce(scenario: Scenario, out: Path, plant: str = "point", video: bool =
                                        "closed_loop", plant)
         report(f"closed loop: {condition.label}")
 
+    # One shadow flight per authority, rendering the shadow condition's law under it; the
+    # conditions of that authority are evaluated on it (the CBF filter the UAV flies with
+    # shared autonomy is the same for every law: only the person's reaction differs).
     rendered = scenario.condition(scenario.shadow_render)
-    flight_plant = scenario.plant(plant)
-    flight_path = out / "logs" / "shadow" / "flight.mcap"
-    flight_kind = f"shadow flight rendering {rendered.label}"
-    if video:
-        flight = _film(scenario, rendered, flight_plant, flight_path, flight_kind,
-                       out / "video" / "shadow_fpv.mp4")
-    else:
-        flight = _fly(scenario, rendered, flight_plant, flight_path, flight_kind, plant)
-    report(f"shadow flight ({rendered.label} rendered)")
+    flights: dict[Authority, SimulationResult] = {}
     shadow: dict[str, SimulationResult] = {}
-    for condition in scenario.conditions:
-        generator = condition.law.create(scenario.barriers, scenario.dt, scenario.K)
-        path = out / "logs" / "shadow" / f"{names[condition.label]}.mcap"
-        with McapRecorder(path, {"scenario": scenario.name, "condition": condition.label,
-                                 "evaluation": "shadow"},
-                          scene=foxglove_scene(scenario)) as recorder:
-            shadow[condition.label] = shadow_forces(generator, flight,
-                                                    on_control=recorder.control)
-    report("shadow evaluation of every condition")
+    for who in scenario.authorities:
+        shown = scenario.condition(scenario.shadow_label(who))
+        stem = "flight" if who is scenario.authorities[0] else f"flight_{who.value}"
+        flight_path = out / "logs" / "shadow" / f"{stem}.mcap"
+        flight_kind = f"shadow flight rendering {shown.label}"
+        if video and who is scenario.authorities[0]:
+            flight = _film(scenario, shown, scenario.plant(plant), flight_path, flight_kind,
+                           out / "video" / "shadow_fpv.mp4")
+        else:
+            flight = _fly(scenario, shown, scenario.plant(plant), flight_path, flight_kind,
+                          plant)
+        flights[who] = flight
+        report(f"shadow flight ({shown.label} rendered)")
+        for condition in scenario.conditions:
+            if condition.law.authority is not who:
+                continue
+            generator = condition.law.create(scenario.barriers, scenario.dt, scenario.K)
+            path = out / "logs" / "shadow" / f"{names[condition.label]}.mcap"
+            with McapRecorder(path, {"scenario": scenario.name, "condition": condition.label,
+                                     "evaluation": "shadow"},
+                              scene=foxglove_scene(scenario)) as recorder:
+                shadow[condition.label] = shadow_forces(generator, flight,
+                                                        on_control=recorder.control)
+        report(f"shadow evaluation of every {who.value} condition")
 
+    first = scenario.authorities[0]
+    flight = flights[first]
+    rendered = scenario.condition(scenario.shadow_label(first))
     title = f"{scenario.name}: shadow flight rendering {rendered.label}"
     plot_states(flight, scenario.barriers, out / "states.png", title)
-    plot_forces(shadow, scenario.barriers, out / "forces.png",
-                f"{scenario.name}: F_ref and F of every method on one flight")
-    plot_closed_loop(closed, scenario.barriers, out / "closed_loop.png",
-                     f"{scenario.name}: each method flown with its own force")
+    for who in scenario.authorities:
+        suffix = "" if who is first else f"_{who.value}"
+        mine = [c.label for c in scenario.conditions if c.law.authority is who]
+        plot_forces({label: shadow[label] for label in mine}, scenario.barriers,
+                    out / f"forces{suffix}.png",
+                    f"{scenario.name}: F_ref and F of every method on one flight"
+                    + ("" if who is Authority.OPERATOR else " (shared autonomy)"))
+        plot_closed_loop({label: closed[label] for label in mine}, scenario.barriers,
+                         out / f"closed_loop{suffix}.png",
+                         f"{scenario.name}: each method flown with its own force"
+                         + ("" if who is Authority.OPERATOR else " (shared autonomy)"))
+    if len(scenario.authorities) > 1:
+        twins = {scenario.shadow_label(who): closed[scenario.shadow_label(who)]
+                 for who in scenario.authorities}
+        plot_authority(twins, scenario.barriers, out / "authority.png",
+                       f"{scenario.name}: {rendered.label} with the person in authority "
+                       "and with shared autonomy")
     comparison = None
     if plant == "mujoco":
         point = _fly(scenario, rendered, scenario.plant("point"), None, "comparison",
@@ -307,6 +347,7 @@ def reproduce(scenario: Scenario, out: Path, plant: str = "point", video: bool =
         "scenario": {"name": scenario.name, "source": str(scenario.source),
                      "dt": scenario.dt, "duration": scenario.duration, "K": list(scenario.K),
                      "shadow_render": rendered.label,
+                     "authorities": [who.value for who in scenario.authorities],
                      "airframe_radius_m": scenario.airframe_radius,
                      "channel": scenario.channel.describe(),
                      "faults": dataclasses.asdict(scenario.faults)},

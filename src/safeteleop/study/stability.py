@@ -28,6 +28,7 @@ from numpy.typing import ArrayLike
 
 from safeteleop import validation
 from safeteleop.config.scenario import Scenario, load_scenario
+from safeteleop.law.authority import Authority
 from safeteleop.law.registry import L2Law, Law
 from safeteleop.law.storage import EnergyRate
 from safeteleop.loop.batch import ProbeResult, stability_probe
@@ -105,7 +106,8 @@ def crossing_interval(numbers: FloatArray, lasting: np.ndarray, rng: np.random.G
 
 def critical_number(law: Law, scenario: Scenario | None = None, *, low: float = 0.85,
                     high: float = 1.15, size: int = 2000, seed: int = 7,
-                    resamples: int = 400) -> CriticalNumber:
+                    resamples: int = 400, duration: float = DURATION_S,
+                    window_s: float = 1.0) -> CriticalNumber:
     """Measure ``law``'s critical small-gain number on the scenario's hand.
 
     Parameters
@@ -122,6 +124,10 @@ def critical_number(law: Law, scenario: Scenario | None = None, *, low: float = 
         Seed of their pushes' plans.
     resamples : int
         Bootstrap resamples of the interval.
+    duration, window_s : float
+        Flight time and the probe's window, s: a longer flight tells a slow decay near
+        the boundary from a response that persists (a short one places the boundary a
+        little early).
 
     Returns
     -------
@@ -134,9 +140,11 @@ def critical_number(law: Law, scenario: Scenario | None = None, *, low: float = 
         raise ValueError(f"size must be >= 100 (a running share of 5 % of them), got {size}")
     scenario = scenario or load_scenario()
     numbers = np.linspace(low, high, size)
-    probe = stability_probe(law, scenario.barriers, one_hand(scenario, numbers, law.k, seed),
-                            scenario.device, DURATION_S, nudge=NUDGE, dt=scenario.dt,
-                            K=scenario.K, start_position=scenario.start_position)
+    probe = stability_probe(law, scenario.barriers,
+                            one_hand(scenario, numbers, law.k, seed, duration),
+                            scenario.device, duration, nudge=NUDGE, dt=scenario.dt,
+                            K=scenario.K, start_position=scenario.start_position,
+                            window_s=window_s)
     estimate, lower, upper = crossing_interval(numbers, probe.diverging,
                                                np.random.default_rng(seed), resamples)
     return CriticalNumber(estimate, lower, upper, numbers, probe)
@@ -145,7 +153,8 @@ def critical_number(law: Law, scenario: Scenario | None = None, *, low: float = 
 def linear_boundaries(mass_kg: ArrayLike, damping_ns_per_m: ArrayLike,
                       stiffness_n_per_m: ArrayLike, reaction_gain_m_per_n: ArrayLike,
                       reaction_delay_s: ArrayLike, device: DeviceProfile, dt: float,
-                      points: int = 1001) -> FloatArray:
+                      points: int = 1001,
+                      authority: Authority | str = Authority.OPERATOR) -> FloatArray:
     """Return each hand's critical small-gain number of the linearised saturated loop.
 
     In the saturated push the L2 projection renders ``F = −r F_ref/‖F_ref‖`` with
@@ -160,6 +169,11 @@ def linear_boundaries(mass_kg: ArrayLike, damping_ns_per_m: ArrayLike,
     reaches −1 on the unit circle (a discrete Nyquist test, the crossings of the real
     axis interpolated between ``points`` frequencies); returned as ``c_F γ_h / k``, which
     does not depend on ``k`` (inf: it never does).
+
+    With shared autonomy (``authority="shared"``) the push is held at the obstacle: the
+    CBF keeps the UAV there (``v = v⁺ = 0`` along the push), the ball's radius is
+    ``‖x2d‖/k`` and ``ΔF_i = −Δx2d_i/k``: ``P`` loses the factor ``(1 + z⁻¹)/2``
+    (docs/theory/shared_autonomy.md, §6).
     """
     mass, damping, stiffness, gain, delay = (np.atleast_1d(np.asarray(x, dtype=np.float64))
                                              for x in (mass_kg, damping_ns_per_m,
@@ -182,7 +196,11 @@ def linear_boundaries(mass_kg: ArrayLike, damping_ns_per_m: ArrayLike,
     H = ((z - d) * b0 + b * b1) / ((z - a) * (z - d) - b * c)
     lag = np.rint(delay / dt)
     reaction = 1.0 + (stiffness * gain)[:, None] * np.exp(-1j * np.outer(lag, theta))
-    P = device.velocity_gain * (1.0 + 1.0 / z) * H * reaction / 2.0  # times c_F / k
+    # The rendered force's change per change of x2d (times −1/k): the mean of this
+    # period's and the last one's with the person in authority, this period's when shared.
+    averaging = ((1.0 + 1.0 / z) / 2.0 if Authority.parse(authority) is Authority.OPERATOR
+                 else np.ones_like(z))
+    P = device.velocity_gain * averaging * H * reaction  # times c_F / k
     before, after = P[:, :-1], P[:, 1:]
     # Where the imaginary part changes sign: the real part there, interpolated.
     share = before.imag / np.where(before.imag == after.imag, 1.0, before.imag - after.imag)
@@ -194,14 +212,15 @@ def linear_boundaries(mass_kg: ArrayLike, damping_ns_per_m: ArrayLike,
     return np.asarray(scale.min(axis=1) * device.velocity_gain * peaks, dtype=np.float64)
 
 
-def linear_critical_number(scenario: Scenario | None = None, points: int = 20_001) -> float:
+def linear_critical_number(scenario: Scenario | None = None, points: int = 20_001,
+                           authority: Authority | str = Authority.OPERATOR) -> float:
     """Return :func:`linear_boundaries` of the scenario's hand (the paper's: 1.060)."""
     scenario = scenario or load_scenario()
     hand = scenario.operator
     return float(linear_boundaries(hand.mass_kg, hand.damping_ns_per_m,
                                    hand.stiffness_n_per_m, hand.reaction_gain_m_per_n,
                                    hand.reaction_delay_s, scenario.device, scenario.dt,
-                                   points)[0])
+                                   points, authority)[0])
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -210,13 +229,22 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--k", type=float, nargs="+", default=[1.0],
                         help="gain parameters of the L2 laws (default 1)")
     parser.add_argument("--size", type=int, default=2000, help="operators per law")
+    parser.add_argument("--authority", choices=[a.value for a in Authority],
+                        default=Authority.OPERATOR.value,
+                        help="who flies the UAV (default: the operator, as in the paper)")
+    parser.add_argument("--duration", type=float, default=DURATION_S,
+                        help=f"flight time, s (default {DURATION_S:g}; the push is at "
+                             f"{NUDGE.start_s:g} s)")
+    parser.add_argument("--window", type=float, default=1.0,
+                        help="the probe's window, s (default 1)")
     args = parser.parse_args(argv)
     print(f"small-gain theorem: 1 (sufficient); linearised saturated loop (Nyquist): "
-          f"{linear_critical_number():.3f}")
+          f"{linear_critical_number(authority=args.authority):.3f}")
     for k in args.k:
         for rate in (EnergyRate.SAMPLED, EnergyRate.PAPER):
-            law = L2Law(k=k, E_max=0.0, energy_rate=rate)
-            found = critical_number(law, size=args.size)
+            law = L2Law(k=k, E_max=0.0, energy_rate=rate, authority=args.authority)
+            found = critical_number(law, size=args.size, duration=args.duration,
+                                    window_s=args.window)
             inside = found.numbers < 0.95
             print(f"{law.label}: critical small-gain number {found.estimate:.3f} "
                   f"(95 % {found.low:.3f}–{found.high:.3f}); lasting responses below "

@@ -69,7 +69,8 @@ def run_task(task: SweepTask) -> dict[str, np.ndarray]:
                                 nudge=nudge, window_s=spec.window_s, observe=observe,
                                 **flight)  # type: ignore[arg-type]
         result = probe.runs.select(np.arange(n))
-        probed = {"empirical_gain": probe.empirical_gain, "lasting": probe.diverging,
+        probed = {"empirical_gain": probe.empirical_gain, "decay": probe.decay,
+                  "lasting": probe.diverging,
                   "probe_collided": probe.collided,
                   "linear_boundary": linear_boundaries(
                       population.mass_kg, population.damping_ns_per_m,
@@ -78,6 +79,7 @@ def run_task(task: SweepTask) -> dict[str, np.ndarray]:
     columns: dict[str, np.ndarray] = {
         "scene": np.full(n, task.scene.name), "profile": np.full(n, task.profile),
         "method": np.full(n, law.method.value),
+        "authority": np.full(n, law.authority.value),
         "condition": np.full(n, task.condition.label), "k": np.full(n, law.k),
         "E_max": np.full(n, law.E_max), "energy_rate": np.full(n, law.energy_rate.value),
         "dt": np.full(n, task.dt), "operator": task.chunk * 10**7 + np.arange(n),
@@ -96,7 +98,7 @@ def run_task(task: SweepTask) -> dict[str, np.ndarray]:
     }
     for name in ("force_energy", "bound", "margin", "max_force", "min_distance_m",
                  "collided", "rms_force_error", "oscillation", "unbounded", "oscillating",
-                 "bounded"):
+                 "bounded", "override_energy", "max_debt", "time_to_goal_s"):
         columns[name] = np.asarray(getattr(result, name))
     characteristics = tally.result()
     c3 = l2_holds(result.margin, result.bound)

@@ -28,7 +28,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from safeteleop.config.laws import Condition, condition_for
+from safeteleop.config.laws import AUTHORITIES, Condition, condition_for
 from safeteleop.config.scenario import Scenario
 from safeteleop.io.foxglove import ARROW_M_PER_MS2
 from safeteleop.io.recording import strict_json
@@ -121,12 +121,19 @@ def law_message(condition: Condition) -> dict[str, Any]:
     """Return the page's message that asks for ``condition`` (what the bar sends)."""
     law = condition.law
     return {"law": {"method": law.method.value, "k": float(getattr(law, "k", 1.0)),
-                    "E_max": float(getattr(law, "E_max", 0.0))}}
+                    "E_max": float(getattr(law, "E_max", 0.0)),
+                    "authority": law.authority.value}}
 
 
 def _law_message(law: Any) -> tuple[str, Any]:
-    """Read ``{"method": ..., "k": ..., "E_max": ...}`` within the bar's own ranges."""
+    """Read ``{"method", "k", "E_max", "authority"}`` within the bar's own ranges.
+
+    ``authority`` may be left out (the person in authority, as the paper).
+    """
     if not isinstance(law, dict) or law.get("method") not in PAGE_METHODS:
+        return "", None
+    authority = law.get("authority", "operator")
+    if authority not in AUTHORITIES:
         return "", None
     values = []
     for key, (low, high) in (("k", PAGE_K), ("E_max", PAGE_E_MAX)):
@@ -135,7 +142,8 @@ def _law_message(law: Any) -> tuple[str, Any]:
                 or not low <= value <= high:
             return "", None
         values.append(float(value))
-    return "law", condition_for(str(law["method"]), k=values[0], E_max=values[1])
+    return "law", condition_for(str(law["method"]), k=values[0], E_max=values[1],
+                                authority=str(authority))
 
 
 @dataclass(frozen=True)
@@ -262,7 +270,8 @@ class LivePage:
         template = (resources.files("safeteleop.apps.live") / "web" / "flight.html").read_text()
         law = session.condition.law
         initial = {"method": law.method.value if law.method.value in PAGE_METHODS else "l2",
-                   "k": float(getattr(law, "k", 1.0)), "E_max": float(getattr(law, "E_max", 0.0))}
+                   "k": float(getattr(law, "k", 1.0)), "E_max": float(getattr(law, "E_max", 0.0)),
+                   "authority": law.authority.value}
         self.page = (template.replace("__VISER_URL__", self.viser_url)
                      .replace("__REACH__", json.dumps(reach))
                      .replace("__LAW__", json.dumps(initial)))

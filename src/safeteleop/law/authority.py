@@ -1,0 +1,65 @@
+r"""Who flies the UAV: the person (the paper) or the person through the CBF (shared autonomy).
+
+The paper keeps the person in full authority (haptic shared control): the UAV flies the
+reference controller ``u_ref = (x2d − v)/dt`` of the person's command, and the CBF only
+makes the cue. Its stated future work, haptic *shared autonomy*, lets the CBF modify the
+command: the UAV flies ``u_cbf = u_ref + F_ref``, so the safe set is forward invariant for
+any command, and on the sampled (deadbeat) loop it reaches
+
+.. math::  v^+ = x_{2d} + \Delta t\, F_{ref}
+
+instead of ``x2d``. The station sends that velocity as the command, so every plant, link
+and UAV flies it unchanged. The projections keep their form: the storage function
+``V = (k_v/2)‖v‖²`` and the person's supply ``‖x2d‖²/(2k)`` are the same, only the
+storage's rate is taken along the modified loop (``x2d`` replaced by ``v⁺`` in
+:func:`~safeteleop.law.storage.storage_rate`). The L2 ball is then empty where the
+filter injects more energy than the person supplied and the UAV held; there the
+rendered force is zero and the tank carries the deficit as a debt (a negative energy),
+repaid before any force is rendered again. The derivation, its feasibility theorem and
+the guarantee this gives are in ``docs/theory/shared_autonomy.md``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from safeteleop import validation
+from safeteleop.validation import FloatArray
+
+
+class Authority(validation.Choice):
+    """Who flies the UAV."""
+
+    #: The paper: the UAV flies the person's command; the CBF only makes the cue.
+    OPERATOR = "operator"
+    #: Haptic shared autonomy: the UAV flies the CBF-filtered command.
+    SHARED = "shared"
+
+
+def reached_velocity(x2d: FloatArray, F_ref: FloatArray, dt: ArrayLike,
+                     authority: Authority = Authority.OPERATOR) -> FloatArray:
+    """Return the velocity the UAV reaches in one period: ``x2d``, or ``x2d + dt·F_ref``.
+
+    On the sampled loop with the deadbeat reference controller, the velocity after one
+    period is the command the UAV flies: the person's ``x2d`` (operator authority) or the
+    CBF-filtered ``x2d + dt·F_ref`` (shared autonomy). It is also the command the station
+    sends.
+
+    Parameters
+    ----------
+    x2d, F_ref : numpy.ndarray
+        The person's command (m/s) and the CBF reference force (m/s²), ``(..., m)``.
+    dt : array_like
+        Control period, s.
+    authority : Authority
+        Who flies the UAV.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(..., m)``, m/s (``x2d`` itself with operator authority).
+    """
+    if authority is Authority.OPERATOR:
+        return x2d
+    return x2d + np.asarray(dt)[..., None] * F_ref
