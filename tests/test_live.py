@@ -151,6 +151,62 @@ def test_keys_fly_the_uav_to_the_wall_and_closing_the_page_stops_it(fly):
     assert messages["/collisions"] and messages["/collisions"][0]["active"] is True
 
 
+def test_with_shared_autonomy_holding_up_stops_the_uav_at_the_wall_with_the_cue_on(tmp_path):
+    """``fly --authority shared``: the keys command velocity into the wall, the UAV flies
+    the CBF-filtered command, stops at the wall and stays there, the force still on."""
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.common.keys import Keys
+    from selenium.webdriver.support.ui import Select
+
+    process, url = served(["fly", "--port", "0", "--input", "keyboard", "--authority",
+                           "shared", "--out", str(tmp_path)])
+    driver = browser(tmp_path)
+    try:
+        driver.get(url)
+        driver.find_element(By.ID, "bar").click()
+        assert Select(driver.find_element(By.ID, "authority")).first_selected_option.text \
+            == "shared"
+        assert wait_for(lambda: status(url)["input"] == "keyboard", 20), "no input from the page"
+        time.sleep(6.0)
+
+        def armed():
+            if status(url)["fault"] != "":
+                ActionChains(driver).key_up(Keys.ARROW_UP).perform()
+                time.sleep(0.2)
+                ActionChains(driver).send_keys(Keys.SPACE).perform()
+                time.sleep(0.3)
+                ActionChains(driver).key_down(Keys.ARROW_UP).perform()
+            return status(url)["fault"] == "" and status(url)["armed"]
+
+        assert wait_for(armed, 20), f"the page never armed the loop: {status(url)}"
+        assert "shared" in status(url)["method"]
+        ActionChains(driver).key_down(Keys.ARROW_UP).perform()
+        assert wait_for(lambda: armed() and status(url)["h_min"] < 0.3, 40), \
+            f"the UAV never reached the wall: {status(url)}"
+        held = []
+        for _ in range(16):                  # 8 s more of ↑ held: stopped at the wall
+            time.sleep(0.5)
+            armed()
+            held.append(status(url))
+        SCREENSHOTS.mkdir(exist_ok=True)
+        driver.save_screenshot(str(SCREENSHOTS / "fly_shared.png"))
+        ActionChains(driver).key_up(Keys.ARROW_UP).perform()
+    finally:
+        driver.quit()
+    assert not any(step["colliding"] for step in held), held[-1]
+    assert min(step["h_min"] for step in held) >= 0.0
+    assert max(step["h_min"] for step in held[4:]) < 0.1  # at the wall, not short of it
+    assert all(step["force_n"] > 0.05 for step in held[4:]), "the cue went off"
+    assert all(step["x2d"][1] > 0.1 for step in held[4:])  # the person still pushing
+    os.killpg(process.pid, signal.SIGINT)
+    output, _ = process.communicate(timeout=30)
+    assert process.returncode == 130, output
+    messages, _ = read_log(next(tmp_path.glob("flight-*.mcap")))
+    assert min(min(m["h"]) for m in messages["/control"]) >= 0.0
+    assert not any(m["active"] for m in messages.get("/collisions", []))
+
+
 #: A gamepad for a browser without one: ``navigator.getGamepads`` replaced before the
 #: page's script runs; the stick is ``window.stick``, and every rumble the page asks for
 #: is kept with the force the page had then (``window.rumbles``: [magnitude, |F| N]).

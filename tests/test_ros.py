@@ -148,6 +148,48 @@ def test_the_loop_closes_over_ros_and_matches_the_in_process_generator(ros_env):
         np.testing.assert_allclose(F, data["F"][i], atol=1e-9)
 
 
+def test_with_shared_autonomy_the_generator_sends_the_filtered_command(ros_env):
+    """``--authority shared``: the UAV node flies the CBF-filtered command the generator
+    sends (equal to the in-process generator's on the recorded inputs), never the wall."""
+    recorder = Recorder()
+    nodes = [start("uav", ros_env), start("operator", ros_env),
+             start("generator", ros_env, "--method", "l2", "--k", "1", "--E-max", "0.05",
+                   "--energy-rate", "sampled", "--authority", "shared")]
+    try:
+        def filtered():
+            if len(recorder.state) < 5:
+                return False
+            data = columns(recorder.state)
+            return np.count_nonzero(np.linalg.norm(data["F_ref"], axis=1) > 0.05) > 20
+
+        assert wait_for(filtered, 40), (
+            "the filter never acted: "
+            + (f"max |F_ref| {np.abs(columns(recorder.state)['F_ref']).max():.3g}, max y "
+               f"{columns(recorder.state)['p'][:, 1].max():.3g}, faults "
+               f"{set(columns(recorder.state)['fault'].tolist())}, {len(recorder.state)} states"
+               if len(recorder.state) >= 5 else f"{len(recorder.state)} states"))
+    finally:
+        for node in nodes:
+            stop(node)
+        recorder.close()
+    data = columns(recorder.state)
+    ok = data["fault"] == 0
+    law = SCENARIO.condition("L2 k=1 E_max=0.05 sampled shared").law
+    generator = law.create(SCENARIO.barriers, SCENARIO.dt, SCENARIO.K)
+    sent = np.array([[m.linear.x, m.linear.y] for _, m in recorder.cmd])
+    matched = acted = 0
+    for i in np.flatnonzero(ok)[np.flatnonzero(ok) >= int(np.argmax(ok))]:
+        F = generator.step(data["p"][i], data["v"][i], data["x2d"][i])
+        np.testing.assert_allclose(F, data["F"][i], atol=1e-9)
+        if np.linalg.norm(generator.reference_force) > 0.05:
+            acted += 1
+            command = generator.command
+            assert not np.allclose(command, data["x2d"][i])  # filtered, not the person's
+            matched += bool(np.min(np.abs(sent - command).max(axis=1)) < 1e-9)
+    assert acted > 20 and matched >= 0.8 * acted
+    assert np.all(data["p"][:, 1] < 4.0)                     # the wall, never reached
+
+
 def test_watchdogs_give_the_safe_state(ros_env):
     recorder = Recorder()
     uav = start("uav", ros_env)

@@ -27,6 +27,9 @@ if TYPE_CHECKING:
         ScenarioError,
         load_scenario,
     )
+    from safeteleop.law.authority import (
+        Authority,
+    )
     from safeteleop.law.barriers import (
         Barrier,
         HalfSpace,
@@ -60,6 +63,7 @@ if TYPE_CHECKING:
         LAWS,
         L2Law,
         Law,
+        NoForceLaw,
         PassivityLaw,
         PassivityTankLaw,
         RawLaw,
@@ -123,6 +127,7 @@ __version__ = "0.1.0"
 _MODULES = {
     "safeteleop.config.laws": ("Condition",),
     "safeteleop.config.scenario": ("Scenario", "ScenarioError", "load_scenario"),
+    "safeteleop.law.authority": ("Authority",),
     "safeteleop.law.barriers": ("Barrier", "HalfSpace", "Sphere", "VerticalCylinder"),
     "safeteleop.law.cbf_filter": ("DEFAULT_K", "safe_acceleration"),
     "safeteleop.law.generators": (
@@ -133,7 +138,7 @@ _MODULES = {
     "safeteleop.law.passivity": ("passivity_projection",),
     "safeteleop.law.reference_force": ("reference_acceleration", "reference_force"),
     "safeteleop.law.registry": (
-        "LAWS", "L2Law", "Law", "PassivityLaw", "PassivityTankLaw", "RawLaw",
+        "LAWS", "L2Law", "Law", "NoForceLaw", "PassivityLaw", "PassivityTankLaw", "RawLaw",
         "RiskFieldLaw", "SaturationLaw", "TimeToCollisionLaw", "create_generator",
         "make_law",
     ),
@@ -157,6 +162,7 @@ _HOME = {name: module for module, names in _MODULES.items() for name in names}
 __all__ = [
     "DEFAULT_K",
     "LAWS",
+    "Authority",
     "Backend",
     "Barrier",
     "BatchResult",
@@ -178,6 +184,7 @@ __all__ = [
     "L2Law",
     "Law",
     "Method",
+    "NoForceLaw",
     "Nudge",
     "OperatorModel",
     "OperatorPopulation",

@@ -153,7 +153,9 @@ def _project(F_ref, X2D, V, n, E, method, k, k_v, dt, E_max, rate, F):  # pragma
     """Write the rendered force of sample ``n`` into ``F[n]``; return its next tank energy.
 
     ``rate`` is ``RATE_PAPER`` or ``RATE_SAMPLED``, plus ``RATE_SHARED`` with shared
-    autonomy: the storage rate is then taken along ``v⁺ = x2d + dt·F_ref``.
+    autonomy: the storage rate is then taken along ``v⁺ = x2d + dt·F_ref`` and the L2
+    tank keeps a debt where the ball is empty (docs/theory/shared_autonomy.md, (S1),
+    (S5)-(S8)).
     """
     m = F_ref.shape[1]
     if method == METHOD_RAW:

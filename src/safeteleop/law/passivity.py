@@ -13,6 +13,10 @@ Strict output passivity of the quadrotor loop from ``x2d`` to ``F``,
 non-empty for every state iff ``0 ≤ k k_v/Δt ≤ 1``. ``F`` is the Euclidean
 projection of ``F_ref`` on it. Its centre is ``x2d/(2k)``, not the origin, so
 ``F`` can be non-zero while ``F_ref = 0`` — the drawback the paper names.
+
+With ``authority="shared"`` (haptic shared autonomy) the storage rate is taken along the
+CBF-filtered loop, ``x2d`` replaced by ``v⁺ = x2d + Δt F_ref`` in ``V̇``
+(docs/theory/shared_autonomy.md, §2).
 """
 
 from __future__ import annotations

@@ -8,6 +8,10 @@ the continuous-time rate is
 while the exact one-step change of the sampled (deadbeat) loop is
 ``ΔV = (k_v/2)(‖x2d‖² − ‖v‖²)``, larger than ``V̇·dt`` by
 ``(k_v/2)‖x2d − v‖²``; ``energy_rate="sampled"`` uses ``ΔV/dt`` instead.
+
+With haptic shared autonomy the UAV reaches ``v⁺ = x2d + dt·F_ref`` instead of ``x2d``:
+:func:`storage_rate` is then called with that velocity in ``x2d``'s place
+(:func:`~safeteleop.law.authority.reached_velocity`, docs/theory/shared_autonomy.md).
 """
 
 from __future__ import annotations

@@ -209,6 +209,7 @@ def plot_authority(runs: Mapping[str, SimulationResult], barriers: Sequence[Barr
     panels[2].set_ylabel(f"F_{name} (m/s²)")
     panels[3].set_ylabel("|u_uav − u_ref| (m/s²)")
     panels[3].set_yscale("symlog", linthresh=0.1)
+    panels[3].set_ylim(bottom=0.0)
     panels[3].set_xlabel("time (s)")
     for panel in panels:
         panel.grid(alpha=0.3)
@@ -263,8 +264,9 @@ def plot_probe(columns: Mapping[str, np.ndarray], rows: np.ndarray, path: Path) 
 
     Left: against the small-gain number ``c_F γ_h / k`` (the theorem guarantees below 1);
     right: against that number over each run's linear boundary (its hand's Nyquist
-    number, :func:`~safeteleop.study.stability.linear_boundaries`), where 1 is the
-    linearised loop's own limit.
+    number under the run's authority, :func:`~safeteleop.study.stability.linear_boundaries`),
+    where 1 is the linearised loop's own limit. One colour per law (the sampled-rate L2
+    laws and passivity), solid with the person in authority, dashed with shared autonomy.
 
     Parameters
     ----------
@@ -272,27 +274,35 @@ def plot_probe(columns: Mapping[str, np.ndarray], rows: np.ndarray, path: Path) 
         The sweep's results with the probe's columns, the mask of the rows to use (the
         base scene) and the PNG to write.
     """
-    profiles = sorted(set(columns["profile"][rows].tolist()))
     from safeteleop.law.registry import law_type
 
+    profiles = sorted(set(columns["profile"][rows].tolist()))
     methods = [m for m in set(columns["method"][rows].tolist()) if law_type(m).guaranteed]
-    guaranteed = rows & np.isin(columns["method"], methods)
-    conditions = list(dict.fromkeys(columns["condition"][guaranteed].tolist()))
+    shown = rows & np.isin(columns["method"], methods) & (
+        (columns["energy_rate"] == "sampled") | (columns["method"] != "l2"))
+    authority = columns.get("authority", np.full(len(columns["method"]), "operator"))
+    laws = list(dict.fromkeys(
+        label[: -len(" shared")] if label.endswith(" shared") else label
+        for label in columns["condition"][shown].tolist()))
+    colours = {law: f"C{i}" for i, law in enumerate(laws)}
     edges = np.array([0.0, 0.25, 0.5, 0.75, 0.9, 1.0, 1.1, 1.25, 1.5, 2.0, 2.5, 3.0])
     centres = (edges[:-1] + edges[1:]) / 2
     fig, panels = plt.subplots(len(profiles), 2, figsize=(12.5, 3.9 * len(profiles)),
                                sharey=True, squeeze=False, layout="constrained")
     for row, profile in zip(panels, profiles, strict=True):
-        for condition in conditions:
-            group = guaranteed & (columns["profile"] == profile) & (
-                columns["condition"] == condition)
-            number = columns["small_gain_number"][group]
-            lasting = columns["lasting"][group]
-            style = "--" if condition.endswith(" sampled") else "-"
-            for panel, x in zip(row, (number, number / columns["linear_boundary"][group]),
-                                strict=True):
-                panel.plot(centres, _binned_share(x, lasting, edges), marker="o",
-                           linestyle=style, label=condition)
+        for law in laws:
+            for who, style in (("operator", "-"), ("shared", "--")):
+                label = law if who == "operator" else f"{law} shared"
+                group = shown & (columns["profile"] == profile) & (
+                    columns["condition"] == label) & (authority == who)
+                if not group.any():
+                    continue
+                number = columns["small_gain_number"][group]
+                lasting = columns["lasting"][group]
+                for panel, x in zip(row, (number, number / columns["linear_boundary"][group]),
+                                    strict=True):
+                    panel.plot(centres, _binned_share(x, lasting, edges), marker="o",
+                               markersize=3, linestyle=style, color=colours[law], label=label)
         for panel, label in zip(row, ("small-gain number c_F·γ_h/k",
                                       "small-gain number / the hand's linear boundary"),
                                 strict=True):
@@ -305,7 +315,8 @@ def plot_probe(columns: Mapping[str, np.ndarray], rows: np.ndarray, path: Path) 
         row[0].set_ylabel("share of responses lasting")
     handles, labels = panels[0, 0].get_legend_handles_labels()
     fig.legend(handles, labels, fontsize=8, loc="outside right center")
-    fig.suptitle("Responses to a push on the stylus: where the loop stops being stable")
+    fig.suptitle("Responses to a push on the stylus: where the loop stops being stable "
+                 "(dashed: shared autonomy)")
     _save(fig, path, dpi=120)
 
 
@@ -319,8 +330,9 @@ def plot_stability(columns: Mapping[str, np.ndarray], rows: np.ndarray, path: Pa
         scene) and the PNG to write.
     """
     profiles = sorted(set(columns["profile"][rows].tolist()))
+    # The paper's rate and the person in authority (shared autonomy: the probe's figure).
     conditions = [c for c in dict.fromkeys(columns["condition"][rows].tolist())
-                  if not c.endswith(" sampled")]
+                  if not c.endswith((" sampled", " shared"))]
     edges = np.array([0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 2.0, 3.0, np.inf])
     centres = np.array([0.125, 0.375, 0.625, 0.875, 1.125, 1.375, 1.75, 2.5, 3.25])
     fig, panels = plt.subplots(1, len(profiles), figsize=(6.0 * len(profiles) + 2.5, 4.6),

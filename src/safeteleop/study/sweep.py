@@ -75,7 +75,8 @@ def run_task(task: SweepTask) -> dict[str, np.ndarray]:
                   "linear_boundary": linear_boundaries(
                       population.mass_kg, population.damping_ns_per_m,
                       population.stiffness_n_per_m, population.reaction_gain_m_per_n,
-                      population.reaction_delay_s, device, task.dt)}
+                      population.reaction_delay_s, device, task.dt,
+                      authority=law.authority)}
     columns: dict[str, np.ndarray] = {
         "scene": np.full(n, task.scene.name), "profile": np.full(n, task.profile),
         "method": np.full(n, law.method.value),
