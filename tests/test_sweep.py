@@ -78,6 +78,17 @@ def test_cli_sweep_writes_report_table_and_figure(tmp_path):
     rows = (tmp_path / "out" / "results.csv").read_text().splitlines()
     assert len(rows) == 1 + 20 * 3
     assert (tmp_path / "out" / "stability.png").stat().st_size > 10_000
+    # The report again from the results, without flying: the same report.
+    (tmp_path / "out" / "report.md").unlink()
+    again = subprocess.run([sys.executable, "-m", "safeteleop", "sweep", str(path),
+                            "--report-only", "--out", str(tmp_path / "out")],
+                           capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr
+    assert (tmp_path / "out" / "report.md").read_text() == report
+    empty = subprocess.run([sys.executable, "-m", "safeteleop", "sweep", str(path),
+                            "--report-only", "--out", str(tmp_path / "none")],
+                           capture_output=True, text=True, timeout=600)
+    assert empty.returncode == 2 and "no results to report" in empty.stderr
 
 
 NETWORK = TINY.replace("[[methods]]", """[channel]

@@ -220,8 +220,14 @@ def run_reproduce(scenario_path: str | None, out: Path, duration: float | None,
 
 def run_sweep_command(config_path: str | None, out: Path, scheduler: str | None, local: bool,
                       size: int | None, channel: ChannelModel | None = None,
-                      cluster: bool = False, authority: str | None = None) -> int:
-    """Run ``safeteleop sweep``: in this process or on Dask (as it pays), then the report."""
+                      cluster: bool = False, authority: str | None = None,
+                      report_only: bool = False) -> int:
+    """Run ``safeteleop sweep``: in this process or on Dask (as it pays), then the report.
+
+    With ``report_only`` no loop is flown: the report is written again from the
+    ``results.csv`` (and ``run.json``) a run of the same sweep left in ``out``.
+    """
+    import json
     import time
 
     from rich.console import Console
@@ -235,7 +241,7 @@ def run_sweep_command(config_path: str | None, out: Path, scheduler: str | None,
 
     from safeteleop.config.sweep import load_sweep, shortened, under_authorities
     from safeteleop.study.report import write_report
-    from safeteleop.study.sweep import run_sweep, where_to_run, write_csv
+    from safeteleop.study.sweep import read_csv, run_sweep, where_to_run, write_csv
 
     console = Console(width=None if sys.stdout.isatty() else 150)
     config = load_sweep(config_path)
@@ -248,6 +254,17 @@ def run_sweep_command(config_path: str | None, out: Path, scheduler: str | None,
     if authority is not None:
         config = under_authorities(config, AUTHORITY_CHOICES[authority])
     out.mkdir(parents=True, exist_ok=True)
+    if report_only:
+        if not (out / "results.csv").is_file():
+            return _refuse(ValueError(f"{out / 'results.csv'}: no results to report (run the "
+                                      "sweep first, without --report-only)"))
+        run = json.loads((out / "run.json").read_text()) if (out / "run.json").is_file() \
+            else {}
+        write_report(config, read_csv(out / "results.csv"), out,
+                     float(run.get("runtime_s", float("nan"))))
+        console.print(f"wrote {out / 'report.md'} from {out / 'results.csv'}",
+                      highlight=False)
+        return 0
     mode, reason = where_to_run(config, scheduler, local, cluster)
     console.print(f"sweep {config.name}: {reason}", highlight=False)
     started = time.perf_counter()
@@ -260,6 +277,7 @@ def run_sweep_command(config_path: str | None, out: Path, scheduler: str | None,
                             status=lambda line: bar.console.print(line, highlight=False))
     runtime = time.perf_counter() - started
     write_csv(columns, out / "results.csv")
+    (out / "run.json").write_text(json.dumps({"sweep": config.name, "runtime_s": runtime}))
     report = write_report(config, columns, out, runtime)
     summary = report.split("\n## ")[0].strip()  # title and criterion; the rest: the file
     console.print(summary, highlight=False, markup=False)
@@ -531,6 +549,9 @@ def _parser() -> argparse.ArgumentParser:
     sweep.add_argument("--channel", type=_channel, default=None,
                        help="one network for every loop, e.g. delay=0.1,loss=0.05 "
                             "(overrides the file's [channel])")
+    sweep.add_argument("--report-only", action="store_true",
+                       help="fly nothing: write report.md and the figures again from the "
+                            "results.csv a run of this sweep left in --out")
     sweep.add_argument("--authority", choices=tuple(AUTHORITY_CHOICES), default=None,
                        help="fly every law under this authority, or both (overrides the "
                             "file's authority values)")
@@ -652,7 +673,7 @@ def _run(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
         if args.local and (args.cluster or args.scheduler):
             parser.error("--local runs in this process: not with --cluster or --scheduler")
         return run_sweep_command(args.config, args.out, args.scheduler, args.local, args.size,
-                                 args.channel, args.cluster, args.authority)
+                                 args.channel, args.cluster, args.authority, args.report_only)
     if args.command == "reproduce":
         if args.video and args.plant != "mujoco":
             parser.error("--video needs --plant mujoco")

@@ -119,7 +119,9 @@ def write_report(config: SweepConfig, columns: dict[str, np.ndarray], out: Path,
             f"{len(columns['bounded']):,} closed loops ({config.size:,} operators × "
             f"{len(config.conditions)} force laws × {len(config.profiles)} intention profiles "
             f"× {len(config.dts)} control periods × {len(config.scenes)} scenes), "
-            f"{config.duration:g} s each, in {runtime_s:.0f} s. Base scenario: "
+            f"{config.duration:g} s each"
+            + (f", in {runtime_s:.0f} s" if np.isfinite(runtime_s) else "")
+            + ". Base scenario: "
             f"`{config.scenario.name}`.", "",
             "**Criterion.** A run is *bounded* unless its speed exceeds three times the "
             "device's largest command (or becomes non-finite) or, over the final 2 s where "
@@ -134,6 +136,7 @@ def write_report(config: SweepConfig, columns: dict[str, np.ndarray], out: Path,
             "Near the limit (0.9–1) the small-gain theorem still bounds the loop's L2 gain, "
             "but an oscillation can decay too slowly to fade within the flight, so the "
             "finite-time criterion may flag it.", ""]
+    text += claims_report(columns, base)
     if "lasting" in columns:
         text += probe_report(config, columns, base, out)
     if "c1" in columns:
@@ -259,6 +262,64 @@ def network_report(config: SweepConfig, columns: dict[str, np.ndarray], out: Pat
             "velocity the UAV had, not the one it has, so the paper's guarantee no longer "
             "holds by construction; this is what the table measures. *paused*: fraction of "
             "control steps in the safe state (or waiting for the first state).", ""]
+
+
+def claims_report(columns: dict[str, np.ndarray], base: np.ndarray) -> list[str]:
+    """Return what the paper's claims look like under this sweep's protocol, in numbers.
+
+    The L2 inequality per energy rate; inside the small-gain condition, the bounded and
+    (with a probe) lasting shares of the guaranteed laws; the collisions per authority;
+    the characteristics of the paper's law against the raw force.
+    """
+    lines = ["## The paper's claims under this protocol", ""]
+    number = columns["small_gain_number"]
+    methods = sorted(set(columns["method"].tolist()))
+    guaranteed = np.isin(columns["method"], [m for m in methods if law_type(m).guaranteed])
+    l2 = columns["method"] == "l2"
+    held = l2_holds(columns["margin"], columns["bound"])
+    debt = columns["max_debt"] > 0 if "max_debt" in columns else np.zeros_like(held)
+    for rate in ("sampled", "paper"):
+        group = l2 & (columns["energy_rate"] == rate) & ~debt
+        if group.any():
+            lines.append(f"- **The L2 inequality**, `energy_rate=\"{rate}\"`: violated beyond "
+                         f"rounding in {int((~held[group]).sum()):,} of {int(group.sum()):,} L2 "
+                         "runs" + (" (runs whose tank went into debt, shared autonomy only, "
+                                   "counted apart)" if debt.any() else "") + ".")
+    inside = base & guaranteed & (number < 1.0)
+    if inside.any():
+        bounded = columns["bounded"][inside].mean()
+        text = (f"- **Inside the small-gain condition** (`c_F·γ_h/k < 1`, {int(inside.sum()):,} "
+                f"runs of the projected laws on the base scene): {bounded:.2%} bounded")
+        if "lasting" in columns:
+            lasting = inside & columns["lasting"]
+            text += (f"; the response to the push lasted in {lasting.sum() / inside.sum():.2%}"
+                     + (f", at small-gain numbers {np.quantile(number[lasting], 0.25):.2f}–"
+                        f"{np.quantile(number[lasting], 0.75):.2f} (quartiles): slow decays "
+                        "just inside the condition, not instabilities (a 60 s probe sees them "
+                        "die out)" if lasting.any() else ""))
+        lines.append(text + ".")
+        beyond = base & guaranteed & (number >= 1.0)
+        if beyond.any() and "lasting" in columns:
+            lines.append(f"- **Beyond it** ({int(beyond.sum()):,} runs): "
+                         f"{columns['bounded'][beyond].mean():.1%} bounded, responses lasting "
+                         f"in {columns['lasting'][beyond].mean():.1%}: the condition is "
+                         "sufficient, and for a held push nearly necessary (per-law critical "
+                         "numbers below).")
+    if "authority" in columns:
+        for who in ("operator", "shared"):
+            group = base & guaranteed & (columns["authority"] == who)
+            if group.any():
+                lines.append(f"- **Collisions of the airframe**, projected laws, {who} "
+                             f"authority: {columns['collided'][group].mean():.1%} of "
+                             f"{int(group.sum()):,} runs.")
+    if "c1" in columns:
+        for label in ("L2 k=1 E_max=0", "raw CBF"):
+            group = base & (columns["condition"] == label)
+            if group.any():
+                shares = ", ".join(f"{name.upper()} {columns[name][group].mean():.0%}"
+                                   for name in ("c1", "c2", "c3", "c4"))
+                lines.append(f"- **C1–C4**, {label}, share of runs passing: {shares}.")
+    return lines + [""]
 
 
 def _base_label(label: str) -> str:

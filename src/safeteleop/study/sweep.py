@@ -224,6 +224,37 @@ def run_sweep(config: SweepConfig, scheduler: str | None = None, local: bool = F
     return {key: np.concatenate([r[key] for r in results]) for key in results[0]}
 
 
+def read_csv(path: Path) -> dict[str, np.ndarray]:
+    """Read the columns :func:`write_csv` wrote (booleans, numbers and text as they were).
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        A ``results.csv``.
+
+    Returns
+    -------
+    dict of str to numpy.ndarray
+        The results.
+    """
+    with path.open(newline="") as stream:
+        rows = list(csv.reader(stream))
+    if not rows:
+        raise ValueError(f"{path}: empty, not a sweep's results")
+    names, values = rows[0], list(zip(*rows[1:], strict=True)) if rows[1:] else []
+    columns: dict[str, np.ndarray] = {}
+    for index, name in enumerate(names):
+        cells = values[index] if values else ()
+        if cells and set(cells) <= {"True", "False"}:
+            columns[name] = np.array([cell == "True" for cell in cells])
+            continue
+        try:
+            columns[name] = np.array([float(cell) for cell in cells])
+        except ValueError:
+            columns[name] = np.array(cells)
+    return columns
+
+
 def write_csv(columns: dict[str, np.ndarray], path: Path) -> None:
     """Write the columns as CSV (header, one row per run).
 
