@@ -391,7 +391,40 @@ def authority_report(columns: dict[str, np.ndarray]) -> list[str]:
             "∫‖u_uav − u_ref‖²dt, how much the CBF changed the person's command, "
             "(m/s²)² s. *Time to goal*: until the airframe was within 0.5 m of an obstacle "
             "(the median over the runs that got there).", "",
-            _table(rows, names), ""]
+            _table(rows, names), "", *_authority_costs(columns)]
+
+
+def _authority_costs(columns: dict[str, np.ndarray]) -> list[str]:
+    """Return where shared autonomy is worse than the person in authority, in numbers."""
+    held = columns["profile"] == "held_push"
+    l2 = (columns["method"] == "l2") & (columns["energy_rate"] == "sampled") & held
+    operator, shared = l2 & (columns["authority"] == "operator"), l2 & (
+        columns["authority"] == "shared")
+    if not (operator.any() and shared.any()):
+        return []
+    def median(name: str, group: np.ndarray) -> float:
+        return float(np.nanmedian(columns[name][group]))
+
+    inside = columns["small_gain_number"] < 1.0
+    lasting = ("lasting" in columns and
+               f" The probe's responses last just inside the condition in "
+               f"{columns['lasting'][shared & inside].mean():.2%} of the shared runs against "
+               f"{columns['lasting'][operator & inside].mean():.2%} with the person in "
+               "authority: held at the wall the force follows x2d/k without the operator "
+               "loop's average of two periods, so the loop's own boundary is nearer 1 (1.019 "
+               "against 1.060 for the paper's hand, docs/theory/shared_autonomy.md §6).") or ""
+    return ["**Where shared autonomy is worse.** In held pushes (sampled-rate L2 laws, both "
+            f"scenes) the person feels more: median ∫‖F‖²dt {median('force_energy', shared):.3g} "
+            f"against {median('force_energy', operator):.3g}, since the filter holds the UAV "
+            "at the wall and the force stays at x2d/k for as long as they push, where with "
+            "full authority it falls once the UAV is past the wall; the UAV no longer flies "
+            f"their command (median override {median('override_energy', shared):.3g} "
+            "(m/s²)² s); it reaches the obstacle later (median "
+            f"{median('time_to_goal_s', shared):.3g} s against "
+            f"{median('time_to_goal_s', operator):.3g} s) because it is slowed before it."
+            + lasting + " With the paper's continuous rate the inequality is not guaranteed on "
+            "the sampled loop under either authority, and under shared autonomy it is "
+            "violated more often (the filter's corrections are large steps).", ""]
 
 
 def characteristics_report(columns: dict[str, np.ndarray], base: np.ndarray) -> list[str]:
@@ -483,8 +516,12 @@ def probe_report(config: SweepConfig, columns: dict[str, np.ndarray],
             f"({probe.force_n:g} N half-sine away from the obstacle, {probe.start_s:g}–"
             f"{probe.start_s + probe.duration_s:g} s); the difference of the two flights' "
             "commands is the loop's response to the push. It *lasts* when its energy about "
-            f"its mean in the last {probe.window_s:g} s window is still a tenth of the first "
-            "window's after the push (no speed bound: it sees instability on every plant). "
+            f"its mean falls by less than 10 % from one {probe.window_s:g} s window to the "
+            "next (the mean of the later half of the windows after the push against the "
+            "earlier half: `stability_probe`'s decay factor ≥ 0.9; no speed bound, so it sees "
+            "instability on every plant; a response that persists has a factor ≈ 1, one that "
+            "dies out < 1, and near the boundary a stable loop decays slowly, so a short probe "
+            "places the boundary a little early). "
             "The *empirical gain* is √(response energy / push energy), (m/s)/N. The small-gain "
             "theorem guarantees stability below 1; each run's *linear boundary* is the "
             "Nyquist number of its hand's linearised saturated loop "
