@@ -32,6 +32,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from safeteleop import validation
+from safeteleop.law.authority import Authority
 from safeteleop.law.barriers import Barrier, barrier_values
 from safeteleop.law.cbf_filter import DEFAULT_K
 from safeteleop.law.l2_gain import l2_bound
@@ -280,13 +281,14 @@ class _Tally:
         self._was[name] = active
 
     def control(self, i: int, dt: float, h: FloatArray, enabled: np.ndarray,
-                signals: dict[str, FloatArray], tank: FloatArray) -> None:
+                signals: dict[str, FloatArray], tank: FloatArray | None) -> None:
         """Add control step ``i``: its energies, distances, pauses and recorded signals."""
         energies(signals["F"], signals["F_ref"], signals["x2d"], dt, self.force_energy,
                  self.input_energy, self.error_energy, self.max_force)
-        override = signals["command"] - signals["x2d"]  # dt·(u_uav − u_ref): shared only
-        self.override_energy += np.einsum("ij,ij->i", override, override) / dt
-        np.maximum(self.max_debt, -tank, out=self.max_debt)
+        if tank is not None:  # shared autonomy: the override and the tank's debt
+            override = signals["command"] - signals["x2d"]  # dt·(u_uav − u_ref)
+            self.override_energy += np.einsum("ij,ij->i", override, override) / dt
+            np.maximum(self.max_debt, -tank, out=self.max_debt)
         for column in range(h.shape[1]):  # h.min(axis=1), without NumPy's slow short axis
             np.minimum(self.min_h, h[:, column], out=self.min_h)
         arrived = np.isnan(self.time_to_goal) & (self.min_h <= GOAL_DISTANCE_M)
@@ -394,6 +396,7 @@ def simulate_batch(law: Law, barriers: Sequence[Barrier], population: OperatorPo
     network = _Network(channel, steps, dt, N, m, loops) if channel is not None and \
         not channel.ideal else None
     tally = _Tally(N, m, steps, max(1, round(window_s / dt)), record)
+    shared = law.authority is Authority.SHARED
     speed_limit = 3.0 * float(np.max(device.max_speed(m)))
     x2d = np.empty((N, m))
     held = np.empty((N, m))
@@ -420,7 +423,9 @@ def simulate_batch(law: Law, barriers: Sequence[Barrier], population: OperatorPo
         device_forces(F, population.force_scale, device.peak_force_n, held)
         output.hold(held, enabled, i % output.rate.shape[0], device, period_ticks)
         signals = {"p": P, "v": V, "x2d": x2d_law, "F": F, "F_ref": F_ref, "command": sent}
-        tally.control(i, dt, barrier_values(barriers, P), enabled, signals, generator.energy)
+        # With the person in authority the UAV flies x2d: no override, no debt to follow.
+        tally.control(i, dt, barrier_values(barriers, P), enabled, signals,
+                      generator.energy if shared else None)
         if observe is not None:
             observe(i, signals)
         hands.advance(i * period_ticks, period_ticks, P, V, u_ref, output)

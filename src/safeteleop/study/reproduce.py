@@ -278,7 +278,6 @@ def reproduce(scenario: Scenario, out: Path, plant: str = "point", video: bool =
     # One shadow flight per authority, rendering the shadow condition's law under it; the
     # conditions of that authority are evaluated on it (the CBF filter the UAV flies with
     # shared autonomy is the same for every law: only the person's reaction differs).
-    rendered = scenario.condition(scenario.shadow_render)
     flights: dict[Authority, SimulationResult] = {}
     shadow: dict[str, SimulationResult] = {}
     for who in scenario.authorities:
