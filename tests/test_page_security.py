@@ -207,6 +207,9 @@ def test_malformed_messages_never_break_the_socket_or_the_loop(page, caplog):
     ('{"law": {"method": "risk_field", "k": 1, "E_max": 0.1}}', ""),     # not offered
     ('{"law": {"method": "l2", "k": NaN, "E_max": 0.1}}', ""),
     ('{"law": "l2"}', ""),
+    ('{"law": {"method": "l2", "k": 1, "E_max": 0.1, "authority": "shared"}}', "law"),
+    ('{"law": {"method": "l2", "k": 1, "E_max": 0.1, "authority": "pilot"}}', ""),
+    ('{"law": {"method": "l2", "k": 1, "E_max": 0.1, "authority": ["shared"]}}', ""),
     ('{"reset": true}', "reset"),
     ('{"reset": 1}', ""),
 ])
@@ -216,6 +219,7 @@ def test_law_and_reset_messages_are_read_within_the_bars_ranges(message, kind):
     if kind == "law":
         law = json.loads(message)["law"]
         assert value.law.method.value == law["method"] and value.law.k == law["k"]
+        assert value.law.authority.value == law.get("authority", "operator")
 
 
 def test_the_law_changes_only_through_the_gated_socket(page):
