@@ -331,8 +331,10 @@ def plot_stability(columns: Mapping[str, np.ndarray], rows: np.ndarray, path: Pa
     """
     profiles = sorted(set(columns["profile"][rows].tolist()))
     # The paper's rate and the person in authority (shared autonomy: the probe's figure).
+    # No force at all is trivially bounded (the loop is open): not drawn, so that every
+    # law drawn keeps a colour of its own.
     conditions = [c for c in dict.fromkeys(columns["condition"][rows].tolist())
-                  if not c.endswith((" sampled", " shared"))]
+                  if not c.endswith((" sampled", " shared")) and c != "no force"]
     edges = np.array([0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 2.0, 3.0, np.inf])
     centres = np.array([0.125, 0.375, 0.625, 0.875, 1.125, 1.375, 1.75, 2.5, 3.25])
     fig, panels = plt.subplots(1, len(profiles), figsize=(6.0 * len(profiles) + 2.5, 4.6),
