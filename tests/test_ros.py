@@ -240,7 +240,7 @@ def test_axis_map_round_trips():
 def test_the_launch_file_starts_the_three_nodes(ros_env, device, uav):
     from safeteleop.apps.ros_devices import DEVICES
 
-    recorder = Recorder(force_type=DEVICES[device].message_type())
+    recorder = Recorder(force_type=ros_bridge.ros1_class(DEVICES[device].force_type))
     launch = subprocess.Popen([sys.executable, "-m", "safeteleop", "ros", "launch",
                                "--device", device, "--uav", uav],
                               env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,

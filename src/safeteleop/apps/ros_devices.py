@@ -27,8 +27,6 @@ from typing import Any
 
 import numpy as np
 
-from safeteleop.apps.driver_messages import message_class
-from safeteleop.apps.rospy_env import import_rospy
 from safeteleop.validation import FloatArray
 
 WRENCH = "geometry_msgs/WrenchStamped"
@@ -65,11 +63,14 @@ class DevicePreset:
     scale: float = 1.0
     button_topic: str | None = None
 
-    def force_message(self, force_n: FloatArray, position: FloatArray) -> Any:
+    def force_message(self, transport: Any, force_n: FloatArray, position: FloatArray) -> Any:
         """Return the driver's force message for ``force_n`` (N, device axes).
 
         Parameters
         ----------
+        transport : Transport
+            Makes the message and its stamp (:class:`~safeteleop.apps.bridge.Transport`:
+            ROS 1 or ROS 2).
         force_n : numpy.ndarray
             Force in the device frame, newtons, shape ``(3,)``.
         position : numpy.ndarray
@@ -78,20 +79,15 @@ class DevicePreset:
 
         Returns
         -------
-        genpy.Message
-            A ``WrenchStamped``, ``OmniFeedback`` or ``DeviceFeedback``.
+        object
+            A ``WrenchStamped``, ``OmniFeedback`` or ``DeviceFeedback`` of the transport.
         """
-        import_rospy()
+        message = transport.message(self.force_type)
         if self.force_type == WRENCH:
-            import rospy
-            from geometry_msgs.msg import WrenchStamped
-
-            message = WrenchStamped()
-            message.header.stamp = rospy.Time.now()
+            message.header.stamp = transport.stamp()
             message.header.frame_id = "device"
             target = message.wrench.force
         else:
-            message = message_class(self.force_type)()
             target = message.force
             message.position.x, message.position.y, message.position.z = (
                 float(x) for x in position)
@@ -99,15 +95,6 @@ class DevicePreset:
                 message.lock = [False, False, False]  # the driver reads all three
         target.x, target.y, target.z = (float(f) for f in force_n)
         return message
-
-    def message_type(self) -> Any:
-        """Return the class of the force message (for a publisher or a subscriber)."""
-        import_rospy()
-        if self.force_type == WRENCH:
-            from geometry_msgs.msg import WrenchStamped
-
-            return WrenchStamped
-        return message_class(self.force_type)
 
     def read_force(self, message: Any) -> FloatArray:
         """Return the force (N, device axes) of a force message of this preset."""

@@ -74,6 +74,11 @@ class UavPreset:
     body_odom_topic : str or None
         Odometry the stack also publishes with its twist in the body frame (MAVROS's
         ``local_position/odom``), not read by default; ``safeteleop ros uav`` plays it.
+    state_profile : str
+        How the stack publishes its state: ``"stream"`` (ROS 2's default QoS) or
+        ``"sensor_data"`` (ROS 2's sensor-data QoS, best effort, as MAVROS 2 does); the
+        generator reads either (its readers are best effort), ``safeteleop ros2 uav``
+        publishes so.
     """
 
     name: str
@@ -88,6 +93,7 @@ class UavPreset:
     world_frame: str = "world"
     body_frame: str = "base_link"
     body_odom_topic: str | None = None
+    state_profile: str = "stream"
 
     def __post_init__(self) -> None:
         if self.command_type not in (TWIST, TWIST_STAMPED):
@@ -96,21 +102,31 @@ class UavPreset:
         if self.command_frame not in ("world", "yaw"):
             raise ValueError(f"command_frame must be 'world' or 'yaw', got "
                              f"{self.command_frame!r}")
+        if self.state_profile not in ("stream", "sensor_data"):
+            raise ValueError(f"state_profile must be 'stream' or 'sensor_data', got "
+                             f"{self.state_profile!r}")
         if (self.odom_topic is None) == (self.pose_topic is None or self.velocity_topic is None):
             raise ValueError("a UAV preset reads its state from odom_topic, or from both "
                              "pose_topic and velocity_topic")
 
-    def command_class(self) -> Any:
-        """Return the setpoint's message class."""
-        from geometry_msgs.msg import Twist, TwistStamped
+    def command_message(self, transport: Any, velocity: FloatArray) -> Any:
+        """Return the setpoint message for ``velocity`` (m/s, already in the command frame).
 
-        return TwistStamped if self.command_type == TWIST_STAMPED else Twist
+        Parameters
+        ----------
+        transport : Transport
+            Makes the message and its stamp (:class:`~safeteleop.apps.bridge.Transport`).
+        velocity : numpy.ndarray
+            The setpoint, shape ``(3,)``.
 
-    def command_message(self, velocity: FloatArray, stamp: Any = None) -> Any:
-        """Return the setpoint message for ``velocity`` (m/s, already in the command frame)."""
-        message = self.command_class()()
+        Returns
+        -------
+        object
+            A ``Twist`` or ``TwistStamped`` of the transport.
+        """
+        message = transport.message(self.command_type)
         if self.command_type == TWIST_STAMPED:
-            message.header.stamp = stamp if stamp is not None else message.header.stamp
+            message.header.stamp = transport.stamp()
             message.header.frame_id = self.world_frame
             linear = message.twist.linear
         else:
@@ -131,7 +147,8 @@ UAVS = {
                         pose_topic="/mavros/local_position/pose",
                         velocity_topic="/mavros/local_position/velocity_local",
                         setpoint_rate_hz=50.0, refuse_stale=True, world_frame="map",
-                        body_odom_topic="/mavros/local_position/odom"),
+                        body_odom_topic="/mavros/local_position/odom",
+                        state_profile="sensor_data"),
     "hector": UavPreset("hector", "/cmd_vel", TWIST, command_frame="yaw",
                         odom_topic="/ground_truth/state"),
 }
