@@ -6,16 +6,25 @@ ROS 2 name mangled as ROS 2 does on DDS, the same fields in the same order, and 
 bytes both ways for random values.
 """
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from safeteleop.apps import ros2_messages
 from safeteleop.apps.ros2_messages import TYPES, dds_topic_name, dds_type_name
 
 typesys = pytest.importorskip("rosbags.typesys")
 STORE = typesys.get_typestore(typesys.Stores.ROS2_HUMBLE)
-NAME, BASE, ARRAY = 2, 1, 3   # rosbags' Nodetype values
+NAME, BASE, ARRAY, SEQUENCE = 2, 1, 3, 4   # rosbags' Nodetype values
+DRIVER_MSGS = Path(ros2_messages.__file__).parent / "driver_msgs"
+# The Touch drivers' types are not in ROS 2's core: rosbags parses their .msg files (the
+# ROS 2 ports of omni_msgs and geomagic_control keep the ROS 1 fields).
+for path in sorted(DRIVER_MSGS.glob("*/*.msg")):
+    STORE.register(typesys.get_types_from_msg(
+        path.read_text(), f"{path.parent.name}/msg/{path.stem}"))
 
 
 def random_message(msgtype, rng):
@@ -33,6 +42,16 @@ def random_value(kind, detail, rng):
         (_, (base, _)), size = detail
         assert base == "float64"
         return rng.normal(size=size)
+    if kind == SEQUENCE:
+        (element_kind, element), _ = detail
+        size = int(rng.integers(0, 4))
+        if int(element_kind) == NAME:
+            return [random_message(element, rng) for _ in range(size)]
+        base = element[0]
+        if base == "float64":
+            return rng.normal(size=size)
+        assert base == "bool", base
+        return rng.integers(0, 2, size=size).astype(bool)
     base = detail[0]
     if base == "float64":
         return float(rng.normal() * 10.0 ** rng.integers(-3, 4))
@@ -42,6 +61,8 @@ def random_value(kind, detail, rng):
         return int(rng.integers(0, 2**32 - 1))
     if base == "uint8":
         return int(rng.integers(0, 255))
+    if base == "byte":  # an octet; rosbags packs it signed, so both agree on 0..127
+        return int(rng.integers(0, 127))
     if base == "string":
         return "".join(chr(c) for c in rng.integers(97, 123, size=int(rng.integers(0, 12))))
     raise AssertionError(f"a field type the test does not know: {base}")
@@ -56,8 +77,13 @@ def flatten(message):
         value = getattr(message, name)
         if hasattr(value, "__msgtype__"):
             out.extend(flatten(value))
-        elif isinstance(value, np.ndarray):
-            out.extend(value.tolist())
+        elif isinstance(value, list):
+            out.append(len(value))
+            for item in value:
+                out.extend(flatten(item))
+        elif isinstance(value, np.ndarray | tuple):
+            out.append(len(value))
+            out.extend(np.asarray(value).tolist())
         else:
             out.append(value)
     return out

@@ -18,6 +18,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
+    from safeteleop.config.laws import Condition
+    from safeteleop.config.scenario import Scenario
     from safeteleop.loop.channel import ChannelModel
 
 
@@ -291,8 +293,6 @@ def run_sweep_command(config_path: str | None, out: Path, scheduler: str | None,
 def run_ros(args: argparse.Namespace) -> int:
     """Run ``safeteleop ros NODE``: one ROS 1 node, or ``launch`` for all three."""
     from safeteleop.apps import ros_bridge
-    from safeteleop.config.laws import condition_for
-    from safeteleop.config.scenario import load_scenario
 
     try:
         ros_bridge.import_rospy()
@@ -303,28 +303,71 @@ def run_ros(args: argparse.Namespace) -> int:
     if args.node == "launch":
         return ros_bridge.launch(args.scenario, args.method, args.k, args.E_max,
                                  args.energy_rate, args.device, args.uav, args.authority)
+    try:
+        scenario, condition, options = _bridge_node(args)
+    except ValueError as error:
+        return _refuse(error)
+    ros_bridge.run_node(args.node, scenario, condition if args.node == "generator" else None,
+                        **options)
+    return 0
+
+
+def run_ros2(args: argparse.Namespace) -> int:
+    """Run ``safeteleop ros2 NODE``: one ROS 2 node over DDS, or ``launch`` for all three."""
+    try:
+        import cyclonedds.domain  # noqa: F401 - the [ros2] extra
+
+        from safeteleop.apps import ros2_bridge
+    except ImportError:
+        print("error: ROS 2 needs Cyclone DDS's Python bindings: pip install "
+              "'safeteleop[ros2]'", file=sys.stderr)
+        return 2
+    ros_args = getattr(args, "ros_args", [])
+    try:
+        ros2_bridge.parse_ros_args(ros_args)
+        ros2_bridge.domain_id()
+    except ValueError as error:
+        return _refuse(error)
+    if args.node == "launch":
+        return ros2_bridge.launch(args.scenario, args.method, args.k, args.E_max,
+                                  args.energy_rate, args.device, args.uav, args.authority,
+                                  ros_args)
+    try:
+        scenario, condition, options = _bridge_node(args)
+    except ValueError as error:
+        return _refuse(error)
+    return ros2_bridge.run_node(args.node, scenario,
+                                condition if args.node == "generator" else None,
+                                ros_args=ros_args, **options)
+
+
+def _bridge_node(args: argparse.Namespace) -> tuple[Scenario, Condition, dict[str, object]]:
+    """Return the scenario, the checked force law and the node options of ``ros``/``ros2``.
+
+    Raises
+    ------
+    ValueError
+        For an axis map or a law that cannot be made (before any middleware starts).
+    """
+    from safeteleop.apps.bridge import AxisMap
     from safeteleop.apps.ros_devices import DEVICES
     from safeteleop.apps.ros_uavs import UAVS
+    from safeteleop.config.laws import condition_for
+    from safeteleop.config.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
     device = DEVICES[args.device]
-    try:
-        axis_map = ros_bridge.AxisMap(tuple((args.axis_map or ",".join(device.axis_map))
-                                            .split(",")))
-        condition = condition_for(args.method, k=args.k, E_max=args.E_max,
-                                  energy_rate=args.energy_rate, authority=args.authority)
-        condition.law.create(scenario.barriers, scenario.dt, scenario.K)  # checked before ROS
-    except ValueError as error:
-        return _refuse(error)
+    axis_map = AxisMap(tuple((args.axis_map or ",".join(device.axis_map)).split(",")))
+    condition = condition_for(args.method, k=args.k, E_max=args.E_max,
+                              energy_rate=args.energy_rate, authority=args.authority)
+    condition.law.create(scenario.barriers, scenario.dt, scenario.K)  # checked first
     options: dict[str, object] = {"axis_map": axis_map, "device": device,
                                   "uav": UAVS[args.uav]}
     if args.node == "operator":
         options["rate_hz"] = args.rate
     if args.node == "uav":
         options = {"rate_hz": args.rate, "uav": UAVS[args.uav]}
-    ros_bridge.run_node(args.node, scenario, condition if args.node == "generator" else None,
-                        **options)
-    return 0
+    return scenario, condition, options
 
 
 #: How long ``fly --input operator`` waits for its page before flying unseen, s.
@@ -369,6 +412,12 @@ def run_fly(args: argparse.Namespace) -> int:
             from safeteleop.apps.ros_devices import DEVICES
 
             ros_bridge.feed_live_session(session, DEVICES[args.device])
+        if args.input == "ros2":
+            from safeteleop.apps import ros2_bridge
+            from safeteleop.apps.ros_devices import DEVICES
+
+            ros2_bridge.feed_live_session(session, DEVICES[args.device],
+                                          ros_args=getattr(args, "ros_args", []))
         if not args.no_page:
             page = PageProcess(session, host=args.host, port=args.port, fpv=not args.no_fpv)
             print(f"safeteleop fly: open {page.url} (3D view {page.viser_url}); "
@@ -461,9 +510,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         parser = _parser()
         arguments = list(sys.argv[1:] if argv is None else argv)
-        # ROS remappings (name:=value, added by roslaunch) are rospy's, read from sys.argv.
+        # ROS 2 arguments follow --ros-args; ROS 1 remappings (name:=value, added by
+        # roslaunch) are rospy's, read from sys.argv.
+        ros_args: list[str] = []
+        if "--ros-args" in arguments:
+            at = arguments.index("--ros-args")
+            arguments, ros_args = arguments[:at], arguments[at + 1:]
         try:
             args = parser.parse_args([a for a in arguments if ":=" not in a])
+            args.ros_args = ros_args
         except SystemExit as done:  # --help, or a refused value (its line is printed)
             return done.code if isinstance(done.code, int) else 2
         return _run(parser, args)
@@ -495,11 +550,35 @@ AUTHORITY_CHOICES = {"operator": ("operator",), "shared": ("shared",),
                      "both": ("operator", "shared")}
 
 
+def _bridge_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the arguments of ``ros`` and ``ros2`` (the same nodes, presets and flags)."""
+    from safeteleop.apps.ros_devices import DEVICES
+    from safeteleop.apps.ros_uavs import UAVS
+    from safeteleop.config.laws import RATES
+
+    parser.add_argument("node", choices=("generator", "uav", "operator", "launch"))
+    parser.add_argument("--scenario", default="paper_wall", help="scenario name or TOML file")
+    parser.add_argument("--energy-rate", default="paper", choices=RATES,
+                        help="tank rate: the paper's or the exact sampled one (default: paper)")
+    parser.add_argument("--device", choices=tuple(DEVICES), default="generic",
+                        help="haptic device driver: its topics, force type, units and axes "
+                                "(default: generic PoseStamped/WrenchStamped)")
+    parser.add_argument("--uav", choices=tuple(UAVS), default="generic",
+                        help="UAV stack: its setpoint topic, type, frame and rate, and its "
+                                "state topics (default: generic Twist/Odometry; mavros: PX4 "
+                                "through MAVROS; hector: hector_quadrotor)")
+    parser.add_argument("--axis-map", default=None,
+                        help="device axis of each world axis, e.g. +x,-z,+y (default: the "
+                                "device preset's)")
+    parser.add_argument("--rate", type=_bounded(0.0, strict=True, maximum=10_000.0),
+                        default=200.0, help="loop rate of the uav and operator nodes, Hz "
+                                               "(default: 200)")
+
+
 def _parser() -> argparse.ArgumentParser:
     """Return the parser of every subcommand (with help and defaults on every flag)."""
     from safeteleop.apps.ros_devices import DEVICES
-    from safeteleop.apps.ros_uavs import UAVS
-    from safeteleop.config.laws import AUTHORITIES, RATES
+    from safeteleop.config.laws import AUTHORITIES
     from safeteleop.law.registry import METHODS
     from safeteleop.loop.plants import PLANTS
 
@@ -566,34 +645,21 @@ def _parser() -> argparse.ArgumentParser:
                      help="who flies the UAV: the person's command (operator, the paper; "
                           "default) or the CBF-filtered one (shared: haptic shared autonomy, "
                           "the UAV stops at the obstacle whatever the command)")
-    ros = commands.add_parser("ros", parents=[law],
-                              help="ROS 1 nodes: generator, uav, operator, or launch all")
-    ros.add_argument("node", choices=("generator", "uav", "operator", "launch"))
-    ros.add_argument("--scenario", default="paper_wall", help="scenario name or TOML file")
-    ros.add_argument("--energy-rate", default="paper", choices=RATES,
-                     help="tank rate: the paper's or the exact sampled one (default: paper)")
-    ros.add_argument("--device", choices=tuple(DEVICES), default="generic",
-                     help="haptic device driver: its topics, force type, units and axes "
-                          "(default: generic PoseStamped/WrenchStamped)")
-    ros.add_argument("--uav", choices=tuple(UAVS), default="generic",
-                     help="UAV stack: its setpoint topic, type, frame and rate, and its "
-                          "state topics (default: generic Twist/Odometry; mavros: PX4 "
-                          "through MAVROS; hector: hector_quadrotor)")
-    ros.add_argument("--axis-map", default=None,
-                     help="device axis of each world axis, e.g. +x,-z,+y (default: the "
-                          "device preset's)")
-    ros.add_argument("--rate", type=_bounded(0.0, strict=True, maximum=10_000.0),
-                     default=200.0, help="loop rate of the uav and operator nodes, Hz "
-                                         "(default: 200)")
+    for name, help_text in (("ros", "ROS 1 nodes: generator, uav, operator, or launch all"),
+                            ("ros2", "ROS 2 nodes over DDS (Cyclone): generator, uav, "
+                                     "operator, or launch all; ROS 2 arguments after "
+                                     "--ros-args (-p name:=value, -r from:=to)")):
+        _bridge_arguments(commands.add_parser(name, parents=[law], help=help_text))
     fly = commands.add_parser("fly", parents=[law],
                               help="fly live in the browser (keyboard, gamepad, ...)")
     fly.add_argument("--scenario", default=None, help="scenario TOML (default: the wall)")
     fly.add_argument("--plant", choices=PLANTS, default="point",
                      help="double integrator or MuJoCo quadrotor (default: point)")
-    fly.add_argument("--input", choices=("keyboard", "gamepad", "operator", "ros"),
+    fly.add_argument("--input", choices=("keyboard", "gamepad", "operator", "ros", "ros2"),
                      default="keyboard", help="who flies (default: keyboard)")
     fly.add_argument("--device", choices=tuple(DEVICES), default="generic",
-                     help="with --input ros: the device driver's preset (default: generic)")
+                     help="with --input ros or ros2: the device driver's preset (default: "
+                          "generic)")
     fly.add_argument("--host", default="127.0.0.1", help="interface to bind (default local)")
     fly.add_argument("--port", type=_port, default=8080,
                      help="page port, 0 to 65535 (0: any free one; default 8080)")
@@ -657,6 +723,8 @@ def _run(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     """Run the parsed command."""
     if args.command == "ros":
         return run_ros(args)
+    if args.command == "ros2":
+        return run_ros2(args)
     if args.command == "fly":
         return run_fly(args)
     if args.command == "replay":

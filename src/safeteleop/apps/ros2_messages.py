@@ -4,11 +4,14 @@ ROS 2 talks DDS on the wire: a ROS 2 type ``pkg/msg/Name`` is the DDS type
 ``pkg::msg::dds_::Name_`` with the fields of its ``.msg`` definition, in order, in CDR
 (XCDR1); a topic ``/phantom/pose`` is the DDS topic ``rt/phantom/pose``. This module
 writes, once, the types the bridge needs — from ``builtin_interfaces/msg/Time`` up to
-``nav_msgs/msg/Odometry`` — as ``cyclonedds`` ``IdlStruct`` classes (the maintained
-Python bindings of Cyclone DDS, the RMW of many ROS 2 systems), so that no ROS 2 needs to
-be built here. ``tests/test_ros2_messages.py`` checks every name, field and type against
-the ROS 2 Humble definitions as ``rosbags`` ships them, and the bytes both ways through
-``rosbags``' own CDR codec.
+``nav_msgs/msg/Odometry``, the diagnostics, ``/tf`` and the Touch drivers' own
+(``omni_msgs``, ``geomagic_control``, whose ROS 2 ports keep the ROS 1 fields) — as
+``cyclonedds`` ``IdlStruct`` classes (the maintained Python bindings of Cyclone DDS, the
+RMW of many ROS 2 systems), so that no ROS 2 needs to be built here.
+``tests/test_ros2_messages.py`` checks every name, field and type against the ROS 2 Humble
+definitions as ``rosbags`` ships them (the drivers' types: against their ``.msg`` files in
+``driver_msgs/``, parsed by ``rosbags``), and the bytes both ways through ``rosbags``' own
+CDR codec.
 
 ROS 2's ``std_msgs/msg/Empty`` has no field; its DDS type carries the placeholder
 ``structure_needs_at_least_one_member`` (``uint8``) that ``rosidl`` adds, as here.
@@ -18,7 +21,7 @@ ROS 2's ``std_msgs/msg/Empty`` has no field; its DDS type carries the placeholde
 from dataclasses import dataclass, field
 
 from cyclonedds.idl import IdlStruct
-from cyclonedds.idl.types import array, float64, int32, uint8, uint32
+from cyclonedds.idl.types import array, byte, float64, int32, sequence, uint8, uint32
 
 
 def dds_type_name(ros_type: str) -> str:
@@ -183,6 +186,111 @@ class Odometry(IdlStruct, typename=dds_type_name("nav_msgs/msg/Odometry")):
     twist: TwistWithCovariance = field(default_factory=TwistWithCovariance)
 
 
+@dataclass
+class Transform(IdlStruct, typename=dds_type_name("geometry_msgs/msg/Transform")):
+    """``geometry_msgs/msg/Transform``."""
+
+    translation: Vector3 = field(default_factory=Vector3)
+    rotation: Quaternion = field(default_factory=Quaternion)
+
+
+@dataclass
+class TransformStamped(IdlStruct, typename=dds_type_name("geometry_msgs/msg/TransformStamped")):
+    """``geometry_msgs/msg/TransformStamped``."""
+
+    header: Header = field(default_factory=Header)
+    child_frame_id: str = ""
+    transform: Transform = field(default_factory=Transform)
+
+
+@dataclass
+class TFMessage(IdlStruct, typename=dds_type_name("tf2_msgs/msg/TFMessage")):
+    """``tf2_msgs/msg/TFMessage`` (the ``/tf`` topic)."""
+
+    transforms: sequence[TransformStamped] = field(  # type: ignore[type-arg,assignment]
+        default_factory=list)
+
+
+@dataclass
+class MultiArrayDimension(IdlStruct,
+                          typename=dds_type_name("std_msgs/msg/MultiArrayDimension")):
+    """``std_msgs/msg/MultiArrayDimension``."""
+
+    label: str = ""
+    size: uint32 = 0
+    stride: uint32 = 0
+
+
+@dataclass
+class MultiArrayLayout(IdlStruct, typename=dds_type_name("std_msgs/msg/MultiArrayLayout")):
+    """``std_msgs/msg/MultiArrayLayout``."""
+
+    dim: sequence[MultiArrayDimension] = field(  # type: ignore[type-arg,assignment]
+        default_factory=list)
+    data_offset: uint32 = 0
+
+
+@dataclass
+class Float64MultiArray(IdlStruct, typename=dds_type_name("std_msgs/msg/Float64MultiArray")):
+    """``std_msgs/msg/Float64MultiArray`` (``/safeteleop/state``)."""
+
+    layout: MultiArrayLayout = field(default_factory=MultiArrayLayout)
+    data: sequence[float64] = field(default_factory=list)  # type: ignore[type-arg,assignment]
+
+
+@dataclass
+class KeyValue(IdlStruct, typename=dds_type_name("diagnostic_msgs/msg/KeyValue")):
+    """``diagnostic_msgs/msg/KeyValue``."""
+
+    key: str = ""
+    value: str = ""
+
+
+@dataclass
+class DiagnosticStatus(IdlStruct, typename=dds_type_name("diagnostic_msgs/msg/DiagnosticStatus")):
+    """``diagnostic_msgs/msg/DiagnosticStatus`` (``level``: OK 0, WARN 1, ERROR 2, STALE 3)."""
+
+    level: byte = 0
+    name: str = ""
+    message: str = ""
+    hardware_id: str = ""
+    values: sequence[KeyValue] = field(default_factory=list)  # type: ignore[type-arg,assignment]
+
+
+@dataclass
+class DiagnosticArray(IdlStruct, typename=dds_type_name("diagnostic_msgs/msg/DiagnosticArray")):
+    """``diagnostic_msgs/msg/DiagnosticArray`` (``/diagnostics``)."""
+
+    header: Header = field(default_factory=Header)
+    status: sequence[DiagnosticStatus] = field(  # type: ignore[type-arg,assignment]
+        default_factory=list)
+
+
+@dataclass
+class OmniFeedback(IdlStruct, typename=dds_type_name("omni_msgs/msg/OmniFeedback")):
+    """``omni_msgs/msg/OmniFeedback``: the force to render (N) and the stylus position."""
+
+    force: Vector3 = field(default_factory=Vector3)
+    position: Vector3 = field(default_factory=Vector3)
+
+
+@dataclass
+class OmniButtonEvent(IdlStruct, typename=dds_type_name("omni_msgs/msg/OmniButtonEvent")):
+    """``omni_msgs/msg/OmniButtonEvent``: 1 while a stylus button is held."""
+
+    grey_button: int32 = 0
+    white_button: int32 = 0
+
+
+@dataclass
+class DeviceFeedback(IdlStruct, typename=dds_type_name("geomagic_control/msg/DeviceFeedback")):
+    """``geomagic_control/msg/DeviceFeedback``: force, position to hold, per-axis locks."""
+
+    force: Vector3 = field(default_factory=Vector3)
+    position: Vector3 = field(default_factory=Vector3)
+    lock: sequence[bool] = field(default_factory=list)  # type: ignore[type-arg,assignment]
+
+
 #: Every type of this module by its ROS 2 name.
 TYPES: dict[str, type[IdlStruct]] = {
     "builtin_interfaces/msg/Time": Time, "std_msgs/msg/Header": Header,
@@ -194,4 +302,14 @@ TYPES: dict[str, type[IdlStruct]] = {
     "geometry_msgs/msg/PoseWithCovariance": PoseWithCovariance,
     "geometry_msgs/msg/TwistWithCovariance": TwistWithCovariance,
     "nav_msgs/msg/Odometry": Odometry,
+    "geometry_msgs/msg/Transform": Transform,
+    "geometry_msgs/msg/TransformStamped": TransformStamped, "tf2_msgs/msg/TFMessage": TFMessage,
+    "std_msgs/msg/MultiArrayDimension": MultiArrayDimension,
+    "std_msgs/msg/MultiArrayLayout": MultiArrayLayout,
+    "std_msgs/msg/Float64MultiArray": Float64MultiArray,
+    "diagnostic_msgs/msg/KeyValue": KeyValue,
+    "diagnostic_msgs/msg/DiagnosticStatus": DiagnosticStatus,
+    "diagnostic_msgs/msg/DiagnosticArray": DiagnosticArray,
+    "omni_msgs/msg/OmniFeedback": OmniFeedback, "omni_msgs/msg/OmniButtonEvent": OmniButtonEvent,
+    "geomagic_control/msg/DeviceFeedback": DeviceFeedback,
 }

@@ -77,6 +77,7 @@ from safeteleop.apps.bridge import (
     servo_ticks,
     setpoint_ticks,
     start_node,
+    supervise,
 )
 from safeteleop.apps.bridge import feed_live_session as feed_session
 from safeteleop.apps.driver_messages import DRIVER_TYPES, message_class
@@ -335,61 +336,4 @@ def launch(scenario: str, method: str, k: float, E_max: float, energy_rate: str,
                    f"method:={method}", f"k:={k}", f"E_max:={E_max}",
                    f"energy_rate:={energy_rate}", f"device:={device}", f"uav:={uav}",
                    f"authority:={authority}"]
-        return _supervise(subprocess.Popen(command, env=env, start_new_session=True))
-
-
-def _supervise(process: Any, grace_s: float = 20.0) -> int:
-    """Wait for roslaunch; on SIGINT or SIGTERM stop it and every node it started.
-
-    roslaunch runs in its own session (its nodes in its process group), so a signal to
-    the launcher alone reaches it only through here: it is given SIGINT (its own clean
-    shutdown of the nodes), and the launcher returns only once no process of the group
-    is left, escalating to SIGTERM and SIGKILL after ``grace_s`` each.
-
-    Returns
-    -------
-    int
-        roslaunch's exit status, or 128 plus the signal that stopped the launcher.
-    """
-    import os
-    import signal
-
-    received: list[int] = []
-
-    def forward(signum: int, _frame: object) -> None:
-        received.append(signum)
-        if process.poll() is None:
-            process.send_signal(signal.SIGINT)
-
-    previous = {s: signal.signal(s, forward) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        code = process.wait()
-    finally:
-        for escalation in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
-            if _group_gone(process.pid, grace_s):
-                break
-            try:
-                os.killpg(process.pid, escalation)
-            except ProcessLookupError:
-                break
-        process.wait()
-        for signum, handler in previous.items():
-            signal.signal(signum, handler)
-    return 128 + received[0] if received else code
-
-
-def _group_gone(group: int, timeout_s: float) -> bool:
-    """Return whether no process of ``group`` is left, waiting up to ``timeout_s``."""
-    import os
-
-    deadline = time.monotonic() + timeout_s
-    while True:
-        try:
-            os.killpg(group, 0)
-        except ProcessLookupError:
-            return True
-        except PermissionError:  # pragma: no cover - a group we may not signal
-            return False
-        if time.monotonic() >= deadline:
-            return False
-        time.sleep(0.1)
+        return supervise([subprocess.Popen(command, env=env, start_new_session=True)])
