@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml | $(BIN)/python
 	touch $(STAMP)
 
 $(DEV): pyproject.toml $(STAMP)
-	$(BIN)/python -m pip install --quiet -e ".[test,lint,bench]"
+	$(BIN)/python -m pip install --quiet -e ".[test,lint,bench,ros2]"
 	touch $(DEV)
 
 ## make demo: create the virtual environment, install, run the main job.

@@ -15,6 +15,7 @@ import pytest
 from safeteleop.apps import ros_bridge
 from safeteleop.config.scenario import load_scenario
 
+from .waiting import stop_group as stop
 from .waiting import wait_for
 
 try:
@@ -66,15 +67,6 @@ def start(kind, env, *args):
     return subprocess.Popen([sys.executable, "-m", "safeteleop", "ros", kind, *args],
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             start_new_session=True)
-
-
-def stop(process):
-    if process.poll() is None:
-        os.killpg(process.pid, signal.SIGINT)
-        try:
-            process.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            os.killpg(process.pid, signal.SIGKILL)
 
 
 class Recorder:
@@ -328,8 +320,7 @@ def test_signalling_only_the_launcher_stops_every_node_it_started(ros_env, signu
         launch.send_signal(signum)                 # the launcher alone, not its group
         code = launch.wait(timeout=90)
     finally:
-        stop(launch)
-    output = launch.stdout.read().decode(errors="replace")
+        output = stop(launch)
     assert code == 128 + signum, output[-2000:]
     assert safeteleop_nodes(ros_env) == []
     left = subprocess.run(["pgrep", "-f", "safeteleop(.apps.cli)? ros (generator|uav|operator)"],

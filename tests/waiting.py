@@ -1,5 +1,8 @@
 """Waiting for something a real process, server or node does, with a deadline."""
 
+import os
+import signal
+import subprocess
 import time
 
 
@@ -17,3 +20,16 @@ def wait_for(predicate, timeout=5.0):
             pass
         time.sleep(0.05)
     return False
+
+
+def stop_group(process, timeout=20.0):
+    """Stop a process started with ``start_new_session=True`` (SIGINT to its group, then
+    SIGKILL after ``timeout``); return what it wrote to its piped stdout, if any."""
+    if process.poll() is None:
+        os.killpg(process.pid, signal.SIGINT)
+        try:
+            process.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait()
+    return process.stdout.read().decode(errors="replace") if process.stdout else ""

@@ -1,0 +1,259 @@
+"""A ROS 2 system's side of the bridge, written directly against Cyclone DDS.
+
+Nothing here goes through safeteleop's ROS 2 classes: the message types are made from
+ROS 2 Humble's own definitions (``rosbags``' typestore) as Cyclone DDS ``IdlStruct``
+classes with the names rmw gives them on the wire (``rt/`` topics,
+``pkg::msg::dds_::Name_`` types), and the QoS are written out as ROS 2's profiles are
+documented. A stand-in device publishes a stylus pose and feels the force; a stand-in
+UAV integrates its velocity setpoints and publishes its state; a recorder listens.
+"""
+
+import dataclasses
+import threading
+import time
+import types
+from dataclasses import field
+
+import numpy as np
+from cyclonedds.core import Listener, Policy, Qos
+from cyclonedds.domain import Domain, DomainParticipant
+from cyclonedds.idl import IdlStruct
+from cyclonedds.idl import types as idl
+from cyclonedds.pub import DataWriter
+from cyclonedds.sub import DataReader
+from cyclonedds.topic import Topic
+from cyclonedds.util import duration
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+from safeteleop.apps import driver_messages
+
+STORE = get_typestore(Stores.ROS2_HUMBLE)
+for _name in driver_messages.DRIVER_TYPES:  # the drivers' .msg files, parsed by rosbags
+    _package, _type = _name.split("/")
+    STORE.register(get_types_from_msg(driver_messages.definition(_name),
+                                      f"{_package}/msg/{_type}"))
+PRIMITIVES = {"float64": idl.float64, "float32": idl.float32, "int32": idl.int32,
+              "uint32": idl.uint32, "uint8": idl.uint8, "int8": idl.int8, "byte": idl.byte,
+              "string": str, "bool": bool}
+NAME, BASE, ARRAY, SEQUENCE = 2, 1, 3, 4
+_CLASSES = {}
+
+#: ROS 2's QoS profiles (rmw_qos_profile_default, rmw_qos_profile_sensor_data).
+DEFAULT = Qos(Policy.Reliability.Reliable(duration(milliseconds=100)),
+              Policy.Durability.Volatile, Policy.History.KeepLast(10),
+              Policy.DataRepresentation(use_cdrv0_representation=True))
+SENSOR_DATA = Qos(Policy.Reliability.BestEffort, Policy.Durability.Volatile,
+                  Policy.History.KeepLast(5),
+                  Policy.DataRepresentation(use_cdrv0_representation=True))
+#: A reader that keeps everything that arrives (the recorder's).
+RECORDING = Qos(Policy.Reliability.Reliable(duration(milliseconds=100)),
+                Policy.Durability.Volatile, Policy.History.KeepLast(1000),
+                Policy.DataRepresentation(use_cdrv0_representation=True))
+#: Cyclone on the loopback only (the nodes get it from ROS_LOCALHOST_ONLY=1).
+LOOPBACK = ('<CycloneDDS><Domain Id="any"><General><Interfaces>'
+            '<NetworkInterface address="127.0.0.1" multicast="true"/>'
+            '</Interfaces></General></Domain></CycloneDDS>')
+
+
+def ros2_type(name):
+    """The Cyclone DDS type of ROS 2 type ``name`` (``pkg/msg/Name``), from its definition."""
+    if name in _CLASSES:
+        return _CLASSES[name]
+    annotations, defaults = {}, {}
+    for member, (kind, detail) in STORE.fielddefs[name][1]:
+        kind = int(kind)
+        if kind == NAME:
+            annotations[member] = ros2_type(detail)
+            defaults[member] = field(default_factory=annotations[member])
+        elif kind == BASE:
+            annotations[member] = PRIMITIVES[detail[0]]
+            defaults[member] = "" if detail[0] == "string" else (
+                False if detail[0] == "bool" else 0)
+        elif kind == ARRAY:
+            (_, (base, _)), size = detail
+            annotations[member] = idl.array[PRIMITIVES[base], size]
+            defaults[member] = field(default_factory=lambda size=size: [0.0] * size)
+        elif kind == SEQUENCE:
+            (element_kind, element), _ = detail
+            inner = (ros2_type(element) if int(element_kind) == NAME
+                     else PRIMITIVES[element[0]])
+            annotations[member] = idl.sequence[inner]
+            defaults[member] = field(default_factory=list)
+    if not annotations:  # rosidl's placeholder member of an empty message
+        annotations["structure_needs_at_least_one_member"] = idl.uint8
+        defaults["structure_needs_at_least_one_member"] = 0
+    package, _, short = name.split("/")
+
+    def body(namespace):
+        namespace["__annotations__"] = annotations
+        namespace.update(defaults)
+
+    made = types.new_class(short, (IdlStruct,),
+                           {"typename": f"{package}::msg::dds_::{short}_"}, body)
+    _CLASSES[name] = dataclasses.dataclass(made)
+    return _CLASSES[name]
+
+
+def stamp():
+    ns = time.time_ns()
+    return ros2_type("builtin_interfaces/msg/Time")(sec=ns // 10**9, nanosec=ns % 10**9)
+
+
+class Dds:
+    """One participant on ``domain`` (loopback only) with readers and writers by ROS name."""
+
+    def __init__(self, domain):
+        self.domain = Domain(domain, LOOPBACK)
+        self.participant = DomainParticipant(domain)
+        self.topics, self.entities = {}, []
+
+    def topic(self, name, type_name):
+        if name not in self.topics:
+            self.topics[name] = Topic(self.participant, "rt" + name, ros2_type(type_name))
+        return self.topics[name]
+
+    def writer(self, name, type_name, qos=DEFAULT):
+        writer = DataWriter(self.participant, self.topic(name, type_name), qos=qos)
+        self.entities.append(writer)
+        return writer
+
+    def reader(self, name, type_name, callback, qos=RECORDING):
+        kind = ros2_type(type_name)
+
+        def on_data(reader):
+            for sample in reader.take(N=256):
+                if isinstance(sample, kind):
+                    callback(sample)
+
+        reader = DataReader(self.participant, self.topic(name, type_name), qos=qos,
+                            listener=Listener(on_data_available=on_data))
+        self.entities.append(reader)
+        return reader
+
+
+class Recorder:
+    """The nodes' topics as they arrive: ``(arrival, message)`` lists."""
+
+    def __init__(self, dds, force_type="geometry_msgs/msg/WrenchStamped",
+                 force_topic="/phantom/force_feedback", cmd_type="geometry_msgs/msg/Twist",
+                 cmd_topic="/uav/cmd_vel"):
+        self.state, self.force, self.cmd, self.diagnostics = [], [], [], []
+
+        def keep(into):
+            return lambda message: into.append((time.monotonic(), message))
+
+        dds.reader("/safeteleop/state", "std_msgs/msg/Float64MultiArray", keep(self.state))
+        dds.reader(force_topic, force_type, keep(self.force))
+        dds.reader(cmd_topic, cmd_type, keep(self.cmd))
+        dds.reader("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray",
+                   keep(self.diagnostics))
+
+    def states(self):
+        return np.array([m.data for _, m in list(self.state)])
+
+
+class Loop(threading.Thread):
+    """Call ``step()`` every ``period`` s on a thread until ``stop()``."""
+
+    def __init__(self, period):
+        super().__init__(daemon=True)
+        self.period = period
+        self.stopped = threading.Event()
+
+    def run(self):
+        deadline = time.monotonic()
+        while not self.stopped.is_set():
+            self.step()
+            deadline += self.period
+            self.stopped.wait(max(0.0, deadline - time.monotonic()))
+
+    def stop(self):
+        self.stopped.set()
+        self.join(timeout=5)
+
+
+class StandInDevice(Loop):
+    """A Touch driver's ROS 2 side: the stylus pose (``displacement(t)``, m, device frame)
+    on ``/phantom/pose`` at ``rate_hz``; the force it is sent is kept in ``felt``."""
+
+    def __init__(self, dds, displacement, rate_hz=500.0, pose_topic="/phantom/pose",
+                 force_topic="/phantom/force_feedback",
+                 force_type="geometry_msgs/msg/WrenchStamped"):
+        super().__init__(1.0 / rate_hz)
+        self.displacement = displacement
+        self.pose = dds.writer(pose_topic, "geometry_msgs/msg/PoseStamped")
+        self.felt = []
+        dds.reader(force_topic, force_type,
+                   lambda m: self.felt.append((time.monotonic(), m)))
+        self.started = time.monotonic()
+        self.last_sent = None
+
+    def step(self):
+        x, y, z = self.displacement(time.monotonic() - self.started)
+        PoseStamped = ros2_type("geometry_msgs/msg/PoseStamped")
+        message = PoseStamped()
+        message.header.stamp = stamp()
+        message.header.frame_id = "device"
+        message.pose.position.x, message.pose.position.y, message.pose.position.z = x, y, z
+        message.pose.orientation.w = 1.0
+        self.pose.write(message)
+        self.last_sent = time.monotonic()
+
+
+class StandInUav(Loop):
+    """A velocity-controlled UAV: it holds u = (v_cmd − v)/dt for each ``dt`` and
+    integrates exactly at ``rate_hz``; its state on ``/uav/odom`` (twist in the world
+    frame: child frame = header frame), or MAVROS's pose and velocity_local topics with
+    the sensor-data QoS as MAVROS 2 publishes them."""
+
+    def __init__(self, dds, dt=0.05, rate_hz=200.0, mavros=False, start=(0.0, 0.0, 0.0)):
+        super().__init__(1.0 / rate_hz)
+        self.dt, self.mavros = dt, mavros
+        self.p, self.v = np.array(start, dtype=float), np.zeros(3)
+        self.u = np.zeros(3)
+        self.command = (None, np.zeros(3))
+        self.ticks, self.per_control = 0, round(dt * rate_hz)
+        if mavros:
+            self.pose = dds.writer("/mavros/local_position/pose", "geometry_msgs/msg/PoseStamped",
+                                   SENSOR_DATA)
+            self.velocity = dds.writer("/mavros/local_position/velocity_local",
+                                       "geometry_msgs/msg/TwistStamped", SENSOR_DATA)
+            dds.reader("/mavros/setpoint_velocity/cmd_vel", "geometry_msgs/msg/TwistStamped",
+                       lambda m: self.take(m.twist.linear), SENSOR_DATA)
+        else:
+            self.odom = dds.writer("/uav/odom", "nav_msgs/msg/Odometry")
+            dds.reader("/uav/cmd_vel", "geometry_msgs/msg/Twist",
+                       lambda m: self.take(m.linear), SENSOR_DATA)
+
+    def take(self, linear):
+        self.command = (time.monotonic(), np.array([linear.x, linear.y, linear.z]))
+
+    def step(self):
+        if self.ticks % self.per_control == 0:
+            arrival, v_cmd = self.command
+            fresh = arrival is not None and time.monotonic() - arrival < 0.5
+            self.u = ((v_cmd if fresh else np.zeros(3)) - self.v) / self.dt
+        h = self.period
+        self.p = self.p + self.v * h + 0.5 * self.u * h * h
+        self.v = self.v + self.u * h
+        self.ticks += 1
+        if self.mavros:
+            pose = ros2_type("geometry_msgs/msg/PoseStamped")()
+            pose.header.stamp, pose.header.frame_id = stamp(), "map"
+            pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = self.p
+            pose.pose.orientation.w = 1.0
+            self.pose.write(pose)
+            twist = ros2_type("geometry_msgs/msg/TwistStamped")()
+            twist.header.stamp, twist.header.frame_id = stamp(), "map"
+            twist.twist.linear.x, twist.twist.linear.y, twist.twist.linear.z = self.v
+            self.velocity.write(twist)
+        else:
+            odom = ros2_type("nav_msgs/msg/Odometry")()
+            odom.header.stamp, odom.header.frame_id = stamp(), "world"
+            odom.child_frame_id = "world"
+            odom.pose.pose.orientation.w = 1.0
+            odom.pose.pose.position.x, odom.pose.pose.position.y, odom.pose.pose.position.z = \
+                self.p
+            odom.twist.twist.linear.x, odom.twist.twist.linear.y, odom.twist.twist.linear.z = \
+                self.v
+            self.odom.write(odom)

@@ -1,0 +1,303 @@
+"""The ROS 2 bridge over DDS: the three nodes as processes, a ROS 2 system's side beside them.
+
+The device, UAV and recorder on the test's side are written directly against Cyclone DDS
+with types made from ROS 2 Humble's definitions (``tests/ros2_standins.py``), so what the
+nodes put on the wire is what a ROS 2 system reads. Each test has its own ROS_DOMAIN_ID,
+and everything stays on the loopback (ROS_LOCALHOST_ONLY=1).
+"""
+
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from safeteleop.apps import bridge
+from safeteleop.config.laws import condition_for
+from safeteleop.config.scenario import load_scenario
+
+from .waiting import stop_group as stop
+from .waiting import wait_for
+
+try:
+    import cyclonedds.domain  # noqa: F401
+    import rosbags.typesys  # noqa: F401
+
+    MISSING = ""
+except ImportError as error:
+    MISSING = f"the [ros2] extra (cyclonedds) or rosbags is not installed: {error}"
+if MISSING and os.environ.get("CI"):
+    pytest.fail(f"CI must run the ROS 2 tests: {MISSING}", pytrace=False)
+pytestmark = pytest.mark.skipif(bool(MISSING), reason=MISSING)
+
+if not MISSING:
+    from . import ros2_standins as ros2
+
+SCENARIO = load_scenario()
+M = SCENARIO.dim
+WALL_Y = 4.0
+DT = SCENARIO.dt
+
+
+@pytest.fixture
+def domain():
+    """A domain of this test's own, and the environment the nodes get."""
+    number = random.SystemRandom().randrange(1, 200)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(number), ROS_LOCALHOST_ONLY="1",
+               PYTHONUNBUFFERED="1")
+    env.pop("CYCLONEDDS_URI", None)
+    return number, env
+
+
+@pytest.fixture
+def dds(domain):
+    return ros2.Dds(domain[0])
+
+
+def start(env, kind, *args):
+    return subprocess.Popen([sys.executable, "-m", "safeteleop", "ros2", kind, *args],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            start_new_session=True)
+
+
+
+
+def columns(data):
+    m = M
+    return {"t": data[:, 0], "p": data[:, 1:1 + m], "v": data[:, 1 + m:1 + 2 * m],
+            "x2d": data[:, 1 + 2 * m:1 + 3 * m], "F_ref": data[:, 1 + 3 * m:1 + 4 * m],
+            "F": data[:, 1 + 4 * m:1 + 5 * m], "energy": data[:, 1 + 5 * m],
+            "fault": data[:, -1]}
+
+
+def force_of(message):
+    return np.array([message.wrench.force.x, message.wrench.force.y, message.wrench.force.z])
+
+
+def rate_hz(arrivals):
+    arrivals = np.asarray(arrivals)
+    return (len(arrivals) - 1) / (arrivals[-1] - arrivals[0])
+
+
+def assert_equal_to_the_in_process_generator(data, **law):
+    """Each control step's force, recomputed here from the inputs the node published."""
+    ok = data["fault"] == 0
+    assert ok.sum() > 20, f"only {ok.sum()} flying control steps"
+    generator = condition_for("l2", **law).law.create(SCENARIO.barriers, SCENARIO.dt,
+                                                      SCENARIO.K)
+    first = int(np.argmax(ok))
+    compared = 0
+    for i in range(first, len(ok)):
+        if not ok[i]:
+            continue
+        F = generator.step(data["p"][i], data["v"][i], data["x2d"][i])
+        np.testing.assert_allclose(F, data["F"][i], rtol=0, atol=1e-9)
+        compared += 1
+    return compared
+
+
+def test_the_three_ros2_nodes_close_the_loop_as_over_ros1(domain, dds):
+    """uav, operator and generator (L2) as processes: the force stream runs at the Touch's
+    1 kHz, the UAV approaches the wall and stops short, and every force equals the
+    in-process generator's on the inputs the node recorded."""
+    _, env = domain
+    recorder = ros2.Recorder(dds)
+    nodes = [start(env, "uav"), start(env, "operator"),
+             start(env, "generator", "--method", "l2", "--k", "1", "--E-max", "0.05")]
+    try:
+        def stopped_at_the_wall():
+            data = recorder.states()
+            if len(data) < 20:
+                return False
+            cols = columns(data)
+            return cols["p"][:, 1].max() > 2.5 and cols["t"][-1] > 16.0
+
+        reached = wait_for(stopped_at_the_wall, 60)
+    finally:
+        logs = [stop(node) for node in nodes]
+    assert reached, (f"the loop did not reach the wall region: {len(recorder.state)} "
+                     f"states, {len(recorder.force)} forces", logs)
+    data = columns(recorder.states())
+    assert data["p"][:, 1].max() > 2.5, logs                  # flew towards the wall
+    assert data["p"][:, 1].max() < WALL_Y                     # and stopped short of it
+    assert np.linalg.norm(data["F"], axis=1).max() > 0.1     # the warning force appeared
+    arrivals = [t for t, _ in recorder.force[1000:]]
+    assert rate_hz(arrivals) > 900, f"force stream at {rate_hz(arrivals):.0f} Hz"
+    assert max(np.linalg.norm(force_of(m)) for _, m in recorder.force) > 0.03
+    assert assert_equal_to_the_in_process_generator(data, k=1.0, E_max=0.05) > 100
+    assert all("Traceback" not in log for log in logs), logs
+
+
+def test_a_stand_in_device_and_uav_fly_the_generator_and_device_loss_zeroes_the_force(
+        domain, dds):
+    """The generator between a Touch-like driver and a velocity-controlled UAV written
+    against Cyclone DDS: the loop flies, forces match the in-process generator, and when
+    the driver goes silent the force is zero within the watchdog time and stays zero."""
+    _, env = domain
+    recorder = ros2.Recorder(dds)
+    # Pushing the stylus 5 cm away from the person (device −z) flies forward (+y).
+    device = ros2.StandInDevice(dds, lambda t: (0.0, 0.0, -0.05 * min(1.0, t / 2.0)))
+    uav = ros2.StandInUav(dds, dt=DT)
+    generator = start(env, "generator", "--method", "l2", "--k", "1.6", "--E-max", "0.1",
+                      "--energy-rate", "sampled")
+    device.start()
+    uav.start()
+    try:
+        def warned():
+            data = recorder.states()
+            return len(data) > 20 and np.linalg.norm(columns(data)["F"], axis=1).max() > 0.05
+
+        assert wait_for(warned, 60), "no warning force near the wall"
+        time.sleep(0.5)
+        arrivals = [t for t, _ in recorder.force[500:]]
+        assert rate_hz(arrivals) > 900, f"force stream at {rate_hz(arrivals):.0f} Hz"
+        assert max(np.linalg.norm(force_of(m)) for _, m in device.felt) > 0.03  # felt
+        device.stop()
+        lost = device.last_sent
+        policy = SCENARIO.faults
+        budget = policy.stale_input_s + DT + SCENARIO.device.force_ramp_s + 0.05
+        assert wait_for(lambda: int(columns(recorder.states())["fault"][-1]) & 2, 5)
+        time.sleep(budget + 0.5)
+    finally:
+        uav.stop()
+        device.stop()
+        log = stop(generator)
+    after = [(t, force_of(m)) for t, m in recorder.force if t > lost]
+    first_zero = next(t for t, f in after if not f.any())
+    assert first_zero - lost < budget, (first_zero - lost, log)
+    assert all(not f.any() for t, f in after if t >= first_zero)
+    commands = [m for t, m in recorder.cmd if t > lost + budget]
+    assert commands and all(m.linear.x == m.linear.y == m.linear.z == 0 for m in commands)
+    assert assert_equal_to_the_in_process_generator(
+        columns(recorder.states()), k=1.6, E_max=0.1, energy_rate="sampled") > 20
+
+
+def test_a_mavros_uav_with_sensor_data_qos_and_ros_args(domain, dds):
+    """MAVROS 2 publishes its state best effort (sensor data) and takes TwistStamped
+    setpoints in ENU, streamed; parameters and remappings come as ROS 2 gives them."""
+    _, env = domain
+    recorder = ros2.Recorder(dds, force_topic="/my/force",
+                             cmd_type="geometry_msgs/msg/TwistStamped",
+                             cmd_topic="/mavros/setpoint_velocity/cmd_vel")
+    device = ros2.StandInDevice(dds, lambda t: (0.0, 0.0, -50.0), pose_topic="/my/pose",
+                                force_topic="/my/force")   # millimetres, as -p scale says
+    uav = ros2.StandInUav(dds, dt=DT, mavros=True)
+    generator = start(env, "generator", "--uav", "mavros", "--ros-args", "-p",
+                      "pose_topic:=/my/pose", "-p", "scale:=0.001", "-p",
+                      "setpoint_rate_hz:=50", "-p", "home:=0,0,0", "-r",
+                      "/phantom/force_feedback:=/my/force")
+    device.start()
+    uav.start()
+    try:
+        assert wait_for(lambda: uav.p[1] > 1.0, 40), "the MAVROS stand-in never flew"
+        time.sleep(2.0)
+    finally:
+        uav.stop()
+        device.stop()
+        log = stop(generator)
+    arrivals = [t for t, _ in recorder.cmd[20:]]
+    assert 45 < rate_hz(arrivals) < 55, log                   # streamed at 50 Hz
+    assert recorder.cmd[-1][1].header.frame_id == "map"
+    assert recorder.force, "no force on the remapped topic"
+    # 50 mm away from the person at 0.001 m per unit: 5 cm forward, the device's velocity.
+    expected = SCENARIO.device.commanded_velocity(np.array([0.0, 0.05]))
+    sent = np.array([[m.twist.linear.x, m.twist.linear.y] for _, m in recorder.cmd])
+    assert np.abs(sent - expected).max(axis=1).min() < 1e-9, (expected, sent[-5:])
+
+
+@pytest.mark.parametrize("device, uav", [("generic", "generic"), ("omni", "mavros")])
+def test_ros2_launch_starts_the_three_nodes_with_presets(domain, dds, device, uav):
+    _, env = domain
+    force_type = {"generic": "geometry_msgs/msg/WrenchStamped",
+                  "omni": "omni_msgs/msg/OmniFeedback"}[device]
+    recorder = ros2.Recorder(dds, force_type=force_type)
+    launch = subprocess.Popen([sys.executable, "-m", "safeteleop", "ros2", "launch",
+                               "--device", device, "--uav", uav], env=env,
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                              start_new_session=True)
+    try:
+        assert wait_for(lambda: len(recorder.state) > 40 and columns(
+            recorder.states())["p"][:, 1].max() > 0.5, 60), "the launched loop did not fly"
+        assert wait_for(lambda: len(recorder.force) > 100, 5), "no force on the device topic"
+    finally:
+        log = stop(launch)
+    assert launch.returncode == 130, log
+    assert type(recorder.force[-1][1]).__idl_typename__ == \
+        force_type.replace("/msg/", "::msg::dds_::") + "_"
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["INT", "TERM"])
+def test_signalling_only_the_ros2_launcher_stops_every_node(domain, dds, signum):
+    _, env = domain
+    recorder = ros2.Recorder(dds)
+    launch = subprocess.Popen([sys.executable, "-m", "safeteleop", "ros2", "launch"], env=env,
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                              start_new_session=True)
+    try:
+        assert wait_for(lambda: len(recorder.state) > 5, 60)
+        launch.send_signal(signum)                      # the launcher alone, not its group
+        code = launch.wait(timeout=90)
+    finally:
+        output = stop(launch)
+    assert code == 128 + signum, output[-2000:]
+    left = subprocess.run(["pgrep", "-f", "safeteleop ros2 (generator|uav|operator)"],
+                          capture_output=True, text=True)
+    assert left.stdout.strip() == "", left.stdout
+    # The generator's last force was zero (a driver renders the last force it is sent).
+    assert not force_of(recorder.force[-1][1]).any()
+
+
+def test_ros_domain_id_separates_systems(domain, dds):
+    number, env = domain
+    other = ros2.Dds((number + 1) % 200 + 1)
+    elsewhere = ros2.Recorder(other)
+    uav = start(env, "uav")
+    try:
+        odometry = []
+        dds.reader("/uav/odom", "nav_msgs/msg/Odometry", odometry.append)
+        assert wait_for(lambda: len(odometry) > 50, 30), "no odometry in the node's domain"
+        seen_elsewhere = []
+        other.reader("/uav/odom", "nav_msgs/msg/Odometry", seen_elsewhere.append)
+        time.sleep(1.0)
+    finally:
+        stop(uav)
+    assert seen_elsewhere == [] and elsewhere.state == []
+
+
+@pytest.mark.parametrize("value", ["233", "-1", "x"])
+def test_a_bad_ros_domain_id_is_refused_with_one_line(domain, value):
+    _, env = domain
+    result = subprocess.run([sys.executable, "-m", "safeteleop", "ros2", "uav"],
+                            env=dict(env, ROS_DOMAIN_ID=value), capture_output=True,
+                            text=True, timeout=60)
+    assert result.returncode == 2
+    assert result.stderr.strip().splitlines() == [
+        f"error: ROS_DOMAIN_ID must be a whole number in [0, 232], got {value!r}"]
+
+
+def test_ros_args_are_parsed_never_evaluated():
+    from safeteleop.apps.ros2_bridge import parse_ros_args
+
+    parameters, remaps = parse_ros_args(
+        ["-p", "scale:=0.001", "-p", "axis_map:=+x,+y,+z", "-p", "home:=[0, 0.1, 2]",
+         "-p", "flag:=true", "--param", "n:=3", "-p", "name:='quoted'",
+         "-p", "code:=__import__('os')", "-r", "/a:=/b", "--", "-p", "ignored:=1"])
+    assert parameters == {"scale": 0.001, "axis_map": "+x,+y,+z", "home": [0, 0.1, 2],
+                          "flag": True, "n": 3, "name": "quoted",
+                          "code": "__import__('os')"}
+    assert remaps == {"/a": "/b"}
+    for bad in (["-p"], ["-p", "scale"], ["--params-file", "x.yaml"], ["-p", ":=1"]):
+        with pytest.raises(ValueError, match="ros-args"):
+            parse_ros_args(bad)
+
+
+def test_the_core_is_one_for_both_transports():
+    """The ROS 1 and ROS 2 bridges make their nodes from the same classes."""
+    from safeteleop.apps import ros2_bridge, ros_bridge
+
+    assert ros_bridge.GeneratorNode is bridge.GeneratorNode
+    assert ros2_bridge.start_node is bridge.start_node
