@@ -42,8 +42,7 @@ bench: $(DEV)
 	$(BIN)/python benchmarks/mujoco_bench.py
 	$(BIN)/python benchmarks/batch_bench.py $(if $(BENCH_BASELINE),--baseline $(BENCH_BASELINE))
 	$(BIN)/python benchmarks/live_bench.py
-	if command -v roscore >/dev/null; then $(BIN)/python benchmarks/ros_bench.py; \
-	else echo "ros_bench: skipped (ROS 1 is not installed)"; fi
+	$(BIN)/python benchmarks/ros_bench.py
 
 clean:
 	rm -rf $(VENV) build src/*.egg-info .pytest_cache .hypothesis .mypy_cache .ruff_cache

@@ -1,8 +1,8 @@
-"""End-to-end latency and rates of the ROS bridge against a real roscore (needs ROS 1).
+"""End-to-end latency and rates of the ROS bridges: ROS 1 (a real roscore) beside ROS 2 (DDS).
 
-Starts roscore on a free port and the three nodes (operator at 200 Hz, UAV at 200 Hz,
-generator: control at 1/dt = 20 Hz, force stream at the device's servo rate, 1 kHz),
-records 20 s, and reports
+For each transport that is installed, starts the three nodes as processes (operator at
+200 Hz, UAV at 200 Hz, generator: control at 1/dt = 20 Hz, force stream at the device's
+servo rate, 1 kHz), records ``--seconds`` in this process, and reports
 
 - the force stream: messages received per second and the intervals between arrivals
   (p50/p99), against the 1 kHz the Touch driver's servo loop runs at;
@@ -12,29 +12,49 @@ records 20 s, and reports
   force tick are the same tick);
 - the achieved control rate.
 
-Writes ``benchmarks/results/ros.json`` and ``.md``.
+ROS 1 runs against roscore on a free port; ROS 2 on its own ROS_DOMAIN_ID, localhost only
+(Cyclone DDS), the recorder reading best effort as a ROS 2 subscriber with the
+sensor-data profile does. Both run in the same call, one after the other, on the same
+machine. Writes ``benchmarks/results/ros.json`` and ``.md``.
 """
 
 from __future__ import annotations
 
 import os
+import random
+import shutil
 import signal
 import socket
 import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from reporting import arguments, write
-from safeteleop.apps import ros_bridge
 
 
-def main() -> None:
-    parser = arguments(__doc__)
-    parser.add_argument("--seconds", type=float, default=20.0)
-    args = parser.parse_args()
+def nodes(command: str, env: dict[str, str]) -> list[subprocess.Popen[bytes]]:
+    """Start the three nodes of ``safeteleop COMMAND`` (``ros`` or ``ros2``)."""
+    return [subprocess.Popen([sys.executable, "-m", "safeteleop", command, kind], env=env,
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                             start_new_session=True)
+            for kind in ("uav", "operator", "generator")]
+
+
+def stop(processes: list[subprocess.Popen[bytes]]) -> None:
+    for process in processes:
+        os.killpg(process.pid, signal.SIGINT)
+    for process in processes:
+        process.wait(timeout=30)
+
+
+def record_ros1(seconds: float) -> tuple[list[tuple[float, float]], list[tuple[float, Any]]]:
+    """Return ``(arrival, stamp)`` of each force and ``(arrival, values)`` of each state."""
+    from safeteleop.apps import ros_bridge
+
     with socket.socket() as probe:
         probe.bind(("127.0.0.1", 0))
         port = probe.getsockname()[1]
@@ -43,7 +63,9 @@ def main() -> None:
     os.environ.update({k: env[k] for k in ("ROS_MASTER_URI", "ROS_IP", "ROS_HOSTNAME")})
     core = subprocess.Popen(["roscore", "-p", str(port)], env=env, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)
-    nodes = []
+    started: list[subprocess.Popen[bytes]] = []
+    forces: list[tuple[float, float]] = []
+    states: list[tuple[float, Any]] = []
     try:
         time.sleep(3.0)
         rospy = ros_bridge.import_rospy()
@@ -51,54 +73,118 @@ def main() -> None:
         from std_msgs.msg import Float64MultiArray
 
         rospy.init_node("safeteleop_ros_bench", anonymous=True, disable_signals=True)
-        forces, states = [], []
         rospy.Subscriber("/phantom/force_feedback", WrenchStamped,
-                         lambda m: forces.append((rospy.get_time(), m.header.stamp.to_sec())),
+                         lambda m: forces.append((time.time(), m.header.stamp.to_sec())),
                          tcp_nodelay=True)
         rospy.Subscriber("/safeteleop/state", Float64MultiArray,
-                         lambda m: states.append((rospy.get_time(), np.array(m.data))))
-        for kind in ("uav", "operator", "generator"):
-            nodes.append(subprocess.Popen([sys.executable, "-m", "safeteleop", "ros", kind],
-                                          env=env, stdout=subprocess.DEVNULL,
-                                          stderr=subprocess.DEVNULL, start_new_session=True))
-        time.sleep(args.seconds)
+                         lambda m: states.append((time.time(), np.array(m.data))))
+        started = nodes("ros", env)
+        time.sleep(seconds)
     finally:
-        for process in [*nodes, core]:
-            os.killpg(process.pid, signal.SIGINT)
-        for process in [*nodes, core]:
-            process.wait(timeout=30)
+        stop([*started, core])
+    return forces, states
+
+
+def record_ros2(seconds: float) -> tuple[list[tuple[float, float]], list[tuple[float, Any]]]:
+    """The same over DDS (ROS 2 names and QoS)."""
+    from cyclonedds.core import Listener, Policy, Qos
+    from cyclonedds.domain import Domain, DomainParticipant
+    from cyclonedds.sub import DataReader
+    from cyclonedds.topic import Topic
+
+    from safeteleop.apps.ros2_bridge import LOCALHOST_CONFIG
+    from safeteleop.apps.ros2_messages import Float64MultiArray, WrenchStamped
+
+    number = random.SystemRandom().randrange(1, 200)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(number), ROS_LOCALHOST_ONLY="1")
+    env.pop("CYCLONEDDS_URI", None)
+    domain = Domain(number, LOCALHOST_CONFIG)
+    participant = DomainParticipant(number)
+    forces: list[tuple[float, float]] = []
+    states: list[tuple[float, Any]] = []
+    latest = Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(100),
+                 Policy.DataRepresentation(use_cdrv0_representation=True))
+
+    def reader(topic: str, kind: Any, keep: Any) -> Any:
+        def on_data(source: Any) -> None:
+            now = time.time()
+            for sample in source.take(N=256):
+                if isinstance(sample, kind):
+                    keep(now, sample)
+
+        return DataReader(participant, Topic(participant, "rt" + topic, kind), qos=latest,
+                          listener=Listener(on_data_available=on_data))
+
+    keep = [reader("/phantom/force_feedback", WrenchStamped, lambda now, m: forces.append(
+                (now, m.header.stamp.sec + m.header.stamp.nanosec * 1e-9))),
+            reader("/safeteleop/state", Float64MultiArray,
+                   lambda now, m: states.append((now, np.array(m.data))))]
+    started = nodes("ros2", env)
+    try:
+        time.sleep(seconds)
+    finally:
+        stop(started)
+    del keep, domain
+    return forces, states
+
+
+def measures(forces: list[tuple[float, float]], states: list[tuple[float, Any]],
+             ) -> dict[str, Any]:
+    """The rates and latencies of one transport (the first 1 s of forces left out)."""
     arrivals = np.array([a for a, _ in forces[1000:]])
     stamps = np.array([s for _, s in forces[1000:]])
     delivery = (arrivals - stamps) * 1e3
     intervals = np.diff(arrivals) * 1e3
-    force_rate = (len(arrivals) - 1) / (arrivals[-1] - arrivals[0])
     state_arrivals = np.array([a for a, _ in states[20:]])
     pose_age = np.array([s[-3] for _, s in states[20:]]) * 1e3
     nearest = np.clip(np.searchsorted(arrivals, state_arrivals), 0, len(arrivals) - 1)
     pose_to_force = pose_age + delivery[nearest]
-    steps = np.array([s[0] for _, s in states[20:]])
-    control_rate = (len(steps) - 1) / (state_arrivals[-1] - state_arrivals[0])
 
     def percentiles(values: np.ndarray) -> dict[str, float]:
         return {"p50": float(np.percentile(values, 50)), "p99": float(np.percentile(values, 99))}
 
-    results = {
-        "force_rate_hz": float(force_rate),
+    return {
+        "force_rate_hz": float((len(arrivals) - 1) / (arrivals[-1] - arrivals[0])),
         "force_interval_ms": percentiles(intervals),
         "tick_to_delivery_ms": percentiles(delivery),
         "pose_to_force_ms": percentiles(pose_to_force),
-        "control_rate_hz": float(control_rate), "force_samples": len(arrivals),
-        "control_steps": len(steps),
+        "control_rate_hz": float((len(state_arrivals) - 1)
+                                 / (state_arrivals[-1] - state_arrivals[0])),
+        "force_samples": len(arrivals), "control_steps": len(state_arrivals),
     }
+
+
+def main() -> None:
+    parser = arguments(__doc__)
+    parser.add_argument("--seconds", type=float, default=20.0)
+    args = parser.parse_args()
+    results: dict[str, Any] = {}
+    if shutil.which("roscore"):
+        results["ros1"] = measures(*record_ros1(args.seconds))
+    else:
+        print("ros_bench: ROS 1 skipped (roscore is not installed)")
+    try:
+        import cyclonedds.domain  # noqa: F401
+    except ImportError:
+        print("ros_bench: ROS 2 skipped (pip install 'safeteleop[ros2]')")
+    else:
+        results["ros2"] = measures(*record_ros2(args.seconds))
+    if not results:
+        raise SystemExit("ros_bench: neither ROS 1 nor ROS 2 is installed")
+    labels = {"ros1": "ROS 1 (rospy, TCPROS)", "ros2": "ROS 2 (Cyclone DDS)"}
+    header = "| measure | " + " | ".join(f"{labels[k]} p50 | p99" for k in results) + " |\n"
+    header += "|---|" + "---:|---:|" * len(results) + "\n"
     rows = (("force interval (ms)", "force_interval_ms"),
             ("tick → delivery (ms)", "tick_to_delivery_ms"),
             ("pose → force (ms)", "pose_to_force_ms"))
-    table = "| measure | p50 | p99 |\n|---|---:|---:|\n" + "".join(
-        f"| {label} | {results[key]['p50']:.2f} | {results[key]['p99']:.2f} |\n"
+    table = header + "".join(
+        f"| {label} | " + " | ".join(f"{results[k][key]['p50']:.2f} | {results[k][key]['p99']:.2f}"
+                                     for k in results) + " |\n"
         for label, key in rows)
-    table += (f"\nForce stream: {force_rate:.1f} Hz received (target 1000 Hz), "
-              f"{len(arrivals)} forces; control: {control_rate:.2f} Hz (target 20 Hz), "
-              f"{len(steps)} steps.\n")
+    table += "\n" + "".join(
+        f"{labels[k]}: force stream {r['force_rate_hz']:.1f} Hz received (target 1000 Hz), "
+        f"{r['force_samples']} forces; control {r['control_rate_hz']:.2f} Hz (target 20 Hz), "
+        f"{r['control_steps']} steps.\n" for k, r in results.items())
     write(args.out, "ros", results, table)
 
 
