@@ -301,3 +301,37 @@ def test_the_core_is_one_for_both_transports():
 
     assert ros_bridge.GeneratorNode is bridge.GeneratorNode
     assert ros2_bridge.start_node is bridge.start_node
+
+
+def test_fly_with_a_ros2_device_gets_its_home_and_a_1_khz_force(domain, dds, tmp_path):
+    """``fly --input ros2``: the live loop's stylus and force over DDS, as over ROS 1."""
+    from safeteleop.io.recording import read_log
+
+    _, env = domain
+    rest = np.array([0.012, 0.035, -0.02])               # resting away from the origin
+    stylus = {"at": rest}
+    device = ros2.StandInDevice(dds, lambda t: stylus["at"])
+    device.start()
+    fly = subprocess.Popen([sys.executable, "-m", "safeteleop", "fly", "--input", "ros2",
+                            "--no-page", "--duration", "12", "--out", str(tmp_path)],
+                           env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                           start_new_session=True)
+    try:
+        assert wait_for(lambda: len(device.felt) > 2000, 40), "no force reached the device"
+        time.sleep(1.0)                                  # at rest: the home, no command
+        stylus["at"] = rest + [0.0, 0.0, -0.03]          # 3 cm away from the person
+        t0 = time.monotonic()
+        time.sleep(3.0)
+        window = [t for t, _ in device.felt if t0 < t <= t0 + 3.0]
+        code = fly.wait(timeout=40)
+    finally:
+        device.stop()
+        out = stop(fly)
+    assert code == 0, out
+    assert rate_hz(window) >= 900.0, f"the live loop's force reached it at {rate_hz(window):.0f} Hz"
+    messages, _ = read_log(next(tmp_path.glob("flight-*.mcap")))
+    x2d = np.array([c["x2d"] for c in messages["/control"]])
+    p = np.array([c["p"] for c in messages["/control"]])
+    moving = np.linalg.norm(x2d, axis=1) > 0.05
+    assert moving.any() and not moving[:10].any()        # the rest pose was the home
+    assert p[:, 1].max() > 0.3, "a push away from the person did not fly the UAV forward"

@@ -1,4 +1,4 @@
-"""The ROS 2 types: names, fields and bytes against ROS 2 Humble's own definitions.
+"""The ROS 2 types: names, fields and bytes against ROS 2 Humble's and Jazzy's definitions.
 
 ``rosbags`` ships the ROS 2 message definitions as a typestore and its own CDR codec, written
 independently of Cyclone DDS: every type of ``safeteleop.apps.ros2_messages`` must have the
@@ -17,27 +17,29 @@ from safeteleop.apps import ros2_messages
 from safeteleop.apps.ros2_messages import TYPES, dds_topic_name, dds_type_name
 
 typesys = pytest.importorskip("rosbags.typesys")
-STORE = typesys.get_typestore(typesys.Stores.ROS2_HUMBLE)
+STORES = {"humble": typesys.get_typestore(typesys.Stores.ROS2_HUMBLE),
+          "jazzy": typesys.get_typestore(typesys.Stores.ROS2_JAZZY)}
 NAME, BASE, ARRAY, SEQUENCE = 2, 1, 3, 4   # rosbags' Nodetype values
 DRIVER_MSGS = Path(ros2_messages.__file__).parent / "driver_msgs"
 # The Touch drivers' types are not in ROS 2's core: rosbags parses their .msg files (the
 # ROS 2 ports of omni_msgs and geomagic_control keep the ROS 1 fields).
-for path in sorted(DRIVER_MSGS.glob("*/*.msg")):
-    STORE.register(typesys.get_types_from_msg(
-        path.read_text(), f"{path.parent.name}/msg/{path.stem}"))
+for _store in STORES.values():
+    for path in sorted(DRIVER_MSGS.glob("*/*.msg")):
+        _store.register(typesys.get_types_from_msg(
+            path.read_text(), f"{path.parent.name}/msg/{path.stem}"))
 
 
-def random_message(msgtype, rng):
+def random_message(store, msgtype, rng):
     """A rosbags message of ``msgtype`` with every leaf random."""
     values = {}
-    for name, (kind, detail) in STORE.fielddefs[msgtype][1]:
-        values[name] = random_value(int(kind), detail, rng)
-    return STORE.types[msgtype](**values)
+    for name, (kind, detail) in store.fielddefs[msgtype][1]:
+        values[name] = random_value(store, int(kind), detail, rng)
+    return store.types[msgtype](**values)
 
 
-def random_value(kind, detail, rng):
+def random_value(store, kind, detail, rng):
     if kind == NAME:
-        return random_message(detail, rng)
+        return random_message(store, detail, rng)
     if kind == ARRAY:
         (_, (base, _)), size = detail
         assert base == "float64"
@@ -46,7 +48,7 @@ def random_value(kind, detail, rng):
         (element_kind, element), _ = detail
         size = int(rng.integers(0, 4))
         if int(element_kind) == NAME:
-            return [random_message(element, rng) for _ in range(size)]
+            return [random_message(store, element, rng) for _ in range(size)]
         base = element[0]
         if base == "float64":
             return rng.normal(size=size)
@@ -89,8 +91,10 @@ def flatten(message):
     return out
 
 
+@pytest.mark.parametrize("distribution", sorted(STORES))
 @pytest.mark.parametrize("ros_type", sorted(TYPES))
-def test_each_type_has_its_ros2_name_and_fields_in_order(ros_type):
+def test_each_type_has_its_ros2_name_and_fields_in_order(ros_type, distribution):
+    STORE = STORES[distribution]
     kind = TYPES[ros_type]
     package, _, name = ros_type.split("/")
     assert kind.__idl_typename__ == f"{package}::msg::dds_::{name}_"
@@ -98,12 +102,14 @@ def test_each_type_has_its_ros2_name_and_fields_in_order(ros_type):
     assert ours == [f for f, _ in STORE.fielddefs[ros_type][1]], ros_type
 
 
+@pytest.mark.parametrize("distribution", sorted(STORES))
 @pytest.mark.parametrize("ros_type", sorted(TYPES))
 @settings(max_examples=25)
 @given(seed=st.integers(0, 2**32 - 1))
-def test_the_bytes_are_ros2s_both_ways(ros_type, seed):
+def test_the_bytes_are_ros2s_both_ways(ros_type, distribution, seed):
+    STORE = STORES[distribution]
     rng = np.random.default_rng(seed)
-    message = random_message(ros_type, rng)
+    message = random_message(STORE, ros_type, rng)
     theirs = STORE.serialize_cdr(message, ros_type)
     ours = TYPES[ros_type].deserialize(bytes(theirs))
     again = ours.serialize()

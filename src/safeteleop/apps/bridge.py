@@ -849,10 +849,11 @@ def feed_live_session(session: LiveSession, transport: Transport,
     topics = Topics.for_presets(device)
     W = axes.matrix(session.dim)
     stylus = Stylus(device, home, lambda message: transport.info(f"safeteleop fly: {message}"))
+    source = "ros2" if transport.label == "ROS 2" else "ros"
 
     def on_pose(msg: Any) -> None:
         d = stylus.pose(msg)
-        session.input.update(np.zeros(session.dim) if stylus.clutched else W @ d, "ros")
+        session.input.update(np.zeros(session.dim) if stylus.clutched else W @ d, source)
 
     def on_button(msg: Any) -> None:
         if stylus.button(msg):

@@ -8,8 +8,8 @@ writes, once, the types the bridge needs — from ``builtin_interfaces/msg/Time`
 (``omni_msgs``, ``geomagic_control``, whose ROS 2 ports keep the ROS 1 fields) — as
 ``cyclonedds`` ``IdlStruct`` classes (the maintained Python bindings of Cyclone DDS, the
 RMW of many ROS 2 systems), so that no ROS 2 needs to be built here.
-``tests/test_ros2_messages.py`` checks every name, field and type against the ROS 2 Humble
-definitions as ``rosbags`` ships them (the drivers' types: against their ``.msg`` files in
+``tests/test_ros2_messages.py`` checks every name, field and type against the ROS 2 Humble and
+Jazzy definitions as ``rosbags`` ships them (the drivers' types: against their ``.msg`` files in
 ``driver_msgs/``, parsed by ``rosbags``), and the bytes both ways through ``rosbags``' own
 CDR codec.
 

@@ -48,7 +48,7 @@ from safeteleop.loop.station import ClosedLoop, ControlStep, Station
 from safeteleop.validation import FloatArray
 
 logger = logging.getLogger(__name__)
-INPUTS = ("keyboard", "gamepad", "operator", "ros")
+INPUTS = ("keyboard", "gamepad", "operator", "ros", "ros2")
 
 
 class InputChannel:
@@ -204,7 +204,7 @@ class LiveSession:
     condition : Condition
         The initial force law.
     source : str
-        ``keyboard``, ``gamepad``, ``operator`` or ``ros``.
+        ``keyboard``, ``gamepad``, ``operator``, ``ros`` or ``ros2``.
     log_path : pathlib.Path
         MCAP log to write.
     channel : ChannelModel, optional
