@@ -106,9 +106,11 @@ def test_the_three_ros2_nodes_close_the_loop_as_over_ros1(domain, dds):
     in-process generator's on the inputs the node recorded."""
     _, env = domain
     recorder = ros2.Recorder(dds)
-    nodes = [start(env, "uav"), start(env, "operator"),
-             start(env, "generator", "--method", "l2", "--k", "1", "--E-max", "0.05")]
+    # The generator first: its home is the first pose, where the operator rests at start.
+    nodes = [start(env, "generator", "--method", "l2", "--k", "1", "--E-max", "0.05")]
     try:
+        assert wait_for(lambda: recorder.state, 60), "the generator never came up"
+        nodes += [start(env, "uav"), start(env, "operator")]
         def stopped_at_the_wall():
             data = recorder.states()
             if len(data) < 20:
@@ -139,14 +141,19 @@ def test_a_stand_in_device_and_uav_fly_the_generator_and_device_loss_zeroes_the_
     the driver goes silent the force is zero within the watchdog time and stays zero."""
     _, env = domain
     recorder = ros2.Recorder(dds)
-    # Pushing the stylus 5 cm away from the person (device −z) flies forward (+y).
-    device = ros2.StandInDevice(dds, lambda t: (0.0, 0.0, -0.05 * min(1.0, t / 2.0)))
+    # At rest (the home) until the generator is up, then pushed 5 cm away from the person
+    # (device −z), which flies forward (+y).
+    push = {"from": np.inf}
+    device = ros2.StandInDevice(dds, lambda t: (
+        0.0, 0.0, -0.05 * float(np.clip((time.monotonic() - push["from"]) / 2.0, 0.0, 1.0))))
     uav = ros2.StandInUav(dds, dt=DT)
     generator = start(env, "generator", "--method", "l2", "--k", "1.6", "--E-max", "0.1",
                       "--energy-rate", "sampled")
     device.start()
     uav.start()
     try:
+        assert wait_for(lambda: len(recorder.state) > 5, 60), "the generator never came up"
+        push["from"] = time.monotonic()
         def warned():
             data = recorder.states()
             return len(data) > 20 and np.linalg.norm(columns(data)["F"], axis=1).max() > 0.05
@@ -162,11 +169,24 @@ def test_a_stand_in_device_and_uav_fly_the_generator_and_device_loss_zeroes_the_
         budget = policy.stale_input_s + DT + SCENARIO.device.force_ramp_s + 0.05
         assert wait_for(lambda: int(columns(recorder.states())["fault"][-1]) & 2, 5)
         time.sleep(budget + 0.5)
+        after = [(t, force_of(m)) for t, m in recorder.force if t > lost]
+        # The driver is back, the stylus at home: the input waits for a re-arm.
+        back = ros2.StandInDevice(dds, lambda t: (0.0, 0.0, 0.0))
+        back.start()
+        assert wait_for(lambda: columns(recorder.states())["fault"][-1] == bridge.NOT_ARMED,
+                        10), "fresh input must wait for a re-arm"
+        arm = dds.writer("/safeteleop/arm", "std_msgs/msg/Empty")
+        assert wait_for(lambda: arm.write(ros2.ros2_type("std_msgs/msg/Empty")()) or
+                        columns(recorder.states())["fault"][-1] == 0, 10), "not re-armed"
+        back.stop()
     finally:
         uav.stop()
         device.stop()
         log = stop(generator)
-    after = [(t, force_of(m)) for t, m in recorder.force if t > lost]
+    levels = [(s.level, s.message) for _, d in recorder.diagnostics for s in d.status]
+    assert any(level == 1 and message.startswith("operator input stale")
+               for level, message in levels), levels
+    assert levels[-1][0] == 0, levels
     first_zero = next(t for t, f in after if not f.any())
     assert first_zero - lost < budget, (first_zero - lost, log)
     assert all(not f.any() for t, f in after if t >= first_zero)

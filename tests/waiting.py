@@ -32,4 +32,8 @@ def stop_group(process, timeout=20.0):
         except subprocess.TimeoutExpired:
             os.killpg(process.pid, signal.SIGKILL)
             process.wait()
-    return process.stdout.read().decode(errors="replace") if process.stdout else ""
+    if process.stdout is None:
+        return ""
+    with process.stdout:
+        output = process.stdout.read()
+    return output if isinstance(output, str) else output.decode(errors="replace")
