@@ -32,7 +32,7 @@ def stop_group(process, timeout=20.0):
         except subprocess.TimeoutExpired:
             os.killpg(process.pid, signal.SIGKILL)
             process.wait()
-    if process.stdout is None:
+    if process.stdout is None or process.stdout.closed:  # none, or read by communicate()
         return ""
     with process.stdout:
         output = process.stdout.read()
