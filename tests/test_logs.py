@@ -119,6 +119,93 @@ def test_a_signal_while_a_log_is_finished_waits_until_it_has_its_name(tmp_path, 
     assert len(messages["/control"]) == 1
 
 
+class Tripwire:
+    """A log's stream that, once armed, does ``trip()`` before its ``at``-th next write."""
+
+    def __init__(self, stream, trip, at=1):
+        self.stream, self.trip, self.at, self.armed, self.count = stream, trip, at, False, 0
+
+    def write(self, data):
+        if self.armed:
+            self.count += 1
+            if self.count == self.at:
+                self.armed, self.count = False, 0
+                self.trip()
+        return self.stream.write(data)
+
+    def __getattr__(self, name):
+        return getattr(self.stream, name)
+
+
+def write_until_a_chunk_is_flushed(recorder, tripwire):
+    """Write control messages, the tripwire armed, until it has tripped."""
+    tripwire.armed = True
+    while tripwire.armed:
+        recorder.control(step(0.01 * recorder._sequence, 1.0))
+
+
+@pytest.mark.parametrize("handler", ["_interrupt", "_terminate"])
+def test_ctrl_c_in_the_middle_of_a_record_waits_for_the_record(tmp_path, handler):
+    """A signal while a chunk is flushed (the index already updated, the bytes not yet
+    on disk) comes after the write: the log is complete with every message written."""
+    import signal
+
+    from safeteleop.apps import cli
+
+    signum = signal.SIGINT if handler == "_interrupt" else signal.SIGTERM
+    previous = signal.signal(signum, getattr(cli, handler))
+    path = tmp_path / "cut.mcap"
+    try:
+        recorder = McapRecorder(path)
+        tripwire = Tripwire(recorder._writer._Writer__stream,
+                            lambda: signal.raise_signal(signum))
+        recorder._writer._Writer__stream = tripwire
+        with pytest.raises(KeyboardInterrupt):
+            try:
+                write_until_a_chunk_is_flushed(recorder, tripwire)
+            finally:
+                written = recorder._sequence
+        recorder.close()
+    finally:
+        signal.signal(signum, previous)
+        cli._RECEIVED.clear()
+    messages, _ = read_log(path)                     # complete: summary and footer
+    assert len(messages["/control"]) == written > 100  # the interrupted one included
+
+
+@pytest.mark.parametrize("at", [1, 2, 3])
+def test_a_write_that_fails_midway_leaves_a_complete_log_of_what_reached_the_file(tmp_path,
+                                                                                  at):
+    """Whatever breaks a write inside the writer (here the disk, at the ``at``-th write of
+    a chunk's flush: before the chunk, before its index, after both), the log under its
+    name is complete and holds each message that reached the file once: the chunks on
+    disk, recovered as ``log repair`` does — not an index pointing at nothing, nor a chunk
+    written again by the summary."""
+    path = tmp_path / "torn.mcap"
+    recorder = McapRecorder(path)
+    trips = []
+
+    def trip():
+        if trips:
+            raise OSError("disk full")
+        trips.append(1)                   # the first flush goes through
+
+    tripwire = Tripwire(recorder._writer._Writer__stream, trip)
+    recorder._writer._Writer__stream = tripwire
+    write_until_a_chunk_is_flushed(recorder, tripwire)
+    tripwire.at = at
+    with pytest.raises(OSError, match="disk full"):
+        write_until_a_chunk_is_flushed(recorder, tripwire)
+    torn = recorder._sequence + 1         # the message whose write broke, in its chunk
+    recorder.close()
+    assert not path.with_name("torn.mcap.part").exists()
+    messages, _ = read_log(path)
+    times = [m["t"] for m in messages["/control"]]
+    assert len(times) == len(set(times))                      # each once
+    # The first chunk is on disk whatever happened; the second once its bytes were written.
+    assert len(times) > 100 and (len(times) == torn) == (at == 3), (at, len(times), torn)
+
+
 def test_logs_a_signal_left_open_are_finished_on_the_way_out(tmp_path):
     from safeteleop.io.recording import finish_open_logs
 

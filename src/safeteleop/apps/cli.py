@@ -105,13 +105,23 @@ _RECEIVED: list[int] = []
 
 
 def _terminate(signum: int, _frame: object) -> None:
+    if _writing_a_log(signum):
+        return
     _RECEIVED.append(signum)
     raise Terminated()
 
 
 def _interrupt(signum: int, _frame: object) -> None:
+    if _writing_a_log(signum):
+        return
     _RECEIVED.append(signum)
     raise KeyboardInterrupt()
+
+
+def _writing_a_log(signum: int) -> bool:
+    """Whether a log is writing a record: the signal comes again when it is written."""
+    recording = sys.modules.get("safeteleop.io.recording")
+    return recording is not None and bool(recording.defer_signal(signum))
 
 
 def _redeliver(unraisable: object) -> None:

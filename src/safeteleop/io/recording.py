@@ -205,6 +205,7 @@ class McapRecorder:
         # always complete, whenever the run was interrupted.
         self.partial = self.path.with_name(self.path.name + ".part")
         self.closed = False
+        self._torn = False
         self._lock = threading.RLock()  # re-entrant: an interrupt may close mid-write
         self._file: IO[bytes] | None = None
         try:
@@ -259,9 +260,27 @@ class McapRecorder:
         with self._lock:  # the loop's thread and (for images) the page's may write
             if self.closed:
                 return
-            self._writer.add_message(channel_id=self._channels[topic], log_time=stamp,
-                                     publish_time=stamp, sequence=self._sequence, data=data)
-            self._sequence += 1
+            # A record is written in many steps (a chunk flushed, its index kept): an
+            # interrupt inside them would leave a file whose index points at nothing. The
+            # signal handlers defer to the end of the write (:func:`defer_signal`).
+            with _WRITES:
+                _WRITES.depth += 1
+            try:
+                self._writer.add_message(channel_id=self._channels[topic], log_time=stamp,
+                                         publish_time=stamp, sequence=self._sequence,
+                                         data=data)
+                self._sequence += 1
+            except BaseException:
+                self._torn = True  # the writer's state is not to be trusted: see close()
+                raise
+            finally:
+                with _WRITES:
+                    _WRITES.depth -= 1
+                    pending = _WRITES.pending[:1] if _WRITES.depth == 0 else []
+                    if pending:
+                        _WRITES.pending.clear()
+            if pending:
+                signal.raise_signal(pending[0])  # delivered now, between two records
 
     def image(self, t: float, jpeg: bytes) -> None:
         """Write a first-person frame (JPEG) at time ``t`` (s) on ``/foxglove/fpv``.
@@ -359,6 +378,11 @@ class McapRecorder:
                 self.closed = True
                 _OPEN.discard(self)
                 assert self._file is not None
+                if self._torn:  # a write failed midway: keep what reached the file
+                    self._file.close()
+                    repair(self.partial, self.path)
+                    self.partial.unlink(missing_ok=True)
+                    return
                 try:
                     summary = {"faults": self._counts, **self.summary}
                     self._writer.add_metadata("safeteleop.summary",
@@ -374,6 +398,49 @@ class McapRecorder:
     def __exit__(self, kind: type[BaseException] | None, error: BaseException | None,
                  trace: TracebackType | None) -> None:
         self.close()
+
+
+class _Writes:
+    """How many log writes are under way, and the signals that arrived during them."""
+
+    def __init__(self) -> None:
+        self.depth = 0
+        self.pending: list[int] = []
+        self._lock = threading.Lock()
+
+    def __enter__(self) -> None:
+        self._lock.acquire()
+
+    def __exit__(self, *_: object) -> None:
+        self._lock.release()
+
+
+_WRITES = _Writes()
+
+
+def defer_signal(signum: int) -> bool:
+    """For a signal handler: whether to let a log write end first.
+
+    While any log is writing a record, the signal is kept and sent again as soon as the
+    write is done, so an interrupt (Ctrl-C, SIGTERM) never cuts a log inside a record.
+    Reads without a lock (a handler runs between two bytecodes of the main thread, which
+    may hold the lock).
+
+    Parameters
+    ----------
+    signum : int
+        The signal the handler got.
+
+    Returns
+    -------
+    bool
+        True: the signal will be delivered again after the write; the handler should
+        return at once.
+    """
+    if _WRITES.depth > 0:
+        _WRITES.pending.append(signum)
+        return True
+    return False
 
 
 def finish_open_logs() -> int:
