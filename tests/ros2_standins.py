@@ -206,9 +206,11 @@ class StandInUav(Loop):
     frame: child frame = header frame), or MAVROS's pose and velocity_local topics with
     the sensor-data QoS as MAVROS 2 publishes them."""
 
-    def __init__(self, dds, dt=0.05, rate_hz=200.0, mavros=False, start=(0.0, 0.0, 0.0)):
+    def __init__(self, dds, dt=0.05, rate_hz=200.0, mavros=False, start=(0.0, 0.0, 0.0),
+                 on_arrival=False):
         super().__init__(1.0 / rate_hz)
-        self.dt, self.mavros = dt, mavros
+        self.dt, self.mavros, self.on_arrival = dt, mavros, on_arrival
+        self.lock = threading.Lock()
         self.p, self.v = np.array(start, dtype=float), np.zeros(3)
         self.u = np.zeros(3)
         self.command = (None, np.zeros(3))
@@ -226,17 +228,27 @@ class StandInUav(Loop):
                        lambda m: self.take(m.linear), SENSOR_DATA)
 
     def take(self, linear):
+        """A setpoint: kept for the next control tick, or (``on_arrival``) tracked from now:
+        the velocity reached one ``dt`` after it came, as the sampled plant of the theory."""
         self.command = (time.monotonic(), np.array([linear.x, linear.y, linear.z]))
+        if self.on_arrival:
+            with self.lock:
+                self.u = (self.command[1] - self.v) / self.dt
+                self.held_until = self.command[0] + self.dt
 
     def step(self):
-        if self.ticks % self.per_control == 0:
-            arrival, v_cmd = self.command
-            fresh = arrival is not None and time.monotonic() - arrival < 0.5
-            self.u = ((v_cmd if fresh else np.zeros(3)) - self.v) / self.dt
-        h = self.period
-        self.p = self.p + self.v * h + 0.5 * self.u * h * h
-        self.v = self.v + self.u * h
-        self.ticks += 1
+        with self.lock:
+            if self.on_arrival:
+                if time.monotonic() > getattr(self, "held_until", 0.0):
+                    self.u = -self.v / self.period  # no setpoint for a period: stop
+            elif self.ticks % self.per_control == 0:
+                arrival, v_cmd = self.command
+                fresh = arrival is not None and time.monotonic() - arrival < 0.5
+                self.u = ((v_cmd if fresh else np.zeros(3)) - self.v) / self.dt
+            h = self.period
+            self.p = self.p + self.v * h + 0.5 * self.u * h * h
+            self.v = self.v + self.u * h
+            self.ticks += 1
         if self.mavros:
             pose = ros2_type("geometry_msgs/msg/PoseStamped")()
             pose.header.stamp, pose.header.frame_id = stamp(), "map"

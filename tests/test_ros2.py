@@ -192,8 +192,61 @@ def test_a_stand_in_device_and_uav_fly_the_generator_and_device_loss_zeroes_the_
     assert all(not f.any() for t, f in after if t >= first_zero)
     commands = [m for t, m in recorder.cmd if t > lost + budget]
     assert commands and all(m.linear.x == m.linear.y == m.linear.z == 0 for m in commands)
-    assert assert_equal_to_the_in_process_generator(
-        columns(recorder.states()), k=1.6, E_max=0.1, energy_rate="sampled") > 20
+    data = columns(recorder.states())
+    assert assert_equal_to_the_in_process_generator(data, k=1.6, E_max=0.1,
+                                                    energy_rate="sampled") > 20
+    # Once the push is complete, the command is the device map of the 5 cm displacement.
+    held = (data["fault"] == 0) & (np.linalg.norm(data["x2d"], axis=1) > 0)
+    full = SCENARIO.device.commanded_velocity(np.array([0.0, 0.05]))
+    assert np.any(np.all(np.abs(data["x2d"][held] - full) < 1e-12, axis=1))
+    assert np.all(np.linalg.norm(data["x2d"][held], axis=1) <= np.linalg.norm(full) + 1e-12)
+
+
+def test_with_shared_autonomy_a_rigid_push_never_reaches_the_wall(domain, dds):
+    """``--authority shared`` over DDS: the stand-in device holds a full push that ignores
+    the force, and the UAV still stops short of the wall on the filtered setpoints, each
+    equal to the in-process generator's on the recorded inputs.
+
+    The UAV flies each setpoint from its arrival (it reaches it one ``dt`` later: the
+    sampled plant of docs/theory/shared_autonomy.md). One that samples its setpoints on a
+    clock of its own, up to a period late, is outside the theorem: measured, it crossed
+    the wall by 1–9 cm under this push (see the theory's section on asynchronous UAVs)."""
+    _, env = domain
+    recorder = ros2.Recorder(dds)
+    push = {"from": np.inf}
+    device = ros2.StandInDevice(dds, lambda t: (
+        0.0, 0.0, -0.07 * float(np.clip((time.monotonic() - push["from"]) / 1.0, 0.0, 1.0))))
+    uav = ros2.StandInUav(dds, dt=DT, on_arrival=True)
+    generator = start(env, "generator", "--method", "l2", "--k", "1", "--E-max", "0.05",
+                      "--energy-rate", "sampled", "--authority", "shared")
+    device.start()
+    uav.start()
+    try:
+        assert wait_for(lambda: len(recorder.state) > 5, 60), "the generator never came up"
+        push["from"] = time.monotonic()
+        assert wait_for(lambda: uav.p[1] > 3.0, 30), f"never near the wall: y = {uav.p[1]}"
+        time.sleep(4.0)                                  # held against the wall
+    finally:
+        uav.stop()
+        device.stop()
+        log = stop(generator)
+    data = columns(recorder.states())
+    assert 3.0 < data["p"][:, 1].max() < WALL_Y, log
+    generator_here = condition_for("l2", k=1.0, E_max=0.05, energy_rate="sampled",
+                                   authority="shared").law.create(
+        SCENARIO.barriers, SCENARIO.dt, SCENARIO.K)
+    sent = np.array([[m.linear.x, m.linear.y] for _, m in recorder.cmd])
+    ok = np.flatnonzero(data["fault"] == 0)
+    matched = acted = 0
+    for i in ok:
+        F = generator_here.step(data["p"][i], data["v"][i], data["x2d"][i])
+        np.testing.assert_allclose(F, data["F"][i], rtol=0, atol=1e-9)
+        if np.linalg.norm(generator_here.reference_force) > 0.05:
+            acted += 1
+            command = generator_here.command
+            assert not np.allclose(command, data["x2d"][i])  # filtered, not the person's
+            matched += bool(np.min(np.abs(sent - command).max(axis=1)) < 1e-9)
+    assert acted > 20 and matched >= 0.9 * acted, (acted, matched)
 
 
 def test_a_mavros_uav_with_sensor_data_qos_and_ros_args(domain, dds):
