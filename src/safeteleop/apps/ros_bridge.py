@@ -52,6 +52,11 @@ you (−z) flies forward (+y), up is up). Forces are mapped back with the invers
 ROS 1 comes from Debian (``apt-get install ros-core python3-rospy python3-geometry-msgs
 python3-nav-msgs python3-tf2-ros``); its Python packages live in
 ``/usr/lib/python3/dist-packages``, which is appended to ``sys.path`` when needed.
+
+The nodes themselves are :mod:`safeteleop.apps.bridge` (one core for both ROS versions);
+this module is their ROS 1 transport (:class:`Ros1Transport`: rospy publishers,
+subscribers, timers, private parameters), the master check and ``roslaunch``. The same
+nodes run on ROS 2 over DDS: :mod:`safeteleop.apps.ros2_bridge`.
 """
 
 from __future__ import annotations
