@@ -15,7 +15,16 @@ import types
 from dataclasses import field
 
 import numpy as np
-from cyclonedds.core import Listener, Policy, Qos
+from cyclonedds.core import (
+    GuardCondition,
+    InstanceState,
+    Policy,
+    Qos,
+    ReadCondition,
+    SampleState,
+    ViewState,
+    WaitSet,
+)
 from cyclonedds.domain import Domain, DomainParticipant
 from cyclonedds.idl import IdlStruct
 from cyclonedds.idl import types as idl
@@ -100,12 +109,23 @@ def stamp():
 
 
 class Dds:
-    """One participant on ``domain`` (loopback only) with readers and writers by ROS name."""
+    """One participant on ``domain`` (loopback only) with readers and writers by ROS name.
+
+    Samples are taken on one thread that waits on a wait set (no callbacks from Cyclone's
+    threads into Python); :meth:`close` stops it and deletes the participant.
+    """
 
     def __init__(self, domain):
         self.domain = Domain(domain, LOOPBACK)
         self.participant = DomainParticipant(domain)
-        self.topics, self.entities = {}, []
+        self.topics, self.entities, self.readers = {}, [], []
+        self.waitset = WaitSet(self.participant)
+        self.wake = GuardCondition(self.participant)
+        self.waitset.attach(self.wake)
+        self.lock = threading.Lock()
+        self.stopped = threading.Event()
+        self.thread = threading.Thread(target=self._dispatch, daemon=True)
+        self.thread.start()
 
     def topic(self, name, type_name):
         if name not in self.topics:
@@ -118,17 +138,35 @@ class Dds:
         return writer
 
     def reader(self, name, type_name, callback, qos=RECORDING):
-        kind = ros2_type(type_name)
-
-        def on_data(reader):
-            for sample in reader.take(N=256):
-                if isinstance(sample, kind):
-                    callback(sample)
-
-        reader = DataReader(self.participant, self.topic(name, type_name), qos=qos,
-                            listener=Listener(on_data_available=on_data))
-        self.entities.append(reader)
+        reader = DataReader(self.participant, self.topic(name, type_name), qos=qos)
+        condition = ReadCondition(reader, SampleState.Any | ViewState.Any | InstanceState.Any)
+        with self.lock:
+            self.readers.append((reader, ros2_type(type_name), callback))
+            self.entities += [reader, condition]
+            self.waitset.attach(condition)
+        self.wake.set(True)
         return reader
+
+    def _dispatch(self):
+        while not self.stopped.is_set():
+            self.waitset.wait(duration(milliseconds=100))
+            self.wake.set(False)
+            with self.lock:
+                readers = list(self.readers)
+            for reader, kind, callback in readers:
+                for sample in reader.take(N=256):
+                    if isinstance(sample, kind):
+                        callback(sample)
+
+    def close(self):
+        self.stopped.set()
+        self.wake.set(True)
+        self.thread.join(timeout=5)
+        with self.lock:
+            self.readers.clear()
+        for entity in reversed(self.entities):
+            del entity
+        self.entities.clear()
 
 
 class Recorder:

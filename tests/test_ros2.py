@@ -55,7 +55,9 @@ def domain():
 
 @pytest.fixture
 def dds(domain):
-    return ros2.Dds(domain[0])
+    participant = ros2.Dds(domain[0])
+    yield participant
+    participant.close()
 
 
 def start(env, kind, *args):
@@ -338,6 +340,7 @@ def test_ros_domain_id_separates_systems(domain, dds):
         time.sleep(1.0)
     finally:
         stop(uav)
+        other.close()
     assert seen_elsewhere == [] and elsewhere.state == []
 
 

@@ -210,6 +210,13 @@ class Ros2Transport:
                         if localhost_only(environ) and not environ.get("CYCLONEDDS_URI")
                         else None)
         self.participant = DomainParticipant(self.domain_id)
+        from cyclonedds.core import GuardCondition, WaitSet
+
+        self._waitset = WaitSet(self.participant)
+        self._wake = GuardCondition(self.participant)  # wakes the wait: a reader, or the end
+        self._waitset.attach(self._wake)
+        self._readers: list[tuple[str, Any, Any, Callable[[Any], None], bool]] = []
+        self._dispatcher: threading.Thread | None = None
         self._topics: dict[str, Any] = {}
         self._entities: list[Any] = []  # readers and writers, kept alive
         self._tf: Publisher | None = None
@@ -264,26 +271,47 @@ class Ros2Transport:
 
     def subscribe(self, topic: str, type_name: str, callback: Callable[[Any], None],
                   profile: str = "latest") -> None:
-        """Call ``callback(message)`` for each sample on ``topic`` (``latest``: the newest)."""
-        from cyclonedds.core import Listener
+        """Call ``callback(message)`` for each sample on ``topic`` (``latest``: the newest).
+
+        Callbacks run on one thread of the transport that waits on a DDS wait set (no
+        callback from Cyclone's own threads into Python, whose lifetime ends unsafely).
+        """
+        from cyclonedds.core import InstanceState, ReadCondition, SampleState, ViewState
         from cyclonedds.sub import DataReader
 
         kind = self.kind(type_name)
-        newest_only = profile == "latest"
-
-        def on_data(reader: Any) -> None:
-            try:
-                samples = [s for s in reader.take(N=64) if isinstance(s, kind)]
-                for sample in samples[-1:] if newest_only else samples:
-                    callback(sample)
-            except Exception as error:  # a bug in a callback: stop loudly, not half-alive
-                self.error(f"callback of {topic} failed: {type(error).__name__}: {error}")
-                self._failed = True
-                self.stopped.set()
-
         reader = DataReader(self.participant, self._topic(topic, type_name),
-                            qos=self._qos(profile), listener=Listener(on_data_available=on_data))
-        self._entities.append(reader)
+                            qos=self._qos(profile))
+        condition = ReadCondition(reader, SampleState.Any | ViewState.Any | InstanceState.Any)
+        with self._lock:
+            self._entities += [reader, condition]
+            self._readers.append((topic, reader, kind, callback, profile == "latest"))
+            self._waitset.attach(condition)
+            if self._dispatcher is None:
+                self._dispatcher = threading.Thread(target=self._dispatch, daemon=True,
+                                                    name=f"{self.name} subscriptions")
+                self._dispatcher.start()
+        self._wake.set(True)  # the wait set has a new member
+
+    def _dispatch(self) -> None:
+        """Wait for samples on any subscription and hand them to their callbacks."""
+        from cyclonedds.util import duration
+
+        while not self.stopped.is_set():
+            self._waitset.wait(duration(milliseconds=100))
+            self._wake.set(False)
+            with self._lock:
+                readers = list(self._readers)
+            for topic, reader, kind, callback, newest_only in readers:
+                try:
+                    samples = [s for s in reader.take(N=64) if isinstance(s, kind)]
+                    for sample in samples[-1:] if newest_only else samples:
+                        callback(sample)
+                except Exception as error:  # a bug in a callback: stop loudly, not half-alive
+                    self.error(f"callback of {topic} failed: {type(error).__name__}: {error}")
+                    self._failed = True
+                    self.stopped.set()
+                    return
 
     def publisher(self, topic: str, type_name: str, profile: str = "stream") -> Publisher:
         """Return a DDS writer of ``type_name`` on ``topic`` (``publish`` writes)."""
@@ -363,8 +391,15 @@ class Ros2Transport:
             while not self.stopped.wait(0.2):
                 pass
         finally:
-            self.stopped.set()
-            time.sleep(0.05)  # the servo thread's last (zero) force goes out
+            self.close()
+
+    def close(self) -> None:
+        """Stop the node's threads; the servo thread's last (zero) force goes out first."""
+        self.stopped.set()
+        self._wake.set(True)
+        time.sleep(0.05)
+        if self._dispatcher is not None and self._dispatcher is not threading.current_thread():
+            self._dispatcher.join(timeout=1.0)
 
     @property
     def failed(self) -> bool:
