@@ -87,10 +87,21 @@ def record_ros1(seconds: float) -> tuple[list[tuple[float, float]], list[tuple[f
 
 def record_ros2(seconds: float) -> tuple[list[tuple[float, float]], list[tuple[float, Any]]]:
     """The same over DDS (ROS 2 names and QoS)."""
-    from cyclonedds.core import Listener, Policy, Qos
+    import threading
+
+    from cyclonedds.core import (
+        InstanceState,
+        Policy,
+        Qos,
+        ReadCondition,
+        SampleState,
+        ViewState,
+        WaitSet,
+    )
     from cyclonedds.domain import Domain, DomainParticipant
     from cyclonedds.sub import DataReader
     from cyclonedds.topic import Topic
+    from cyclonedds.util import duration
 
     from safeteleop.apps.ros2_bridge import LOCALHOST_CONFIG
     from safeteleop.apps.ros2_messages import Float64MultiArray, WrenchStamped
@@ -104,27 +115,39 @@ def record_ros2(seconds: float) -> tuple[list[tuple[float, float]], list[tuple[f
     states: list[tuple[float, Any]] = []
     latest = Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(100),
                  Policy.DataRepresentation(use_cdrv0_representation=True))
-
-    def reader(topic: str, kind: Any, keep: Any) -> Any:
-        def on_data(source: Any) -> None:
-            now = time.time()
-            for sample in source.take(N=256):
-                if isinstance(sample, kind):
-                    keep(now, sample)
-
-        return DataReader(participant, Topic(participant, "rt" + topic, kind), qos=latest,
-                          listener=Listener(on_data_available=on_data))
-
-    keep = [reader("/phantom/force_feedback", WrenchStamped, lambda now, m: forces.append(
+    waitset = WaitSet(participant)
+    readers = []
+    for topic, kind, keep in (
+            ("/phantom/force_feedback", WrenchStamped, lambda now, m: forces.append(
                 (now, m.header.stamp.sec + m.header.stamp.nanosec * 1e-9))),
-            reader("/safeteleop/state", Float64MultiArray,
-                   lambda now, m: states.append((now, np.array(m.data))))]
+            ("/safeteleop/state", Float64MultiArray,
+             lambda now, m: states.append((now, np.array(m.data))))):
+        reader = DataReader(participant, Topic(participant, "rt" + topic, kind), qos=latest)
+        condition = ReadCondition(reader, SampleState.Any | ViewState.Any | InstanceState.Any)
+        waitset.attach(condition)
+        readers.append((reader, kind, keep, condition))
+    done = threading.Event()
+
+    def take() -> None:  # one thread waits on the wait set, as the transport's does
+        while not done.is_set():
+            waitset.wait(duration(milliseconds=100))
+            now = time.time()
+            for reader, kind, keep, _ in readers:
+                for sample in reader.take(N=256):
+                    if isinstance(sample, kind):
+                        keep(now, sample)
+
+    taker = threading.Thread(target=take, daemon=True)
+    taker.start()
     started = nodes("ros2", env)
     try:
         time.sleep(seconds)
     finally:
         stop(started)
-    del keep, domain
+        done.set()
+        taker.join(timeout=5)
+    readers.clear()
+    del domain
     return forces, states
 
 
