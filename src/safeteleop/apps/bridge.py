@@ -922,13 +922,13 @@ def supervise(processes: Sequence[Any], required: Sequence[Any] | None = None,
     previous = {s: signal.signal(s, forward) for s in (signal.SIGINT, signal.SIGTERM)}
     code = 1
     try:
-        while not received:  # a signal: on to the escalation below
+        while not received:  # a signal (every process already told): the escalation below
             ended = [process.poll() for process in watched]
             if any(status is not None for status in ended):
                 code = next(status for status in ended if status is not None)
+                stop_all()  # a required one ended by itself: the others go too
                 break
             time.sleep(0.1)
-        stop_all()
     finally:
         for process in processes:
             for escalation in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
