@@ -572,17 +572,17 @@ def _bridge_arguments(parser: argparse.ArgumentParser) -> None:
                         help="tank rate: the paper's or the exact sampled one (default: paper)")
     parser.add_argument("--device", choices=tuple(DEVICES), default="generic",
                         help="haptic device driver: its topics, force type, units and axes "
-                                "(default: generic PoseStamped/WrenchStamped)")
+                             "(default: generic PoseStamped/WrenchStamped)")
     parser.add_argument("--uav", choices=tuple(UAVS), default="generic",
                         help="UAV stack: its setpoint topic, type, frame and rate, and its "
-                                "state topics (default: generic Twist/Odometry; mavros: PX4 "
-                                "through MAVROS; hector: hector_quadrotor)")
+                             "state topics (default: generic Twist/Odometry; mavros: PX4 "
+                             "through MAVROS; hector: hector_quadrotor)")
     parser.add_argument("--axis-map", default=None,
                         help="device axis of each world axis, e.g. +x,-z,+y (default: the "
-                                "device preset's)")
+                             "device preset's)")
     parser.add_argument("--rate", type=_bounded(0.0, strict=True, maximum=10_000.0),
                         default=200.0, help="loop rate of the uav and operator nodes, Hz "
-                                               "(default: 200)")
+                                            "(default: 200)")
 
 
 def _parser() -> argparse.ArgumentParser:
