@@ -13,8 +13,8 @@ servo rate, 1 kHz), records ``--seconds`` in this process, and reports
 - the achieved control rate.
 
 ROS 1 runs against roscore on a free port; ROS 2 on its own ROS_DOMAIN_ID, localhost only
-(Cyclone DDS), the recorder reading best effort as a ROS 2 subscriber with the
-sensor-data profile does. Both run in the same call, one after the other, on the same
+(Cyclone DDS), the recorder being the bridge's own ROS 2 transport (reliable, every
+sample). Both run in the same call, one after the other, on the same
 machine. Writes ``benchmarks/results/ros.json`` and ``.md``.
 """
 
@@ -87,67 +87,27 @@ def record_ros1(seconds: float) -> tuple[list[tuple[float, float]], list[tuple[f
 
 def record_ros2(seconds: float) -> tuple[list[tuple[float, float]], list[tuple[float, Any]]]:
     """The same over DDS (ROS 2 names and QoS)."""
-    import threading
-
-    from cyclonedds.core import (
-        InstanceState,
-        Policy,
-        Qos,
-        ReadCondition,
-        SampleState,
-        ViewState,
-        WaitSet,
-    )
-    from cyclonedds.domain import Domain, DomainParticipant
-    from cyclonedds.sub import DataReader
-    from cyclonedds.topic import Topic
-    from cyclonedds.util import duration
-
-    from safeteleop.apps.ros2_bridge import LOCALHOST_CONFIG
-    from safeteleop.apps.ros2_messages import Float64MultiArray, WrenchStamped
+    from safeteleop.apps.ros2_bridge import Ros2Transport
 
     number = random.SystemRandom().randrange(1, 200)
     env = dict(os.environ, ROS_DOMAIN_ID=str(number), ROS_LOCALHOST_ONLY="1")
     env.pop("CYCLONEDDS_URI", None)
-    domain = Domain(number, LOCALHOST_CONFIG)
-    participant = DomainParticipant(number)
     forces: list[tuple[float, float]] = []
     states: list[tuple[float, Any]] = []
-    latest = Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(100),
-                 Policy.DataRepresentation(use_cdrv0_representation=True))
-    waitset = WaitSet(participant)
-    readers = []
-    for topic, kind, keep in (
-            ("/phantom/force_feedback", WrenchStamped, lambda now, m: forces.append(
-                (now, m.header.stamp.sec + m.header.stamp.nanosec * 1e-9))),
-            ("/safeteleop/state", Float64MultiArray,
-             lambda now, m: states.append((now, np.array(m.data))))):
-        reader = DataReader(participant, Topic(participant, "rt" + topic, kind), qos=latest)
-        condition = ReadCondition(reader, SampleState.Any | ViewState.Any | InstanceState.Any)
-        waitset.attach(condition)
-        readers.append((reader, kind, keep, condition))
-    done = threading.Event()
-
-    def take() -> None:  # one thread waits on the wait set, as the transport's does
-        while not done.is_set():
-            waitset.wait(duration(milliseconds=100))
-            now = time.time()
-            for reader, kind, keep, _ in readers:
-                for sample in reader.take(N=256):
-                    if isinstance(sample, kind):
-                        keep(now, sample)
-
-    taker = threading.Thread(target=take, daemon=True)
-    taker.start()
+    # The recorder is the bridge's own transport: every sample to its callback.
+    recorder = Ros2Transport("safeteleop_ros_bench", environ=env)
+    recorder.subscribe("/phantom/force_feedback", "geometry_msgs/WrenchStamped",
+                       lambda m: forces.append(
+                           (time.time(), m.header.stamp.sec + m.header.stamp.nanosec * 1e-9)),
+                       "events")
+    recorder.subscribe("/safeteleop/state", "std_msgs/Float64MultiArray",
+                       lambda m: states.append((time.time(), np.array(m.data))), "events")
     started = nodes("ros2", env)
     try:
         time.sleep(seconds)
     finally:
         stop(started)
-        done.set()
-        taker.join(timeout=5)
-    readers.clear()
-    del domain
+        recorder.close()
     return forces, states
 
 
