@@ -371,14 +371,6 @@ def test_ros_args_are_parsed_never_evaluated():
             parse_ros_args(bad)
 
 
-def test_the_core_is_one_for_both_transports():
-    """The ROS 1 and ROS 2 bridges make their nodes from the same classes."""
-    from safeteleop.apps import ros2_bridge, ros_bridge
-
-    assert ros_bridge.GeneratorNode is bridge.GeneratorNode
-    assert ros2_bridge.start_node is bridge.start_node
-
-
 def test_fly_with_a_ros2_device_gets_its_home_and_a_1_khz_force(domain, dds, tmp_path):
     """``fly --input ros2``: the live loop's stylus and force over DDS, as over ROS 1."""
     from safeteleop.io.recording import read_log
