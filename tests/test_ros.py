@@ -436,7 +436,8 @@ class OmniStandIn:
     PoseStamped (metres, x right, y away from the user, z up) on /phantom/pose,
     OmniButtonEvent on /phantom/button, OmniFeedback taken on /phantom/force_feedback."""
 
-    def __init__(self, rate_hz=1000.0):
+    def __init__(self, rate_hz=1000.0, streaming=True):
+        """``streaming=False``: the servo loop runs but publishes no pose until ``stream()``."""
         rospy = ros_bridge.import_rospy()
         from geometry_msgs.msg import PoseStamped
 
@@ -454,6 +455,9 @@ class OmniStandIn:
             lambda m: self.feedback.append((time.monotonic(), m)))
         self.period = 1.0 / rate_hz
         self.publishing = True
+        self.streaming = threading.Event()
+        if streaming:
+            self.streaming.set()
         self.thread = threading.Thread(target=self._run, daemon=True)
         self.thread.start()
 
@@ -464,9 +468,13 @@ class OmniStandIn:
             pose.header.stamp = self.rospy.Time.now()
             pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = self.position
             pose.pose.orientation.w = 1.0
-            self.pose.publish(pose)
+            if self.streaming.is_set():
+                self.pose.publish(pose)
             deadline += self.period
             time.sleep(max(0.0, deadline - time.monotonic()))
+
+    def stream(self):
+        self.streaming.set()
 
     def press(self, grey=0, white=0):
         self.button.publish(self.Button(grey_button=grey, white_button=white))
@@ -541,10 +549,15 @@ def test_the_force_reaches_the_driver_at_1_khz_through_the_output_stage(ros_env)
     from safeteleop.apps.driver_messages import message_class
 
     recorder = Recorder(force_type=message_class("omni_msgs/OmniFeedback"))
-    touch = OmniStandIn(rate_hz=1000.0)
+    touch = OmniStandIn(rate_hz=1000.0, streaming=False)
     uav = start("uav", ros_env)
     generator = start("generator", ros_env, "--device", "omni", "--method", "l2", "--k", "2")
     try:
+        # no pose yet: the generator is faulted (stale input) and the recorder, once it
+        # hears that, holds the output stage's history from before it was switched on
+        assert wait_for(lambda: len(recorder.state) > 2, 30), "the generator published no state"
+        touch.stream()
+
         def flying():
             return len(recorder.state) > 5 and columns(recorder.state)["fault"][-1] == 0
 
