@@ -263,7 +263,7 @@ def test_a_mavros_uav_with_sensor_data_qos_and_ros_args(domain, dds):
     uav = ros2.StandInUav(dds, dt=DT, mavros=True)
     generator = start(env, "generator", "--uav", "mavros", "--ros-args", "-p",
                       "pose_topic:=/my/pose", "-p", "scale:=0.001", "-p",
-                      "setpoint_rate_hz:=50", "-p", "home:=0,0,0", "-r",
+                      "setpoint_rate_hz:=40", "-p", "home:=0,0,0", "-r",
                       "/phantom/force_feedback:=/my/force")
     device.start()
     uav.start()
@@ -274,8 +274,13 @@ def test_a_mavros_uav_with_sensor_data_qos_and_ros_args(domain, dds):
         uav.stop()
         device.stop()
         log = stop(generator)
-    arrivals = [t for t, _ in recorder.cmd[20:]]
-    assert 45 < rate_hz(arrivals) < 55, log                   # streamed at 50 Hz
+    # Streamed at 40 Hz, as -p says (the preset's default is 50): the setpoints' own
+    # stamps, interval by interval (a stand-in in this process starved past stale_odom_s
+    # pauses the stream for a while, as it should).
+    stamps = np.array([m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
+                       for _, m in recorder.cmd])
+    assert len(stamps) > 100, log
+    assert 36 < 1.0 / np.median(np.diff(stamps)) < 44, log
     assert recorder.cmd[-1][1].header.frame_id == "map"
     assert recorder.force, "no force on the remapped topic"
     # 50 mm away from the person at 0.001 m per unit: 5 cm forward, the device's velocity.
