@@ -108,6 +108,11 @@ def stamp():
     return ros2_type("builtin_interfaces/msg/Time")(sec=ns // 10**9, nanosec=ns % 10**9)
 
 
+def seconds(time_message):
+    """A ``builtin_interfaces/Time`` in seconds."""
+    return time_message.sec + 1e-9 * time_message.nanosec
+
+
 class Dds:
     """One participant on ``domain`` (loopback only) with readers and writers by ROS name.
 
@@ -224,7 +229,7 @@ class StandInDevice(Loop):
         dds.reader(force_topic, force_type,
                    lambda m: self.felt.append((time.monotonic(), m)))
         self.started = time.monotonic()
-        self.last_sent = None
+        self.last_sent = self.last_stamp = None   # monotonic here; the pose's own stamp
 
     def step(self):
         x, y, z = self.displacement(time.monotonic() - self.started)
@@ -236,6 +241,7 @@ class StandInDevice(Loop):
         message.pose.orientation.w = 1.0
         self.pose.write(message)
         self.last_sent = time.monotonic()
+        self.last_stamp = seconds(message.header.stamp)
 
 
 class StandInUav(Loop):
