@@ -828,9 +828,12 @@ def feed_live_session(session: LiveSession, transport: Transport,
     """Feed a live session (``safeteleop fly --input ros``) from a haptic device.
 
     The stylus pose (the preset's pose topic, in its unit, from its home: the first pose
-    unless ``home`` fixes it) becomes the session's input, and every servo tick of the
+    unless ``home`` fixes it) becomes the session's input, and after every servo tick the
     session's device output (limited, ramped, zero in the safe state) is published as the
-    preset's force message, both through the preset's axis map. The generator node's
+    preset's force message, both through the preset's axis map. The servo loop only
+    signals; a thread publishes the newest force, so a tick it misses while the machine
+    is busy is covered by the next one (a driver renders only the latest force, and the
+    loop never waits on the middleware). The generator node's
     parameters apply (``pose_topic``, ``force_topic``, ``axis_map``, ``scale``, ``home``),
     and so do the omni buttons (grey re-arms, white clutches).
 
