@@ -124,8 +124,8 @@ def test_the_three_ros2_nodes_close_the_loop_as_over_ros1(domain, dds):
     assert data["p"][:, 1].max() > 2.5, logs                  # flew towards the wall
     assert data["p"][:, 1].max() < WALL_Y                     # and stopped short of it
     assert np.linalg.norm(data["F"], axis=1).max() > 0.1     # the warning force appeared
-    arrivals = [t for t, _ in recorder.force[1000:]]
-    assert best_rate_hz(arrivals) > 900, f"force stream at {best_rate_hz(arrivals):.0f} Hz"
+    rate = best_rate_hz([t for t, _ in recorder.force[1000:]])
+    assert rate > 900, f"force stream at {rate:.0f} Hz"
     assert max(np.linalg.norm(force_of(m)) for _, m in recorder.force) > 0.03
     assert assert_equal_to_the_in_process_generator(data, k=1.0, E_max=0.05) > 100
     assert all("Traceback" not in log for log in logs), logs
@@ -157,8 +157,8 @@ def test_a_stand_in_device_and_uav_fly_the_generator_and_device_loss_zeroes_the_
 
         assert wait_for(warned, 60), "no warning force near the wall"
         time.sleep(0.5)
-        arrivals = [t for t, _ in recorder.force[500:]]
-        assert best_rate_hz(arrivals) > 900, f"force stream at {best_rate_hz(arrivals):.0f} Hz"
+        rate = best_rate_hz([t for t, _ in recorder.force[500:]])
+        assert rate > 900, f"force stream at {rate:.0f} Hz"
         assert max(np.linalg.norm(force_of(m)) for _, m in device.felt) > 0.03  # felt
         device.stop()
         lost = device.last_sent
@@ -168,8 +168,8 @@ def test_a_stand_in_device_and_uav_fly_the_generator_and_device_loss_zeroes_the_
         time.sleep(budget + 0.5)
         # Timed by the messages' own stamps (the generator's clock when it sent the force;
         # arrival here bunches up whenever this process is descheduled).
-        after = [(ros2.seconds(m.header.stamp), force_of(m)) for t, m in recorder.force
-                 if ros2.seconds(m.header.stamp) > device.last_stamp]
+        sent = [(ros2.seconds(m.header.stamp), force_of(m)) for _, m in recorder.force]
+        after = [(t, f) for t, f in sent if t > device.last_stamp]
         # The driver is back, the stylus at home: the input waits for a re-arm.
         back = ros2.StandInDevice(dds, lambda t: (0.0, 0.0, 0.0))
         back.start()
