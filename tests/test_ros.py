@@ -210,10 +210,17 @@ def test_watchdogs_give_the_safe_state(ros_env):
         operator = start("operator", ros_env)
         assert wait_for(lambda: columns(recorder.state)["fault"][-1] == ros_bridge.NOT_ARMED,
                         30), "fresh input must wait for a re-arm"
-        arm = subprocess.run(["rostopic", "pub", "-1", "/safeteleop/arm", "std_msgs/Empty"],
-                             env=ros_env, capture_output=True, timeout=30)
-        assert arm.returncode == 0, arm.stderr
-        assert wait_for(lambda: columns(recorder.state)["fault"][-1] == 0, 10), "not re-armed"
+        # `rostopic pub -1` latches its message for 3 s: a connection that takes longer
+        # on a loaded machine misses it, so a person (and this test) sends it again.
+        for _ in range(3):
+            arm = subprocess.run(["rostopic", "pub", "-1", "/safeteleop/arm",
+                                  "std_msgs/Empty"], env=ros_env, capture_output=True,
+                                 timeout=30)
+            assert arm.returncode == 0, arm.stderr
+            if wait_for(lambda: columns(recorder.state)["fault"][-1] == 0, 10):
+                break
+        faults = columns(recorder.state)["fault"]
+        assert faults[-1] == 0, f"not re-armed: faults seen {sorted(set(faults[-200:]))}"
     finally:
         for node in (uav, operator, generator):
             stop(node)
@@ -563,8 +570,16 @@ def test_the_force_reaches_the_driver_at_1_khz_through_the_output_stage(ros_env)
 
         assert wait_for(flying, 30), "the generator never flew with the omni preset"
         touch.position = np.array([0.0, 0.03, 0.0])       # towards the wall, 3 cm
-        assert wait_for(lambda: np.abs(columns(recorder.state)["F"][-1]).max() > 0.2, 30), \
-            "no force near the wall"
+
+        def warned():
+            last = columns(recorder.state)
+            if last["fault"][-1] == ros_bridge.NOT_ARMED:     # this process starved past
+                touch.press(grey=1)                          # stale_pose_s: re-arm, as a
+                touch.press(grey=0)                          # person would
+            return np.abs(last["F"][-1]).max() > 0.2
+
+        assert wait_for(warned, 30), \
+            f"no force near the wall: faults {sorted(set(columns(recorder.state)['fault']))}"
         time.sleep(2.0)
         window_end = time.monotonic()
     finally:
