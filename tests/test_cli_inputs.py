@@ -192,3 +192,32 @@ def test_a_missing_optional_piece_is_one_line(monkeypatch, capsys):
     err = capsys.readouterr().err
     assert err.startswith("error: a sweep on a Dask cluster needs dask.distributed")
     assert "Traceback" not in err and err.count("\n") == 1
+
+
+@pytest.mark.parametrize("command", [["fly"], ["ros", "generator"], ["ros2", "generator"]])
+def test_every_law_flag_defaults_to_the_laws_own_default(command):
+    """``--method M`` alone flies M's defaults, and the help names them, read from M."""
+    import dataclasses
+    import inspect
+
+    from safeteleop.config.laws import condition_for
+    from safeteleop.law.laws import LAWS, L2Law
+
+    parser = cli._parser()
+    for method, law in LAWS.items():
+        args = parser.parse_args([*command, "--method", method.value])
+        assert condition_for(args.method, **cli.law_values(args)).law == law()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    flags = {action.dest: action for action in sub.choices[command[0]]._actions}
+    signature = inspect.signature(L2Law).parameters
+    for name in ("k", "E_max", "E0", "energy_rate", "authority"):
+        default = signature[name].default
+        shown = f"{default:g}" if isinstance(default, float) else default.value
+        assert f"(default: {shown})" in flags[name].help \
+            or f"(default: l2 {shown}," in flags[name].help, flags[name].help
+    tank = dataclasses.fields(LAWS[cli._method("passivity_tank")])
+    assert "passivity_tank 0.05" in flags["E_max"].help
+    assert next(f for f in tank if f.name == "E_max").default == 0.05
+    given = parser.parse_args([*command, "--k", "0.5", "--E-max", "0.1"])
+    assert cli.law_values(given) == {"k": 0.5, "E_max": 0.1}
+    assert cli.law_flags(given) == ["--method", "l2", "--k", "0.5", "--E-max", "0.1"]

@@ -88,7 +88,7 @@ def test_nonsense_is_refused_before_anything_runs(tmp_path, change, field, expec
 def test_a_tank_cannot_start_fuller_than_its_capacity():
     with pytest.raises(ValueError, match="E0 must be <= E_max"):
         L2Law(E_max=0.0, E0=0.1)
-    with pytest.raises(ValueError, match="E0 must be <= 0"):
+    with pytest.raises(ValueError, match="E0 must be <= E_max"):  # the law's check, once
         stp.L2GainGenerator(stp.HalfSpace((0.0, -1.0), 4.0), 0.05, E_max=0.0, E0=0.1)
 
 

@@ -11,7 +11,6 @@ Only the public names of :mod:`safeteleop` and the benchmarks' own workload func
 used here, so the same file runs on the code before and after a restructuring.
 """
 
-import csv
 import json
 import math
 import os

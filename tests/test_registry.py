@@ -47,17 +47,41 @@ def test_default_labels_are_unique_and_name_the_law():
 
 
 @pytest.mark.parametrize("law", list(LAWS.values()), ids=lambda law: law.method.value)
-def test_every_default_is_the_generators_own(law):
+def test_a_generator_declares_no_parameter_of_its_law(law):
+    """The law holds each parameter and its default; the generator forwards its keywords."""
     signature = inspect.signature(law.generator).parameters
-    for spec in dataclasses.fields(law):
-        assert spec.default == signature[spec.name].default, spec.name
+    names = {spec.name for spec in dataclasses.fields(law)}
+    assert not names & set(signature), names & set(signature)
+    assert inspect.Parameter.VAR_KEYWORD in {p.kind for p in signature.values()}
 
 
-def test_defaults_are_the_generators_own():
+@pytest.mark.parametrize("law", list(LAWS.values()), ids=lambda law: law.method.value)
+def test_a_generator_made_of_keywords_runs_the_law_of_those_keywords(law):
+    changed = {spec.name: (2 * spec.default if isinstance(spec.default, float) and
+                           spec.name != "E0" else spec.default)
+               for spec in dataclasses.fields(law)}
+    changed["authority"] = "shared"
+    generator = law.generator(WALL, DT, **changed)
+    assert generator.law == law(**changed)
+    assert law(**changed).create(WALL, DT).law == generator.law
+    assert law.generator(WALL, DT).law == law()
+
+
+def test_a_generator_takes_the_law_or_its_keywords_not_both():
+    with pytest.raises(TypeError, match="not both"):
+        stp.L2GainGenerator(WALL, DT, L2Law(), k=2.0)
+    with pytest.raises(TypeError, match=r"no parameter\(s\) \['kk'\]"):
+        stp.L2GainGenerator(WALL, DT, kk=2.0)
+    with pytest.raises(ValueError, match="law must be a L2Law"):
+        stp.L2GainGenerator(WALL, DT, PassivityLaw())
+
+
+def test_defaults_are_the_laws_own():
     law = L2Law().create(WALL, DT)
     plain = stp.L2GainGenerator(WALL, DT)
     assert (law.k, law.k_v, law.E_max, law.E0, law.energy_rate) == (
         plain.k, plain.k_v, plain.E_max, plain.E0, plain.energy_rate)
+    assert (plain.k, plain.k_v, plain.E_max, plain.E0) == (1.0, DT / 2, 0.0, 0.0)
     assert PassivityTankLaw().E_max == 0.05 and L2Law().E_max == 0.0
 
 

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from safeteleop.config.scenario import ScenarioError, load_scenario, parse_scenario
 from safeteleop.law.authority import Authority
-from safeteleop.law.generators import Method
+from safeteleop.law.laws import Method
 from safeteleop.law.storage import EnergyRate
 
 MINIMAL = """

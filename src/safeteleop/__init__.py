@@ -41,10 +41,7 @@ if TYPE_CHECKING:
         safe_acceleration,
     )
     from safeteleop.law.generators import (
-        Backend,
-        HapticGenerator,
         L2GainGenerator,
-        Method,
         PassivityGenerator,
         RawCBFGenerator,
     )
@@ -61,8 +58,11 @@ if TYPE_CHECKING:
     )
     from safeteleop.law.registry import (
         LAWS,
+        Backend,
+        HapticGenerator,
         L2Law,
         Law,
+        Method,
         NoForceLaw,
         PassivityLaw,
         PassivityTankLaw,
@@ -131,16 +131,15 @@ _MODULES = {
     "safeteleop.law.barriers": ("Barrier", "HalfSpace", "Sphere", "VerticalCylinder"),
     "safeteleop.law.cbf_filter": ("DEFAULT_K", "safe_acceleration"),
     "safeteleop.law.generators": (
-        "Backend", "HapticGenerator", "L2GainGenerator", "Method", "PassivityGenerator",
-        "RawCBFGenerator",
+        "L2GainGenerator", "PassivityGenerator", "RawCBFGenerator",
     ),
     "safeteleop.law.l2_gain": ("l2_bound", "l2_projection"),
     "safeteleop.law.passivity": ("passivity_projection",),
     "safeteleop.law.reference_force": ("reference_acceleration", "reference_force"),
     "safeteleop.law.registry": (
-        "LAWS", "L2Law", "Law", "NoForceLaw", "PassivityLaw", "PassivityTankLaw", "RawLaw",
-        "RiskFieldLaw", "SaturationLaw", "TimeToCollisionLaw", "create_generator",
-        "make_law",
+        "LAWS", "Backend", "HapticGenerator", "L2Law", "Law", "Method", "NoForceLaw",
+        "PassivityLaw", "PassivityTankLaw", "RawLaw", "RiskFieldLaw", "SaturationLaw",
+        "TimeToCollisionLaw", "create_generator", "make_law",
     ),
     "safeteleop.law.storage": ("EnergyRate", "storage", "storage_rate"),
     "safeteleop.loop.batch": ("BatchResult", "ProbeResult", "simulate_batch",

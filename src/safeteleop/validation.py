@@ -225,35 +225,6 @@ def gains(K: Sequence[float]) -> tuple[float, float]:
     return k0, k1
 
 
-def storage_ratio(k: ArrayLike, k_v: ArrayLike, dt: ArrayLike, upper: float,
-                  method: str) -> None:
-    """Check that ``k * k_v / dt`` lies in ``[0, upper]`` (entrywise for arrays).
-
-    Outside that interval the method's constraint ball is empty for some states
-    (paper §III-C and §III-D, discriminant condition).
-
-    Parameters
-    ----------
-    k : array_like
-        The L2 gain parameter.
-    k_v : array_like
-        The storage-function scale.
-    dt : array_like
-        The control period in seconds.
-    upper : float
-        The largest admissible ratio (1 for passivity and sampled L2, 2 for paper L2).
-    method : str
-        Human-readable method name for the message.
-
-    """
-    ratio = np.asarray(k) * np.asarray(k_v) / np.asarray(dt)
-    if np.any(ratio < 0.0) or np.any(ratio > upper * (1.0 + 1e-12)):
-        raise ValueError(
-            f"k*k_v/dt must be in [0, {upper:g}] for {method}, got "
-            f"k={k!r}, k_v={k_v!r}, dt={dt!r} (ratio {ratio!r})"
-        )
-
-
 def batch_shape(**arrays: FloatArray) -> tuple[int, ...]:
     """Return the broadcast batch shape of vector arguments, naming them on mismatch.
 

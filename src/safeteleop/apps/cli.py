@@ -10,12 +10,13 @@ answer) is one ``error:`` line and exit status 1.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from safeteleop.config.laws import Condition
@@ -311,8 +312,7 @@ def run_ros(args: argparse.Namespace) -> int:
               "python3-geometry-msgs python3-nav-msgs python3-tf2-ros)", file=sys.stderr)
         return 2
     if args.node == "launch":
-        return ros_bridge.launch(args.scenario, args.method, args.k, args.E_max,
-                                 args.energy_rate, args.device, args.uav, args.authority)
+        return ros_bridge.launch(args.scenario, law_flags(args), args.device, args.uav)
     try:
         scenario, condition, options = _bridge_node(args)
     except ValueError as error:
@@ -339,8 +339,7 @@ def run_ros2(args: argparse.Namespace) -> int:
     except ValueError as error:
         return _refuse(error)
     if args.node == "launch":
-        return ros2_bridge.launch(args.scenario, args.method, args.k, args.E_max,
-                                  args.energy_rate, args.device, args.uav, args.authority,
+        return ros2_bridge.launch(args.scenario, law_flags(args), args.device, args.uav,
                                   ros_args)
     try:
         scenario, condition, options = _bridge_node(args)
@@ -368,8 +367,7 @@ def _bridge_node(args: argparse.Namespace) -> tuple[Scenario, Condition, dict[st
     scenario = load_scenario(args.scenario)
     device = DEVICES[args.device]
     axis_map = AxisMap(tuple((args.axis_map or ",".join(device.axis_map)).split(",")))
-    condition = condition_for(args.method, k=args.k, E_max=args.E_max,
-                              energy_rate=args.energy_rate, authority=args.authority)
+    condition = condition_for(args.method, **law_values(args))
     condition.law.create(scenario.barriers, scenario.dt, scenario.K)  # checked first
     options: dict[str, object] = {"axis_map": axis_map, "device": device,
                                   "uav": UAVS[args.uav]}
@@ -399,8 +397,7 @@ def run_fly(args: argparse.Namespace) -> int:
     from safeteleop.config.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
-    condition = condition_for(args.method, k=args.k, E_max=args.E_max,
-                              authority=args.authority)
+    condition = condition_for(args.method, **law_values(args))
     condition.law.create(scenario.barriers, scenario.dt, scenario.K)  # checked before opening
     args.out.mkdir(parents=True, exist_ok=True)
     log = args.out / time_stamped("flight", ".mcap")
@@ -555,6 +552,89 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise
 
 
+#: The force law a command flies unless ``--method`` names another.
+DEFAULT_METHOD = "l2"
+
+
+def law_parameters() -> dict[str, list[tuple[str, dataclasses.Field[Any]]]]:
+    """Return every law parameter's name with the laws that have it and its field there.
+
+    In the order the laws declare them, the default method's first.
+    """
+    from safeteleop.law.laws import LAWS, METHODS
+
+    order = [DEFAULT_METHOD, *(m for m in METHODS if m != DEFAULT_METHOD)]
+    found: dict[str, list[tuple[str, dataclasses.Field[Any]]]] = {}
+    for method in order:
+        for spec in dataclasses.fields(LAWS[_method(method)]):
+            found.setdefault(spec.name, []).append((method, spec))
+    return found
+
+
+def _method(name: str) -> Any:
+    from safeteleop.law.laws import Method
+
+    return Method(name)
+
+
+def _shown(value: Any) -> str:
+    """Return a default as the help shows it (None: the law's rule; a choice: its value)."""
+    if value is None:
+        return "dt/(2k)"
+    return f"{getattr(value, 'value', value):g}" if isinstance(value, float) else str(
+        getattr(value, "value", value))
+
+
+def _law_parser() -> argparse.ArgumentParser:
+    """Return the force law's flags: ``--method`` and one per parameter of every law.
+
+    Each flag, its range, its help and its default are read from the laws' signatures
+    (:mod:`safeteleop.law.laws`); a flag not given leaves the law's own default, so
+    ``--method M`` alone flies ``M``'s defaults.
+    """
+    from safeteleop.law.laws import METHODS
+    from safeteleop.law.limits import LARGEST
+
+    parser = argparse.ArgumentParser(add_help=False)
+    parser.add_argument("--method", default=DEFAULT_METHOD, choices=METHODS,
+                        help=f"force law (default: {DEFAULT_METHOD})")
+    for name, holders in law_parameters().items():
+        spec = holders[0][1]
+        defaults = {method: _shown(field.default) for method, field in holders}
+        if len(set(defaults.values())) == 1:
+            shown = next(iter(defaults.values()))
+        else:
+            shown = ", ".join(f"{method} {value}" for method, value in defaults.items())
+        laws = "" if len(holders) == len(METHODS) else \
+            " [" + ", ".join(method for method, _ in holders) + "]"
+        help_text = f"{spec.metadata.get('doc', name)}{laws} (default: {shown})"
+        flag = "--" + name.replace("_", "-")
+        choices = spec.metadata.get("choices")
+        if choices is not None:
+            parser.add_argument(flag, dest=name, choices=[c.value for c in choices],
+                                default=argparse.SUPPRESS, help=help_text)
+        else:
+            parser.add_argument(flag, dest=name, default=argparse.SUPPRESS, help=help_text,
+                                type=_bounded(spec.metadata["minimum"],
+                                              strict=spec.metadata["strict"],
+                                              maximum=LARGEST))
+    return parser
+
+
+def law_values(args: argparse.Namespace) -> dict[str, Any]:
+    """Return the law parameters given on the command line (the others keep the law's)."""
+    return {name: getattr(args, name) for name in law_parameters() if hasattr(args, name)}
+
+
+def law_flags(args: argparse.Namespace) -> list[str]:
+    """Return ``--method`` and the law flags given, for a launcher to pass on to its nodes."""
+    flags = ["--method", args.method]
+    for name, value in law_values(args).items():
+        flags += ["--" + name.replace("_", "-"), repr(value) if isinstance(value, float)
+                  else str(value)]
+    return flags
+
+
 #: ``--authority`` of reproduce and sweep: one authority, or both in turn.
 AUTHORITY_CHOICES = {"operator": ("operator",), "shared": ("shared",),
                      "both": ("operator", "shared")}
@@ -564,12 +644,9 @@ def _bridge_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the arguments of ``ros`` and ``ros2`` (the same nodes, presets and flags)."""
     from safeteleop.apps.ros_devices import DEVICES
     from safeteleop.apps.ros_uavs import UAVS
-    from safeteleop.config.laws import RATES
 
     parser.add_argument("node", choices=("generator", "uav", "operator", "launch"))
     parser.add_argument("--scenario", default="paper_wall", help="scenario name or TOML file")
-    parser.add_argument("--energy-rate", default="paper", choices=RATES,
-                        help="tank rate: the paper's or the exact sampled one (default: paper)")
     parser.add_argument("--device", choices=tuple(DEVICES), default="generic",
                         help="haptic device driver: its topics, force type, units and axes "
                              "(default: generic PoseStamped/WrenchStamped)")
@@ -588,8 +665,6 @@ def _bridge_arguments(parser: argparse.ArgumentParser) -> None:
 def _parser() -> argparse.ArgumentParser:
     """Return the parser of every subcommand (with help and defaults on every flag)."""
     from safeteleop.apps.ros_devices import DEVICES
-    from safeteleop.config.laws import AUTHORITIES
-    from safeteleop.law.registry import METHODS
     from safeteleop.loop.plants import PLANTS
 
     parser = argparse.ArgumentParser(
@@ -644,17 +719,7 @@ def _parser() -> argparse.ArgumentParser:
     sweep.add_argument("--authority", choices=tuple(AUTHORITY_CHOICES), default=None,
                        help="fly every law under this authority, or both (overrides the "
                             "file's authority values)")
-    law = argparse.ArgumentParser(add_help=False)  # the force law, shared by ros and fly
-    law.add_argument("--method", default="l2", choices=METHODS,
-                     help="force law (default: l2)")
-    law.add_argument("--k", type=_bounded(0.0, strict=True, maximum=1e6), default=1.0,
-                     help="L2 gain bound k (default: 1)")
-    law.add_argument("--E-max", dest="E_max", type=_bounded(0.0, maximum=1e6), default=0.05,
-                     help="energy tank capacity, (m/s)^2 (default: 0.05)")
-    law.add_argument("--authority", choices=AUTHORITIES, default="operator",
-                     help="who flies the UAV: the person's command (operator, the paper; "
-                          "default) or the CBF-filtered one (shared: haptic shared autonomy, "
-                          "the UAV stops at the obstacle whatever the command)")
+    law = _law_parser()  # the force law, shared by ros, ros2 and fly
     for name, help_text in (("ros", "ROS 1 nodes: generator, uav, operator, or launch all"),
                             ("ros2", "ROS 2 nodes over DDS (Cyclone): generator, uav, "
                                      "operator, or launch all; ROS 2 arguments after "

@@ -484,9 +484,8 @@ def feed_live_session(session: LiveSession, device: DevicePreset = DEVICES["gene
     feed_session(session, transport_for("safeteleop_fly", ros_args), device, axis_map)
 
 
-def launch(scenario: str, method: str, k: float, E_max: float, energy_rate: str,
-           device: str = "generic", uav: str = "generic", authority: str = "operator",
-           ros_args: Sequence[str] = ()) -> int:
+def launch(scenario: str, law: Sequence[str] = (), device: str = "generic",
+           uav: str = "generic", ros_args: Sequence[str] = ()) -> int:
     """Run the three ROS 2 nodes as processes, as ``ros launch`` does for ROS 1, and wait.
 
     The UAV and the generator are required (either ending stops the others); a signal to
@@ -496,16 +495,10 @@ def launch(scenario: str, method: str, k: float, E_max: float, energy_rate: str,
     ----------
     scenario : str
         Scenario name or file.
-    method : str
-        Force law of the generator.
-    k, E_max : float
-        Its parameters.
-    energy_rate : str
-        ``paper`` or ``sampled``.
+    law : sequence of str
+        The generator's force-law flags (those not given keep the law's defaults).
     device, uav : str
         The presets.
-    authority : str
-        ``operator`` or ``shared``.
     ros_args : sequence of str
         ROS arguments passed to every node.
 
@@ -516,8 +509,6 @@ def launch(scenario: str, method: str, k: float, E_max: float, energy_rate: str,
         launcher.
     """
     extra = ["--ros-args", *ros_args] if ros_args else []
-    law = ["--method", method, "--k", repr(k), "--E-max", repr(E_max), "--energy-rate",
-           energy_rate, "--authority", authority]
     argv = {"uav": ["--uav", uav], "generator": [*law, "--device", device, "--uav", uav],
             "operator": ["--device", device]}
     processes = {kind: subprocess.Popen(

@@ -63,7 +63,7 @@ from __future__ import annotations
 
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
 from safeteleop.apps.bridge import (
@@ -296,27 +296,21 @@ def feed_live_session(session: LiveSession, device: DevicePreset = DEVICES["gene
     feed_session(session, Ros1Transport(), device, axis_map)
 
 
-def launch(scenario: str, method: str, k: float, E_max: float, energy_rate: str,
-           device: str = "generic", uav: str = "generic", authority: str = "operator") -> int:
+def launch(scenario: str, law: Sequence[str] = (), device: str = "generic",
+           uav: str = "generic") -> int:
     """Run ``roslaunch safeteleop teleop.launch`` (the three nodes) and wait for it.
 
     Parameters
     ----------
     scenario : str
         Scenario name or file.
-    method : str
-        Force law of the generator.
-    k, E_max : float
-        Its parameters.
-    energy_rate : str
-        ``paper`` or ``sampled``.
+    law : sequence of str
+        The generator's force-law flags (``--method l2 --k 0.5 --authority shared``; those
+        not given keep the law's defaults).
     device : str
         The device preset the generator and the stand-in operator speak.
     uav : str
         The UAV preset the generator and the stand-in UAV speak.
-    authority : str
-        Who flies the UAV: ``operator`` (the paper) or ``shared`` (the generator sends
-        the CBF-filtered command).
 
     Returns
     -------
@@ -338,7 +332,5 @@ def launch(scenario: str, method: str, k: float, E_max: float, energy_rate: str,
                    ROS_PACKAGE_PATH=os.pathsep.join(
                        [root, os.environ.get("ROS_PACKAGE_PATH", "")]).strip(os.pathsep))
         command = ["roslaunch", "safeteleop", "teleop.launch", f"scenario:={scenario}",
-                   f"method:={method}", f"k:={k}", f"E_max:={E_max}",
-                   f"energy_rate:={energy_rate}", f"device:={device}", f"uav:={uav}",
-                   f"authority:={authority}"]
+                   f"law:={' '.join(law)}", f"device:={device}", f"uav:={uav}"]
         return supervise([subprocess.Popen(command, env=env, start_new_session=True)])

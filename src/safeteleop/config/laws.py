@@ -20,8 +20,6 @@ from safeteleop.law.storage import EnergyRate
 
 RATES = tuple(rate.value for rate in EnergyRate)
 AUTHORITIES = tuple(authority.value for authority in Authority)
-#: The parameters that name a choice, and their choices.
-_CHOICES = {"energy_rate": RATES, "authority": AUTHORITIES}
 
 
 @dataclass(frozen=True)
@@ -82,9 +80,11 @@ def condition_for(method: str, **values: Any) -> Condition:
 
 def _value(table: Table, spec: dataclasses.Field[Any], value: Any) -> Any:
     """Check one value of parameter ``spec`` read from ``table`` against the law's range."""
-    if spec.name in _CHOICES:
-        if value not in _CHOICES[spec.name]:
-            table.fail(table.where(spec.name), f"one of {list(_CHOICES[spec.name])}", value)
+    choices = spec.metadata.get("choices")
+    if choices is not None:  # a parameter that names one of an enumeration's values
+        names = [member.value for member in choices]
+        if value not in names:
+            table.fail(table.where(spec.name), f"one of {names}", value)
         return value
     probe = Table({spec.name: value}, table.path, table.source)
     return probe.number(spec.name, minimum=spec.metadata.get("minimum"),

@@ -19,10 +19,11 @@ from typing import Any
 
 import numpy as np
 
+from safeteleop.law import limits
+
 #: The largest magnitude of any number in a scenario or sweep file, unless its field says
-#: less: a million metres, seconds, hertz, kilograms, newtons per metre... is already far
-#: beyond any experiment, and it keeps every product the loop forms finite.
-LARGEST = 1e6
+#: less (:data:`~safeteleop.law.limits.LIMITS`, "parameter magnitude").
+LARGEST = limits.LARGEST
 
 
 class ScenarioError(ValueError):

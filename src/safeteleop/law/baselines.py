@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import abc
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -36,10 +37,18 @@ from safeteleop.law import compiled
 from safeteleop.law.authority import Authority, reached_velocity
 from safeteleop.law.barriers import Barrier, as_barriers
 from safeteleop.law.cbf_filter import DEFAULT_K
-from safeteleop.law.generators import Backend, CBFGenerator, Method, RawCBFGenerator
-from safeteleop.law.passivity import passivity_ball, passivity_ratio_limit
+from safeteleop.law.generators import CBFGenerator, LawGenerator, RawCBFGenerator
+from safeteleop.law.laws import (
+    Law,
+    NoForceLaw,
+    PassivityTankLaw,
+    RiskFieldLaw,
+    SaturationLaw,
+    TimeToCollisionLaw,
+)
+from safeteleop.law.passivity import passivity_ball
 from safeteleop.law.reference_force import reference_force_unchecked
-from safeteleop.law.storage import EnergyRate, storage_rate
+from safeteleop.law.storage import storage_rate
 from safeteleop.validation import FloatArray
 
 
@@ -52,22 +61,32 @@ def _approach(barriers: Sequence[Barrier], p: FloatArray,
     return h, speed, gradient
 
 
-class _FieldGenerator(abc.ABC):
+class _FieldGenerator(LawGenerator, abc.ABC):
     """Shared state of the field-based laws (no reference force, no tank).
 
     With shared autonomy the UAV flies the CBF-filtered command (gains ``K``), which these
     laws do not otherwise compute: :attr:`command` runs the CBF filter for it.
+
+    Parameters
+    ----------
+    barriers, dt
+        The obstacles and the control period (s).
+    law : Law, optional
+        The law (default: the law of ``parameters``).
+    K : pair of float
+        CBF gains of the filter the UAV flies with shared autonomy.
+    **parameters : Any
+        The law's parameters, when no ``law`` is given.
     """
 
-    method: Method
-
-    def __init__(self, barriers: Barrier | Sequence[Barrier], dt: float, *,
-                 K: Sequence[float] = DEFAULT_K,
-                 authority: Authority | str = Authority.OPERATOR) -> None:
+    def __init__(self, barriers: Barrier | Sequence[Barrier], dt: float,
+                 law: Law | None = None, *, K: Sequence[float] = DEFAULT_K,
+                 **parameters: Any) -> None:
+        self.law = self._law_of(law, parameters)
         self.barriers = as_barriers(barriers)
         self.dt = validation.positive("dt", dt)
         self.K = validation.gains(K)
-        self.authority = Authority.parse(authority)
+        self.authority = self.law.authority
         self.reset()
 
     def reset(self) -> None:
@@ -98,7 +117,7 @@ class _FieldGenerator(abc.ABC):
              paused: ArrayLike | None = None) -> FloatArray:
         """Return the force (m/s²) for this state; the command does not enter.
 
-        As :meth:`HapticGenerator.step <safeteleop.law.generators.HapticGenerator.step>`:
+        As :meth:`HapticGenerator.step <safeteleop.law.laws.HapticGenerator.step>`:
         ``p, v, x2d`` of shape ``(m,)`` or ``(N, m)``; paused loops get zero force.
         """
         position = np.atleast_2d(np.asarray(p, dtype=np.float64))
@@ -129,39 +148,37 @@ class _FieldGenerator(abc.ABC):
         return self._F.copy()
 
 
-class RiskFieldGenerator(_FieldGenerator):
+class RiskFieldGenerator(_FieldGenerator, law=RiskFieldLaw):
     """Parametric risk field (Lam et al. 2009), summed over obstacles.
 
     Parameters
     ----------
-    barriers, dt
-        The obstacles and the control period (s).
-    max_force : float
-        ``F_max``, m/s² (default 5).
-    max_deceleration : float
-        ``a_max`` of the stopping distance, m/s² (default 3).
-    look_ahead_s : float
-        ``t_ahead``, s (default 1).
-    critical_radius_m : float
-        ``r_c``, m (default 0.5).
-    K : pair of float
-        CBF gains of the filter the UAV flies with shared autonomy.
-    authority : {"operator", "shared"}
-        Who flies the UAV: with ``"shared"`` the CBF-filtered command (:attr:`command`).
+    barriers, dt, law, K
+        As for every field law.
+    **parameters : Any
+        Of :class:`~safeteleop.law.laws.RiskFieldLaw`: ``max_force``,
+        ``max_deceleration``, ``look_ahead_s``, ``critical_radius_m``, ``authority``.
     """
 
-    method = Method.RISK_FIELD
+    @property
+    def max_force(self) -> float:
+        """``F_max``, m/s²."""
+        return float(self.law.max_force)  # type: ignore[attr-defined]
 
-    def __init__(self, barriers: Barrier | Sequence[Barrier], dt: float, *,
-                 max_force: float = 5.0, max_deceleration: float = 3.0,
-                 look_ahead_s: float = 1.0, critical_radius_m: float = 0.5,
-                 K: Sequence[float] = DEFAULT_K,
-                 authority: Authority | str = Authority.OPERATOR) -> None:
-        self.max_force = validation.positive("max_force", max_force)
-        self.max_deceleration = validation.positive("max_deceleration", max_deceleration)
-        self.look_ahead_s = validation.nonnegative("look_ahead_s", look_ahead_s)
-        self.critical_radius_m = validation.nonnegative("critical_radius_m", critical_radius_m)
-        super().__init__(barriers, dt, K=K, authority=authority)
+    @property
+    def max_deceleration(self) -> float:
+        """``a_max`` of the stopping distance, m/s²."""
+        return float(self.law.max_deceleration)  # type: ignore[attr-defined]
+
+    @property
+    def look_ahead_s(self) -> float:
+        """``t_ahead``, s."""
+        return float(self.law.look_ahead_s)  # type: ignore[attr-defined]
+
+    @property
+    def critical_radius_m(self) -> float:
+        """``r_c``, m."""
+        return float(self.law.critical_radius_m)  # type: ignore[attr-defined]
 
     def _magnitude(self, h: FloatArray, speed: FloatArray) -> FloatArray:
         depth = speed**2 / (2.0 * self.max_deceleration) + speed * self.look_ahead_s
@@ -170,57 +187,48 @@ class RiskFieldGenerator(_FieldGenerator):
         return self.max_force * np.where(inside, 1.0, np.clip(risk, 0.0, 1.0))
 
 
-class TimeToCollisionGenerator(_FieldGenerator):
+class TimeToCollisionGenerator(_FieldGenerator, law=TimeToCollisionLaw):
     """Time-to-collision force (Brandt & Colton 2010), summed over obstacles.
 
     Parameters
     ----------
-    barriers, dt
-        The obstacles and the control period (s).
-    max_force : float
-        ``F_max``, m/s² (default 5).
-    horizon_s : float
-        ``τ_max``: no force for a longer time to collision, s (default 3).
-    K, authority
-        As for :class:`RiskFieldGenerator`.
+    barriers, dt, law, K
+        As for every field law.
+    **parameters : Any
+        Of :class:`~safeteleop.law.laws.TimeToCollisionLaw`: ``max_force``,
+        ``horizon_s``, ``authority``.
     """
 
-    method = Method.TIME_TO_COLLISION
+    @property
+    def max_force(self) -> float:
+        """``F_max``, m/s²."""
+        return float(self.law.max_force)  # type: ignore[attr-defined]
 
-    def __init__(self, barriers: Barrier | Sequence[Barrier], dt: float, *,
-                 max_force: float = 5.0, horizon_s: float = 3.0,
-                 K: Sequence[float] = DEFAULT_K,
-                 authority: Authority | str = Authority.OPERATOR) -> None:
-        self.max_force = validation.positive("max_force", max_force)
-        self.horizon_s = validation.positive("horizon_s", horizon_s)
-        super().__init__(barriers, dt, K=K, authority=authority)
+    @property
+    def horizon_s(self) -> float:
+        """``τ_max``, s."""
+        return float(self.law.horizon_s)  # type: ignore[attr-defined]
 
     def _magnitude(self, h: FloatArray, speed: FloatArray) -> FloatArray:
         tau = np.maximum(h, 0.0) / np.maximum(speed, 1e-9)
         return self.max_force * np.clip(1.0 - tau / self.horizon_s, 0.0, 1.0) * (speed > 0)
 
 
-class SaturationGenerator(RawCBFGenerator):
-    """The CBF reference force saturated in norm at ``max_force`` (m/s², default 2).
+class SaturationGenerator(RawCBFGenerator, law=SaturationLaw):
+    """The CBF reference force saturated in norm at ``max_force`` (m/s²).
 
     Parameters
     ----------
-    barriers, dt
-        The obstacles and the control period (s).
-    max_force : float
-        Saturation level, m/s².
-    K, backend, authority
+    barriers, dt, law, K, backend
         As for the CBF generators.
+    **parameters : Any
+        Of :class:`~safeteleop.law.laws.SaturationLaw`: ``max_force``, ``authority``.
     """
 
-    method = Method.SATURATION
-
-    def __init__(self, barriers: Barrier | Sequence[Barrier], dt: float, *,
-                 max_force: float = 2.0, K: Sequence[float] = DEFAULT_K,
-                 backend: Backend | str = Backend.NUMBA,
-                 authority: Authority | str = Authority.OPERATOR) -> None:
-        self.max_force = validation.positive("max_force", max_force)
-        super().__init__(barriers, dt, K=K, backend=backend, authority=authority)
+    @property
+    def max_force(self) -> float:
+        """Saturation level, m/s²."""
+        return float(self.law.max_force)  # type: ignore[attr-defined]
 
     def step(self, p: ArrayLike, v: ArrayLike, x2d: ArrayLike,
              paused: ArrayLike | None = None) -> FloatArray:
@@ -230,7 +238,7 @@ class SaturationGenerator(RawCBFGenerator):
         return F_ref * np.minimum(1.0, self.max_force / np.maximum(norm, 1e-300))
 
 
-class NoForceGenerator(RawCBFGenerator):
+class NoForceGenerator(RawCBFGenerator, law=NoForceLaw):
     """No force: ``F = 0`` always, ``F_ref`` the CBF's.
 
     With shared autonomy, the plain CBF safety filter many systems deploy: the UAV is kept
@@ -238,13 +246,11 @@ class NoForceGenerator(RawCBFGenerator):
 
     Parameters
     ----------
-    barriers, dt
-        The obstacles and the control period (s).
-    K, backend, authority
+    barriers, dt, law, K, backend
         As for the CBF generators.
+    **parameters : Any
+        Of :class:`~safeteleop.law.laws.NoForceLaw` (``authority``).
     """
-
-    method = Method.NONE
 
     def step(self, p: ArrayLike, v: ArrayLike, x2d: ArrayLike,
              paused: ArrayLike | None = None) -> FloatArray:
@@ -252,47 +258,20 @@ class NoForceGenerator(RawCBFGenerator):
         return np.zeros_like(super().step(p, v, x2d, paused))
 
 
-class PassivityTankGenerator(CBFGenerator):
+class PassivityTankGenerator(CBFGenerator, law=PassivityTankLaw):
     """The passivity projection with an energy tank (the kernel's ``METHOD_PASSIVITY_TANK``).
 
     Parameters
     ----------
-    barriers, dt
-        The obstacles and the control period (s).
-    k : float
-        Passivity gain, > 0.
-    k_v : float, optional
-        Storage scale (default ``dt/(2k)``); ``k*k_v/dt`` must be in ``[0, 1]``
-        (``[0, 1/2]`` with the sampled rate).
-    E_max, E0 : float
-        Tank capacity and initial energy.
-    energy_rate : {"paper", "sampled"}
-        The storage rate the supply and the tank cover (as for the passivity projection).
-    K : pair of float
-        CBF gains.
-    backend : {"numba", "numpy"}
-        Compiled kernel or pure NumPy (same results).
-    authority : {"operator", "shared"}
-        Who flies the UAV; with shared autonomy the storage rate is taken along the
-        CBF-filtered loop (the energy the filter injects is not accounted: the tank stays
-        at or above 0, unlike the L2 law's debt).
+    barriers, dt, law, K, backend
+        As for the CBF generators.
+    **parameters : Any
+        Of :class:`~safeteleop.law.laws.PassivityTankLaw`: ``k``, ``k_v``, ``E_max``,
+        ``E0``, ``energy_rate``, ``authority``; ``k*k_v/dt`` within
+        :func:`~safeteleop.law.limits.ratio_limit`.
     """
 
-    method = Method.PASSIVITY_TANK
     _method_code = compiled.METHOD_PASSIVITY_TANK
-
-    def __init__(self, barriers: Barrier | Sequence[Barrier], dt: float, *, k: float = 1.0,
-                 k_v: float | None = None, E_max: float = 0.05, E0: float = 0.0,
-                 energy_rate: EnergyRate | str = EnergyRate.PAPER,
-                 K: Sequence[float] = DEFAULT_K, backend: Backend | str = Backend.NUMBA,
-                 authority: Authority | str = Authority.OPERATOR) -> None:
-        super().__init__(barriers, dt, K=K, k=k, k_v=k_v, E_max=E_max, E0=E0,
-                         energy_rate=energy_rate, backend=backend, authority=authority)
-
-    def _check_ratio(self) -> None:
-        validation.storage_ratio(
-            self.k, self.k_v, self.dt, passivity_ratio_limit(self.energy_rate),
-            f"the passivity projection with energy_rate={self.energy_rate.value!r}")
 
     def _project_numpy(self, F_ref: FloatArray, x2d: FloatArray, v: FloatArray,
                        E: FloatArray) -> tuple[FloatArray, FloatArray]:

@@ -18,6 +18,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from safeteleop.law import limits
 from safeteleop.law.barriers import CENTRE_TOLERANCE, SATISFIED_TOLERANCE, BarrierKind
 
 STATUS_OK = 0
@@ -29,10 +30,11 @@ STATUS_PAUSED = 4
 #: An input beyond ``MAX_INPUT`` in magnitude, or a step whose result overflowed.
 STATUS_OUT_OF_RANGE = 5
 
-#: Largest input magnitude (m, m/s, tank energy) a step computes with. Up to it every
-#: square and product of the step stays finite (1e150² = 1e300 < 1.8e308); beyond it the
-#: sample is a fault with zero force, never a NaN.
-MAX_INPUT = 1e150
+#: Largest input magnitude (m, m/s, tank energy) a step computes with
+#: (:data:`~safeteleop.law.limits.LIMITS`, "kernel input"). Up to it every square and
+#: product of the step stays finite (1e150² = 1e300 < 1.8e308); beyond it the sample is a
+#: fault with zero force, never a NaN.
+MAX_INPUT = limits.MAX_INPUT
 
 METHOD_RAW = 0
 METHOD_PASSIVITY = 1

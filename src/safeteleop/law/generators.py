@@ -19,17 +19,17 @@ keeps its tank energy, is counted in :attr:`fault_count` and logged.
 from __future__ import annotations
 
 import abc
-import enum
+import dataclasses
 import logging
 from collections.abc import Sequence
 from operator import attrgetter
-from typing import Any, ClassVar, Protocol, runtime_checkable
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from safeteleop import validation
-from safeteleop.law import compiled
+from safeteleop.law import compiled, limits
 from safeteleop.law.authority import Authority, reached_velocity
 from safeteleop.law.barriers import (
     CENTRE_TOLERANCE,
@@ -43,35 +43,14 @@ from safeteleop.law.barriers import (
 from safeteleop.law.cbf_filter import DEFAULT_K, solve_qp
 from safeteleop.law.compiled import step_one
 from safeteleop.law.l2_gain import l2_projection_unchecked
+from safeteleop.law.laws import Backend, L2Law, Law, Method, PassivityLaw, RawLaw
 from safeteleop.law.one_sample import vectors_of
-from safeteleop.law.passivity import passivity_projection_unchecked, passivity_ratio_limit
+from safeteleop.law.passivity import passivity_projection_unchecked
 from safeteleop.law.reference_force import reference_force_unchecked
-from safeteleop.law.storage import EnergyRate, default_storage_scale
+from safeteleop.law.storage import EnergyRate
 from safeteleop.validation import FloatArray, finite_rows
 
 logger = logging.getLogger(__name__)
-
-
-class Method(enum.Enum):
-    """The force-feedback laws of the paper's experiment."""
-
-    RAW = "raw"
-    PASSIVITY = "passivity"
-    L2 = "l2"
-    #: Baselines of the related work (:mod:`safeteleop.law.baselines`).
-    RISK_FIELD = "risk_field"
-    TIME_TO_COLLISION = "time_to_collision"
-    SATURATION = "saturation"
-    PASSIVITY_TANK = "passivity_tank"
-    #: No force (with shared autonomy: a plain CBF safety filter).
-    NONE = "none"
-
-
-class Backend(validation.Choice):
-    """Which implementation of the kernels a generator runs."""
-
-    NUMBA = "numba"
-    NUMPY = "numpy"
 
 
 STATUS_REASONS = {
@@ -107,46 +86,45 @@ def _guard_overflow(F: FloatArray, F_ref: FloatArray, E_next: FloatArray, E: Flo
         E_next[bad] = E[bad]
 
 
-@runtime_checkable
-class HapticGenerator(Protocol):
-    """What a control loop needs of a force-feedback law."""
+class LawGenerator:
+    """What every generator shares: the law it runs, registered for it at class creation.
 
-    method: Method
-    dt: float
+    A generator class names its law (``class L2GainGenerator(CBFGenerator, law=L2Law)``):
+    the law's :meth:`~safeteleop.law.laws.Law.create` then builds it, and the generator
+    takes that law, or the law's own keyword arguments (``k=…``, ``E_max=…``), which it
+    forwards to the law: the parameters and their defaults are the law's alone.
+    """
 
-    def step(self, p: ArrayLike, v: ArrayLike, x2d: ArrayLike,
-             paused: ArrayLike | None = None) -> FloatArray:
-        """Advance one control period and return the rendered force ``F`` (m/s²).
+    law_type: ClassVar[type[Law]]
+    method: ClassVar[Method]
 
-        Loops where ``paused`` (batch shape) are in the safe state: zero force and
-        reference force, the tank kept as it was.
-        """
-        ...
+    def __init_subclass__(cls, law: type[Law] | None = None, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if law is not None:
+            cls.law_type = law
+            cls.method = law.method
+            law.generator = cls
 
-    @property
-    def energy(self) -> FloatArray:
-        """Tank energy after the last step (zeros for methods without a tank)."""
-        ...
-
-    @property
-    def reference_force(self) -> FloatArray:
-        """``F_ref`` of the last step (m/s²)."""
-        ...
-
-    @property
-    def command(self) -> FloatArray:
-        """The velocity command the UAV flies after the last step (m/s).
-
-        The person's ``x2d``, or with shared autonomy the CBF-filtered ``x2d + dt·F_ref``.
-        """
-        ...
-
-    def reset(self) -> None:
-        """Return to the initial state (tank at ``E0``, no last step)."""
-        ...
+    @classmethod
+    def _law_of(cls, law: Law | None, parameters: dict[str, Any]) -> Law:
+        """Return ``law``, or the generator's law made of ``parameters`` (not both)."""
+        if law is None:
+            names = [spec.name for spec in dataclasses.fields(cls.law_type)]
+            unknown = sorted(set(parameters) - set(names))
+            if unknown:
+                raise TypeError(f"{cls.__name__} has no parameter(s) {unknown}; its law's "
+                                f"parameters are {names}")
+            return cls.law_type(**parameters)
+        if parameters:
+            raise TypeError(f"{cls.__name__}: give the law or its parameters, not both (got "
+                            f"{type(law).__name__} and {sorted(parameters)})")
+        if type(law) is not cls.law_type:
+            raise ValueError(f"law must be a {cls.law_type.__name__} for {cls.__name__}, got "
+                             f"{type(law).__name__}")
+        return law
 
 
-class CBFGenerator(abc.ABC):
+class CBFGenerator(LawGenerator, abc.ABC):
     """The shared machinery: CBF reference force, a projection, optional tank.
 
     Parameters
@@ -155,21 +133,22 @@ class CBFGenerator(abc.ABC):
         The obstacles.
     dt : float
         Control period, s, > 0.
+    law : Law, optional
+        The force law and its parameters (:mod:`safeteleop.law.laws`); default: the law
+        of ``parameters``.
     K : pair of float
         CBF gains ``(k0, k1)``, both > 0.
-    k, k_v, E_max, E0, energy_rate
-        The projection's parameters (as :class:`L2GainGenerator`'s; a law uses those
-        it has).
     backend : {"numba", "numpy"}
         The compiled kernel or pure NumPy, with the same results.
-    authority : {"operator", "shared"}
-        Who flies the UAV (:mod:`safeteleop.law.authority`): the person's command (the
-        paper) or the CBF-filtered one, :attr:`command`; the projections balance the
-        storage along that loop.
+    **parameters : Any
+        The law's parameters (``k``, ``k_v``, ``E_max``, ``E0``, ``energy_rate``,
+        ``authority``: those its law has), when no ``law`` is given. With
+        ``authority="shared"`` the UAV flies the CBF-filtered command (:attr:`command`)
+        and the projections balance the storage along that loop.
     """
 
-    method: Method
     _method_code: ClassVar[int]
+    law: Law = _fixed("law", "The force law and its parameters.")
     barriers: tuple[Barrier, ...] = _fixed("barriers", "The obstacles.")
     dim: int | None = _fixed("dim", "The position dimension the barriers fix (None: any).")
     dt: float = _fixed("dt", "Control period, s.")
@@ -182,12 +161,10 @@ class CBFGenerator(abc.ABC):
     backend: Backend = _fixed("backend", "Compiled kernel or pure NumPy.")
     authority: Authority = _fixed("authority", "Who flies the UAV.")
 
-    def __init__(self, barriers: Barrier | Sequence[Barrier], dt: float, *,
-                 K: Sequence[float] = DEFAULT_K, k: float = 1.0, k_v: float | None = None,
-                 E_max: float = 0.0, E0: float = 0.0,
-                 energy_rate: EnergyRate | str = EnergyRate.PAPER,
-                 backend: Backend | str = Backend.NUMBA,
-                 authority: Authority | str = Authority.OPERATOR) -> None:
+    def __init__(self, barriers: Barrier | Sequence[Barrier], dt: float,
+                 law: Law | None = None, *, K: Sequence[float] = DEFAULT_K,
+                 backend: Backend | str = Backend.NUMBA, **parameters: Any) -> None:
+        law = self._law_of(law, parameters)
         self._barriers = as_barriers(barriers)
         self._dim = barriers_dim(self.barriers)
         if self.dim is not None and self.dim < 2:
@@ -195,25 +172,23 @@ class CBFGenerator(abc.ABC):
                              f"a plane), got m = {self.dim}")
         self._dt = validation.positive("dt", dt)
         self._K = validation.gains(K)
-        self._k = validation.positive("k", k)
-        self._k_v = (default_storage_scale(self.dt, self.k) if k_v is None
-                     else validation.nonnegative("k_v", k_v))
-        self._E_max = validation.nonnegative("E_max", E_max)
-        self._E0 = validation.number("E0", E0, 0.0, maximum=self.E_max)
-        self._energy_rate = EnergyRate.parse(energy_rate)
+        self._law = law
+        self._k = law.k
+        self._k_v = law.storage_scale(self.dt)
+        self._E_max = law.E_max
+        self._E0 = law.E0
+        self._energy_rate = law.energy_rate
         self._backend = Backend.parse(backend)
-        self._authority = Authority.parse(authority)
+        self._authority = law.authority
         self._rate_code = (compiled.RATE_PAPER if self.energy_rate is EnergyRate.PAPER
                            else compiled.RATE_SAMPLED) + (
             compiled.RATE_SHARED if self.authority is Authority.SHARED else 0)
-        self._check_ratio()
+        if law.projection is not None:
+            limits.check_ratio(law.projection, self.energy_rate, self.k, self.k_v, self.dt)
         self.fault_count = 0
         self._faulted = False
         self._paused: np.ndarray | None = None
         self.reset()
-
-    def _check_ratio(self) -> None:  # noqa: B027 - a hook; the raw force has nothing to check
-        """Check ``k*k_v/dt`` for the method (nothing to check without a projection)."""
 
     def reset(self) -> None:
         """Return to the initial state: tank at ``E0``, no last step, batch shape unbound."""
@@ -465,63 +440,37 @@ class CBFGenerator(abc.ABC):
                 f"authority={self.authority.value!r})")
 
 
-class RawCBFGenerator(CBFGenerator):
+class RawCBFGenerator(CBFGenerator, law=RawLaw):
     """``F = F_ref``: the CBF reference force rendered as is (no stability guarantee).
 
     Parameters
     ----------
-    barriers, dt, K, backend
+    barriers, dt, law, K, backend
         As for every :class:`CBFGenerator`.
-
+    **parameters : Any
+        Of :class:`~safeteleop.law.laws.RawLaw` (``authority``).
     """
 
-    method = Method.RAW
     _method_code = compiled.METHOD_RAW
-
-    def __init__(self, barriers: Barrier | Sequence[Barrier], dt: float, *,
-                 K: Sequence[float] = DEFAULT_K, backend: Backend | str = Backend.NUMBA,
-                 authority: Authority | str = Authority.OPERATOR) -> None:
-        super().__init__(barriers, dt, K=K, backend=backend, authority=authority)
 
     def _project_numpy(self, F_ref: FloatArray, x2d: FloatArray, v: FloatArray,
                        E: FloatArray) -> tuple[FloatArray, FloatArray]:
         return F_ref.copy(), E.copy()
 
 
-class PassivityGenerator(CBFGenerator):
+class PassivityGenerator(CBFGenerator, law=PassivityLaw):
     """The passivity projection of ``F_ref`` (paper §III-C), the baseline.
 
     Parameters
     ----------
-    barriers, dt, K, backend
+    barriers, dt, law, K, backend
         As for every :class:`CBFGenerator`.
-    k : float
-        Passivity gain, > 0.
-    k_v : float, optional
-        Storage scale, >= 0; default ``dt/(2k)``; ``k*k_v/dt`` must be in ``[0, 1]``
-        (``[0, 1/2]`` with the sampled rate).
-    energy_rate : {"paper", "sampled"}
-        The storage rate the supply covers: the paper's ``V̇`` or the sampled loop's
-        exact ``ΔV/dt``, with which strict output passivity holds exactly over every
-        prefix of the deadbeat loop.
-
+    **parameters : Any
+        Of :class:`~safeteleop.law.laws.PassivityLaw`: ``k``, ``k_v``, ``energy_rate``,
+        ``authority``; ``k*k_v/dt`` within :func:`~safeteleop.law.limits.ratio_limit`.
     """
 
-    method = Method.PASSIVITY
     _method_code = compiled.METHOD_PASSIVITY
-
-    def __init__(self, barriers: Barrier | Sequence[Barrier], dt: float, *,
-                 K: Sequence[float] = DEFAULT_K, k: float = 1.0, k_v: float | None = None,
-                 energy_rate: EnergyRate | str = EnergyRate.PAPER,
-                 backend: Backend | str = Backend.NUMBA,
-                 authority: Authority | str = Authority.OPERATOR) -> None:
-        super().__init__(barriers, dt, K=K, k=k, k_v=k_v, energy_rate=energy_rate,
-                         backend=backend, authority=authority)
-
-    def _check_ratio(self) -> None:
-        validation.storage_ratio(
-            self.k, self.k_v, self.dt, passivity_ratio_limit(self.energy_rate),
-            f"the passivity projection with energy_rate={self.energy_rate.value!r}")
 
     def _project_numpy(self, F_ref: FloatArray, x2d: FloatArray, v: FloatArray,
                        E: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -529,47 +478,25 @@ class PassivityGenerator(CBFGenerator):
                                               self.energy_rate, self.authority), E.copy()
 
 
-class L2GainGenerator(CBFGenerator):
+class L2GainGenerator(CBFGenerator, law=L2Law):
     """The finite-L2-gain projection with an energy tank (paper §III-D, corrected).
+
+    ``L2GainGenerator(barriers, dt, k=…, E_max=…)`` and
+    ``L2Law(k=…, E_max=…).create(barriers, dt)`` build the same generator.
 
     Parameters
     ----------
-    barriers, dt, K, backend
+    barriers, dt, law, K, backend
         As for every :class:`CBFGenerator`.
-    k : float
-        Gain parameter, > 0: the L2 gain from ``x2d`` to ``F`` is at most ``1/k``.
-    k_v : float, optional
-        Storage scale, >= 0; default ``dt/(2k)`` (the paper's choice).
-    E_max : float
-        Tank capacity, >= 0; 0 disables the tank.
-    E0 : float
-        Initial tank energy, >= 0.
-    energy_rate : {"paper", "sampled"}
-        The storage rate balanced by the tank (:mod:`safeteleop.law.storage`).
-    authority : {"operator", "shared"}
-        Who flies the UAV (:mod:`safeteleop.law.authority`); with shared autonomy the
-        tank carries a debt where the ball is empty (docs/theory/shared_autonomy.md).
-
+    **parameters : Any
+        Of :class:`~safeteleop.law.laws.L2Law`: ``k`` (the L2 gain from ``x2d`` to ``F``
+        is at most ``1/k``), ``k_v``, ``E_max`` (0 disables the tank), ``E0``,
+        ``energy_rate`` (:mod:`safeteleop.law.storage`) and ``authority``
+        (:mod:`safeteleop.law.authority`; with shared autonomy the tank carries a debt
+        where the ball is empty, docs/theory/shared_autonomy.md).
     """
 
-    method = Method.L2
-
     _method_code = compiled.METHOD_L2
-
-    def __init__(self, barriers: Barrier | Sequence[Barrier], dt: float, *,
-                 K: Sequence[float] = DEFAULT_K, k: float = 1.0, k_v: float | None = None,
-                 E_max: float = 0.0, E0: float = 0.0,
-                 energy_rate: EnergyRate | str = EnergyRate.PAPER,
-                 backend: Backend | str = Backend.NUMBA,
-                 authority: Authority | str = Authority.OPERATOR) -> None:
-        super().__init__(barriers, dt, K=K, k=k, k_v=k_v, E_max=E_max, E0=E0,
-                         energy_rate=energy_rate, backend=backend, authority=authority)
-
-    def _check_ratio(self) -> None:
-        upper = 2.0 if self.energy_rate is EnergyRate.PAPER else 1.0
-        validation.storage_ratio(
-            self.k, self.k_v, self.dt, upper,
-            f"the L2 projection with energy_rate={self.energy_rate.value!r}")
 
     def _project_numpy(self, F_ref: FloatArray, x2d: FloatArray, v: FloatArray,
                        E: FloatArray) -> tuple[FloatArray, FloatArray]:

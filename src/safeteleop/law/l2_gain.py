@@ -38,7 +38,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from safeteleop import validation
-from safeteleop.law import compiled, one_sample
+from safeteleop.law import compiled, limits, one_sample
 from safeteleop.law.authority import Authority, reached_velocity
 from safeteleop.law.storage import EnergyRate, storage_rate
 from safeteleop.validation import FloatArray
@@ -252,8 +252,6 @@ def l2_projection(F_ref: ArrayLike, x2d: ArrayLike, v: ArrayLike, E: ArrayLike,
     # With shared autonomy the tank can hold a debt (a negative energy).
     energy = validation.scalars("E", E, minimum=0.0 if who is Authority.OPERATOR else None)
     capacity = validation.scalars("E_max", E_max, minimum=0.0)
-    upper = 2.0 if rate is EnergyRate.PAPER else 1.0
-    validation.storage_ratio(gain, scale, period, upper,
-                             f"the L2 projection with energy_rate={rate.value!r}")
+    limits.check_ratio("l2", rate, gain, scale, period)
     return l2_projection_unchecked(force, command, velocity, energy, gain, scale, period,
                                    capacity, rate, who)

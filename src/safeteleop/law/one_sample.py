@@ -22,7 +22,7 @@ from typing import cast
 
 import numpy as np
 
-from safeteleop.law import compiled
+from safeteleop.law import compiled, limits
 from safeteleop.law.authority import Authority
 from safeteleop.law.barriers import Barrier, HalfSpace, Sphere, VerticalCylinder
 from safeteleop.law.storage import EnergyRate
@@ -36,9 +36,12 @@ _RATES = {"paper": compiled.RATE_PAPER, "sampled": compiled.RATE_SAMPLED,
           EnergyRate.PAPER: compiled.RATE_PAPER, EnergyRate.SAMPLED: compiled.RATE_SAMPLED}
 _SHARED = {"operator": 0, Authority.OPERATOR: 0, "shared": compiled.RATE_SHARED,
            Authority.SHARED: compiled.RATE_SHARED}
-#: The projections' largest ``k k_v / dt`` per rate: L2 and passivity.
-_L2_RATIO = {compiled.RATE_PAPER: 2.0, compiled.RATE_SAMPLED: 1.0}
-_PASSIVITY_RATIO = {compiled.RATE_PAPER: 1.0, compiled.RATE_SAMPLED: 0.5}
+#: The largest ``k k_v / dt`` by (method, rate code), rounding allowed (the limits' table).
+_RATIO = {(method, code): limits.ratio_limit(projection, rate) * (1.0 + limits.ROUNDING)
+          for method, projection in ((compiled.METHOD_L2, "l2"),
+                                     (compiled.METHOD_PASSIVITY, "passivity"))
+          for code, rate in ((compiled.RATE_PAPER, EnergyRate.PAPER),
+                             (compiled.RATE_SAMPLED, EnergyRate.SAMPLED))}
 #: Packed obstacles by (m, ids); each entry keeps its barriers, so no id is reused.
 _PACKED: dict[tuple[int, ...], tuple[tuple[Barrier, ...], np.ndarray, FloatArray,
                                      FloatArray]] = {}
@@ -131,9 +134,8 @@ def projection(method: int, F_ref: object, x2d: object, v: object, E: object, k:
     if not (k > 0.0 and k_v >= 0.0 and dt > 0.0 and E >= 0.0  # type: ignore[operator]
             and E_max >= 0.0):  # type: ignore[operator]
         return None
-    upper = (_L2_RATIO if method == compiled.METHOD_L2 else _PASSIVITY_RATIO)[rate]
     ratio = k * k_v / dt  # type: ignore[operator]
-    if not 0.0 <= ratio <= upper * (1.0 + 1e-12):
+    if not 0.0 <= ratio <= _RATIO[(method, rate)]:
         return None
     F, E_next, finite = compiled.project_one(F_ref, x2d, v, float(E), method,  # type: ignore
                                              float(k), float(k_v), float(dt),  # type: ignore

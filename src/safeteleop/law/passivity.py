@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from safeteleop import validation
-from safeteleop.law import compiled, one_sample
+from safeteleop.law import compiled, limits, one_sample
 from safeteleop.law.authority import Authority, reached_velocity
 from safeteleop.law.storage import EnergyRate, storage_rate
 from safeteleop.validation import FloatArray
@@ -151,16 +151,6 @@ def passivity_projection(F_ref: ArrayLike, x2d: ArrayLike, v: ArrayLike, k: Arra
     who = Authority.parse(authority)
     force, command, velocity, gain, scale, period = validation.projection_inputs(
         F_ref, x2d, v, k, k_v, dt)
-    validation.storage_ratio(gain, scale, period, passivity_ratio_limit(rate),
-                             f"the passivity projection with energy_rate={rate.value!r}")
+    limits.check_ratio("passivity", rate, gain, scale, period)
     return passivity_projection_unchecked(force, command, velocity, gain, scale, period, rate,
                                           who)
-
-
-def passivity_ratio_limit(energy_rate: EnergyRate) -> float:
-    """Return the largest ``k·k_v/dt`` for which the passivity ball is never empty.
-
-    1 with the paper's rate, 1/2 with the sampled one (the paper's ``k_v = dt/(2k)``
-    sits exactly there).
-    """
-    return 1.0 if energy_rate is EnergyRate.PAPER else 0.5

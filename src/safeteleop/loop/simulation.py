@@ -31,7 +31,7 @@ from numpy.typing import ArrayLike
 from safeteleop import validation
 from safeteleop.law.barriers import Barrier
 from safeteleop.law.cbf_filter import DEFAULT_K
-from safeteleop.law.generators import HapticGenerator
+from safeteleop.law.laws import HapticGenerator
 from safeteleop.law.registry import Law
 from safeteleop.loop.channel import ChannelModel
 from safeteleop.loop.device import DeviceProfile

@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from safeteleop.law.barriers import Barrier, barrier_values
-from safeteleop.law.generators import HapticGenerator
+from safeteleop.law.laws import HapticGenerator
 from safeteleop.law.reference_force import reference_acceleration
 from safeteleop.loop.channel import LINKS, Channel, ChannelModel
 from safeteleop.loop.device import DeviceProfile, ForceOutput, InputGuard
@@ -42,7 +42,7 @@ def law_or_safe_state(generator: HapticGenerator, enabled: ArrayLike, p: FloatAr
     """Return ``(F, F_ref, x2d, command)``: the law where ``enabled``, the safe state elsewhere.
 
     The command sent is the generator's (:attr:`HapticGenerator.command
-    <safeteleop.law.generators.HapticGenerator.command>`): the person's ``x2d``, or with
+    <safeteleop.law.laws.HapticGenerator.command>`): the person's ``x2d``, or with
     shared autonomy the CBF-filtered one. In the safe state the command and both forces
     are zero and the law is paused: its tank keeps its energy. Batch-first: ``enabled``
     has the batch shape of ``p``.

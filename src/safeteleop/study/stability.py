@@ -226,8 +226,8 @@ def linear_critical_number(scenario: Scenario | None = None, points: int = 20_00
 def main(argv: list[str] | None = None) -> None:
     """Print the paper's hand's critical numbers for L2 laws (``--k``, both rates)."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--k", type=float, nargs="+", default=[1.0],
-                        help="gain parameters of the L2 laws (default 1)")
+    parser.add_argument("--k", type=float, nargs="+", default=[L2Law().k],
+                        help=f"gain parameters of the L2 laws (default {L2Law().k:g})")
     parser.add_argument("--size", type=int, default=2000, help="operators per law")
     parser.add_argument("--authority", choices=[a.value for a in Authority],
                         default=Authority.OPERATOR.value,
