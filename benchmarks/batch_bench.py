@@ -64,10 +64,13 @@ def least_physics(steps, ticks, h, dt, gain, P, V, D, Ddot, plan, stiffness, phi
         u = np.empty(size)
         d = np.empty(size)
         rate = np.empty(size)
-        f00, f01, f10, f11 = phi[start:start + size, 0, 0].copy(), phi[
-            start:start + size, 0, 1].copy(), phi[start:start + size, 1, 0].copy(), phi[
-            start:start + size, 1, 1].copy()
-        g0, g1 = gamma[start:start + size, 0].copy(), gamma[start:start + size, 1].copy()
+        f00, f01, f10, f11 = (
+            phi[start : start + size, 0, 0].copy(),
+            phi[start : start + size, 0, 1].copy(),
+            phi[start : start + size, 1, 0].copy(),
+            phi[start : start + size, 1, 1].copy(),
+        )
+        g0, g1 = gamma[start : start + size, 0].copy(), gamma[start : start + size, 1].copy()
         drive = np.empty(size)
         for a in range(m):
             for i in range(size):
@@ -97,8 +100,7 @@ def fly_batch(size: int, duration: float) -> float:
     """Fly the benchmark's batch of ``size`` loops once (after a warm-up); wall time, s."""
     scenario = load_scenario()
     law = scenario.condition("L2 k=1 E_max=0.05").law
-    run = dict(dt=scenario.dt, K=scenario.K, start_position=scenario.start_position,
-               gains=False)
+    run = dict(dt=scenario.dt, K=scenario.K, start_position=scenario.start_position, gains=False)
     for warm in (4, 10_000):  # compile the serial and the parallel kernels first
         small = sample_population(warm, 0, device=scenario.device, duration=duration)
         simulate_batch(law, scenario.barriers, small, scenario.device, 0.5, **run)
@@ -113,31 +115,38 @@ def fly_least_physics(size: int, duration: float) -> float:
     scenario = load_scenario()
     device = scenario.device
     population = sample_population(size, 1, device=device, duration=duration)
-    phi, gamma = hand_transitions(population.mass_kg, population.damping_ns_per_m,
-                                  population.stiffness_n_per_m, device.servo_period)
+    phi, gamma = hand_transitions(
+        population.mass_kg,
+        population.damping_ns_per_m,
+        population.stiffness_n_per_m,
+        device.servo_period,
+    )
     ticks = device.ticks_per(scenario.dt)
     steps = round(duration / scenario.dt)
     m = population.dim
 
     def state() -> list[np.ndarray]:
-        return [np.tile(np.asarray(scenario.start_position, dtype=float), (size, 1)),
-                np.zeros((size, m)), population.plan_displacement_m[:, 0, :].copy(),
-                np.zeros((size, m))]
+        return [
+            np.tile(np.asarray(scenario.start_position, dtype=float), (size, 1)),
+            np.zeros((size, m)),
+            population.plan_displacement_m[:, 0, :].copy(),
+            np.zeros((size, m)),
+        ]
 
     plan = np.ascontiguousarray(population.plan_displacement_m[:, -1, :])
     args = (device.servo_period, scenario.dt, float(device.velocity_gain))
     least_physics(1, ticks, *args, *state(), plan, population.stiffness_n_per_m, phi, gamma)
     arrays = state()
     start = time.perf_counter()
-    least_physics(steps, ticks, *args, *arrays, plan, population.stiffness_n_per_m, phi,
-                  gamma)
+    least_physics(steps, ticks, *args, *arrays, plan, population.stiffness_n_per_m, phi, gamma)
     return time.perf_counter() - start
 
 
 def exported(revision: str, into: Path) -> Path:
     """Export ``revision``'s ``src`` into ``into`` with ``git archive``; its ``src`` folder."""
-    archive = subprocess.run(["git", "-C", str(REPO), "archive", revision, "src"],
-                             check=True, capture_output=True).stdout
+    archive = subprocess.run(
+        ["git", "-C", str(REPO), "archive", revision, "src"], check=True, capture_output=True
+    ).stdout
     with tarfile.open(fileobj=BytesIO(archive)) as tar:
         tar.extractall(into, filter="data")
     return into / "src"
@@ -147,8 +156,9 @@ def in_child(source: Path, size: int, duration: float) -> float:
     """:func:`fly_batch` in a fresh Python whose ``safeteleop`` is the one in ``source``."""
     env = {**os.environ, "PYTHONPATH": str(source)}
     command = [sys.executable, __file__, "--child", str(size), "--duration", str(duration)]
-    out = subprocess.run(command, env=env, check=True, capture_output=True, text=True,
-                         cwd=source.parent).stdout
+    out = subprocess.run(
+        command, env=env, check=True, capture_output=True, text=True, cwd=source.parent
+    ).stdout
     report = json.loads(out.splitlines()[-1])
     if not Path(report["source"]).is_relative_to(source):
         raise RuntimeError(f"the child flew {report['source']}, not the code in {source}")
@@ -164,78 +174,115 @@ def side_by_side(revision: str, size: int, duration: float, rounds: int) -> dict
         for _ in range(rounds):
             ours.append(in_child(REPO / "src", size, duration))
             theirs.append(in_child(baseline, size, duration))
-    return {"revision": revision, "N": size, "rounds": rounds, "wall_s": ours,
-            "baseline_wall_s": theirs,
-            "speed_up": statistics.median(theirs) / statistics.median(ours)}
+    return {
+        "revision": revision,
+        "N": size,
+        "rounds": rounds,
+        "wall_s": ours,
+        "baseline_wall_s": theirs,
+        "speed_up": statistics.median(theirs) / statistics.median(ours),
+    }
 
 
 def main() -> None:
     parser = arguments(__doc__)
     parser.add_argument("--sizes", type=int, nargs="+", default=[10_000, 100_000, 1_000_000])
     parser.add_argument("--duration", type=float, default=5.0)
-    parser.add_argument("--baseline", metavar="REV",
-                        help="a git revision to fly side by side at N = 100,000")
-    parser.add_argument("--rounds", type=int, default=3,
-                        help="alternating runs of each side (default 3)")
+    parser.add_argument(
+        "--baseline", metavar="REV", help="a git revision to fly side by side at N = 100,000"
+    )
+    parser.add_argument(
+        "--rounds", type=int, default=3, help="alternating runs of each side (default 3)"
+    )
     parser.add_argument("--child", type=int, metavar="N", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
         import safeteleop
 
-        print(json.dumps({"wall_s": fly_batch(args.child, args.duration),
-                          "source": safeteleop.__file__}))
+        print(
+            json.dumps(
+                {"wall_s": fly_batch(args.child, args.duration), "source": safeteleop.__file__}
+            )
+        )
         return
     scenario = load_scenario()
     law = scenario.condition("L2 k=1 E_max=0.05").law
     small = sample_population(4, 0, device=scenario.device, duration=args.duration)
     device = dataclasses.replace(scenario.device, force_scale=float(small.force_scale[0]))
-    simulate(law, scenario.barriers, DoubleIntegrator(2),  # warm-up (JIT)
-             SimulatedOperator(small.model(0), small.plan(0), device), device, 1.0,
-             dt=scenario.dt, K=scenario.K, start_position=scenario.start_position)
+    simulate(
+        law,
+        scenario.barriers,
+        DoubleIntegrator(2),  # warm-up (JIT)
+        SimulatedOperator(small.model(0), small.plan(0), device),
+        device,
+        1.0,
+        dt=scenario.dt,
+        K=scenario.K,
+        start_position=scenario.start_position,
+    )
     start = time.perf_counter()
     loops = 5
     for _ in range(loops):
-        simulate(law, scenario.barriers, DoubleIntegrator(2),
-                 SimulatedOperator(small.model(0), small.plan(0), device), device,
-                 args.duration, dt=scenario.dt, K=scenario.K,
-                 start_position=scenario.start_position)
+        simulate(
+            law,
+            scenario.barriers,
+            DoubleIntegrator(2),
+            SimulatedOperator(small.model(0), small.plan(0), device),
+            device,
+            args.duration,
+            dt=scenario.dt,
+            K=scenario.K,
+            start_position=scenario.start_position,
+        )
     steps = round(args.duration / scenario.dt)
     single = loops * steps / (time.perf_counter() - start)
     results: dict = {"per-scenario loop (simulate)": {"N": 1, "steps_per_s": single}}
     for size in args.sizes:
         elapsed = fly_batch(size, args.duration)
-        results[f"batch N={size:,}"] = {"N": size, "wall_s": elapsed,
-                                        "steps_per_s": size * steps / elapsed}
+        results[f"batch N={size:,}"] = {
+            "N": size,
+            "wall_s": elapsed,
+            "steps_per_s": size * steps / elapsed,
+        }
     yardstick = 100_000
     elapsed = fly_least_physics(yardstick, args.duration)
     results["least physics (hand, device map, integrator) N=100,000"] = {
-        "N": yardstick, "wall_s": elapsed, "steps_per_s": yardstick * steps / elapsed}
+        "N": yardstick,
+        "wall_s": elapsed,
+        "steps_per_s": yardstick * steps / elapsed,
+    }
     batch = results.get(f"batch N={yardstick:,}")
-    lines = [f"| {name} | {row['N']:,} | {row['steps_per_s'] / 1e6:.3g} M | "
-             f"{row['steps_per_s'] * 50 / 1e6:.3g} M | {row['steps_per_s'] / single:,.0f}× |"
-             for name, row in results.items()]
+    lines = [
+        f"| {name} | {row['N']:,} | {row['steps_per_s'] / 1e6:.3g} M | "
+        f"{row['steps_per_s'] * 50 / 1e6:.3g} M | {row['steps_per_s'] / single:,.0f}× |"
+        for name, row in results.items()
+    ]
     notes = []
     if batch:
-        share = batch["steps_per_s"] / results[
-            "least physics (hand, device map, integrator) N=100,000"]["steps_per_s"]
-        notes.append(f"The batch at N = 100,000 runs at {share:.0%} of the least-physics "
-                     f"kernel's rate.")
+        share = (
+            batch["steps_per_s"]
+            / results["least physics (hand, device map, integrator) N=100,000"]["steps_per_s"]
+        )
+        notes.append(
+            f"The batch at N = 100,000 runs at {share:.0%} of the least-physics kernel's rate."
+        )
     if args.baseline:
         compared = side_by_side(args.baseline, yardstick, args.duration, args.rounds)
         results["side by side"] = compared
-        ours, theirs = (statistics.median(compared[key]) for key in ("wall_s",
-                                                                     "baseline_wall_s"))
+        ours, theirs = (statistics.median(compared[key]) for key in ("wall_s", "baseline_wall_s"))
         notes.append(
             f"Side by side with `{args.baseline}` ({args.rounds} alternating fresh processes "
             f"each, N = 100,000, median): {yardstick * steps / theirs / 1e6:.3g} M → "
             f"{yardstick * steps / ours / 1e6:.3g} M closed-loop steps/s, "
-            f"{compared['speed_up']:.2f}× faster.")
+            f"{compared['speed_up']:.2f}× faster."
+        )
     table = markdown(
         f"Closed-loop steps (one control period of one loop, 50 servo ticks) per second, "
         f"{args.duration:g} s flights:",
-        ("simulator", "N", "closed-loop steps/s", "servo ticks/s", "speed-up"), lines)
-    write(args.out, "batch", results, table + ("\n" + "\n\n".join(notes) + "\n"
-                                               if notes else ""))
+        ("simulator", "N", "closed-loop steps/s", "servo ticks/s", "speed-up"),
+        lines,
+    )
+    write(args.out, "batch", results, table + ("\n" + "\n\n".join(notes) + "\n" if notes else ""))
 
 
 if __name__ == "__main__":

@@ -39,8 +39,9 @@ def sphere_field():
 
 
 def field_states(rng, n):
-    P = np.column_stack([rng.uniform(0, 18, n), rng.uniform(-0.6, 0.6, n),
-                         rng.uniform(-0.3, 0.5, n)])
+    P = np.column_stack(
+        [rng.uniform(0, 18, n), rng.uniform(-0.6, 0.6, n), rng.uniform(-0.3, 0.5, n)]
+    )
     V = np.column_stack([rng.uniform(0.5, 2.0, n), rng.normal(0, 0.8, n), rng.normal(0, 0.3, n)])
     X = V + rng.normal(0, 0.5, (n, 3))
     return P, V, X
@@ -81,8 +82,12 @@ def cvxpy_step_factory(m, barriers):
     def step(p, v, x2d, E):
         rows = [bar.gradient(p) for bar in barriers]
         A.value = np.array(rows)
-        b.value = np.array([-(bar.curvature(p, v) + K0 * bar.value(p) + K1 * g @ v)
-                            for bar, g in zip(barriers, rows, strict=True)])
+        b.value = np.array(
+            [
+                -(bar.curvature(p, v) + K0 * bar.value(p) + K1 * g @ v)
+                for bar, g in zip(barriers, rows, strict=True)
+            ]
+        )
         u_ref.value = (x2d - v) / DT
         cbf.solve(solver="CLARABEL")
         F_ref.value = u.value - u_ref.value
@@ -112,8 +117,12 @@ def latencies_us(call, states, repeats):
 
 
 def summary(times):
-    return {"p50_us": float(np.percentile(times, 50)), "p99_us": float(np.percentile(times, 99)),
-            "mean_us": float(np.mean(times)), "calls": int(times.size)}
+    return {
+        "p50_us": float(np.percentile(times, 50)),
+        "p99_us": float(np.percentile(times, 99)),
+        "mean_us": float(np.mean(times)),
+        "calls": int(times.size),
+    }
 
 
 def throughput(call, states, repeats=7):
@@ -130,8 +139,11 @@ def throughput(call, states, repeats=7):
 def run(repeats: int, batch: int) -> dict:
     rng = np.random.default_rng(0)
     wall = stp.HalfSpace((0.0, -1.0), 4.0)
-    results: dict = {"machine": platform.processor() or platform.machine(),
-                     "python": platform.python_version(), "numpy": np.__version__}
+    results: dict = {
+        "machine": platform.processor() or platform.machine(),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+    }
 
     states = wall_states(rng, 1000)
     generator = stp.L2GainGenerator(wall, DT, k=K_L2, E_max=E_MAX)
@@ -145,8 +157,7 @@ def run(repeats: int, batch: int) -> dict:
 
     def public(p, v, x2d):  # the public functions on one sample, arguments checked
         F_ref = stp.reference_force(p, v, x2d, wall, DT, (K0, K1))
-        _, public_tank[0] = stp.l2_projection(F_ref, x2d, v, public_tank[0], K_L2, K_V, DT,
-                                              E_MAX)
+        _, public_tank[0] = stp.l2_projection(F_ref, x2d, v, public_tank[0], K_L2, K_V, DT, E_MAX)
 
     cvx = cvxpy_step_factory(2, [wall])
     cvx_tank = [0.0]
@@ -156,11 +167,13 @@ def run(repeats: int, batch: int) -> dict:
 
     one_wall = {
         "safeteleop (numba)": summary(latencies_us(generator.step, states, repeats)),
-        "safeteleop (numpy backend)": summary(latencies_us(numpy_generator.step, states,
-                                                           repeats // 4)),
+        "safeteleop (numpy backend)": summary(
+            latencies_us(numpy_generator.step, states, repeats // 4)
+        ),
         "plain NumPy": summary(latencies_us(plain, states, repeats)),
         "public functions (reference_force + l2_projection)": summary(
-            latencies_us(public, states, repeats // 4)),
+            latencies_us(public, states, repeats // 4)
+        ),
         "CVXPY (Clarabel)": summary(latencies_us(cvxpy_call, states, max(200, repeats // 100))),
     }
     results["one_wall"] = one_wall
@@ -182,8 +195,9 @@ def run(repeats: int, batch: int) -> dict:
 
     results["ten_spheres"] = {
         "safeteleop (numba)": summary(latencies_us(field_generator.step, field, repeats)),
-        "CVXPY (Clarabel)": summary(latencies_us(cvxpy_field_call, field,
-                                                 max(200, repeats // 100))),
+        "CVXPY (Clarabel)": summary(
+            latencies_us(cvxpy_field_call, field, max(200, repeats // 100))
+        ),
         "states with >= 2 violated rows at u_ref": float(needs_qp.mean()),
     }
 
@@ -207,24 +221,36 @@ def run(repeats: int, batch: int) -> dict:
 
 
 def markdown(results: dict) -> str:
-    lines = ["| case | implementation | p50 (µs) | p99 (µs) | vs safeteleop p50 |",
-             "|---|---|---:|---:|---:|"]
+    lines = [
+        "| case | implementation | p50 (µs) | p99 (µs) | vs safeteleop p50 |",
+        "|---|---|---:|---:|---:|",
+    ]
     for case in ("one_wall", "ten_spheres"):
         rows = {k: v for k, v in results[case].items() if isinstance(v, dict)}
         ours = rows["safeteleop (numba)"]["p50_us"]
         for name, row in rows.items():
-            lines.append(f"| {case.replace('_', ' ')} | {name} | {row['p50_us']:.1f} | "
-                         f"{row['p99_us']:.1f} | {row['p50_us'] / ours:.1f}× |")
+            lines.append(
+                f"| {case.replace('_', ' ')} | {name} | {row['p50_us']:.1f} | "
+                f"{row['p99_us']:.1f} | {row['p50_us'] / ours:.1f}× |"
+            )
     batch = results["batch"]
-    lines += ["", f"Batch of N = {batch['N']:,} samples (one wall):", "",
-              "| implementation | samples/s |", "|---|---:|"]
+    lines += [
+        "",
+        f"Batch of N = {batch['N']:,} samples (one wall):",
+        "",
+        "| implementation | samples/s |",
+        "|---|---:|",
+    ]
     for name, value in batch.items():
         if name != "N":
             lines.append(f"| {name.removesuffix(' samples/s')} | {value / 1e6:.1f} M |")
     share = results["ten_spheres"]["states with >= 2 violated rows at u_ref"]
-    lines += ["", f"Ten spheres: {share:.0%} of the sampled states have two or more violated "
-              "rows at u_ref (the QP-solver path is taken when no single projection is "
-              "feasible)."]
+    lines += [
+        "",
+        f"Ten spheres: {share:.0%} of the sampled states have two or more violated "
+        "rows at u_ref (the QP-solver path is taken when no single projection is "
+        "feasible).",
+    ]
     return "\n".join(lines) + "\n"
 
 

@@ -57,8 +57,10 @@ def clients_process(url: str, count: int, ready: Any, stop: Any) -> None:
     what serving them costs. ``ready`` is set once every client is served or refused."""
     done = threading.Event()
     settled = threading.Semaphore(0)
-    threads = [threading.Thread(target=reader, args=(url, done, settled), daemon=True)
-               for _ in range(count)]
+    threads = [
+        threading.Thread(target=reader, args=(url, done, settled), daemon=True)
+        for _ in range(count)
+    ]
     for thread in threads:
         thread.start()
     for _ in range(count):
@@ -79,18 +81,33 @@ def chromium(url: str, folder: Path) -> Any:
 
     options = webdriver.ChromeOptions()
     options.binary_location = shutil.which("chromium") or shutil.which("chromium-browser")
-    for flag in ("--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
-                 "--disable-background-networking", "--disable-component-update",
-                 "--disable-sync", "--enable-unsafe-swiftshader", "--window-size=1400,900",
-                 f"--user-data-dir={folder / 'chromium'}"):
+    for flag in (
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--no-first-run",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        "--enable-unsafe-swiftshader",
+        "--window-size=1400,900",
+        f"--user-data-dir={folder / 'chromium'}",
+    ):
         options.add_argument(flag)
     driver = webdriver.Chrome(service=Service(shutil.which("chromedriver")), options=options)
     driver.get(url)
     return driver
 
 
-def fly(scenario, plant: str, log: Path, seconds: float, clients: int | None = None,
-        browser: str | None = None, fpv: bool = True) -> dict:
+def fly(
+    scenario,
+    plant: str,
+    log: Path,
+    seconds: float,
+    clients: int | None = None,
+    browser: str | None = None,
+    fpv: bool = True,
+) -> dict:
     """Run one session.
 
     With ``clients`` (not None) serve the flight bar from the page's process and connect
@@ -104,8 +121,11 @@ def fly(scenario, plant: str, log: Path, seconds: float, clients: int | None = N
         session.run(duration=seconds)
         return {**session.stats.summary(), "priority": session.priority}
     if browser is not None:
-        page = (PageProcess(session, fpv=fpv) if browser == "own process"
-                else LivePage(session, fpv=fpv))
+        page = (
+            PageProcess(session, fpv=fpv)
+            if browser == "own process"
+            else LivePage(session, fpv=fpv)
+        )
         driver = chromium(page.url, log.parent)
         time.sleep(5.0)  # the page loaded, its 3D view drawing
         frames = getattr(page, "frames", 0)
@@ -123,11 +143,10 @@ def fly(scenario, plant: str, log: Path, seconds: float, clients: int | None = N
     url = f"ws://127.0.0.1:{page.port}/{page.token}/ws"
     context = multiprocessing.get_context("spawn")
     ready, stop = context.Event(), context.Event()
-    others = context.Process(target=clients_process, args=(url, clients, ready, stop),
-                             daemon=True)
+    others = context.Process(target=clients_process, args=(url, clients, ready, stop), daemon=True)
     others.start()
     ready.wait(timeout=60)  # every client served or refused before the loop starts
-    time.sleep(1.0)         # and the refused ones' server threads gone
+    time.sleep(1.0)  # and the refused ones' server threads gone
     try:
         session.run(duration=seconds)
     finally:
@@ -140,8 +159,12 @@ def fly(scenario, plant: str, log: Path, seconds: float, clients: int | None = N
 def main() -> None:
     parser = arguments(__doc__)
     parser.add_argument("--seconds", type=float, default=10.0)
-    parser.add_argument("--repeats", type=int, default=5,
-                        help="runs of each page case, interleaved (the machine is noisy)")
+    parser.add_argument(
+        "--repeats",
+        type=int,
+        default=5,
+        help="runs of each page case, interleaved (the machine is noisy)",
+    )
     args = parser.parse_args()
     scenario = load_scenario()
     results: dict[str, Any] = {}
@@ -155,13 +178,16 @@ def main() -> None:
         chromium_cases = {
             "point, page in Chromium, served own process": ("point", "own process", True),
             "mujoco, page in Chromium, served own process": ("mujoco", "own process", True),
-            "mujoco, page in Chromium, served own process, no FPV": ("mujoco", "own process",
-                                                                     False),
+            "mujoco, page in Chromium, served own process, no FPV": (
+                "mujoco",
+                "own process",
+                False,
+            ),
             "point, page in Chromium, served in process": ("point", "in process", True),
             "mujoco, page in Chromium, served in process": ("mujoco", "in process", True),
         }
         runs: dict[int, list[dict]] = {count: [] for count in CLIENTS}
-        for _ in range(args.repeats):            # interleaved: drift hits every case alike
+        for _ in range(args.repeats):  # interleaved: drift hits every case alike
             for count in CLIENTS:
                 runs[count].append(fly(scenario, "point", log, args.seconds, count))
         base = pooled(runs[0])
@@ -172,22 +198,44 @@ def main() -> None:
             results[f"point, page, {count} clients"] = row
         for case, (plant, where, fpv) in chromium_cases.items():
             results[case] = fly(scenario, plant, log, args.seconds, browser=where, fpv=fpv)
-    frames = [f"{case}: first-person frames at {row['fpv_hz']:.1f} Hz (the page's rate: "
-              "every fifth view update)" for case, row in results.items() if "fpv_hz" in row]
-    write(args.out, "live", results, markdown(
-        f"Live loop at 1 kHz, simulated operator; plants and Chromium cases {args.seconds:g} s "
-        f"each, client cases {args.repeats} × {args.seconds:g} s interleaved (p99 and the "
-        "missed deadlines of the median run, and all runs' missed deadlines together; "
-        "ratios against 0 clients, missed as (n+1)/(n0+1) of the median runs); the loop "
-        f"thread ran at {results['point']['priority']}:",
-        ("case", "period p50 (µs)", "p99 (µs)", "max (µs)", "missed, median run",
-         "missed, all runs", "clients refused", "p99 / 0 clients", "missed / 0 clients"),
-        (f"| {case} | {row['p50_us']:.0f} | {row['p99_us']:.0f} | {row['max_us']:.0f} | "
-         f"{row.get('missed_median', row['missed']):.0f} | "
-         f"{row['missed']} of {row['ticks']} ({row['missed'] / max(row['ticks'], 1):.2%}) | "
-         f"{row.get('refused', '—')} | {ratio(row, 'p99_ratio')} | "
-         f"{ratio(row, 'missed_ratio')} |" for case, row in results.items()))
-          + "".join(f"\n{line}\n" for line in frames))
+    frames = [
+        f"{case}: first-person frames at {row['fpv_hz']:.1f} Hz (the page's rate: "
+        "every fifth view update)"
+        for case, row in results.items()
+        if "fpv_hz" in row
+    ]
+    write(
+        args.out,
+        "live",
+        results,
+        markdown(
+            f"Live loop at 1 kHz, simulated operator; plants and Chromium cases {args.seconds:g} s "
+            f"each, client cases {args.repeats} × {args.seconds:g} s interleaved (p99 and the "
+            "missed deadlines of the median run, and all runs' missed deadlines together; "
+            "ratios against 0 clients, missed as (n+1)/(n0+1) of the median runs); the loop "
+            f"thread ran at {results['point']['priority']}:",
+            (
+                "case",
+                "period p50 (µs)",
+                "p99 (µs)",
+                "max (µs)",
+                "missed, median run",
+                "missed, all runs",
+                "clients refused",
+                "p99 / 0 clients",
+                "missed / 0 clients",
+            ),
+            (
+                f"| {case} | {row['p50_us']:.0f} | {row['p99_us']:.0f} | {row['max_us']:.0f} | "
+                f"{row.get('missed_median', row['missed']):.0f} | "
+                f"{row['missed']} of {row['ticks']} ({row['missed'] / max(row['ticks'], 1):.2%}) | "
+                f"{row.get('refused', '—')} | {ratio(row, 'p99_ratio')} | "
+                f"{ratio(row, 'missed_ratio')} |"
+                for case, row in results.items()
+            ),
+        )
+        + "".join(f"\n{line}\n" for line in frames),
+    )
 
 
 def ratio(row: dict, key: str) -> str:
@@ -202,12 +250,16 @@ def pooled(runs: list[dict]) -> dict:
     """One row from repeated runs: median p50/p99, the worst max, summed counts."""
     import statistics
 
-    return {"p50_us": statistics.median(r["p50_us"] for r in runs),
-            "p99_us": statistics.median(r["p99_us"] for r in runs),
-            "max_us": max(r["max_us"] for r in runs),
-            "missed": sum(r["missed"] for r in runs), "ticks": sum(r["ticks"] for r in runs),
-            "missed_median": statistics.median(r["missed"] for r in runs),
-            "refused": runs[-1].get("refused", 0), "runs": runs}
+    return {
+        "p50_us": statistics.median(r["p50_us"] for r in runs),
+        "p99_us": statistics.median(r["p99_us"] for r in runs),
+        "max_us": max(r["max_us"] for r in runs),
+        "missed": sum(r["missed"] for r in runs),
+        "ticks": sum(r["ticks"] for r in runs),
+        "missed_median": statistics.median(r["missed"] for r in runs),
+        "refused": runs[-1].get("refused", 0),
+        "runs": runs,
+    }
 
 
 if __name__ == "__main__":

@@ -34,8 +34,7 @@ def fly(scenario, plant, camera_hz=None):
     start = time.perf_counter()
     scenario.simulate(law, plant, on_servo=on_servo)
     elapsed = time.perf_counter() - start
-    return {"wall_s": elapsed, "real_time_factor": scenario.duration / elapsed,
-            "frames": frames[0]}
+    return {"wall_s": elapsed, "real_time_factor": scenario.duration / elapsed, "frames": frames[0]}
 
 
 def main() -> None:
@@ -47,23 +46,32 @@ def main() -> None:
     cases = {
         "double integrator": lambda: fly(scenario, scenario.plant("point")),
         "MuJoCo, no rendering": lambda: fly(scenario, scenario.plant("mujoco")),
-        "MuJoCo, FPV camera 15 Hz (320×240)": lambda: fly(scenario,
-                                                         scenario.plant("mujoco"), 15),
-        "MuJoCo, FPV camera 30 Hz (320×240)": lambda: fly(scenario,
-                                                         scenario.plant("mujoco"), 30),
+        "MuJoCo, FPV camera 15 Hz (320×240)": lambda: fly(scenario, scenario.plant("mujoco"), 15),
+        "MuJoCo, FPV camera 30 Hz (320×240)": lambda: fly(scenario, scenario.plant("mujoco"), 30),
     }
     results = {}
     for name, case in cases.items():
         runs = [case() for _ in range(args.repeats if "camera" not in name else 1)]
         best = max(runs, key=lambda r: r["real_time_factor"])
-        results[name] = {**best, "median_real_time_factor":
-                         float(np.median([r["real_time_factor"] for r in runs]))}
+        results[name] = {
+            **best,
+            "median_real_time_factor": float(np.median([r["real_time_factor"] for r in runs])),
+        }
     baseline = results["double integrator"]["real_time_factor"]
-    write(args.out, "mujoco", results, markdown(
-        f"Paper wall scenario, {scenario.duration:g} s simulated, one closed loop:",
-        ("plant", "wall time (s)", "real-time factor", "vs double integrator"),
-        (f"| {name} | {row['wall_s']:.2f} | {row['real_time_factor']:.1f}× | "
-         f"{row['real_time_factor'] / baseline:.2f} |" for name, row in results.items())))
+    write(
+        args.out,
+        "mujoco",
+        results,
+        markdown(
+            f"Paper wall scenario, {scenario.duration:g} s simulated, one closed loop:",
+            ("plant", "wall time (s)", "real-time factor", "vs double integrator"),
+            (
+                f"| {name} | {row['wall_s']:.2f} | {row['real_time_factor']:.1f}× | "
+                f"{row['real_time_factor'] / baseline:.2f} |"
+                for name, row in results.items()
+            ),
+        ),
+    )
 
 
 if __name__ == "__main__":

@@ -38,10 +38,16 @@ from reporting import arguments, write
 
 def nodes(command: str, env: dict[str, str]) -> list[subprocess.Popen[bytes]]:
     """Start the three nodes of ``safeteleop COMMAND`` (``ros`` or ``ros2``)."""
-    return [subprocess.Popen([sys.executable, "-m", "safeteleop", command, kind], env=env,
-                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                             start_new_session=True)
-            for kind in ("uav", "operator", "generator")]
+    return [
+        subprocess.Popen(
+            [sys.executable, "-m", "safeteleop", command, kind],
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            start_new_session=True,
+        )
+        for kind in ("uav", "operator", "generator")
+    ]
 
 
 def stop(processes: list[subprocess.Popen[bytes]]) -> None:
@@ -58,11 +64,21 @@ def record_ros1(seconds: float) -> tuple[list[tuple[float, float]], list[tuple[f
     with socket.socket() as probe:
         probe.bind(("127.0.0.1", 0))
         port = probe.getsockname()[1]
-    env = dict(os.environ, ROS_MASTER_URI=f"http://127.0.0.1:{port}", ROS_IP="127.0.0.1",
-               ROS_HOSTNAME="127.0.0.1", ROS_HOME=str(Path("/tmp") / f"ros_bench_{port}"))
+    env = dict(
+        os.environ,
+        ROS_MASTER_URI=f"http://127.0.0.1:{port}",
+        ROS_IP="127.0.0.1",
+        ROS_HOSTNAME="127.0.0.1",
+        ROS_HOME=str(Path("/tmp") / f"ros_bench_{port}"),
+    )
     os.environ.update({k: env[k] for k in ("ROS_MASTER_URI", "ROS_IP", "ROS_HOSTNAME")})
-    core = subprocess.Popen(["roscore", "-p", str(port)], env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, start_new_session=True)
+    core = subprocess.Popen(
+        ["roscore", "-p", str(port)],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
     started: list[subprocess.Popen[bytes]] = []
     forces: list[tuple[float, float]] = []
     states: list[tuple[float, Any]] = []
@@ -73,11 +89,17 @@ def record_ros1(seconds: float) -> tuple[list[tuple[float, float]], list[tuple[f
         from std_msgs.msg import Float64MultiArray
 
         rospy.init_node("safeteleop_ros_bench", anonymous=True, disable_signals=True)
-        rospy.Subscriber("/phantom/force_feedback", WrenchStamped,
-                         lambda m: forces.append((time.time(), m.header.stamp.to_sec())),
-                         tcp_nodelay=True)
-        rospy.Subscriber("/safeteleop/state", Float64MultiArray,
-                         lambda m: states.append((time.time(), np.array(m.data))))
+        rospy.Subscriber(
+            "/phantom/force_feedback",
+            WrenchStamped,
+            lambda m: forces.append((time.time(), m.header.stamp.to_sec())),
+            tcp_nodelay=True,
+        )
+        rospy.Subscriber(
+            "/safeteleop/state",
+            Float64MultiArray,
+            lambda m: states.append((time.time(), np.array(m.data))),
+        )
         started = nodes("ros", env)
         time.sleep(seconds)
     finally:
@@ -96,12 +118,18 @@ def record_ros2(seconds: float) -> tuple[list[tuple[float, float]], list[tuple[f
     states: list[tuple[float, Any]] = []
     # The recorder is the bridge's own transport: every sample to its callback.
     recorder = Ros2Transport("safeteleop_ros_bench", environ=env)
-    recorder.subscribe("/phantom/force_feedback", "geometry_msgs/WrenchStamped",
-                       lambda m: forces.append(
-                           (time.time(), m.header.stamp.sec + m.header.stamp.nanosec * 1e-9)),
-                       "events")
-    recorder.subscribe("/safeteleop/state", "std_msgs/Float64MultiArray",
-                       lambda m: states.append((time.time(), np.array(m.data))), "events")
+    recorder.subscribe(
+        "/phantom/force_feedback",
+        "geometry_msgs/WrenchStamped",
+        lambda m: forces.append((time.time(), m.header.stamp.sec + m.header.stamp.nanosec * 1e-9)),
+        "events",
+    )
+    recorder.subscribe(
+        "/safeteleop/state",
+        "std_msgs/Float64MultiArray",
+        lambda m: states.append((time.time(), np.array(m.data))),
+        "events",
+    )
     started = nodes("ros2", env)
     try:
         time.sleep(seconds)
@@ -111,8 +139,10 @@ def record_ros2(seconds: float) -> tuple[list[tuple[float, float]], list[tuple[f
     return forces, states
 
 
-def measures(forces: list[tuple[float, float]], states: list[tuple[float, Any]],
-             ) -> dict[str, Any]:
+def measures(
+    forces: list[tuple[float, float]],
+    states: list[tuple[float, Any]],
+) -> dict[str, Any]:
     """The rates and latencies of one transport (the first 1 s of forces left out)."""
     arrivals = np.array([a for a, _ in forces[1000:]])
     stamps = np.array([s for _, s in forces[1000:]])
@@ -131,9 +161,11 @@ def measures(forces: list[tuple[float, float]], states: list[tuple[float, Any]],
         "force_interval_ms": percentiles(intervals),
         "tick_to_delivery_ms": percentiles(delivery),
         "pose_to_force_ms": percentiles(pose_to_force),
-        "control_rate_hz": float((len(state_arrivals) - 1)
-                                 / (state_arrivals[-1] - state_arrivals[0])),
-        "force_samples": len(arrivals), "control_steps": len(state_arrivals),
+        "control_rate_hz": float(
+            (len(state_arrivals) - 1) / (state_arrivals[-1] - state_arrivals[0])
+        ),
+        "force_samples": len(arrivals),
+        "control_steps": len(state_arrivals),
     }
 
 
@@ -157,17 +189,25 @@ def main() -> None:
     labels = {"ros1": "ROS 1 (rospy, TCPROS)", "ros2": "ROS 2 (Cyclone DDS)"}
     header = "| measure | " + " | ".join(f"{labels[k]} p50 | p99" for k in results) + " |\n"
     header += "|---|" + "---:|---:|" * len(results) + "\n"
-    rows = (("force interval (ms)", "force_interval_ms"),
-            ("tick → delivery (ms)", "tick_to_delivery_ms"),
-            ("pose → force (ms)", "pose_to_force_ms"))
+    rows = (
+        ("force interval (ms)", "force_interval_ms"),
+        ("tick → delivery (ms)", "tick_to_delivery_ms"),
+        ("pose → force (ms)", "pose_to_force_ms"),
+    )
     table = header + "".join(
-        f"| {label} | " + " | ".join(f"{results[k][key]['p50']:.2f} | {results[k][key]['p99']:.2f}"
-                                     for k in results) + " |\n"
-        for label, key in rows)
+        f"| {label} | "
+        + " | ".join(
+            f"{results[k][key]['p50']:.2f} | {results[k][key]['p99']:.2f}" for k in results
+        )
+        + " |\n"
+        for label, key in rows
+    )
     table += "\n" + "".join(
         f"{labels[k]}: force stream {r['force_rate_hz']:.1f} Hz received (target 1000 Hz), "
         f"{r['force_samples']} forces; control {r['control_rate_hz']:.2f} Hz (target 20 Hz), "
-        f"{r['control_steps']} steps.\n" for k, r in results.items())
+        f"{r['control_steps']} steps.\n"
+        for k, r in results.items()
+    )
     write(args.out, "ros", results, table)
 
 

@@ -39,29 +39,47 @@ from safeteleop.apps import driver_messages
 STORE = get_typestore(Stores.ROS2_HUMBLE)
 for _name in driver_messages.DRIVER_TYPES:  # the drivers' .msg files, parsed by rosbags
     _package, _type = _name.split("/")
-    STORE.register(get_types_from_msg(driver_messages.definition(_name),
-                                      f"{_package}/msg/{_type}"))
-PRIMITIVES = {"float64": idl.float64, "float32": idl.float32, "int32": idl.int32,
-              "uint32": idl.uint32, "uint8": idl.uint8, "int8": idl.int8, "byte": idl.byte,
-              "string": str, "bool": bool}
+    STORE.register(get_types_from_msg(driver_messages.definition(_name), f"{_package}/msg/{_type}"))
+PRIMITIVES = {
+    "float64": idl.float64,
+    "float32": idl.float32,
+    "int32": idl.int32,
+    "uint32": idl.uint32,
+    "uint8": idl.uint8,
+    "int8": idl.int8,
+    "byte": idl.byte,
+    "string": str,
+    "bool": bool,
+}
 NAME, BASE, ARRAY, SEQUENCE = 2, 1, 3, 4
 _CLASSES = {}
 
 #: ROS 2's QoS profiles (rmw_qos_profile_default, rmw_qos_profile_sensor_data).
-DEFAULT = Qos(Policy.Reliability.Reliable(duration(milliseconds=100)),
-              Policy.Durability.Volatile, Policy.History.KeepLast(10),
-              Policy.DataRepresentation(use_cdrv0_representation=True))
-SENSOR_DATA = Qos(Policy.Reliability.BestEffort, Policy.Durability.Volatile,
-                  Policy.History.KeepLast(5),
-                  Policy.DataRepresentation(use_cdrv0_representation=True))
+DEFAULT = Qos(
+    Policy.Reliability.Reliable(duration(milliseconds=100)),
+    Policy.Durability.Volatile,
+    Policy.History.KeepLast(10),
+    Policy.DataRepresentation(use_cdrv0_representation=True),
+)
+SENSOR_DATA = Qos(
+    Policy.Reliability.BestEffort,
+    Policy.Durability.Volatile,
+    Policy.History.KeepLast(5),
+    Policy.DataRepresentation(use_cdrv0_representation=True),
+)
 #: A reader that keeps everything that arrives (the recorder's).
-RECORDING = Qos(Policy.Reliability.Reliable(duration(milliseconds=100)),
-                Policy.Durability.Volatile, Policy.History.KeepLast(1000),
-                Policy.DataRepresentation(use_cdrv0_representation=True))
+RECORDING = Qos(
+    Policy.Reliability.Reliable(duration(milliseconds=100)),
+    Policy.Durability.Volatile,
+    Policy.History.KeepLast(1000),
+    Policy.DataRepresentation(use_cdrv0_representation=True),
+)
 #: Cyclone on the loopback only (the nodes get it from ROS_LOCALHOST_ONLY=1).
-LOOPBACK = ('<CycloneDDS><Domain Id="any"><General><Interfaces>'
-            '<NetworkInterface address="127.0.0.1" multicast="true"/>'
-            '</Interfaces></General></Domain></CycloneDDS>')
+LOOPBACK = (
+    '<CycloneDDS><Domain Id="any"><General><Interfaces>'
+    '<NetworkInterface address="127.0.0.1" multicast="true"/>'
+    "</Interfaces></General></Domain></CycloneDDS>"
+)
 
 
 def ros2_type(name):
@@ -76,16 +94,16 @@ def ros2_type(name):
             defaults[member] = field(default_factory=annotations[member])
         elif kind == BASE:
             annotations[member] = PRIMITIVES[detail[0]]
-            defaults[member] = "" if detail[0] == "string" else (
-                False if detail[0] == "bool" else 0)
+            defaults[member] = (
+                "" if detail[0] == "string" else (False if detail[0] == "bool" else 0)
+            )
         elif kind == ARRAY:
             (_, (base, _)), size = detail
             annotations[member] = idl.array[PRIMITIVES[base], size]
             defaults[member] = field(default_factory=lambda size=size: [0.0] * size)
         elif kind == SEQUENCE:
             (element_kind, element), _ = detail
-            inner = (ros2_type(element) if int(element_kind) == NAME
-                     else PRIMITIVES[element[0]])
+            inner = ros2_type(element) if int(element_kind) == NAME else PRIMITIVES[element[0]]
             annotations[member] = idl.sequence[inner]
             defaults[member] = field(default_factory=list)
     if not annotations:  # rosidl's placeholder member of an empty message
@@ -97,8 +115,9 @@ def ros2_type(name):
         namespace["__annotations__"] = annotations
         namespace.update(defaults)
 
-    made = types.new_class(short, (IdlStruct,),
-                           {"typename": f"{package}::msg::dds_::{short}_"}, body)
+    made = types.new_class(
+        short, (IdlStruct,), {"typename": f"{package}::msg::dds_::{short}_"}, body
+    )
     _CLASSES[name] = dataclasses.dataclass(made)
     return _CLASSES[name]
 
@@ -177,9 +196,14 @@ class Dds:
 class Recorder:
     """The nodes' topics as they arrive: ``(arrival, message)`` lists."""
 
-    def __init__(self, dds, force_type="geometry_msgs/msg/WrenchStamped",
-                 force_topic="/phantom/force_feedback", cmd_type="geometry_msgs/msg/Twist",
-                 cmd_topic="/uav/cmd_vel"):
+    def __init__(
+        self,
+        dds,
+        force_type="geometry_msgs/msg/WrenchStamped",
+        force_topic="/phantom/force_feedback",
+        cmd_type="geometry_msgs/msg/Twist",
+        cmd_topic="/uav/cmd_vel",
+    ):
         self.state, self.force, self.cmd, self.diagnostics = [], [], [], []
 
         def keep(into):
@@ -188,8 +212,7 @@ class Recorder:
         dds.reader("/safeteleop/state", "std_msgs/msg/Float64MultiArray", keep(self.state))
         dds.reader(force_topic, force_type, keep(self.force))
         dds.reader(cmd_topic, cmd_type, keep(self.cmd))
-        dds.reader("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray",
-                   keep(self.diagnostics))
+        dds.reader("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray", keep(self.diagnostics))
 
     def states(self):
         return np.array([m.data for _, m in list(self.state)])
@@ -219,17 +242,22 @@ class StandInDevice(Loop):
     """A Touch driver's ROS 2 side: the stylus pose (``displacement(t)``, m, device frame)
     on ``/phantom/pose`` at ``rate_hz``; the force it is sent is kept in ``felt``."""
 
-    def __init__(self, dds, displacement, rate_hz=500.0, pose_topic="/phantom/pose",
-                 force_topic="/phantom/force_feedback",
-                 force_type="geometry_msgs/msg/WrenchStamped"):
+    def __init__(
+        self,
+        dds,
+        displacement,
+        rate_hz=500.0,
+        pose_topic="/phantom/pose",
+        force_topic="/phantom/force_feedback",
+        force_type="geometry_msgs/msg/WrenchStamped",
+    ):
         super().__init__(1.0 / rate_hz)
         self.displacement = displacement
         self.pose = dds.writer(pose_topic, "geometry_msgs/msg/PoseStamped")
         self.felt = []
-        dds.reader(force_topic, force_type,
-                   lambda m: self.felt.append((time.monotonic(), m)))
+        dds.reader(force_topic, force_type, lambda m: self.felt.append((time.monotonic(), m)))
         self.started = time.monotonic()
-        self.last_sent = self.last_stamp = None   # monotonic here; the pose's own stamp
+        self.last_sent = self.last_stamp = None  # monotonic here; the pose's own stamp
 
     def step(self):
         x, y, z = self.displacement(time.monotonic() - self.started)
@@ -250,8 +278,9 @@ class StandInUav(Loop):
     frame: child frame = header frame), or MAVROS's pose and velocity_local topics with
     the sensor-data QoS as MAVROS 2 publishes them."""
 
-    def __init__(self, dds, dt=0.05, rate_hz=200.0, mavros=False, start=(0.0, 0.0, 0.0),
-                 on_arrival=False):
+    def __init__(
+        self, dds, dt=0.05, rate_hz=200.0, mavros=False, start=(0.0, 0.0, 0.0), on_arrival=False
+    ):
         super().__init__(1.0 / rate_hz)
         self.dt, self.mavros, self.on_arrival = dt, mavros, on_arrival
         self.lock = threading.Lock()
@@ -260,16 +289,28 @@ class StandInUav(Loop):
         self.command = (None, np.zeros(3))
         self.ticks, self.per_control = 0, round(dt * rate_hz)
         if mavros:
-            self.pose = dds.writer("/mavros/local_position/pose", "geometry_msgs/msg/PoseStamped",
-                                   SENSOR_DATA)
-            self.velocity = dds.writer("/mavros/local_position/velocity_local",
-                                       "geometry_msgs/msg/TwistStamped", SENSOR_DATA)
-            dds.reader("/mavros/setpoint_velocity/cmd_vel", "geometry_msgs/msg/TwistStamped",
-                       lambda m: self.take(m.twist.linear), SENSOR_DATA)
+            self.pose = dds.writer(
+                "/mavros/local_position/pose", "geometry_msgs/msg/PoseStamped", SENSOR_DATA
+            )
+            self.velocity = dds.writer(
+                "/mavros/local_position/velocity_local",
+                "geometry_msgs/msg/TwistStamped",
+                SENSOR_DATA,
+            )
+            dds.reader(
+                "/mavros/setpoint_velocity/cmd_vel",
+                "geometry_msgs/msg/TwistStamped",
+                lambda m: self.take(m.twist.linear),
+                SENSOR_DATA,
+            )
         else:
             self.odom = dds.writer("/uav/odom", "nav_msgs/msg/Odometry")
-            dds.reader("/uav/cmd_vel", "geometry_msgs/msg/Twist",
-                       lambda m: self.take(m.linear), SENSOR_DATA)
+            dds.reader(
+                "/uav/cmd_vel",
+                "geometry_msgs/msg/Twist",
+                lambda m: self.take(m.linear),
+                SENSOR_DATA,
+            )
 
     def take(self, linear):
         """A setpoint: kept for the next control tick, or (``on_arrival``) tracked from now:
@@ -308,8 +349,6 @@ class StandInUav(Loop):
             odom.header.stamp, odom.header.frame_id = stamp(), "world"
             odom.child_frame_id = "world"
             odom.pose.pose.orientation.w = 1.0
-            odom.pose.pose.position.x, odom.pose.pose.position.y, odom.pose.pose.position.z = \
-                self.p
-            odom.twist.twist.linear.x, odom.twist.twist.linear.y, odom.twist.twist.linear.z = \
-                self.v
+            odom.pose.pose.position.x, odom.pose.pose.position.y, odom.pose.pose.position.z = self.p
+            odom.twist.twist.linear.x, odom.twist.twist.linear.y, odom.twist.twist.linear.z = self.v
             self.odom.write(odom)

@@ -40,10 +40,14 @@ def imports(path):
     found = []
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
-            found += [(alias.name, ()) for alias in node.names
-                      if alias.name.startswith("safeteleop")]
-        elif isinstance(node, ast.ImportFrom) and node.module \
-                and node.module.startswith("safeteleop"):
+            found += [
+                (alias.name, ()) for alias in node.names if alias.name.startswith("safeteleop")
+            ]
+        elif (
+            isinstance(node, ast.ImportFrom)
+            and node.module
+            and node.module.startswith("safeteleop")
+        ):
             found.append((node.module, tuple(alias.name for alias in node.names)))
     return found
 
@@ -58,9 +62,15 @@ def resolved(module, names):
 
 
 def graph():
-    return {name: {target for module, names in imports(path)
-                   for target in resolved(module, names) if target != name}
-            for name, path in MODULES.items()}
+    return {
+        name: {
+            target
+            for module, names in imports(path)
+            for target in resolved(module, names)
+            if target != name
+        }
+        for name, path in MODULES.items()
+    }
 
 
 @pytest.mark.parametrize("name", sorted(MODULES))
@@ -70,8 +80,7 @@ def test_a_module_imports_only_its_own_layer_and_those_below(name):
         return  # the top-level API and `python -m safeteleop` may import anything
     for target in graph()[name]:
         other = layer(target)
-        assert other == own or other in ALLOWED[own], \
-            f"{name} ({own}) imports {target} ({other})"
+        assert other == own or other in ALLOWED[own], f"{name} ({own}) imports {target} ({other})"
 
 
 def test_there_is_no_import_cycle():
@@ -82,7 +91,7 @@ def test_there_is_no_import_cycle():
         state[node] = "open"
         for target in sorted(edges.get(node, ())):
             if state.get(target) == "open":
-                cycle = [*trail[trail.index(target):], target]
+                cycle = [*trail[trail.index(target) :], target]
                 pytest.fail("import cycle: " + " -> ".join(cycle))
             if target not in state:
                 visit(target, [*trail, target])

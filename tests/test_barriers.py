@@ -63,8 +63,11 @@ def test_derivatives_match_finite_differences(barriers, p, v):
         return
     np.testing.assert_allclose(barrier.gradient(p), numeric_gradient(barrier, p), atol=1e-6)
     hessian = barrier.hessian(p)
-    np.testing.assert_allclose(hessian, numeric_hessian(barrier, p), atol=2e-4 / distance**2
-                               if np.isfinite(distance) else 1e-9)
+    np.testing.assert_allclose(
+        hessian,
+        numeric_hessian(barrier, p),
+        atol=2e-4 / distance**2 if np.isfinite(distance) else 1e-9,
+    )
     assert barrier.curvature(p, v) == pytest.approx(v @ hessian @ v, abs=1e-9)
 
 
@@ -101,14 +104,20 @@ def test_round_shapes_raise_at_their_centre():
         (lambda: stp.Sphere((0.0, 0.0), 0.0), "radius must be > 0"),
         (lambda: stp.Sphere((0.0, 0.0), -1.0), "radius must be > 0"),
         (lambda: stp.Sphere((np.inf, 0.0), 1.0), "center must be finite"),
-        (lambda: stp.VerticalCylinder((0.0, 0.0, 0.0), 1.0),
-         "center_xy must have last dimension 2"),
+        (
+            lambda: stp.VerticalCylinder((0.0, 0.0, 0.0), 1.0),
+            "center_xy must have last dimension 2",
+        ),
         (lambda: stp.VerticalCylinder((0.0, 0.0), np.nan), "radius must be finite"),
         (lambda: as_barriers([]), "at least one barrier"),
-        (lambda: as_barriers([stp.HalfSpace((0, 1), 0), "wall"]),
-         r"barriers\[1\] must be a barrier"),
-        (lambda: as_barriers([stp.HalfSpace((0, 1), 0), stp.Sphere((0, 0, 0), 1)]),
-         "share one position dimension"),
+        (
+            lambda: as_barriers([stp.HalfSpace((0, 1), 0), "wall"]),
+            r"barriers\[1\] must be a barrier",
+        ),
+        (
+            lambda: as_barriers([stp.HalfSpace((0, 1), 0), stp.Sphere((0, 0, 0), 1)]),
+            "share one position dimension",
+        ),
     ],
 )
 def test_bad_barriers_are_rejected(factory, match):
@@ -122,8 +131,11 @@ def test_wrong_dimension_query_is_rejected():
 
 
 def test_pack_keeps_every_parameter():
-    items = [stp.HalfSpace((0, -1, 0), 4), stp.Sphere((1, 2, 3), 0.5),
-             stp.VerticalCylinder((4, 5), 0.25)]
+    items = [
+        stp.HalfSpace((0, -1, 0), 4),
+        stp.Sphere((1, 2, 3), 0.5),
+        stp.VerticalCylinder((4, 5), 0.25),
+    ]
     packed = pack(items, 3)
     np.testing.assert_array_equal(packed.kinds, [0, 1, 2])
     np.testing.assert_array_equal(packed.vectors, [[0, -1, 0], [1, 2, 3], [4, 5, 0]])
@@ -131,8 +143,7 @@ def test_pack_keeps_every_parameter():
 
 
 @given(barrier_sets(m=3, max_size=1), vectors(3, 8.0), st.floats(0.0, 2.0))
-def test_growing_by_the_airframe_subtracts_its_radius_from_the_signed_distance(barriers, p,
-                                                                               margin):
+def test_growing_by_the_airframe_subtracts_its_radius_from_the_signed_distance(barriers, p, margin):
     """h ≥ 0 of the grown barrier: the centre is at least ``margin`` clear of the shape."""
     from safeteleop.law.barriers import inflate
 

@@ -33,8 +33,12 @@ def reference_or_reject(p, v, u_ref, barriers, K):
 
 def residuals(p, v, u, barriers, K):
     """Left-hand side of every CBF constraint, from the barrier's own derivatives."""
-    return np.array([b.gradient(p) @ u + b.curvature(p, v) + K[0] * b.value(p)
-                     + K[1] * b.gradient(p) @ v for b in barriers])
+    return np.array(
+        [
+            b.gradient(p) @ u + b.curvature(p, v) + K[0] * b.value(p) + K[1] * b.gradient(p) @ v
+            for b in barriers
+        ]
+    )
 
 
 def test_paper_wall_closed_form():
@@ -111,15 +115,16 @@ def test_batch_equals_per_sample(n, seed):
     X = rng.normal(size=(n, 2))
     batch = stp.reference_force(P, V, X, barriers, 0.05)
     for i in range(n):
-        np.testing.assert_allclose(batch[i],
-                                   stp.reference_force(P[i], V[i], X[i], barriers, 0.05),
-                                   atol=1e-12)
+        np.testing.assert_allclose(
+            batch[i], stp.reference_force(P[i], V[i], X[i], barriers, 0.05), atol=1e-12
+        )
 
 
 def test_reference_force_is_zero_when_the_command_is_safe():
     # Far from the wall, flying towards it slowly.
     np.testing.assert_array_equal(
-        stp.reference_force([0.0, 0.0], [0.0, 0.5], [0.0, 0.5], WALL, 0.05), [0.0, 0.0])
+        stp.reference_force([0.0, 0.0], [0.0, 0.5], [0.0, 0.5], WALL, 0.05), [0.0, 0.0]
+    )
 
 
 @given(vectors(2, 3.0), st.floats(0.5, 3.9))
@@ -137,8 +142,9 @@ def test_force_grows_with_closeness_and_approach_speed(gap, speed, extra):
     # closer or faster, larger |F_ref|.
     def force(distance, approach):
         velocity = np.array([0.0, approach])
-        return np.linalg.norm(stp.reference_force([0.0, 4.0 - distance], velocity, velocity,
-                                                  WALL, 0.05))
+        return np.linalg.norm(
+            stp.reference_force([0.0, 4.0 - distance], velocity, velocity, WALL, 0.05)
+        )
 
     near = force(gap, speed)
     assert force(gap / (1.0 + extra), speed) >= near - 1e-12
@@ -152,24 +158,38 @@ def test_force_grows_with_closeness_and_approach_speed(gap, speed, extra):
     [
         (lambda: stp.safe_acceleration([0, np.nan], [0, 0], [0, 0], WALL), "p must be finite"),
         (lambda: stp.safe_acceleration([0, 0], [0, np.inf], [0, 0], WALL), "v must be finite"),
-        (lambda: stp.safe_acceleration([0, 0], [0, 0], [0, 0, 0], WALL),
-         "u_ref must have last dimension 2"),
-        (lambda: stp.safe_acceleration([0, 0], [0, 0], [0, 0], WALL, K=(0.0, 1.0)),
-         "K must have both entries finite and > 0"),
-        (lambda: stp.safe_acceleration([0, 0], [0, 0], [0, 0], WALL, K=(1.0, -1.0)),
-         "K must have both entries"),
+        (
+            lambda: stp.safe_acceleration([0, 0], [0, 0], [0, 0, 0], WALL),
+            "u_ref must have last dimension 2",
+        ),
+        (
+            lambda: stp.safe_acceleration([0, 0], [0, 0], [0, 0], WALL, K=(0.0, 1.0)),
+            "K must have both entries finite and > 0",
+        ),
+        (
+            lambda: stp.safe_acceleration([0, 0], [0, 0], [0, 0], WALL, K=(1.0, -1.0)),
+            "K must have both entries",
+        ),
         (lambda: stp.safe_acceleration([0, 0], [0, 0], [0, 0], WALL, K=(1.0,)), "K must be a pair"),
         (lambda: stp.safe_acceleration(0.0, [0, 0], [0, 0], WALL), "p must be a vector"),
-        (lambda: stp.safe_acceleration([[0, 0]] * 2, [[0, 0]] * 3, [0, 0], WALL),
-         "batch shapes do not broadcast"),
-        (lambda: stp.safe_acceleration([0, 0], [0, 0], [0, 0], "wall"),
-         "barriers must be a barrier"),
+        (
+            lambda: stp.safe_acceleration([[0, 0]] * 2, [[0, 0]] * 3, [0, 0], WALL),
+            "batch shapes do not broadcast",
+        ),
+        (
+            lambda: stp.safe_acceleration([0, 0], [0, 0], [0, 0], "wall"),
+            "barriers must be a barrier",
+        ),
         (lambda: stp.reference_force([0, 0], [0, 0], [0, 0], WALL, 0.0), "dt must be > 0"),
         (lambda: stp.reference_force([0, 0], [0, 0], [0, 0], WALL, -0.05), "dt must be > 0"),
-        (lambda: stp.reference_force([0, 0], [0, 0], [0, np.nan], WALL, 0.05),
-         "x2d must be finite"),
-        (lambda: stp.reference_force([1, 1], [0, 0], [0, 0], stp.Sphere((1, 1), 0.5), 0.05),
-         "centre"),
+        (
+            lambda: stp.reference_force([0, 0], [0, 0], [0, np.nan], WALL, 0.05),
+            "x2d must be finite",
+        ),
+        (
+            lambda: stp.reference_force([1, 1], [0, 0], [0, 0], stp.Sphere((1, 1), 0.5), 0.05),
+            "centre",
+        ),
     ],
 )
 def test_bad_arguments_are_rejected(call, match):
@@ -181,8 +201,14 @@ def test_a_near_degenerate_conflict_that_stalls_daqp_still_gets_a_finite_answer(
     # Found by hypothesis: DAQP stops with exit flag 4 in a proximal iteration here.
     from safeteleop.law.cbf_filter import solve_qp
 
-    A = np.array([[1.0, 0.0, 0.0], [-0.27293915, 0.96202818, 0.00245099],
-                  [0.02327054, 0.9997292, 0.0], [-0.70710678, -0.70710678, 0.0]])
+    A = np.array(
+        [
+            [1.0, 0.0, 0.0],
+            [-0.27293915, 0.96202818, 0.00245099],
+            [0.02327054, 0.9997292, 0.0],
+            [-0.70710678, -0.70710678, 0.0],
+        ]
+    )
     b = np.array([-2.84979889, -5.57445265, -6.87514477, 7.2352761])
     u_ref = np.array([-56.79212442, -32.6587718, -0.38834829])
     u = solve_qp(u_ref, A, b)

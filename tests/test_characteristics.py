@@ -65,8 +65,10 @@ def test_c1_fails_on_a_force_far_from_every_obstacle(flight):
 
 
 def test_c1_fails_on_a_force_while_stationary_even_where_the_cbf_asks_for_it(flight):
-    still = np.flatnonzero((norms(flight.v) <= checks.STATIONARY_SPEED)
-                           & (norms(flight.x2d) <= checks.STATIONARY_SPEED))
+    still = np.flatnonzero(
+        (norms(flight.v) <= checks.STATIONARY_SPEED)
+        & (norms(flight.x2d) <= checks.STATIONARY_SPEED)
+    )
     assert len(still) > 10
     F, F_ref = flight.F.copy(), flight.F_ref.copy()
     F[still[:5]] = F_ref[still[:5]] = [0.0, -0.2]  # a law with memory, still pushing
@@ -107,11 +109,10 @@ def test_c2_fails_on_a_force_while_moving_away(flight):
 def test_c3_fails_on_a_force_above_the_bound_and_not_on_rounding(flight):
     c3, c4 = c3_and_c4(dataclasses.replace(flight, F=flight.F * 10.0))
     assert not c3.passed and not c4.passed
-    assert l2_holds(-1.8e-15, 14.3) and l2_holds(-7.1e-15, 14.3)      # the report's "violations"
+    assert l2_holds(-1.8e-15, 14.3) and l2_holds(-7.1e-15, 14.3)  # the report's "violations"
     assert not l2_holds(-1e-6, 14.3) and not l2_holds(np.nan, 1.0)
     assert l2_holds(-0.5 * MARGIN_RTOL * 1e6, 1e6) and not l2_holds(-2 * MARGIN_RTOL * 1e6, 1e6)
-    np.testing.assert_array_equal(l2_holds([0.0, -1.0, 1.0], [1.0, 1.0, 1.0]),
-                                  [True, False, True])
+    np.testing.assert_array_equal(l2_holds([0.0, -1.0, 1.0], [1.0, 1.0, 1.0]), [True, False, True])
 
 
 def test_c4_fails_on_a_static_saturation_at_the_instants_own_bound(flight):
@@ -125,7 +126,7 @@ def test_c4_fails_on_a_static_saturation_at_the_instants_own_bound(flight):
 
 
 def test_c4_fails_for_a_law_without_a_trajectory_bound(flight):
-    c3, c4 = c3_and_c4(flight, RawLaw())   # C3 holds on this log, by accident
+    c3, c4 = c3_and_c4(flight, RawLaw())  # C3 holds on this log, by accident
     assert c3.passed and not c4.passed and "guarantees no" in c4.reason
 
 
@@ -136,8 +137,9 @@ def test_the_runs_rank_correlation_is_scipys_spearman(data, T, N):
     values = st.integers(-3, 3).map(float) | st.floats(-1e3, 1e3)
     x = np.array(data.draw(st.lists(values, min_size=T * N, max_size=T * N))).reshape(T, N)
     y = np.array(data.draw(st.lists(values, min_size=T * N, max_size=T * N))).reshape(T, N)
-    mask = np.array(data.draw(st.lists(st.booleans(), min_size=T * N,
-                                       max_size=T * N))).reshape(T, N)
+    mask = np.array(data.draw(st.lists(st.booleans(), min_size=T * N, max_size=T * N))).reshape(
+        T, N
+    )
     rho, p_value, count = checks.spearman_columns(x, y, mask)
     for j in range(N):
         a, b = x[mask[:, j], j], y[mask[:, j], j]
@@ -150,31 +152,57 @@ def test_the_runs_rank_correlation_is_scipys_spearman(data, T, N):
         assert p_value[j] == pytest.approx(expected.pvalue, rel=1e-9, abs=1e-15)
 
 
-@pytest.mark.parametrize("law", [RawLaw(), PassivityLaw(), SaturationLaw(),
-                                 L2Law(k=1.6, E_max=0.05, energy_rate="sampled"),
-                                 L2Law(k=0.7)], ids=lambda law: law.label)
+@pytest.mark.parametrize(
+    "law",
+    [
+        RawLaw(),
+        PassivityLaw(),
+        SaturationLaw(),
+        L2Law(k=1.6, E_max=0.05, energy_rate="sampled"),
+        L2Law(k=0.7),
+    ],
+    ids=lambda law: law.label,
+)
 def test_a_batchs_characteristics_are_each_runs_own(law):
     """The tally fed at every control step of a batch gives every run's single-log checks."""
-    population = sample_population(4, 11, device=SCENARIO.device, duration=12.0,
-                                   profile="approach_retreat")
+    population = sample_population(
+        4, 11, device=SCENARIO.device, duration=12.0, profile="approach_retreat"
+    )
     tally = checks.CharacteristicsTally(SCENARIO.barriers, 4, law.k)
-    batch = simulate_batch(law, SCENARIO.barriers, population, SCENARIO.device, 12.0,
-                           dt=SCENARIO.dt, K=SCENARIO.K, start_position=[0.0, 0.0],
-                           observe=lambda i, s: tally.add(s["p"], s["v"], s["x2d"], s["F"],
-                                                          s["F_ref"]))
+    batch = simulate_batch(
+        law,
+        SCENARIO.barriers,
+        population,
+        SCENARIO.device,
+        12.0,
+        dt=SCENARIO.dt,
+        K=SCENARIO.K,
+        start_position=[0.0, 0.0],
+        observe=lambda i, s: tally.add(s["p"], s["v"], s["x2d"], s["F"], s["F_ref"]),
+    )
     many = tally.result()
     c3 = l2_holds(batch.margin, batch.bound)
     verdicts = {"C1": many.c1(), "C2": many.c2(), "C3": c3, "C4": many.c4(law.guaranteed, c3)}
     for i in range(4):
-        device = dataclasses.replace(SCENARIO.device,
-                                     force_scale=float(population.force_scale[i]))
+        device = dataclasses.replace(SCENARIO.device, force_scale=float(population.force_scale[i]))
         operator = SimulatedOperator(population.model(i), population.plan(i), device)
-        run = simulate(law, SCENARIO.barriers, DoubleIntegrator(2), operator, device, 12.0,
-                       dt=SCENARIO.dt, K=SCENARIO.K, start_position=[0.0, 0.0])
+        run = simulate(
+            law,
+            SCENARIO.barriers,
+            DoubleIntegrator(2),
+            operator,
+            device,
+            12.0,
+            dt=SCENARIO.dt,
+            K=SCENARIO.K,
+            start_position=[0.0, 0.0],
+        )
         one = checks.check_all(run, law, SCENARIO.barriers)
-        assert {name: bool(v[i]) for name, v in verdicts.items()} == \
-            {name: check.passed for name, check in one.items()}
+        assert {name: bool(v[i]) for name, v in verdicts.items()} == {
+            name: check.passed for name, check in one.items()
+        }
         alone = checks.run_characteristics(run, SCENARIO.barriers, law.k)
         for spec in dataclasses.fields(alone):
-            np.testing.assert_allclose(getattr(many, spec.name)[i],
-                                       getattr(alone, spec.name)[0], rtol=1e-12, atol=0)
+            np.testing.assert_allclose(
+                getattr(many, spec.name)[i], getattr(alone, spec.name)[0], rtol=1e-12, atol=0
+            )

@@ -22,8 +22,22 @@ from safeteleop.loop.faults import Fault
 from safeteleop.study import sweep as study_sweep
 
 #: Values that no numeric option of any subcommand may accept.
-NONSENSE = ("nan", "NaN", "inf", "-inf", "1e308", "-1", "-1e-9", "abc", "", "0x10", "1,5",
-            "1e999", " ", "None")
+NONSENSE = (
+    "nan",
+    "NaN",
+    "inf",
+    "-inf",
+    "1e308",
+    "-1",
+    "-1e-9",
+    "abc",
+    "",
+    "0x10",
+    "1,5",
+    "1e999",
+    " ",
+    "None",
+)
 
 
 def numeric_options():
@@ -33,9 +47,13 @@ def numeric_options():
     positionals = {"ros": ["generator"], "replay": ["log.mcap"], "log": ["repair", "x"]}
     for name, sub in commands.choices.items():
         for action in sub._actions:
-            if action.type is not None and action.type is not str and action.option_strings \
-                    and getattr(action.type, "__name__", "") not in ("_folder", "_channel",
-                                                                     "_scheduler", "Path"):
+            if (
+                action.type is not None
+                and action.type is not str
+                and action.option_strings
+                and getattr(action.type, "__name__", "")
+                not in ("_folder", "_channel", "_scheduler", "Path")
+            ):
                 yield name, action.option_strings[-1], positionals.get(name, [])
 
 
@@ -44,14 +62,24 @@ OPTIONS = list(numeric_options())
 
 def test_the_fuzzer_sees_every_numeric_option():
     found = {(command, option) for command, option, _ in OPTIONS}
-    assert {("reproduce", "--duration"), ("sweep", "--size"), ("ros", "--k"),
-            ("ros", "--E-max"), ("ros", "--rate"), ("fly", "--port"), ("fly", "--E-max"),
-            ("fly", "--k"), ("fly", "--duration"), ("replay", "--port"),
-            ("replay", "--speed")} <= found
+    assert {
+        ("reproduce", "--duration"),
+        ("sweep", "--size"),
+        ("ros", "--k"),
+        ("ros", "--E-max"),
+        ("ros", "--rate"),
+        ("fly", "--port"),
+        ("fly", "--E-max"),
+        ("fly", "--k"),
+        ("fly", "--duration"),
+        ("replay", "--port"),
+        ("replay", "--speed"),
+    } <= found
 
 
-@pytest.mark.parametrize(("command", "option", "positional"), OPTIONS,
-                         ids=[f"{c} {o}" for c, o, _ in OPTIONS])
+@pytest.mark.parametrize(
+    ("command", "option", "positional"), OPTIONS, ids=[f"{c} {o}" for c, o, _ in OPTIONS]
+)
 def test_no_numeric_option_accepts_nonsense(command, option, positional, capsys):
     for value in NONSENSE:
         with pytest.raises(SystemExit) as stop:
@@ -61,17 +89,20 @@ def test_no_numeric_option_accepts_nonsense(command, option, positional, capsys)
         assert "error: argument" in error and option in error, (option, value, error)
 
 
-@pytest.mark.parametrize(("argv", "expected"), [
-    (["reproduce", "--port", "1"], "unrecognized arguments"),
-    (["fly", "--port", "1.5"], "--port"),
-    (["fly", "--port", "70000"], "0 to 65535"),
-    (["fly", "--method", "nope"], "--method"),
-    (["sweep", "--scheduler", "tcp://127.0.0.1:99999"], "Port out of range"),
-    (["sweep", "--scheduler", "no-port-here"], "PROTOCOL://HOST:PORT"),
-    (["fly", "--channel", "delay=abc"], "--channel"),
-    (["fly", "--channel", "loss=2"], "--channel"),
-    (["ros", "generator", "--rate", "1e9"], "10000"),
-])
+@pytest.mark.parametrize(
+    ("argv", "expected"),
+    [
+        (["reproduce", "--port", "1"], "unrecognized arguments"),
+        (["fly", "--port", "1.5"], "--port"),
+        (["fly", "--port", "70000"], "0 to 65535"),
+        (["fly", "--method", "nope"], "--method"),
+        (["sweep", "--scheduler", "tcp://127.0.0.1:99999"], "Port out of range"),
+        (["sweep", "--scheduler", "no-port-here"], "PROTOCOL://HOST:PORT"),
+        (["fly", "--channel", "delay=abc"], "--channel"),
+        (["fly", "--channel", "loss=2"], "--channel"),
+        (["ros", "generator", "--rate", "1e9"], "10000"),
+    ],
+)
 def test_other_bad_values_are_refused_by_name(argv, expected, capsys):
     with pytest.raises(SystemExit) as stop:
         cli._parser().parse_args(argv)
@@ -93,8 +124,7 @@ def cases(tmp_path):
     whole = finished_log(tmp_path / "whole.mcap").read_bytes()
     (tmp_path / "truncated.mcap").write_bytes(whole[: len(whole) // 2])
     (tmp_path / "magic_only.mcap").write_bytes(b"\x89MCAP0\r\n")
-    (tmp_path / "bad_length.mcap").write_bytes(b"\x89MCAP0\r\n\x01"
-                                               + struct.pack("<Q", 2**62))
+    (tmp_path / "bad_length.mcap").write_bytes(b"\x89MCAP0\r\n\x01" + struct.pack("<Q", 2**62))
     (tmp_path / "bad.toml").write_text("dt = [")
     (tmp_path / "big.toml").write_text("# " + "x" * 2**21)
     (tmp_path / "latin1.toml").write_bytes(b"name = '\xff'\n")
@@ -106,23 +136,42 @@ def cases(tmp_path):
         (["reproduce", "--out", str(tmp_path / "a_file")], 2, "is a file"),
         (["reproduce", "--out", "/dev/null/x"], 2, "not a folder"),
         (["reproduce", "--scenario", "/dev/zero", "--out", out], 2, "larger than"),
-        (["reproduce", "--scenario", str(tmp_path / "nope.toml"), "--out", out], 2,
-         "cannot be read"),
+        (
+            ["reproduce", "--scenario", str(tmp_path / "nope.toml"), "--out", out],
+            2,
+            "cannot be read",
+        ),
         (["reproduce", "--scenario", str(tmp_path), "--out", out], 2, "cannot be read"),
         (["reproduce", "--scenario", str(tmp_path / "bad.toml"), "--out", out], 2, "bad.toml"),
-        (["reproduce", "--scenario", str(tmp_path / "latin1.toml"), "--out", out], 2,
-         "UTF-8"),
+        (["reproduce", "--scenario", str(tmp_path / "latin1.toml"), "--out", out], 2, "UTF-8"),
         (["sweep", str(tmp_path / "bad.toml"), "--out", out], 2, "bad.toml"),
         (["sweep", str(tmp_path / "big.toml"), "--out", out], 2, "larger than"),
         (["sweep", "--out", str(tmp_path / "a_file")], 2, "is a file"),
-        (["sweep", "--scheduler", "tcp://127.0.0.1:9", "--size", "1", "--out", out], 1,
-         "no Dask scheduler answered"),
+        (
+            ["sweep", "--scheduler", "tcp://127.0.0.1:9", "--size", "1", "--out", out],
+            1,
+            "no Dask scheduler answered",
+        ),
         (["fly", "--out", str(tmp_path / "a_file")], 2, "is a file"),
         (["fly", "--scenario", "/dev/zero"], 2, "larger than"),
         (["ros", "generator", "--scenario", "/dev/zero"], 2, "larger than"),
         (["ros", "generator", "--axis-map", "+x,+x,+y"], 2, "axis"),
-        (["ros", "generator", "--E-max", "0.01", "--method", "l2", "--energy-rate",
-          "paper", "--scenario", str(tmp_path / "nope.toml")], 2, "cannot be read"),
+        (
+            [
+                "ros",
+                "generator",
+                "--E-max",
+                "0.01",
+                "--method",
+                "l2",
+                "--energy-rate",
+                "paper",
+                "--scenario",
+                str(tmp_path / "nope.toml"),
+            ],
+            2,
+            "cannot be read",
+        ),
         (["replay", str(tmp_path / "empty.mcap"), "--figures-only"], 2, "not a complete MCAP"),
         (["replay", str(tmp_path / "junk.mcap"), "--figures-only"], 2, "not a complete MCAP"),
         (["replay", str(tmp_path / "truncated.mcap"), "--figures-only"], 2, "log repair"),
@@ -131,8 +180,11 @@ def cases(tmp_path):
         (["replay", str(tmp_path / "whole.mcap"), "--figures-only"], 2, "/control"),
         (["replay", str(tmp_path / "nope.mcap")], 2, "not a log file"),
         (["replay", str(tmp_path), "--figures-only"], 2, "not a log file"),
-        (["replay", str(tmp_path / "whole.mcap"), "--out", str(tmp_path / "a_file")], 2,
-         "is a file"),
+        (
+            ["replay", str(tmp_path / "whole.mcap"), "--out", str(tmp_path / "a_file")],
+            2,
+            "is a file",
+        ),
         (["log", "repair", str(tmp_path / "junk.mcap")], 2, "not an MCAP log"),
         (["log", "repair", str(tmp_path / "empty.mcap")], 2, "not an MCAP log"),
         (["log", "repair", str(tmp_path / "nope")], 2, "not a log file"),
@@ -163,15 +215,37 @@ def test_reproduce_on_mujoco_has_its_own_folder_and_says_all_it_wrote(tmp_path):
     import subprocess
     import sys
 
-    run = subprocess.run([sys.executable, "-m", "safeteleop", "reproduce", "--plant", "mujoco",
-                          "--video", "--duration", "1"], cwd=tmp_path, capture_output=True,
-                         text=True, timeout=300, env={**os.environ, "MUJOCO_GL": "egl"})
+    run = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "safeteleop",
+            "reproduce",
+            "--plant",
+            "mujoco",
+            "--video",
+            "--duration",
+            "1",
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, "MUJOCO_GL": "egl"},
+    )
     assert run.returncode == 0, run.stderr
     out = tmp_path / "out" / "reproduce-mujoco"
     assert (out / "plant_comparison.png").exists() and not (tmp_path / "out" / "reproduce").exists()
     last = " ".join(run.stdout.split())
-    for name in ("metrics.json", "states.png", "forces.png", "closed_loop.png",
-                 "plant_comparison.png", "video/shadow_fpv.mp4", "logs/"):
+    for name in (
+        "metrics.json",
+        "states.png",
+        "forces.png",
+        "closed_loop.png",
+        "plant_comparison.png",
+        "video/shadow_fpv.mp4",
+        "logs/",
+    ):
         assert f"out/reproduce-mujoco/{name}" in last.replace(" ", ""), (name, last[-400:])
 
 
@@ -213,8 +287,10 @@ def test_every_law_flag_defaults_to_the_laws_own_default(command):
     for name in ("k", "E_max", "E0", "energy_rate", "authority"):
         default = signature[name].default
         shown = f"{default:g}" if isinstance(default, float) else default.value
-        assert f"(default: {shown})" in flags[name].help \
-            or f"(default: l2 {shown}," in flags[name].help, flags[name].help
+        assert (
+            f"(default: {shown})" in flags[name].help
+            or f"(default: l2 {shown}," in flags[name].help
+        ), flags[name].help
     tank = dataclasses.fields(LAWS[cli._method("passivity_tank")])
     assert "passivity_tank 0.05" in flags["E_max"].help
     assert next(f for f in tank if f.name == "E_max").default == 0.05

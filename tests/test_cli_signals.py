@@ -16,8 +16,13 @@ MOMENTS_S = (0.15, 0.5, 1.0, 1.8, 3.0)
 
 
 def signalled(argv, signum, after_s, cwd):
-    process = subprocess.Popen([sys.executable, "-m", "safeteleop", *argv], cwd=cwd,
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    process = subprocess.Popen(
+        [sys.executable, "-m", "safeteleop", *argv],
+        cwd=cwd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     time.sleep(after_s)
     process.send_signal(signum)
     out, err = process.communicate(timeout=60)
@@ -27,8 +32,9 @@ def signalled(argv, signum, after_s, cwd):
 @pytest.mark.parametrize("after_s", MOMENTS_S)
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["INT", "TERM"])
 def test_reproduce_stops_cleanly_at_any_moment(tmp_path, signum, after_s):
-    code, out, err = signalled(["reproduce", "--out", str(tmp_path / "run")], signum,
-                               after_s, tmp_path)
+    code, out, err = signalled(
+        ["reproduce", "--out", str(tmp_path / "run")], signum, after_s, tmp_path
+    )
     assert "Traceback" not in err + out, err
     assert code == 128 + signum, (code, err)
     assert not list(tmp_path.rglob("*.part"))
@@ -37,8 +43,12 @@ def test_reproduce_stops_cleanly_at_any_moment(tmp_path, signum, after_s):
 @pytest.mark.parametrize("after_s", (0.3, 1.5, 4.0))
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["INT", "TERM"])
 def test_fly_stops_cleanly_at_any_moment(tmp_path, signum, after_s):
-    code, out, err = signalled(["fly", "--input", "keyboard", "--port", "0", "--out",
-                                str(tmp_path / "flights")], signum, after_s, tmp_path)
+    code, out, err = signalled(
+        ["fly", "--input", "keyboard", "--port", "0", "--out", str(tmp_path / "flights")],
+        signum,
+        after_s,
+        tmp_path,
+    )
     assert "Traceback" not in err + out, err
     assert code == 128 + signum, (code, out, err)
     assert not list(tmp_path.rglob("*.part"))
@@ -57,8 +67,9 @@ def test_an_interrupt_wrapped_by_c_code_still_reads_interrupted(tmp_path, monkey
         try:
             raise KeyboardInterrupt
         except KeyboardInterrupt as stop:
-            raise SystemError("<built-in function dispatch> returned a result with an "
-                              "exception set") from stop
+            raise SystemError(
+                "<built-in function dispatch> returned a result with an exception set"
+            ) from stop
 
     monkeypatch.setattr(reproduce, "reproduce", interrupted)
     assert cli.main(["reproduce", "--out", str(tmp_path)]) == 130

@@ -52,7 +52,7 @@ def nonsense_mutants(text, rng, count):
         i, match = rng.choice(spots)
         value = rng.choice(NONSENSE)
         mutated = lines.copy()
-        mutated[i] = lines[i][:match.start()] + value + lines[i][match.end():]
+        mutated[i] = lines[i][: match.start()] + value + lines[i][match.end() :]
         yield f"line {i + 1}: {match.group()} -> {value}", "\n".join(mutated) + "\n", True
 
 
@@ -66,7 +66,7 @@ def odd_mutants(text, rng, count):
         if kind < 0.6:
             i, match = rng.choice(spots)
             value = rng.choice(ODD_NUMBERS)
-            mutated[i] = lines[i][:match.start()] + value + lines[i][match.end():]
+            mutated[i] = lines[i][: match.start()] + value + lines[i][match.end() :]
             what = f"line {i + 1}: {match.group()} -> {value}"
         elif kind < 0.8:
             i = rng.randrange(len(lines))
@@ -86,7 +86,7 @@ def byte_mutants(text, rng, count):
         kind = rng.random()
         at = rng.randrange(len(data))
         if kind < 0.4:
-            mutated = data[:at] + bytes([rng.randrange(256)]) + data[at + 1:]
+            mutated = data[:at] + bytes([rng.randrange(256)]) + data[at + 1 :]
             what = f"byte {at} replaced"
         elif kind < 0.7:
             mutated = data[:at] + bytes(rng.randrange(256) for _ in range(8)) + data[at:]
@@ -126,8 +126,7 @@ def sane_scenario(scenario):
     for name in ("dt", "duration"):
         value = getattr(scenario, name)
         assert math.isfinite(value) and value > 0, name
-    assert np.isfinite(scenario.start_position).all() and np.isfinite(
-        scenario.start_velocity).all()
+    assert np.isfinite(scenario.start_position).all() and np.isfinite(scenario.start_velocity).all()
     assert all(float(b.value(scenario.start_position)) > 0 for b in scenario.barriers)
     ticks = scenario.dt / scenario.device.servo_period
     assert abs(ticks - round(ticks)) < 1e-9 and round(ticks) >= 1

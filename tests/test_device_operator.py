@@ -30,7 +30,7 @@ def test_dead_zone_map_adds_no_gain(d1, d2):
     assert gap <= TOUCH.velocity_gain * np.linalg.norm(d1 - d2) * (1 + 1e-12) + 1e-15
 
 
-@given(vectors(3, 0.35))   # commands within the Touch's reach on every axis
+@given(vectors(3, 0.35))  # commands within the Touch's reach on every axis
 def test_displacement_for_inverts_the_map(x2d):
     d = TOUCH.displacement_for(x2d)
     assert np.all(np.abs(d) <= TOUCH.workspace(3))
@@ -91,23 +91,25 @@ def test_hand_matches_an_ode_solver():
         f = force(np.floor(t / 1e-3 + 1e-9) * 1e-3)
         return [z[1], (f - B * z[1] - K * z[0]) / M]
 
-    solution = integrate.solve_ivp(held, (0, ticks * 1e-3), [0.0, 0.0], t_eval=times,
-                                   rtol=1e-10, atol=1e-12, max_step=1e-4)
+    solution = integrate.solve_ivp(
+        held, (0, ticks * 1e-3), [0.0, 0.0], t_eval=times, rtol=1e-10, atol=1e-12, max_step=1e-4
+    )
     np.testing.assert_allclose(simulated, solution.y[0], atol=1e-7)
 
 
 def test_voluntary_reaction_starts_after_the_reaction_time():
     plan = constant_plan(1)
     passive = SimulatedOperator(OperatorModel(reaction_gain_m_per_n=0.0), plan, TOUCH)
-    reactive = SimulatedOperator(OperatorModel(reaction_gain_m_per_n=0.05,
-                                               reaction_delay_s=0.2), plan, TOUCH)
+    reactive = SimulatedOperator(
+        OperatorModel(reaction_gain_m_per_n=0.05, reaction_delay_s=0.2), plan, TOUCH
+    )
     gaps = []
     for _ in range(400):
         f = np.array([-1.0])
         gaps.append(reactive.step(f)[0] - passive.step(f)[0])
     gaps = np.abs(gaps)
-    assert np.max(gaps[:199]) == 0.0          # nothing voluntary before τ
-    assert gaps[-1] > 0.01                      # then the intention moves by G_v·f = 5 cm
+    assert np.max(gaps[:199]) == 0.0  # nothing voluntary before τ
+    assert gaps[-1] > 0.01  # then the intention moves by G_v·f = 5 cm
 
 
 def test_workspace_stops_the_stylus():
@@ -131,7 +133,7 @@ def test_gamma_h_matches_measured_sinusoid_gains(delay):
         operator = SimulatedOperator(model, constant_plan(1), device)
         t = np.arange(20000) * 1e-3
         out = np.array([operator.step(np.array([np.sin(omega * ti)]))[0] for ti in t])
-        x2d = device.velocity_gain * out[10000:]      # after the transient
+        x2d = device.velocity_gain * out[10000:]  # after the transient
         measured.append((x2d.max() - x2d.min()) / 2.0)
     assert max(measured) <= gamma * 1.01
     assert max(measured) >= gamma * 0.95
@@ -143,8 +145,9 @@ def test_double_integrator_is_exact_under_constant_acceleration():
     for _ in range(100):
         plant.step(np.array([0.2, 0.4]), 0.01)
     t = 1.0
-    np.testing.assert_allclose(plant.position, [1 + 0.5 * t + 0.1 * t**2,
-                                                2 - t + 0.2 * t**2], atol=1e-12)
+    np.testing.assert_allclose(
+        plant.position, [1 + 0.5 * t + 0.1 * t**2, 2 - t + 0.2 * t**2], atol=1e-12
+    )
     np.testing.assert_allclose(plant.velocity, [0.5 + 0.2, -1.0 + 0.4], atol=1e-12)
 
 

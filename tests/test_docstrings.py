@@ -7,9 +7,12 @@ from numpydoc.docscrape import ClassDoc, FunctionDoc
 
 import safeteleop
 
-PUBLIC = [getattr(safeteleop, name) for name in safeteleop.__all__
-          if callable(getattr(safeteleop, name))
-          and not isinstance(getattr(safeteleop, name), type(safeteleop.Method))]
+PUBLIC = [
+    getattr(safeteleop, name)
+    for name in safeteleop.__all__
+    if callable(getattr(safeteleop, name))
+    and not isinstance(getattr(safeteleop, name), type(safeteleop.Method))
+]
 
 
 def documented_names(doc):

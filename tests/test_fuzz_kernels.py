@@ -42,8 +42,7 @@ def random_barriers(rng, m):
         elif kind == "sphere":
             barriers.append(Sphere(rng.normal(size=m) * 3, float(rng.uniform(0.1, 2))))
         else:
-            barriers.append(VerticalCylinder(rng.normal(size=2) * 3,
-                                             float(rng.uniform(0.1, 2))))
+            barriers.append(VerticalCylinder(rng.normal(size=2) * 3, float(rng.uniform(0.1, 2))))
     return barriers
 
 
@@ -79,11 +78,10 @@ def rows(barriers, p, v, K):
             continue
         planar = m if isinstance(barrier, Sphere) else 2
         centre = np.zeros(m)
-        centre[:planar] = (barrier.center if isinstance(barrier, Sphere)
-                           else barrier.center_xy)
+        centre[:planar] = barrier.center if isinstance(barrier, Sphere) else barrier.center_xy
         delta = p - centre
         delta[:, planar:] = 0.0
-        distance = np.linalg.norm(delta, axis=1)          # scaled: no overflow
+        distance = np.linalg.norm(delta, axis=1)  # scaled: no overflow
         unit = delta / distance[:, None]
         radial = np.sum(unit * v, axis=1)
         # The curvature term by Lagrange's identity, |n x Pv|², summed over axis pairs.
@@ -104,14 +102,16 @@ def allowed(law, x2d, v, E, dt):
     k_v = law.k_v if law.k_v is not None else dt / (2 * k)
     command = np.sum(x2d * x2d, axis=1)
     speed = np.sum(v * v, axis=1)
-    if getattr(law, "energy_rate", "paper") == "sampled" or \
-            str(getattr(law, "energy_rate", "paper")).endswith("SAMPLED"):
+    if getattr(law, "energy_rate", "paper") == "sampled" or str(
+        getattr(law, "energy_rate", "paper")
+    ).endswith("SAMPLED"):
         rate = k_v / (2 * dt) * (command - speed)
     else:
         rate = k_v / dt * (np.sum(v * x2d, axis=1) - speed)
     if law.method.value == "l2":
-        return np.zeros_like(x2d), np.sqrt(np.maximum(2 / k * (E / dt + command / (2 * k)
-                                                                - rate), 0))
+        return np.zeros_like(x2d), np.sqrt(
+            np.maximum(2 / k * (E / dt + command / (2 * k) - rate), 0)
+        )
     radius_sq = command / (4 * k * k) - rate / k
     if law.method.value == "passivity_tank":
         radius_sq = radius_sq + E / (k * dt)
@@ -135,19 +135,26 @@ def check_steps(rng, method, m, N, backend, top=150.0):
     counts = dict(nonfinite=0, rows=0, radius=0, tank=0, faults=0, samples=0)
     for _ in range(2):
         p, v, x2d = (magnitudes(rng, (N, m), top) for _ in range(3))
-        E = generator.energy.copy() if generator.energy.shape == (N,) else np.full(
-            N, getattr(law, "E0", 0.0))
+        E = (
+            generator.energy.copy()
+            if generator.energy.shape == (N,)
+            else np.full(N, getattr(law, "E0", 0.0))
+        )
         with np.errstate(all="ignore"):
             F = generator.step(p, v, x2d)
         F_ref, E_next = generator.reference_force, generator.energy
         counts["samples"] += N
-        counts["nonfinite"] += int(np.count_nonzero(
-            ~(np.isfinite(F).all(1) & np.isfinite(F_ref).all(1) & np.isfinite(E_next))))
+        counts["nonfinite"] += int(
+            np.count_nonzero(
+                ~(np.isfinite(F).all(1) & np.isfinite(F_ref).all(1) & np.isfinite(E_next))
+            )
+        )
         if method not in ("raw", "saturation", *PROJECTED):
             continue
         ok = generator.status == compiled.STATUS_OK
-        counts["faults"] += int(np.count_nonzero(
-            ~ok & (generator.status != compiled.STATUS_CENTRE)))
+        counts["faults"] += int(
+            np.count_nonzero(~ok & (generator.status != compiled.STATUS_CENTRE))
+        )
         u_ref = (x2d - v) / dt
         A, b = rows(barriers, p, v, K)
         u = u_ref + F_ref
@@ -167,17 +174,25 @@ def check_steps(rng, method, m, N, backend, top=150.0):
     return counts
 
 
-@given(seed=st.integers(0, 2**32 - 1), method=st.sampled_from(EVERY_LAW),
-       m=st.sampled_from([2, 3]), backend=st.sampled_from(["numba", "numpy"]))
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    method=st.sampled_from(EVERY_LAW),
+    m=st.sampled_from([2, 3]),
+    backend=st.sampled_from(["numba", "numpy"]),
+)
 def test_every_law_keeps_its_promises_for_inputs_up_to_1e150(seed, method, m, backend):
     counts = check_steps(np.random.default_rng(seed), method, m, 64, backend)
     assert {k: v for k, v in counts.items() if k != "samples"} == dict(
-        nonfinite=0, rows=0, radius=0, tank=0, faults=0)
+        nonfinite=0, rows=0, radius=0, tank=0, faults=0
+    )
 
 
-@given(seed=st.integers(0, 2**32 - 1), method=st.sampled_from(EVERY_LAW),
-       backend=st.sampled_from(["numba", "numpy"]),
-       poison=st.sampled_from([1e151, 1e200, 1.7e308, np.inf, -np.inf, np.nan]))
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    method=st.sampled_from(EVERY_LAW),
+    backend=st.sampled_from(["numba", "numpy"]),
+    poison=st.sampled_from([1e151, 1e200, 1.7e308, np.inf, -np.inf, np.nan]),
+)
 def test_beyond_1e150_or_not_finite_is_a_fault_with_zero_force(seed, method, backend, poison):
     rng = np.random.default_rng(seed)
     law = random_law(rng, method)
@@ -185,7 +200,7 @@ def test_beyond_1e150_or_not_finite_is_a_fault_with_zero_force(seed, method, bac
     generator = law.create(random_barriers(rng, m), 0.05, (1.0, 2.0), backend=backend)
     N = 32
     p, v, x2d = (rng.normal(size=(N, m)) * 3 for _ in range(3))
-    generator.step(p, v, x2d)                           # a tank to keep
+    generator.step(p, v, x2d)  # a tank to keep
     before = generator.energy.copy()
     which = rng.integers(0, 3, size=N)
     where = rng.integers(0, m, size=N)
@@ -198,12 +213,13 @@ def test_beyond_1e150_or_not_finite_is_a_fault_with_zero_force(seed, method, bac
     assert np.isfinite(generator.energy).all()
     bad = np.arange(N) < N // 2
     if method in ("risk_field", "time_to_collision"):
-        return                                  # no tank, no status: finite is the promise
+        return  # no tank, no status: finite is the promise
     np.testing.assert_array_equal(F[bad], 0.0)
     np.testing.assert_array_equal(generator.reference_force[bad], 0.0)
     np.testing.assert_array_equal(generator.energy[bad], before[bad])
-    expected = (compiled.STATUS_NONFINITE if not np.isfinite(poison)
-                else compiled.STATUS_OUT_OF_RANGE)
+    expected = (
+        compiled.STATUS_NONFINITE if not np.isfinite(poison) else compiled.STATUS_OUT_OF_RANGE
+    )
     assert (generator.status[bad] == expected).all()
 
 
@@ -232,4 +248,5 @@ def test_a_million_samples_break_no_promise():
                     total[key] += value
     assert total["samples"] >= 1_000_000
     assert {k: v for k, v in total.items() if k != "samples"} == dict(
-        nonfinite=0, rows=0, radius=0, tank=0, faults=0), total
+        nonfinite=0, rows=0, radius=0, tank=0, faults=0
+    ), total

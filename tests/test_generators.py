@@ -35,10 +35,14 @@ def random_flight(rng, n_steps, batch, m):
     return P, V, X
 
 
-@pytest.mark.parametrize(("method", "options"),
-                         [*CONDITIONS, ("passivity_tank", {"k": 0.7, "E_max": 0.05}),
-                          ("passivity_tank", {"k": 1.3, "E_max": 0.05,
-                                              "energy_rate": "sampled"})])
+@pytest.mark.parametrize(
+    ("method", "options"),
+    [
+        *CONDITIONS,
+        ("passivity_tank", {"k": 0.7, "E_max": 0.05}),
+        ("passivity_tank", {"k": 1.3, "E_max": 0.05, "energy_rate": "sampled"}),
+    ],
+)
 @given(barriers=barrier_sets(m=3, max_size=5), seed=st.integers(0, 2**31 - 1))
 def test_compiled_equals_numpy(method, options, barriers, seed):
     rng = np.random.default_rng(seed)
@@ -47,10 +51,10 @@ def test_compiled_equals_numpy(method, options, barriers, seed):
     P, V, X = random_flight(rng, 5, (7,), 3)
     P[2, 3] = np.nan  # a faulty sample in the middle of the flight
     for p, v, x in zip(P, V, X, strict=True):
-        np.testing.assert_allclose(fast.step(p, v, x), plain.step(p, v, x), rtol=1e-9,
-                                   atol=1e-9)
-        np.testing.assert_allclose(fast.reference_force, plain.reference_force, rtol=1e-9,
-                                   atol=1e-9)
+        np.testing.assert_allclose(fast.step(p, v, x), plain.step(p, v, x), rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(
+            fast.reference_force, plain.reference_force, rtol=1e-9, atol=1e-9
+        )
         np.testing.assert_allclose(fast.energy, plain.energy, rtol=1e-9, atol=1e-12)
         np.testing.assert_array_equal(fast.status, plain.status)
 
@@ -69,11 +73,11 @@ def test_generator_composes_the_public_kernels(method, options):
         if method == "raw":
             expected = F_ref
         elif method == "passivity":
-            expected = stp.passivity_projection(F_ref, x, v, k, DT / (2 * k), DT,
-                                                energy_rate=rate)
+            expected = stp.passivity_projection(F_ref, x, v, k, DT / (2 * k), DT, energy_rate=rate)
         else:
-            expected, E = stp.l2_projection(F_ref, x, v, E, k, DT / (2 * k), DT,
-                                            options["E_max"], energy_rate=rate)
+            expected, E = stp.l2_projection(
+                F_ref, x, v, E, k, DT / (2 * k), DT, options["E_max"], energy_rate=rate
+            )
         np.testing.assert_allclose(generator.reference_force, F_ref, atol=1e-9)
         np.testing.assert_allclose(F, expected, atol=1e-9)
         assert generator.energy == pytest.approx(E, abs=1e-12)
@@ -105,8 +109,7 @@ def deadbeat_flight(generator, commands, p0, v0):
 def l2_margin(forces, commands, v0, k, E0=0.0):
     """(1/k²)∫‖x2d‖²dt + (2/k)(V(0)+E0) − ∫‖F‖²dt."""
     V0 = 0.5 * DT / (2 * k) * np.sum(np.square(v0))
-    return (np.sum(commands**2) * DT / k**2 + 2 / k * (V0 + E0)
-            - np.sum(forces**2) * DT)
+    return np.sum(commands**2) * DT / k**2 + 2 / k * (V0 + E0) - np.sum(forces**2) * DT
 
 
 @given(seed=st.integers(0, 2**31 - 1), k=st.floats(0.3, 2.0), E_max=st.floats(0.0, 0.2))
@@ -129,8 +132,7 @@ def test_paper_rate_can_exceed_the_bound_on_the_sampled_loop():
     sampled = stp.L2GainGenerator(WALL, DT, k=k, energy_rate="sampled")
     p0 = [0.0, 2.0]
     margin_paper = l2_margin(deadbeat_flight(paper, commands, p0, [0, 0]), commands, [0, 0], k)
-    margin_sampled = l2_margin(deadbeat_flight(sampled, commands, p0, [0, 0]), commands,
-                               [0, 0], k)
+    margin_sampled = l2_margin(deadbeat_flight(sampled, commands, p0, [0, 0]), commands, [0, 0], k)
     assert margin_paper < 0.0
     assert margin_sampled >= -1e-12
 
@@ -138,15 +140,19 @@ def test_paper_rate_can_exceed_the_bound_on_the_sampled_loop():
 def passivity_prefix_margins(forces, commands, v0, k, energies=None):
     """Σ_{i<N} (Fᵢᵀx2dᵢ − k‖Fᵢ‖²)dt − (V_N − V_0) − (E_N − E_0), for every N (deadbeat loop)."""
     k_v = DT / (2 * k)
-    velocities = np.vstack([v0, commands])                    # v_{i+1} = x2d_i
+    velocities = np.vstack([v0, commands])  # v_{i+1} = x2d_i
     V = 0.5 * k_v * np.sum(velocities**2, axis=1)
     supply = (np.sum(forces * commands, axis=1) - k * np.sum(forces**2, axis=1)) * DT
     tank = np.zeros(len(commands) + 1) if energies is None else np.concatenate([[0.0], energies])
     return np.cumsum(supply) - (V[1:] - V[0]) - (tank[1:] - tank[0])
 
 
-@given(seed=st.integers(0, 2**31 - 1), k=st.floats(0.3, 2.0), E_max=st.floats(0.0, 0.2),
-       m=st.integers(2, 3))
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    k=st.floats(0.3, 2.0),
+    E_max=st.floats(0.0, 0.2),
+    m=st.integers(2, 3),
+)
 def test_sampled_passivity_is_strictly_output_passive_on_every_prefix(seed, k, E_max, m):
     """With ΔV/dt the supply covers k‖F‖² and the storage's growth exactly, every step."""
     rng = np.random.default_rng(seed)
@@ -171,24 +177,26 @@ def test_sampled_passivity_is_strictly_output_passive_on_every_prefix(seed, k, E
 
 def test_the_paper_rate_breaks_passivity_on_the_sampled_loop_where_the_sampled_keeps_it():
     k = 1.0
-    commands = np.tile([[0.0, 3.0], [0.0, -3.0]], (30, 1))    # reversing hard by the wall
+    commands = np.tile([[0.0, 3.0], [0.0, -3.0]], (30, 1))  # reversing hard by the wall
     p0, v0 = [0.0, 2.0], np.zeros(2)
     margins = {}
     for rate in ("paper", "sampled"):
-        forces = deadbeat_flight(stp.PassivityGenerator(WALL, DT, k=k, energy_rate=rate),
-                                 commands, p0, v0)
+        forces = deadbeat_flight(
+            stp.PassivityGenerator(WALL, DT, k=k, energy_rate=rate), commands, p0, v0
+        )
         margins[rate] = passivity_prefix_margins(forces, commands, v0, k).min()
     assert margins["paper"] < -1e-3 and margins["sampled"] >= -1e-12, margins
 
 
 def test_the_sampled_passivity_ball_needs_k_kv_over_dt_at_most_a_half():
-    stp.PassivityGenerator(WALL, DT, k=1.0, energy_rate="sampled")     # dt/(2k): exactly 1/2
+    stp.PassivityGenerator(WALL, DT, k=1.0, energy_rate="sampled")  # dt/(2k): exactly 1/2
     with pytest.raises(ValueError, match=r"k\*k_v/dt must be in \[0, 0.5\].*sampled"):
         stp.PassivityGenerator(WALL, DT, k=1.0, k_v=0.03, energy_rate="sampled")
-    stp.PassivityGenerator(WALL, DT, k=1.0, k_v=0.03)                  # paper: up to 1
+    stp.PassivityGenerator(WALL, DT, k=1.0, k_v=0.03)  # paper: up to 1
     with pytest.raises(ValueError, match=r"\[0, 0.5\]"):
-        stp.passivity_projection([0.0, 1.0], [0.0, 1.0], [0.0, 0.5], 1.0, 0.04, DT,
-                                 energy_rate="sampled")
+        stp.passivity_projection(
+            [0.0, 1.0], [0.0, 1.0], [0.0, 0.5], 1.0, 0.04, DT, energy_rate="sampled"
+        )
     rng = np.random.default_rng(3)  # at the limit the ball is never empty
     x, v = rng.normal(size=(1000, 2)), rng.normal(size=(1000, 2))
     from safeteleop.law.passivity import passivity_ball
@@ -271,8 +279,10 @@ def test_generators_share_the_protocol():
         (lambda: stp.L2GainGenerator(WALL, DT, k=0.0), "k must be > 0"),
         (lambda: stp.L2GainGenerator(WALL, DT, k_v=-1.0), "k_v must be >= 0"),
         (lambda: stp.L2GainGenerator(WALL, DT, k_v=0.2), r"k\*k_v/dt must be in \[0, 2\]"),
-        (lambda: stp.L2GainGenerator(WALL, DT, k_v=0.06, energy_rate="sampled"),
-         r"k\*k_v/dt must be in \[0, 1\]"),
+        (
+            lambda: stp.L2GainGenerator(WALL, DT, k_v=0.06, energy_rate="sampled"),
+            r"k\*k_v/dt must be in \[0, 1\]",
+        ),
         (lambda: stp.PassivityGenerator(WALL, DT, k_v=0.06), r"k\*k_v/dt must be in \[0, 1\]"),
         (lambda: stp.L2GainGenerator(WALL, DT, E_max=-0.1), "E_max must be >= 0"),
         (lambda: stp.L2GainGenerator(WALL, DT, E0=-0.1), "E0 must be >= 0"),

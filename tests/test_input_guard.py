@@ -17,9 +17,14 @@ SCENARIO = load_scenario()
 huge = st.floats(-1e300, 1e300, allow_nan=False)
 
 
-@pytest.mark.parametrize("device", [DeviceProfile(), DeviceProfile(
-    velocity_gain=35.0, dead_zone_m=0.004, workspace_half_m=(0.2, 0.05, 0.1))],
-    ids=["touch", "other"])
+@pytest.mark.parametrize(
+    "device",
+    [
+        DeviceProfile(),
+        DeviceProfile(velocity_gain=35.0, dead_zone_m=0.004, workspace_half_m=(0.2, 0.05, 0.1)),
+    ],
+    ids=["touch", "other"],
+)
 @settings(max_examples=200)
 @given(d=st.lists(huge, min_size=3, max_size=3))
 def test_no_displacement_commands_more_than_the_device_reaches(device, d):
@@ -50,10 +55,10 @@ def test_the_guard_refuses_a_jump_no_hand_can_make():
     device = DeviceProfile(max_stylus_speed_m_per_s=10.0)
     guard = InputGuard(device, 2)
     guard.check(0.0, np.array([0.0, -0.06]))
-    d, flagged = guard.check(0.001, np.array([0.0, 0.06]))     # 12 cm in 1 ms: 120 m/s
-    np.testing.assert_array_equal(d, [0.0, -0.06])              # the last plausible sample
+    d, flagged = guard.check(0.001, np.array([0.0, 0.06]))  # 12 cm in 1 ms: 120 m/s
+    np.testing.assert_array_equal(d, [0.0, -0.06])  # the last plausible sample
     assert flagged
-    d, flagged = guard.check(0.030, np.array([0.0, 0.06]))     # 12 cm in 30 ms: 4 m/s
+    d, flagged = guard.check(0.030, np.array([0.0, 0.06]))  # 12 cm in 30 ms: 4 m/s
     np.testing.assert_array_equal(d, [0.0, 0.06])
     assert not flagged
 
@@ -61,9 +66,9 @@ def test_the_guard_refuses_a_jump_no_hand_can_make():
 def test_a_key_press_of_the_page_is_a_plausible_jump():
     device = SCENARIO.device
     guard = InputGuard(device, 2)
-    reach = device.workspace(2) * 0.7                           # what a key sets (flight.html)
+    reach = device.workspace(2) * 0.7  # what a key sets (flight.html)
     guard.check(0.0, np.zeros(2))
-    _, flagged = guard.check(0.016, reach)                      # the page sends every 16 ms
+    _, flagged = guard.check(0.016, reach)  # the page sends every 16 ms
     assert not flagged
 
 
@@ -83,13 +88,26 @@ def test_the_station_flies_a_huge_displacement_at_the_device_s_reach_and_counts_
     assert (0.05, Fault.INPUT_OUT_OF_RANGE, True) in s.handler.events
     step = s.control(0.10, p, v, np.array([0.0, 0.04]), 0.10)
     assert (0.10, Fault.INPUT_OUT_OF_RANGE, False) in s.handler.events
-    assert step.enabled    # a clamped input is flown; only non-finite or stale input stops
+    assert step.enabled  # a clamped input is flown; only non-finite or stale input stops
 
 
-@pytest.mark.parametrize("raw", ['{"d": 5}', '{"d": null}', '{"d": true}', '{"d": [true, 0]}',
-                                 '{"d": [0]}', '{"d": "ab"}', '[1, 2]', '5', 'not json',
-                                 '{"d": [[0, 1], 2]}', "[" * 100_000 + "]" * 100_000,
-                                 '{"d": [0, 0.01], "pad": "' + "x" * 5000 + '"}'])
+@pytest.mark.parametrize(
+    "raw",
+    [
+        '{"d": 5}',
+        '{"d": null}',
+        '{"d": true}',
+        '{"d": [true, 0]}',
+        '{"d": [0]}',
+        '{"d": "ab"}',
+        "[1, 2]",
+        "5",
+        "not json",
+        '{"d": [[0, 1], 2]}',
+        "[" * 100_000 + "]" * 100_000,
+        '{"d": [0, 0.01], "pad": "' + "x" * 5000 + '"}',
+    ],
+)
 def test_a_malformed_page_message_is_ignored_not_an_error(raw):
     from safeteleop.apps.live.page import read_message
 
@@ -103,5 +121,5 @@ def test_page_messages_that_mean_something():
     assert kind == "gamepad"
     np.testing.assert_array_equal(d, [0.01, 0.02])
     assert read_message('{"arm": true}', 2) == ("arm", None)
-    kind, d = read_message('{"d": [NaN, 0], "source": "evil"}', 2)   # the watchdog names it
+    kind, d = read_message('{"d": [NaN, 0], "source": "evil"}', 2)  # the watchdog names it
     assert kind == "keyboard" and np.isnan(d[0])

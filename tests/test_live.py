@@ -38,12 +38,15 @@ def status(url):
         return json.loads(response.read())
 
 
-
 def served(argv):
     """Start ``safeteleop ARGV`` (its own session) and return it with the URL it prints."""
-    process = subprocess.Popen([sys.executable, "-m", "safeteleop", *argv],
-                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                               start_new_session=True)
+    process = subprocess.Popen(
+        [sys.executable, "-m", "safeteleop", *argv],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
         line = process.stdout.readline()
@@ -57,8 +60,7 @@ def served(argv):
 
 @pytest.fixture
 def fly(tmp_path):
-    process, url = served(["fly", "--port", "0", "--input", "keyboard", "--out",
-                           str(tmp_path)])
+    process, url = served(["fly", "--port", "0", "--input", "keyboard", "--out", str(tmp_path)])
     yield process, url, tmp_path
     if process.poll() is None:
         os.killpg(process.pid, signal.SIGKILL)
@@ -70,10 +72,18 @@ def browser(tmp_path):
 
     options = webdriver.ChromeOptions()
     options.binary_location = CHROMIUM
-    for flag in ("--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
-                 "--disable-background-networking", "--disable-component-update",
-                 "--disable-sync", "--enable-unsafe-swiftshader", "--window-size=1400,900",
-                 f"--user-data-dir={tmp_path / 'chromium'}"):
+    for flag in (
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--no-first-run",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        "--enable-unsafe-swiftshader",
+        "--window-size=1400,900",
+        f"--user-data-dir={tmp_path / 'chromium'}",
+    ):
         options.add_argument(flag)
     return webdriver.Chrome(service=Service(DRIVER), options=options)
 
@@ -90,7 +100,7 @@ def test_keys_fly_the_uav_to_the_wall_and_closing_the_page_stops_it(fly):
         driver.get(url)
         driver.find_element(By.ID, "bar").click()
         assert wait_for(lambda: status(url)["input"] == "keyboard", 20), "no input from the page"
-        time.sleep(6.0)        # the 3D view loaded (a software renderer), for the pictures
+        time.sleep(6.0)  # the 3D view loaded (a software renderer), for the pictures
 
         holding = [False]
 
@@ -111,15 +121,17 @@ def test_keys_fly_the_uav_to_the_wall_and_closing_the_page_stops_it(fly):
         start = status(url)["p"][1]
         ActionChains(driver).key_down(Keys.ARROW_UP).perform()
         holding[0] = True
-        assert wait_for(lambda: armed() and status(url)["p"][1] > start + 2.0, 30), \
+        assert wait_for(lambda: armed() and status(url)["p"][1] > start + 2.0, 30), (
             f"no flight forward: {status(url)}"
-        assert wait_for(lambda: armed() and status(url)["force_n"] > 0.05, 20), \
+        )
+        assert wait_for(lambda: armed() and status(url)["force_n"] > 0.05, 20), (
             "no force near the wall"
+        )
         forward = status(url)
-        time.sleep(0.6)                      # the chase camera and the arrows caught up
+        time.sleep(0.6)  # the chase camera and the arrows caught up
         SCREENSHOTS.mkdir(exist_ok=True)
         driver.save_screenshot(str(SCREENSHOTS / "fly_page.png"))
-        assert forward["h_min"] > 0.0        # stopped at the first cue: still off the wall
+        assert forward["h_min"] > 0.0  # stopped at the first cue: still off the wall
         # The keys command velocity whatever the cue says: held on, the UAV hits the wall,
         # and the page says so while it lasts.
         assert wait_for(lambda: armed() and status(url)["colliding"], 30), status(url)
@@ -132,12 +144,12 @@ def test_keys_fly_the_uav_to_the_wall_and_closing_the_page_stops_it(fly):
         assert driver.find_element(By.ID, "keys").is_displayed()
         assert "(armed)" not in driver.find_element(By.ID, "fault").text
     finally:
-        driver.quit()                        # the page goes away: the watchdog must act
+        driver.quit()  # the page goes away: the watchdog must act
     assert wait_for(lambda: "input stale" in status(url)["fault"], 5)
     stale = status(url)
     assert stale["x2d"] == [0.0, 0.0]
     time.sleep(0.5)
-    assert status(url)["force_n"] == 0.0     # ramped off
+    assert status(url)["force_n"] == 0.0  # ramped off
     os.killpg(process.pid, signal.SIGINT)
     output, _ = process.communicate(timeout=30)
     assert process.returncode == 130, output
@@ -159,14 +171,26 @@ def test_with_shared_autonomy_holding_up_stops_the_uav_at_the_wall_with_the_cue_
     from selenium.webdriver.common.keys import Keys
     from selenium.webdriver.support.ui import Select
 
-    process, url = served(["fly", "--port", "0", "--input", "keyboard", "--authority",
-                           "shared", "--out", str(tmp_path)])
+    process, url = served(
+        [
+            "fly",
+            "--port",
+            "0",
+            "--input",
+            "keyboard",
+            "--authority",
+            "shared",
+            "--out",
+            str(tmp_path),
+        ]
+    )
     driver = browser(tmp_path)
     try:
         driver.get(url)
         driver.find_element(By.ID, "bar").click()
-        assert Select(driver.find_element(By.ID, "authority")).first_selected_option.text \
-            == "shared"
+        assert (
+            Select(driver.find_element(By.ID, "authority")).first_selected_option.text == "shared"
+        )
         assert wait_for(lambda: status(url)["input"] == "keyboard", 20), "no input from the page"
         time.sleep(6.0)
 
@@ -182,10 +206,11 @@ def test_with_shared_autonomy_holding_up_stops_the_uav_at_the_wall_with_the_cue_
         assert wait_for(armed, 20), f"the page never armed the loop: {status(url)}"
         assert "shared" in status(url)["method"]
         ActionChains(driver).key_down(Keys.ARROW_UP).perform()
-        assert wait_for(lambda: armed() and status(url)["h_min"] < 0.3, 40), \
+        assert wait_for(lambda: armed() and status(url)["h_min"] < 0.3, 40), (
             f"the UAV never reached the wall: {status(url)}"
+        )
         held = []
-        for _ in range(16):                  # 8 s more of ↑ held: stopped at the wall
+        for _ in range(16):  # 8 s more of ↑ held: stopped at the wall
             time.sleep(0.5)
             armed()
             held.append(status(url))
@@ -224,22 +249,19 @@ navigator.getGamepads = () => [pad];
 
 
 def test_a_gamepad_flies_the_uav_and_rumbles_with_the_force(tmp_path):
-    process, url = served(["fly", "--port", "0", "--input", "gamepad", "--out",
-                           str(tmp_path)])
+    process, url = served(["fly", "--port", "0", "--input", "gamepad", "--out", str(tmp_path)])
     driver = None
     try:
         driver = browser(tmp_path)
-        driver.execute_cdp_cmd("Page.addScriptToEvaluateOnNewDocument",
-                               {"source": VIRTUAL_GAMEPAD})
+        driver.execute_cdp_cmd("Page.addScriptToEvaluateOnNewDocument", {"source": VIRTUAL_GAMEPAD})
         driver.get(url)
         assert wait_for(lambda: status(url)["input"] == "gamepad", 20), status(url)
 
         def armed():
             if status(url)["fault"] != "":
-                driver.execute_script("window.stick = [0, 0];")   # at rest to re-arm
+                driver.execute_script("window.stick = [0, 0];")  # at rest to re-arm
                 time.sleep(0.2)
-                driver.execute_script(
-                    "dispatchEvent(new KeyboardEvent('keydown', {key: ' '}));")
+                driver.execute_script("dispatchEvent(new KeyboardEvent('keydown', {key: ' '}));")
                 time.sleep(0.3)
             return status(url)["fault"] == "" and status(url)["armed"]
 
@@ -247,7 +269,7 @@ def test_a_gamepad_flies_the_uav_and_rumbles_with_the_force(tmp_path):
         now = status(url)
         start = now["p"][1]
         d_forward = 0.0
-        for _ in range(100):                     # stick forward: the stylus forward
+        for _ in range(100):  # stick forward: the stylus forward
             driver.execute_script("window.stick = [0, -1];")
             if armed():
                 now = status(url)
@@ -268,29 +290,46 @@ def test_a_gamepad_flies_the_uav_and_rumbles_with_the_force(tmp_path):
         process.communicate(timeout=30)
     assert rumbles, "the page never asked the gamepad to rumble"
     magnitude, force = np.array(rumbles).T
-    assert np.all(force > 0.05)                  # only with a force to feel
+    assert np.all(force > 0.05)  # only with a force to feel
     np.testing.assert_allclose(magnitude, np.minimum(1.0, force / 3.3), rtol=1e-12)
     assert magnitude.max() > 0.15 / 3.3
 
 
 @pytest.mark.parametrize("stop", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_fly_finishes_its_log_on_sigint_and_sigterm(tmp_path, stop):
-    process = subprocess.Popen([sys.executable, "-m", "safeteleop", "fly", "--port", "0",
-                                "--input", "operator", "--no-page", "--out", str(tmp_path),
-                                "--channel", "delay=0.05,loss=0.2,seed=1"],
-                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                               start_new_session=True)
+    process = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "safeteleop",
+            "fly",
+            "--port",
+            "0",
+            "--input",
+            "operator",
+            "--no-page",
+            "--out",
+            str(tmp_path),
+            "--channel",
+            "delay=0.05,loss=0.2,seed=1",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
     try:
-        assert wait_for(lambda: any(p.stat().st_size > 100_000
-                                    for p in tmp_path.glob("flight-*.mcap.part")), 60)
+        assert wait_for(
+            lambda: any(p.stat().st_size > 100_000 for p in tmp_path.glob("flight-*.mcap.part")), 60
+        )
         os.killpg(process.pid, stop)
         output, _ = process.communicate(timeout=60)
     finally:
         if process.poll() is None:
             os.killpg(process.pid, signal.SIGKILL)
-    assert process.returncode == 128 + stop, output     # stopped by the signal, cleanly
+    assert process.returncode == 128 + stop, output  # stopped by the signal, cleanly
     assert "fault onsets" in output and "log" in output
-    assert not list(tmp_path.glob("*.part"))           # finished and renamed
+    assert not list(tmp_path.glob("*.part"))  # finished and renamed
     (log,) = tmp_path.glob("flight-*.mcap")
     messages, metadata = read_log(log)
     assert metadata["channel"] == "delay=0.05,loss=0.2,seed=1"

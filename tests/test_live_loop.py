@@ -22,8 +22,9 @@ SCENARIO = load_scenario()
 
 
 def session(tmp_path, source="keyboard", plant="point"):
-    return LiveSession(SCENARIO, plant, condition_for("l2", k=1.0, E_max=0.05), source,
-                       tmp_path / "flight.mcap")
+    return LiveSession(
+        SCENARIO, plant, condition_for("l2", k=1.0, E_max=0.05), source, tmp_path / "flight.mcap"
+    )
 
 
 def run(live, duration):
@@ -44,18 +45,19 @@ def test_the_page_process_feeds_the_loop_and_is_told_its_state(tmp_path):
         url = f"ws://127.0.0.1:{page.port}/{page.token}/ws"
         with connect(url, open_timeout=10) as client:
             feedback = json.loads(client.recv(timeout=5))
-            assert wait_for(page.opened.is_set, 5)         # a client is in
+            assert wait_for(page.opened.is_set, 5)  # a client is in
             assert feedback["input"] == "keyboard"
             sent = time.monotonic()
             client.send(json.dumps({"d": [0.0, 0.02], "source": "keyboard"}))
             assert wait_for(lambda: live.input.latest()[0][1] == 0.02, 5)
-            _, age = live.input.latest()   # stamped on arrival in the loop's process
+            _, age = live.input.latest()  # stamped on arrival in the loop's process
             assert age < time.monotonic() - sent + 1e-6
             client.send(json.dumps({"law": {"method": "passivity", "k": 2.0, "E_max": 0.1}}))
             assert wait_for(lambda: live.status()["method"] == "passivity k=2", 5)
             # The page's feedback is the loop's state, sent to the other process.
-            assert wait_for(lambda: json.loads(client.recv(timeout=5))["armed"]
-                            == live.status()["armed"], 5)
+            assert wait_for(
+                lambda: json.loads(client.recv(timeout=5))["armed"] == live.status()["armed"], 5
+            )
     finally:
         live.stop()
         loop.join(timeout=10)
@@ -65,7 +67,7 @@ def test_the_page_process_feeds_the_loop_and_is_told_its_state(tmp_path):
 
 def test_the_page_process_ends_when_the_loops_process_goes(tmp_path):
     page = PageProcess(session(tmp_path), view=False)
-    page._outbox.close()           # as when the loop's process dies: its pipe closes
+    page._outbox.close()  # as when the loop's process dies: its pipe closes
     page._process.wait(timeout=20)
     assert page._process.returncode == 0
     page.close()
@@ -84,7 +86,7 @@ def test_the_page_process_ignores_ctrl_c(tmp_path):
 
     page = PageProcess(session(tmp_path), view=False)
     try:
-        os.kill(page._process.pid, signal.SIGINT)   # Ctrl-C reaches the whole group
+        os.kill(page._process.pid, signal.SIGINT)  # Ctrl-C reaches the whole group
         time.sleep(1.0)
         assert page._process.poll() is None
     finally:
@@ -99,7 +101,7 @@ def test_a_stalled_loop_skips_the_lost_ticks_instead_of_bursting(tmp_path, monke
 
     def servo(self, t):
         if abs(t - 0.3) < 1e-9:
-            time.sleep(stall_s)    # the loop held up for 50 periods at t = 0.3 s
+            time.sleep(stall_s)  # the loop held up for 50 periods at t = 0.3 s
         return real(self, t)
 
     monkeypatch.setattr(ClosedLoop, "servo", servo)
@@ -109,7 +111,7 @@ def test_a_stalled_loop_skips_the_lost_ticks_instead_of_bursting(tmp_path, monke
     stats = live.stats
     periods = stats.periods_us
     # The 50 lost ticks are skipped and counted as missed; none is run in a burst.
-    assert stats.skipped >= 45, stats.skipped     # (more where the machine stalls too)
+    assert stats.skipped >= 45, stats.skipped  # (more where the machine stalls too)
     assert stats.missed >= stats.skipped
     # A burst is a run of back-to-back ticks; one short period (a late tick, then one on
     # time) is not. Without the skip, the 50 lost ticks would run in one burst.
@@ -128,10 +130,10 @@ def test_the_loop_asks_for_a_real_time_priority_and_says_what_it_got(tmp_path):
 
     live = session(tmp_path, source="operator")
     before = os.sched_getscheduler(0), os.getpriority(os.PRIO_PROCESS, 0)
-    live.run(duration=0.2)             # in this thread: raised while it runs, then restored
+    live.run(duration=0.2)  # in this thread: raised while it runs, then restored
     assert (os.sched_getscheduler(0), os.getpriority(os.PRIO_PROCESS, 0)) == before
     assert live.priority
-    if os.geteuid() == 0:          # root (CI): the real-time policy is granted
+    if os.geteuid() == 0:  # root (CI): the real-time policy is granted
         assert live.priority.startswith("SCHED_FIFO")
     assert read_summary(tmp_path / "flight.mcap")["loop"]["priority"] == live.priority
 
@@ -139,21 +141,30 @@ def test_the_loop_asks_for_a_real_time_priority_and_says_what_it_got(tmp_path):
 def test_the_pages_first_person_camera_sees_what_the_loops_model_would(tmp_path):
     pytest.importorskip("safeteleop.loop.quadrotor")  # sets MUJOCO_GL first
     live = session(tmp_path, source="operator", plant="mujoco")
-    run(live, 6.0)                              # somewhere along the plan
+    run(live, 6.0)  # somewhere along the plan
     status = live.status()
     assert np.linalg.norm(np.subtract(status["p"], live.scenario.start_position)) > 0.3
     assert len(status["qpos"]) == live.plant.model.nq
-    spec = type("Spec", (), {"scenario": live.scenario, "device": live.device,
-                             "dim": live.dim, "condition": live.condition,
-                             "plant_name": "mujoco", "source": "operator",
-                             "status": status})
+    spec = type(
+        "Spec",
+        (),
+        {
+            "scenario": live.scenario,
+            "device": live.device,
+            "dim": live.dim,
+            "condition": live.condition,
+            "plant_name": "mujoco",
+            "source": "operator",
+            "status": status,
+        },
+    )
     remote = RemoteSession(spec, outbox=None)
     remote.receive(status, [])
     image = remote.plant.render("fpv")
     expected = live.plant.render("fpv")
     assert image.shape == expected.shape
     assert np.mean(np.abs(image.astype(int) - expected.astype(int))) < 1.0
-    start = live.scenario.plant("mujoco").render("fpv")   # a model left at the start differs
+    start = live.scenario.plant("mujoco").render("fpv")  # a model left at the start differs
     assert np.mean(np.abs(start.astype(int) - expected.astype(int))) > 1.0
 
 
@@ -187,18 +198,23 @@ def test_the_loops_process_reads_the_page_process_as_untrusted(tmp_path):
     import pickle
 
     live = session(tmp_path)
-    receiver = PageProcess.__new__(PageProcess)    # only its reading side, on a test pipe
+    receiver = PageProcess.__new__(PageProcess)  # only its reading side, on a test pipe
     receiver.session, receiver.opened = live, threading.Event()
     receiver._inbox, writer = multiprocessing.Pipe(duplex=False)
-    for frame in (pickle.dumps(Exploit()), b"\xff\x00", b"[1, 2, 3]",
-                  json.dumps({"law": {"method": "l2", "k": 30.0, "E_max": 0.1}}).encode(),
-                  json.dumps({"d": [0.0, 0.01], "source": "evil"}).encode(),
-                  json.dumps({"d": [0.0, 0.02], "source": "keyboard"}).encode(),
-                  json.dumps(["opened", None]).encode(), json.dumps(["closed", [3, 4]]).encode()):
+    for frame in (
+        pickle.dumps(Exploit()),
+        b"\xff\x00",
+        b"[1, 2, 3]",
+        json.dumps({"law": {"method": "l2", "k": 30.0, "E_max": 0.1}}).encode(),
+        json.dumps({"d": [0.0, 0.01], "source": "evil"}).encode(),
+        json.dumps({"d": [0.0, 0.02], "source": "keyboard"}).encode(),
+        json.dumps(["opened", None]).encode(),
+        json.dumps(["closed", [3, 4]]).encode(),
+    ):
         writer.send_bytes(frame)
-    receiver._feed()                               # returns at "closed"
+    receiver._feed()  # returns at "closed"
     assert not os.path.exists("/tmp/safeteleop-pwned")
-    assert live.pending is None                    # k = 30 is beyond the bar's range
+    assert live.pending is None  # k = 30 is beyond the bar's range
     d, _ = live.input.latest()
     np.testing.assert_array_equal(d, [0.0, 0.02])  # the last input (any source reads as keys)
     assert receiver.opened.is_set() and (receiver.refused, receiver.dropped) == (3, 4)

@@ -9,15 +9,18 @@ from safeteleop.io.recording import McapRecorder, read_log, repair
 
 
 def test_sigkill_then_repair_recovers_the_flushed_messages(tmp_path):
-    process = subprocess.Popen([sys.executable, "-m", "safeteleop", "reproduce", "--out",
-                                str(tmp_path)], stdout=subprocess.DEVNULL,
-                               stderr=subprocess.DEVNULL)
+    process = subprocess.Popen(
+        [sys.executable, "-m", "safeteleop", "reproduce", "--out", str(tmp_path)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     logs = tmp_path / "logs" / "closed_loop"
     deadline = time.monotonic() + 120
     part = None
     while time.monotonic() < deadline:
-        parts = [p for p in logs.glob("*.part") if p.stat().st_size > 300_000] \
-            if logs.exists() else []
+        parts = (
+            [p for p in logs.glob("*.part") if p.stat().st_size > 300_000] if logs.exists() else []
+        )
         if parts:
             part = parts[0]
             break
@@ -25,10 +28,14 @@ def test_sigkill_then_repair_recovers_the_flushed_messages(tmp_path):
     assert part is not None, "no log in progress to kill"
     process.send_signal(signal.SIGKILL)
     process.wait(timeout=30)
-    assert part.exists()                       # not finished: still under its .part name
+    assert part.exists()  # not finished: still under its .part name
     size = part.stat().st_size
-    result = subprocess.run([sys.executable, "-m", "safeteleop", "log", "repair", str(part)],
-                            capture_output=True, text=True, timeout=60)
+    result = subprocess.run(
+        [sys.executable, "-m", "safeteleop", "log", "repair", str(part)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert result.returncode == 0, result.stderr
     repaired = part.with_name(part.name.removesuffix(".part"))
     messages, metadata = read_log(repaired)
@@ -46,8 +53,11 @@ def test_repair_of_a_complete_log_keeps_every_message(tmp_path):
     path = tmp_path / "whole.mcap"
     with McapRecorder(path, {"evaluation": "test"}) as recorder:
         for i in range(1000):
-            recorder.write("/servo", i * 1e-3, {"t": i * 1e-3, "d_m": [0.0, 0.0],
-                                                "force_n": [0.0, 0.0], "contact": False})
+            recorder.write(
+                "/servo",
+                i * 1e-3,
+                {"t": i * 1e-3, "d_m": [0.0, 0.0], "force_n": [0.0, 0.0], "contact": False},
+            )
     target, count = repair(path, tmp_path / "copy.mcap")
     assert count == 1000
     messages, metadata = read_log(target)

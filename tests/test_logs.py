@@ -23,9 +23,20 @@ def refuse_constants(name):
 
 def step(t, value):
     vector = np.array([value, 0.0])
-    return ControlStep(t=t, p=vector, v=vector, x2d=vector, u_ref=vector, u_cbf=vector,
-                       F_ref=vector, F=vector, energy=value, h=np.array([value]), d_m=vector,
-                       force_n=vector)
+    return ControlStep(
+        t=t,
+        p=vector,
+        v=vector,
+        x2d=vector,
+        u_ref=vector,
+        u_cbf=vector,
+        F_ref=vector,
+        F=vector,
+        energy=value,
+        h=np.array([value]),
+        d_m=vector,
+        force_n=vector,
+    )
 
 
 def test_non_finite_numbers_are_null_and_named(tmp_path):
@@ -36,48 +47,77 @@ def test_non_finite_numbers_are_null_and_named(tmp_path):
         log.control(step(0.1, 1.5))
         log.servo(0.1, np.array([np.nan, 0.0]), np.zeros(2))
     with path.open("rb") as stream:
-        raw = [json.loads(message.data, parse_constant=refuse_constants)
-               for _, _, message in make_reader(stream).iter_messages()]
+        raw = [
+            json.loads(message.data, parse_constant=refuse_constants)
+            for _, _, message in make_reader(stream).iter_messages()
+        ]
     first, second, third, servo = raw
     assert first["energy"] is None and first["p"] == [None, 0.0]
-    assert set(first["nonfinite"]) == {"energy", "p", "v", "x2d", "u_ref", "u_cbf", "F_ref",
-                                       "F", "h", "d_m", "force_n"}
+    assert set(first["nonfinite"]) == {
+        "energy",
+        "p",
+        "v",
+        "x2d",
+        "u_ref",
+        "u_cbf",
+        "F_ref",
+        "F",
+        "h",
+        "d_m",
+        "force_n",
+    }
     assert second["F"] == [None, 0.0] and "F" in second["nonfinite"]
     assert "nonfinite" not in third and third["energy"] == 1.5
     assert servo["nonfinite"] == ["d_m"]
     assert "nonfinite" in CONTROL_SCHEMA["properties"]
-    messages, _ = read_log(path)                 # and the package reads them back as NaN
+    messages, _ = read_log(path)  # and the package reads them back as NaN
     assert np.isnan(np.array(messages["/control"][0]["p"], dtype=float)[0])
 
 
 def test_strict_json_never_writes_nan_tokens():
     text = strict_json({"a": [1.0, float("nan")], "b": {"c": float("-inf")}, "d": 2})
     assert json.loads(text, parse_constant=refuse_constants) == {
-        "a": [1.0, None], "b": {"c": None}, "d": 2}
+        "a": [1.0, None],
+        "b": {"c": None},
+        "d": 2,
+    }
 
 
 def test_labels_that_share_a_slug_get_their_own_files():
     names = log_names(["A B", "a-b", "a_b", "flight", "L2 k=1 E_max=0.05"])
-    assert names == {"A B": "a_b", "a-b": "a_b_2", "a_b": "a_b_3", "flight": "flight_2",
-                     "L2 k=1 E_max=0.05": "l2_k1_e_max0p05"}
+    assert names == {
+        "A B": "a_b",
+        "a-b": "a_b_2",
+        "a_b": "a_b_3",
+        "flight": "flight_2",
+        "L2 k=1 E_max=0.05": "l2_k1_e_max0p05",
+    }
     assert len(set(names.values())) == len(names)
 
 
 def test_reproduce_keeps_every_condition_of_colliding_labels(tmp_path):
     path = tmp_path / "two.toml"
-    path.write_text(MINIMAL.replace('[[conditions]]\nmethod = "l2"\n',
-                                    '[[conditions]]\nmethod = "l2"\nlabel = "A B"\n'
-                                    '[[conditions]]\nmethod = "raw"\nlabel = "a-b"\n'))
+    path.write_text(
+        MINIMAL.replace(
+            '[[conditions]]\nmethod = "l2"\n',
+            '[[conditions]]\nmethod = "l2"\nlabel = "A B"\n'
+            '[[conditions]]\nmethod = "raw"\nlabel = "a-b"\n',
+        )
+    )
     scenario = load_scenario(path)
     reproduce(scenario, tmp_path / "out")
     for evaluation in ("closed_loop", "shadow"):
         files = sorted(p.name for p in (tmp_path / "out" / "logs" / evaluation).glob("*.mcap"))
-        conditions = {read_log(tmp_path / "out" / "logs" / evaluation / name)[1].get(
-            "condition") for name in files if name != "flight.mcap"}
+        conditions = {
+            read_log(tmp_path / "out" / "logs" / evaluation / name)[1].get("condition")
+            for name in files
+            if name != "flight.mcap"
+        }
         assert conditions == {c.label for c in scenario.conditions} >= {"A B", "a-b"}, files
         assert len(files) == len(conditions) + (evaluation == "shadow")
-    metrics = json.loads((tmp_path / "out" / "metrics.json").read_text(),
-                         parse_constant=refuse_constants)
+    metrics = json.loads(
+        (tmp_path / "out" / "metrics.json").read_text(), parse_constant=refuse_constants
+    )
     assert set(metrics["closed_loop"]) >= {"A B", "a-b"}
 
 
@@ -157,8 +197,7 @@ def test_ctrl_c_in_the_middle_of_a_record_waits_for_the_record(tmp_path, handler
     path = tmp_path / "cut.mcap"
     try:
         recorder = McapRecorder(path)
-        tripwire = Tripwire(recorder._writer._Writer__stream,
-                            lambda: signal.raise_signal(signum))
+        tripwire = Tripwire(recorder._writer._Writer__stream, lambda: signal.raise_signal(signum))
         recorder._writer._Writer__stream = tripwire
         with pytest.raises(KeyboardInterrupt):
             try:
@@ -169,13 +208,12 @@ def test_ctrl_c_in_the_middle_of_a_record_waits_for_the_record(tmp_path, handler
     finally:
         signal.signal(signum, previous)
         cli._RECEIVED.clear()
-    messages, _ = read_log(path)                     # complete: summary and footer
+    messages, _ = read_log(path)  # complete: summary and footer
     assert len(messages["/control"]) == written > 100  # the interrupted one included
 
 
 @pytest.mark.parametrize("at", [1, 2, 3])
-def test_a_write_that_fails_midway_leaves_a_complete_log_of_what_reached_the_file(tmp_path,
-                                                                                  at):
+def test_a_write_that_fails_midway_leaves_a_complete_log_of_what_reached_the_file(tmp_path, at):
     """Whatever breaks a write inside the writer (here the disk, at the ``at``-th write of
     a chunk's flush: before the chunk, before its index, after both), the log under its
     name is complete and holds each message that reached the file once: the chunks on
@@ -188,7 +226,7 @@ def test_a_write_that_fails_midway_leaves_a_complete_log_of_what_reached_the_fil
     def trip():
         if trips:
             raise OSError("disk full")
-        trips.append(1)                   # the first flush goes through
+        trips.append(1)  # the first flush goes through
 
     tripwire = Tripwire(recorder._writer._Writer__stream, trip)
     recorder._writer._Writer__stream = tripwire
@@ -196,12 +234,12 @@ def test_a_write_that_fails_midway_leaves_a_complete_log_of_what_reached_the_fil
     tripwire.at = at
     with pytest.raises(OSError, match="disk full"):
         write_until_a_chunk_is_flushed(recorder, tripwire)
-    torn = recorder._sequence + 1         # the message whose write broke, in its chunk
+    torn = recorder._sequence + 1  # the message whose write broke, in its chunk
     recorder.close()
     assert not path.with_name("torn.mcap.part").exists()
     messages, _ = read_log(path)
     times = [m["t"] for m in messages["/control"]]
-    assert len(times) == len(set(times))                      # each once
+    assert len(times) == len(set(times))  # each once
     # The first chunk is on disk whatever happened; the second once its bytes were written.
     assert len(times) > 100 and (len(times) == torn) == (at == 3), (at, len(times), torn)
 
@@ -227,18 +265,21 @@ def foxglove_messages(path):
     from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
     from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 
-    kinds = {"foxglove.SceneUpdate": SceneUpdate, "foxglove.FrameTransform": FrameTransform,
-             "foxglove.CompressedImage": CompressedImage}
+    kinds = {
+        "foxglove.SceneUpdate": SceneUpdate,
+        "foxglove.FrameTransform": FrameTransform,
+        "foxglove.CompressedImage": CompressedImage,
+    }
     decoded = {"/foxglove/scene": [], "/foxglove/tf": [], "/foxglove/fpv": [], "/control": []}
     with path.open("rb") as stream:
-        for schema, channel, message in make_reader(stream).iter_messages(
-                log_time_order=True):
+        for schema, channel, message in make_reader(stream).iter_messages(log_time_order=True):
             if channel.topic not in decoded:
                 continue
             if channel.message_encoding == "protobuf":
                 assert schema.encoding == "protobuf" and schema.name in kinds
-                decoded[channel.topic].append((message.log_time,
-                                               kinds[schema.name].FromString(message.data)))
+                decoded[channel.topic].append(
+                    (message.log_time, kinds[schema.name].FromString(message.data))
+                )
             else:
                 decoded[channel.topic].append((message.log_time, json.loads(message.data)))
     return decoded
@@ -248,17 +289,22 @@ def check_foxglove_log(path, scenario, before_ns):
     decoded = foxglove_messages(path)
     control = decoded["/control"]
     origin = int(read_log(path)[1]["log_time_origin_ns"])
-    assert before_ns <= origin <= time.time_ns()                 # the wall clock, not 1970
+    assert before_ns <= origin <= time.time_ns()  # the wall clock, not 1970
     for log_time, message in control:
-        assert log_time == origin + round(message["t"] * 1e9)    # simulation time kept
+        assert log_time == origin + round(message["t"] * 1e9)  # simulation time kept
     _, first = decoded["/foxglove/scene"][0]
     (obstacles,) = first.entities
     assert obstacles.id == "obstacles" and obstacles.frame_id == "world"
-    (wall,) = obstacles.cubes                                   # the paper's wall, y = 4
+    (wall,) = obstacles.cubes  # the paper's wall, y = 4
     assert wall.pose.position.y == pytest.approx(4.0)
-    normal = Rotation.from_quat([wall.pose.orientation.x, wall.pose.orientation.y,
-                                 wall.pose.orientation.z, wall.pose.orientation.w]).apply(
-        [1.0, 0.0, 0.0])
+    normal = Rotation.from_quat(
+        [
+            wall.pose.orientation.x,
+            wall.pose.orientation.y,
+            wall.pose.orientation.z,
+            wall.pose.orientation.w,
+        ]
+    ).apply([1.0, 0.0, 0.0])
     np.testing.assert_allclose(normal, [0.0, -1.0, 0.0], atol=1e-12)
     transforms = decoded["/foxglove/tf"]
     assert len(transforms) == len(control)
@@ -272,20 +318,22 @@ def check_foxglove_log(path, scenario, before_ns):
     for update, (_, step) in zip(updates, control, strict=True):
         (uav,) = update.entities
         lengths = sorted(a.shaft_length + a.head_length for a in uav.arrows)
-        norms = sorted(x for x in (np.linalg.norm(step["F"]), np.linalg.norm(step["F_ref"]))
-                       if x * ARROW_M_PER_MS2 > 1e-6)
+        norms = sorted(
+            x
+            for x in (np.linalg.norm(step["F"]), np.linalg.norm(step["F_ref"]))
+            if x * ARROW_M_PER_MS2 > 1e-6
+        )
         np.testing.assert_allclose(lengths, np.array(norms) * ARROW_M_PER_MS2, rtol=1e-9)
         longest = max(longest, *lengths, 0.0)
-    assert longest > 0.2                                        # arrows one can see
-    assert len(read_log(path)[0]["/control"]) == len(control)   # the JSON reader unharmed
+    assert longest > 0.2  # arrows one can see
+    assert len(read_log(path)[0]["/control"]) == len(control)  # the JSON reader unharmed
 
 
 def test_reproduce_logs_carry_foxglove_schemas_with_epoch_times(tmp_path):
     scenario = load_scenario().shortened(12.0)
     before = time.time_ns()
     reproduce(scenario, tmp_path)
-    check_foxglove_log(tmp_path / "logs" / "closed_loop" / "l2_k1_e_max0.mcap", scenario,
-                       before)
+    check_foxglove_log(tmp_path / "logs" / "closed_loop" / "l2_k1_e_max0.mcap", scenario, before)
 
 
 def test_a_live_flight_log_carries_foxglove_schemas(tmp_path):
@@ -293,8 +341,13 @@ def test_a_live_flight_log_carries_foxglove_schemas(tmp_path):
 
     scenario = load_scenario()
     before = time.time_ns()
-    session = LiveSession(scenario, "point", scenario.condition("L2 k=1 E_max=0"),
-                          "operator", tmp_path / "flight.mcap")
+    session = LiveSession(
+        scenario,
+        "point",
+        scenario.condition("L2 k=1 E_max=0"),
+        "operator",
+        tmp_path / "flight.mcap",
+    )
     session.run(duration=12.0)
     check_foxglove_log(tmp_path / "flight.mcap", scenario, before)
     assert session.collision_summary() == "none" and not session.status()["colliding"]
@@ -309,11 +362,16 @@ def test_a_collision_is_said_on_the_status_in_the_log_and_in_the_summary(tmp_pat
     from safeteleop.loop.operator import IntentionPlan
 
     paper = load_scenario()
-    push = 0.9 * paper.device.workspace_half_m[1]     # stylus pushed forward, and held
-    scenario = dataclasses.replace(paper, plan=IntentionPlan(
-        np.array([0.0, 0.5, 30.0]), np.array([[0.0, 0.0], [0.0, push], [0.0, push]])))
-    session = LiveSession(scenario, "point", scenario.condition("passivity k=1"), "operator",
-                          tmp_path / "crash.mcap")
+    push = 0.9 * paper.device.workspace_half_m[1]  # stylus pushed forward, and held
+    scenario = dataclasses.replace(
+        paper,
+        plan=IntentionPlan(
+            np.array([0.0, 0.5, 30.0]), np.array([[0.0, 0.0], [0.0, push], [0.0, push]])
+        ),
+    )
+    session = LiveSession(
+        scenario, "point", scenario.condition("passivity k=1"), "operator", tmp_path / "crash.mcap"
+    )
     session.run(duration=8.0)
     status = session.status()
     assert status["collisions"] >= 1 and status["deepest_m"] > 0.05
@@ -325,7 +383,7 @@ def test_a_collision_is_said_on_the_status_in_the_log_and_in_the_summary(tmp_pat
     assert events[0]["active"] and events[0]["t"] == pytest.approx(onset)
     control = messages["/control"]
     inside = [c["t"] for c in control if min(c["h"]) < 0.0]
-    assert inside and inside[0] == pytest.approx(onset)           # the first step inside
+    assert inside and inside[0] == pytest.approx(onset)  # the first step inside
     assert max(-min(c["h"]) for c in control) == pytest.approx(deepest)
     from safeteleop.io.recording import read_summary
 
@@ -354,8 +412,15 @@ def test_a_filmed_mujoco_run_logs_its_first_person_frames(tmp_path):
 
     scenario = load_scenario().shortened(1.0).for_plant("mujoco")
     plant = scenario.plant("mujoco")
-    _film(scenario, scenario.condition("L2 k=1 E_max=0"), plant, tmp_path / "run.mcap",
-          "shadow", tmp_path / "run.mp4", fps=10.0)
+    _film(
+        scenario,
+        scenario.condition("L2 k=1 E_max=0"),
+        plant,
+        tmp_path / "run.mcap",
+        "shadow",
+        tmp_path / "run.mp4",
+        fps=10.0,
+    )
     check_fpv_frames(tmp_path / "run.mcap", plant.camera_size, at_least=10)
 
 
@@ -365,9 +430,14 @@ def test_the_page_process_logs_the_first_person_frames_of_a_live_mujoco_flight(t
     from safeteleop.apps.live import LiveSession, PageProcess
 
     scenario = load_scenario()
-    session = LiveSession(scenario, "mujoco", scenario.condition("L2 k=1 E_max=0"),
-                          "operator", tmp_path / "flight.mcap")
-    page = PageProcess(session)          # the 3D view on: its process renders the frames
+    session = LiveSession(
+        scenario,
+        "mujoco",
+        scenario.condition("L2 k=1 E_max=0"),
+        "operator",
+        tmp_path / "flight.mcap",
+    )
+    page = PageProcess(session)  # the 3D view on: its process renders the frames
     loop = threading.Thread(target=session.run, kwargs={"duration": 6.0})
     loop.start()
     loop.join()

@@ -44,8 +44,7 @@ def test_l2_paper_matches_cvxpy(case, ratio, E):
     F_ref, x2d, v, k, dt = case
     k_v = ratio * dt / k
     F, _ = stp.l2_projection(F_ref, x2d, v, E, k, k_v, dt, E_max=1.0)
-    expected = reference_solvers.l2_tank(F_ref, x2d, v, E, k, k_v, dt,
-                                         paper_v_dot(x2d, v, k_v, dt))
+    expected = reference_solvers.l2_tank(F_ref, x2d, v, E, k, k_v, dt, paper_v_dot(x2d, v, k_v, dt))
     scale = 1.0 + np.linalg.norm(F_ref)
     np.testing.assert_allclose(F, expected, atol=1e-6 * scale)
 
@@ -55,8 +54,9 @@ def test_l2_sampled_matches_cvxpy(case, ratio, E):
     F_ref, x2d, v, k, dt = case
     k_v = ratio * dt / k
     F, _ = stp.l2_projection(F_ref, x2d, v, E, k, k_v, dt, E_max=1.0, energy_rate="sampled")
-    expected = reference_solvers.l2_tank(F_ref, x2d, v, E, k, k_v, dt,
-                                         sampled_rate(x2d, v, k_v, dt))
+    expected = reference_solvers.l2_tank(
+        F_ref, x2d, v, E, k, k_v, dt, sampled_rate(x2d, v, k_v, dt)
+    )
     scale = 1.0 + np.linalg.norm(F_ref)
     np.testing.assert_allclose(F, expected, atol=1e-6 * scale)
 
@@ -76,12 +76,18 @@ def test_passivity_keeps_feasible_reference(case, ratio):
     F_ref, x2d, v, k, dt = case
     k_v = ratio * dt / k
     if x2d @ F_ref - paper_v_dot(x2d, v, k_v, dt) - k * F_ref @ F_ref >= 0:
-        np.testing.assert_allclose(stp.passivity_projection(F_ref, x2d, v, k, k_v, dt), F_ref,
-                                   rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(
+            stp.passivity_projection(F_ref, x2d, v, k, k_v, dt), F_ref, rtol=1e-12, atol=1e-12
+        )
 
 
-@given(projection_cases(), st.floats(0.0, 2.0), st.floats(0.0, 0.2), st.floats(0.0, 0.3),
-       st.sampled_from(["paper", "sampled"]))
+@given(
+    projection_cases(),
+    st.floats(0.0, 2.0),
+    st.floats(0.0, 0.2),
+    st.floats(0.0, 0.3),
+    st.sampled_from(["paper", "sampled"]),
+)
 def test_l2_force_is_a_thresholding_that_satisfies_its_constraint(case, ratio, E, E_max, rate):
     F_ref, x2d, v, k, dt = case
     if rate == "sampled":
@@ -125,7 +131,7 @@ def test_printed_l2_sphere_is_a_misprint():
     v = np.array([0.0, 1.0])
     # From the constraint ‖F‖² <= (2/k)(E/dt + ‖x2d‖²/(2k) − V̇), with V̇ = k_v vᵀ(x2d − v)/dt:
     derived_sq = 2 / k * (x2d @ x2d / (2 * k) - paper_v_dot(x2d, v, k_v, dt))
-    assert derived_sq == pytest.approx(3.0)                               # 4 − 2 + 1
+    assert derived_sq == pytest.approx(3.0)  # 4 − 2 + 1
     assert printed_l2_radius_sq(x2d, v, 0.0, k, k_v, dt) == pytest.approx(-1.0)  # 2 − 4 + 1
     F, _ = stp.l2_projection([0.0, -3.0], x2d, v, 0.0, k, k_v, dt, 0.0)
     np.testing.assert_allclose(F, [0.0, -np.sqrt(3.0)])
@@ -142,14 +148,21 @@ def test_printed_sphere_breaks_its_own_feasibility_condition():
 def test_l2_force_is_zero_when_reference_is_zero_c1():
     rng = np.random.default_rng(1)
     for _ in range(100):
-        F, _ = stp.l2_projection(np.zeros(2), rng.normal(size=2), rng.normal(size=2),
-                                 rng.uniform(0, 0.1), 1.0, 0.025, 0.05, 0.05)
+        F, _ = stp.l2_projection(
+            np.zeros(2),
+            rng.normal(size=2),
+            rng.normal(size=2),
+            rng.uniform(0, 0.1),
+            1.0,
+            0.025,
+            0.05,
+            0.05,
+        )
         np.testing.assert_array_equal(F, [0.0, 0.0])
 
 
 def test_l2_force_is_zero_when_stationary_with_empty_tank_c1():
-    F, E_next = stp.l2_projection([0.0, -5.0], [0.0, 0.0], [0.0, 0.0], 0.0, 1.0, 0.025, 0.05,
-                                  0.05)
+    F, E_next = stp.l2_projection([0.0, -5.0], [0.0, 0.0], [0.0, 0.0], 0.0, 1.0, 0.025, 0.05, 0.05)
     np.testing.assert_array_equal(F, [0.0, 0.0])
     assert E_next == 0.0
 
@@ -157,7 +170,7 @@ def test_l2_force_is_zero_when_stationary_with_empty_tank_c1():
 def test_passivity_gives_force_without_reference_the_papers_drawback():
     # F_ref = 0 but the ball centred at x2d/(2k) excludes the origin: F != 0.
     x2d = np.array([0.0, 1.0])
-    v = np.array([0.0, 0.5])   # accelerating: V̇ > 0, the ball shrinks off the origin
+    v = np.array([0.0, 0.5])  # accelerating: V̇ > 0, the ball shrinks off the origin
     F = stp.passivity_projection([0.0, 0.0], x2d, v, 1.0, 0.025, 0.05)
     assert np.linalg.norm(F) > 0.05
     F_l2, _ = stp.l2_projection([0.0, 0.0], x2d, v, 0.0, 1.0, 0.025, 0.05, 0.0)
@@ -170,16 +183,20 @@ def test_batch_equals_per_sample(n, seed, rate):
     F_ref, x2d, v = (rng.normal(size=(n, 3)) * 3 for _ in range(3))
     E = rng.uniform(0, 0.1, size=n)
     k = rng.uniform(0.2, 2.0, size=n)
-    F, E_next = stp.l2_projection(F_ref, x2d, v, E, k, 0.5 * 0.05 / k, 0.05, 0.05,
-                                  energy_rate=rate)
+    F, E_next = stp.l2_projection(F_ref, x2d, v, E, k, 0.5 * 0.05 / k, 0.05, 0.05, energy_rate=rate)
     P = stp.passivity_projection(F_ref, x2d, v, k, 0.5 * 0.05 / k, 0.05)
     for i in range(n):
-        Fi, Ei = stp.l2_projection(F_ref[i], x2d[i], v[i], E[i], k[i], 0.5 * 0.05 / k[i], 0.05,
-                                   0.05, energy_rate=rate)
+        Fi, Ei = stp.l2_projection(
+            F_ref[i], x2d[i], v[i], E[i], k[i], 0.5 * 0.05 / k[i], 0.05, 0.05, energy_rate=rate
+        )
         np.testing.assert_allclose(F[i], Fi, rtol=1e-14, atol=1e-14)
         assert E_next[i] == pytest.approx(Ei, abs=1e-15)
-        np.testing.assert_allclose(P[i], stp.passivity_projection(
-            F_ref[i], x2d[i], v[i], k[i], 0.5 * 0.05 / k[i], 0.05), rtol=1e-14, atol=1e-14)
+        np.testing.assert_allclose(
+            P[i],
+            stp.passivity_projection(F_ref[i], x2d[i], v[i], k[i], 0.5 * 0.05 / k[i], 0.05),
+            rtol=1e-14,
+            atol=1e-14,
+        )
 
 
 BASE = {"F_ref": [0.0, 1.0], "x2d": [0.0, 1.0], "v": [0.0, 0.5]}

@@ -55,12 +55,13 @@ def test_tilt_is_limited(quadrotor):
 
 def test_flying_into_the_wall_with_the_raw_command_registers_a_collision():
     scenario = load_scenario()
-    ignoring = dataclasses.replace(scenario, operator=dataclasses.replace(
-        scenario.operator, reaction_gain_m_per_n=0.0))
+    ignoring = dataclasses.replace(
+        scenario, operator=dataclasses.replace(scenario.operator, reaction_gain_m_per_n=0.0)
+    )
     plant = MujocoQuadrotor(scenario.barriers, 2, scenario.start_position)
     run = ignoring.simulate(RawLaw(), plant)
     assert run.servo_contact.any()
-    assert not run.servo_contact[: int(19.0 / 0.001)].any()   # only in the fast approach
+    assert not run.servo_contact[: int(19.0 / 0.001)].any()  # only in the fast approach
 
 
 def test_the_first_person_view_shows_the_wall(quadrotor):
@@ -68,8 +69,8 @@ def test_the_first_person_view_shows_the_wall(quadrotor):
     frame = quadrotor.render("fpv")
     assert frame.shape == (240, 320, 3)
     assert frame.std() > 10
-    red = (frame[..., 0].astype(int) > frame[..., 2].astype(int) + 40)
-    assert red.mean() > 0.3          # the brick wall fills much of the view
+    red = frame[..., 0].astype(int) > frame[..., 2].astype(int) + 40
+    assert red.mean() > 0.3  # the brick wall fills much of the view
 
 
 def test_reproduce_on_mujoco_uses_the_same_force_laws(tmp_path):
@@ -81,8 +82,9 @@ def test_reproduce_on_mujoco_uses_the_same_force_laws(tmp_path):
     for plant in ("point", "mujoco"):
         assert np.isfinite(comparison[plant]["margin"])
     assert (tmp_path / "plant_comparison.png").exists()
-    messages, metadata = read_log(tmp_path / "logs" / "closed_loop" /
-                                  f"{slug('L2 k=1 E_max=0')}.mcap")
+    messages, metadata = read_log(
+        tmp_path / "logs" / "closed_loop" / f"{slug('L2 k=1 E_max=0')}.mcap"
+    )
     assert metadata["plant"] == "mujoco"
     assert len(messages["/servo"]) == 6000
     import imageio_ffmpeg
@@ -90,7 +92,7 @@ def test_reproduce_on_mujoco_uses_the_same_force_laws(tmp_path):
     reader = imageio_ffmpeg.read_frames(str(tmp_path / "video" / "shadow_fpv.mp4"))
     meta = next(reader)
     assert meta["size"] == (320, 240)
-    assert sum(1 for _ in reader) == pytest.approx(90, abs=2)   # 6 s at 15 fps
+    assert sum(1 for _ in reader) == pytest.approx(90, abs=2)  # 6 s at 15 fps
 
 
 def test_the_airframe_radius_keeps_the_rotors_off_the_wall_with_every_l2_law():
@@ -102,14 +104,14 @@ def test_the_airframe_radius_keeps_the_rotors_off_the_wall_with_every_l2_law():
     assert scenario.airframe_radius == pytest.approx(QuadrotorParams().airframe_radius_m)
     assert scenario.airframe_radius == pytest.approx(0.23)
     assert scenario.barriers[0].offset == pytest.approx(4.0 - 0.23)
-    assert scenario.geometry[0].offset == 4.0                      # the wall MuJoCo builds
+    assert scenario.geometry[0].offset == 4.0  # the wall MuJoCo builds
     for condition in scenario.conditions:
         if condition.law.method.value != "l2":
             continue
         run = scenario.simulate(condition.law, scenario.plant("mujoco"))
         assert not run.servo_contact.any(), condition.label
         centre = barrier_values(scenario.geometry, run.servo_p).min()
-        assert centre > 0.2, (condition.label, centre)           # the centre kept away
+        assert centre > 0.2, (condition.label, centre)  # the centre kept away
     # Without the airframe, the same law lets the centre come within a rotor of the wall.
     run = base.simulate(base.condition("L2 k=1 E_max=0").law, base.plant("mujoco"))
     assert barrier_values(base.barriers, run.servo_p).min() < 0.2

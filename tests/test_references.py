@@ -49,22 +49,26 @@ def compare(actual, expected, where="$"):
     """Assert ``actual`` equals ``expected`` (numbers to ``RTOL``), naming the first change."""
     if isinstance(expected, dict):
         assert isinstance(actual, dict), f"{where}: expected a table, got {actual!r}"
-        assert sorted(actual) == sorted(expected), \
+        assert sorted(actual) == sorted(expected), (
             f"{where}: keys {sorted(set(actual) ^ set(expected))} added or removed"
+        )
         for key in expected:
             compare(actual[key], expected[key], f"{where}.{key}")
     elif isinstance(expected, list):
-        assert isinstance(actual, list) and len(actual) == len(expected), \
+        assert isinstance(actual, list) and len(actual) == len(expected), (
             f"{where}: expected {len(expected)} items, got {actual!r:.200}"
+        )
         for i, (a, e) in enumerate(zip(actual, expected, strict=True)):
             compare(a, e, f"{where}[{i}]")
     elif isinstance(expected, bool) or not isinstance(expected, int | float):
         assert actual == expected, f"{where}: {actual!r} != {expected!r}"
     else:
-        assert isinstance(actual, int | float) and not isinstance(actual, bool), \
+        assert isinstance(actual, int | float) and not isinstance(actual, bool), (
             f"{where}: expected a number, got {actual!r}"
-        assert math.isclose(actual, expected, rel_tol=RTOL, abs_tol=ATOL), \
+        )
+        assert math.isclose(actual, expected, rel_tol=RTOL, abs_tol=ATOL), (
             f"{where}: {actual!r} != {expected!r}"
+        )
 
 
 def check(name, values):
@@ -81,8 +85,11 @@ def check(name, values):
 def without_runtime(metrics):
     """``metrics`` without what a clock measures (run time) or where a file lies (its path)."""
     if isinstance(metrics, dict):
-        return {key: without_runtime(value) for key, value in metrics.items()
-                if key not in ("runtime_s", "source")}
+        return {
+            key: without_runtime(value)
+            for key, value in metrics.items()
+            if key not in ("runtime_s", "source")
+        }
     if isinstance(metrics, list):
         return [without_runtime(value) for value in metrics]
     return metrics
@@ -132,8 +139,9 @@ def test_the_haptic_step_workloads_give_the_reference_numbers():
     states = bench.wall_states(rng, 300)
     values = {}
     for backend in ("numba", "numpy"):
-        generator = stp.L2GainGenerator(wall, bench.DT, k=bench.K_L2, E_max=bench.E_MAX,
-                                        backend=backend)
+        generator = stp.L2GainGenerator(
+            wall, bench.DT, k=bench.K_L2, E_max=bench.E_MAX, backend=backend
+        )
         values[f"one wall ({backend})"] = stepped(generator, states)
     tank, forces = 0.0, []
     for p, v, x2d in zip(*states, strict=True):
@@ -142,15 +150,18 @@ def test_the_haptic_step_workloads_give_the_reference_numbers():
     values["one wall (plain NumPy)"] = np.array(forces)
     spheres = bench.sphere_field()
     field = bench.field_states(rng, 300)
-    values["ten spheres"] = stepped(stp.L2GainGenerator(spheres, bench.DT, k=bench.K_L2,
-                                                        E_max=bench.E_MAX), field)
+    values["ten spheres"] = stepped(
+        stp.L2GainGenerator(spheres, bench.DT, k=bench.K_L2, E_max=bench.E_MAX), field
+    )
     big = bench.wall_states(rng, 2000)
     batch = stp.L2GainGenerator(wall, bench.DT, k=bench.K_L2, E_max=bench.E_MAX)
     values["batch"] = [batch.step(*big), batch.energy]
     F_ref = stp.reference_force(big[0], big[1], big[2], wall, bench.DT)
-    values["public kernels"] = list(stp.l2_projection(F_ref, big[2], big[1], np.zeros(2000),
-                                                      bench.K_L2, bench.K_V, bench.DT,
-                                                      bench.E_MAX))
+    values["public kernels"] = list(
+        stp.l2_projection(
+            F_ref, big[2], big[1], np.zeros(2000), bench.K_L2, bench.K_V, bench.DT, bench.E_MAX
+        )
+    )
     check("haptic_step", values)
 
 
@@ -158,16 +169,36 @@ def test_the_batch_and_mujoco_workloads_give_the_reference_numbers():
     scenario = stp.load_scenario()
     law = scenario.condition(scenario.shadow_render).law
     population = stp.sample_population(40, 1, device=scenario.device, duration=8.0)
-    result = stp.simulate_batch(law, scenario.barriers, population, scenario.device, 8.0,
-                                dt=scenario.dt, K=scenario.K,
-                                start_position=scenario.start_position,
-                                start_velocity=scenario.start_velocity, gains=False)
-    values = {name: np.asarray(getattr(result, name)) for name in (
-        "force_energy", "bound", "margin", "max_force", "min_distance_m", "collided",
-        "rms_force_error", "time_to_goal_s")}
+    result = stp.simulate_batch(
+        law,
+        scenario.barriers,
+        population,
+        scenario.device,
+        8.0,
+        dt=scenario.dt,
+        K=scenario.K,
+        start_position=scenario.start_position,
+        start_velocity=scenario.start_velocity,
+        gains=False,
+    )
+    values = {
+        name: np.asarray(getattr(result, name))
+        for name in (
+            "force_energy",
+            "bound",
+            "margin",
+            "max_force",
+            "min_distance_m",
+            "collided",
+            "rms_force_error",
+            "time_to_goal_s",
+        )
+    }
     run = scenario.shortened(12.0).simulate(law)
-    values["simulate"] = {name: np.asarray(getattr(run, name))[::2] for name in (
-        "p", "v", "x2d", "F", "F_ref", "energy")}
+    values["simulate"] = {
+        name: np.asarray(getattr(run, name))[::2]
+        for name in ("p", "v", "x2d", "F", "F_ref", "energy")
+    }
     check("batch", values)
 
 
@@ -176,5 +207,10 @@ def test_the_mujoco_workload_gives_the_reference_numbers():
     scenario = stp.load_scenario().shortened(8.0)
     law = scenario.condition(scenario.shadow_render).law
     run = scenario.simulate(law, scenario.plant("mujoco"))
-    check("mujoco", {name: np.asarray(getattr(run, name))[::2] for name in (
-        "p", "v", "x2d", "F", "F_ref", "energy")})
+    check(
+        "mujoco",
+        {
+            name: np.asarray(getattr(run, name))[::2]
+            for name in ("p", "v", "x2d", "F", "F_ref", "energy")
+        },
+    )

@@ -57,9 +57,14 @@ def test_a_generator_declares_no_parameter_of_its_law(law):
 
 @pytest.mark.parametrize("law", list(LAWS.values()), ids=lambda law: law.method.value)
 def test_a_generator_made_of_keywords_runs_the_law_of_those_keywords(law):
-    changed = {spec.name: (2 * spec.default if isinstance(spec.default, float) and
-                           spec.name != "E0" else spec.default)
-               for spec in dataclasses.fields(law)}
+    changed = {
+        spec.name: (
+            2 * spec.default
+            if isinstance(spec.default, float) and spec.name != "E0"
+            else spec.default
+        )
+        for spec in dataclasses.fields(law)
+    }
     changed["authority"] = "shared"
     generator = law.generator(WALL, DT, **changed)
     assert generator.law == law(**changed)
@@ -80,20 +85,28 @@ def test_defaults_are_the_laws_own():
     law = L2Law().create(WALL, DT)
     plain = stp.L2GainGenerator(WALL, DT)
     assert (law.k, law.k_v, law.E_max, law.E0, law.energy_rate) == (
-        plain.k, plain.k_v, plain.E_max, plain.E0, plain.energy_rate)
+        plain.k,
+        plain.k_v,
+        plain.E_max,
+        plain.E0,
+        plain.energy_rate,
+    )
     assert (plain.k, plain.k_v, plain.E_max, plain.E0) == (1.0, DT / 2, 0.0, 0.0)
     assert PassivityTankLaw().E_max == 0.05 and L2Law().E_max == 0.0
 
 
-@pytest.mark.parametrize(("factory", "match"), [
-    (lambda: L2Law(k=0.0), "k must be > 0"),
-    (lambda: L2Law(E_max=-1.0), "E_max must be >= 0"),
-    (lambda: L2Law(energy_rate="exact"), "energy_rate must be"),
-    (lambda: PassivityLaw(k_v=-0.1), "k_v must be >= 0"),
-    (lambda: RiskFieldLaw(max_force=float("nan")), "max_force must be finite"),
-    (lambda: make_law("l2", {"kk": 1.0}), r"no parameter\(s\) \['kk'\]"),
-    (lambda: make_law("pid"), "method must be one of"),
-])
+@pytest.mark.parametrize(
+    ("factory", "match"),
+    [
+        (lambda: L2Law(k=0.0), "k must be > 0"),
+        (lambda: L2Law(E_max=-1.0), "E_max must be >= 0"),
+        (lambda: L2Law(energy_rate="exact"), "energy_rate must be"),
+        (lambda: PassivityLaw(k_v=-0.1), "k_v must be >= 0"),
+        (lambda: RiskFieldLaw(max_force=float("nan")), "max_force must be finite"),
+        (lambda: make_law("l2", {"kk": 1.0}), r"no parameter\(s\) \['kk'\]"),
+        (lambda: make_law("pid"), "method must be one of"),
+    ],
+)
 def test_bad_law_parameters_are_rejected(factory, match):
     with pytest.raises(ValueError, match=match):
         factory()
@@ -131,7 +144,8 @@ def scenario_text(conditions):
 
 def test_scenario_conditions_read_any_law_of_the_registry(tmp_path):
     path = tmp_path / "s.toml"
-    path.write_text(scenario_text("""
+    path.write_text(
+        scenario_text("""
 [[conditions]]
 method = "passivity_tank"
 E_max = 0.1
@@ -141,21 +155,31 @@ max_force = 4.0
 [[conditions]]
 method = "l2"
 label = "mine"
-"""))
+""")
+    )
     scenario = load_scenario(path)
     assert [c.label for c in scenario.conditions] == [
-        "passivity_tank k=1 E_max=0.1", "passivity_tank k=1 E_max=0.1 sampled",
-        "risk_field max_force=4", "mine", "mine sampled"]
+        "passivity_tank k=1 E_max=0.1",
+        "passivity_tank k=1 E_max=0.1 sampled",
+        "risk_field max_force=4",
+        "mine",
+        "mine sampled",
+    ]
     assert scenario.conditions[2].law == RiskFieldLaw(max_force=4.0)
     assert dataclasses.asdict(scenario.conditions[0].law)["E_max"] == 0.1
 
 
-@pytest.mark.parametrize(("conditions", "match"), [
-    ('[[conditions]]\nmethod = "raw"\nk = 2.0', r"unknown field\(s\) conditions\[0\]\.k"),
-    ('[[conditions]]\nmethod = "risk_field"\nmax_force = 0.0',
-     r"conditions\[0\]\.max_force': expected a finite number > 0"),
-    ('[[conditions]]\nmethod = "l2"\nenergy_rate = "exact"', r"conditions\[0\]\.energy_rate"),
-])
+@pytest.mark.parametrize(
+    ("conditions", "match"),
+    [
+        ('[[conditions]]\nmethod = "raw"\nk = 2.0', r"unknown field\(s\) conditions\[0\]\.k"),
+        (
+            '[[conditions]]\nmethod = "risk_field"\nmax_force = 0.0',
+            r"conditions\[0\]\.max_force': expected a finite number > 0",
+        ),
+        ('[[conditions]]\nmethod = "l2"\nenergy_rate = "exact"', r"conditions\[0\]\.energy_rate"),
+    ],
+)
 def test_scenario_law_fields_are_checked_against_the_law(tmp_path, conditions, match):
     path = tmp_path / "s.toml"
     path.write_text(scenario_text(conditions))
@@ -177,14 +201,25 @@ look_ahead_s = [0.5, 1.0]
 method = "passivity_tank"
 """)
     labels = [c.label for c in load_sweep(path).conditions]
-    assert labels == ["risk_field max_force=3 look_ahead_s=0.5", "risk_field max_force=3",
-                      "risk_field max_force=4 look_ahead_s=0.5", "risk_field max_force=4",
-                      "passivity_tank k=1 E_max=0.05"]
+    assert labels == [
+        "risk_field max_force=3 look_ahead_s=0.5",
+        "risk_field max_force=3",
+        "risk_field max_force=4 look_ahead_s=0.5",
+        "risk_field max_force=4",
+        "passivity_tank k=1 E_max=0.05",
+    ]
 
 
-@pytest.mark.parametrize("law", [PassivityLaw(k=0.7), L2Law(k=0.5, E_max=0.05),
-                                 L2Law(k=2.0, E_max=0.1, energy_rate="sampled"),
-                                 PassivityTankLaw(k=1.3, E_max=0.08)], ids=lambda law: law.label)
+@pytest.mark.parametrize(
+    "law",
+    [
+        PassivityLaw(k=0.7),
+        L2Law(k=0.5, E_max=0.05),
+        L2Law(k=2.0, E_max=0.1, energy_rate="sampled"),
+        PassivityTankLaw(k=1.3, E_max=0.08),
+    ],
+    ids=lambda law: law.label,
+)
 @settings(max_examples=15)
 @given(seed=st.integers(0, 2**31 - 1), m=st.integers(2, 3))
 def test_no_rendered_force_exceeds_what_the_law_allows(law, seed, m):
@@ -197,5 +232,6 @@ def test_no_rendered_force_exceeds_what_the_law_allows(law, seed, m):
         F = generator.step(p, v, x2d)
         allowed = law.allowed_force(x2d, v, before, DT)
         assert np.linalg.norm(F) <= allowed * (1 + 1e-9) + 1e-12
-    assert np.all(np.isinf(RawLaw().allowed_force(np.zeros((3, 2)), np.zeros((3, 2)),
-                                                  np.zeros(3), DT)))
+    assert np.all(
+        np.isinf(RawLaw().allowed_force(np.zeros((3, 2)), np.zeros((3, 2)), np.zeros(3), DT))
+    )

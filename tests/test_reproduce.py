@@ -36,7 +36,8 @@ def test_sampled_l2_keeps_the_inequality_and_paper_rate_is_reported(paper):
             assert paper_rate["energy_rate"] == "paper"
             assert np.isfinite(paper_rate["margin"])
             assert paper_rate["bound"] == pytest.approx(
-                paper_rate["input_energy"] / paper_rate["k"] ** 2, rel=1e-12)  # V(0)=E0=0
+                paper_rate["input_energy"] / paper_rate["k"] ** 2, rel=1e-12
+            )  # V(0)=E0=0
 
 
 def test_the_characteristics_as_the_paper_states_them(paper):
@@ -47,8 +48,8 @@ def test_the_characteristics_as_the_paper_states_them(paper):
         for label in L2:
             assert rows[label]["C1"]["pass"], rows[label]["C1"]["reason"]
             assert rows[label]["C3"]["pass"], rows[label]["C3"]["reason"]
-        assert not rows["passivity k=1"]["C1"]["pass"]     # F with F_ref = 0
-        assert not rows["raw CBF"]["C4"]["pass"]           # no trajectory bound
+        assert not rows["passivity k=1"]["C1"]["pass"]  # F with F_ref = 0
+        assert not rows["raw CBF"]["C4"]["pass"]  # no trajectory bound
     paper_condition = closed["L2 k=1 E_max=0"]
     assert all(paper_condition[c]["pass"] for c in ("C1", "C2", "C3", "C4")), paper_condition
     # The raw closed loop: the force falls as the approach gets faster, and it breaks
@@ -58,7 +59,7 @@ def test_the_characteristics_as_the_paper_states_them(paper):
     # k = 0.5 allows twice |x2d|: the rendered force never needs more, so no memory shows.
     assert not closed["L2 k=0.5 E_max=0"]["C4"]["pass"]
     table = metrics["characteristics"]
-    assert not table["saturation"]["C4"]["pass"]          # a static bound, every instant
+    assert not table["saturation"]["C4"]["pass"]  # a static bound, every instant
     assert not table["passivity_tank k=1 E_max=0.05"]["C1"]["pass"]
     assert {row["guaranteed"] for row in table.values()} == {True, False}
 
@@ -78,9 +79,9 @@ def test_closed_loop_safety_and_small_gain(paper):
     for label in L2:
         assert not closed[label]["collided"]
         assert closed[label]["small_gain"] < 1.0
-    assert closed["raw CBF"]["margin"] < 0          # no guarantee, and none kept
+    assert closed["raw CBF"]["margin"] < 0  # no guarantee, and none kept
     assert closed["raw CBF"]["small_gain"] is None
-    assert closed["passivity k=1"]["collided"]      # its feeble cue lets the UAV hit the wall
+    assert closed["passivity k=1"]["collided"]  # its feeble cue lets the UAV hit the wall
     assert metrics["operator"]["gamma_h"] > 0
 
 
@@ -89,9 +90,24 @@ def test_metrics_json_has_every_field(paper):
     on_disk = json.loads((out / "metrics.json").read_text())
     assert on_disk["closed_loop"].keys() == metrics["closed_loop"].keys()
     row = on_disk["shadow"]["L2 k=1 E_max=0.05"]
-    for key in ("method", "k", "E_max", "energy_rate", "max_force", "force_energy", "bound",
-                "margin", "C1", "C2", "C3", "C4", "min_distance_m", "collided",
-                "rms_force_error", "small_gain"):
+    for key in (
+        "method",
+        "k",
+        "E_max",
+        "energy_rate",
+        "max_force",
+        "force_energy",
+        "bound",
+        "margin",
+        "C1",
+        "C2",
+        "C3",
+        "C4",
+        "min_distance_m",
+        "collided",
+        "rms_force_error",
+        "small_gain",
+    ):
         assert key in row
     assert set(row["C2"]) == {"pass", "reason"}
 
@@ -123,8 +139,13 @@ def test_figures_are_written_and_not_blank(paper):
 
 
 def run_cli(*args, **options):
-    return subprocess.run([sys.executable, "-m", "safeteleop", *args], capture_output=True,
-                          text=True, timeout=300, **options)
+    return subprocess.run(
+        [sys.executable, "-m", "safeteleop", *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        **options,
+    )
 
 
 def test_cli_reproduces_a_shortened_scenario(tmp_path):
@@ -145,9 +166,12 @@ def test_cli_rejects_a_malformed_scenario_by_file_and_field(tmp_path):
 
 @pytest.mark.parametrize("stop", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_ctrl_c_and_sigterm_leave_complete_logs(tmp_path, stop):
-    process = subprocess.Popen([sys.executable, "-m", "safeteleop", "reproduce", "--out",
-                                str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                               text=True)
+    process = subprocess.Popen(
+        [sys.executable, "-m", "safeteleop", "reproduce", "--out", str(tmp_path)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     logs = tmp_path / "logs" / "closed_loop"
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and len(list(logs.glob("*.mcap"))) < 2:
@@ -161,10 +185,8 @@ def test_ctrl_c_and_sigterm_leave_complete_logs(tmp_path, stop):
     assert len(files) >= 2
     counts = []
     for path in files:
-        messages, metadata = read_log(path)   # a complete file: summary and footer present
+        messages, metadata = read_log(path)  # a complete file: summary and footer present
         assert metadata["evaluation"] == "closed_loop"
         counts.append(len(messages.get("/control", [])))
-    assert counts[0] == 500                   # the runs finished before Ctrl-C are whole
-    assert counts[-1] <= 500                  # the interrupted one holds what it flew
-
-
+    assert counts[0] == 500  # the runs finished before Ctrl-C are whole
+    assert counts[-1] <= 500  # the interrupted one holds what it flew

@@ -47,8 +47,7 @@ DT = SCENARIO.dt
 def domain():
     """A domain of this test's own, and the environment the nodes get."""
     number = random.SystemRandom().randrange(1, 200)
-    env = dict(os.environ, ROS_DOMAIN_ID=str(number), ROS_LOCALHOST_ONLY="1",
-               PYTHONUNBUFFERED="1")
+    env = dict(os.environ, ROS_DOMAIN_ID=str(number), ROS_LOCALHOST_ONLY="1", PYTHONUNBUFFERED="1")
     env.pop("CYCLONEDDS_URI", None)
     return number, env
 
@@ -61,19 +60,27 @@ def dds(domain):
 
 
 def start(env, kind, *args):
-    return subprocess.Popen([sys.executable, "-m", "safeteleop", "ros2", kind, *args],
-                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            start_new_session=True)
-
-
+    return subprocess.Popen(
+        [sys.executable, "-m", "safeteleop", "ros2", kind, *args],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+    )
 
 
 def columns(data):
     m = M
-    return {"t": data[:, 0], "p": data[:, 1:1 + m], "v": data[:, 1 + m:1 + 2 * m],
-            "x2d": data[:, 1 + 2 * m:1 + 3 * m], "F_ref": data[:, 1 + 3 * m:1 + 4 * m],
-            "F": data[:, 1 + 4 * m:1 + 5 * m], "energy": data[:, 1 + 5 * m],
-            "fault": data[:, -1]}
+    return {
+        "t": data[:, 0],
+        "p": data[:, 1 : 1 + m],
+        "v": data[:, 1 + m : 1 + 2 * m],
+        "x2d": data[:, 1 + 2 * m : 1 + 3 * m],
+        "F_ref": data[:, 1 + 3 * m : 1 + 4 * m],
+        "F": data[:, 1 + 4 * m : 1 + 5 * m],
+        "energy": data[:, 1 + 5 * m],
+        "fault": data[:, -1],
+    }
 
 
 def force_of(message):
@@ -84,8 +91,7 @@ def assert_equal_to_the_in_process_generator(data, **law):
     """Each control step's force, recomputed here from the inputs the node published."""
     ok = data["fault"] == 0
     assert ok.sum() > 20, f"only {ok.sum()} flying control steps"
-    generator = condition_for("l2", **law).law.create(SCENARIO.barriers, SCENARIO.dt,
-                                                      SCENARIO.K)
+    generator = condition_for("l2", **law).law.create(SCENARIO.barriers, SCENARIO.dt, SCENARIO.K)
     first = int(np.argmax(ok))
     compared = 0
     for i in range(first, len(ok)):
@@ -108,6 +114,7 @@ def test_the_three_ros2_nodes_close_the_loop_as_over_ros1(domain, dds):
     try:
         assert wait_for(lambda: recorder.state, 60), "the generator never came up"
         nodes += [start(env, "uav"), start(env, "operator")]
+
         def stopped_at_the_wall():
             data = recorder.states()
             if len(data) < 20:
@@ -118,12 +125,15 @@ def test_the_three_ros2_nodes_close_the_loop_as_over_ros1(domain, dds):
         reached = wait_for(stopped_at_the_wall, 60)
     finally:
         logs = [stop(node) for node in nodes]
-    assert reached, (f"the loop did not reach the wall region: {len(recorder.state)} "
-                     f"states, {len(recorder.force)} forces", logs)
+    assert reached, (
+        f"the loop did not reach the wall region: {len(recorder.state)} "
+        f"states, {len(recorder.force)} forces",
+        logs,
+    )
     data = columns(recorder.states())
-    assert data["p"][:, 1].max() > 2.5, logs                  # flew towards the wall
-    assert data["p"][:, 1].max() < WALL_Y                     # and stopped short of it
-    assert np.linalg.norm(data["F"], axis=1).max() > 0.1     # the warning force appeared
+    assert data["p"][:, 1].max() > 2.5, logs  # flew towards the wall
+    assert data["p"][:, 1].max() < WALL_Y  # and stopped short of it
+    assert np.linalg.norm(data["F"], axis=1).max() > 0.1  # the warning force appeared
     rate = best_rate_hz([t for t, _ in recorder.force[1000:]])
     assert rate > 900, f"force stream at {rate:.0f} Hz"
     assert max(np.linalg.norm(force_of(m)) for _, m in recorder.force) > 0.03
@@ -131,8 +141,7 @@ def test_the_three_ros2_nodes_close_the_loop_as_over_ros1(domain, dds):
     assert all("Traceback" not in log for log in logs), logs
 
 
-def test_a_stand_in_device_and_uav_fly_the_generator_and_device_loss_zeroes_the_force(
-        domain, dds):
+def test_a_stand_in_device_and_uav_fly_the_generator_and_device_loss_zeroes_the_force(domain, dds):
     """The generator between a Touch-like driver and a velocity-controlled UAV written
     against Cyclone DDS: the loop flies, forces match the in-process generator, and when
     the driver goes silent the force is zero within the watchdog time and stays zero."""
@@ -141,16 +150,33 @@ def test_a_stand_in_device_and_uav_fly_the_generator_and_device_loss_zeroes_the_
     # At rest (the home) until the generator is up, then pushed 5 cm away from the person
     # (device −z), which flies forward (+y).
     push = {"from": np.inf}
-    device = ros2.StandInDevice(dds, lambda t: (
-        0.0, 0.0, -0.05 * float(np.clip((time.monotonic() - push["from"]) / 2.0, 0.0, 1.0))))
+    device = ros2.StandInDevice(
+        dds,
+        lambda t: (
+            0.0,
+            0.0,
+            -0.05 * float(np.clip((time.monotonic() - push["from"]) / 2.0, 0.0, 1.0)),
+        ),
+    )
     uav = ros2.StandInUav(dds, dt=DT)
-    generator = start(env, "generator", "--method", "l2", "--k", "1.6", "--E-max", "0.1",
-                      "--energy-rate", "sampled")
+    generator = start(
+        env,
+        "generator",
+        "--method",
+        "l2",
+        "--k",
+        "1.6",
+        "--E-max",
+        "0.1",
+        "--energy-rate",
+        "sampled",
+    )
     device.start()
     uav.start()
     try:
         assert wait_for(lambda: len(recorder.state) > 5, 60), "the generator never came up"
         push["from"] = time.monotonic()
+
         def warned():
             data = recorder.states()
             return len(data) > 20 and np.linalg.norm(columns(data)["F"], axis=1).max() > 0.05
@@ -173,19 +199,26 @@ def test_a_stand_in_device_and_uav_fly_the_generator_and_device_loss_zeroes_the_
         # The driver is back, the stylus at home: the input waits for a re-arm.
         back = ros2.StandInDevice(dds, lambda t: (0.0, 0.0, 0.0))
         back.start()
-        assert wait_for(lambda: columns(recorder.states())["fault"][-1] == bridge.NOT_ARMED,
-                        10), "fresh input must wait for a re-arm"
+        assert wait_for(lambda: columns(recorder.states())["fault"][-1] == bridge.NOT_ARMED, 10), (
+            "fresh input must wait for a re-arm"
+        )
         arm = dds.writer("/safeteleop/arm", "std_msgs/msg/Empty")
-        assert wait_for(lambda: arm.write(ros2.ros2_type("std_msgs/msg/Empty")()) or
-                        columns(recorder.states())["fault"][-1] == 0, 10), "not re-armed"
+        assert wait_for(
+            lambda: (
+                arm.write(ros2.ros2_type("std_msgs/msg/Empty")())
+                or columns(recorder.states())["fault"][-1] == 0
+            ),
+            10,
+        ), "not re-armed"
         back.stop()
     finally:
         uav.stop()
         device.stop()
         log = stop(generator)
     levels = [(s.level, s.message) for _, d in recorder.diagnostics for s in d.status]
-    assert any(level == 1 and message.startswith("operator input stale")
-               for level, message in levels), levels
+    assert any(
+        level == 1 and message.startswith("operator input stale") for level, message in levels
+    ), levels
     assert levels[-1][0] == 0, levels
     first_zero = next(t for t, f in after if not f.any())
     assert first_zero - device.last_stamp < budget, (first_zero - device.last_stamp, log)
@@ -193,8 +226,9 @@ def test_a_stand_in_device_and_uav_fly_the_generator_and_device_loss_zeroes_the_
     commands = [m for t, m in recorder.cmd if t > lost + budget]
     assert commands and all(m.linear.x == m.linear.y == m.linear.z == 0 for m in commands)
     data = columns(recorder.states())
-    assert assert_equal_to_the_in_process_generator(data, k=1.6, E_max=0.1,
-                                                    energy_rate="sampled") > 20
+    assert (
+        assert_equal_to_the_in_process_generator(data, k=1.6, E_max=0.1, energy_rate="sampled") > 20
+    )
     # Once the push is complete, the command is the device map of the 5 cm displacement.
     held = (data["fault"] == 0) & (np.linalg.norm(data["x2d"], axis=1) > 0)
     full = SCENARIO.device.commanded_velocity(np.array([0.0, 0.05]))
@@ -214,27 +248,45 @@ def test_with_shared_autonomy_a_rigid_push_never_reaches_the_wall(domain, dds):
     _, env = domain
     recorder = ros2.Recorder(dds)
     push = {"from": np.inf}
-    device = ros2.StandInDevice(dds, lambda t: (
-        0.0, 0.0, -0.07 * float(np.clip((time.monotonic() - push["from"]) / 1.0, 0.0, 1.0))))
+    device = ros2.StandInDevice(
+        dds,
+        lambda t: (
+            0.0,
+            0.0,
+            -0.07 * float(np.clip((time.monotonic() - push["from"]) / 1.0, 0.0, 1.0)),
+        ),
+    )
     uav = ros2.StandInUav(dds, dt=DT, on_arrival=True)
-    generator = start(env, "generator", "--method", "l2", "--k", "1", "--E-max", "0.05",
-                      "--energy-rate", "sampled", "--authority", "shared")
+    generator = start(
+        env,
+        "generator",
+        "--method",
+        "l2",
+        "--k",
+        "1",
+        "--E-max",
+        "0.05",
+        "--energy-rate",
+        "sampled",
+        "--authority",
+        "shared",
+    )
     device.start()
     uav.start()
     try:
         assert wait_for(lambda: len(recorder.state) > 5, 60), "the generator never came up"
         push["from"] = time.monotonic()
         assert wait_for(lambda: uav.p[1] > 3.0, 30), f"never near the wall: y = {uav.p[1]}"
-        time.sleep(4.0)                                  # held against the wall
+        time.sleep(4.0)  # held against the wall
     finally:
         uav.stop()
         device.stop()
         log = stop(generator)
     data = columns(recorder.states())
     assert 3.0 < data["p"][:, 1].max() < WALL_Y, log
-    generator_here = condition_for("l2", k=1.0, E_max=0.05, energy_rate="sampled",
-                                   authority="shared").law.create(
-        SCENARIO.barriers, SCENARIO.dt, SCENARIO.K)
+    generator_here = condition_for(
+        "l2", k=1.0, E_max=0.05, energy_rate="sampled", authority="shared"
+    ).law.create(SCENARIO.barriers, SCENARIO.dt, SCENARIO.K)
     sent = np.array([[m.linear.x, m.linear.y] for _, m in recorder.cmd])
     ok = np.flatnonzero(data["fault"] == 0)
     matched = acted = 0
@@ -253,16 +305,33 @@ def test_a_mavros_uav_with_sensor_data_qos_and_ros_args(domain, dds):
     """MAVROS 2 publishes its state best effort (sensor data) and takes TwistStamped
     setpoints in ENU, streamed; parameters and remappings come as ROS 2 gives them."""
     _, env = domain
-    recorder = ros2.Recorder(dds, force_topic="/my/force",
-                             cmd_type="geometry_msgs/msg/TwistStamped",
-                             cmd_topic="/mavros/setpoint_velocity/cmd_vel")
-    device = ros2.StandInDevice(dds, lambda t: (0.0, 0.0, -50.0), pose_topic="/my/pose",
-                                force_topic="/my/force")   # millimetres, as -p scale says
+    recorder = ros2.Recorder(
+        dds,
+        force_topic="/my/force",
+        cmd_type="geometry_msgs/msg/TwistStamped",
+        cmd_topic="/mavros/setpoint_velocity/cmd_vel",
+    )
+    device = ros2.StandInDevice(
+        dds, lambda t: (0.0, 0.0, -50.0), pose_topic="/my/pose", force_topic="/my/force"
+    )  # millimetres, as -p scale says
     uav = ros2.StandInUav(dds, dt=DT, mavros=True)
-    generator = start(env, "generator", "--uav", "mavros", "--ros-args", "-p",
-                      "pose_topic:=/my/pose", "-p", "scale:=0.001", "-p",
-                      "setpoint_rate_hz:=40", "-p", "home:=0,0,0", "-r",
-                      "/phantom/force_feedback:=/my/force")
+    generator = start(
+        env,
+        "generator",
+        "--uav",
+        "mavros",
+        "--ros-args",
+        "-p",
+        "pose_topic:=/my/pose",
+        "-p",
+        "scale:=0.001",
+        "-p",
+        "setpoint_rate_hz:=40",
+        "-p",
+        "home:=0,0,0",
+        "-r",
+        "/phantom/force_feedback:=/my/force",
+    )
     device.start()
     uav.start()
     try:
@@ -289,40 +358,54 @@ def test_a_mavros_uav_with_sensor_data_qos_and_ros_args(domain, dds):
 @pytest.mark.parametrize("device, uav", [("generic", "generic"), ("omni", "mavros")])
 def test_ros2_launch_starts_the_three_nodes_with_presets(domain, dds, device, uav):
     _, env = domain
-    force_type = {"generic": "geometry_msgs/msg/WrenchStamped",
-                  "omni": "omni_msgs/msg/OmniFeedback"}[device]
+    force_type = {
+        "generic": "geometry_msgs/msg/WrenchStamped",
+        "omni": "omni_msgs/msg/OmniFeedback",
+    }[device]
     recorder = ros2.Recorder(dds, force_type=force_type)
-    launch = subprocess.Popen([sys.executable, "-m", "safeteleop", "ros2", "launch",
-                               "--device", device, "--uav", uav], env=env,
-                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                              start_new_session=True)
+    launch = subprocess.Popen(
+        [sys.executable, "-m", "safeteleop", "ros2", "launch", "--device", device, "--uav", uav],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+    )
     try:
-        assert wait_for(lambda: len(recorder.state) > 40 and columns(
-            recorder.states())["p"][:, 1].max() > 0.5, 60), "the launched loop did not fly"
+        assert wait_for(
+            lambda: len(recorder.state) > 40 and columns(recorder.states())["p"][:, 1].max() > 0.5,
+            60,
+        ), "the launched loop did not fly"
         assert wait_for(lambda: len(recorder.force) > 100, 5), "no force on the device topic"
     finally:
         log = stop(launch)
     assert launch.returncode == 130, log
-    assert type(recorder.force[-1][1]).__idl_typename__ == \
-        force_type.replace("/msg/", "::msg::dds_::") + "_"
+    assert (
+        type(recorder.force[-1][1]).__idl_typename__
+        == force_type.replace("/msg/", "::msg::dds_::") + "_"
+    )
 
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["INT", "TERM"])
 def test_signalling_only_the_ros2_launcher_stops_every_node(domain, dds, signum):
     _, env = domain
     recorder = ros2.Recorder(dds)
-    launch = subprocess.Popen([sys.executable, "-m", "safeteleop", "ros2", "launch"], env=env,
-                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                              start_new_session=True)
+    launch = subprocess.Popen(
+        [sys.executable, "-m", "safeteleop", "ros2", "launch"],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+    )
     try:
         assert wait_for(lambda: len(recorder.state) > 5, 60)
-        launch.send_signal(signum)                      # the launcher alone, not its group
+        launch.send_signal(signum)  # the launcher alone, not its group
         code = launch.wait(timeout=90)
     finally:
         output = stop(launch)
     assert code == 128 + signum, output[-2000:]
-    left = subprocess.run(["pgrep", "-f", "safeteleop ros2 (generator|uav|operator)"],
-                          capture_output=True, text=True)
+    left = subprocess.run(
+        ["pgrep", "-f", "safeteleop ros2 (generator|uav|operator)"], capture_output=True, text=True
+    )
     assert left.stdout.strip() == "", left.stdout
     # The generator's last force was zero (a driver renders the last force it is sent).
     assert not force_of(recorder.force[-1][1]).any()
@@ -349,24 +432,54 @@ def test_ros_domain_id_separates_systems(domain, dds):
 @pytest.mark.parametrize("value", ["233", "-1", "x"])
 def test_a_bad_ros_domain_id_is_refused_with_one_line(domain, value):
     _, env = domain
-    result = subprocess.run([sys.executable, "-m", "safeteleop", "ros2", "uav"],
-                            env=dict(env, ROS_DOMAIN_ID=value), capture_output=True,
-                            text=True, timeout=60)
+    result = subprocess.run(
+        [sys.executable, "-m", "safeteleop", "ros2", "uav"],
+        env=dict(env, ROS_DOMAIN_ID=value),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert result.returncode == 2
     assert result.stderr.strip().splitlines() == [
-        f"error: ROS_DOMAIN_ID must be a whole number in [0, 232], got {value!r}"]
+        f"error: ROS_DOMAIN_ID must be a whole number in [0, 232], got {value!r}"
+    ]
 
 
 def test_ros_args_are_parsed_never_evaluated():
     from safeteleop.apps.ros2_bridge import parse_ros_args
 
     parameters, remaps = parse_ros_args(
-        ["-p", "scale:=0.001", "-p", "axis_map:=+x,+y,+z", "-p", "home:=[0, 0.1, 2]",
-         "-p", "flag:=true", "--param", "n:=3", "-p", "name:='quoted'",
-         "-p", "code:=__import__('os')", "-r", "/a:=/b", "--", "-p", "ignored:=1"])
-    assert parameters == {"scale": 0.001, "axis_map": "+x,+y,+z", "home": [0, 0.1, 2],
-                          "flag": True, "n": 3, "name": "quoted",
-                          "code": "__import__('os')"}
+        [
+            "-p",
+            "scale:=0.001",
+            "-p",
+            "axis_map:=+x,+y,+z",
+            "-p",
+            "home:=[0, 0.1, 2]",
+            "-p",
+            "flag:=true",
+            "--param",
+            "n:=3",
+            "-p",
+            "name:='quoted'",
+            "-p",
+            "code:=__import__('os')",
+            "-r",
+            "/a:=/b",
+            "--",
+            "-p",
+            "ignored:=1",
+        ]
+    )
+    assert parameters == {
+        "scale": 0.001,
+        "axis_map": "+x,+y,+z",
+        "home": [0, 0.1, 2],
+        "flag": True,
+        "n": 3,
+        "name": "quoted",
+        "code": "__import__('os')",
+    }
     assert remaps == {"/a": "/b"}
     for bad in (["-p"], ["-p", "scale"], ["--params-file", "x.yaml"], ["-p", ":=1"]):
         with pytest.raises(ValueError, match="ros-args"):
@@ -378,18 +491,33 @@ def test_fly_with_a_ros2_device_gets_its_home_and_a_1_khz_force(domain, dds, tmp
     from safeteleop.io.recording import read_log
 
     _, env = domain
-    rest = np.array([0.012, 0.035, -0.02])               # resting away from the origin
+    rest = np.array([0.012, 0.035, -0.02])  # resting away from the origin
     stylus = {"at": rest}
     device = ros2.StandInDevice(dds, lambda t: stylus["at"])
     device.start()
-    fly = subprocess.Popen([sys.executable, "-m", "safeteleop", "fly", "--input", "ros2",
-                            "--no-page", "--duration", "12", "--out", str(tmp_path)],
-                           env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                           start_new_session=True)
+    fly = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "safeteleop",
+            "fly",
+            "--input",
+            "ros2",
+            "--no-page",
+            "--duration",
+            "12",
+            "--out",
+            str(tmp_path),
+        ],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+    )
     try:
         assert wait_for(lambda: len(device.felt) > 2000, 40), "no force reached the device"
-        time.sleep(1.0)                                  # at rest: the home, no command
-        stylus["at"] = rest + [0.0, 0.0, -0.03]          # 3 cm away from the person
+        time.sleep(1.0)  # at rest: the home, no command
+        stylus["at"] = rest + [0.0, 0.0, -0.03]  # 3 cm away from the person
         t0 = time.monotonic()
         time.sleep(3.0)
         window = [t for t, _ in device.felt if t0 < t <= t0 + 3.0]
@@ -404,5 +532,5 @@ def test_fly_with_a_ros2_device_gets_its_home_and_a_1_khz_force(domain, dds, tmp
     x2d = np.array([c["x2d"] for c in messages["/control"]])
     p = np.array([c["p"] for c in messages["/control"]])
     moving = np.linalg.norm(x2d, axis=1) > 0.05
-    assert moving.any() and not moving[:10].any()        # the rest pose was the home
+    assert moving.any() and not moving[:10].any()  # the rest pose was the home
     assert p[:, 1].max() > 0.3, "a push away from the person did not fly the UAV forward"

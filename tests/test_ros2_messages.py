@@ -17,16 +17,19 @@ from safeteleop.apps import ros2_messages
 from safeteleop.apps.ros2_messages import TYPES, dds_topic_name, dds_type_name
 
 typesys = pytest.importorskip("rosbags.typesys")
-STORES = {"humble": typesys.get_typestore(typesys.Stores.ROS2_HUMBLE),
-          "jazzy": typesys.get_typestore(typesys.Stores.ROS2_JAZZY)}
-NAME, BASE, ARRAY, SEQUENCE = 2, 1, 3, 4   # rosbags' Nodetype values
+STORES = {
+    "humble": typesys.get_typestore(typesys.Stores.ROS2_HUMBLE),
+    "jazzy": typesys.get_typestore(typesys.Stores.ROS2_JAZZY),
+}
+NAME, BASE, ARRAY, SEQUENCE = 2, 1, 3, 4  # rosbags' Nodetype values
 DRIVER_MSGS = Path(ros2_messages.__file__).parent / "driver_msgs"
 # The Touch drivers' types are not in ROS 2's core: rosbags parses their .msg files (the
 # ROS 2 ports of omni_msgs and geomagic_control keep the ROS 1 fields).
 for _store in STORES.values():
     for path in sorted(DRIVER_MSGS.glob("*/*.msg")):
-        _store.register(typesys.get_types_from_msg(
-            path.read_text(), f"{path.parent.name}/msg/{path.stem}"))
+        _store.register(
+            typesys.get_types_from_msg(path.read_text(), f"{path.parent.name}/msg/{path.stem}")
+        )
 
 
 def random_message(store, msgtype, rng):
@@ -58,7 +61,7 @@ def random_value(store, kind, detail, rng):
     if base == "float64":
         return float(rng.normal() * 10.0 ** rng.integers(-3, 4))
     if base == "int32":
-        return int(rng.integers(-2**31, 2**31 - 1))
+        return int(rng.integers(-(2**31), 2**31 - 1))
     if base == "uint32":
         return int(rng.integers(0, 2**32 - 1))
     if base == "uint8":
@@ -115,14 +118,16 @@ def test_the_bytes_are_ros2s_both_ways(ros_type, distribution, seed):
     again = ours.serialize()
     assert bytes(again) == bytes(theirs)
     back = STORE.deserialize_cdr(again, ros_type)
-    np.testing.assert_array_equal(np.array(flatten(back), dtype=object),
-                                  np.array(flatten(message), dtype=object))
+    np.testing.assert_array_equal(
+        np.array(flatten(back), dtype=object), np.array(flatten(message), dtype=object)
+    )
 
 
 def test_topic_and_type_names_are_mangled_as_ros2_does_and_bad_ones_refused():
     assert dds_topic_name("/phantom/pose") == "rt/phantom/pose"
-    assert dds_type_name("geometry_msgs/msg/PoseStamped") == \
-        "geometry_msgs::msg::dds_::PoseStamped_"
+    assert (
+        dds_type_name("geometry_msgs/msg/PoseStamped") == "geometry_msgs::msg::dds_::PoseStamped_"
+    )
     for bad in ("phantom/pose", "/", "/a//b", ""):
         with pytest.raises(ValueError, match="topic"):
             dds_topic_name(bad)

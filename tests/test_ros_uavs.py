@@ -24,7 +24,8 @@ from safeteleop.apps.ros_uavs import (
 finite = st.floats(-1e3, 1e3, allow_nan=False)
 vectors = st.tuples(finite, finite, finite).map(np.array)
 quaternions = st.tuples(*[st.floats(-1, 1) for _ in range(4)]).filter(
-    lambda q: sum(x * x for x in q) > 1e-3)
+    lambda q: sum(x * x for x in q) > 1e-3
+)
 angles = st.floats(-10.0, 10.0)
 
 
@@ -32,10 +33,14 @@ def hamilton(a, b):
     """The quaternion product a·b, (x, y, z, w) order, written out."""
     ax, ay, az, aw = a
     bx, by, bz, bw = b
-    return np.array([aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw,
-                     aw * bw - ax * bx - ay * by - az * bz])
+    return np.array(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ]
+    )
 
 
 @given(quaternions, vectors)
@@ -58,8 +63,9 @@ def test_heading_is_the_yaw_of_scipys_zyx_angles(q):
 
 @given(angles)
 def test_a_level_heading_round_trips(yaw):
-    assert math.isclose(math.remainder(yaw_of(yaw_quaternion(yaw)) - yaw, 2 * math.pi), 0.0,
-                        abs_tol=1e-9)
+    assert math.isclose(
+        math.remainder(yaw_of(yaw_quaternion(yaw)) - yaw, 2 * math.pi), 0.0, abs_tol=1e-9
+    )
 
 
 def test_a_zero_or_non_finite_orientation_is_refused_by_name():
@@ -89,28 +95,31 @@ def test_setpoints_in_the_world_and_in_the_yaw_frame(v, yaw, heading, m):
     padded[:m] = v[:m]
     world = Rotation.from_euler("z", yaw).apply(padded)
     np.testing.assert_allclose(frame.command(v[:m]), world, atol=1e-9)
-    body = Rotation.from_euler("z", heading).inv().apply(world)   # hector's cmd_vel
+    body = Rotation.from_euler("z", heading).inv().apply(world)  # hector's cmd_vel
     np.testing.assert_allclose(frame.command(v[:m], heading, "yaw"), body, atol=1e-9)
     for kind, setpoint in (("world", world), ("yaw", body)):
-        np.testing.assert_allclose(frame.from_command(setpoint, m, heading, kind), v[:m],
-                                   atol=1e-9)
+        np.testing.assert_allclose(frame.from_command(setpoint, m, heading, kind), v[:m], atol=1e-9)
 
 
 def odometry(frame_id, child, q, v):
     orientation = SimpleNamespace(x=q[0], y=q[1], z=q[2], w=q[3])
     return SimpleNamespace(
-        header=SimpleNamespace(frame_id=frame_id), child_frame_id=child,
+        header=SimpleNamespace(frame_id=frame_id),
+        child_frame_id=child,
         pose=SimpleNamespace(pose=SimpleNamespace(orientation=orientation)),
-        twist=SimpleNamespace(twist=SimpleNamespace(
-            linear=SimpleNamespace(x=v[0], y=v[1], z=v[2]))))
+        twist=SimpleNamespace(
+            twist=SimpleNamespace(linear=SimpleNamespace(x=v[0], y=v[1], z=v[2]))
+        ),
+    )
 
 
 @given(quaternions, vectors)
 def test_odometry_twist_is_read_in_its_child_frame(q, v):
     world = Rotation.from_quat(q).apply(v)
     scale = 1e-9 * (1 + np.abs(v).max())
-    np.testing.assert_allclose(odometry_velocity(odometry("map", "base_link", q, v)), world,
-                               atol=scale)
+    np.testing.assert_allclose(
+        odometry_velocity(odometry("map", "base_link", q, v)), world, atol=scale
+    )
     for child in ("", "map", "/map"):  # no body frame named: the twist is the world's
         np.testing.assert_allclose(odometry_velocity(odometry("map", child, q, v)), v)
 
@@ -118,9 +127,14 @@ def test_odometry_twist_is_read_in_its_child_frame(q, v):
 def test_the_mavros_preset_speaks_mavros():
     mavros = UAVS["mavros"]
     assert (mavros.command_topic, mavros.command_type) == (
-        "/mavros/setpoint_velocity/cmd_vel", "geometry_msgs/TwistStamped")
+        "/mavros/setpoint_velocity/cmd_vel",
+        "geometry_msgs/TwistStamped",
+    )
     assert (mavros.pose_topic, mavros.velocity_topic, mavros.odom_topic) == (
-        "/mavros/local_position/pose", "/mavros/local_position/velocity_local", None)
+        "/mavros/local_position/pose",
+        "/mavros/local_position/velocity_local",
+        None,
+    )
     assert mavros.refuse_stale and mavros.setpoint_rate_hz > 2.0  # PX4's OFFBOARD minimum
     assert UAVS["hector"].command_frame == "yaw"
     assert not UAVS["generic"].refuse_stale and UAVS["generic"].setpoint_rate_hz is None

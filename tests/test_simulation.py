@@ -20,8 +20,8 @@ def fly(condition_label="L2 k=1 E_max=0.05", scenario=SCENARIO, **options):
 
 def test_rates_and_holds():
     run = fly()
-    assert run.t.size == 120                       # 6 s at 20 Hz
-    assert run.servo_t.size == 6000                # 6 s at 1 kHz
+    assert run.t.size == 120  # 6 s at 20 Hz
+    assert run.servo_t.size == 6000  # 6 s at 1 kHz
     # The device force is held over each control period.
     held = run.servo_force_n.reshape(120, 50, 2)
     np.testing.assert_array_equal(held, np.repeat(held[:, :1], 50, axis=1))
@@ -49,8 +49,12 @@ def test_a_gust_pushes_the_uav_only_while_it_blows():
 
 def test_shadow_of_the_rendered_law_reproduces_the_flight():
     flight = fly()
-    again = shadow_forces(SCENARIO.condition("L2 k=1 E_max=0.05").law.create(
-        SCENARIO.barriers, SCENARIO.dt, SCENARIO.K), flight)
+    again = shadow_forces(
+        SCENARIO.condition("L2 k=1 E_max=0.05").law.create(
+            SCENARIO.barriers, SCENARIO.dt, SCENARIO.K
+        ),
+        flight,
+    )
     np.testing.assert_array_equal(again.F, flight.F)
     np.testing.assert_array_equal(again.energy, flight.energy)
 
@@ -72,8 +76,9 @@ def test_the_cue_makes_the_operator_stop_short_of_the_wall():
     # Without the voluntary reaction the person never responds: the plan's fast approach
     # ends in the wall; with it, the L2 force keeps the UAV out.
     full = load_scenario()
-    ignoring = dataclasses.replace(full, operator=dataclasses.replace(
-        full.operator, reaction_gain_m_per_n=0.0))
+    ignoring = dataclasses.replace(
+        full, operator=dataclasses.replace(full.operator, reaction_gain_m_per_n=0.0)
+    )
     blind = fly("L2 k=1 E_max=0.05", scenario=ignoring)
     heeding = fly("L2 k=1 E_max=0.05", scenario=full)
     assert np.max(blind.servo_p[:, 1]) > 4.0

@@ -35,8 +35,12 @@ def test_the_shipped_study_loads():
     assert {"risk_field", "time_to_collision", "saturation"} <= set(labels)
     assert [s.name for s in config.scenes] == ["paper_wall", "wall_pole_sphere"]
     assert config.probe is not None and config.probe.fits(config.duration)
-    assert config.size * len(config.profiles) * sum(
-        c.law.method.value == "l2" for c in config.conditions) >= 10_000
+    assert (
+        config.size
+        * len(config.profiles)
+        * sum(c.law.method.value == "l2" for c in config.conditions)
+        >= 10_000
+    )
 
 
 def test_a_local_dask_cluster_gives_the_local_results(tmp_path):
@@ -45,7 +49,7 @@ def test_a_local_dask_cluster_gives_the_local_results(tmp_path):
     config = load_sweep(path)
     assert len(config.tasks()) == 3 * 2
     local = run_sweep(config, local=True)
-    distributed = run_sweep(config)             # a LocalCluster on this machine's cores
+    distributed = run_sweep(config)  # a LocalCluster on this machine's cores
     assert local.keys() == distributed.keys()
     for key in local:
         np.testing.assert_array_equal(local[key], distributed[key])
@@ -53,11 +57,13 @@ def test_a_local_dask_cluster_gives_the_local_results(tmp_path):
 
 @pytest.mark.parametrize(
     ("change", "match"),
-    [(("size = 20", "size = 0"), "population.size"),
-     (('profiles = ["held_push"]', 'profiles = ["nap"]'), "population.profiles"),
-     (('method = "raw"', 'method = "magic"'), r"methods\[0\].method"),
-     (("k = [1.0]", "k = [-1.0]"), r"methods\[1\].k"),
-     (("duration = 4.0", "duration = 4.0\ncolour = 1"), "unknown field")],
+    [
+        (("size = 20", "size = 0"), "population.size"),
+        (('profiles = ["held_push"]', 'profiles = ["nap"]'), "population.profiles"),
+        (('method = "raw"', 'method = "magic"'), r"methods\[0\].method"),
+        (("k = [1.0]", "k = [-1.0]"), r"methods\[1\].k"),
+        (("duration = 4.0", "duration = 4.0\ncolour = 1"), "unknown field"),
+    ],
 )
 def test_malformed_sweeps_are_rejected(tmp_path, change, match):
     path = tmp_path / "bad.toml"
@@ -69,9 +75,21 @@ def test_malformed_sweeps_are_rejected(tmp_path, change, match):
 def test_cli_sweep_writes_report_table_and_figure(tmp_path):
     path = tmp_path / "tiny.toml"
     path.write_text(TINY)
-    result = subprocess.run([sys.executable, "-m", "safeteleop", "sweep", str(path), "--local",
-                             "--out", str(tmp_path / "out")], capture_output=True, text=True,
-                            timeout=600)
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "safeteleop",
+            "sweep",
+            str(path),
+            "--local",
+            "--out",
+            str(tmp_path / "out"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert result.returncode == 0, result.stderr
     report = (tmp_path / "out" / "report.md").read_text()
     assert "paper rate against sampled rate" in report
@@ -80,22 +98,50 @@ def test_cli_sweep_writes_report_table_and_figure(tmp_path):
     assert (tmp_path / "out" / "stability.png").stat().st_size > 10_000
     # The report again from the results, without flying: the same report.
     (tmp_path / "out" / "report.md").unlink()
-    again = subprocess.run([sys.executable, "-m", "safeteleop", "sweep", str(path),
-                            "--report-only", "--out", str(tmp_path / "out")],
-                           capture_output=True, text=True, timeout=600)
+    again = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "safeteleop",
+            "sweep",
+            str(path),
+            "--report-only",
+            "--out",
+            str(tmp_path / "out"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert again.returncode == 0, again.stderr
     assert (tmp_path / "out" / "report.md").read_text() == report
-    empty = subprocess.run([sys.executable, "-m", "safeteleop", "sweep", str(path),
-                            "--report-only", "--out", str(tmp_path / "none")],
-                           capture_output=True, text=True, timeout=600)
+    empty = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "safeteleop",
+            "sweep",
+            str(path),
+            "--report-only",
+            "--out",
+            str(tmp_path / "none"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert empty.returncode == 2 and "no results to report" in empty.stderr
 
 
-NETWORK = TINY.replace("[[methods]]", """[channel]
+NETWORK = TINY.replace(
+    "[[methods]]",
+    """[channel]
 delay_s = [0.0, 0.4]
 loss = [0.0, 0.3]
 burst = 4
-[[methods]]""", 1)
+[[methods]]""",
+    1,
+)
 
 
 def test_channel_variants_are_crossed_and_reported(tmp_path):
@@ -103,11 +149,27 @@ def test_channel_variants_are_crossed_and_reported(tmp_path):
     path.write_text(NETWORK)
     config = load_sweep(path)
     assert [c.describe() for c in config.channels] == [
-        "burst=4.0", "loss=0.3,burst=4.0", "delay=0.4,burst=4.0", "delay=0.4,loss=0.3,burst=4.0"]
+        "burst=4.0",
+        "loss=0.3,burst=4.0",
+        "delay=0.4,burst=4.0",
+        "delay=0.4,loss=0.3,burst=4.0",
+    ]
     assert len(config.tasks()) == 3 * 2 * 4
-    result = subprocess.run([sys.executable, "-m", "safeteleop", "sweep", str(path),
-                             "--local", "--out", str(tmp_path / "out")], capture_output=True,
-                            text=True, timeout=600)
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "safeteleop",
+            "sweep",
+            str(path),
+            "--local",
+            "--out",
+            str(tmp_path / "out"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert result.returncode == 0, result.stderr
     report = (tmp_path / "out" / "report.md").read_text()
     assert "## Delay and packet loss" in report and "stops being bounded" in report
@@ -128,21 +190,28 @@ def test_critical_delay_is_the_first_unbounded_delay():
     from safeteleop.study.report import critical_delays
 
     n = 40
-    columns = {"condition": np.array(["a"] * (3 * n) + ["b"] * (3 * n)),
-               "loss": np.zeros(6 * n), "jitter_s": np.zeros(6 * n),
-               "delay_s": np.tile(np.repeat([0.0, 0.2, 0.4], n), 2),
-               "bounded": np.concatenate([np.ones(n), np.r_[np.ones(n - 3), np.zeros(3)],
-                                          np.zeros(n), np.ones(3 * n)]).astype(bool)}
+    columns = {
+        "condition": np.array(["a"] * (3 * n) + ["b"] * (3 * n)),
+        "loss": np.zeros(6 * n),
+        "jitter_s": np.zeros(6 * n),
+        "delay_s": np.tile(np.repeat([0.0, 0.2, 0.4], n), 2),
+        "bounded": np.concatenate(
+            [np.ones(n), np.r_[np.ones(n - 3), np.zeros(3)], np.zeros(n), np.ones(3 * n)]
+        ).astype(bool),
+    }
     rows = critical_delays(columns, np.ones(6 * n, dtype=bool))
     assert [(r["condition"], r["critical_delay_s"]) for r in rows] == [("a", 0.2), ("b", None)]
 
 
-@pytest.mark.parametrize(("change", "match"), [
-    (("burst = 4", "burst = 0.5"), "burst must be 0"),
-    (("loss = [0.0, 0.3]", "loss = []"), r"channel.loss"),
-    (("loss = [0.0, 0.3]", "loss = [0.0, 2.0]"), r"channel.loss"),
-    (("burst = 4", "burst = 4\nlatency = 1"), "unknown"),
-])
+@pytest.mark.parametrize(
+    ("change", "match"),
+    [
+        (("burst = 4", "burst = 0.5"), "burst must be 0"),
+        (("loss = [0.0, 0.3]", "loss = []"), r"channel.loss"),
+        (("loss = [0.0, 0.3]", "loss = [0.0, 2.0]"), r"channel.loss"),
+        (("burst = 4", "burst = 4\nlatency = 1"), "unknown"),
+    ],
+)
 def test_malformed_channel_tables_are_rejected(tmp_path, change, match):
     path = tmp_path / "bad.toml"
     path.write_text(NETWORK.replace(*change))
@@ -163,10 +232,10 @@ def test_a_sweep_runs_where_it_pays():
     small = shortened(big, 2)
     loops = sum(task.size for task in big.tasks())
     assert loops >= CLUSTER_MIN_LOOPS
-    assert where_to_run(big, cores=2)[0] == "local"                      # 2 cores: never
+    assert where_to_run(big, cores=2)[0] == "local"  # 2 cores: never
     assert where_to_run(big, cores=CLUSTER_MIN_CORES)[0] == "cluster"
-    assert where_to_run(small, cores=64)[0] == "local"                   # too small to pay
-    assert where_to_run(small, cluster=True, cores=2)[0] == "cluster"    # as asked
+    assert where_to_run(small, cores=64)[0] == "local"  # too small to pay
+    assert where_to_run(small, cluster=True, cores=2)[0] == "cluster"  # as asked
     assert where_to_run(big, local=True, cores=64)[0] == "local"
     mode, reason = where_to_run(big, scheduler="tcp://10.0.0.1:8786", local=False)
     assert mode == "scheduler" and "tcp://10.0.0.1:8786" in reason
@@ -176,22 +245,29 @@ def test_a_sweep_runs_where_it_pays():
 def test_the_terminal_gets_a_summary_and_the_report_its_file(tmp_path):
     path = tmp_path / "tiny.toml"
     path.write_text(TINY)
-    result = subprocess.run([sys.executable, "-m", "safeteleop", "sweep", str(path), "--out",
-                             str(tmp_path / "out")], capture_output=True, text=True, timeout=600)
+    result = subprocess.run(
+        [sys.executable, "-m", "safeteleop", "sweep", str(path), "--out", str(tmp_path / "out")],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert result.returncode == 0, result.stderr
     out = " ".join(result.stdout.split())
     report = (tmp_path / "out" / "report.md").read_text()
-    assert "## " in report and "## " not in result.stdout        # the sections stay in the file
-    assert report.splitlines()[0] in result.stdout                # the title is said
-    assert "in this process" in out                               # too small for a cluster
+    assert "## " in report and "## " not in result.stdout  # the sections stay in the file
+    assert report.splitlines()[0] in result.stdout  # the title is said
+    assert "in this process" in out  # too small for a cluster
     assert "report.md" in out
 
 
-PROBED = TINY.replace("duration = 4.0", "duration = 9.0") + """
+PROBED = (
+    TINY.replace("duration = 4.0", "duration = 9.0")
+    + """
 [probe]
 start_s = 5.0
 force_n = 0.4
 """
+)
 
 
 def test_a_probed_sweep_flies_every_run_twice_and_keeps_the_quiet_ones_metrics(tmp_path):
@@ -223,11 +299,14 @@ def _without_probe(tmp_path):
     return path
 
 
-@pytest.mark.parametrize(("change", "match"), [
-    (("start_s = 5.0", "start_s = 8.0"), r"probe.start_s.*two windows"),
-    (("force_n = 0.4", "force_n = -1.0"), "probe.force_n"),
-    (("force_n = 0.4", "force_n = 0.4\nkick = 1"), "unknown field"),
-])
+@pytest.mark.parametrize(
+    ("change", "match"),
+    [
+        (("start_s = 5.0", "start_s = 8.0"), r"probe.start_s.*two windows"),
+        (("force_n = 0.4", "force_n = -1.0"), "probe.force_n"),
+        (("force_n = 0.4", "force_n = 0.4\nkick = 1"), "unknown field"),
+    ],
+)
 def test_malformed_probes_are_rejected(tmp_path, change, match):
     path = tmp_path / "bad.toml"
     path.write_text(PROBED.replace(*change))

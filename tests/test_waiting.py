@@ -13,7 +13,7 @@ def test_a_steady_kilohertz_stream_is_a_kilohertz():
 
 def test_a_kilohertz_stream_with_long_pauses_still_shows_its_rate():
     t = np.arange(3000) * 1e-3
-    paused = t[(t % 1.0) < 0.55]                      # 45 % of every second lost: 550 Hz
+    paused = t[(t % 1.0) < 0.55]  # 45 % of every second lost: 550 Hz
     assert (len(paused) - 1) / (paused[-1] - paused[0]) < 700
     assert best_rate_hz(paused) >= 900.0
 
@@ -21,7 +21,7 @@ def test_a_kilohertz_stream_with_long_pauses_still_shows_its_rate():
 @pytest.mark.parametrize("period", [1 / 500, 1 / 850, 0.02])
 def test_a_slower_stream_never_reaches_900_hz_even_delivered_in_batches(period):
     sent = np.arange(0.0, 3.0, period)
-    batched = np.floor(sent / 0.02) * 0.02 + 0.02     # delivered in 20 ms batches
+    batched = np.floor(sent / 0.02) * 0.02 + 0.02  # delivered in 20 ms batches
     for times in (sent, batched):
         assert best_rate_hz(times) < 900.0
 

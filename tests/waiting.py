@@ -57,5 +57,6 @@ def best_rate_hz(times, window_s=0.5):
         raise ValueError(f"times must span at least window_s = {window_s} s")
     starts = times[times <= times[-1] - window_s]
     counts = np.searchsorted(times, starts + window_s, side="left") - np.searchsorted(
-        times, starts, side="left")
+        times, starts, side="left"
+    )
     return float((counts.max() - 1) / window_s)

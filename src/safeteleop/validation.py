@@ -71,8 +71,9 @@ def vectors(name: str, value: ArrayLike, dim: int | None = None) -> FloatArray:
     return array
 
 
-def scalars(name: str, value: ArrayLike, *, minimum: float | None = None,
-            strict: bool = False) -> FloatArray:
+def scalars(
+    name: str, value: ArrayLike, *, minimum: float | None = None, strict: bool = False
+) -> FloatArray:
     """Return ``value`` as a finite float array that broadcasts over a batch.
 
     Parameters
@@ -103,8 +104,13 @@ def scalars(name: str, value: ArrayLike, *, minimum: float | None = None,
     return array
 
 
-def number(name: str, value: float, minimum: float | None = None, strict: bool = False,
-           maximum: float | None = None) -> float:
+def number(
+    name: str,
+    value: float,
+    minimum: float | None = None,
+    strict: bool = False,
+    maximum: float | None = None,
+) -> float:
     """Return ``value`` as a finite float, at least ``minimum`` and at most ``maximum``.
 
     Parameters
@@ -156,8 +162,13 @@ def nonnegative(name: str, value: float) -> float:
     return number(name, value, 0.0)
 
 
-def bounded(default: Any, minimum: float | None = 0.0, strict: bool = False,
-            optional: bool = False, maximum: float | None = None) -> Any:
+def bounded(
+    default: Any,
+    minimum: float | None = 0.0,
+    strict: bool = False,
+    optional: bool = False,
+    maximum: float | None = None,
+) -> Any:
     """Return a dataclass field for a number at least ``minimum``, checked by :func:`check_fields`.
 
     Parameters
@@ -179,8 +190,10 @@ def bounded(default: Any, minimum: float | None = 0.0, strict: bool = False,
     dataclasses.Field
         The field, its range in its metadata (read by the configuration layer too).
     """
-    return dataclasses.field(default=default, metadata={
-        "minimum": minimum, "strict": strict, "optional": optional, "maximum": maximum})
+    return dataclasses.field(
+        default=default,
+        metadata={"minimum": minimum, "strict": strict, "optional": optional, "maximum": maximum},
+    )
 
 
 def check_fields(instance: Any) -> None:
@@ -197,9 +210,17 @@ def check_fields(instance: Any) -> None:
         value = getattr(instance, spec.name)
         if value is None and spec.metadata["optional"]:
             continue
-        object.__setattr__(instance, spec.name, number(
-            spec.name, value, spec.metadata["minimum"], spec.metadata["strict"],
-            spec.metadata["maximum"]))
+        object.__setattr__(
+            instance,
+            spec.name,
+            number(
+                spec.name,
+                value,
+                spec.metadata["minimum"],
+                spec.metadata["strict"],
+                spec.metadata["maximum"],
+            ),
+        )
 
 
 def gains(K: Sequence[float]) -> tuple[float, float]:
@@ -293,8 +314,9 @@ def member(enum_type: type[E], name: str, value: E | str) -> E:
         raise ValueError(f"{name} must be {choices}, got {value!r}") from None
 
 
-def projection_inputs(F_ref: ArrayLike, x2d: ArrayLike, v: ArrayLike, k: ArrayLike,
-                      k_v: ArrayLike, dt: ArrayLike) -> tuple[FloatArray, ...]:
+def projection_inputs(
+    F_ref: ArrayLike, x2d: ArrayLike, v: ArrayLike, k: ArrayLike, k_v: ArrayLike, dt: ArrayLike
+) -> tuple[FloatArray, ...]:
     """Check the arguments shared by the projections; return them as arrays.
 
     Parameters
@@ -315,5 +337,11 @@ def projection_inputs(F_ref: ArrayLike, x2d: ArrayLike, v: ArrayLike, k: ArrayLi
     command = vectors("x2d", x2d, dim)
     velocity = vectors("v", v, dim)
     batch_shape(F_ref=force, x2d=command, v=velocity)
-    return (force, command, velocity, scalars("k", k, minimum=0.0, strict=True),
-            scalars("k_v", k_v, minimum=0.0), scalars("dt", dt, minimum=0.0, strict=True))
+    return (
+        force,
+        command,
+        velocity,
+        scalars("k", k, minimum=0.0, strict=True),
+        scalars("k_v", k_v, minimum=0.0),
+        scalars("dt", dt, minimum=0.0, strict=True),
+    )

@@ -58,12 +58,27 @@ if TYPE_CHECKING:
     from safeteleop.apps.live.session import LiveSession
 
 #: Order of the values in a ``/safeteleop/state`` message (m = scenario dimension).
-STATE_FIELDS = ("t", "p[m]", "v[m]", "x2d[m]", "F_ref[m]", "F[m]", "energy", "h_min",
-                "pose_age_s", "odom_age_s", "fault")
+STATE_FIELDS = (
+    "t",
+    "p[m]",
+    "v[m]",
+    "x2d[m]",
+    "F_ref[m]",
+    "F[m]",
+    "energy",
+    "h_min",
+    "pose_age_s",
+    "odom_age_s",
+    "fault",
+)
 #: The ``fault`` field of a state message: 0 flying, else the sum of these bits
 #: (:data:`NOT_ARMED`: input fresh again but not re-armed; :data:`WAITING`: no data yet).
-FAULT_BITS = {Fault.STALE_STATE: 1, Fault.STALE_INPUT: 2, Fault.NONFINITE_STATE: 4,
-              Fault.NONFINITE_INPUT: 8}
+FAULT_BITS = {
+    Fault.STALE_STATE: 1,
+    Fault.STALE_INPUT: 2,
+    Fault.NONFINITE_STATE: 4,
+    Fault.NONFINITE_INPUT: 8,
+}
 NOT_ARMED, WAITING = 16, 32
 FAULT_NONE = 0
 #: ``diagnostic_msgs/DiagnosticStatus`` levels (the same in ROS 1 and ROS 2).
@@ -98,8 +113,9 @@ class Transport(Protocol):
     def stamp(self) -> Any:
         """Return the time now as a header stamp."""
 
-    def subscribe(self, topic: str, type_name: str, callback: Callable[[Any], None],
-                  profile: str = "latest") -> None:
+    def subscribe(
+        self, topic: str, type_name: str, callback: Callable[[Any], None], profile: str = "latest"
+    ) -> None:
         """Call ``callback(message)`` for messages on ``topic``."""
 
     def publisher(self, topic: str, type_name: str, profile: str = "stream") -> Publisher:
@@ -182,9 +198,14 @@ class Topics:
     @classmethod
     def for_presets(cls, device: DevicePreset, uav: UavPreset = UAVS["generic"]) -> Topics:
         """Return the topics of a device preset and a UAV preset."""
-        return cls(pose=device.pose_topic, force=device.force_topic, odom=uav.odom_topic,
-                   cmd_vel=uav.command_topic, uav_pose=uav.pose_topic,
-                   velocity=uav.velocity_topic)
+        return cls(
+            pose=device.pose_topic,
+            force=device.force_topic,
+            odom=uav.odom_topic,
+            cmd_vel=uav.command_topic,
+            uav_pose=uav.pose_topic,
+            velocity=uav.velocity_topic,
+        )
 
 
 #: A servo loop this far behind (s) starts again from now instead of catching up.
@@ -204,8 +225,10 @@ def servo_ticks(dt: float, rate_hz: float) -> tuple[float, int]:
         raise ValueError(f"servo_rate_hz must be in (0, 100000], got {rate_hz!r}")
     ticks = round(dt * rate_hz)
     if ticks < 1 or abs(dt * rate_hz - ticks) > 1e-6:
-        raise ValueError(f"servo_rate_hz must fit a whole number of ticks in dt = {dt} s, "
-                         f"got {rate_hz!r} ({dt * rate_hz:g} ticks)")
+        raise ValueError(
+            f"servo_rate_hz must fit a whole number of ticks in dt = {dt} s, "
+            f"got {rate_hz!r} ({dt * rate_hz:g} ticks)"
+        )
     return 1.0 / rate_hz, ticks
 
 
@@ -221,8 +244,10 @@ def setpoint_ticks(rate_hz: float | None, servo_period: float) -> int | None:
         return None
     ticks = 1.0 / (servo_period * rate_hz) if math.isfinite(rate_hz) and rate_hz > 0 else 0.0
     if round(ticks) < 1 or abs(ticks - round(ticks)) > 1e-6:
-        raise ValueError(f"setpoint_rate_hz must divide the servo rate "
-                         f"({1.0 / servo_period:g} Hz) a whole number of times, got {rate_hz!r}")
+        raise ValueError(
+            f"setpoint_rate_hz must divide the servo rate "
+            f"({1.0 / servo_period:g} Hz) a whole number of times, got {rate_hz!r}"
+        )
     return round(ticks)
 
 
@@ -256,8 +281,9 @@ class Stylus:
         ``log(message)`` for the home and clutch events.
     """
 
-    def __init__(self, device: DevicePreset, home: Sequence[float] | None = None,
-                 log: Any = None) -> None:
+    def __init__(
+        self, device: DevicePreset, home: Sequence[float] | None = None, log: Any = None
+    ) -> None:
         self.scale = device.scale
         self.home = None if home is None else _home(home)
         self.raw_position = np.zeros(3)  # the last pose, in the driver's units
@@ -270,8 +296,10 @@ class Stylus:
         position = self.raw_position * self.scale
         if self.home is None:
             self.home = position
-            self._log("home at the first pose, "
-                      f"{np.array2string(position, precision=4)} (device frame, m)")
+            self._log(
+                "home at the first pose, "
+                f"{np.array2string(position, precision=4)} (device frame, m)"
+            )
         return position - self.home
 
     def button(self, msg: Any) -> bool:
@@ -325,28 +353,46 @@ class GeneratorNode:
         The middleware (ROS 1 or ROS 2).
     """
 
-    def __init__(self, scenario: Scenario, condition: Condition, topics: Topics = Topics(),
-                 axis_map: AxisMap = AxisMap(), home: Sequence[float] | None = None,
-                 stale_pose_s: float = 0.5, stale_odom_s: float = 0.1,
-                 device: DevicePreset = DEVICES["generic"],
-                 servo_rate_hz: float | None = None, uav: UavPreset = UAVS["generic"],
-                 frame: ScenarioFrame = IDENTITY_FRAME, *, transport: Transport) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        condition: Condition,
+        topics: Topics = Topics(),
+        axis_map: AxisMap = AxisMap(),
+        home: Sequence[float] | None = None,
+        stale_pose_s: float = 0.5,
+        stale_odom_s: float = 0.1,
+        device: DevicePreset = DEVICES["generic"],
+        servo_rate_hz: float | None = None,
+        uav: UavPreset = UAVS["generic"],
+        frame: ScenarioFrame = IDENTITY_FRAME,
+        *,
+        transport: Transport,
+    ) -> None:
         self.transport = transport
         self.scenario = scenario
         self.m = scenario.dim
         self.device = scenario.device
         self.generator = condition.law.create(scenario.barriers, scenario.dt, scenario.K)
         self.W = axis_map.matrix(self.m)
-        self.stylus = Stylus(device, home, lambda message: transport.info(
-            f"safeteleop generator: {message}"))
+        self.stylus = Stylus(
+            device, home, lambda message: transport.info(f"safeteleop generator: {message}")
+        )
         self.stale_pose_s = stale_pose_s
         self.stale_odom_s = stale_odom_s
         rate = self.device.servo_rate_hz if servo_rate_hz is None else servo_rate_hz
         self.servo_period, self.per_control = servo_ticks(scenario.dt, rate)
         policy = replace(scenario.faults, stale_input_s=stale_pose_s, stale_state_s=stale_odom_s)
         # The station of the simulation and the live loop; its output ticks at the servo rate.
-        self.station = Station(self.generator, self.device, scenario.barriers, self.m, policy,
-                               on_fault=self._on_fault, period=self.servo_period)
+        self.station = Station(
+            self.generator,
+            self.device,
+            scenario.barriers,
+            self.m,
+            policy,
+            on_fault=self._on_fault,
+            period=self.servo_period,
+        )
         self.handler = self.station.handler
         self.output = self.station.output
         self.uav = uav
@@ -366,31 +412,31 @@ class GeneratorNode:
         self.steps = 0
         self._start = time.monotonic()
         if topics.odom is None and (topics.uav_pose is None or topics.velocity is None):
-            raise ValueError("the UAV state needs an odometry topic, or a pose and a "
-                             "velocity topic")
+            raise ValueError(
+                "the UAV state needs an odometry topic, or a pose and a velocity topic"
+            )
         transport.subscribe(ARM_TOPIC, "std_msgs/Empty", self._on_arm, "events")
         transport.subscribe(topics.pose, "geometry_msgs/PoseStamped", self._on_pose)
         if topics.odom is not None:
             transport.subscribe(topics.odom, "nav_msgs/Odometry", self._on_odom)
         else:
             assert topics.uav_pose is not None and topics.velocity is not None
-            transport.subscribe(topics.uav_pose, "geometry_msgs/PoseStamped",
-                                self._on_uav_pose)
-            transport.subscribe(topics.velocity, "geometry_msgs/TwistStamped",
-                                self._on_uav_velocity)
+            transport.subscribe(topics.uav_pose, "geometry_msgs/PoseStamped", self._on_uav_pose)
+            transport.subscribe(
+                topics.velocity, "geometry_msgs/TwistStamped", self._on_uav_velocity
+            )
         if device.button_topic is not None:
             transport.subscribe(device.button_topic, BUTTON_TYPE, self._on_button, "events")
         self.cmd = transport.publisher(topics.cmd_vel, uav.command_type)
         self.force = transport.publisher(topics.force, device.force_type)
         self.state = transport.publisher(topics.state, "std_msgs/Float64MultiArray", "record")
-        self.diagnostics = transport.publisher("/diagnostics",
-                                               "diagnostic_msgs/DiagnosticArray",
-                                               "diagnostics")
+        self.diagnostics = transport.publisher(
+            "/diagnostics", "diagnostic_msgs/DiagnosticArray", "diagnostics"
+        )
         #: Servo ticks run and ticks skipped because the loop fell behind by > 20 ms.
         self.ticks = 0
         self.skipped = 0
-        self.thread = threading.Thread(target=self._serve, name="safeteleop servo",
-                                       daemon=True)
+        self.thread = threading.Thread(target=self._serve, name="safeteleop servo", daemon=True)
         self.thread.start()
 
     def _clock(self) -> float:
@@ -404,8 +450,11 @@ class GeneratorNode:
             if self.ticks % self.per_control == 0:
                 self._control()
             force = self.output.tick()
-            self.force.publish(self.device_preset.force_message(
-                self.transport, self.W.T @ force, self.stylus.raw_position))
+            self.force.publish(
+                self.device_preset.force_message(
+                    self.transport, self.W.T @ force, self.stylus.raw_position
+                )
+            )
             if self.per_setpoint is not None and self.ticks % self.per_setpoint == 0:
                 setpoint = self.setpoint  # streamed: the stack's own rate, e.g. OFFBOARD's
                 if setpoint is not None:
@@ -421,8 +470,11 @@ class GeneratorNode:
                 deadline = time.monotonic()
         # Down: a driver renders the last force it was sent, so the last one is zero.
         try:
-            self.force.publish(self.device_preset.force_message(
-                self.transport, np.zeros(3), self.stylus.raw_position))
+            self.force.publish(
+                self.device_preset.force_message(
+                    self.transport, np.zeros(3), self.stylus.raw_position
+                )
+            )
         except Exception:  # the middleware may be closed already (rospy)
             pass
 
@@ -460,17 +512,23 @@ class GeneratorNode:
         pose, velocity = self._uav_pose, self._uav_velocity
         if pose is not None and velocity is not None:
             position = pose[1] if math.isfinite(pose[2]) else np.full(3, np.nan)
-            self.odom = (min(pose[0], velocity[0]), position, velocity[1],
-                         pose[2] if math.isfinite(pose[2]) else 0.0)
+            self.odom = (
+                min(pose[0], velocity[0]),
+                position,
+                velocity[1],
+                pose[2] if math.isfinite(pose[2]) else 0.0,
+            )
 
     def _on_arm(self, _msg: Any) -> None:
         refusal = self.handler.arm(self._clock())
         (self.transport.warn if refusal else self.transport.info)(
-            "safeteleop generator: " + (f"arm refused: {refusal}" if refusal else "armed"))
+            "safeteleop generator: " + (f"arm refused: {refusal}" if refusal else "armed")
+        )
 
     def _on_fault(self, t: float, fault: Fault, active: bool) -> None:
         (self.transport.warn if active else self.transport.info)(
-            f"safeteleop generator: {'' if active else 'cleared: '}{fault.value}")
+            f"safeteleop generator: {'' if active else 'cleared: '}{fault.value}"
+        )
 
     def _report(self, fault: int, reason: str) -> None:
         if fault == self.fault and reason == self.reason:
@@ -481,8 +539,11 @@ class GeneratorNode:
         status.level = DIAGNOSTIC_OK if fault == FAULT_NONE else DIAGNOSTIC_WARN
         status.name = "safeteleop generator"
         status.message = reason or "ok"
-        values = {**self.handler.summary(), "servo_ticks": self.ticks,
-                  "servo_ticks_skipped": self.skipped}
+        values = {
+            **self.handler.summary(),
+            "servo_ticks": self.ticks,
+            "servo_ticks_skipped": self.skipped,
+        }
         status.values = [self._key_value(key, value) for key, value in values.items()]
         array.status = [status]
         self.diagnostics.publish(array)
@@ -505,8 +566,14 @@ class GeneratorNode:
         else:
             p, v = np.zeros(m), np.zeros(m)
         d = self.W @ pose[1] if pose and not self.stylus.clutched else np.zeros(m)
-        step = self.station.control(now, p, v, d, pose[0] if pose else -math.inf,
-                                    state_arrival=odom[0] if odom else -math.inf)
+        step = self.station.control(
+            now,
+            p,
+            v,
+            d,
+            pose[0] if pose else -math.inf,
+            state_arrival=odom[0] if odom else -math.inf,
+        )
         x2d, F, F_ref = step.x2d, step.F, step.F_ref
         # What the UAV flies: the person's command, or with shared autonomy the filtered one.
         command = step.command if step.command is not None else x2d
@@ -516,26 +583,46 @@ class GeneratorNode:
             fault = WAITING if verdict.waiting else NOT_ARMED
         # A stack that has its own failsafe (PX4 leaves OFFBOARD without setpoints) gets
         # none while the state is stale; any other gets the safe state, a zero command.
-        refusing = self.uav.refuse_stale and (odom is None or bool(
-            verdict.active & {Fault.STALE_STATE, Fault.NONFINITE_STATE}))
+        refusing = self.uav.refuse_stale and (
+            odom is None or bool(verdict.active & {Fault.STALE_STATE, Fault.NONFINITE_STATE})
+        )
         if refusing != self.refusing:
             (self.transport.warn if refusing else self.transport.info)(
-                "safeteleop generator: " + ("UAV state stale or missing: no setpoints "
-                                            "(the autopilot's own failsafe acts)"
-                                            if refusing else "setpoints resumed"))
+                "safeteleop generator: "
+                + (
+                    "UAV state stale or missing: no setpoints (the autopilot's own failsafe acts)"
+                    if refusing
+                    else "setpoints resumed"
+                )
+            )
             self.refusing = refusing
-        self._report(fault, verdict.reason + ("; clutch held" if self.stylus.clutched else "")
-                     + ("; no setpoints" if refusing else ""))
+        self._report(
+            fault,
+            verdict.reason
+            + ("; clutch held" if self.stylus.clutched else "")
+            + ("; no setpoints" if refusing else ""),
+        )
         heading = odom[3] if odom else 0.0
         setpoint = self.uav.command_message(
-            self.transport, self.frame.command(command, heading, self.uav.command_frame))
+            self.transport, self.frame.command(command, heading, self.uav.command_frame)
+        )
         self.setpoint = None if refusing else setpoint
         if self.per_setpoint is None and not refusing:
             self.cmd.publish(setpoint)
         h_min = float(step.h.min())
-        values = [self.steps * self.scenario.dt, *p, *v, *x2d, *F_ref, *F,
-                  float(self.generator.energy), h_min, min(pose_age, 1e9),
-                  min(odom_age, 1e9), float(fault)]
+        values = [
+            self.steps * self.scenario.dt,
+            *p,
+            *v,
+            *x2d,
+            *F_ref,
+            *F,
+            float(self.generator.energy),
+            h_min,
+            min(pose_age, 1e9),
+            min(odom_age, 1e9),
+            float(fault),
+        ]
         state = self.transport.message("std_msgs/Float64MultiArray")
         state.data = [float(value) for value in values]
         self.state.publish(state)
@@ -572,10 +659,18 @@ class UavNode:
         The middleware (ROS 1 or ROS 2).
     """
 
-    def __init__(self, scenario: Scenario, topics: Topics = Topics(), rate_hz: float = 200.0,
-                 stale_cmd_s: float = 0.5, uav: UavPreset = UAVS["generic"],
-                 frame: ScenarioFrame = IDENTITY_FRAME, heading: float = 0.0, *,
-                 transport: Transport) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        topics: Topics = Topics(),
+        rate_hz: float = 200.0,
+        stale_cmd_s: float = 0.5,
+        uav: UavPreset = UAVS["generic"],
+        frame: ScenarioFrame = IDENTITY_FRAME,
+        heading: float = 0.0,
+        *,
+        transport: Transport,
+    ) -> None:
         self.transport = transport
         self.m = scenario.dim
         self.dt = scenario.dt
@@ -595,32 +690,36 @@ class UavNode:
         transport.subscribe(topics.cmd_vel, uav.command_type, self._on_cmd)
         odom_topic = topics.odom or uav.body_odom_topic
         profile = uav.state_profile  # as the stack publishes its state (MAVROS: sensor data)
-        self.odom = (None if odom_topic is None else
-                     transport.publisher(odom_topic, "nav_msgs/Odometry", profile))
+        self.odom = (
+            None
+            if odom_topic is None
+            else transport.publisher(odom_topic, "nav_msgs/Odometry", profile)
+        )
         self.pose: Publisher | None = None
         self.velocity: Publisher | None = None
         if topics.uav_pose is not None and topics.velocity is not None:
-            self.pose = transport.publisher(topics.uav_pose, "geometry_msgs/PoseStamped",
-                                            profile)
-            self.velocity = transport.publisher(topics.velocity, "geometry_msgs/TwistStamped",
-                                                profile)
+            self.pose = transport.publisher(topics.uav_pose, "geometry_msgs/PoseStamped", profile)
+            self.velocity = transport.publisher(
+                topics.velocity, "geometry_msgs/TwistStamped", profile
+            )
         transport.timer(self.period, self._tick)
 
     def _on_cmd(self, msg: Any) -> None:
-        x2d = self.frame.from_command(self.uav.read_command(msg), self.m, self.heading,
-                                      self.uav.command_frame)
+        x2d = self.frame.from_command(
+            self.uav.read_command(msg), self.m, self.heading, self.uav.command_frame
+        )
         self.command = (time.monotonic(), x2d)
 
     def _tick(self) -> None:
         make = self.transport.message
         if self.ticks % self.per_control == 0:
             fresh = self.command is not None and self.policy.command_fresh(
-                time.monotonic(), self.command[0])
+                time.monotonic(), self.command[0]
+            )
             x2d = self.command[1] if fresh and self.command else np.zeros(self.m)
             self.u_ref = (x2d - self.plant.velocity) / self.dt
         # The scenario's disturbance, on the node's clock (as the simulation applies it).
-        w = (self.disturbance(self.ticks * self.period) if self.disturbance is not None
-             else None)
+        w = self.disturbance(self.ticks * self.period) if self.disturbance is not None else None
         self.plant.step(self.u_ref, self.period, w)
         self.ticks += 1
         stamp = self.transport.stamp()
@@ -684,10 +783,17 @@ class OperatorNode:
         The middleware (ROS 1 or ROS 2).
     """
 
-    def __init__(self, scenario: Scenario, topics: Topics = Topics(),
-                 axis_map: AxisMap = AxisMap(), home: Sequence[float] = (0.0, 0.0, 0.0),
-                 rate_hz: float = 200.0, device: DevicePreset = DEVICES["generic"], *,
-                 transport: Transport) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        topics: Topics = Topics(),
+        axis_map: AxisMap = AxisMap(),
+        home: Sequence[float] = (0.0, 0.0, 0.0),
+        rate_hz: float = 200.0,
+        device: DevicePreset = DEVICES["generic"],
+        *,
+        transport: Transport,
+    ) -> None:
         self.transport = transport
         self.m = scenario.dim
         profile: DeviceProfile = replace(scenario.device, servo_rate_hz=rate_hz)
@@ -714,10 +820,9 @@ class OperatorNode:
         self.pose.publish(pose)
 
 
-
-
-def start_node(kind: str, scenario: Scenario, condition: Condition | None,
-               transport: Transport, **options: Any) -> GeneratorNode | UavNode | OperatorNode:
+def start_node(
+    kind: str, scenario: Scenario, condition: Condition | None, transport: Transport, **options: Any
+) -> GeneratorNode | UavNode | OperatorNode:
     """Make node ``kind`` on ``transport``, with the transport's parameters applied.
 
     The node's parameters override the presets, by the same names in ROS 1
@@ -758,12 +863,14 @@ def start_node(kind: str, scenario: Scenario, condition: Condition | None,
         uav = replace(uav, setpoint_rate_hz=float(transport.param("setpoint_rate_hz")))
     options["uav"] = uav
     topics = options.get("topics", Topics.for_presets(device, uav))
-    overrides = {name: transport.param(f"{name}_topic", getattr(topics, name))
-                 for name in ("pose", "force", "odom", "cmd_vel", "state", "uav_pose",
-                              "velocity")}
+    overrides = {
+        name: transport.param(f"{name}_topic", getattr(topics, name))
+        for name in ("pose", "force", "odom", "cmd_vel", "state", "uav_pose", "velocity")
+    }
     options["topics"] = Topics(**overrides)
     options["device"], options["axis_map"], home = device_parameters(
-        transport, device, options.get("axis_map"))
+        transport, device, options.get("axis_map")
+    )
     origin = numbers(transport.param("frame_origin", "0,0,0"), "frame_origin")
     yaw = math.radians(float(transport.param("frame_yaw_deg", 0.0)))
     if kind in ("generator", "uav"):
@@ -786,8 +893,11 @@ def start_node(kind: str, scenario: Scenario, condition: Condition | None,
     return GeneratorNode(scenario, condition, **options)
 
 
-def device_parameters(transport: Transport, device: DevicePreset, axis_map: AxisMap | None,
-                      ) -> tuple[DevicePreset, AxisMap, list[float] | None]:
+def device_parameters(
+    transport: Transport,
+    device: DevicePreset,
+    axis_map: AxisMap | None,
+) -> tuple[DevicePreset, AxisMap, list[float] | None]:
     """Return the device preset, axes and home with the node's parameters applied.
 
     ``scale`` (metres per pose unit), ``axis_map`` (``+x,+y,+z``) and ``home`` (``x,y,z``,
@@ -822,9 +932,12 @@ def numbers(value: Any, name: str) -> list[float]:
         raise ValueError(f"{name} must be numbers separated by commas, got {value!r}") from None
 
 
-def feed_live_session(session: LiveSession, transport: Transport,
-                      device: DevicePreset = DEVICES["generic"],
-                      axis_map: AxisMap | None = None) -> None:
+def feed_live_session(
+    session: LiveSession,
+    transport: Transport,
+    device: DevicePreset = DEVICES["generic"],
+    axis_map: AxisMap | None = None,
+) -> None:
     """Feed a live session (``safeteleop fly --input ros``) from a haptic device.
 
     The stylus pose (the preset's pose topic, in its unit, from its home: the first pose
@@ -862,12 +975,12 @@ def feed_live_session(session: LiveSession, transport: Transport,
         if stylus.button(msg):
             session.request(arm=True)
 
-    transport.subscribe(transport.param("pose_topic", topics.pose),
-                        "geometry_msgs/PoseStamped", on_pose)
+    transport.subscribe(
+        transport.param("pose_topic", topics.pose), "geometry_msgs/PoseStamped", on_pose
+    )
     if device.button_topic is not None:
         transport.subscribe(device.button_topic, BUTTON_TYPE, on_button, "events")
-    publisher = transport.publisher(transport.param("force_topic", topics.force),
-                                    device.force_type)
+    publisher = transport.publisher(transport.param("force_topic", topics.force), device.force_type)
     ticked = threading.Event()
     session.on_servo = lambda _force: ticked.set()  # the loop only signals; this publishes
 
@@ -875,14 +988,18 @@ def feed_live_session(session: LiveSession, transport: Transport,
         while not session.stop_event.is_set():
             if ticked.wait(timeout=0.1):
                 ticked.clear()
-                publisher.publish(device.force_message(transport, W.T @ session.output.force_n,
-                                                       stylus.raw_position))
+                publisher.publish(
+                    device.force_message(
+                        transport, W.T @ session.output.force_n, stylus.raw_position
+                    )
+                )
 
     threading.Thread(target=feed, daemon=True).start()
 
 
-def supervise(processes: Sequence[Any], required: Sequence[Any] | None = None,
-              grace_s: float = 20.0) -> int:
+def supervise(
+    processes: Sequence[Any], required: Sequence[Any] | None = None, grace_s: float = 20.0
+) -> int:
     """Wait for launched processes; on SIGINT or SIGTERM stop every one of them.
 
     Each process leads its own process group (``start_new_session=True``: roslaunch and

@@ -20,8 +20,11 @@ from typing import Any
 from safeteleop.apps.rospy_env import import_rospy
 
 #: The driver message types safeteleop ships definitions of.
-DRIVER_TYPES = ("omni_msgs/OmniFeedback", "omni_msgs/OmniButtonEvent",
-                "geomagic_control/DeviceFeedback")
+DRIVER_TYPES = (
+    "omni_msgs/OmniFeedback",
+    "omni_msgs/OmniButtonEvent",
+    "geomagic_control/DeviceFeedback",
+)
 
 _SEPARATOR = "\n" + "=" * 80 + "\n"
 
@@ -37,8 +40,9 @@ def definition(type_name: str) -> str:
     if type_name not in DRIVER_TYPES:
         raise ValueError(f"type_name must be one of {list(DRIVER_TYPES)}, got {type_name!r}")
     package, name = type_name.split("/")
-    return (resources.files("safeteleop.apps") / "driver_msgs" / package
-            / f"{name}.msg").read_text()
+    return (
+        resources.files("safeteleop.apps") / "driver_msgs" / package / f"{name}.msg"
+    ).read_text()
 
 
 def _concatenated(type_name: str) -> str:

@@ -54,9 +54,15 @@ if TYPE_CHECKING:
 #: The domains a ``ROS_DOMAIN_ID`` may name (DDS's port mapping allows 0–232).
 MAX_DOMAIN_ID = 232
 #: How each profile of the bridge core is a DDS QoS: (reliable, depth); all volatile.
-PROFILES = {"stream": (True, 10), "record": (True, 10), "diagnostics": (True, 10),
-            "sensor_data": (False, 5), "tf": (True, 100), "latest": (False, 1),
-            "events": (True, 10)}
+PROFILES = {
+    "stream": (True, 10),
+    "record": (True, 10),
+    "diagnostics": (True, 10),
+    "sensor_data": (False, 5),
+    "tf": (True, 100),
+    "latest": (False, 1),
+    "events": (True, 10),
+}
 #: How long a reliable writer may block when the readers' queues are full, s (ROS 2: 0.1).
 MAX_BLOCKING_S = 0.1
 
@@ -87,22 +93,26 @@ def domain_id(environ: Any = os.environ) -> int:
     if not text:
         return 0
     if not text.isdigit() or int(text) > MAX_DOMAIN_ID:
-        raise ValueError(f"ROS_DOMAIN_ID must be a whole number in [0, {MAX_DOMAIN_ID}], "
-                         f"got {text!r}")
+        raise ValueError(
+            f"ROS_DOMAIN_ID must be a whole number in [0, {MAX_DOMAIN_ID}], got {text!r}"
+        )
     return int(text)
 
 
 def localhost_only(environ: Any = os.environ) -> bool:
     """Return whether discovery stays on this machine (Humble's or Jazzy's variable)."""
-    return (environ.get("ROS_LOCALHOST_ONLY", "").strip() == "1"
-            or environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "").strip().upper()
-            == "LOCALHOST")
+    return (
+        environ.get("ROS_LOCALHOST_ONLY", "").strip() == "1"
+        or environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "").strip().upper() == "LOCALHOST"
+    )
 
 
 #: Cyclone's configuration for localhost-only discovery (the loopback, multicast on it).
-LOCALHOST_CONFIG = ("<CycloneDDS><Domain Id=\"any\"><General><Interfaces>"
-                    "<NetworkInterface address=\"127.0.0.1\" multicast=\"true\"/>"
-                    "</Interfaces></General></Domain></CycloneDDS>")
+LOCALHOST_CONFIG = (
+    '<CycloneDDS><Domain Id="any"><General><Interfaces>'
+    '<NetworkInterface address="127.0.0.1" multicast="true"/>'
+    "</Interfaces></General></Domain></CycloneDDS>"
+)
 
 
 def parse_ros_args(arguments: Sequence[str]) -> tuple[dict[str, Any], dict[str, str]]:
@@ -137,8 +147,10 @@ def parse_ros_args(arguments: Sequence[str]) -> tuple[dict[str, Any], dict[str, 
         if flag == "--":
             break
         if flag not in ("-p", "--param", "-r", "--remap") or i + 1 >= len(items):
-            raise ValueError(f"ros-args must be '-p name:=value' or '-r from:=to', got "
-                             f"{' '.join(items[i:i + 2])!r}")
+            raise ValueError(
+                f"ros-args must be '-p name:=value' or '-r from:=to', got "
+                f"{' '.join(items[i : i + 2])!r}"
+            )
         name, sep, value = items[i + 1].partition(":=")
         if not sep or not name:
             raise ValueError(f"ros-args {flag} needs name:=value, got {items[i + 1]!r}")
@@ -193,8 +205,13 @@ class Ros2Transport:
 
     label = "ROS 2"
 
-    def __init__(self, name: str, parameters: dict[str, Any] | None = None,
-                 remaps: dict[str, str] | None = None, environ: Any = os.environ) -> None:
+    def __init__(
+        self,
+        name: str,
+        parameters: dict[str, Any] | None = None,
+        remaps: dict[str, str] | None = None,
+        environ: Any = os.environ,
+    ) -> None:
         from cyclonedds.domain import Domain, DomainParticipant
 
         from safeteleop.apps import ros2_messages
@@ -206,9 +223,11 @@ class Ros2Transport:
         self._types = ros2_messages.TYPES
         self._messages = ros2_messages
         # Localhost only: Cyclone's domain configured before the participant joins it.
-        self._domain = (Domain(self.domain_id, LOCALHOST_CONFIG)
-                        if localhost_only(environ) and not environ.get("CYCLONEDDS_URI")
-                        else None)
+        self._domain = (
+            Domain(self.domain_id, LOCALHOST_CONFIG)
+            if localhost_only(environ) and not environ.get("CYCLONEDDS_URI")
+            else None
+        )
         self.participant = DomainParticipant(self.domain_id)
         from cyclonedds.core import GuardCondition, WaitSet
 
@@ -229,10 +248,17 @@ class Ros2Transport:
         from cyclonedds.util import duration
 
         reliable, depth = PROFILES[profile]
-        reliability = (Policy.Reliability.Reliable(duration(seconds=MAX_BLOCKING_S))
-                       if reliable else Policy.Reliability.BestEffort)
-        return Qos(reliability, Policy.Durability.Volatile, Policy.History.KeepLast(depth),
-                   Policy.DataRepresentation(use_cdrv0_representation=True))
+        reliability = (
+            Policy.Reliability.Reliable(duration(seconds=MAX_BLOCKING_S))
+            if reliable
+            else Policy.Reliability.BestEffort
+        )
+        return Qos(
+            reliability,
+            Policy.Durability.Volatile,
+            Policy.History.KeepLast(depth),
+            Policy.DataRepresentation(use_cdrv0_representation=True),
+        )
 
     def _topic(self, topic: str, type_name: str) -> Any:
         from cyclonedds.topic import Topic
@@ -242,8 +268,9 @@ class Ros2Transport:
         topic = self.remaps.get(topic, topic)
         with self._lock:
             if topic not in self._topics:
-                self._topics[topic] = Topic(self.participant, dds_topic_name(topic),
-                                            self.kind(type_name))
+                self._topics[topic] = Topic(
+                    self.participant, dds_topic_name(topic), self.kind(type_name)
+                )
             return self._topics[topic]
 
     def kind(self, type_name: str) -> Any:
@@ -256,8 +283,10 @@ class Ros2Transport:
         """
         full = ros2_name(type_name)
         if full not in self._types:
-            raise ValueError(f"type_name must be one of the ROS 2 types of the bridge "
-                             f"({', '.join(sorted(self._types))}), got {type_name!r}")
+            raise ValueError(
+                f"type_name must be one of the ROS 2 types of the bridge "
+                f"({', '.join(sorted(self._types))}), got {type_name!r}"
+            )
         return self._types[full]
 
     def message(self, type_name: str) -> Any:
@@ -269,8 +298,9 @@ class Ros2Transport:
         ns = time.time_ns()
         return self._messages.Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
-    def subscribe(self, topic: str, type_name: str, callback: Callable[[Any], None],
-                  profile: str = "latest") -> None:
+    def subscribe(
+        self, topic: str, type_name: str, callback: Callable[[Any], None], profile: str = "latest"
+    ) -> None:
         """Call ``callback(message)`` for each sample on ``topic`` (``latest``: the newest).
 
         Callbacks run on one thread of the transport that waits on a DDS wait set (no
@@ -280,16 +310,16 @@ class Ros2Transport:
         from cyclonedds.sub import DataReader
 
         kind = self.kind(type_name)
-        reader = DataReader(self.participant, self._topic(topic, type_name),
-                            qos=self._qos(profile))
+        reader = DataReader(self.participant, self._topic(topic, type_name), qos=self._qos(profile))
         condition = ReadCondition(reader, SampleState.Any | ViewState.Any | InstanceState.Any)
         with self._lock:
             self._entities += [reader, condition]
             self._readers.append((topic, reader, kind, callback, profile == "latest"))
             self._waitset.attach(condition)
             if self._dispatcher is None:
-                self._dispatcher = threading.Thread(target=self._dispatch, daemon=True,
-                                                    name=f"{self.name} subscriptions")
+                self._dispatcher = threading.Thread(
+                    target=self._dispatch, daemon=True, name=f"{self.name} subscriptions"
+                )
                 self._dispatcher.start()
         self._wake.set(True)  # the wait set has a new member
 
@@ -317,8 +347,7 @@ class Ros2Transport:
         """Return a DDS writer of ``type_name`` on ``topic`` (``publish`` writes)."""
         from cyclonedds.pub import DataWriter
 
-        writer = DataWriter(self.participant, self._topic(topic, type_name),
-                            qos=self._qos(profile))
+        writer = DataWriter(self.participant, self._topic(topic, type_name), qos=self._qos(profile))
         self._entities.append(writer)
         return _Writer(writer)
 
@@ -332,6 +361,7 @@ class Ros2Transport:
 
     def timer(self, period: float, callback: Callable[[], None]) -> None:
         """Call ``callback()`` every ``period`` s on its own thread until shutdown."""
+
         def run() -> None:
             deadline = time.monotonic()
             while not self.stopped.is_set():
@@ -356,8 +386,9 @@ class Ros2Transport:
         return not self.stopped.is_set()
 
     def _log(self, severity: str, text: str) -> None:
-        print(f"[{severity}] [{time.time():.9f}] [{self.name}]: {text}", file=sys.stderr,
-              flush=True)
+        print(
+            f"[{severity}] [{time.time():.9f}] [{self.name}]: {text}", file=sys.stderr, flush=True
+        )
 
     def info(self, text: str) -> None:
         """Log at info level (rcutils' format, stderr)."""
@@ -406,6 +437,7 @@ class Ros2Transport:
         """Whether a callback or a timer failed (and stopped the node)."""
         return self._failed
 
+
 class _Writer:
     """``publish`` on a DDS writer."""
 
@@ -429,8 +461,13 @@ def transport_for(name: str, ros_args: Sequence[str] = ()) -> Ros2Transport:
     return Ros2Transport(name, parameters, remaps)
 
 
-def run_node(kind: str, scenario: Scenario, condition: Condition | None = None,
-             ros_args: Sequence[str] = (), **options: Any) -> int:
+def run_node(
+    kind: str,
+    scenario: Scenario,
+    condition: Condition | None = None,
+    ros_args: Sequence[str] = (),
+    **options: Any,
+) -> int:
     """Start ROS 2 node ``kind`` (``generator``, ``uav`` or ``operator``) and spin.
 
     Parameters
@@ -463,8 +500,12 @@ def run_node(kind: str, scenario: Scenario, condition: Condition | None = None,
     return 1 if transport.failed else 0
 
 
-def feed_live_session(session: LiveSession, device: DevicePreset = DEVICES["generic"],
-                      axis_map: AxisMap | None = None, ros_args: Sequence[str] = ()) -> None:
+def feed_live_session(
+    session: LiveSession,
+    device: DevicePreset = DEVICES["generic"],
+    axis_map: AxisMap | None = None,
+    ros_args: Sequence[str] = (),
+) -> None:
     """Feed a live session (``safeteleop fly --input ros2``) from a ROS 2 haptic device.
 
     See :func:`safeteleop.apps.bridge.feed_live_session`; the parameters are ROS 2's
@@ -484,8 +525,13 @@ def feed_live_session(session: LiveSession, device: DevicePreset = DEVICES["gene
     feed_session(session, transport_for("safeteleop_fly", ros_args), device, axis_map)
 
 
-def launch(scenario: str, law: Sequence[str] = (), device: str = "generic",
-           uav: str = "generic", ros_args: Sequence[str] = ()) -> int:
+def launch(
+    scenario: str,
+    law: Sequence[str] = (),
+    device: str = "generic",
+    uav: str = "generic",
+    ros_args: Sequence[str] = (),
+) -> int:
     """Run the three ROS 2 nodes as processes, as ``ros launch`` does for ROS 1, and wait.
 
     The UAV and the generator are required (either ending stops the others); a signal to
@@ -509,14 +555,30 @@ def launch(scenario: str, law: Sequence[str] = (), device: str = "generic",
         launcher.
     """
     extra = ["--ros-args", *ros_args] if ros_args else []
-    argv = {"uav": ["--uav", uav], "generator": [*law, "--device", device, "--uav", uav],
-            "operator": ["--device", device]}
-    processes = {kind: subprocess.Popen(
-        [sys.executable, "-m", "safeteleop", "ros2", kind, "--scenario", scenario,
-         *argv[kind], *extra], start_new_session=True, preexec_fn=_interruptible)
-        for kind in NODES}
-    return supervise(list(processes.values()),
-                     required=[processes["uav"], processes["generator"]])
+    argv = {
+        "uav": ["--uav", uav],
+        "generator": [*law, "--device", device, "--uav", uav],
+        "operator": ["--device", device],
+    }
+    processes = {
+        kind: subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "safeteleop",
+                "ros2",
+                kind,
+                "--scenario",
+                scenario,
+                *argv[kind],
+                *extra,
+            ],
+            start_new_session=True,
+            preexec_fn=_interruptible,
+        )
+        for kind in NODES
+    }
+    return supervise(list(processes.values()), required=[processes["uav"], processes["generator"]])
 
 
 def _interruptible() -> None:

@@ -48,8 +48,7 @@ def dds_topic_name(topic: str) -> str:
         If ``topic`` is not an absolute ROS name.
     """
     if not topic.startswith("/") or topic == "/" or "//" in topic:
-        raise ValueError(f"topic must be an absolute ROS name like '/phantom/pose', got "
-                         f"{topic!r}")
+        raise ValueError(f"topic must be an absolute ROS name like '/phantom/pose', got {topic!r}")
     return "rt" + topic
 
 
@@ -157,23 +156,25 @@ def _covariance() -> list[float]:
 
 
 @dataclass
-class PoseWithCovariance(IdlStruct,
-                         typename=dds_type_name("geometry_msgs/msg/PoseWithCovariance")):
+class PoseWithCovariance(IdlStruct, typename=dds_type_name("geometry_msgs/msg/PoseWithCovariance")):
     """``geometry_msgs/msg/PoseWithCovariance`` (row-major 6×6 covariance)."""
 
     pose: Pose = field(default_factory=Pose)
     covariance: array[float64, 36] = field(  # type: ignore[type-arg,assignment,valid-type]
-        default_factory=_covariance)
+        default_factory=_covariance
+    )
 
 
 @dataclass
-class TwistWithCovariance(IdlStruct,
-                          typename=dds_type_name("geometry_msgs/msg/TwistWithCovariance")):
+class TwistWithCovariance(
+    IdlStruct, typename=dds_type_name("geometry_msgs/msg/TwistWithCovariance")
+):
     """``geometry_msgs/msg/TwistWithCovariance`` (row-major 6×6 covariance)."""
 
     twist: Twist = field(default_factory=Twist)
     covariance: array[float64, 36] = field(  # type: ignore[type-arg,assignment,valid-type]
-        default_factory=_covariance)
+        default_factory=_covariance
+    )
 
 
 @dataclass
@@ -208,12 +209,12 @@ class TFMessage(IdlStruct, typename=dds_type_name("tf2_msgs/msg/TFMessage")):
     """``tf2_msgs/msg/TFMessage`` (the ``/tf`` topic)."""
 
     transforms: sequence[TransformStamped] = field(  # type: ignore[type-arg,assignment]
-        default_factory=list)
+        default_factory=list
+    )
 
 
 @dataclass
-class MultiArrayDimension(IdlStruct,
-                          typename=dds_type_name("std_msgs/msg/MultiArrayDimension")):
+class MultiArrayDimension(IdlStruct, typename=dds_type_name("std_msgs/msg/MultiArrayDimension")):
     """``std_msgs/msg/MultiArrayDimension``."""
 
     label: str = ""
@@ -226,7 +227,8 @@ class MultiArrayLayout(IdlStruct, typename=dds_type_name("std_msgs/msg/MultiArra
     """``std_msgs/msg/MultiArrayLayout``."""
 
     dim: sequence[MultiArrayDimension] = field(  # type: ignore[type-arg,assignment]
-        default_factory=list)
+        default_factory=list
+    )
     data_offset: uint32 = 0
 
 
@@ -263,7 +265,8 @@ class DiagnosticArray(IdlStruct, typename=dds_type_name("diagnostic_msgs/msg/Dia
 
     header: Header = field(default_factory=Header)
     status: sequence[DiagnosticStatus] = field(  # type: ignore[type-arg,assignment]
-        default_factory=list)
+        default_factory=list
+    )
 
 
 @dataclass
@@ -293,23 +296,31 @@ class DeviceFeedback(IdlStruct, typename=dds_type_name("geomagic_control/msg/Dev
 
 #: Every type of this module by its ROS 2 name.
 TYPES: dict[str, type[IdlStruct]] = {
-    "builtin_interfaces/msg/Time": Time, "std_msgs/msg/Header": Header,
-    "std_msgs/msg/Empty": Empty, "geometry_msgs/msg/Vector3": Vector3,
-    "geometry_msgs/msg/Point": Point, "geometry_msgs/msg/Quaternion": Quaternion,
-    "geometry_msgs/msg/Pose": Pose, "geometry_msgs/msg/PoseStamped": PoseStamped,
-    "geometry_msgs/msg/Twist": Twist, "geometry_msgs/msg/TwistStamped": TwistStamped,
-    "geometry_msgs/msg/Wrench": Wrench, "geometry_msgs/msg/WrenchStamped": WrenchStamped,
+    "builtin_interfaces/msg/Time": Time,
+    "std_msgs/msg/Header": Header,
+    "std_msgs/msg/Empty": Empty,
+    "geometry_msgs/msg/Vector3": Vector3,
+    "geometry_msgs/msg/Point": Point,
+    "geometry_msgs/msg/Quaternion": Quaternion,
+    "geometry_msgs/msg/Pose": Pose,
+    "geometry_msgs/msg/PoseStamped": PoseStamped,
+    "geometry_msgs/msg/Twist": Twist,
+    "geometry_msgs/msg/TwistStamped": TwistStamped,
+    "geometry_msgs/msg/Wrench": Wrench,
+    "geometry_msgs/msg/WrenchStamped": WrenchStamped,
     "geometry_msgs/msg/PoseWithCovariance": PoseWithCovariance,
     "geometry_msgs/msg/TwistWithCovariance": TwistWithCovariance,
     "nav_msgs/msg/Odometry": Odometry,
     "geometry_msgs/msg/Transform": Transform,
-    "geometry_msgs/msg/TransformStamped": TransformStamped, "tf2_msgs/msg/TFMessage": TFMessage,
+    "geometry_msgs/msg/TransformStamped": TransformStamped,
+    "tf2_msgs/msg/TFMessage": TFMessage,
     "std_msgs/msg/MultiArrayDimension": MultiArrayDimension,
     "std_msgs/msg/MultiArrayLayout": MultiArrayLayout,
     "std_msgs/msg/Float64MultiArray": Float64MultiArray,
     "diagnostic_msgs/msg/KeyValue": KeyValue,
     "diagnostic_msgs/msg/DiagnosticStatus": DiagnosticStatus,
     "diagnostic_msgs/msg/DiagnosticArray": DiagnosticArray,
-    "omni_msgs/msg/OmniFeedback": OmniFeedback, "omni_msgs/msg/OmniButtonEvent": OmniButtonEvent,
+    "omni_msgs/msg/OmniFeedback": OmniFeedback,
+    "omni_msgs/msg/OmniButtonEvent": OmniButtonEvent,
     "geomagic_control/msg/DeviceFeedback": DeviceFeedback,
 }

@@ -94,10 +94,28 @@ from safeteleop.config.scenario import Scenario
 if TYPE_CHECKING:
     from safeteleop.apps.live.session import LiveSession
 
-__all__ = ["FAULT_BITS", "FAULT_NONE", "NOT_ARMED", "STATE_FIELDS", "WAITING", "AxisMap",
-           "GeneratorNode", "OperatorNode", "Ros1Transport", "Stylus", "Topics", "UavNode",
-           "feed_live_session", "import_rospy", "launch", "ros1_class", "run_node",
-           "servo_ticks", "setpoint_ticks", "wait_for_master"]
+__all__ = [
+    "FAULT_BITS",
+    "FAULT_NONE",
+    "NOT_ARMED",
+    "STATE_FIELDS",
+    "WAITING",
+    "AxisMap",
+    "GeneratorNode",
+    "OperatorNode",
+    "Ros1Transport",
+    "Stylus",
+    "Topics",
+    "UavNode",
+    "feed_live_session",
+    "import_rospy",
+    "launch",
+    "ros1_class",
+    "run_node",
+    "servo_ticks",
+    "setpoint_ticks",
+    "wait_for_master",
+]
 
 
 #: How long a node waits for the ROS master at start before it gives up, s.
@@ -140,16 +158,17 @@ def wait_for_master(timeout_s: float = MASTER_TIMEOUT_S) -> str:
     reason = "no answer"
     while True:
         try:
-            answer: Any = xmlrpc.client.ServerProxy(uri, transport=Bounded()).getPid(
-                "/safeteleop")
+            answer: Any = xmlrpc.client.ServerProxy(uri, transport=Bounded()).getPid("/safeteleop")
             if isinstance(answer, list | tuple) and answer and answer[0] == 1:
                 return uri
             reason = f"getPid answered {answer!r}"
         except (OSError, xmlrpc.client.Error, ValueError) as error:
             reason = str(error) or type(error).__name__
         if time.monotonic() >= deadline:
-            raise ConnectionError(f"no ROS master answered at {uri} within {timeout_s:g} s "
-                                  f"({reason}); start roscore or set ROS_MASTER_URI")
+            raise ConnectionError(
+                f"no ROS master answered at {uri} within {timeout_s:g} s "
+                f"({reason}); start roscore or set ROS_MASTER_URI"
+            )
         time.sleep(0.25)
 
 
@@ -176,8 +195,14 @@ def ros1_class(type_name: str) -> Any:
 
 
 #: ROS 1 queue sizes of the bridge's topic profiles (:mod:`safeteleop.apps.bridge`).
-QUEUE_SIZES = {"stream": 1, "sensor_data": 1, "record": 100, "diagnostics": 10, "latest": 1,
-               "events": 10}
+QUEUE_SIZES = {
+    "stream": 1,
+    "sensor_data": 1,
+    "record": 100,
+    "diagnostics": 10,
+    "latest": 1,
+    "events": 10,
+}
 
 
 class Ros1Transport:
@@ -201,18 +226,26 @@ class Ros1Transport:
         """Return ``rospy.Time.now()``."""
         return self.rospy.Time.now()
 
-    def subscribe(self, topic: str, type_name: str, callback: Callable[[Any], None],
-                  profile: str = "latest") -> None:
+    def subscribe(
+        self, topic: str, type_name: str, callback: Callable[[Any], None], profile: str = "latest"
+    ) -> None:
         """Subscribe ``callback`` to ``topic``."""
-        self.rospy.Subscriber(topic, ros1_class(type_name), callback,
-                              queue_size=QUEUE_SIZES[profile],
-                              tcp_nodelay=profile == "latest")
+        self.rospy.Subscriber(
+            topic,
+            ros1_class(type_name),
+            callback,
+            queue_size=QUEUE_SIZES[profile],
+            tcp_nodelay=profile == "latest",
+        )
 
     def publisher(self, topic: str, type_name: str, profile: str = "stream") -> Publisher:
         """Return a ``rospy.Publisher``."""
         publisher: Publisher = self.rospy.Publisher(
-            topic, ros1_class(type_name), queue_size=QUEUE_SIZES[profile],
-            tcp_nodelay=profile in ("stream", "sensor_data"))
+            topic,
+            ros1_class(type_name),
+            queue_size=QUEUE_SIZES[profile],
+            tcp_nodelay=profile in ("stream", "sensor_data"),
+        )
         return publisher
 
     def send_transform(self, transform: Any) -> None:
@@ -248,8 +281,9 @@ class Ros1Transport:
         return self.rospy.get_param(f"~{name}", default)
 
 
-def run_node(kind: str, scenario: Scenario, condition: Condition | None = None,
-             **options: Any) -> None:
+def run_node(
+    kind: str, scenario: Scenario, condition: Condition | None = None, **options: Any
+) -> None:
     """Start ROS 1 node ``kind`` (``generator``, ``uav`` or ``operator``) and spin.
 
     Parameters
@@ -273,8 +307,9 @@ def run_node(kind: str, scenario: Scenario, condition: Condition | None = None,
     rospy.spin()
 
 
-def feed_live_session(session: LiveSession, device: DevicePreset = DEVICES["generic"],
-                      axis_map: AxisMap | None = None) -> None:
+def feed_live_session(
+    session: LiveSession, device: DevicePreset = DEVICES["generic"], axis_map: AxisMap | None = None
+) -> None:
     """Feed a live session (``safeteleop fly --input ros``) from a haptic device over ROS 1.
 
     See :func:`safeteleop.apps.bridge.feed_live_session`; the private parameters of the
@@ -296,8 +331,9 @@ def feed_live_session(session: LiveSession, device: DevicePreset = DEVICES["gene
     feed_session(session, Ros1Transport(), device, axis_map)
 
 
-def launch(scenario: str, law: Sequence[str] = (), device: str = "generic",
-           uav: str = "generic") -> int:
+def launch(
+    scenario: str, law: Sequence[str] = (), device: str = "generic", uav: str = "generic"
+) -> int:
     """Run ``roslaunch safeteleop teleop.launch`` (the three nodes) and wait for it.
 
     Parameters
@@ -328,9 +364,20 @@ def launch(scenario: str, law: Sequence[str] = (), device: str = "generic",
         package = os.path.join(root, "safeteleop")
         shutil.copytree(str(source), package)
         os.chmod(os.path.join(package, "scripts", "safeteleop_node"), 0o755)
-        env = dict(os.environ, SAFETELEOP_PYTHON=sys.executable,
-                   ROS_PACKAGE_PATH=os.pathsep.join(
-                       [root, os.environ.get("ROS_PACKAGE_PATH", "")]).strip(os.pathsep))
-        command = ["roslaunch", "safeteleop", "teleop.launch", f"scenario:={scenario}",
-                   f"law:={' '.join(law)}", f"device:={device}", f"uav:={uav}"]
+        env = dict(
+            os.environ,
+            SAFETELEOP_PYTHON=sys.executable,
+            ROS_PACKAGE_PATH=os.pathsep.join([root, os.environ.get("ROS_PACKAGE_PATH", "")]).strip(
+                os.pathsep
+            ),
+        )
+        command = [
+            "roslaunch",
+            "safeteleop",
+            "teleop.launch",
+            f"scenario:={scenario}",
+            f"law:={' '.join(law)}",
+            f"device:={device}",
+            f"uav:={uav}",
+        ]
         return supervise([subprocess.Popen(command, env=env, start_new_session=True)])

@@ -90,7 +90,8 @@ class DevicePreset:
         else:
             target = message.force
             message.position.x, message.position.y, message.position.z = (
-                float(x) for x in position)
+                float(x) for x in position
+            )
             if self.force_type == DEVICE_FEEDBACK:
                 message.lock = [False, False, False]  # the driver reads all three
         target.x, target.y, target.z = (float(f) for f in force_n)
@@ -103,10 +104,23 @@ class DevicePreset:
 
 
 DEVICES = {
-    "generic": DevicePreset("generic", "/phantom/pose", "/phantom/force_feedback", WRENCH,
-                            ("+x", "-z", "+y")),
-    "omni": DevicePreset("omni", "/phantom/pose", "/phantom/force_feedback", OMNI_FEEDBACK,
-                         ("+x", "+y", "+z"), button_topic="/phantom/button"),
-    "wpi-geomagic": DevicePreset("wpi-geomagic", "/Geomagic/pose", "/Geomagic/force_feedback",
-                                 DEVICE_FEEDBACK, ("+x", "-z", "+y"), scale=0.001),
+    "generic": DevicePreset(
+        "generic", "/phantom/pose", "/phantom/force_feedback", WRENCH, ("+x", "-z", "+y")
+    ),
+    "omni": DevicePreset(
+        "omni",
+        "/phantom/pose",
+        "/phantom/force_feedback",
+        OMNI_FEEDBACK,
+        ("+x", "+y", "+z"),
+        button_topic="/phantom/button",
+    ),
+    "wpi-geomagic": DevicePreset(
+        "wpi-geomagic",
+        "/Geomagic/pose",
+        "/Geomagic/force_feedback",
+        DEVICE_FEEDBACK,
+        ("+x", "-z", "+y"),
+        scale=0.001,
+    ),
 }

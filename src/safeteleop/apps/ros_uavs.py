@@ -97,17 +97,20 @@ class UavPreset:
 
     def __post_init__(self) -> None:
         if self.command_type not in (TWIST, TWIST_STAMPED):
-            raise ValueError(f"command_type must be {TWIST} or {TWIST_STAMPED}, "
-                             f"got {self.command_type!r}")
+            raise ValueError(
+                f"command_type must be {TWIST} or {TWIST_STAMPED}, got {self.command_type!r}"
+            )
         if self.command_frame not in ("world", "yaw"):
-            raise ValueError(f"command_frame must be 'world' or 'yaw', got "
-                             f"{self.command_frame!r}")
+            raise ValueError(f"command_frame must be 'world' or 'yaw', got {self.command_frame!r}")
         if self.state_profile not in ("stream", "sensor_data"):
-            raise ValueError(f"state_profile must be 'stream' or 'sensor_data', got "
-                             f"{self.state_profile!r}")
+            raise ValueError(
+                f"state_profile must be 'stream' or 'sensor_data', got {self.state_profile!r}"
+            )
         if (self.odom_topic is None) == (self.pose_topic is None or self.velocity_topic is None):
-            raise ValueError("a UAV preset reads its state from odom_topic, or from both "
-                             "pose_topic and velocity_topic")
+            raise ValueError(
+                "a UAV preset reads its state from odom_topic, or from both "
+                "pose_topic and velocity_topic"
+            )
 
     def command_message(self, transport: Any, velocity: FloatArray) -> Any:
         """Return the setpoint message for ``velocity`` (m/s, already in the command frame).
@@ -141,16 +144,24 @@ class UavPreset:
 
 
 UAVS = {
-    "generic": UavPreset("generic", "/uav/cmd_vel", TWIST, odom_topic="/uav/odom",
-                         body_frame="uav"),
-    "mavros": UavPreset("mavros", "/mavros/setpoint_velocity/cmd_vel", TWIST_STAMPED,
-                        pose_topic="/mavros/local_position/pose",
-                        velocity_topic="/mavros/local_position/velocity_local",
-                        setpoint_rate_hz=50.0, refuse_stale=True, world_frame="map",
-                        body_odom_topic="/mavros/local_position/odom",
-                        state_profile="sensor_data"),
-    "hector": UavPreset("hector", "/cmd_vel", TWIST, command_frame="yaw",
-                        odom_topic="/ground_truth/state"),
+    "generic": UavPreset(
+        "generic", "/uav/cmd_vel", TWIST, odom_topic="/uav/odom", body_frame="uav"
+    ),
+    "mavros": UavPreset(
+        "mavros",
+        "/mavros/setpoint_velocity/cmd_vel",
+        TWIST_STAMPED,
+        pose_topic="/mavros/local_position/pose",
+        velocity_topic="/mavros/local_position/velocity_local",
+        setpoint_rate_hz=50.0,
+        refuse_stale=True,
+        world_frame="map",
+        body_odom_topic="/mavros/local_position/odom",
+        state_profile="sensor_data",
+    ),
+    "hector": UavPreset(
+        "hector", "/cmd_vel", TWIST, command_frame="yaw", odom_topic="/ground_truth/state"
+    ),
 }
 
 
@@ -229,8 +240,12 @@ class ScenarioFrame:
         """``R`` with ``world = origin + R @ scenario``."""
         return yaw_matrix(self.yaw)
 
-    def to_scenario(self, position: FloatArray, velocity: FloatArray, m: int,
-                    ) -> tuple[FloatArray, FloatArray]:
+    def to_scenario(
+        self,
+        position: FloatArray,
+        velocity: FloatArray,
+        m: int,
+    ) -> tuple[FloatArray, FloatArray]:
         """Return world position and velocity (3,) in the scenario frame, first ``m`` axes."""
         R = self.rotation
         p = R.T @ (np.asarray(position, dtype=float) - np.asarray(self.origin))
@@ -243,8 +258,9 @@ class ScenarioFrame:
         padded[: len(position)] = position
         return np.asarray(self.origin) + self.rotation @ padded
 
-    def command(self, velocity: FloatArray, heading: float = 0.0,
-                frame: str = "world") -> FloatArray:
+    def command(
+        self, velocity: FloatArray, heading: float = 0.0, frame: str = "world"
+    ) -> FloatArray:
         """Return a scenario velocity (m,) as a setpoint (3,) in ``frame``.
 
         ``"world"``: the world frame; ``"yaw"``: the world rotated by the vehicle's
@@ -255,8 +271,9 @@ class ScenarioFrame:
         world = self.rotation @ padded
         return yaw_matrix(heading).T @ world if frame == "yaw" else world
 
-    def from_command(self, setpoint: FloatArray, m: int, heading: float = 0.0,
-                     frame: str = "world") -> FloatArray:
+    def from_command(
+        self, setpoint: FloatArray, m: int, heading: float = 0.0, frame: str = "world"
+    ) -> FloatArray:
         """Return a setpoint (3,) in ``frame`` as a scenario velocity (first ``m`` axes)."""
         world = np.asarray(setpoint, dtype=float)
         if frame == "yaw":

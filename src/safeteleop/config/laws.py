@@ -87,8 +87,9 @@ def _value(table: Table, spec: dataclasses.Field[Any], value: Any) -> Any:
             table.fail(table.where(spec.name), f"one of {names}", value)
         return value
     probe = Table({spec.name: value}, table.path, table.source)
-    return probe.number(spec.name, minimum=spec.metadata.get("minimum"),
-                        strict=bool(spec.metadata.get("strict")))
+    return probe.number(
+        spec.name, minimum=spec.metadata.get("minimum"), strict=bool(spec.metadata.get("strict"))
+    )
 
 
 def law_values(table: Table, crossed: bool = False) -> tuple[str, list[dict[str, Any]]]:
@@ -116,8 +117,9 @@ def law_values(table: Table, crossed: bool = False) -> tuple[str, list[dict[str,
         if not values:
             table.fail(table.where(spec.name), "a value or a non-empty list", given)
         options[spec.name] = [_value(table, spec, value) for value in values]
-    combinations = [dict(zip(options, chosen, strict=True))
-                    for chosen in itertools.product(*options.values())]
+    combinations = [
+        dict(zip(options, chosen, strict=True)) for chosen in itertools.product(*options.values())
+    ]
     return method, combinations
 
 

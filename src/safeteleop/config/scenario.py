@@ -41,8 +41,17 @@ from safeteleop.loop.operator import IntentionPlan, OperatorModel, SimulatedOper
 from safeteleop.loop.plants import Gust, Plant, make_plant
 from safeteleop.loop.simulation import SimulationResult, simulate
 
-__all__ = ["PAPER_WALL", "Condition", "Scenario", "ScenarioError", "barrier_from",
-           "channel_from", "check_start", "load_scenario", "parse_scenario"]
+__all__ = [
+    "PAPER_WALL",
+    "Condition",
+    "Scenario",
+    "ScenarioError",
+    "barrier_from",
+    "channel_from",
+    "check_start",
+    "load_scenario",
+    "parse_scenario",
+]
 
 PAPER_WALL = "paper_wall"
 
@@ -137,10 +146,13 @@ class Scenario:
         heights = barrier_values(grown, self.start_position)
         if not np.all(heights > 0.0):
             index = int(np.argmin(heights))
-            raise ValueError(f"{self.name}: with an airframe radius of {radius:g} m the start "
-                             f"is not clear of barriers[{index}] (h = {heights[index]:.6g} m)")
-        return replace(self, barriers=grown, airframe_radius=radius,
-                       obstacles=geometry if radius else ())
+            raise ValueError(
+                f"{self.name}: with an airframe radius of {radius:g} m the start "
+                f"is not clear of barriers[{index}] (h = {heights[index]:.6g} m)"
+            )
+        return replace(
+            self, barriers=grown, airframe_radius=radius, obstacles=geometry if radius else ()
+        )
 
     @property
     def dim(self) -> int:
@@ -174,9 +186,11 @@ class Scenario:
         who = Authority.parse(authority)
         kept = tuple(c for c in self.conditions if c.law.authority is who)
         if not kept:
-            raise ValueError(f"{self.name}: no condition flies under authority "
-                             f"{who.value!r} (the file's authorities: "
-                             f"{[a.value for a in self.authorities]})")
+            raise ValueError(
+                f"{self.name}: no condition flies under authority "
+                f"{who.value!r} (the file's authorities: "
+                f"{[a.value for a in self.authorities]})"
+            )
         return replace(self, conditions=kept, shadow_render=self.shadow_label(who))
 
     def shadow_label(self, authority: Authority | str) -> str:
@@ -217,8 +231,12 @@ class Scenario:
         """
         return make_plant(kind, self.geometry, self.start_position)
 
-    def simulate(self, law: Law, plant: Plant | str = "point", **options: Any,
-                 ) -> SimulationResult:
+    def simulate(
+        self,
+        law: Law,
+        plant: Plant | str = "point",
+        **options: Any,
+    ) -> SimulationResult:
         """Fly this scenario's operator with ``law`` (:func:`~safeteleop.loop.simulation.simulate`).
 
         Parameters
@@ -237,12 +255,25 @@ class Scenario:
             The recorded run.
         """
         settings: dict[str, Any] = {
-            "dt": self.dt, "K": self.K, "start_position": self.start_position,
-            "start_velocity": self.start_velocity, "disturbance": self.disturbance,
-            "channel": self.channel, "faults": self.faults, **options}
+            "dt": self.dt,
+            "K": self.K,
+            "start_position": self.start_position,
+            "start_velocity": self.start_velocity,
+            "disturbance": self.disturbance,
+            "channel": self.channel,
+            "faults": self.faults,
+            **options,
+        }
         operator = SimulatedOperator(self.operator, self.plan, self.device)
-        return simulate(law, self.barriers, self.plant(plant) if isinstance(plant, str)
-                        else plant, operator, self.device, self.duration, **settings)
+        return simulate(
+            law,
+            self.barriers,
+            self.plant(plant) if isinstance(plant, str) else plant,
+            operator,
+            self.device,
+            self.duration,
+            **settings,
+        )
 
     def shortened(self, duration: float) -> Scenario:
         """Return the same scenario flown for ``duration`` seconds only.
@@ -263,8 +294,10 @@ class Scenario:
             If ``duration`` is shorter than one control period or longer than the scenario.
         """
         if not self.dt <= duration <= self.duration:  # NaN fails too
-            raise ValueError(f"duration must be between one control period ({self.dt:g} s) "
-                             f"and the scenario's {self.duration:g} s, got {duration!r}")
+            raise ValueError(
+                f"duration must be between one control period ({self.dt:g} s) "
+                f"and the scenario's {self.duration:g} s, got {duration!r}"
+            )
         return replace(self, duration=duration)
 
 
@@ -296,14 +329,16 @@ def barrier_from(table: Table, dim: int) -> Barrier:
     else:
         center_xy = table.vector("center_xy", 2)
         radius = table.number("radius", minimum=0.0, strict=True)
-        barrier = checked(table, table.where("center_xy"),
-                           lambda: VerticalCylinder(center_xy, radius))
+        barrier = checked(
+            table, table.where("center_xy"), lambda: VerticalCylinder(center_xy, radius)
+        )
     table.finish()
     return barrier
 
 
-def _conditions(tables: list[Table], rates: list[EnergyRate],
-                authorities: list[Authority]) -> tuple[Condition, ...]:
+def _conditions(
+    tables: list[Table], rates: list[EnergyRate], authorities: list[Authority]
+) -> tuple[Condition, ...]:
     """Read the ``[[conditions]]``, each law under each of ``authorities``.
 
     A law with an ``energy_rate`` flies each of ``rates``; a table that names its own
@@ -323,14 +358,16 @@ def _conditions(tables: list[Table], rates: list[EnergyRate],
             for options in variants:
                 law = law_from(table, method, options)
                 suffix = (" sampled" if law.energy_rate is EnergyRate.SAMPLED else "") + (
-                    " shared" if law.authority is Authority.SHARED else "")
-                expanded.append(Condition(law.label if label is None else label + suffix,
-                                          law))
+                    " shared" if law.authority is Authority.SHARED else ""
+                )
+                expanded.append(Condition(law.label if label is None else label + suffix, law))
     labels = [c.label for c in expanded]
     duplicates = sorted({x for x in labels if labels.count(x) > 1})
     if duplicates:
-        raise ScenarioError(f"{tables[0].source}: field 'conditions': labels must be unique, "
-                            f"got duplicates {duplicates}")
+        raise ScenarioError(
+            f"{tables[0].source}: field 'conditions': labels must be unique, "
+            f"got duplicates {duplicates}"
+        )
     return tuple(expanded)
 
 
@@ -349,8 +386,12 @@ def check_start(top: Table, barriers: tuple[Barrier, ...], position: np.ndarray)
     heights = barrier_values(barriers, position)
     for index, h in enumerate(heights):
         if not h > 0.0:
-            top.fail("start.position", f"a point strictly inside the safe set, but barriers"
-                     f"[{index}] has h = {h:.6g} m there", position.tolist())
+            top.fail(
+                "start.position",
+                f"a point strictly inside the safe set, but barriers"
+                f"[{index}] has h = {h:.6g} m there",
+                position.tolist(),
+            )
 
 
 def parse_scenario(data: dict[str, Any], source: Path) -> Scenario:
@@ -377,16 +418,23 @@ def parse_scenario(data: dict[str, Any], source: Path) -> Scenario:
     if np.any(gains <= 0):
         top.fail("K", "two numbers > 0 (a Hurwitz polynomial)", gains.tolist())
     rate_names = top.raw("energy_rates", ["paper", "sampled"], "a list of energy rates")
-    if not isinstance(rate_names, list) or not rate_names or any(
-            r not in ("paper", "sampled") for r in rate_names):
+    if (
+        not isinstance(rate_names, list)
+        or not rate_names
+        or any(r not in ("paper", "sampled") for r in rate_names)
+    ):
         top.fail("energy_rates", "a non-empty list of 'paper' and/or 'sampled'", rate_names)
     rates = [EnergyRate(r) for r in rate_names]
     authority_names = top.raw("authorities", ["operator"], "a list of authorities")
-    if not isinstance(authority_names, list) or not authority_names or any(
-            a not in AUTHORITIES for a in authority_names) or len(
-            set(authority_names)) != len(authority_names):
-        top.fail("authorities", f"a non-empty list of distinct {list(AUTHORITIES)}",
-                 authority_names)
+    if (
+        not isinstance(authority_names, list)
+        or not authority_names
+        or any(a not in AUTHORITIES for a in authority_names)
+        or len(set(authority_names)) != len(authority_names)
+    ):
+        top.fail(
+            "authorities", f"a non-empty list of distinct {list(AUTHORITIES)}", authority_names
+        )
     authorities = [Authority(a) for a in authority_names]
 
     start = top.table("start")
@@ -411,14 +459,16 @@ def parse_scenario(data: dict[str, Any], source: Path) -> Scenario:
         overrides: dict[str, Any] = device_table.bounded_fields(DeviceProfile)
         if device_table.has("force_rate_n_per_s"):
             overrides["force_rate_n_per_s"] = device_table.number(
-                "force_rate_n_per_s", minimum=0.0, strict=True)
+                "force_rate_n_per_s", minimum=0.0, strict=True
+            )
         if device_table.has("workspace_half_m"):
             overrides["workspace_half_m"] = tuple(device_table.vector("workspace_half_m"))
         device_table.finish()
         device = checked(top, "device", lambda: DeviceProfile(**overrides))
     if len(device.workspace_half_m) < dim:
-        top.fail("device.workspace_half_m", f"at least {dim} half-extents",
-                 list(device.workspace_half_m))
+        top.fail(
+            "device.workspace_half_m", f"at least {dim} half-extents", list(device.workspace_half_m)
+        )
     checked(top, "dt", lambda: device.ticks_per(dt))
     check_start(top, barriers, position)
 
@@ -434,21 +484,28 @@ def parse_scenario(data: dict[str, Any], source: Path) -> Scenario:
     times = plan_table.vector("times")
     has_velocity = plan_table.has("velocity")
     if has_velocity == plan_table.has("displacement_m"):
-        plan_table.fail("plan", "exactly one of 'velocity' (m/s) or 'displacement_m' (m)",
-                        sorted(k for k in plan_table.data if k != "times"))
+        plan_table.fail(
+            "plan",
+            "exactly one of 'velocity' (m/s) or 'displacement_m' (m)",
+            sorted(k for k in plan_table.data if k != "times"),
+        )
     key = "velocity" if has_velocity else "displacement_m"
     keyframes = plan_table.matrix(key, dim, times.shape[0])
     plan_table.finish()
     if has_velocity:
-        plan = checked(plan_table, "plan.times",
-                        lambda: IntentionPlan.from_velocity(times, keyframes, device))
+        plan = checked(
+            plan_table, "plan.times", lambda: IntentionPlan.from_velocity(times, keyframes, device)
+        )
     else:
         plan = checked(plan_table, "plan.times", lambda: IntentionPlan(times, keyframes))
 
     conditions = _conditions(top.tables("conditions"), rates, authorities)
     for condition in conditions:
-        checked(top, f"conditions ({condition.label})",
-                 lambda c=condition: c.law.create(barriers, dt, (gains[0], gains[1])))
+        checked(
+            top,
+            f"conditions ({condition.label})",
+            lambda c=condition: c.law.create(barriers, dt, (gains[0], gains[1])),
+        )
 
     shadow = top.table("shadow", optional=True)
     shadow_render = conditions[0].label
@@ -475,13 +532,28 @@ def parse_scenario(data: dict[str, Any], source: Path) -> Scenario:
         fault_table.finish()
         policy = FaultPolicy(**options)
     top.finish()
-    return Scenario(name=name, description=description, source=source, dt=dt,
-                    duration=duration, K=(float(gains[0]), float(gains[1])),
-                    start_position=position, start_velocity=velocity, barriers=barriers,
-                    device=device, operator=operator, plan=plan, conditions=conditions,
-                    shadow_render=shadow_render, disturbance=disturbance, channel=channel,
-                    faults=policy, vehicle_radius=vehicle_radius, airframe_radius=radius,
-                    obstacles=geometry if radius else ())
+    return Scenario(
+        name=name,
+        description=description,
+        source=source,
+        dt=dt,
+        duration=duration,
+        K=(float(gains[0]), float(gains[1])),
+        start_position=position,
+        start_velocity=velocity,
+        barriers=barriers,
+        device=device,
+        operator=operator,
+        plan=plan,
+        conditions=conditions,
+        shadow_render=shadow_render,
+        disturbance=disturbance,
+        channel=channel,
+        faults=policy,
+        vehicle_radius=vehicle_radius,
+        airframe_radius=radius,
+        obstacles=geometry if radius else (),
+    )
 
 
 def channel_from(table: Table | None) -> ChannelModel:

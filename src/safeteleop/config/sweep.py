@@ -35,10 +35,21 @@ from safeteleop.loop.operator import OperatorModel
 from safeteleop.loop.population import PROFILES
 
 #: The largest value of each operator field (its own range, as OperatorModel declares it).
-OPERATOR_MAXIMA = {spec.name: spec.metadata["maximum"] for spec in fields(OperatorModel)
-                   if spec.metadata.get("maximum") is not None}
-RANGE_KEYS = ("mass_kg", "damping_ns_per_m", "stiffness_n_per_m", "reaction_gain_m_per_n",
-              "reaction_delay_s", "force_scale")
+OPERATOR_MAXIMA = {
+    spec.name: spec.metadata["maximum"]
+    for spec in fields(OperatorModel)
+    if spec.metadata.get("maximum") is not None
+}
+RANGE_KEYS = (
+    "mass_kg",
+    "damping_ns_per_m",
+    "stiffness_n_per_m",
+    "reaction_gain_m_per_n",
+    "reaction_delay_s",
+    "force_scale",
+)
+
+
 @dataclass(frozen=True)
 class Scene:
     """Obstacles to fly among (the base scenario's, or an extra scene of the sweep)."""
@@ -115,12 +126,26 @@ class SweepConfig:
         tasks = []
         chunks = math.ceil(self.size / self.chunk)
         for scene, profile, condition, dt, channel in itertools.product(
-                self.scenes, self.profiles, self.conditions, self.dts, self.channels):
+            self.scenes, self.profiles, self.conditions, self.dts, self.channels
+        ):
             for index in range(chunks):
                 size = min(self.chunk, self.size - index * self.chunk)
-                tasks.append(SweepTask(scene, profile, condition, dt, self.seed, index, size,
-                                       self.duration, self.scenario, self.ranges, channel,
-                                       self.probe))
+                tasks.append(
+                    SweepTask(
+                        scene,
+                        profile,
+                        condition,
+                        dt,
+                        self.seed,
+                        index,
+                        size,
+                        self.duration,
+                        self.scenario,
+                        self.ranges,
+                        channel,
+                        self.probe,
+                    )
+                )
         return tasks
 
 
@@ -165,8 +190,7 @@ def load_sweep(path: str | Path | None = None) -> SweepConfig:
     base = top.string("scenario", "paper_wall")
     scenario_path = base if base == "paper_wall" else str((source.parent / base).resolve())
     scenario = load_scenario(scenario_path)
-    duration = top.number("duration", scenario.duration, minimum=0.0, strict=True,
-                          maximum=3600.0)
+    duration = top.number("duration", scenario.duration, minimum=0.0, strict=True, maximum=3600.0)
     seed = int(top.number("seed", 0.0, minimum=0.0, maximum=2.0**32 - 1))
     chunk = int(top.number("chunk", 2000.0, minimum=1.0))
     population = top.table("population")
@@ -180,17 +204,20 @@ def load_sweep(path: str | Path | None = None) -> SweepConfig:
         if population.has(key):
             bounds = population.vector(key, 2)
             largest = OPERATOR_MAXIMA.get(key)
-            if bounds[0] > bounds[1] or bounds[0] < 0 or (key not in (
-                    "reaction_gain_m_per_n", "reaction_delay_s") and bounds[0] <= 0) or (
-                    largest is not None and bounds[1] > largest):
+            if (
+                bounds[0] > bounds[1]
+                or bounds[0] < 0
+                or (key not in ("reaction_gain_m_per_n", "reaction_delay_s") and bounds[0] <= 0)
+                or (largest is not None and bounds[1] > largest)
+            ):
                 limit = f" <= {largest:g}" if largest is not None else ""
-                population.fail(f"population.{key}", f"[low, high] with 0 < low <= high{limit}",
-                                bounds.tolist())
+                population.fail(
+                    f"population.{key}", f"[low, high] with 0 < low <= high{limit}", bounds.tolist()
+                )
             ranges.append((key, (float(bounds[0]), float(bounds[1]))))
     population.finish()
     dts = _list(top, "dt", [scenario.dt])
-    if any(isinstance(d, bool) or not isinstance(d, int | float) or not 0 < d <= 1
-           for d in dts):
+    if any(isinstance(d, bool) or not isinstance(d, int | float) or not 0 < d <= 1 for d in dts):
         top.fail("dt", "control periods in (0, 1] s", dts)
     conditions = _conditions(top.tables("methods"))
     scenes = [Scene(scenario.name, scenario.barriers)]
@@ -208,11 +235,25 @@ def load_sweep(path: str | Path | None = None) -> SweepConfig:
         try:
             condition.law.create(scenes[0].barriers, float(dt), scenario.K)
         except ValueError as error:
-            raise ScenarioError(f"{source}: field 'methods' ({condition.label}, dt={dt:g}): "
-                                f"{error}") from None
-    return SweepConfig(name, source, scenario, duration, seed, size, chunk, tuple(profiles),
-                       tuple(ranges), conditions, tuple(float(d) for d in dts), tuple(scenes),
-                       channels, probe)
+            raise ScenarioError(
+                f"{source}: field 'methods' ({condition.label}, dt={dt:g}): {error}"
+            ) from None
+    return SweepConfig(
+        name,
+        source,
+        scenario,
+        duration,
+        seed,
+        size,
+        chunk,
+        tuple(profiles),
+        tuple(ranges),
+        conditions,
+        tuple(float(d) for d in dts),
+        tuple(scenes),
+        channels,
+        probe,
+    )
 
 
 def _probe(table: Table | None, duration: float) -> ProbeSpec | None:
@@ -221,16 +262,21 @@ def _probe(table: Table | None, duration: float) -> ProbeSpec | None:
         return None
     spec = ProbeSpec(
         start_s=table.number("start_s", ProbeSpec.start_s, minimum=0.0, maximum=3600.0),
-        duration_s=table.number("duration_s", ProbeSpec.duration_s, minimum=0.0, strict=True,
-                                maximum=60.0),
-        force_n=table.number("force_n", ProbeSpec.force_n, minimum=0.0, strict=True,
-                             maximum=100.0),
-        window_s=table.number("window_s", ProbeSpec.window_s, minimum=0.0, strict=True,
-                              maximum=60.0))
+        duration_s=table.number(
+            "duration_s", ProbeSpec.duration_s, minimum=0.0, strict=True, maximum=60.0
+        ),
+        force_n=table.number("force_n", ProbeSpec.force_n, minimum=0.0, strict=True, maximum=100.0),
+        window_s=table.number(
+            "window_s", ProbeSpec.window_s, minimum=0.0, strict=True, maximum=60.0
+        ),
+    )
     table.finish()
     if not spec.fits(duration):
-        table.fail("probe.start_s", f"a push that ends two windows before the flight's end "
-                   f"({duration:g} s)", spec.start_s)
+        table.fail(
+            "probe.start_s",
+            f"a push that ends two windows before the flight's end ({duration:g} s)",
+            spec.start_s,
+        )
     return spec
 
 
@@ -239,8 +285,9 @@ def _channels(table: Table | None, base: ChannelModel) -> tuple[ChannelModel, ..
     if table is None:
         return (base,)
     keys = list(table.data)
-    values = [table.data[key] if isinstance(table.data[key], list) else [table.data[key]]
-              for key in keys]
+    values = [
+        table.data[key] if isinstance(table.data[key], list) else [table.data[key]] for key in keys
+    ]
     for key, options in zip(keys, values, strict=True):
         if not options:
             table.fail(table.where(key), "a value or a non-empty list", options)
@@ -269,10 +316,16 @@ def under_authorities(config: SweepConfig, authorities: Sequence[str]) -> SweepC
         A copy whose conditions are the file's laws, once per authority (labels of
         shared laws end in `` shared``).
     """
-    laws = list(dict.fromkeys(dataclasses.replace(c.law, authority=Authority.OPERATOR)
-                              for c in config.conditions))
-    conditions = tuple(Condition.of(dataclasses.replace(law, authority=Authority.parse(who)))
-                       for who in authorities for law in laws)
+    laws = list(
+        dict.fromkeys(
+            dataclasses.replace(c.law, authority=Authority.OPERATOR) for c in config.conditions
+        )
+    )
+    conditions = tuple(
+        Condition.of(dataclasses.replace(law, authority=Authority.parse(who)))
+        for who in authorities
+        for law in laws
+    )
     return replace(config, conditions=conditions)
 
 
@@ -295,5 +348,4 @@ def shortened(config: SweepConfig, size: int, duration: float | None = None) -> 
     """
     flight = duration or config.duration
     probe = config.probe if config.probe is not None and config.probe.fits(flight) else None
-    return replace(config, size=size, chunk=min(config.chunk, size), duration=flight,
-                   probe=probe)
+    return replace(config, size=size, chunk=min(config.chunk, size), duration=flight, probe=probe)

@@ -61,7 +61,7 @@ def _outside_strings(text: str) -> str:
             end = text.find("\n", start)
             i = n if end < 0 else end
             continue
-        quote = text[start:start + 3] if text[start:start + 3] in ('"""', "'''") else char
+        quote = text[start : start + 3] if text[start : start + 3] in ('"""', "'''") else char
         end = _string_end(text, start + len(quote), quote)
         out.append("s")
         i = end
@@ -94,8 +94,9 @@ def _check_structure(source: Path, text: str) -> None:
         elif char in "]}":
             depth -= 1
     if deepest > MAX_DEPTH:
-        raise ScenarioError(f"{source}: nests arrays or tables {deepest} deep; at most "
-                            f"{MAX_DEPTH} are read")
+        raise ScenarioError(
+            f"{source}: nests arrays or tables {deepest} deep; at most {MAX_DEPTH} are read"
+        )
     if any(part.count(".") >= MAX_KEY_PARTS for part in _NOT_KEY.split(skeleton)):
         raise ScenarioError(f"{source}: has a dotted key of more than {MAX_KEY_PARTS} parts")
 
@@ -106,8 +107,9 @@ def _depth(value: Any) -> int:
     while stack:
         item, level = stack.pop()
         deepest = max(deepest, level)
-        children = item.values() if isinstance(item, dict) else item if isinstance(
-            item, list) else ()
+        children = (
+            item.values() if isinstance(item, dict) else item if isinstance(item, list) else ()
+        )
         stack.extend((child, level + 1) for child in children)
     return deepest
 
@@ -140,13 +142,15 @@ def read_toml(source: Path) -> dict[str, Any]:
     except OSError as error:
         raise ScenarioError(f"{source}: cannot be read: {error.strerror or error}") from None
     if len(raw) > MAX_BYTES:
-        raise ScenarioError(f"{source}: larger than {MAX_BYTES // 1024} KiB; a scenario or "
-                            "sweep file is a few KiB")
+        raise ScenarioError(
+            f"{source}: larger than {MAX_BYTES // 1024} KiB; a scenario or sweep file is a few KiB"
+        )
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as error:
-        raise ScenarioError(f"{source}: not UTF-8 text (byte 0x{raw[error.start]:02x} at "
-                            f"offset {error.start})") from None
+        raise ScenarioError(
+            f"{source}: not UTF-8 text (byte 0x{raw[error.start]:02x} at offset {error.start})"
+        ) from None
     _check_structure(source, text)
     try:
         data = tomllib.loads(text)
@@ -191,12 +195,20 @@ class Table:
         if key not in self.data:
             if default is ...:
                 raise ScenarioError(
-                    f"{self.source}: field '{self.where(key)}' is missing: expected {expected}")
+                    f"{self.source}: field '{self.where(key)}' is missing: expected {expected}"
+                )
             return default
         return self.data[key]
 
-    def number(self, key: str, default: Any = ..., *, minimum: float | None = None,
-               strict: bool = False, maximum: float | None = None) -> Any:
+    def number(
+        self,
+        key: str,
+        default: Any = ...,
+        *,
+        minimum: float | None = None,
+        strict: bool = False,
+        maximum: float | None = None,
+    ) -> Any:
         """Return ``key`` as a finite float within the bounds (None passes through).
 
         Without a ``maximum`` the number is still at most ``LARGEST`` in magnitude.
@@ -215,8 +227,11 @@ class Table:
         value = self.raw(key, default, expected)
         if value is None:
             return None
-        if isinstance(value, bool) or not isinstance(value, int | float) \
-                or not math.isfinite(value):
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, int | float)
+            or not math.isfinite(value)
+        ):
             self.fail(self.where(key), expected, value)
         if minimum is not None and (value <= minimum if strict else value < minimum):
             self.fail(self.where(key), expected, value)
@@ -234,9 +249,12 @@ class Table:
         for spec in dataclasses.fields(kind):
             bounds = spec.metadata
             if "minimum" in bounds and self.has(spec.name):
-                values[spec.name] = self.number(spec.name, minimum=bounds["minimum"],
-                                                strict=bool(bounds["strict"]),
-                                                maximum=bounds["maximum"])
+                values[spec.name] = self.number(
+                    spec.name,
+                    minimum=bounds["minimum"],
+                    strict=bool(bounds["strict"]),
+                    maximum=bounds["maximum"],
+                )
         return values
 
     def boolean(self, key: str, default: Any = ...) -> bool:
@@ -256,24 +274,42 @@ class Table:
 
     def vector(self, key: str, dim: int | None = None, default: Any = ...) -> np.ndarray:
         """Return ``key`` as a non-empty list of finite numbers (of length ``dim`` if given)."""
-        expected = (f"a list of {dim} finite numbers" if dim else "a list of finite numbers"
-                    ) + f" within ±{LARGEST:g}"
+        expected = (
+            f"a list of {dim} finite numbers" if dim else "a list of finite numbers"
+        ) + f" within ±{LARGEST:g}"
         value = self.raw(key, default, expected)
-        if not isinstance(value, list) or not value or (dim is not None and len(value) != dim) \
-                or not all(isinstance(x, int | float) and not isinstance(x, bool)
-                           and abs(x) <= LARGEST for x in value):
+        if (
+            not isinstance(value, list)
+            or not value
+            or (dim is not None and len(value) != dim)
+            or not all(
+                isinstance(x, int | float) and not isinstance(x, bool) and abs(x) <= LARGEST
+                for x in value
+            )
+        ):
             self.fail(self.where(key), expected, value)
         return np.array(value, dtype=float)
 
     def matrix(self, key: str, columns: int, rows: int | None = None) -> np.ndarray:
         """Return ``key`` as a list of ``rows`` lists of ``columns`` finite numbers."""
-        expected = (f"a list of {rows if rows else 'n'} lists of {columns} finite numbers "
-                    f"within ±{LARGEST:g}")
+        expected = (
+            f"a list of {rows if rows else 'n'} lists of {columns} finite numbers "
+            f"within ±{LARGEST:g}"
+        )
         value = self.raw(key, ..., expected)
-        if not isinstance(value, list) or (rows is not None and len(value) != rows) or not all(
-                isinstance(row, list) and len(row) == columns
-                and all(isinstance(x, int | float) and not isinstance(x, bool)
-                        and abs(x) <= LARGEST for x in row) for row in value):
+        if (
+            not isinstance(value, list)
+            or (rows is not None and len(value) != rows)
+            or not all(
+                isinstance(row, list)
+                and len(row) == columns
+                and all(
+                    isinstance(x, int | float) and not isinstance(x, bool) and abs(x) <= LARGEST
+                    for x in row
+                )
+                for row in value
+            )
+        ):
             self.fail(self.where(key), expected, value)
         return np.array(value, dtype=float)
 
@@ -289,15 +325,15 @@ class Table:
         value = self.raw(key, ..., "an array of tables")
         if not isinstance(value, list) or not value:
             self.fail(self.where(key), "a non-empty array of tables", value)
-        return [Table(item, f"{self.where(key)}[{i}]", self.source)
-                for i, item in enumerate(value)]
+        return [Table(item, f"{self.where(key)}[{i}]", self.source) for i, item in enumerate(value)]
 
     def finish(self) -> None:
         """Refuse every field of the table that was not read (a misspelt or unknown key)."""
         unknown = sorted(set(self.data) - self.used)
         if unknown:
             raise ScenarioError(
-                f"{self.source}: unknown field(s) {', '.join(self.where(k) for k in unknown)}")
+                f"{self.source}: unknown field(s) {', '.join(self.where(k) for k in unknown)}"
+            )
 
 
 def checked(table: Table, where: str, build: Any) -> Any:

@@ -84,15 +84,19 @@ class FoxgloveScene:
         from mcap_protobuf.schema import build_file_descriptor_set
 
         channels = {}
-        for topic, kind in (("/foxglove/scene", self._types[0]),
-                            ("/foxglove/tf", self._types[1]),
-                            ("/foxglove/fpv", self._types[2])):
+        for topic, kind in (
+            ("/foxglove/scene", self._types[0]),
+            ("/foxglove/tf", self._types[1]),
+            ("/foxglove/fpv", self._types[2]),
+        ):
             schema = writer.register_schema(
-                name=kind.DESCRIPTOR.full_name, encoding="protobuf",
-                data=build_file_descriptor_set(kind).SerializeToString())
-            channels[topic] = writer.register_channel(topic=topic,
-                                                      message_encoding="protobuf",
-                                                      schema_id=schema)
+                name=kind.DESCRIPTOR.full_name,
+                encoding="protobuf",
+                data=build_file_descriptor_set(kind).SerializeToString(),
+            )
+            channels[topic] = writer.register_channel(
+                topic=topic, message_encoding="protobuf", schema_id=schema
+            )
         return channels
 
     def obstacles(self, stamp_ns: int) -> bytes:
@@ -112,10 +116,17 @@ class FoxgloveScene:
                     centre = centre + [0.0, 0.0, WALL_HEIGHT_M / 2 - 1.0]
                 cube.pose.position.x, cube.pose.position.y, cube.pose.position.z = centre
                 q = _turn_x_to(normal)
-                (cube.pose.orientation.x, cube.pose.orientation.y, cube.pose.orientation.z,
-                 cube.pose.orientation.w) = q
-                cube.size.x, cube.size.y, cube.size.z = (WALL_THICKNESS_M, WALL_EXTENT_M,
-                                                         WALL_HEIGHT_M)
+                (
+                    cube.pose.orientation.x,
+                    cube.pose.orientation.y,
+                    cube.pose.orientation.z,
+                    cube.pose.orientation.w,
+                ) = q
+                cube.size.x, cube.size.y, cube.size.z = (
+                    WALL_THICKNESS_M,
+                    WALL_EXTENT_M,
+                    WALL_HEIGHT_M,
+                )
                 cube.color.r, cube.color.g, cube.color.b, cube.color.a = 0.6, 0.6, 0.65, 0.8
             elif isinstance(barrier, Sphere):
                 sphere = entity.spheres.add()
@@ -127,14 +138,19 @@ class FoxgloveScene:
             elif isinstance(barrier, VerticalCylinder):
                 cylinder = entity.cylinders.add()
                 centre = _padded(barrier.center_xy)
-                (cylinder.pose.position.x, cylinder.pose.position.y,
-                 cylinder.pose.position.z) = centre
+                (cylinder.pose.position.x, cylinder.pose.position.y, cylinder.pose.position.z) = (
+                    centre
+                )
                 cylinder.pose.orientation.w = 1.0
                 cylinder.size.x = cylinder.size.y = 2 * barrier.radius
                 cylinder.size.z = POLE_HEIGHT_M
                 cylinder.bottom_scale = cylinder.top_scale = 1.0
-                (cylinder.color.r, cylinder.color.g, cylinder.color.b,
-                 cylinder.color.a) = 0.6, 0.6, 0.65, 0.8
+                (cylinder.color.r, cylinder.color.g, cylinder.color.b, cylinder.color.a) = (
+                    0.6,
+                    0.6,
+                    0.65,
+                    0.8,
+                )
         return bytes(update.SerializeToString())
 
     def transform(self, stamp_ns: int, position: FloatArray) -> bytes:
@@ -176,8 +192,12 @@ class FoxgloveScene:
                 continue
             arrow = entity.arrows.add()
             q = _turn_x_to(vector)
-            (arrow.pose.orientation.x, arrow.pose.orientation.y, arrow.pose.orientation.z,
-             arrow.pose.orientation.w) = q
+            (
+                arrow.pose.orientation.x,
+                arrow.pose.orientation.y,
+                arrow.pose.orientation.z,
+                arrow.pose.orientation.w,
+            ) = q
             arrow.shaft_length = max(length - 0.08, 0.0)
             arrow.head_length = min(0.08, length)
             arrow.shaft_diameter, arrow.head_diameter = 0.03, 0.08
@@ -192,6 +212,7 @@ def jpeg(rgb: np.ndarray, quality: int = 80) -> bytes:
     from PIL import Image
 
     buffer = io.BytesIO()
-    Image.fromarray(np.ascontiguousarray(rgb, dtype=np.uint8)).save(buffer, format="JPEG",
-                                                                    quality=quality)
+    Image.fromarray(np.ascontiguousarray(rgb, dtype=np.uint8)).save(
+        buffer, format="JPEG", quality=quality
+    )
     return buffer.getvalue()

@@ -64,33 +64,49 @@ CHUNK_BYTES = 64 * 1024
 
 _VECTOR = {"type": "array", "items": {"type": ["number", "null"]}}
 #: Present only when some field held a NaN or an infinity, written as ``null``.
-_NONFINITE = {"nonfinite": {"type": "array", "items": {"type": "string"},
-                            "description": "fields that held a non-finite number, "
-                                           "written as null"}}
+_NONFINITE = {
+    "nonfinite": {
+        "type": "array",
+        "items": {"type": "string"},
+        "description": "fields that held a non-finite number, written as null",
+    }
+}
 CONTROL_FIELDS = ("p", "v", "x2d", "u_ref", "u_cbf", "F_ref", "F", "h", "d_m", "force_n")
 
 CONTROL_SCHEMA: dict[str, Any] = {
     "title": "safeteleop.ControlStep",
     "type": "object",
-    "properties": {"t": {"type": "number"}, "energy": {"type": ["number", "null"]},
-                   **{name: _VECTOR for name in CONTROL_FIELDS}, **_NONFINITE},
+    "properties": {
+        "t": {"type": "number"},
+        "energy": {"type": ["number", "null"]},
+        **{name: _VECTOR for name in CONTROL_FIELDS},
+        **_NONFINITE,
+    },
     "required": ["t", "energy", *CONTROL_FIELDS],
 }
 FAULT_SCHEMA: dict[str, Any] = {
     "title": "safeteleop.FaultEvent",
     "type": "object",
-    "properties": {"t": {"type": "number"}, "fault": {"type": "string"},
-                   "reason": {"type": "string"}, "active": {"type": "boolean"},
-                   "counts": {"type": "object",
-                              "additionalProperties": {"type": "integer"}},
-                   **_NONFINITE},
+    "properties": {
+        "t": {"type": "number"},
+        "fault": {"type": "string"},
+        "reason": {"type": "string"},
+        "active": {"type": "boolean"},
+        "counts": {"type": "object", "additionalProperties": {"type": "integer"}},
+        **_NONFINITE,
+    },
     "required": ["t", "fault", "reason", "active", "counts"],
 }
 SERVO_SCHEMA: dict[str, Any] = {
     "title": "safeteleop.ServoTick",
     "type": "object",
-    "properties": {"t": {"type": "number"}, "d_m": _VECTOR, "force_n": _VECTOR,
-                   "contact": {"type": "boolean"}, **_NONFINITE},
+    "properties": {
+        "t": {"type": "number"},
+        "d_m": _VECTOR,
+        "force_n": _VECTOR,
+        "contact": {"type": "boolean"},
+        **_NONFINITE,
+    },
     "required": ["t", "d_m", "force_n", "contact"],
 }
 
@@ -98,9 +114,13 @@ SERVO_SCHEMA: dict[str, Any] = {
 COLLISION_SCHEMA: dict[str, Any] = {
     "title": "safeteleop.Collision",
     "type": "object",
-    "properties": {"t": {"type": "number"}, "active": {"type": "boolean"},
-                   "depth_m": {"type": ["number", "null"]}, "contact": {"type": "boolean"},
-                   **_NONFINITE},
+    "properties": {
+        "t": {"type": "number"},
+        "active": {"type": "boolean"},
+        "depth_m": {"type": ["number", "null"]},
+        "contact": {"type": "boolean"},
+        **_NONFINITE,
+    },
     "required": ["t", "active", "depth_m", "contact"],
 }
 
@@ -130,7 +150,8 @@ def finite_or_null(value: Any) -> tuple[Any, bool]:
     if isinstance(value, dict):
         pairs = {key: finite_or_null(item) for key, item in value.items()}
         return {key: item for key, (item, _) in pairs.items()}, any(
-            flag for _, flag in pairs.values())
+            flag for _, flag in pairs.values()
+        )
     return value, False
 
 
@@ -194,8 +215,12 @@ class McapRecorder:
         The obstacles and the airframe, for the Foxglove channels (none without it).
     """
 
-    def __init__(self, path: str | Path, metadata: dict[str, str] | None = None,
-                 scene: FoxgloveScene | None = None) -> None:
+    def __init__(
+        self,
+        path: str | Path,
+        metadata: dict[str, str] | None = None,
+        scene: FoxgloveScene | None = None,
+    ) -> None:
         self.path = Path(path)
         #: Wall-clock origin of the log's times, ns since the Unix epoch.
         self.origin_ns = time.time_ns()
@@ -223,17 +248,26 @@ class McapRecorder:
 
     def _start(self, metadata: dict[str, str] | None) -> None:
         self._writer.start(profile="", library="safeteleop")
-        self._writer.add_metadata("safeteleop", {
-            **{k: str(v) for k, v in (metadata or {}).items()},
-            "log_time_origin_ns": str(self.origin_ns)})
+        self._writer.add_metadata(
+            "safeteleop",
+            {
+                **{k: str(v) for k, v in (metadata or {}).items()},
+                "log_time_origin_ns": str(self.origin_ns),
+            },
+        )
         self._channels: dict[str, int] = {}
-        for topic, schema in (("/control", CONTROL_SCHEMA), ("/servo", SERVO_SCHEMA),
-                              ("/faults", FAULT_SCHEMA), ("/collisions", COLLISION_SCHEMA)):
+        for topic, schema in (
+            ("/control", CONTROL_SCHEMA),
+            ("/servo", SERVO_SCHEMA),
+            ("/faults", FAULT_SCHEMA),
+            ("/collisions", COLLISION_SCHEMA),
+        ):
             schema_id = self._writer.register_schema(
-                name=schema["title"], encoding="jsonschema",
-                data=json.dumps(schema).encode())
+                name=schema["title"], encoding="jsonschema", data=json.dumps(schema).encode()
+            )
             self._channels[topic] = self._writer.register_channel(
-                topic=topic, message_encoding="json", schema_id=schema_id)
+                topic=topic, message_encoding="json", schema_id=schema_id
+            )
         self._sequence = 0
         if self.scene is not None:
             self._channels.update(self.scene.register(self._writer))
@@ -266,9 +300,13 @@ class McapRecorder:
             with _WRITES:
                 _WRITES.depth += 1
             try:
-                self._writer.add_message(channel_id=self._channels[topic], log_time=stamp,
-                                         publish_time=stamp, sequence=self._sequence,
-                                         data=data)
+                self._writer.add_message(
+                    channel_id=self._channels[topic],
+                    log_time=stamp,
+                    publish_time=stamp,
+                    sequence=self._sequence,
+                    data=data,
+                )
                 self._sequence += 1
             except BaseException:
                 self._torn = True  # the writer's state is not to be trusted: see close()
@@ -316,8 +354,7 @@ class McapRecorder:
             self._raw("/foxglove/tf", stamp, self.scene.transform(stamp, step.p))
             self._raw("/foxglove/scene", stamp, self.scene.uav(stamp, step.F, step.F_ref))
 
-    def servo(self, t: float, d_m: np.ndarray, force_n: np.ndarray,
-              contact: bool = False) -> None:
+    def servo(self, t: float, d_m: np.ndarray, force_n: np.ndarray, contact: bool = False) -> None:
         """Write a servo tick on ``/servo``.
 
         Parameters
@@ -331,8 +368,11 @@ class McapRecorder:
         contact : bool
             Whether the UAV touches an obstacle (plants that sense contacts).
         """
-        self.write("/servo", t, {"t": t, "d_m": d_m.tolist(), "force_n": force_n.tolist(),
-                                 "contact": contact})
+        self.write(
+            "/servo",
+            t,
+            {"t": t, "d_m": d_m.tolist(), "force_n": force_n.tolist(), "contact": contact},
+        )
 
     def fault(self, t: float, fault: Fault, active: bool) -> None:
         """Write a fault onset (``active``) or clearance on ``/faults``.
@@ -349,8 +389,17 @@ class McapRecorder:
         name = fault.name.lower()
         if active:
             self._counts[name] = self._counts.get(name, 0) + 1
-        self.write("/faults", t, {"t": t, "fault": name, "reason": fault.value,
-                                  "active": active, "counts": dict(self._counts)})
+        self.write(
+            "/faults",
+            t,
+            {
+                "t": t,
+                "fault": name,
+                "reason": fault.value,
+                "active": active,
+                "counts": dict(self._counts),
+            },
+        )
 
     def collision(self, t: float, active: bool, depth_m: float, contact: bool) -> None:
         """Write a collision's onset (``active``) or end on ``/collisions``.
@@ -366,8 +415,9 @@ class McapRecorder:
         contact : bool
             Whether the plant sensed a contact.
         """
-        self.write("/collisions", t, {"t": t, "active": active, "depth_m": depth_m,
-                                      "contact": contact})
+        self.write(
+            "/collisions", t, {"t": t, "active": active, "depth_m": depth_m, "contact": contact}
+        )
 
     def close(self) -> None:
         """Finish the file (summary, index, footer) and give it its name; safe to repeat."""
@@ -385,8 +435,9 @@ class McapRecorder:
                     return
                 try:
                     summary = {"faults": self._counts, **self.summary}
-                    self._writer.add_metadata("safeteleop.summary",
-                                              {k: strict_json(v) for k, v in summary.items()})
+                    self._writer.add_metadata(
+                        "safeteleop.summary", {k: strict_json(v) for k, v in summary.items()}
+                    )
                     self._writer.finish()
                 finally:
                     self._file.close()
@@ -395,8 +446,12 @@ class McapRecorder:
     def __enter__(self) -> McapRecorder:
         return self
 
-    def __exit__(self, kind: type[BaseException] | None, error: BaseException | None,
-                 trace: TracebackType | None) -> None:
+    def __exit__(
+        self,
+        kind: type[BaseException] | None,
+        error: BaseException | None,
+        trace: TracebackType | None,
+    ) -> None:
         self.close()
 
 
@@ -505,12 +560,20 @@ def read_log(path: str | Path) -> tuple[dict[str, list[dict[str, Any]]], dict[st
             for _, channel, message in reader.iter_messages(log_time_order=True):
                 if channel.message_encoding == "json":  # not the Foxglove channels
                     messages[channel.topic].append(json.loads(message.data))
-        except (McapError, EOFError, ValueError, RecursionError, struct.error,
-                OSError) as error:  # OSError: a seek before the start of a tiny file
+        except (
+            McapError,
+            EOFError,
+            ValueError,
+            RecursionError,
+            struct.error,
+            OSError,
+        ) as error:  # OSError: a seek before the start of a tiny file
             # A file that is not MCAP, one cut short, or messages that are not JSON.
             reason = str(error) or type(error).__name__
-            raise ValueError(f"{path}: not a complete MCAP log ({reason}); a log cut short "
-                             "is recovered with 'safeteleop log repair'") from None
+            raise ValueError(
+                f"{path}: not a complete MCAP log ({reason}); a log cut short "
+                "is recovered with 'safeteleop log repair'"
+            ) from None
     return dict(messages), metadata
 
 
@@ -548,8 +611,7 @@ def repair(damaged: str | Path, output: str | Path | None = None) -> tuple[Path,
     source = Path(damaged)
     if output is None:
         name = source.name.removesuffix(".part")
-        target = source.with_name(name if name != source.name
-                                  else source.stem + ".repaired.mcap")
+        target = source.with_name(name if name != source.name else source.stem + ".repaired.mcap")
     else:
         target = Path(output)
     schemas: dict[int, Any] = {}
@@ -580,16 +642,25 @@ def repair(damaged: str | Path, output: str | Path | None = None) -> tuple[Path,
         writer.start(profile="", library="safeteleop (repaired)")
         for record in metadata:
             writer.add_metadata(record.name, dict(record.metadata))
-        schema_ids = {old: writer.register_schema(s.name, s.encoding, s.data)
-                      for old, s in schemas.items()}
-        channel_ids = {old: writer.register_channel(
-            c.topic, c.message_encoding, schema_ids.get(c.schema_id, 0), dict(c.metadata))
-            for old, c in channels.items()}
+        schema_ids = {
+            old: writer.register_schema(s.name, s.encoding, s.data) for old, s in schemas.items()
+        }
+        channel_ids = {
+            old: writer.register_channel(
+                c.topic, c.message_encoding, schema_ids.get(c.schema_id, 0), dict(c.metadata)
+            )
+            for old, c in channels.items()
+        }
         count = 0
         for message in messages:
             if message.channel_id in channel_ids:
-                writer.add_message(channel_ids[message.channel_id], message.log_time,
-                                   message.data, message.publish_time, message.sequence)
+                writer.add_message(
+                    channel_ids[message.channel_id],
+                    message.log_time,
+                    message.data,
+                    message.publish_time,
+                    message.sequence,
+                )
                 count += 1
         writer.finish()
     return target, count

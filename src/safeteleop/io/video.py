@@ -41,14 +41,22 @@ class VideoWriter:
             logging.getLogger(__name__).warning(
                 "imageio-ffmpeg is not installed: writing PNG frames to %s/ instead of %s "
                 "(pip install 'safeteleop[video]'; in a clone, make demo installs it)",
-                self.folder, self.path)
+                self.folder,
+                self.path,
+            )
             self.folder.mkdir(parents=True, exist_ok=True)
             self.written = self.folder
         else:
             self.folder = None
             self._writer = imageio_ffmpeg.write_frames(
-                str(self.path), size, fps=fps, codec="libx264", quality=7,
-                macro_block_size=8, output_params=["-pix_fmt", "yuv420p"])
+                str(self.path),
+                size,
+                fps=fps,
+                codec="libx264",
+                quality=7,
+                macro_block_size=8,
+                output_params=["-pix_fmt", "yuv420p"],
+            )
             self._writer.send(None)
             self.written = self.path
 
@@ -78,6 +86,10 @@ class VideoWriter:
     def __enter__(self) -> VideoWriter:
         return self
 
-    def __exit__(self, kind: type[BaseException] | None, error: BaseException | None,
-                 trace: TracebackType | None) -> None:
+    def __exit__(
+        self,
+        kind: type[BaseException] | None,
+        error: BaseException | None,
+        trace: TracebackType | None,
+    ) -> None:
         self.close()

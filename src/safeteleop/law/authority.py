@@ -37,8 +37,9 @@ class Authority(validation.Choice):
     SHARED = "shared"
 
 
-def reached_velocity(x2d: FloatArray, F_ref: FloatArray, dt: ArrayLike,
-                     authority: Authority = Authority.OPERATOR) -> FloatArray:
+def reached_velocity(
+    x2d: FloatArray, F_ref: FloatArray, dt: ArrayLike, authority: Authority = Authority.OPERATOR
+) -> FloatArray:
     """Return the velocity the UAV reaches in one period: ``x2d``, or ``x2d + dt·F_ref``.
 
     On the sampled loop with the deadbeat reference controller, the velocity after one

@@ -121,7 +121,8 @@ class HalfSpace:
         if not np.any(given):
             raise ValueError("normal must not be the zero vector")
         scale = float(np.linalg.norm(given / np.max(np.abs(given)))) * float(
-            np.max(np.abs(given)))  # the norm, without overflow or underflow
+            np.max(np.abs(given))
+        )  # the norm, without overflow or underflow
         if not scale >= MIN_NORMAL:
             raise ValueError(f"normal must have a norm >= {MIN_NORMAL:g}, got {scale:g}")
         shift = validation.real("offset", offset)
@@ -205,8 +206,9 @@ class _RoundBarrier(abc.ABC):
         delta[..., :k] = position[..., :k] - self._centre(m)[:k]
         distance = np.linalg.norm(delta, axis=-1)
         if checked and np.any(distance <= CENTRE_TOLERANCE):
-            raise ValueError(f"p must not be {self._where}: the signed distance has no "
-                             "gradient there")
+            raise ValueError(
+                f"p must not be {self._where}: the signed distance has no gradient there"
+            )
         return delta, distance, k
 
     def inflated(self, margin: float) -> _RoundBarrier:
@@ -405,8 +407,10 @@ def inflate(barriers: Sequence[Barrier], margin: float) -> tuple[Barrier, ...]:
     for index, barrier in enumerate(barriers):
         method = getattr(barrier, "inflated", None)
         if method is None:
-            raise ValueError(f"barriers[{index}] ({type(barrier).__name__}) cannot be grown "
-                             "by a vehicle radius: it has no inflated(margin) method")
+            raise ValueError(
+                f"barriers[{index}] ({type(barrier).__name__}) cannot be grown "
+                "by a vehicle radius: it has no inflated(margin) method"
+            )
         grown.append(method(margin))
     return tuple(grown)
 

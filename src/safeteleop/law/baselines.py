@@ -52,8 +52,9 @@ from safeteleop.law.storage import storage_rate
 from safeteleop.validation import FloatArray
 
 
-def _approach(barriers: Sequence[Barrier], p: FloatArray,
-              v: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+def _approach(
+    barriers: Sequence[Barrier], p: FloatArray, v: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Return ``h (N, nb)``, approach speed ``v_a = max(0, −∇hᵀv)`` and ``∇h (N, nb, m)``."""
     h = np.stack([np.asarray(b.value(p)) for b in barriers], axis=-1)
     gradient = np.stack([b.gradient(p) for b in barriers], axis=-2)
@@ -79,9 +80,15 @@ class _FieldGenerator(LawGenerator, abc.ABC):
         The law's parameters, when no ``law`` is given.
     """
 
-    def __init__(self, barriers: Barrier | Sequence[Barrier], dt: float,
-                 law: Law | None = None, *, K: Sequence[float] = DEFAULT_K,
-                 **parameters: Any) -> None:
+    def __init__(
+        self,
+        barriers: Barrier | Sequence[Barrier],
+        dt: float,
+        law: Law | None = None,
+        *,
+        K: Sequence[float] = DEFAULT_K,
+        **parameters: Any,
+    ) -> None:
         self.law = self._law_of(law, parameters)
         self.barriers = as_barriers(barriers)
         self.dt = validation.positive("dt", dt)
@@ -113,8 +120,9 @@ class _FieldGenerator(LawGenerator, abc.ABC):
     def _magnitude(self, h: FloatArray, speed: FloatArray) -> FloatArray:
         """Force magnitude per obstacle ``(N, nb)`` from ``h`` and the approach speed."""
 
-    def step(self, p: ArrayLike, v: ArrayLike, x2d: ArrayLike,
-             paused: ArrayLike | None = None) -> FloatArray:
+    def step(
+        self, p: ArrayLike, v: ArrayLike, x2d: ArrayLike, paused: ArrayLike | None = None
+    ) -> FloatArray:
         """Return the force (m/s²) for this state; the command does not enter.
 
         As :meth:`HapticGenerator.step <safeteleop.law.laws.HapticGenerator.step>`:
@@ -122,27 +130,34 @@ class _FieldGenerator(LawGenerator, abc.ABC):
         """
         position = np.atleast_2d(np.asarray(p, dtype=np.float64))
         velocity = np.atleast_2d(np.asarray(v, dtype=np.float64))
-        flying = np.ones(position.shape[0], dtype=bool) if paused is None else ~np.broadcast_to(
-            np.asarray(paused, dtype=bool), np.shape(p)[:-1]).reshape(-1)
+        flying = (
+            np.ones(position.shape[0], dtype=bool)
+            if paused is None
+            else ~np.broadcast_to(np.asarray(paused, dtype=bool), np.shape(p)[:-1]).reshape(-1)
+        )
         # As the CBF laws: a sample with a NaN, an infinity or an entry beyond MAX_INPUT
         # gets zero force (the station's watchdogs name the fault).
         with np.errstate(invalid="ignore"):
-            in_range = ((np.abs(position) <= compiled.MAX_INPUT).all(axis=1)
-                        & (np.abs(velocity) <= compiled.MAX_INPUT).all(axis=1))
+            in_range = (np.abs(position) <= compiled.MAX_INPUT).all(axis=1) & (
+                np.abs(velocity) <= compiled.MAX_INPUT
+            ).all(axis=1)
         flying &= in_range
         F: FloatArray = np.zeros_like(position)
         command = np.atleast_2d(np.array(x2d, dtype=np.float64))
         if flying.any():
             h, speed, gradient = _approach(self.barriers, position[flying], velocity[flying])
-            magnitude = np.where(np.isfinite(h) & np.isfinite(speed),
-                                 self._magnitude(h, speed), 0)
+            magnitude = np.where(np.isfinite(h) & np.isfinite(speed), self._magnitude(h, speed), 0)
             F[flying] = np.einsum("nb,nbm->nm", magnitude, gradient)
             if self.authority is Authority.SHARED:
-                F_cbf = reference_force_unchecked(position[flying], velocity[flying],
-                                                  command[flying], self.barriers, self.dt,
-                                                  *self.K)
-                command[flying] = reached_velocity(command[flying], F_cbf, self.dt,
-                                                   self.authority)
+                F_cbf = reference_force_unchecked(
+                    position[flying],
+                    velocity[flying],
+                    command[flying],
+                    self.barriers,
+                    self.dt,
+                    *self.K,
+                )
+                command[flying] = reached_velocity(command[flying], F_cbf, self.dt, self.authority)
         self._F = F.reshape(np.shape(p))
         self._command = command.reshape(np.shape(p))
         return self._F.copy()
@@ -230,8 +245,9 @@ class SaturationGenerator(RawCBFGenerator, law=SaturationLaw):
         """Saturation level, m/s²."""
         return float(self.law.max_force)  # type: ignore[attr-defined]
 
-    def step(self, p: ArrayLike, v: ArrayLike, x2d: ArrayLike,
-             paused: ArrayLike | None = None) -> FloatArray:
+    def step(
+        self, p: ArrayLike, v: ArrayLike, x2d: ArrayLike, paused: ArrayLike | None = None
+    ) -> FloatArray:
         """Return the CBF force saturated in norm, m/s² (arguments as the CBF generators')."""
         F_ref = super().step(p, v, x2d, paused)
         norm = np.sqrt(np.sum(F_ref * F_ref, axis=-1, keepdims=True))
@@ -252,8 +268,9 @@ class NoForceGenerator(RawCBFGenerator, law=NoForceLaw):
         Of :class:`~safeteleop.law.laws.NoForceLaw` (``authority``).
     """
 
-    def step(self, p: ArrayLike, v: ArrayLike, x2d: ArrayLike,
-             paused: ArrayLike | None = None) -> FloatArray:
+    def step(
+        self, p: ArrayLike, v: ArrayLike, x2d: ArrayLike, paused: ArrayLike | None = None
+    ) -> FloatArray:
         """Return zero force, m/s² (the CBF step still runs: ``F_ref`` and the command)."""
         return np.zeros_like(super().step(p, v, x2d, paused))
 
@@ -273,18 +290,22 @@ class PassivityTankGenerator(CBFGenerator, law=PassivityTankLaw):
 
     _method_code = compiled.METHOD_PASSIVITY_TANK
 
-    def _project_numpy(self, F_ref: FloatArray, x2d: FloatArray, v: FloatArray,
-                       E: FloatArray) -> tuple[FloatArray, FloatArray]:
+    def _project_numpy(
+        self, F_ref: FloatArray, x2d: FloatArray, v: FloatArray, E: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
         reached = reached_velocity(x2d, F_ref, self.dt, self.authority)
-        centre, radius_sq = passivity_ball(x2d, v, self.k, self.k_v, self.dt,
-                                           self.energy_rate, reached)
+        centre, radius_sq = passivity_ball(
+            x2d, v, self.k, self.k_v, self.dt, self.energy_rate, reached
+        )
         radius = np.sqrt(np.maximum(radius_sq + E / (self.k * self.dt), 0.0))
         offset = F_ref - centre
         distance = np.sqrt(np.sum(offset * offset, axis=-1))
         outside = distance > radius  # 1 inside, r/d outside (also when both are infinite)
         scale = np.where(outside, radius / np.where(outside, distance, 1.0), 1.0)
         F = centre + offset * scale[..., None]
-        supply = (np.sum(x2d * F, axis=-1)
-                  - storage_rate(reached, v, self.k_v, self.dt, self.energy_rate)
-                  - self.k * np.sum(F * F, axis=-1))
+        supply = (
+            np.sum(x2d * F, axis=-1)
+            - storage_rate(reached, v, self.k_v, self.dt, self.energy_rate)
+            - self.k * np.sum(F * F, axis=-1)
+        )
         return F, np.clip(E + self.dt * supply, 0.0, self.E_max)

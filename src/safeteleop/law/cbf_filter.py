@@ -57,8 +57,9 @@ _DAQP_SETTINGS = {"primal_tol": 1e-12, "dual_tol": 1e-12}
 _DAQP_OPTIMAL = (1, 2)
 
 
-def constraint_rows(p: FloatArray, v: FloatArray, barriers: Sequence[Barrier],
-                    k0: float, k1: float) -> tuple[FloatArray, FloatArray]:
+def constraint_rows(
+    p: FloatArray, v: FloatArray, barriers: Sequence[Barrier], k0: float, k1: float
+) -> tuple[FloatArray, FloatArray]:
     """Return the rows ``A (..., nb, m)`` and ``b (..., nb)`` of ``A u ≥ b``.
 
     Parameters
@@ -82,8 +83,7 @@ def constraint_rows(p: FloatArray, v: FloatArray, barriers: Sequence[Barrier],
     rows = np.stack(gradients, axis=-2)
     bounds = np.stack(
         [
-            -(barrier.curvature(p, v) + k0 * barrier.value(p)
-              + k1 * np.sum(gradient * v, axis=-1))
+            -(barrier.curvature(p, v) + k0 * barrier.value(p) + k1 * np.sum(gradient * v, axis=-1))
             for barrier, gradient in zip(barriers, gradients, strict=True)
         ],
         axis=-1,
@@ -230,9 +230,13 @@ def project_rows(u_ref: FloatArray, A: FloatArray, b: FloatArray) -> FloatArray:
     return u.reshape(*batch, m)
 
 
-def safe_acceleration(p: ArrayLike, v: ArrayLike, u_ref: ArrayLike,
-                      barriers: Barrier | Sequence[Barrier],
-                      K: Sequence[float] = DEFAULT_K) -> FloatArray:
+def safe_acceleration(
+    p: ArrayLike,
+    v: ArrayLike,
+    u_ref: ArrayLike,
+    barriers: Barrier | Sequence[Barrier],
+    K: Sequence[float] = DEFAULT_K,
+) -> FloatArray:
     """Return ``u_CBF``, the acceleration closest to ``u_ref`` that keeps every barrier safe.
 
     Paper eq. (CBF-QP) with the second-order exponential CBF of every barrier.
@@ -260,14 +264,18 @@ def safe_acceleration(p: ArrayLike, v: ArrayLike, u_ref: ArrayLike,
     if fast is not None:
         return fast
     items, (k0, k1), (position, velocity, reference) = state_arguments(
-        barriers, K, p=p, v=v, u_ref=u_ref)
+        barriers, K, p=p, v=v, u_ref=u_ref
+    )
     A, b = constraint_rows(position, velocity, items, k0, k1)
     return project_rows(reference, A, b)
 
 
-def state_arguments(barriers: Barrier | Sequence[Barrier], K: Sequence[float],
-                    extra_shape: tuple[int, ...] = (), **vectors: ArrayLike,
-                    ) -> tuple[tuple[Barrier, ...], tuple[float, float], list[FloatArray]]:
+def state_arguments(
+    barriers: Barrier | Sequence[Barrier],
+    K: Sequence[float],
+    extra_shape: tuple[int, ...] = (),
+    **vectors: ArrayLike,
+) -> tuple[tuple[Barrier, ...], tuple[float, float], list[FloatArray]]:
     """Check the arguments of a public CBF kernel and broadcast its vectors to one batch.
 
     Parameters

@@ -225,8 +225,12 @@ def _sample_code(P, V, X2D, E, n):  # pragma: no cover - compiled
     # |x| <= MAX_INPUT is false for NaN and infinities too: one test per entry.
     ok = abs(E[n]) <= MAX_INPUT
     for j in range(P.shape[1]):
-        ok = ok and abs(P[n, j]) <= MAX_INPUT and abs(V[n, j]) <= MAX_INPUT \
+        ok = (
+            ok
+            and abs(P[n, j]) <= MAX_INPUT
+            and abs(V[n, j]) <= MAX_INPUT
             and abs(X2D[n, j]) <= MAX_INPUT
+        )
     if ok:
         return STATUS_OK
     # x*0 is 0 for finite x and NaN otherwise: which of the two faults it is.
@@ -245,8 +249,29 @@ def _finite_result(F, F_ref, E_next, n):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _step_range(start, stop, P, V, X2D, E, kinds, vectors, scalars, k0, k1, method, k, k_v,
-                dt, E_max, rate, F, F_ref, E_next, status):  # pragma: no cover - compiled
+def _step_range(
+    start,
+    stop,
+    P,
+    V,
+    X2D,
+    E,
+    kinds,
+    vectors,
+    scalars,
+    k0,
+    k1,
+    method,
+    k,
+    k_v,
+    dt,
+    E_max,
+    rate,
+    F,
+    F_ref,
+    E_next,
+    status,
+):  # pragma: no cover - compiled
     m = P.shape[1]
     nb = kinds.shape[0]
     A = np.empty((nb, m))
@@ -286,8 +311,27 @@ def _step_range(start, stop, P, V, X2D, E, kinds, vectors, scalars, k0, k1, meth
 
 
 @njit(cache=True, error_model="numpy")
-def haptic_step(P, V, X2D, E, kinds, vectors, scalars, k0, k1, method, k, k_v, dt,
-                E_max, rate, F, F_ref, E_next, status):  # pragma: no cover - compiled
+def haptic_step(
+    P,
+    V,
+    X2D,
+    E,
+    kinds,
+    vectors,
+    scalars,
+    k0,
+    k1,
+    method,
+    k,
+    k_v,
+    dt,
+    E_max,
+    rate,
+    F,
+    F_ref,
+    E_next,
+    status,
+):  # pragma: no cover - compiled
     """One haptic step for ``N`` samples; return the number of samples not OK.
 
     Inputs ``P, V, X2D (N, m)`` and ``E (N,)``; outputs ``F, F_ref (N, m)``,
@@ -295,27 +339,88 @@ def haptic_step(P, V, X2D, E, kinds, vectors, scalars, k0, k1, method, k, k_v, d
     beyond ``MAX_INPUT``, one whose step overflowed or one at a round shape's centre
     gets zero force and keeps its tank energy.
     """
-    return _step_range(0, P.shape[0], P, V, X2D, E, kinds, vectors, scalars, k0, k1, method,
-                       k, k_v, dt, E_max, rate, F, F_ref, E_next, status)
+    return _step_range(
+        0,
+        P.shape[0],
+        P,
+        V,
+        X2D,
+        E,
+        kinds,
+        vectors,
+        scalars,
+        k0,
+        k1,
+        method,
+        k,
+        k_v,
+        dt,
+        E_max,
+        rate,
+        F,
+        F_ref,
+        E_next,
+        status,
+    )
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
-def haptic_step_parallel(P, V, X2D, E, kinds, vectors, scalars, k0, k1, method, k, k_v, dt,
-                         E_max, rate, F, F_ref, E_next, status):  # pragma: no cover
+def haptic_step_parallel(
+    P,
+    V,
+    X2D,
+    E,
+    kinds,
+    vectors,
+    scalars,
+    k0,
+    k1,
+    method,
+    k,
+    k_v,
+    dt,
+    E_max,
+    rate,
+    F,
+    F_ref,
+    E_next,
+    status,
+):  # pragma: no cover
     """:func:`haptic_step` over chunks of samples on all cores (for large batches)."""
     N = P.shape[0]
     chunks = (N + _CHUNK - 1) // _CHUNK
     counts = np.zeros(chunks, dtype=np.int64)
     for c in prange(chunks):
-        counts[c] = _step_range(c * _CHUNK, min(N, (c + 1) * _CHUNK), P, V, X2D, E, kinds,
-                                vectors, scalars, k0, k1, method, k, k_v, dt, E_max, rate, F,
-                                F_ref, E_next, status)
+        counts[c] = _step_range(
+            c * _CHUNK,
+            min(N, (c + 1) * _CHUNK),
+            P,
+            V,
+            X2D,
+            E,
+            kinds,
+            vectors,
+            scalars,
+            k0,
+            k1,
+            method,
+            k,
+            k_v,
+            dt,
+            E_max,
+            rate,
+            F,
+            F_ref,
+            E_next,
+            status,
+        )
     return counts.sum()
 
 
 @njit(cache=True, error_model="numpy")
-def project_batch(F_ref, X2D, V, E, method, k, k_v, dt, E_max, rate, F,
-                  E_next):  # pragma: no cover - compiled
+def project_batch(
+    F_ref, X2D, V, E, method, k, k_v, dt, E_max, rate, F, E_next
+):  # pragma: no cover - compiled
     """Project given reference forces ``F_ref (N, m)``; write ``F`` and ``E_next``.
 
     Returns the number of samples whose projection overflowed: those are put in the safe
@@ -334,8 +439,9 @@ def project_batch(F_ref, X2D, V, E, method, k, k_v, dt, E_max, rate, F,
 
 
 @njit(cache=True, error_model="numpy")
-def filter_one(p, v, reference, is_command, kinds, vectors, scalars, k0, k1,
-               dt):  # pragma: no cover - compiled
+def filter_one(
+    p, v, reference, is_command, kinds, vectors, scalars, k0, k1, dt
+):  # pragma: no cover - compiled
     """Run the CBF filter of one sample (1-D ``p``, ``v``, ``reference``): ``(out, status)``.
 
     ``reference`` is the command ``x2d`` (``is_command``: ``out`` is ``F_ref = u_CBF −
@@ -369,8 +475,7 @@ def filter_one(p, v, reference, is_command, kinds, vectors, scalars, k0, k1,
 
 
 @njit(cache=True, error_model="numpy")
-def project_one(F_ref, x2d, v, E, method, k, k_v, dt, E_max,
-                rate):  # pragma: no cover - compiled
+def project_one(F_ref, x2d, v, E, method, k, k_v, dt, E_max, rate):  # pragma: no cover - compiled
     """:func:`project_batch` of one sample (1-D vectors): ``(F, E_next, finite)``."""
     m = F_ref.shape[0]
     F_ref_ = np.ascontiguousarray(F_ref).reshape((1, m))
@@ -409,9 +514,29 @@ def step_one(p, v, x2d, F_ref, status, state, rows):  # pragma: no cover - compi
     E = state[0:1]
     before = state[0]
     # The tank is the step's input and output: its energy is read before it is written.
-    _step_range(0, 1, P, V, X2D, E, kinds, vectors, scalars, state[1], state[2],
-                int(state[3]), state[4], state[5], state[6], state[7], int(state[8]), F,
-                F_ref, E, status)
+    _step_range(
+        0,
+        1,
+        P,
+        V,
+        X2D,
+        E,
+        kinds,
+        vectors,
+        scalars,
+        state[1],
+        state[2],
+        int(state[3]),
+        state[4],
+        state[5],
+        state[6],
+        state[7],
+        int(state[8]),
+        F,
+        F_ref,
+        E,
+        status,
+    )
     if status[0] != STATUS_OK:
         state[0] = before
         return None

@@ -56,8 +56,9 @@ logger = logging.getLogger(__name__)
 STATUS_REASONS = {
     compiled.STATUS_NONFINITE: "non-finite p, v, x2d or tank energy",
     compiled.STATUS_CENTRE: "position at the centre of a round obstacle (inside it)",
-    compiled.STATUS_OUT_OF_RANGE: (f"an input beyond {compiled.MAX_INPUT:g} in magnitude, "
-                                   "or a step that overflowed"),
+    compiled.STATUS_OUT_OF_RANGE: (
+        f"an input beyond {compiled.MAX_INPUT:g} in magnitude, or a step that overflowed"
+    ),
 }
 
 
@@ -68,15 +69,18 @@ def _fixed(name: str, doc: str) -> Any:
     a changed parameter would bypass the constructor's checks and the one-sample path's
     constants.
     """
+
     def refuse(self: object, value: object) -> None:
-        raise AttributeError(f"{name} is fixed when the generator is made; make a new "
-                             f"generator (got {value!r})")
+        raise AttributeError(
+            f"{name} is fixed when the generator is made; make a new generator (got {value!r})"
+        )
 
     return property(attrgetter(f"_{name}"), refuse, doc=doc)
 
 
-def _guard_overflow(F: FloatArray, F_ref: FloatArray, E_next: FloatArray, E: FloatArray,
-                    status: np.ndarray) -> None:
+def _guard_overflow(
+    F: FloatArray, F_ref: FloatArray, E_next: FloatArray, E: FloatArray, status: np.ndarray
+) -> None:
     """Put samples whose step overflowed in the safe state (zero force, tank kept)."""
     bad = (status == compiled.STATUS_OK) & ~(finite_rows(F, F_ref) & np.isfinite(E_next))
     if bad.any():
@@ -112,15 +116,21 @@ class LawGenerator:
             names = [spec.name for spec in dataclasses.fields(cls.law_type)]
             unknown = sorted(set(parameters) - set(names))
             if unknown:
-                raise TypeError(f"{cls.__name__} has no parameter(s) {unknown}; its law's "
-                                f"parameters are {names}")
+                raise TypeError(
+                    f"{cls.__name__} has no parameter(s) {unknown}; its law's "
+                    f"parameters are {names}"
+                )
             return cls.law_type(**parameters)
         if parameters:
-            raise TypeError(f"{cls.__name__}: give the law or its parameters, not both (got "
-                            f"{type(law).__name__} and {sorted(parameters)})")
+            raise TypeError(
+                f"{cls.__name__}: give the law or its parameters, not both (got "
+                f"{type(law).__name__} and {sorted(parameters)})"
+            )
         if type(law) is not cls.law_type:
-            raise ValueError(f"law must be a {cls.law_type.__name__} for {cls.__name__}, got "
-                             f"{type(law).__name__}")
+            raise ValueError(
+                f"law must be a {cls.law_type.__name__} for {cls.__name__}, got "
+                f"{type(law).__name__}"
+            )
         return law
 
 
@@ -161,15 +171,24 @@ class CBFGenerator(LawGenerator, abc.ABC):
     backend: Backend = _fixed("backend", "Compiled kernel or pure NumPy.")
     authority: Authority = _fixed("authority", "Who flies the UAV.")
 
-    def __init__(self, barriers: Barrier | Sequence[Barrier], dt: float,
-                 law: Law | None = None, *, K: Sequence[float] = DEFAULT_K,
-                 backend: Backend | str = Backend.NUMBA, **parameters: Any) -> None:
+    def __init__(
+        self,
+        barriers: Barrier | Sequence[Barrier],
+        dt: float,
+        law: Law | None = None,
+        *,
+        K: Sequence[float] = DEFAULT_K,
+        backend: Backend | str = Backend.NUMBA,
+        **parameters: Any,
+    ) -> None:
         law = self._law_of(law, parameters)
         self._barriers = as_barriers(barriers)
         self._dim = barriers_dim(self.barriers)
         if self.dim is not None and self.dim < 2:
-            raise ValueError(f"barriers must be in m >= 2 dimensions (the UAV moves at least in "
-                             f"a plane), got m = {self.dim}")
+            raise ValueError(
+                f"barriers must be in m >= 2 dimensions (the UAV moves at least in "
+                f"a plane), got m = {self.dim}"
+            )
         self._dt = validation.positive("dt", dt)
         self._K = validation.gains(K)
         self._law = law
@@ -180,9 +199,9 @@ class CBFGenerator(LawGenerator, abc.ABC):
         self._energy_rate = law.energy_rate
         self._backend = Backend.parse(backend)
         self._authority = law.authority
-        self._rate_code = (compiled.RATE_PAPER if self.energy_rate is EnergyRate.PAPER
-                           else compiled.RATE_SAMPLED) + (
-            compiled.RATE_SHARED if self.authority is Authority.SHARED else 0)
+        self._rate_code = (
+            compiled.RATE_PAPER if self.energy_rate is EnergyRate.PAPER else compiled.RATE_SAMPLED
+        ) + (compiled.RATE_SHARED if self.authority is Authority.SHARED else 0)
         if law.projection is not None:
             limits.check_ratio(law.projection, self.energy_rate, self.k, self.k_v, self.dt)
         self.fault_count = 0
@@ -234,8 +253,7 @@ class CBFGenerator(LawGenerator, abc.ABC):
         return self._status.reshape(self._shape[:-1]).copy()
 
     def _bind(self, shape: tuple[int, ...]) -> None:
-        if len(shape) == 0 or (self.dim is not None and shape[-1] != self.dim) \
-                or shape[-1] < 2:
+        if len(shape) == 0 or (self.dim is not None and shape[-1] != self.dim) or shape[-1] < 2:
             expected = f"(..., {self.dim})" if self.dim is not None else "(..., m) with m >= 2"
             raise ValueError(f"p must have shape {expected}, got {shape}")
         count = int(np.prod(shape[:-1], dtype=np.int64))
@@ -249,8 +267,9 @@ class CBFGenerator(LawGenerator, abc.ABC):
         self._shape = shape
         self._packed = pack(self.barriers, shape[-1])
 
-    def step(self, p: ArrayLike, v: ArrayLike, x2d: ArrayLike,
-             paused: ArrayLike | None = None) -> FloatArray:
+    def step(
+        self, p: ArrayLike, v: ArrayLike, x2d: ArrayLike, paused: ArrayLike | None = None
+    ) -> FloatArray:
         """Advance one control period and return the rendered force ``F``.
 
         Parameters
@@ -272,8 +291,7 @@ class CBFGenerator(LawGenerator, abc.ABC):
             ``F`` in m/s², same shape; zero for samples with faulty input.
 
         """
-        if self._one_sample and paused is None and vectors_of(
-                self._shape, p, v, x2d):  # type: ignore[arg-type]
+        if self._one_sample and paused is None and vectors_of(self._shape, p, v, x2d):  # type: ignore[arg-type]
             # One sample, as in the last step: the compiled one-sample path.
             F = step_one(p, v, x2d, *self._one_args)
             if F is not None:  # OK; anything else takes the general path
@@ -295,8 +313,7 @@ class CBFGenerator(LawGenerator, abc.ABC):
         X2D = command.reshape(-1, m)
         self._paused = None
         if paused is not None:
-            mask = np.broadcast_to(np.asarray(paused, dtype=bool),
-                                   position.shape[:-1]).reshape(-1)
+            mask = np.broadcast_to(np.asarray(paused, dtype=bool), position.shape[:-1]).reshape(-1)
             if mask.any():  # a non-finite sample gets zero force and keeps its tank
                 self._paused = mask
                 P = np.where(mask[:, None], np.nan, P)
@@ -314,20 +331,48 @@ class CBFGenerator(LawGenerator, abc.ABC):
         F_ref = np.empty_like(P)
         E_next = np.empty_like(self._energy)
         status = np.empty(P.shape[0], dtype=np.int8)
-        kernel = (compiled.haptic_step_parallel if P.shape[0] >= compiled.PARALLEL_FROM
-                  else compiled.haptic_step)
+        kernel = (
+            compiled.haptic_step_parallel
+            if P.shape[0] >= compiled.PARALLEL_FROM
+            else compiled.haptic_step
+        )
         not_ok = kernel(
-            P, V, X2D, self._energy, packed.kinds, packed.vectors, packed.scalars,
-            self.K[0], self.K[1], self._method_code, self.k, self.k_v, self.dt, self.E_max,
-            self._rate_code, F, F_ref, E_next, status)
+            P,
+            V,
+            X2D,
+            self._energy,
+            packed.kinds,
+            packed.vectors,
+            packed.scalars,
+            self.K[0],
+            self.K[1],
+            self._method_code,
+            self.k,
+            self.k_v,
+            self.dt,
+            self.E_max,
+            self._rate_code,
+            F,
+            F_ref,
+            E_next,
+            status,
+        )
         if not_ok:
             for n in np.flatnonzero(status == compiled.STATUS_NEEDS_QP):
                 status[n] = self._finish_by_qp(int(n), P, V, X2D, F, F_ref, E_next)
         self._finish(F_ref, E_next, status, closed_form=not not_ok)
         return F
 
-    def _finish_by_qp(self, n: int, P: FloatArray, V: FloatArray, X2D: FloatArray,
-                      F: FloatArray, F_ref: FloatArray, E_next: FloatArray) -> int:
+    def _finish_by_qp(
+        self,
+        n: int,
+        P: FloatArray,
+        V: FloatArray,
+        X2D: FloatArray,
+        F: FloatArray,
+        F_ref: FloatArray,
+        E_next: FloatArray,
+    ) -> int:
         """Solve sample ``n``'s CBF-QP with DAQP, then project it (≥ 2 active rows).
 
         Returns its status: OK, or out of range if its projection overflowed.
@@ -338,13 +383,25 @@ class CBFGenerator(LawGenerator, abc.ABC):
         nb, m = packed.vectors.shape
         A = np.empty((1, nb, m))
         b = np.empty((1, nb))
-        compiled.constraint_rows_batch(P[row], V[row], packed.kinds, packed.vectors,
-                                       packed.scalars, self.K[0], self.K[1], A, b)
+        compiled.constraint_rows_batch(
+            P[row], V[row], packed.kinds, packed.vectors, packed.scalars, self.K[0], self.K[1], A, b
+        )
         u_ref = (X2D[n] - V[n]) / self.dt
         F_ref[n] = solve_qp(u_ref, A[0], b[0]) - u_ref
         overflowed = compiled.project_batch(
-            F_ref[row], X2D[row], V[row], self._energy[row], self._method_code, self.k,
-            self.k_v, self.dt, self.E_max, self._rate_code, F[row], E_next[row])
+            F_ref[row],
+            X2D[row],
+            V[row],
+            self._energy[row],
+            self._method_code,
+            self.k,
+            self.k_v,
+            self.dt,
+            self.E_max,
+            self._rate_code,
+            F[row],
+            E_next[row],
+        )
         return compiled.STATUS_OUT_OF_RANGE if overflowed else compiled.STATUS_OK
 
     def _step_numpy(self, P: FloatArray, V: FloatArray, X2D: FloatArray) -> FloatArray:
@@ -354,18 +411,26 @@ class CBFGenerator(LawGenerator, abc.ABC):
         # |x| <= MAX_INPUT is false for NaN and infinities too (as in the compiled kernel).
         limit = compiled.MAX_INPUT
         with np.errstate(invalid="ignore"):
-            finite = ((np.abs(P) <= limit).all(axis=1) & (np.abs(V) <= limit).all(axis=1)
-                      & (np.abs(X2D) <= limit).all(axis=1) & (np.abs(self._energy) <= limit))
+            finite = (
+                (np.abs(P) <= limit).all(axis=1)
+                & (np.abs(V) <= limit).all(axis=1)
+                & (np.abs(X2D) <= limit).all(axis=1)
+                & (np.abs(self._energy) <= limit)
+            )
         if not finite.all():
-            real = (np.isfinite(P).all(axis=1) & np.isfinite(V).all(axis=1)
-                    & np.isfinite(X2D).all(axis=1) & np.isfinite(self._energy))
-            status[~finite] = np.where(real[~finite], compiled.STATUS_OUT_OF_RANGE,
-                                       compiled.STATUS_NONFINITE)
+            real = (
+                np.isfinite(P).all(axis=1)
+                & np.isfinite(V).all(axis=1)
+                & np.isfinite(X2D).all(axis=1)
+                & np.isfinite(self._energy)
+            )
+            status[~finite] = np.where(
+                real[~finite], compiled.STATUS_OUT_OF_RANGE, compiled.STATUS_NONFINITE
+            )
         round_shapes = packed.kinds != int(BarrierKind.HALF_SPACE)
         if np.any(round_shapes):
             delta = P[:, None, :] - packed.vectors[None, round_shapes, :]
-            planar = np.where(packed.kinds[round_shapes] == int(BarrierKind.SPHERE),
-                              P.shape[1], 2)
+            planar = np.where(packed.kinds[round_shapes] == int(BarrierKind.SPHERE), P.shape[1], 2)
             mask = np.arange(P.shape[1])[None, :] < planar[:, None]
             distance = np.sqrt(np.sum(np.where(mask[None], delta, 0.0) ** 2, axis=-1))
             centre = finite & np.any(distance <= CENTRE_TOLERANCE, axis=1)
@@ -375,44 +440,70 @@ class CBFGenerator(LawGenerator, abc.ABC):
         F_ref = np.zeros_like(P)
         E_next = np.where(np.isfinite(self._energy), self._energy, 0.0)
         if np.any(good):
-            F_ref[good] = reference_force_unchecked(P[good], V[good], X2D[good],
-                                                    self.barriers, self.dt, *self.K)
-            F[good], E_next[good] = self._project_numpy(F_ref[good], X2D[good], V[good],
-                                                        self._energy[good])
+            F_ref[good] = reference_force_unchecked(
+                P[good], V[good], X2D[good], self.barriers, self.dt, *self.K
+            )
+            F[good], E_next[good] = self._project_numpy(
+                F_ref[good], X2D[good], V[good], self._energy[good]
+            )
         _guard_overflow(F, F_ref, E_next, self._energy, status)
         self._finish(F_ref, E_next, status)
         return F
 
     @abc.abstractmethod
-    def _project_numpy(self, F_ref: FloatArray, x2d: FloatArray, v: FloatArray,
-                       E: FloatArray) -> tuple[FloatArray, FloatArray]:
+    def _project_numpy(
+        self, F_ref: FloatArray, x2d: FloatArray, v: FloatArray, E: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
         """Return ``(F, E_next)`` for checked rows (the method's NumPy projection)."""
 
-    def _one_sample_args(self, F_ref: FloatArray, E_next: FloatArray, status: np.ndarray,
-                         ) -> FloatArray:
+    def _one_sample_args(
+        self,
+        F_ref: FloatArray,
+        E_next: FloatArray,
+        status: np.ndarray,
+    ) -> FloatArray:
         """Set the one-sample kernel's arguments; return the tank, a view it updates."""
         packed = self._packed
         assert packed is not None
         constants = self._one_constants
         if constants is None or constants[0] is not packed:  # built once per binding
-            state = np.array([0.0, self.K[0], self.K[1], self._method_code, self.k,
-                              self.k_v, self.dt, self.E_max, self._rate_code])
+            state = np.array(
+                [
+                    0.0,
+                    self.K[0],
+                    self.K[1],
+                    self._method_code,
+                    self.k,
+                    self.k_v,
+                    self.dt,
+                    self.E_max,
+                    self._rate_code,
+                ]
+            )
             rows = np.column_stack([packed.kinds, packed.vectors, packed.scalars]).astype(
-                np.float64)
+                np.float64
+            )
             constants = self._one_constants = (packed, state, rows)
         state = constants[1]
         state[0] = E_next[0]  # the tank first, then the constants
         self._one_args = (F_ref, status, state, constants[2])
         return state[:1]
 
-    def _finish(self, F_ref: FloatArray, E_next: FloatArray, status: np.ndarray,
-                closed_form: bool = False) -> None:
+    def _finish(
+        self, F_ref: FloatArray, E_next: FloatArray, status: np.ndarray, closed_form: bool = False
+    ) -> None:
         # After a compiled step of one sample that needed no QP and is not paused nor a
         # fault, the next steps of one sample take the one-sample path (which hands a
         # step that needs the QP back to the general path).
-        one = closed_form and self.backend is Backend.NUMBA and F_ref.shape[0] == 1 and \
-            self._shape is not None and len(self._shape) == 1 and self._paused is None \
+        one = (
+            closed_form
+            and self.backend is Backend.NUMBA
+            and F_ref.shape[0] == 1
+            and self._shape is not None
+            and len(self._shape) == 1
+            and self._paused is None
             and not status[0]
+        )
         if one:
             E_next = self._one_sample_args(F_ref, E_next, status)
         self._one_sample = one
@@ -426,18 +517,22 @@ class CBFGenerator(LawGenerator, abc.ABC):
         if faults:
             self.fault_count += faults
             if not self._faulted:
-                codes = sorted(set(status[(status != 0)
-                                          & (status != compiled.STATUS_PAUSED)].tolist()))
+                codes = sorted(
+                    set(status[(status != 0) & (status != compiled.STATUS_PAUSED)].tolist())
+                )
                 reasons = "; ".join(STATUS_REASONS[code] for code in codes)
-                logger.warning("%s: zero force for %d sample(s): %s",
-                               type(self).__name__, faults, reasons)
+                logger.warning(
+                    "%s: zero force for %d sample(s): %s", type(self).__name__, faults, reasons
+                )
         self._faulted = faults > 0
 
     def __repr__(self) -> str:
-        return (f"{type(self).__name__}(barriers={len(self.barriers)}, dt={self.dt:g}, "
-                f"K={self.K}, k={self.k:g}, k_v={self.k_v:g}, E_max={self.E_max:g}, "
-                f"energy_rate={self.energy_rate.value!r}, backend={self.backend.value!r}, "
-                f"authority={self.authority.value!r})")
+        return (
+            f"{type(self).__name__}(barriers={len(self.barriers)}, dt={self.dt:g}, "
+            f"K={self.K}, k={self.k:g}, k_v={self.k_v:g}, E_max={self.E_max:g}, "
+            f"energy_rate={self.energy_rate.value!r}, backend={self.backend.value!r}, "
+            f"authority={self.authority.value!r})"
+        )
 
 
 class RawCBFGenerator(CBFGenerator, law=RawLaw):
@@ -453,8 +548,9 @@ class RawCBFGenerator(CBFGenerator, law=RawLaw):
 
     _method_code = compiled.METHOD_RAW
 
-    def _project_numpy(self, F_ref: FloatArray, x2d: FloatArray, v: FloatArray,
-                       E: FloatArray) -> tuple[FloatArray, FloatArray]:
+    def _project_numpy(
+        self, F_ref: FloatArray, x2d: FloatArray, v: FloatArray, E: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
         return F_ref.copy(), E.copy()
 
 
@@ -472,10 +568,12 @@ class PassivityGenerator(CBFGenerator, law=PassivityLaw):
 
     _method_code = compiled.METHOD_PASSIVITY
 
-    def _project_numpy(self, F_ref: FloatArray, x2d: FloatArray, v: FloatArray,
-                       E: FloatArray) -> tuple[FloatArray, FloatArray]:
-        return passivity_projection_unchecked(F_ref, x2d, v, self.k, self.k_v, self.dt,
-                                              self.energy_rate, self.authority), E.copy()
+    def _project_numpy(
+        self, F_ref: FloatArray, x2d: FloatArray, v: FloatArray, E: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        return passivity_projection_unchecked(
+            F_ref, x2d, v, self.k, self.k_v, self.dt, self.energy_rate, self.authority
+        ), E.copy()
 
 
 class L2GainGenerator(CBFGenerator, law=L2Law):
@@ -498,7 +596,18 @@ class L2GainGenerator(CBFGenerator, law=L2Law):
 
     _method_code = compiled.METHOD_L2
 
-    def _project_numpy(self, F_ref: FloatArray, x2d: FloatArray, v: FloatArray,
-                       E: FloatArray) -> tuple[FloatArray, FloatArray]:
-        return l2_projection_unchecked(F_ref, x2d, v, E, self.k, self.k_v, self.dt,
-                                       self.E_max, self.energy_rate, self.authority)
+    def _project_numpy(
+        self, F_ref: FloatArray, x2d: FloatArray, v: FloatArray, E: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        return l2_projection_unchecked(
+            F_ref,
+            x2d,
+            v,
+            E,
+            self.k,
+            self.k_v,
+            self.dt,
+            self.E_max,
+            self.energy_rate,
+            self.authority,
+        )

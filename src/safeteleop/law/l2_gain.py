@@ -44,8 +44,7 @@ from safeteleop.law.storage import EnergyRate, storage_rate
 from safeteleop.validation import FloatArray
 
 
-def l2_bound(input_energy: ArrayLike, k: ArrayLike, V0: ArrayLike,
-             E0: ArrayLike) -> FloatArray:
+def l2_bound(input_energy: ArrayLike, k: ArrayLike, V0: ArrayLike, E0: ArrayLike) -> FloatArray:
     """Return the guarantee's right-hand side ``(1/k²)∫‖x2d‖²dt + (2/k)(V(0) + E(0))``.
 
     Parameters
@@ -96,9 +95,15 @@ def l2_holds(margin: ArrayLike, bound: ArrayLike) -> np.ndarray:
     return np.asarray(margin >= -MARGIN_RTOL * scale)
 
 
-def l2_supply(x2d: FloatArray, v: FloatArray, k: ArrayLike, k_v: ArrayLike, dt: ArrayLike,
-              energy_rate: EnergyRate = EnergyRate.PAPER,
-              reached: FloatArray | None = None) -> FloatArray:
+def l2_supply(
+    x2d: FloatArray,
+    v: FloatArray,
+    k: ArrayLike,
+    k_v: ArrayLike,
+    dt: ArrayLike,
+    energy_rate: EnergyRate = EnergyRate.PAPER,
+    reached: FloatArray | None = None,
+) -> FloatArray:
     """Return the supply ``‖x2d‖²/(2k) − V̇`` that the force and the tank share.
 
     Parameters
@@ -119,14 +124,21 @@ def l2_supply(x2d: FloatArray, v: FloatArray, k: ArrayLike, k_v: ArrayLike, dt: 
         Supply rate ``(...)``.
 
     """
-    return (np.sum(x2d * x2d, axis=-1) / (2.0 * np.asarray(k))
-            - storage_rate(x2d if reached is None else reached, v, k_v, dt, energy_rate))
+    return np.sum(x2d * x2d, axis=-1) / (2.0 * np.asarray(k)) - storage_rate(
+        x2d if reached is None else reached, v, k_v, dt, energy_rate
+    )
 
 
-def l2_radius_sq(x2d: FloatArray, v: FloatArray, E: ArrayLike, k: ArrayLike,
-                 k_v: ArrayLike, dt: ArrayLike,
-                 energy_rate: EnergyRate = EnergyRate.PAPER,
-                 reached: FloatArray | None = None) -> FloatArray:
+def l2_radius_sq(
+    x2d: FloatArray,
+    v: FloatArray,
+    E: ArrayLike,
+    k: ArrayLike,
+    k_v: ArrayLike,
+    dt: ArrayLike,
+    energy_rate: EnergyRate = EnergyRate.PAPER,
+    reached: FloatArray | None = None,
+) -> FloatArray:
     """Return the squared radius of the L2 ball, ``(2/k)(E/dt + supply)``.
 
     Parameters
@@ -151,11 +163,18 @@ def l2_radius_sq(x2d: FloatArray, v: FloatArray, E: ArrayLike, k: ArrayLike,
     return 2.0 / np.asarray(k) * (np.asarray(E) / np.asarray(dt) + supply)
 
 
-def l2_projection_unchecked(F_ref: FloatArray, x2d: FloatArray, v: FloatArray,
-                            E: ArrayLike, k: ArrayLike, k_v: ArrayLike, dt: ArrayLike,
-                            E_max: ArrayLike, energy_rate: EnergyRate,
-                            authority: Authority = Authority.OPERATOR,
-                            ) -> tuple[FloatArray, FloatArray]:
+def l2_projection_unchecked(
+    F_ref: FloatArray,
+    x2d: FloatArray,
+    v: FloatArray,
+    E: ArrayLike,
+    k: ArrayLike,
+    k_v: ArrayLike,
+    dt: ArrayLike,
+    E_max: ArrayLike,
+    energy_rate: EnergyRate,
+    authority: Authority = Authority.OPERATOR,
+) -> tuple[FloatArray, FloatArray]:
     """Return ``(F, E_next)`` for checked inputs (the pure-NumPy path).
 
     Parameters
@@ -178,8 +197,7 @@ def l2_projection_unchecked(F_ref: FloatArray, x2d: FloatArray, v: FloatArray,
     k = np.asarray(k)
     dt = np.asarray(dt)
     E = np.asarray(E)
-    supply = l2_supply(x2d, v, k, k_v, dt, energy_rate,
-                       reached_velocity(x2d, F_ref, dt, authority))
+    supply = l2_supply(x2d, v, k, k_v, dt, energy_rate, reached_velocity(x2d, F_ref, dt, authority))
     radius = np.sqrt(np.maximum(2.0 / k * (E / dt + supply), 0.0))
     norm = np.sqrt(np.sum(F_ref * F_ref, axis=-1))
     outside = norm > radius
@@ -193,10 +211,18 @@ def l2_projection_unchecked(F_ref: FloatArray, x2d: FloatArray, v: FloatArray,
     return force, E_next
 
 
-def l2_projection(F_ref: ArrayLike, x2d: ArrayLike, v: ArrayLike, E: ArrayLike,
-                  k: ArrayLike, k_v: ArrayLike, dt: ArrayLike, E_max: ArrayLike,
-                  energy_rate: EnergyRate | str = "paper",
-                  authority: Authority | str = "operator") -> tuple[FloatArray, FloatArray]:
+def l2_projection(
+    F_ref: ArrayLike,
+    x2d: ArrayLike,
+    v: ArrayLike,
+    E: ArrayLike,
+    k: ArrayLike,
+    k_v: ArrayLike,
+    dt: ArrayLike,
+    E_max: ArrayLike,
+    energy_rate: EnergyRate | str = "paper",
+    authority: Authority | str = "operator",
+) -> tuple[FloatArray, FloatArray]:
     """Threshold ``F_ref`` to the finite-L2-gain ball and update the energy tank.
 
     Paper eq. (new form) and (L2 gain sphere), corrected; tank of §III-D.
@@ -241,17 +267,20 @@ def l2_projection(F_ref: ArrayLike, x2d: ArrayLike, v: ArrayLike, E: ArrayLike,
         outside the range of the chosen rate.
 
     """
-    fast = one_sample.projection(compiled.METHOD_L2, F_ref, x2d, v, E, k, k_v, dt, E_max,
-                                 energy_rate, authority)
+    fast = one_sample.projection(
+        compiled.METHOD_L2, F_ref, x2d, v, E, k, k_v, dt, E_max, energy_rate, authority
+    )
     if fast is not None:
         return fast
     rate = EnergyRate.parse(energy_rate)
     who = Authority.parse(authority)
     force, command, velocity, gain, scale, period = validation.projection_inputs(
-        F_ref, x2d, v, k, k_v, dt)
+        F_ref, x2d, v, k, k_v, dt
+    )
     # With shared autonomy the tank can hold a debt (a negative energy).
     energy = validation.scalars("E", E, minimum=0.0 if who is Authority.OPERATOR else None)
     capacity = validation.scalars("E_max", E_max, minimum=0.0)
     limits.check_ratio("l2", rate, gain, scale, period)
-    return l2_projection_unchecked(force, command, velocity, energy, gain, scale, period,
-                                   capacity, rate, who)
+    return l2_projection_unchecked(
+        force, command, velocity, energy, gain, scale, period, capacity, rate, who
+    )

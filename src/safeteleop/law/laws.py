@@ -67,8 +67,9 @@ class HapticGenerator(Protocol):
     method: Method
     dt: float
 
-    def step(self, p: ArrayLike, v: ArrayLike, x2d: ArrayLike,
-             paused: ArrayLike | None = None) -> FloatArray:
+    def step(
+        self, p: ArrayLike, v: ArrayLike, x2d: ArrayLike, paused: ArrayLike | None = None
+    ) -> FloatArray:
         """Advance one control period and return the rendered force ``F`` (m/s²).
 
         Loops where ``paused`` (batch shape) are in the safe state: zero force and
@@ -99,8 +100,13 @@ class HapticGenerator(Protocol):
         ...
 
 
-def parameter(default: Any, minimum: float | None = 0.0, strict: bool = False,
-              optional: bool = False, doc: str = "") -> Any:
+def parameter(
+    default: Any,
+    minimum: float | None = 0.0,
+    strict: bool = False,
+    optional: bool = False,
+    doc: str = "",
+) -> Any:
     """Return the dataclass field of a law parameter: its default, range and meaning.
 
     Parameters
@@ -134,9 +140,15 @@ def choice(default: enum.Enum, doc: str) -> Any:
 class _Flown:
     """Who flies the UAV, a field of every law (keyword-only, after its own parameters)."""
 
-    authority: Authority = field(default=Authority.OPERATOR, kw_only=True, metadata={
-        "choices": Authority, "doc": "who flies the UAV: the person's command (the paper) "
-        "or the CBF-filtered one (haptic shared autonomy)"})
+    authority: Authority = field(
+        default=Authority.OPERATOR,
+        kw_only=True,
+        metadata={
+            "choices": Authority,
+            "doc": "who flies the UAV: the person's command (the paper) "
+            "or the CBF-filtered one (haptic shared autonomy)",
+        },
+    )
 
 
 class Law(_Flown):
@@ -183,9 +195,11 @@ class Law(_Flown):
     @property
     def label(self) -> str:
         """Name in tables, figures and file names: the method and its non-default values."""
-        changed = [f" {spec.name}={getattr(self, spec.name):g}"
-                   for spec in dataclasses.fields(self)
-                   if spec.name != "authority" and getattr(self, spec.name) != spec.default]
+        changed = [
+            f" {spec.name}={getattr(self, spec.name):g}"
+            for spec in dataclasses.fields(self)
+            if spec.name != "authority" and getattr(self, spec.name) != spec.default
+        ]
         return self.method.value + "".join(changed) + self._shared_suffix
 
     @property
@@ -196,8 +210,9 @@ class Law(_Flown):
         """Return ``k_v`` for control period ``dt`` (s): the law's, or the paper's ``dt/(2k)``."""
         return default_storage_scale(dt, self.k) if self.k_v is None else self.k_v
 
-    def allowed_force(self, x2d: FloatArray, v: FloatArray, energy: FloatArray,
-                      dt: float) -> FloatArray:
+    def allowed_force(
+        self, x2d: FloatArray, v: FloatArray, energy: FloatArray, dt: float
+    ) -> FloatArray:
         """Return the largest ``‖F‖`` (m/s²) the law allows at each step: ``inf`` without a bound.
 
         Parameters
@@ -216,9 +231,13 @@ class Law(_Flown):
         """
         return np.full(np.shape(x2d)[:-1], np.inf)
 
-    def create(self, barriers: Barrier | Sequence[Barrier], dt: float,
-               K: Sequence[float] = DEFAULT_K,
-               backend: Backend | str = "numba") -> HapticGenerator:
+    def create(
+        self,
+        barriers: Barrier | Sequence[Barrier],
+        dt: float,
+        K: Sequence[float] = DEFAULT_K,
+        backend: Backend | str = "numba",
+    ) -> HapticGenerator:
         """Return a fresh generator of this law.
 
         Parameters
@@ -238,8 +257,10 @@ class Law(_Flown):
             The generator.
         """
         if self.generator is None:
-            raise LookupError(f"no generator is registered for {type(self).__name__}: "
-                              "import safeteleop.law.registry (safeteleop's public names do)")
+            raise LookupError(
+                f"no generator is registered for {type(self).__name__}: "
+                "import safeteleop.law.registry (safeteleop's public names do)"
+            )
         options: dict[str, Any] = {"K": K}
         if self.cbf:
             options.update(backend=backend)
@@ -248,12 +269,20 @@ class Law(_Flown):
 
     def as_dict(self) -> dict[str, Any]:
         """Return the method and the parameters as plain data (the bound's first)."""
-        own = {spec.name: getattr(self, spec.name)
-               for spec in dataclasses.fields(self)
-               if spec.name not in ("k", "E_max", "E0", "energy_rate", "k_v", "authority")}
-        return {"method": self.method.value, "authority": self.authority.value, "k": self.k,
-                "E_max": self.E_max, "E0": self.E0, "energy_rate": self.energy_rate.value,
-                **own}
+        own = {
+            spec.name: getattr(self, spec.name)
+            for spec in dataclasses.fields(self)
+            if spec.name not in ("k", "E_max", "E0", "energy_rate", "k_v", "authority")
+        }
+        return {
+            "method": self.method.value,
+            "authority": self.authority.value,
+            "k": self.k,
+            "E_max": self.E_max,
+            "E0": self.E0,
+            "energy_rate": self.energy_rate.value,
+            **own,
+        }
 
 
 def _rate_suffix(energy_rate: EnergyRate) -> str:
@@ -265,8 +294,7 @@ _K_DOC = "the projection's gain: the L2 gain from x2d to F is at most 1/k, (m/s�
 _K_V_DOC = "storage scale k_v of V = (k_v/2)‖v‖², s"
 _E_MAX_DOC = "energy tank capacity (0 disables the tank), (m/s)² s"
 _E0_DOC = "initial tank energy, at most E_max, (m/s)² s"
-_RATE_DOC = ("the storage rate balanced: the paper's continuous V̇ or the sampled loop's "
-             "exact ΔV/dt")
+_RATE_DOC = "the storage rate balanced: the paper's continuous V̇ or the sampled loop's exact ΔV/dt"
 _MAX_FORCE_DOC = "largest force, m/s²"
 
 
@@ -307,8 +335,10 @@ class _TankLaw(_ProjectedLaw):
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.E0 > self.E_max:
-            raise ValueError(f"E0 must be <= E_max (a tank holds no more than its capacity), "
-                             f"got E0={self.E0!r}, E_max={self.E_max!r}")
+            raise ValueError(
+                f"E0 must be <= E_max (a tank holds no more than its capacity), "
+                f"got E0={self.E0!r}, E_max={self.E_max!r}"
+            )
 
 
 @dataclass(frozen=True)
@@ -334,11 +364,13 @@ class PassivityLaw(_ProjectedLaw):
     projection = "passivity"
     energy_rate: EnergyRate = choice(EnergyRate.PAPER, _RATE_DOC)  # noqa: RUF009 - a field
 
-    def allowed_force(self, x2d: FloatArray, v: FloatArray, energy: FloatArray,
-                      dt: float) -> FloatArray:
+    def allowed_force(
+        self, x2d: FloatArray, v: FloatArray, energy: FloatArray, dt: float
+    ) -> FloatArray:
         """Return ``‖x2d‖/(2k) + r``: the far side of the passivity ball, m/s²."""
-        centre, radius_sq = passivity_ball(x2d, v, self.k, self.storage_scale(dt), dt,
-                                           self.energy_rate)
+        centre, radius_sq = passivity_ball(
+            x2d, v, self.k, self.storage_scale(dt), dt, self.energy_rate
+        )
         return np.linalg.norm(centre, axis=-1) + np.sqrt(np.maximum(radius_sq, 0.0))
 
     @property
@@ -376,17 +408,24 @@ class L2Law(_TankLaw):
     projection = "l2"
     energy_rate: EnergyRate = choice(EnergyRate.PAPER, _RATE_DOC)  # noqa: RUF009 - a field
 
-    def allowed_force(self, x2d: FloatArray, v: FloatArray, energy: FloatArray,
-                      dt: float) -> FloatArray:
+    def allowed_force(
+        self, x2d: FloatArray, v: FloatArray, energy: FloatArray, dt: float
+    ) -> FloatArray:
         """Return the L2 ball's radius ``√((2/k)(E/dt + ‖x2d‖²/(2k) − V̇))``, m/s²."""
-        return np.sqrt(np.maximum(l2_radius_sq(x2d, v, energy, self.k, self.storage_scale(dt),
-                                               dt, self.energy_rate), 0.0))
+        return np.sqrt(
+            np.maximum(
+                l2_radius_sq(x2d, v, energy, self.k, self.storage_scale(dt), dt, self.energy_rate),
+                0.0,
+            )
+        )
 
     @property
     def label(self) -> str:
         """``L2 k=… E_max=…``, with `` sampled`` for the sampled energy rate."""
-        return (f"L2 k={self.k:g} E_max={self.E_max:g}{_rate_suffix(self.energy_rate)}"
-                f"{self._shared_suffix}")
+        return (
+            f"L2 k={self.k:g} E_max={self.E_max:g}{_rate_suffix(self.energy_rate)}"
+            f"{self._shared_suffix}"
+        )
 
 
 @dataclass(frozen=True)
@@ -417,19 +456,23 @@ class PassivityTankLaw(_TankLaw):
     E_max: float = parameter(0.05, doc=_E_MAX_DOC)
     energy_rate: EnergyRate = choice(EnergyRate.PAPER, _RATE_DOC)  # noqa: RUF009 - a field
 
-    def allowed_force(self, x2d: FloatArray, v: FloatArray, energy: FloatArray,
-                      dt: float) -> FloatArray:
+    def allowed_force(
+        self, x2d: FloatArray, v: FloatArray, energy: FloatArray, dt: float
+    ) -> FloatArray:
         """Return the far side of the passivity ball widened by the tank, m/s²."""
-        centre, radius_sq = passivity_ball(x2d, v, self.k, self.storage_scale(dt), dt,
-                                           self.energy_rate)
+        centre, radius_sq = passivity_ball(
+            x2d, v, self.k, self.storage_scale(dt), dt, self.energy_rate
+        )
         widened = radius_sq + np.asarray(energy) / (self.k * dt)
         return np.linalg.norm(centre, axis=-1) + np.sqrt(np.maximum(widened, 0.0))
 
     @property
     def label(self) -> str:
         """``passivity_tank k=… E_max=…``, with `` sampled`` for the sampled rate."""
-        return (f"passivity_tank k={self.k:g} E_max={self.E_max:g}"
-                f"{_rate_suffix(self.energy_rate)}{self._shared_suffix}")
+        return (
+            f"passivity_tank k={self.k:g} E_max={self.E_max:g}"
+            f"{_rate_suffix(self.energy_rate)}{self._shared_suffix}"
+        )
 
 
 @dataclass(frozen=True)
@@ -475,8 +518,9 @@ class RiskFieldLaw(Law):
     method = Method.RISK_FIELD
     cbf = False
     max_force: float = parameter(5.0, strict=True, doc=_MAX_FORCE_DOC)
-    max_deceleration: float = parameter(3.0, strict=True,
-                                        doc="a_max of the stopping distance, m/s²")
+    max_deceleration: float = parameter(
+        3.0, strict=True, doc="a_max of the stopping distance, m/s²"
+    )
     look_ahead_s: float = parameter(1.0, doc="look-ahead time, s")
     critical_radius_m: float = parameter(0.5, doc="radius of the largest force, m")
 
@@ -500,8 +544,7 @@ class TimeToCollisionLaw(Law):
     method = Method.TIME_TO_COLLISION
     cbf = False
     max_force: float = parameter(5.0, strict=True, doc=_MAX_FORCE_DOC)
-    horizon_s: float = parameter(3.0, strict=True,
-                                 doc="no force for a longer time to collision, s")
+    horizon_s: float = parameter(3.0, strict=True, doc="no force for a longer time to collision, s")
 
 
 @dataclass(frozen=True)
@@ -523,9 +566,19 @@ class NoForceLaw(Law):
 
 
 #: Every law, by method.
-LAWS: dict[Method, type[Law]] = {law.method: law for law in (
-    RawLaw, PassivityLaw, L2Law, RiskFieldLaw, TimeToCollisionLaw, SaturationLaw,
-    PassivityTankLaw, NoForceLaw)}
+LAWS: dict[Method, type[Law]] = {
+    law.method: law
+    for law in (
+        RawLaw,
+        PassivityLaw,
+        L2Law,
+        RiskFieldLaw,
+        TimeToCollisionLaw,
+        SaturationLaw,
+        PassivityTankLaw,
+        NoForceLaw,
+    )
+}
 #: The method names, for command-line choices and file checks.
 METHODS: tuple[str, ...] = tuple(method.value for method in LAWS)
 
@@ -564,8 +617,9 @@ def parameter_names(method: Method | str) -> tuple[str, ...]:
     return tuple(spec.name for spec in dataclasses.fields(law_type(method)))
 
 
-def make_law(method: Method | str, values: Mapping[str, Any] | None = None, *,
-             ignore_unknown: bool = False) -> Law:
+def make_law(
+    method: Method | str, values: Mapping[str, Any] | None = None, *, ignore_unknown: bool = False
+) -> Law:
     """Return the law of ``method`` with ``values`` for its parameters.
 
     Parameters
@@ -588,6 +642,7 @@ def make_law(method: Method | str, values: Mapping[str, Any] | None = None, *,
     given = dict(values or {})
     unknown = sorted(set(given) - set(names))
     if unknown and not ignore_unknown:
-        raise ValueError(f"{kind.method.value} has no parameter(s) {unknown}; "
-                         f"its parameters are {list(names)}")
+        raise ValueError(
+            f"{kind.method.value} has no parameter(s) {unknown}; its parameters are {list(names)}"
+        )
     return kind(**{name: given[name] for name in names if name in given})

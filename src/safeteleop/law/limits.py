@@ -51,43 +51,66 @@ MAX_INPUT = 1e150
 #: Every limit, by name.
 LIMITS: dict[str, Limit] = {
     "passivity ratio (paper rate)": Limit(
-        "k*k_v/dt", 0.0, 1.0,
+        "k*k_v/dt",
+        0.0,
+        1.0,
         "The passivity ball ‖F − x2d/(2k)‖² ≤ ‖x2d‖²/(4k²) − V̇/k is non-empty for every "
-        "state iff 0 ≤ k·k_v/dt ≤ 1 (paper §III-C)."),
+        "state iff 0 ≤ k·k_v/dt ≤ 1 (paper §III-C).",
+    ),
     "passivity ratio (sampled rate)": Limit(
-        "k*k_v/dt", 0.0, 0.5,
+        "k*k_v/dt",
+        0.0,
+        0.5,
         "With ΔV/dt in place of V̇ the radius² is ‖x2d‖²(1/(4k²) − k_v/(2k·dt)) + "
-        "k_v‖v‖²/(2k·dt), non-negative for every state iff k·k_v/dt ≤ 1/2."),
+        "k_v‖v‖²/(2k·dt), non-negative for every state iff k·k_v/dt ≤ 1/2.",
+    ),
     "L2 ratio (paper rate)": Limit(
-        "k*k_v/dt", 0.0, 2.0,
+        "k*k_v/dt",
+        0.0,
+        2.0,
         "The L2 ball (paper eq. (L2 gain sphere), corrected) has radius² "
         "(1/k²)(2kE/dt + ‖x2d‖² − 2ρ·vᵀx2d + 2ρ‖v‖²), ρ = k·k_v/dt, non-negative for every "
         "state iff 0 ≤ ρ ≤ 2 (the paper's own condition, which holds for the corrected "
-        "form only)."),
+        "form only).",
+    ),
     "L2 ratio (sampled rate)": Limit(
-        "k*k_v/dt", 0.0, 1.0,
+        "k*k_v/dt",
+        0.0,
+        1.0,
         "With ΔV/dt the radius² is (1/k²)(2kE/dt + (1 − ρ)‖x2d‖² + ρ‖v‖²), non-negative for "
-        "every state iff 0 ≤ ρ ≤ 1."),
+        "every state iff 0 ≤ ρ ≤ 1.",
+    ),
     "CBF gains": Limit(
-        "k0, k1", 0.0, None,
+        "k0, k1",
+        0.0,
+        None,
         "s² + k1·s + k0 must be Hurwitz for the second-order exponential CBF: both "
-        "coefficients > 0 (strictly)."),
+        "coefficients > 0 (strictly).",
+    ),
     "parameter magnitude": Limit(
-        "|value|", None, LARGEST,
+        "|value|",
+        None,
+        LARGEST,
         "A million metres, seconds, newtons or (m/s)² is far beyond any experiment, and it "
         "keeps every product the loop forms finite; the largest number a scenario, a sweep "
-        "or a command-line flag may give."),
+        "or a command-line flag may give.",
+    ),
     "kernel input": Limit(
-        "|p|, |v|, |x2d|, |E|", None, MAX_INPUT,
+        "|p|, |v|, |x2d|, |E|",
+        None,
+        MAX_INPUT,
         "The compiled kernels square their inputs: beyond this a square overflows, so such "
-        "a sample is out of range (zero force, counted as a fault), as a non-finite one is."),
+        "a sample is out of range (zero force, counted as a fault), as a non-finite one is.",
+    ),
 }
 
 #: The projections' storage-ratio limits, by projection and energy rate.
-_RATIO = {("passivity", EnergyRate.PAPER): LIMITS["passivity ratio (paper rate)"],
-          ("passivity", EnergyRate.SAMPLED): LIMITS["passivity ratio (sampled rate)"],
-          ("l2", EnergyRate.PAPER): LIMITS["L2 ratio (paper rate)"],
-          ("l2", EnergyRate.SAMPLED): LIMITS["L2 ratio (sampled rate)"]}
+_RATIO = {
+    ("passivity", EnergyRate.PAPER): LIMITS["passivity ratio (paper rate)"],
+    ("passivity", EnergyRate.SAMPLED): LIMITS["passivity ratio (sampled rate)"],
+    ("l2", EnergyRate.PAPER): LIMITS["L2 ratio (paper rate)"],
+    ("l2", EnergyRate.SAMPLED): LIMITS["L2 ratio (sampled rate)"],
+}
 
 
 def ratio_limit(projection: str, energy_rate: EnergyRate) -> float:
@@ -130,8 +153,9 @@ def within_ratio(projection: str, energy_rate: EnergyRate, ratio: float) -> bool
     return 0.0 <= ratio <= ratio_limit(projection, energy_rate) * (1.0 + ROUNDING)
 
 
-def check_ratio(projection: str, energy_rate: EnergyRate, k: ArrayLike, k_v: ArrayLike,
-                dt: ArrayLike) -> None:
+def check_ratio(
+    projection: str, energy_rate: EnergyRate, k: ArrayLike, k_v: ArrayLike, dt: ArrayLike
+) -> None:
     """Raise unless ``k·k_v/dt`` is feasible for the projection (entrywise for arrays).
 
     Outside the interval the projection's ball is empty for some states.
@@ -157,4 +181,5 @@ def check_ratio(projection: str, energy_rate: EnergyRate, k: ArrayLike, k_v: Arr
         name = "the L2 projection" if projection == "l2" else "the passivity projection"
         raise ValueError(
             f"k*k_v/dt must be in [0, {upper:g}] for {name} with energy_rate="
-            f"{rate.value!r}, got k={k!r}, k_v={k_v!r}, dt={dt!r} (ratio {ratio!r})")
+            f"{rate.value!r}, got k={k!r}, k_v={k_v!r}, dt={dt!r} (ratio {ratio!r})"
+        )

@@ -32,28 +32,46 @@ _SHIPPED = (HalfSpace, Sphere, VerticalCylinder)
 _ARRAY = np.ndarray
 _FLOAT = np.dtype(np.float64)
 _NUMBERS = (float, int, np.float64)
-_RATES = {"paper": compiled.RATE_PAPER, "sampled": compiled.RATE_SAMPLED,
-          EnergyRate.PAPER: compiled.RATE_PAPER, EnergyRate.SAMPLED: compiled.RATE_SAMPLED}
-_SHARED = {"operator": 0, Authority.OPERATOR: 0, "shared": compiled.RATE_SHARED,
-           Authority.SHARED: compiled.RATE_SHARED}
+_RATES = {
+    "paper": compiled.RATE_PAPER,
+    "sampled": compiled.RATE_SAMPLED,
+    EnergyRate.PAPER: compiled.RATE_PAPER,
+    EnergyRate.SAMPLED: compiled.RATE_SAMPLED,
+}
+_SHARED = {
+    "operator": 0,
+    Authority.OPERATOR: 0,
+    "shared": compiled.RATE_SHARED,
+    Authority.SHARED: compiled.RATE_SHARED,
+}
 #: The largest ``k k_v / dt`` by (method, rate code), rounding allowed (the limits' table).
-_RATIO = {(method, code): limits.ratio_limit(projection, rate) * (1.0 + limits.ROUNDING)
-          for method, projection in ((compiled.METHOD_L2, "l2"),
-                                     (compiled.METHOD_PASSIVITY, "passivity"))
-          for code, rate in ((compiled.RATE_PAPER, EnergyRate.PAPER),
-                             (compiled.RATE_SAMPLED, EnergyRate.SAMPLED))}
+_RATIO = {
+    (method, code): limits.ratio_limit(projection, rate) * (1.0 + limits.ROUNDING)
+    for method, projection in ((compiled.METHOD_L2, "l2"), (compiled.METHOD_PASSIVITY, "passivity"))
+    for code, rate in (
+        (compiled.RATE_PAPER, EnergyRate.PAPER),
+        (compiled.RATE_SAMPLED, EnergyRate.SAMPLED),
+    )
+}
 #: Packed obstacles by (m, ids); each entry keeps its barriers, so no id is reused.
-_PACKED: dict[tuple[int, ...], tuple[tuple[Barrier, ...], np.ndarray, FloatArray,
-                                     FloatArray]] = {}
+_PACKED: dict[tuple[int, ...], tuple[tuple[Barrier, ...], np.ndarray, FloatArray, FloatArray]] = {}
 _PACKED_SIZE = 64
 
 
 def vectors_of(shape: tuple[int, ...], a: object, b: object, c: object) -> bool:
     """Whether ``a``, ``b``, ``c`` are float64 arrays of ``shape`` (checks of a few 0.1 µs)."""
-    return (type(a) is _ARRAY and type(b) is _ARRAY and type(c) is _ARRAY
-            and a.shape == shape and b.shape == shape and c.shape == shape
-            # == not is: an array a compiled kernel made has an equal, not the same, dtype
-            and a.dtype == _FLOAT and b.dtype == _FLOAT and c.dtype == _FLOAT)
+    return (
+        type(a) is _ARRAY
+        and type(b) is _ARRAY
+        and type(c) is _ARRAY
+        and a.shape == shape
+        and b.shape == shape
+        and c.shape == shape
+        # == not is: an array a compiled kernel made has an equal, not the same, dtype
+        and a.dtype == _FLOAT
+        and b.dtype == _FLOAT
+        and c.dtype == _FLOAT
+    )
 
 
 def _length(a: object, b: object, c: object) -> int:
@@ -87,9 +105,11 @@ def _packed(barriers: object, m: int) -> tuple[np.ndarray, FloatArray, FloatArra
     if m < 2 and any(type(barrier) is not HalfSpace for barrier in items):
         return None
     rows = [barrier.packed(m) for barrier in items]
-    packed = (np.array([int(kind) for kind, _, _ in rows], dtype=np.int64),
-              np.ascontiguousarray(np.stack([vector for _, vector, _ in rows])),
-              np.array([scalar for _, _, scalar in rows], dtype=np.float64))
+    packed = (
+        np.array([int(kind) for kind, _, _ in rows], dtype=np.int64),
+        np.ascontiguousarray(np.stack([vector for _, vector, _ in rows])),
+        np.array([scalar for _, _, scalar in rows], dtype=np.float64),
+    )
     if len(_PACKED) >= _PACKED_SIZE:
         _PACKED.clear()
     _PACKED[key] = (items, *packed)
@@ -106,8 +126,15 @@ def _gains(K: Sequence[float]) -> tuple[float, float] | None:
     return float(k0), float(k1)
 
 
-def cbf(p: object, v: object, reference: object, is_command: bool, barriers: object,
-        dt: object, K: Sequence[float]) -> FloatArray | None:
+def cbf(
+    p: object,
+    v: object,
+    reference: object,
+    is_command: bool,
+    barriers: object,
+    dt: object,
+    K: Sequence[float],
+) -> FloatArray | None:
     """``F_ref`` (``reference`` is ``x2d``) or ``u_CBF`` (it is ``u_ref``) of one sample."""
     m = _length(p, v, reference)
     if not m or not (_number(dt) and dt > 0.0):  # type: ignore[operator]
@@ -116,30 +143,49 @@ def cbf(p: object, v: object, reference: object, is_command: bool, barriers: obj
     packed = _packed(barriers, m)
     if gains is None or packed is None:
         return None
-    out, status = compiled.filter_one(p, v, reference, is_command, *packed, *gains,
-                                      float(dt))  # type: ignore[arg-type]
+    out, status = compiled.filter_one(p, v, reference, is_command, *packed, *gains, float(dt))  # type: ignore[arg-type]
     return out if status == compiled.STATUS_OK else None
 
 
-def projection(method: int, F_ref: object, x2d: object, v: object, E: object, k: object,
-               k_v: object, dt: object, E_max: object, energy_rate: object,
-               authority: object = "operator") -> tuple[FloatArray, FloatArray] | None:
+def projection(
+    method: int,
+    F_ref: object,
+    x2d: object,
+    v: object,
+    E: object,
+    k: object,
+    k_v: object,
+    dt: object,
+    E_max: object,
+    energy_rate: object,
+    authority: object = "operator",
+) -> tuple[FloatArray, FloatArray] | None:
     """``(F, E_next)`` of the L2 projection or the passivity projection of one sample."""
     m = _length(F_ref, x2d, v)
     rate = _RATES.get(energy_rate) if isinstance(energy_rate, str | EnergyRate) else None
     shared = _SHARED.get(authority) if isinstance(authority, str | Authority) else None
-    if not m or rate is None or shared is None or not all(
-            map(_number, (E, k, k_v, dt, E_max))):
+    if not m or rate is None or shared is None or not all(map(_number, (E, k, k_v, dt, E_max))):
         return None
-    if not (k > 0.0 and k_v >= 0.0 and dt > 0.0 and E >= 0.0  # type: ignore[operator]
-            and E_max >= 0.0):  # type: ignore[operator]
+    # Finite numbers (checked above): floats from here on.
+    gain, scale, period, energy, capacity = cast(
+        "tuple[float, float, float, float, float]", (k, k_v, dt, E, E_max)
+    )
+    if not (gain > 0.0 and scale >= 0.0 and period > 0.0 and energy >= 0.0 and capacity >= 0.0):
         return None
-    ratio = k * k_v / dt  # type: ignore[operator]
+    ratio = gain * scale / period
     if not 0.0 <= ratio <= _RATIO[(method, rate)]:
         return None
-    F, E_next, finite = compiled.project_one(F_ref, x2d, v, float(E), method,  # type: ignore
-                                             float(k), float(k_v), float(dt),  # type: ignore
-                                             float(E_max),  # type: ignore[arg-type]
-                                             rate + shared)
+    F, E_next, finite = compiled.project_one(
+        F_ref,
+        x2d,
+        v,
+        float(energy),
+        method,
+        float(gain),
+        float(scale),
+        float(period),
+        float(capacity),
+        rate + shared,
+    )
     # E_next as the general path gives it for a scalar tank: a NumPy float.
     return (F, cast(FloatArray, np.float64(E_next))) if finite else None

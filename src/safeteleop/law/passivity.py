@@ -31,9 +31,15 @@ from safeteleop.law.storage import EnergyRate, storage_rate
 from safeteleop.validation import FloatArray
 
 
-def passivity_ball(x2d: FloatArray, v: FloatArray, k: ArrayLike, k_v: ArrayLike,
-                   dt: ArrayLike, energy_rate: EnergyRate = EnergyRate.PAPER,
-                   reached: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
+def passivity_ball(
+    x2d: FloatArray,
+    v: FloatArray,
+    k: ArrayLike,
+    k_v: ArrayLike,
+    dt: ArrayLike,
+    energy_rate: EnergyRate = EnergyRate.PAPER,
+    reached: FloatArray | None = None,
+) -> tuple[FloatArray, FloatArray]:
     """Return the centre ``(..., m)`` and squared radius ``(...)`` of the passivity ball.
 
     Parameters
@@ -62,16 +68,23 @@ def passivity_ball(x2d: FloatArray, v: FloatArray, k: ArrayLike, k_v: ArrayLike,
     """
     k = np.asarray(k)
     centre = x2d / (2.0 * k[..., None])
-    radius_sq = (np.sum(centre * centre, axis=-1)
-                 - storage_rate(x2d if reached is None else reached, v, k_v, dt,
-                                energy_rate) / k)
+    radius_sq = (
+        np.sum(centre * centre, axis=-1)
+        - storage_rate(x2d if reached is None else reached, v, k_v, dt, energy_rate) / k
+    )
     return centre, radius_sq
 
 
-def passivity_projection_unchecked(F_ref: FloatArray, x2d: FloatArray, v: FloatArray,
-                                   k: ArrayLike, k_v: ArrayLike, dt: ArrayLike,
-                                   energy_rate: EnergyRate = EnergyRate.PAPER,
-                                   authority: Authority = Authority.OPERATOR) -> FloatArray:
+def passivity_projection_unchecked(
+    F_ref: FloatArray,
+    x2d: FloatArray,
+    v: FloatArray,
+    k: ArrayLike,
+    k_v: ArrayLike,
+    dt: ArrayLike,
+    energy_rate: EnergyRate = EnergyRate.PAPER,
+    authority: Authority = Authority.OPERATOR,
+) -> FloatArray:
     """Return the projected force for checked inputs (the pure-NumPy path).
 
     Parameters
@@ -93,8 +106,9 @@ def passivity_projection_unchecked(F_ref: FloatArray, x2d: FloatArray, v: FloatA
         ``F``, m/s².
 
     """
-    centre, radius_sq = passivity_ball(x2d, v, k, k_v, dt, energy_rate,
-                                       reached_velocity(x2d, F_ref, dt, authority))
+    centre, radius_sq = passivity_ball(
+        x2d, v, k, k_v, dt, energy_rate, reached_velocity(x2d, F_ref, dt, authority)
+    )
     radius = np.sqrt(np.maximum(radius_sq, 0.0))
     offset = F_ref - centre
     distance = np.sqrt(np.sum(offset * offset, axis=-1))
@@ -103,10 +117,16 @@ def passivity_projection_unchecked(F_ref: FloatArray, x2d: FloatArray, v: FloatA
     return centre + offset * scale[..., None]
 
 
-def passivity_projection(F_ref: ArrayLike, x2d: ArrayLike, v: ArrayLike, k: ArrayLike,
-                         k_v: ArrayLike, dt: ArrayLike,
-                         energy_rate: EnergyRate | str = EnergyRate.PAPER,
-                         authority: Authority | str = Authority.OPERATOR) -> FloatArray:
+def passivity_projection(
+    F_ref: ArrayLike,
+    x2d: ArrayLike,
+    v: ArrayLike,
+    k: ArrayLike,
+    k_v: ArrayLike,
+    dt: ArrayLike,
+    energy_rate: EnergyRate | str = EnergyRate.PAPER,
+    authority: Authority | str = Authority.OPERATOR,
+) -> FloatArray:
     """Project ``F_ref`` on the strict-output-passivity ball (paper eq. Passivity).
 
     Parameters
@@ -143,14 +163,15 @@ def passivity_projection(F_ref: ArrayLike, x2d: ArrayLike, v: ArrayLike, k: Arra
         where the ball is ``‖x2d‖²(1/(4k²) − k_v/(2k dt)) + k_v‖v‖²/(2k dt)`` in radius²).
 
     """
-    fast = one_sample.projection(compiled.METHOD_PASSIVITY, F_ref, x2d, v, 0.0, k, k_v, dt,
-                                 0.0, energy_rate, authority)
+    fast = one_sample.projection(
+        compiled.METHOD_PASSIVITY, F_ref, x2d, v, 0.0, k, k_v, dt, 0.0, energy_rate, authority
+    )
     if fast is not None:
         return fast[0]
     rate = EnergyRate.parse(energy_rate)
     who = Authority.parse(authority)
     force, command, velocity, gain, scale, period = validation.projection_inputs(
-        F_ref, x2d, v, k, k_v, dt)
+        F_ref, x2d, v, k, k_v, dt
+    )
     limits.check_ratio("passivity", rate, gain, scale, period)
-    return passivity_projection_unchecked(force, command, velocity, gain, scale, period, rate,
-                                          who)
+    return passivity_projection_unchecked(force, command, velocity, gain, scale, period, rate, who)

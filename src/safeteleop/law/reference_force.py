@@ -39,9 +39,14 @@ def reference_acceleration(x2d: FloatArray, v: FloatArray, dt: ArrayLike) -> Flo
     return (x2d - v) / np.asarray(dt)[..., None]
 
 
-def reference_force(p: ArrayLike, v: ArrayLike, x2d: ArrayLike,
-                    barriers: Barrier | Sequence[Barrier], dt: ArrayLike,
-                    K: Sequence[float] = DEFAULT_K) -> FloatArray:
+def reference_force(
+    p: ArrayLike,
+    v: ArrayLike,
+    x2d: ArrayLike,
+    barriers: Barrier | Sequence[Barrier],
+    dt: ArrayLike,
+    K: Sequence[float] = DEFAULT_K,
+) -> FloatArray:
     """Return ``F_ref = u_CBF − u_ref`` for the command ``x2d``.
 
     Parameters
@@ -70,14 +75,22 @@ def reference_force(p: ArrayLike, v: ArrayLike, x2d: ArrayLike,
         return fast
     period = validation.scalars("dt", dt, minimum=0.0, strict=True)
     items, (k0, k1), (position, velocity, command) = state_arguments(
-        barriers, K, period.shape, p=p, v=v, x2d=x2d)
-    return reference_force_unchecked(position, velocity, command, items,
-                                     np.broadcast_to(period, position.shape[:-1]), k0, k1)
+        barriers, K, period.shape, p=p, v=v, x2d=x2d
+    )
+    return reference_force_unchecked(
+        position, velocity, command, items, np.broadcast_to(period, position.shape[:-1]), k0, k1
+    )
 
 
-def reference_force_unchecked(p: FloatArray, v: FloatArray, x2d: FloatArray,
-                              barriers: Sequence[Barrier], dt: ArrayLike,
-                              k0: float, k1: float) -> FloatArray:
+def reference_force_unchecked(
+    p: FloatArray,
+    v: FloatArray,
+    x2d: FloatArray,
+    barriers: Sequence[Barrier],
+    dt: ArrayLike,
+    k0: float,
+    k1: float,
+) -> FloatArray:
     """Return ``F_ref`` for checked, broadcast inputs (the pure-NumPy path).
 
     Parameters

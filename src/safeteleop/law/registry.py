@@ -35,17 +35,35 @@ from safeteleop.law.laws import (
     parameter_names,
 )
 
-__all__ = ["GENERATORS", "LAWS", "METHODS", "Backend", "HapticGenerator", "L2Law", "Law",
-           "Method", "NoForceLaw", "PassivityLaw", "PassivityTankLaw", "RawLaw",
-           "RiskFieldLaw", "SaturationLaw", "TimeToCollisionLaw", "create_generator",
-           "law_type", "make_law", "parameter_names"]
+__all__ = [
+    "GENERATORS",
+    "LAWS",
+    "METHODS",
+    "Backend",
+    "HapticGenerator",
+    "L2Law",
+    "Law",
+    "Method",
+    "NoForceLaw",
+    "PassivityLaw",
+    "PassivityTankLaw",
+    "RawLaw",
+    "RiskFieldLaw",
+    "SaturationLaw",
+    "TimeToCollisionLaw",
+    "create_generator",
+    "law_type",
+    "make_law",
+    "parameter_names",
+]
 
 #: The generator class of every method (each registered by its own class statement).
 GENERATORS: dict[Method, type] = {method: law.generator for method, law in LAWS.items()}
 
 
-def create_generator(method: Method | str, barriers: Barrier | Sequence[Barrier],
-                     dt: float, **options: Any) -> HapticGenerator:
+def create_generator(
+    method: Method | str, barriers: Barrier | Sequence[Barrier], dt: float, **options: Any
+) -> HapticGenerator:
     """Return the generator of ``method`` built with its law's parameters as keywords.
 
     Parameters

@@ -69,8 +69,13 @@ def storage(v: FloatArray, k_v: ArrayLike) -> FloatArray:
     return 0.5 * np.asarray(k_v) * np.sum(v * v, axis=-1)
 
 
-def storage_rate(x2d: FloatArray, v: FloatArray, k_v: ArrayLike, dt: ArrayLike,
-                 energy_rate: EnergyRate = EnergyRate.PAPER) -> FloatArray:
+def storage_rate(
+    x2d: FloatArray,
+    v: FloatArray,
+    k_v: ArrayLike,
+    dt: ArrayLike,
+    energy_rate: EnergyRate = EnergyRate.PAPER,
+) -> FloatArray:
     """Return ``V̇`` (paper) or ``ΔV/dt`` (sampled) for the closed loop.
 
     Parameters
@@ -92,6 +97,9 @@ def storage_rate(x2d: FloatArray, v: FloatArray, k_v: ArrayLike, dt: ArrayLike,
     """
     if energy_rate is EnergyRate.PAPER:
         return np.asarray(k_v) / np.asarray(dt) * np.sum(v * (x2d - v), axis=-1)
-    return 0.5 * np.asarray(k_v) / np.asarray(dt) * (
-        np.sum(x2d * x2d, axis=-1) - np.sum(v * v, axis=-1)
+    return (
+        0.5
+        * np.asarray(k_v)
+        / np.asarray(dt)
+        * (np.sum(x2d * x2d, axis=-1) - np.sum(v * v, axis=-1))
     )

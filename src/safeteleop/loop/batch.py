@@ -66,37 +66,59 @@ class _Network:
     has received by now, whether one has arrived at all, and its age.
     """
 
-    def __init__(self, channel: ChannelModel, steps: int, dt: float, N: int, m: int,
-                 loops: ArrayLike | None) -> None:
+    def __init__(
+        self, channel: ChannelModel, steps: int, dt: float, N: int, m: int, loops: ArrayLike | None
+    ) -> None:
         indices = np.arange(N) if loops is None else np.asarray(loops, dtype=np.int64)
         if indices.shape != (N,):
-            raise ValueError(f"loops must have one stream index per loop ({N}), "
-                             f"got shape {indices.shape}")
+            raise ValueError(
+                f"loops must have one stream index per loop ({N}), got shape {indices.shape}"
+            )
         self.links = {name: schedule(channel, name, steps, dt, indices) for name in LINKS}
         self.R = max(link.lag for link in self.links.values()) + 1
         self.rows = np.arange(N)
-        self.sent = {"p": np.empty((self.R, N, m)), "v": np.empty((self.R, N, m)),
-                     "x2d": np.empty((self.R, N, m))}
+        self.sent = {
+            "p": np.empty((self.R, N, m)),
+            "v": np.empty((self.R, N, m)),
+            "x2d": np.empty((self.R, N, m)),
+        }
         self.lost = sum(link.lost for link in self.links.values())
 
-    def _receive(self, link: str, i: int, t: float, *names: str,
-                 ) -> tuple[list[FloatArray], np.ndarray, FloatArray]:
+    def _receive(
+        self,
+        link: str,
+        i: int,
+        t: float,
+        *names: str,
+    ) -> tuple[list[FloatArray], np.ndarray, FloatArray]:
         schedule_ = self.links[link]
         held = schedule_.held[i]
         slot = np.maximum(held, 0) % self.R
-        return ([self.sent[name][slot, self.rows] for name in names], held >= 0,
-                t - schedule_.arrival_s[i])
+        return (
+            [self.sent[name][slot, self.rows] for name in names],
+            held >= 0,
+            t - schedule_.arrival_s[i],
+        )
 
-    def state(self, i: int, t: float, P: FloatArray, V: FloatArray,
-              ) -> tuple[FloatArray, FloatArray, np.ndarray, FloatArray]:
+    def state(
+        self,
+        i: int,
+        t: float,
+        P: FloatArray,
+        V: FloatArray,
+    ) -> tuple[FloatArray, FloatArray, np.ndarray, FloatArray]:
         """Send the state of step ``i``; return the newest received, arrived and age."""
         self.sent["p"][i % self.R] = P
         self.sent["v"][i % self.R] = V
         (p, v), arrived, age = self._receive("state", i, t, "p", "v")
         return p, v, arrived, age
 
-    def command(self, i: int, t: float, sent: FloatArray,
-                ) -> tuple[FloatArray, np.ndarray, FloatArray]:
+    def command(
+        self,
+        i: int,
+        t: float,
+        sent: FloatArray,
+    ) -> tuple[FloatArray, np.ndarray, FloatArray]:
         """Send the command of step ``i``; return the newest received, arrived and age."""
         self.sent["x2d"][i % self.R] = sent
         (x2d,), arrived, age = self._receive("command", i, t, "x2d")
@@ -122,20 +144,41 @@ class _Output:
     @classmethod
     def off(cls, N: int, H: int, m: int) -> _Output:
         """Return ``N`` outputs, off, with a ring of ``H`` segments."""
-        return cls(limited=np.zeros((N, m)), gain=np.zeros(N), target=np.zeros((N, m)),
-                   start=np.zeros((H, N, m)), delta=np.zeros((H, N, m)),
-                   rate=np.full((H, N), np.inf), gain0=np.zeros((H, N)),
-                   slope=np.zeros((H, N)))
+        return cls(
+            limited=np.zeros((N, m)),
+            gain=np.zeros(N),
+            target=np.zeros((N, m)),
+            start=np.zeros((H, N, m)),
+            delta=np.zeros((H, N, m)),
+            rate=np.full((H, N), np.inf),
+            gain0=np.zeros((H, N)),
+            slope=np.zeros((H, N)),
+        )
 
-    def hold(self, force_n: FloatArray, enabled: np.ndarray, slot: int, device: DeviceProfile,
-             ticks: int) -> None:
+    def hold(
+        self, force_n: FloatArray, enabled: np.ndarray, slot: int, device: DeviceProfile, ticks: int
+    ) -> None:
         """Start every loop's segment in ``slot`` and move the state to its end."""
         servo = device.servo_period
-        views = (self.start[slot], self.delta[slot], self.rate[slot], self.gain0[slot],
-                 self.slope[slot])
-        begin_segments(force_n, enabled, enabled, device.peak_force_n, self.limited,
-                       self.gain, self.target, device.force_rate_n_per_s * servo,
-                       servo / device.force_ramp_s, *views)
+        views = (
+            self.start[slot],
+            self.delta[slot],
+            self.rate[slot],
+            self.gain0[slot],
+            self.slope[slot],
+        )
+        begin_segments(
+            force_n,
+            enabled,
+            enabled,
+            device.peak_force_n,
+            self.limited,
+            self.gain,
+            self.target,
+            device.force_rate_n_per_s * servo,
+            servo / device.force_ramp_s,
+            *views,
+        )
         end_segments(*views, ticks, self.limited, self.gain)
 
 
@@ -214,22 +257,32 @@ class BatchResult:
     def select(self, index: np.ndarray) -> BatchResult:
         """Return the result of loops ``index`` (the recorded trajectories as they are)."""
         N = self.force_energy.shape[0]
-        picked = {spec.name: value[index] if isinstance(value, np.ndarray)
-                  and value.shape[:1] == (N,) else value
-                  for spec in fields(self) for value in (getattr(self, spec.name),)}
+        picked = {
+            spec.name: value[index]
+            if isinstance(value, np.ndarray) and value.shape[:1] == (N,)
+            else value
+            for spec in fields(self)
+            for value in (getattr(self, spec.name),)
+        }
         return BatchResult(**picked)
 
 
 class _Hands:
     """Every operator's hand at the servo rate: state, discretisation, reaction, plan."""
 
-    def __init__(self, population: OperatorPopulation, device: DeviceProfile,
-                 nudge: Nudge | None, pushed: np.ndarray) -> None:
+    def __init__(
+        self,
+        population: OperatorPopulation,
+        device: DeviceProfile,
+        nudge: Nudge | None,
+        pushed: np.ndarray,
+    ) -> None:
         servo = device.servo_period
         self.population = population
         self.servo = servo
-        self.phi, self.gamma = hand_transitions(population.mass_kg, population.damping_ns_per_m,
-                                                population.stiffness_n_per_m, servo)
+        self.phi, self.gamma = hand_transitions(
+            population.mass_kg, population.damping_ns_per_m, population.stiffness_n_per_m, servo
+        )
         self.delay = np.rint(population.reaction_delay_s / servo).astype(np.int64)
         self.plan = np.ascontiguousarray(population.plan_displacement_m)
         self.D = self.plan[:, 0, :].copy()
@@ -239,15 +292,45 @@ class _Hands:
         self.nudge = nudge.ticks(servo) if nudge is not None else None
         self.pushed = pushed if nudge is not None else None
 
-    def advance(self, tick0: int, ticks: int, P: FloatArray, V: FloatArray, u_ref: FloatArray,
-                output: _Output) -> None:
+    def advance(
+        self,
+        tick0: int,
+        ticks: int,
+        P: FloatArray,
+        V: FloatArray,
+        u_ref: FloatArray,
+        output: _Output,
+    ) -> None:
         """Move every hand and plant ``ticks`` servo ticks from tick ``tick0``."""
-        segment, easing = smoothstep_weights(self.population.plan_times,
-                                             (tick0 + np.arange(ticks)) * self.servo)
-        advance(tick0, self.servo, P, V, u_ref, self.D, self.Ddot, output.start, output.delta,
-                output.rate, output.gain0, output.slope, ticks, self.phi, self.gamma,
-                self.population.stiffness_n_per_m, self.population.reaction_gain_m_per_n,
-                self.delay, self.plan, self.limit, segment, easing, self.nudge, self.pushed)
+        segment, easing = smoothstep_weights(
+            self.population.plan_times, (tick0 + np.arange(ticks)) * self.servo
+        )
+        advance(
+            tick0,
+            self.servo,
+            P,
+            V,
+            u_ref,
+            self.D,
+            self.Ddot,
+            output.start,
+            output.delta,
+            output.rate,
+            output.gain0,
+            output.slope,
+            ticks,
+            self.phi,
+            self.gamma,
+            self.population.stiffness_n_per_m,
+            self.population.reaction_gain_m_per_n,
+            self.delay,
+            self.plan,
+            self.limit,
+            segment,
+            easing,
+            self.nudge,
+            self.pushed,
+        )
 
 
 class _Tally:
@@ -264,13 +347,16 @@ class _Tally:
         self.min_h = np.full(N, np.inf)
         self.unbounded = np.zeros(N, dtype=bool)
         self.paused_steps = np.zeros(N, dtype=np.int64)
-        self.onsets = {"stale_state": np.zeros(N, dtype=np.int64),
-                       "stale_command": np.zeros(N, dtype=np.int64)}
+        self.onsets = {
+            "stale_state": np.zeros(N, dtype=np.int64),
+            "stale_command": np.zeros(N, dtype=np.int64),
+        }
         self._was = {name: np.zeros(N, dtype=bool) for name in self.onsets}
         self.v_sum = np.zeros((N, m))
         self.v_sq = np.zeros(N)
         self.traces: dict[str, list[FloatArray]] = {
-            name: [] for name in ("p", "v", "x2d", "F", "F_ref", "command")}
+            name: [] for name in ("p", "v", "x2d", "F", "F_ref", "command")
+        }
         self.override_energy = np.zeros(N)
         self.max_debt = np.zeros(N)
         self.time_to_goal = np.full(N, np.nan)
@@ -280,11 +366,26 @@ class _Tally:
         self.onsets[name] += active & ~self._was[name]
         self._was[name] = active
 
-    def control(self, i: int, dt: float, h: FloatArray, enabled: np.ndarray,
-                signals: dict[str, FloatArray], tank: FloatArray | None) -> None:
+    def control(
+        self,
+        i: int,
+        dt: float,
+        h: FloatArray,
+        enabled: np.ndarray,
+        signals: dict[str, FloatArray],
+        tank: FloatArray | None,
+    ) -> None:
         """Add control step ``i``: its energies, distances, pauses and recorded signals."""
-        energies(signals["F"], signals["F_ref"], signals["x2d"], dt, self.force_energy,
-                 self.input_energy, self.error_energy, self.max_force)
+        energies(
+            signals["F"],
+            signals["F_ref"],
+            signals["x2d"],
+            dt,
+            self.force_energy,
+            self.input_energy,
+            self.error_energy,
+            self.max_force,
+        )
         if tank is not None:  # shared autonomy: the override and the tank's debt
             override = signals["command"] - signals["x2d"]  # dt·(u_uav − u_ref)
             self.override_energy += np.einsum("ij,ij->i", override, override) / dt
@@ -312,16 +413,28 @@ class _Tally:
         return np.sqrt(np.maximum(self.v_sq / self.window - np.sum(mean * mean, axis=1), 0.0))
 
 
-def simulate_batch(law: Law, barriers: Sequence[Barrier], population: OperatorPopulation,
-                   device: DeviceProfile, duration: float, *, dt: float,
-                   K: Sequence[float] = DEFAULT_K, start_position: ArrayLike,
-                   start_velocity: ArrayLike | None = None, channel: ChannelModel | None = None,
-                   faults: FaultPolicy | None = None, loops: ArrayLike | None = None,
-                   window_s: float = 2.0, oscillation_tol: float = 0.1,
-                   record: Sequence[int] = (), gains: bool = True, nudge: Nudge | None = None,
-                   pushed: ArrayLike | None = None,
-                   observe: Callable[[int, dict[str, FloatArray]], None] | None = None,
-                   ) -> BatchResult:
+def simulate_batch(
+    law: Law,
+    barriers: Sequence[Barrier],
+    population: OperatorPopulation,
+    device: DeviceProfile,
+    duration: float,
+    *,
+    dt: float,
+    K: Sequence[float] = DEFAULT_K,
+    start_position: ArrayLike,
+    start_velocity: ArrayLike | None = None,
+    channel: ChannelModel | None = None,
+    faults: FaultPolicy | None = None,
+    loops: ArrayLike | None = None,
+    window_s: float = 2.0,
+    oscillation_tol: float = 0.1,
+    record: Sequence[int] = (),
+    gains: bool = True,
+    nudge: Nudge | None = None,
+    pushed: ArrayLike | None = None,
+    observe: Callable[[int, dict[str, FloatArray]], None] | None = None,
+) -> BatchResult:
     """Fly ``N`` closed loops of one force law, one per operator of ``population``.
 
     The same arguments, in the same order, as :func:`~safeteleop.loop.simulation.simulate`,
@@ -382,8 +495,11 @@ def simulate_batch(law: Law, barriers: Sequence[Barrier], population: OperatorPo
     steps = round(duration / dt)
     generator = law.create(barriers, dt, K)
     P = np.tile(np.asarray(start_position, dtype=float), (N, 1))
-    V = np.zeros((N, m)) if start_velocity is None else np.tile(start_velocity, (N, 1)).astype(
-        float)
+    V = (
+        np.zeros((N, m))
+        if start_velocity is None
+        else np.tile(start_velocity, (N, 1)).astype(float)
+    )
     V0 = V.copy()
     if nudge is not None and len(nudge.force_n) != m:
         raise ValueError(f"nudge.force_n must have {m} entries, got {len(nudge.force_n)}")
@@ -393,8 +509,11 @@ def simulate_batch(law: Law, barriers: Sequence[Barrier], population: OperatorPo
     hands = _Hands(population, device, nudge, felt if nudge is not None else np.zeros(N))
     output = _Output.off(N, int(hands.delay.max()) // period_ticks + 2, m)
     policy = faults or FaultPolicy()
-    network = _Network(channel, steps, dt, N, m, loops) if channel is not None and \
-        not channel.ideal else None
+    network = (
+        _Network(channel, steps, dt, N, m, loops)
+        if channel is not None and not channel.ideal
+        else None
+    )
     tally = _Tally(N, m, steps, max(1, round(window_s / dt)), record)
     shared = law.authority is Authority.SHARED
     speed_limit = 3.0 * float(np.max(device.max_speed(m)))
@@ -402,16 +521,14 @@ def simulate_batch(law: Law, barriers: Sequence[Barrier], population: OperatorPo
     held = np.empty((N, m))
     for i in range(steps):
         t = i * dt
-        commanded_velocities(hands.D, device.velocity_gain, device.dead_zone_m, hands.limit,
-                             x2d)
+        commanded_velocities(hands.D, device.velocity_gain, device.dead_zone_m, hands.limit, x2d)
         # The station (station.Station, for every loop): the newest state received and
         # the watchdogs' verdict on it (the operator's input is always fresh here).
         if network is None:
             Pr, Vr, arrived, age = P, V, np.ones(N, dtype=bool), np.zeros(N)
         else:
             Pr, Vr, arrived, age = network.state(i, t, P, V)
-        stale, nonfinite = signal_faults(arrived, age, finite_rows(Pr, Vr),
-                                         policy.stale_state_s)
+        stale, nonfinite = signal_faults(arrived, age, finite_rows(Pr, Vr), policy.stale_state_s)
         enabled = arrived & ~stale & ~nonfinite
         tally.fault("stale_state", stale)
         F, F_ref, x2d_law, sent = law_or_safe_state(generator, enabled, Pr, Vr, x2d)
@@ -424,8 +541,14 @@ def simulate_batch(law: Law, barriers: Sequence[Barrier], population: OperatorPo
         output.hold(held, enabled, i % output.rate.shape[0], device, period_ticks)
         signals = {"p": P, "v": V, "x2d": x2d_law, "F": F, "F_ref": F_ref, "command": sent}
         # With the person in authority the UAV flies x2d: no override, no debt to follow.
-        tally.control(i, dt, barrier_values(barriers, P), enabled, signals,
-                      generator.energy if shared else None)
+        tally.control(
+            i,
+            dt,
+            barrier_values(barriers, P),
+            enabled,
+            signals,
+            generator.energy if shared else None,
+        )
         if observe is not None:
             observe(i, signals)
         hands.advance(i * period_ticks, period_ticks, P, V, u_ref, output)
@@ -434,20 +557,34 @@ def simulate_batch(law: Law, barriers: Sequence[Barrier], population: OperatorPo
     oscillation = tally.oscillation()
     gamma_h = population.l2_gain(device) if gains else np.full(N, np.nan)
     return BatchResult(
-        force_energy=tally.force_energy, input_energy=tally.input_energy, bound=bound,
-        margin=bound - tally.force_energy, max_force=tally.max_force,
-        min_distance_m=tally.min_h, collided=tally.min_h < 0.0,
-        rms_force_error=np.sqrt(tally.error_energy / (steps * dt)), oscillation=oscillation,
-        unbounded=tally.unbounded, oscillating=oscillation > oscillation_tol, gamma_h=gamma_h,
-        small_gain=(small_gain_number(population.force_scale, gamma_h, law.k)
-                    if law.guaranteed else np.full(N, np.inf)),
-        steps=steps, paused_fraction=tally.paused_steps / steps, **tally.onsets,
-        lost=(np.asarray(network.lost) if network is not None
-              else np.zeros(N, dtype=np.int64)),
-        override_energy=tally.override_energy, max_debt=tally.max_debt,
+        force_energy=tally.force_energy,
+        input_energy=tally.input_energy,
+        bound=bound,
+        margin=bound - tally.force_energy,
+        max_force=tally.max_force,
+        min_distance_m=tally.min_h,
+        collided=tally.min_h < 0.0,
+        rms_force_error=np.sqrt(tally.error_energy / (steps * dt)),
+        oscillation=oscillation,
+        unbounded=tally.unbounded,
+        oscillating=oscillation > oscillation_tol,
+        gamma_h=gamma_h,
+        small_gain=(
+            small_gain_number(population.force_scale, gamma_h, law.k)
+            if law.guaranteed
+            else np.full(N, np.inf)
+        ),
+        steps=steps,
+        paused_fraction=tally.paused_steps / steps,
+        **tally.onsets,
+        lost=(np.asarray(network.lost) if network is not None else np.zeros(N, dtype=np.int64)),
+        override_energy=tally.override_energy,
+        max_debt=tally.max_debt,
         time_to_goal_s=tally.time_to_goal,
         trajectories={name: np.array(values) for name, values in tally.traces.items()}
-        if tally.record else {})
+        if tally.record
+        else {},
+    )
 
 
 @dataclass
@@ -515,18 +652,27 @@ def decay_factor(swing: FloatArray, total: FloatArray) -> FloatArray:
     """
     half = swing.shape[1] // 2
     early = swing[:, :half].mean(axis=1)
-    late = swing[:, swing.shape[1] - half:].mean(axis=1)
+    late = swing[:, swing.shape[1] - half :].mean(axis=1)
     distance = swing.shape[1] - half
     with np.errstate(divide="ignore", invalid="ignore"):
         factor = (late / early) ** (1.0 / distance)
     return np.where(late <= 1e-9 * total, 0.0, factor)
 
 
-def stability_probe(law: Law, barriers: Sequence[Barrier], population: OperatorPopulation,
-                    device: DeviceProfile, duration: float, *, nudge: Nudge, dt: float,
-                    window_s: float = 1.0, decay_tol: float = 0.9,
-                    observe: Callable[[int, dict[str, FloatArray]], None] | None = None,
-                    **options: object) -> ProbeResult:
+def stability_probe(
+    law: Law,
+    barriers: Sequence[Barrier],
+    population: OperatorPopulation,
+    device: DeviceProfile,
+    duration: float,
+    *,
+    nudge: Nudge,
+    dt: float,
+    window_s: float = 1.0,
+    decay_tol: float = 0.9,
+    observe: Callable[[int, dict[str, FloatArray]], None] | None = None,
+    **options: object,
+) -> ProbeResult:
     """Measure the closed loop's response to a finite-energy push on the stylus.
 
     Every operator flies twice, the same in all but the push (paired: the same hand,
@@ -568,8 +714,10 @@ def stability_probe(law: Law, barriers: Sequence[Barrier], population: OperatorP
     end = nudge.start_s + nudge.duration_s
     windows = int(np.floor((duration - end) / window_s + 1e-9))
     if windows < 2:
-        raise ValueError(f"the flight ({duration:g} s) must last at least two windows of "
-                         f"{window_s:g} s after the nudge ends ({end:g} s)")
+        raise ValueError(
+            f"the flight ({duration:g} s) must last at least two windows of "
+            f"{window_s:g} s after the nudge ends ({end:g} s)"
+        )
     both = population.select(np.concatenate([np.arange(N), np.arange(N)]))
     streams = np.asarray(options.pop("loops", np.arange(N)), dtype=np.int64)
     # Per slot (during the push, then each window): the response's energy, its sum and
@@ -589,10 +737,19 @@ def stability_probe(law: Law, barriers: Sequence[Barrier], population: OperatorP
             total[:, slot] += difference
             count[slot] += 1
 
-    runs = simulate_batch(law, barriers, both, device, duration, dt=dt, nudge=nudge,
-                          pushed=np.arange(2 * N) >= N, observe=respond,
-                          loops=np.concatenate([streams, streams]),
-                          **options)  # type: ignore[arg-type]
+    runs = simulate_batch(
+        law,
+        barriers,
+        both,
+        device,
+        duration,
+        dt=dt,
+        nudge=nudge,
+        pushed=np.arange(2 * N) >= N,
+        observe=respond,
+        loops=np.concatenate([streams, streams]),
+        **options,  # type: ignore[arg-type]
+    )
     cumulative = np.cumsum(energy, axis=1)
     # The energy about each window's mean: a lasting offset (the UAV displaced for good,
     # so the obstacle's force differs for good) is not an instability, an oscillation or
@@ -602,10 +759,13 @@ def stability_probe(law: Law, barriers: Sequence[Barrier], population: OperatorP
     decay = decay_factor(swing[:, 1:], cumulative[:, -1])
     last = swing[:, -1]
     return ProbeResult(
-        runs=runs, nudge_energy=nudge.energy,
+        runs=runs,
+        nudge_energy=nudge.energy,
         horizons_s=np.asarray(end + np.arange(windows + 1) * window_s, dtype=np.float64),
         response_energy=cumulative,
-        empirical_gain=np.sqrt(cumulative[:, -1] / nudge.energy), decay=decay,
+        empirical_gain=np.sqrt(cumulative[:, -1] / nudge.energy),
+        decay=decay,
         diverging=(decay >= decay_tol) | ~np.isfinite(last),
-        collided=runs.collided[:N] | runs.collided[N:], small_gain=runs.small_gain[:N])
-
+        collided=runs.collided[:N] | runs.collided[N:],
+        small_gain=runs.small_gain[:N],
+    )

@@ -36,8 +36,9 @@ def _constant(rate, gain, slope):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def _hands(index, tick0, period_ticks, delay, stiffness, reaction, phi,
-           gamma):  # pragma: no cover - compiled
+def _hands(
+    index, tick0, period_ticks, delay, stiffness, reaction, phi, gamma
+):  # pragma: no cover - compiled
     """Per-loop constants of loops ``index``: the delayed tick, its period switch, the hand."""
     size = index.shape[0]
     first = np.empty(size, dtype=np.int64)
@@ -107,9 +108,32 @@ def _plan_segment(index, k, a, plan, low, rise):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
-def advance(tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_rate, seg_gain, seg_slope,
-            period_ticks, phi, gamma, stiffness, reaction, delay, plan, limit, segment,
-            easing, nudge, pushed):  # pragma: no cover - compiled
+def advance(
+    tick0,
+    h,
+    P,
+    V,
+    U,
+    D,
+    Ddot,
+    seg_start,
+    seg_delta,
+    seg_rate,
+    seg_gain,
+    seg_slope,
+    period_ticks,
+    phi,
+    gamma,
+    stiffness,
+    reaction,
+    delay,
+    plan,
+    limit,
+    segment,
+    easing,
+    nudge,
+    pushed,
+):  # pragma: no cover - compiled
     """Advance every loop ``segment.size`` servo ticks from tick ``tick0`` (see the module).
 
     ``segment``/``easing`` are the plan segment and its smoothstep easing at each tick
@@ -145,21 +169,94 @@ def advance(tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_rate, seg_gain
                 shaped[n_shaped] = n
                 n_shaped += 1
         if n_held:
-            _loops_held(held[:n_held], tick0, h, P, V, U, D, Ddot, seg_start, seg_delta,
-                        seg_rate, seg_gain, seg_slope, period_ticks, phi, gamma, stiffness,
-                        reaction, delay, plan, limit, segment, easing, felt_slot, nudge,
-                        pushed)
+            _loops_held(
+                held[:n_held],
+                tick0,
+                h,
+                P,
+                V,
+                U,
+                D,
+                Ddot,
+                seg_start,
+                seg_delta,
+                seg_rate,
+                seg_gain,
+                seg_slope,
+                period_ticks,
+                phi,
+                gamma,
+                stiffness,
+                reaction,
+                delay,
+                plan,
+                limit,
+                segment,
+                easing,
+                felt_slot,
+                nudge,
+                pushed,
+            )
         if n_shaped:
-            _loops_shaped(shaped[:n_shaped], tick0, h, P, V, U, D, Ddot, seg_start,
-                          seg_delta, seg_rate, seg_gain, seg_slope, period_ticks, phi, gamma,
-                          stiffness, reaction, delay, plan, limit, segment, easing, felt_slot,
-                          nudge, pushed)
+            _loops_shaped(
+                shaped[:n_shaped],
+                tick0,
+                h,
+                P,
+                V,
+                U,
+                D,
+                Ddot,
+                seg_start,
+                seg_delta,
+                seg_rate,
+                seg_gain,
+                seg_slope,
+                period_ticks,
+                phi,
+                gamma,
+                stiffness,
+                reaction,
+                delay,
+                plan,
+                limit,
+                segment,
+                easing,
+                felt_slot,
+                nudge,
+                pushed,
+            )
 
 
 @njit(cache=True, error_model="numpy")
-def _loops_held(index, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_rate, seg_gain,
-                seg_slope, period_ticks, phi, gamma, stiffness, reaction, delay, plan, limit,
-                segment, easing, felt_slot, nudge, pushed):  # pragma: no cover - compiled
+def _loops_held(
+    index,
+    tick0,
+    h,
+    P,
+    V,
+    U,
+    D,
+    Ddot,
+    seg_start,
+    seg_delta,
+    seg_rate,
+    seg_gain,
+    seg_slope,
+    period_ticks,
+    phi,
+    gamma,
+    stiffness,
+    reaction,
+    delay,
+    plan,
+    limit,
+    segment,
+    easing,
+    felt_slot,
+    nudge,
+    pushed,
+):  # pragma: no cover - compiled
     """Loops ``index`` whose device forces are constant over their segments."""
     m = P.shape[1]
     H = seg_start.shape[0]
@@ -175,7 +272,8 @@ def _loops_held(index, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_rat
     low = np.empty(size)
     rise = np.empty(size)
     first, switch, stiff, react, f00, f01, f10, f11, g0, g1 = _hands(
-        index, tick0, period_ticks, delay, stiffness, reaction, phi, gamma)
+        index, tick0, period_ticks, delay, stiffness, reaction, phi, gamma
+    )
     push, last = _pushes(index, nudge, pushed)
     for a in range(m):
         for i in range(size):
@@ -183,14 +281,34 @@ def _loops_held(index, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_rat
             period = first[i] // period_ticks
             b, s_ = period % H, (period + 1) % H
             # A constant segment's value at any tick (its first, say).
-            before[i] = segment_value(seg_start[b, n, a], seg_delta[b, n, a], 1.0,
-                                      seg_rate[b, n], seg_gain[b, n],
-                                      seg_slope[b, n]) if first[i] >= 0 else 0.0
-            after[i] = segment_value(seg_start[s_, n, a], seg_delta[s_, n, a], 1.0,
-                                     seg_rate[s_, n], seg_gain[s_, n], seg_slope[s_, n])
-            felt[i] = segment_value(seg_start[felt_slot, n, a], seg_delta[felt_slot, n, a],
-                                    1.0, seg_rate[felt_slot, n], seg_gain[felt_slot, n],
-                                    seg_slope[felt_slot, n])
+            before[i] = (
+                segment_value(
+                    seg_start[b, n, a],
+                    seg_delta[b, n, a],
+                    1.0,
+                    seg_rate[b, n],
+                    seg_gain[b, n],
+                    seg_slope[b, n],
+                )
+                if first[i] >= 0
+                else 0.0
+            )
+            after[i] = segment_value(
+                seg_start[s_, n, a],
+                seg_delta[s_, n, a],
+                1.0,
+                seg_rate[s_, n],
+                seg_gain[s_, n],
+                seg_slope[s_, n],
+            )
+            felt[i] = segment_value(
+                seg_start[felt_slot, n, a],
+                seg_delta[felt_slot, n, a],
+                1.0,
+                seg_rate[felt_slot, n],
+                seg_gain[felt_slot, n],
+                seg_slope[felt_slot, n],
+            )
         _load(index, a, P, V, U, D, Ddot, p, v, u, d, d_dot)
         lim = limit[a]
         current = -1
@@ -206,9 +324,22 @@ def _loops_held(index, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_rat
                     # Values loaded first: the choice is a select and the loop vectorises.
                     early, late = before[i], after[i]
                     delayed = early if j < switch[i] else (late if first[i] + j >= 0 else 0.0)
-                    d[i], d_dot[i] = hand_step(d[i], d_dot[i], low[i] + rise[i] * ease,
-                                               delayed, felt[i], stiff[i], react[i], f00[i],
-                                               f01[i], f10[i], f11[i], g0[i], g1[i], lim)
+                    d[i], d_dot[i] = hand_step(
+                        d[i],
+                        d_dot[i],
+                        low[i] + rise[i] * ease,
+                        delayed,
+                        felt[i],
+                        stiff[i],
+                        react[i],
+                        f00[i],
+                        f01[i],
+                        f10[i],
+                        f11[i],
+                        g0[i],
+                        g1[i],
+                        lim,
+                    )
                 continue
             now = nudge[min(tick0 + j, last), a]
             for i in range(size):  # pushed: the push felt now and in the delayed reaction
@@ -218,41 +349,100 @@ def _loops_held(index, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_rat
                 pushed_then = nudge[min(max(then, 0), last), a]
                 delayed = early if j < switch[i] else (late if then >= 0 else 0.0)
                 delayed = delayed + push[i] * (pushed_then if then >= 0 else 0.0)
-                d[i], d_dot[i] = hand_step(d[i], d_dot[i], low[i] + rise[i] * ease, delayed,
-                                           felt[i] + push[i] * now, stiff[i], react[i], f00[i],
-                                           f01[i], f10[i], f11[i], g0[i], g1[i], lim)
+                d[i], d_dot[i] = hand_step(
+                    d[i],
+                    d_dot[i],
+                    low[i] + rise[i] * ease,
+                    delayed,
+                    felt[i] + push[i] * now,
+                    stiff[i],
+                    react[i],
+                    f00[i],
+                    f01[i],
+                    f10[i],
+                    f11[i],
+                    g0[i],
+                    g1[i],
+                    lim,
+                )
         _store(index, a, P, V, D, Ddot, p, v, d, d_dot)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _shaped_forces(i, j, clock, offset, switch, first, b_valid, f_start, f_delta, f_rate,
-                   f_gain, f_slope, b_start, b_delta, b_rate, b_gain, b_slope, a_start,
-                   a_delta, a_rate, a_gain, a_slope):  # pragma: no cover - compiled
+def _shaped_forces(
+    i,
+    j,
+    clock,
+    offset,
+    switch,
+    first,
+    b_valid,
+    f_start,
+    f_delta,
+    f_rate,
+    f_gain,
+    f_slope,
+    b_start,
+    b_delta,
+    b_rate,
+    b_gain,
+    b_slope,
+    a_start,
+    a_delta,
+    a_rate,
+    a_gain,
+    a_slope,
+):  # pragma: no cover - compiled
     """Loop ``i``'s felt and delayed device force at tick ``j`` of a shaped period, N."""
     felt = segment_value(f_start[i], f_delta[i], clock, f_rate[i], f_gain[i], f_slope[i])
     # Both reaction spans' values, then a select: the loop vectorises.
     early = j < switch[i]
     past = offset[i] + clock if early else clock - switch[i]
-    span_before = segment_value(b_start[i], b_delta[i], past, b_rate[i], b_gain[i],
-                                b_slope[i])
-    span_after = segment_value(a_start[i], a_delta[i], past, a_rate[i], a_gain[i],
-                               a_slope[i])
+    span_before = segment_value(b_start[i], b_delta[i], past, b_rate[i], b_gain[i], b_slope[i])
+    span_after = segment_value(a_start[i], a_delta[i], past, a_rate[i], a_gain[i], a_slope[i])
     valid = b_valid[i]
-    delayed = (span_before if valid else 0.0) if early else (
-        span_after if first[i] + j >= 0 else 0.0)
+    delayed = (
+        (span_before if valid else 0.0) if early else (span_after if first[i] + j >= 0 else 0.0)
+    )
     return felt, delayed
 
 
 @njit(cache=True, error_model="numpy")
-def _loops_shaped(index, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_rate, seg_gain,
-                  seg_slope, period_ticks, phi, gamma, stiffness, reaction, delay, plan, limit,
-                  segment, easing, felt_slot, nudge, pushed):  # pragma: no cover - compiled
+def _loops_shaped(
+    index,
+    tick0,
+    h,
+    P,
+    V,
+    U,
+    D,
+    Ddot,
+    seg_start,
+    seg_delta,
+    seg_rate,
+    seg_gain,
+    seg_slope,
+    period_ticks,
+    phi,
+    gamma,
+    stiffness,
+    reaction,
+    delay,
+    plan,
+    limit,
+    segment,
+    easing,
+    felt_slot,
+    nudge,
+    pushed,
+):  # pragma: no cover - compiled
     """Loops ``index`` with a force still moving (rate limit or ramp at work)."""
     m = P.shape[1]
     H = seg_start.shape[0]
     size = index.shape[0]
     first, switch, stiff, react, f00, f01, f10, f11, g0, g1 = _hands(
-        index, tick0, period_ticks, delay, stiffness, reaction, phi, gamma)
+        index, tick0, period_ticks, delay, stiffness, reaction, phi, gamma
+    )
     push, last = _pushes(index, nudge, pushed)
     offset = np.empty(size)
     b_valid = np.empty(size, dtype=np.bool_)
@@ -321,32 +511,99 @@ def _loops_shaped(index, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_r
                 for i in range(size):
                     p[i], v[i] = integrate(p[i], v[i], u[i], h)  # the plant under held u_ref
                     felt, delayed = _shaped_forces(
-                        i, j, clock, offset, switch, first, b_valid, f_start, f_delta, f_rate,
-                        f_gain, f_slope, b_start, b_delta, b_rate, b_gain, b_slope, a_start,
-                        a_delta, a_rate, a_gain, a_slope)
-                    d[i], d_dot[i] = hand_step(d[i], d_dot[i], low[i] + rise[i] * ease,
-                                               delayed, felt, stiff[i], react[i], f00[i],
-                                               f01[i], f10[i], f11[i], g0[i], g1[i], lim)
+                        i,
+                        j,
+                        clock,
+                        offset,
+                        switch,
+                        first,
+                        b_valid,
+                        f_start,
+                        f_delta,
+                        f_rate,
+                        f_gain,
+                        f_slope,
+                        b_start,
+                        b_delta,
+                        b_rate,
+                        b_gain,
+                        b_slope,
+                        a_start,
+                        a_delta,
+                        a_rate,
+                        a_gain,
+                        a_slope,
+                    )
+                    d[i], d_dot[i] = hand_step(
+                        d[i],
+                        d_dot[i],
+                        low[i] + rise[i] * ease,
+                        delayed,
+                        felt,
+                        stiff[i],
+                        react[i],
+                        f00[i],
+                        f01[i],
+                        f10[i],
+                        f11[i],
+                        g0[i],
+                        g1[i],
+                        lim,
+                    )
                 continue
             now = nudge[min(tick0 + j, last), a]
             for i in range(size):  # pushed: the push felt now and in the delayed reaction
                 p[i], v[i] = integrate(p[i], v[i], u[i], h)
-                felt, delayed = _shaped_forces(i, j, clock, offset, switch, first, b_valid,
-                                               f_start, f_delta, f_rate, f_gain, f_slope,
-                                               b_start, b_delta, b_rate, b_gain, b_slope,
-                                               a_start, a_delta, a_rate, a_gain, a_slope)
+                felt, delayed = _shaped_forces(
+                    i,
+                    j,
+                    clock,
+                    offset,
+                    switch,
+                    first,
+                    b_valid,
+                    f_start,
+                    f_delta,
+                    f_rate,
+                    f_gain,
+                    f_slope,
+                    b_start,
+                    b_delta,
+                    b_rate,
+                    b_gain,
+                    b_slope,
+                    a_start,
+                    a_delta,
+                    a_rate,
+                    a_gain,
+                    a_slope,
+                )
                 then = first[i] + j
                 pushed_then = nudge[min(max(then, 0), last), a]
                 delayed = delayed + push[i] * (pushed_then if then >= 0 else 0.0)
-                d[i], d_dot[i] = hand_step(d[i], d_dot[i], low[i] + rise[i] * ease, delayed,
-                                           felt + push[i] * now, stiff[i], react[i], f00[i],
-                                           f01[i], f10[i], f11[i], g0[i], g1[i], lim)
+                d[i], d_dot[i] = hand_step(
+                    d[i],
+                    d_dot[i],
+                    low[i] + rise[i] * ease,
+                    delayed,
+                    felt + push[i] * now,
+                    stiff[i],
+                    react[i],
+                    f00[i],
+                    f01[i],
+                    f10[i],
+                    f11[i],
+                    g0[i],
+                    g1[i],
+                    lim,
+                )
         _store(index, a, P, V, D, Ddot, p, v, d, d_dot)
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
-def energies(F, F_ref, X2D, dt, force_energy, input_energy, error_energy,
-             max_force):  # pragma: no cover - compiled
+def energies(
+    F, F_ref, X2D, dt, force_energy, input_energy, error_energy, max_force
+):  # pragma: no cover - compiled
     """Add each loop's ``‖F‖²dt``, ``‖x2d‖²dt`` and ``‖F − F_ref‖²dt``; keep the largest ``‖F‖``."""
     N, m = F.shape
     for n in prange(N):

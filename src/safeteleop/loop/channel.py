@@ -50,6 +50,7 @@ _DRAWS = 6  # uniforms per packet: loss, duplicate, reorder, jitter, copy's reor
 #: a send time plus a delay. One rule for the real-time channel and the batch schedule.
 ARRIVAL_SLACK_S = 1e-12
 
+
 @dataclass(frozen=True)
 class ChannelModel:
     """One network link (see the module docstring); the default is the ideal link.
@@ -88,8 +89,9 @@ class ChannelModel:
         validation.nonnegative("delay_s", self.delay_s)
         validation.nonnegative("jitter_s", self.jitter_s)
         if self.distribution not in DISTRIBUTIONS:
-            raise ValueError(f"distribution must be one of {list(DISTRIBUTIONS)}, "
-                             f"got {self.distribution!r}")
+            raise ValueError(
+                f"distribution must be one of {list(DISTRIBUTIONS)}, got {self.distribution!r}"
+            )
         if not 0.0 <= validation.real("loss", self.loss) < 1.0:
             raise ValueError(f"loss must be in [0, 1), got {self.loss!r}")
         if validation.nonnegative("burst", self.burst) and self.burst < 1.0:
@@ -103,8 +105,13 @@ class ChannelModel:
     @property
     def ideal(self) -> bool:
         """No delay, loss, duplication or reordering."""
-        return (self.delay_s == 0.0 and self.jitter_s == 0.0 and self.loss == 0.0
-                and self.duplicate == 0.0 and self.reorder == 0.0)
+        return (
+            self.delay_s == 0.0
+            and self.jitter_s == 0.0
+            and self.loss == 0.0
+            and self.duplicate == 0.0
+            and self.reorder == 0.0
+        )
 
     @classmethod
     def parse(cls, text: str) -> ChannelModel:
@@ -130,8 +137,10 @@ class ChannelModel:
             key, sep, raw = item.partition("=")
             key = key.strip()
             if not sep or key not in names:
-                raise ValueError(f"channel: expected key=value with a key of "
-                                 f"{sorted(set(names) - {'delay_s', 'jitter_s'})}, got {item!r}")
+                raise ValueError(
+                    f"channel: expected key=value with a key of "
+                    f"{sorted(set(names) - {'delay_s', 'jitter_s'})}, got {item!r}"
+                )
             name = names[key]
             if name in values:
                 raise ValueError(f"channel: {key} given twice")
@@ -142,8 +151,7 @@ class ChannelModel:
                 try:
                     values[name] = int(raw)
                 except ValueError:
-                    raise ValueError(f"channel: seed must be a whole number, got {raw!r}"
-                                     ) from None
+                    raise ValueError(f"channel: seed must be a whole number, got {raw!r}") from None
             else:
                 try:
                     number = float(raw)
@@ -160,8 +168,11 @@ class ChannelModel:
     def describe(self) -> str:
         """Return the model as the text :meth:`parse` reads (``ideal`` for the ideal link)."""
         default = ChannelModel()
-        parts = [f"{f.name.removesuffix('_s')}={getattr(self, f.name)}" for f in fields(self)
-                 if getattr(self, f.name) != getattr(default, f.name)]
+        parts = [
+            f"{f.name.removesuffix('_s')}={getattr(self, f.name)}"
+            for f in fields(self)
+            if getattr(self, f.name) != getattr(default, f.name)
+        ]
         return ",".join(parts) or "ideal"
 
     def mean_delay_s(self) -> float:
@@ -231,13 +242,13 @@ class _LossState:
         return self.bad.copy()
 
 
-def _fates(model: ChannelModel, u: FloatArray, losses: _LossState) -> tuple[FloatArray,
-                                                                           FloatArray]:
+def _fates(model: ChannelModel, u: FloatArray, losses: _LossState) -> tuple[FloatArray, FloatArray]:
     """Delays of the original and of the copy (inf where absent) from ``u (..., 6)``."""
     lost = losses.lost(u[..., 0])
     first = np.where(lost, math.inf, model.delays(u[..., 2], u[..., 3]))
-    copy = np.where(lost | (u[..., 1] >= model.duplicate), math.inf,
-                    model.delays(u[..., 4], u[..., 5]))
+    copy = np.where(
+        lost | (u[..., 1] >= model.duplicate), math.inf, model.delays(u[..., 4], u[..., 5])
+    )
     return first, copy
 
 
@@ -257,8 +268,13 @@ class ChannelStats:
 
     def as_dict(self) -> dict[str, int]:
         """Return the counts as plain data."""
-        return {"sent": self.sent, "lost": self.lost, "duplicated": self.duplicated,
-                "delivered": self.delivered, "out_of_date": self.out_of_date}
+        return {
+            "sent": self.sent,
+            "lost": self.lost,
+            "duplicated": self.duplicated,
+            "delivered": self.delivered,
+            "out_of_date": self.out_of_date,
+        }
 
 
 @dataclass(frozen=True)
@@ -292,8 +308,9 @@ class Schedule:
         return int((steps - self.held)[valid].max()) if valid.any() else 0
 
 
-def schedule(model: ChannelModel, link: str, steps: int, dt: float,
-             loops: int | ArrayLike = 1) -> Schedule:
+def schedule(
+    model: ChannelModel, link: str, steps: int, dt: float, loops: int | ArrayLike = 1
+) -> Schedule:
     """Draw the fates of ``steps`` packets per loop, one sent every ``dt``, and who holds what.
 
     Parameters
@@ -339,11 +356,15 @@ def schedule(model: ChannelModel, link: str, steps: int, dt: float,
     inside = seen < steps
     np.maximum.at(newest, (seen[inside].astype(np.int64), column[inside]), packet[inside])
     held = np.maximum.accumulate(newest, axis=0)
-    arrival_s = np.where(held >= 0, np.take_along_axis(arrival, np.maximum(held, 0), axis=0),
-                         -math.inf)
-    return Schedule(held=held, arrival_s=arrival_s,
-                    lost=np.isinf(first).sum(axis=0),
-                    duplicated=np.isfinite(copy).sum(axis=0))
+    arrival_s = np.where(
+        held >= 0, np.take_along_axis(arrival, np.maximum(held, 0), axis=0), -math.inf
+    )
+    return Schedule(
+        held=held,
+        arrival_s=arrival_s,
+        lost=np.isinf(first).sum(axis=0),
+        duplicated=np.isfinite(copy).sum(axis=0),
+    )
 
 
 @dataclass(frozen=True)

@@ -140,8 +140,22 @@ def device_forces(F, scale, peak, out):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def begin_segments(candidate, update, enabled, peak, limited, gain, target, step, ramp, start,
-                   delta, rate, gain0, slope):  # pragma: no cover - compiled
+def begin_segments(
+    candidate,
+    update,
+    enabled,
+    peak,
+    limited,
+    gain,
+    target,
+    step,
+    ramp,
+    start,
+    delta,
+    rate,
+    gain0,
+    slope,
+):  # pragma: no cover - compiled
     """Start every row's segment of the next control period (in place).
 
     Where ``update``, the held ``target`` becomes ``candidate`` clamped by norm to
@@ -168,8 +182,9 @@ def begin_segments(candidate, update, enabled, peak, limited, gain, target, step
 
 
 @njit(cache=True, error_model="numpy")
-def end_segments(start, delta, rate, gain0, slope, ticks, limited,
-                 gain):  # pragma: no cover - compiled
+def end_segments(
+    start, delta, rate, gain0, slope, ticks, limited, gain
+):  # pragma: no cover - compiled
     """Move every row's rate-limited force and output gain to tick ``ticks`` of its segment."""
     N, m = start.shape
     for n in range(N):
@@ -185,8 +200,9 @@ def segment_forces(start, delta, rate, gain0, slope, clock, out):  # pragma: no 
     N, m = start.shape
     for n in range(N):
         for a in range(m):
-            out[n, a] = segment_value(start[n, a], delta[n, a], float(clock), rate[n],
-                                      gain0[n], slope[n])
+            out[n, a] = segment_value(
+                start[n, a], delta[n, a], float(clock), rate[n], gain0[n], slope[n]
+            )
 
 
 @dataclass(frozen=True)
@@ -241,11 +257,13 @@ class DeviceProfile:
     def __post_init__(self) -> None:
         validation.check_fields(self)
         if not self.force_rate_n_per_s > 0.0:
-            raise ValueError(f"force_rate_n_per_s must be > 0 (inf: no limit), "
-                             f"got {self.force_rate_n_per_s!r}")
+            raise ValueError(
+                f"force_rate_n_per_s must be > 0 (inf: no limit), got {self.force_rate_n_per_s!r}"
+            )
         extents = tuple(float(x) for x in self.workspace_half_m)
-        if not extents or any(not np.isfinite(x) or x <= self.dead_zone_m or x > 10.0
-                              for x in extents):
+        if not extents or any(
+            not np.isfinite(x) or x <= self.dead_zone_m or x > 10.0 for x in extents
+        ):
             raise ValueError(
                 "workspace_half_m must be half-extents larger than dead_zone_m and <= 10 m, "
                 f"got {self.workspace_half_m!r}"
@@ -273,8 +291,7 @@ class DeviceProfile:
         servo = self.servo_period
         ticks = round(validation.positive("dt", dt) / servo)
         if ticks < 1 or abs(ticks * servo - dt) > 1e-9 * dt:
-            raise ValueError(f"dt ({dt:g} s) must be a whole number of servo periods "
-                             f"({servo:g} s)")
+            raise ValueError(f"dt ({dt:g} s) must be a whole number of servo periods ({servo:g} s)")
         return ticks
 
     def workspace(self, m: int) -> FloatArray:
@@ -303,8 +320,9 @@ class DeviceProfile:
         d = np.asarray(d_m, dtype=np.float64)
         rows = np.ascontiguousarray(d.reshape(-1, d.shape[-1]))
         out = np.empty_like(rows)
-        commanded_velocities(rows, self.velocity_gain, self.dead_zone_m,
-                             self.workspace(rows.shape[1]), out)
+        commanded_velocities(
+            rows, self.velocity_gain, self.dead_zone_m, self.workspace(rows.shape[1]), out
+        )
         return out.reshape(d.shape)
 
     def max_command_speed(self, m: int) -> float:
@@ -313,8 +331,9 @@ class DeviceProfile:
         The stylus is clipped to the workspace box of half-extents ``w`` before the map,
         so this bound holds for any displacement (:meth:`commanded_velocity`).
         """
-        return self.velocity_gain * max(float(np.linalg.norm(self.workspace(m))) -
-                                        self.dead_zone_m, 0.0)
+        return self.velocity_gain * max(
+            float(np.linalg.norm(self.workspace(m))) - self.dead_zone_m, 0.0
+        )
 
     def displacement_for(self, x2d: ArrayLike) -> FloatArray:
         """Return the stylus displacement (m) that commands ``x2d`` (inverse map).
@@ -456,8 +475,9 @@ class ForceOutput:
     def __init__(self, device: DeviceProfile, dim: int, period: float | None = None) -> None:
         self.device = device
         self.dim = dim
-        self.period = device.servo_period if period is None else validation.positive(
-            "period", period)
+        self.period = (
+            device.servo_period if period is None else validation.positive("period", period)
+        )
         self._decay = self.period / device.thermal_time_constant_s
         self.reset()
 
@@ -497,36 +517,57 @@ class ForceOutput:
             Whether the output is on.
         """
         if self._tick:
-            end_segments(self._start, self._delta, self._rate, self._gain0, self._slope,
-                         self._tick, self._limited, self._gain)
+            end_segments(
+                self._start,
+                self._delta,
+                self._rate,
+                self._gain0,
+                self._slope,
+                self._tick,
+                self._limited,
+                self._gain,
+            )
         candidate = np.asarray(np.nan if target_n is None else target_n, dtype=float)
         update = candidate.shape == (self.dim,) and bool(np.all(np.isfinite(candidate)))
         device = self.device
-        begin_segments(candidate.reshape(1, self.dim) if update else self._target,
-                       np.array([update]), np.array([enabled]), device.peak_force_n,
-                       self._limited, self._gain, self._target,
-                       device.force_rate_n_per_s * self.period,
-                       self.period / device.force_ramp_s, self._start, self._delta,
-                       self._rate, self._gain0, self._slope)
+        begin_segments(
+            candidate.reshape(1, self.dim) if update else self._target,
+            np.array([update]),
+            np.array([enabled]),
+            device.peak_force_n,
+            self._limited,
+            self._gain,
+            self._target,
+            device.force_rate_n_per_s * self.period,
+            self.period / device.force_ramp_s,
+            self._start,
+            self._delta,
+            self._rate,
+            self._gain0,
+            self._slope,
+        )
         self._tick = 0
 
     def tick(self) -> FloatArray:
         """Return the force for the next servo tick, N; update the continuous budget."""
         self._tick += 1
-        segment_forces(self._start, self._delta, self._rate, self._gain0, self._slope,
-                       self._tick, self._force)
+        segment_forces(
+            self._start, self._delta, self._rate, self._gain0, self._slope, self._tick, self._force
+        )
         self.force_n = self._force[0].copy()
         square = float(self.force_n @ self.force_n)
         self.mean_square_n2 += (square - self.mean_square_n2) * self._decay
-        limit = self.device.continuous_force_n ** 2
+        limit = self.device.continuous_force_n**2
         # 10 % hysteresis so the warning does not chatter at the rating.
-        self.over_budget = (self.mean_square_n2 > limit if not self.over_budget
-                            else self.mean_square_n2 > 0.81 * limit)
+        self.over_budget = (
+            self.mean_square_n2 > limit
+            if not self.over_budget
+            else self.mean_square_n2 > 0.81 * limit
+        )
         return self.force_n
 
     @property
     def gain(self) -> float:
         """Output gain now, in [0, 1]."""
-        _, gain = limit_and_ramp(float(self._tick), self._rate[0], self._gain0[0],
-                                 self._slope[0])
+        _, gain = limit_and_ramp(float(self._tick), self._rate[0], self._gain0[0], self._slope[0])
         return float(gain)

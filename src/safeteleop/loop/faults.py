@@ -119,8 +119,9 @@ def is_stale(age: ArrayLike, timeout: float) -> np.ndarray:
     return ~(np.asarray(age, dtype=float) <= timeout)
 
 
-def signal_faults(arrived: ArrayLike, age: ArrayLike, finite_now: ArrayLike,
-                  timeout: float) -> tuple[np.ndarray, np.ndarray]:
+def signal_faults(
+    arrived: ArrayLike, age: ArrayLike, finite_now: ArrayLike, timeout: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Return where a signal is stale and where it is fresh but not finite (batch-first).
 
     A signal that never arrived is neither: the loop waits for it.
@@ -179,8 +180,11 @@ class Verdict:
         if self.enabled:
             return ""
         if not self.active:
-            return ("waiting for operator input and UAV state" if self.waiting
-                    else "not armed: re-arm with the stylus at rest")
+            return (
+                "waiting for operator input and UAV state"
+                if self.waiting
+                else "not armed: re-arm with the stylus at rest"
+            )
         kinds = "; ".join(sorted(fault.value for fault in self.active))
         return f"{kinds}: {SAFE_STATE}"
 
@@ -259,8 +263,7 @@ class FaultHandler:
 
     def arm(self, now: float) -> str | None:
         """Re-arm the operator input at ``now`` (s); return why it was refused (None: armed)."""
-        if not self._had_input or is_stale(now - self._input_arrival,
-                                           self.policy.stale_input_s):
+        if not self._had_input or is_stale(now - self._input_arrival, self.policy.stale_input_s):
             return "no fresh operator input"
         if not self._input_finite:
             return "operator input not finite"
@@ -281,10 +284,21 @@ class FaultHandler:
         """
         active: set[Fault] = set()
         for arrived, arrival, finite_now, timeout, (stale, nonfinite) in (
-                (self._had_input, self._input_arrival, self._input_finite,
-                 self.policy.stale_input_s, (Fault.STALE_INPUT, Fault.NONFINITE_INPUT)),
-                (self._state_arrival > -math.inf, self._state_arrival, self._state_finite,
-                 self.policy.stale_state_s, (Fault.STALE_STATE, Fault.NONFINITE_STATE))):
+            (
+                self._had_input,
+                self._input_arrival,
+                self._input_finite,
+                self.policy.stale_input_s,
+                (Fault.STALE_INPUT, Fault.NONFINITE_INPUT),
+            ),
+            (
+                self._state_arrival > -math.inf,
+                self._state_arrival,
+                self._state_finite,
+                self.policy.stale_state_s,
+                (Fault.STALE_STATE, Fault.NONFINITE_STATE),
+            ),
+        ):
             is_old, is_bad = signal_faults(arrived, now - arrival, finite_now, timeout)
             if is_old:
                 active.add(stale)
@@ -294,8 +308,11 @@ class FaultHandler:
             self._armed = False
         self._transitions(now, active)
         waiting = not self._had_input or self._state_arrival == -math.inf
-        return Verdict(enabled=not active and not waiting and self._armed,
-                       active=frozenset(active), waiting=waiting)
+        return Verdict(
+            enabled=not active and not waiting and self._armed,
+            active=frozenset(active),
+            waiting=waiting,
+        )
 
     def note(self, now: float, fault: Fault, active: bool) -> None:
         """Record a fault decided elsewhere (the UAV's stale command, the force budget).
@@ -316,10 +333,13 @@ class FaultHandler:
             current.discard(fault)
         self._transitions(now, current, only={fault})
 
-    def _transitions(self, now: float, active: set[Fault], only: set[Fault] | None = None,
-                     ) -> None:
-        scope = set(Fault) - NOTED if only is None \
-            else only
+    def _transitions(
+        self,
+        now: float,
+        active: set[Fault],
+        only: set[Fault] | None = None,
+    ) -> None:
+        scope = set(Fault) - NOTED if only is None else only
         for fault in [f for f in Fault if f in scope]:  # a fixed order for the events
             before, after = fault in self._active, fault in active
             if before == after:
@@ -327,12 +347,21 @@ class FaultHandler:
             if after:
                 self.counts[fault] += 1
                 self._active.add(fault)
-                logger.log(self.log_level, "t=%.3f s: %s: %s", now, fault.value,
-                               SAFE_STATE if fault in SAFE_STATE_FAULTS else "warning only")
+                logger.log(
+                    self.log_level,
+                    "t=%.3f s: %s: %s",
+                    now,
+                    fault.value,
+                    SAFE_STATE if fault in SAFE_STATE_FAULTS else "warning only",
+                )
             else:
                 self._active.discard(fault)
-                logger.log(max(self.log_level - 10, logging.DEBUG), "t=%.3f s: cleared: %s",
-                           now, fault.value)
+                logger.log(
+                    max(self.log_level - 10, logging.DEBUG),
+                    "t=%.3f s: cleared: %s",
+                    now,
+                    fault.value,
+                )
             self.events.append((now, fault, after))
             if self.on_event is not None:
                 self.on_event(now, fault, after)

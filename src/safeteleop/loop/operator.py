@@ -121,8 +121,9 @@ def small_gain_number(force_scale: ArrayLike, gamma_h: ArrayLike, k: ArrayLike) 
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def hand_step(d, d_dot, plan, delayed, felt, stiffness, reaction, f00, f01, f10, f11, g0, g1,
-              limit):  # pragma: no cover - compiled
+def hand_step(
+    d, d_dot, plan, delayed, felt, stiffness, reaction, f00, f01, f10, f11, g0, g1, limit
+):  # pragma: no cover - compiled
     """One servo tick of one axis of the hand (exact ZOH), stopped at ``±limit``.
 
     The drive ``K_h (d_plan + G_v f(t − τ)) + f`` is held over the tick; ``[[f00, f01],
@@ -138,14 +139,27 @@ def hand_step(d, d_dot, plan, delayed, felt, stiffness, reaction, f00, f01, f10,
 
 
 @njit(cache=True, error_model="numpy")
-def hand_steps(d, d_dot, plan, delayed, felt, stiffness, reaction, phi, gamma, limit, d_out,
-               d_dot_out):  # pragma: no cover - compiled
+def hand_steps(
+    d, d_dot, plan, delayed, felt, stiffness, reaction, phi, gamma, limit, d_out, d_dot_out
+):  # pragma: no cover - compiled
     """:func:`hand_step` for every axis of one hand, into ``d_out`` and ``d_dot_out``."""
     for a in range(d.shape[0]):
-        d_out[a], d_dot_out[a] = hand_step(d[a], d_dot[a], plan[a], delayed[a], felt[a],
-                                           stiffness, reaction, phi[0, 0], phi[0, 1],
-                                           phi[1, 0], phi[1, 1], gamma[0], gamma[1],
-                                           limit[a])
+        d_out[a], d_dot_out[a] = hand_step(
+            d[a],
+            d_dot[a],
+            plan[a],
+            delayed[a],
+            felt[a],
+            stiffness,
+            reaction,
+            phi[0, 0],
+            phi[0, 1],
+            phi[1, 0],
+            phi[1, 1],
+            gamma[0],
+            gamma[1],
+            limit[a],
+        )
 
 
 def expm_batch(A: FloatArray) -> FloatArray:
@@ -178,8 +192,9 @@ def expm_batch(A: FloatArray) -> FloatArray:
     return result
 
 
-def hand_transitions(mass_kg: ArrayLike, damping_ns_per_m: ArrayLike,
-                     stiffness_n_per_m: ArrayLike, period: float) -> tuple[FloatArray, FloatArray]:
+def hand_transitions(
+    mass_kg: ArrayLike, damping_ns_per_m: ArrayLike, stiffness_n_per_m: ArrayLike, period: float
+) -> tuple[FloatArray, FloatArray]:
     """Return the exact zero-order-hold discretisation of hands over one tick.
 
     The state ``z = (d, ḋ)`` moves as ``z⁺ = Φ z + Γ u`` under the held input
@@ -204,8 +219,7 @@ def hand_transitions(mass_kg: ArrayLike, damping_ns_per_m: ArrayLike,
     augmented[:, 1, 1] = -np.asarray(damping_ns_per_m) / mass
     augmented[:, 1, 2] = 1.0 / mass
     transition = expm_batch(augmented * period)
-    return (np.ascontiguousarray(transition[:, :2, :2]),
-            np.ascontiguousarray(transition[:, :2, 2]))
+    return (np.ascontiguousarray(transition[:, :2, :2]), np.ascontiguousarray(transition[:, :2, 2]))
 
 
 def smoothstep_weights(times: FloatArray, t: ArrayLike) -> tuple[np.ndarray, FloatArray]:
@@ -291,8 +305,13 @@ class OperatorModel:
             ``γ_h`` in (m/s)/N.
         """
         return device.velocity_gain * peak_gain(
-            self.mass_kg, self.damping_ns_per_m, self.stiffness_n_per_m,
-            self.reaction_gain_m_per_n, self.reaction_delay_s, GAIN_GRID)
+            self.mass_kg,
+            self.damping_ns_per_m,
+            self.stiffness_n_per_m,
+            self.reaction_gain_m_per_n,
+            self.reaction_delay_s,
+            GAIN_GRID,
+        )
 
 
 @dataclass(frozen=True)
@@ -315,8 +334,9 @@ class IntentionPlan:
     displacement_m: FloatArray
     interpolation: str
 
-    def __init__(self, times: ArrayLike, displacement_m: ArrayLike,
-                 interpolation: str = "pchip") -> None:
+    def __init__(
+        self, times: ArrayLike, displacement_m: ArrayLike, interpolation: str = "pchip"
+    ) -> None:
         t = validation.vectors("times", times)
         d = validation.vectors("displacement_m", displacement_m)
         if t.ndim != 1 or t.size < 2:
@@ -329,7 +349,8 @@ class IntentionPlan:
             )
         if interpolation not in ("pchip", "smoothstep"):
             raise ValueError(
-                f"interpolation must be 'pchip' or 'smoothstep', got {interpolation!r}")
+                f"interpolation must be 'pchip' or 'smoothstep', got {interpolation!r}"
+            )
         object.__setattr__(self, "times", t)
         object.__setattr__(self, "displacement_m", d)
         object.__setattr__(self, "interpolation", interpolation)
@@ -337,8 +358,9 @@ class IntentionPlan:
         object.__setattr__(self, "_curve", interpolate.PchipInterpolator(t, d, axis=0))
 
     @classmethod
-    def from_velocity(cls, times: ArrayLike, velocity: ArrayLike,
-                      device: DeviceProfile) -> IntentionPlan:
+    def from_velocity(
+        cls, times: ArrayLike, velocity: ArrayLike, device: DeviceProfile
+    ) -> IntentionPlan:
         """Build the plan from intended commanded velocities (m/s), via the device map.
 
         Parameters
@@ -464,8 +486,13 @@ class SimulatedOperator:
         A push on the stylus, felt with the device's force.
     """
 
-    def __init__(self, model: OperatorModel, plan: IntentionPlan,
-                 device: DeviceProfile, nudge: Nudge | None = None) -> None:
+    def __init__(
+        self,
+        model: OperatorModel,
+        plan: IntentionPlan,
+        device: DeviceProfile,
+        nudge: Nudge | None = None,
+    ) -> None:
         self.model = model
         self.plan = plan
         self.device = device
@@ -473,16 +500,18 @@ class SimulatedOperator:
         self.dim = plan.dim
         self.period = device.servo_period
         self._limit = device.workspace(self.dim)
-        phi, gamma = hand_transitions(model.mass_kg, model.damping_ns_per_m,
-                                      model.stiffness_n_per_m, self.period)
+        phi, gamma = hand_transitions(
+            model.mass_kg, model.damping_ns_per_m, model.stiffness_n_per_m, self.period
+        )
         self._phi, self._gamma = phi[0], gamma[0]
         self._delay_ticks = round(model.reaction_delay_s / self.period)
         # The plan sampled once at the device rate (held after its last keyframe).
         ticks = np.arange(int(np.ceil(plan.times[-1] / self.period)) + 2) * self.period
         self._plan_ticks = plan(ticks)
         if nudge is not None and len(nudge.force_n) != self.dim:
-            raise ValueError(f"nudge.force_n must have {self.dim} entries, got "
-                             f"{len(nudge.force_n)}")
+            raise ValueError(
+                f"nudge.force_n must have {self.dim} entries, got {len(nudge.force_n)}"
+            )
         self._nudge_ticks = nudge.ticks(self.period) if nudge is not None else None
         self.reset()
 
@@ -509,16 +538,26 @@ class SimulatedOperator:
             Stylus displacement after the period, m.
         """
         if self._nudge_ticks is not None:  # pushed: felt with the device's force
-            force_n = force_n + self._nudge_ticks[min(self._tick,
-                                                      self._nudge_ticks.shape[0] - 1)]
+            force_n = force_n + self._nudge_ticks[min(self._tick, self._nudge_ticks.shape[0] - 1)]
         self._felt[self._head] = force_n
         delayed = self._felt[(self._head + 1) % self._felt.shape[0]]
         self._head = (self._head + 1) % self._felt.shape[0]
         plan = self._plan_ticks[min(self._tick, self._plan_ticks.shape[0] - 1)]
         d, d_dot = np.empty(self.dim), np.empty(self.dim)
-        hand_steps(self.d, self.d_dot, plan, delayed, np.asarray(force_n, dtype=float),
-                   self.model.stiffness_n_per_m, self.model.reaction_gain_m_per_n, self._phi,
-                   self._gamma, self._limit, d, d_dot)
+        hand_steps(
+            self.d,
+            self.d_dot,
+            plan,
+            delayed,
+            np.asarray(force_n, dtype=float),
+            self.model.stiffness_n_per_m,
+            self.model.reaction_gain_m_per_n,
+            self._phi,
+            self._gamma,
+            self._limit,
+            d,
+            d_dot,
+        )
         self.d, self.d_dot = d, d_dot
         self._tick += 1
         self.t = self._tick * self.period

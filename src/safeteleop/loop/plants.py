@@ -210,6 +210,4 @@ class Gust:
         return np.asarray(self.acceleration) * np.sin(np.pi * phase)
 
 
-
-
 Disturbance = Callable[[float], FloatArray | None]

@@ -58,8 +58,14 @@ class OperatorPopulation:
 
     def __post_init__(self) -> None:
         n = self.mass_kg.shape[0]
-        for name in ("mass_kg", "damping_ns_per_m", "stiffness_n_per_m",
-                     "reaction_gain_m_per_n", "reaction_delay_s", "force_scale"):
+        for name in (
+            "mass_kg",
+            "damping_ns_per_m",
+            "stiffness_n_per_m",
+            "reaction_gain_m_per_n",
+            "reaction_delay_s",
+            "force_scale",
+        ):
             values = getattr(self, name)
             if values.shape != (n,) or not np.all(np.isfinite(values)):
                 raise ValueError(f"{name} must be {n} finite values, got shape {values.shape}")
@@ -71,7 +77,8 @@ class OperatorPopulation:
         if self.plan_displacement_m.shape[:2] != (n, self.plan_times.shape[0]):
             raise ValueError(
                 f"plan_displacement_m must be (N, K, m) = ({n}, {self.plan_times.shape[0]}, m),"
-                f" got {self.plan_displacement_m.shape}")
+                f" got {self.plan_displacement_m.shape}"
+            )
         if self.plan_times.size < 2 or np.any(np.diff(self.plan_times) <= 0):
             raise ValueError("plan_times must be at least 2 increasing times")
 
@@ -87,10 +94,13 @@ class OperatorPopulation:
 
     def model(self, i: int) -> OperatorModel:
         """Return operator ``i`` as a single :class:`OperatorModel`."""
-        return OperatorModel(float(self.mass_kg[i]), float(self.damping_ns_per_m[i]),
-                             float(self.stiffness_n_per_m[i]),
-                             float(self.reaction_gain_m_per_n[i]),
-                             float(self.reaction_delay_s[i]))
+        return OperatorModel(
+            float(self.mass_kg[i]),
+            float(self.damping_ns_per_m[i]),
+            float(self.stiffness_n_per_m[i]),
+            float(self.reaction_gain_m_per_n[i]),
+            float(self.reaction_delay_s[i]),
+        )
 
     def plan(self, i: int) -> IntentionPlan:
         """Return operator ``i``'s intention as a smoothstep :class:`IntentionPlan`."""
@@ -110,10 +120,16 @@ class OperatorPopulation:
             The subset.
         """
         return OperatorPopulation(
-            self.mass_kg[index], self.damping_ns_per_m[index], self.stiffness_n_per_m[index],
-            self.reaction_gain_m_per_n[index], self.reaction_delay_s[index],
-            self.force_scale[index], self.plan_times, self.plan_displacement_m[index],
-            self.profile)
+            self.mass_kg[index],
+            self.damping_ns_per_m[index],
+            self.stiffness_n_per_m[index],
+            self.reaction_gain_m_per_n[index],
+            self.reaction_delay_s[index],
+            self.force_scale[index],
+            self.plan_times,
+            self.plan_displacement_m[index],
+            self.profile,
+        )
 
     def l2_gain(self, device: DeviceProfile) -> FloatArray:
         """Return each operator's ``γ_h`` ((m/s)/N), as :meth:`OperatorModel.l2_gain`.
@@ -129,13 +145,21 @@ class OperatorPopulation:
             ``(N,)`` gains.
         """
         peaks = np.empty(self.size)
-        peak_gains(self.mass_kg, self.damping_ns_per_m, self.stiffness_n_per_m,
-                   self.reaction_gain_m_per_n, self.reaction_delay_s, GAIN_GRID, peaks)
+        peak_gains(
+            self.mass_kg,
+            self.damping_ns_per_m,
+            self.stiffness_n_per_m,
+            self.reaction_gain_m_per_n,
+            self.reaction_delay_s,
+            GAIN_GRID,
+            peaks,
+        )
         return device.velocity_gain * peaks
 
 
-def _segments(rng: np.random.Generator, duration: float, grid: float, profile: str,
-              max_speed: float) -> np.ndarray:
+def _segments(
+    rng: np.random.Generator, duration: float, grid: float, profile: str, max_speed: float
+) -> np.ndarray:
     """Intended commanded speed towards the obstacle at each keyframe (m/s)."""
     count = round(duration / grid) + 1
     speeds = np.zeros(count)
@@ -170,15 +194,22 @@ def _segments(rng: np.random.Generator, duration: float, grid: float, profile: s
     return speeds
 
 
-def sample_population(n: int, seed: int, *, device: DeviceProfile, duration: float,
-                      direction: ArrayLike = (0.0, 1.0), profile: str = "approach_retreat",
-                      mass_kg: tuple[float, float] = (0.3, 1.0),
-                      damping_ns_per_m: tuple[float, float] = (3.0, 12.0),
-                      stiffness_n_per_m: tuple[float, float] = (50.0, 400.0),
-                      reaction_gain_m_per_n: tuple[float, float] = (0.0, 0.15),
-                      reaction_delay_s: tuple[float, float] = (0.1, 0.3),
-                      force_scale: tuple[float, float] = (0.1, 0.6),
-                      plan_step_s: float = 0.5) -> OperatorPopulation:
+def sample_population(
+    n: int,
+    seed: int,
+    *,
+    device: DeviceProfile,
+    duration: float,
+    direction: ArrayLike = (0.0, 1.0),
+    profile: str = "approach_retreat",
+    mass_kg: tuple[float, float] = (0.3, 1.0),
+    damping_ns_per_m: tuple[float, float] = (3.0, 12.0),
+    stiffness_n_per_m: tuple[float, float] = (50.0, 400.0),
+    reaction_gain_m_per_n: tuple[float, float] = (0.0, 0.15),
+    reaction_delay_s: tuple[float, float] = (0.1, 0.3),
+    force_scale: tuple[float, float] = (0.1, 0.6),
+    plan_step_s: float = 0.5,
+) -> OperatorPopulation:
     """Draw ``n`` random operators (uniform in each range) and their intentions.
 
     Parameters
@@ -217,15 +248,21 @@ def sample_population(n: int, seed: int, *, device: DeviceProfile, duration: flo
     m = unit.shape[0]
     times = np.arange(round(duration / plan_step_s) + 1) * plan_step_s
     max_speed = float(np.min(device.max_speed(m)[np.abs(unit) > 0]))
-    speeds = np.stack([_segments(rng, duration, plan_step_s, profile, max_speed)
-                       for _ in range(n)])
+    speeds = np.stack([_segments(rng, duration, plan_step_s, profile, max_speed) for _ in range(n)])
     velocity = speeds[..., None] * unit
     displacement = device.displacement_for(velocity)
 
     def draw(bounds: tuple[float, float]) -> FloatArray:
         return rng.uniform(bounds[0], bounds[1], n)
 
-    return OperatorPopulation(draw(mass_kg), draw(damping_ns_per_m), draw(stiffness_n_per_m),
-                              draw(reaction_gain_m_per_n), draw(reaction_delay_s),
-                              draw(force_scale), times.astype(np.float64),
-                              np.asarray(displacement, dtype=np.float64), profile)
+    return OperatorPopulation(
+        draw(mass_kg),
+        draw(damping_ns_per_m),
+        draw(stiffness_n_per_m),
+        draw(reaction_gain_m_per_n),
+        draw(reaction_delay_s),
+        draw(force_scale),
+        times.astype(np.float64),
+        np.asarray(displacement, dtype=np.float64),
+        profile,
+    )

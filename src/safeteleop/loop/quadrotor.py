@@ -84,8 +84,15 @@ class QuadrotorParams:
         return self.arm_m + ROTOR_RADIUS_M
 
     def __post_init__(self) -> None:
-        for name in ("arm_m", "max_thrust_n", "drag_torque_m", "attitude_bandwidth",
-                     "attitude_damping", "altitude_gain", "timestep_s"):
+        for name in (
+            "arm_m",
+            "max_thrust_n",
+            "drag_torque_m",
+            "attitude_bandwidth",
+            "attitude_damping",
+            "altitude_gain",
+            "timestep_s",
+        ):
             validation.positive(name, getattr(self, name))
         if not 0.0 < self.max_tilt_deg < 90.0:
             raise ValueError(f"max_tilt_deg must be in (0, 90), got {self.max_tilt_deg!r}")
@@ -119,25 +126,36 @@ def _obstacle_xml(barrier: Barrier, index: int, anchor: np.ndarray) -> str:
             size = "20 0.1 20"
         centre = foot - 0.1 * n_hat
         axes = " ".join(f"{c:.6f}" for c in (*along, *(-n_hat)))
-        return (f'<geom name="obstacle{index}" type="box" size="{size}" '
-                f'pos="{centre[0]:.6f} {centre[1]:.6f} {centre[2]:.6f}" xyaxes="{axes}" '
-                f'{material}/>')
+        return (
+            f'<geom name="obstacle{index}" type="box" size="{size}" '
+            f'pos="{centre[0]:.6f} {centre[1]:.6f} {centre[2]:.6f}" xyaxes="{axes}" '
+            f"{material}/>"
+        )
     if isinstance(barrier, Sphere):
         c = np.zeros(3)
         c[: barrier.dim] = barrier.center
         if barrier.dim == 2:
             c[2] = anchor[2]
-        return (f'<geom name="obstacle{index}" type="sphere" size="{barrier.radius}" '
-                f'pos="{c[0]} {c[1]} {c[2]}" {material}/>')
+        return (
+            f'<geom name="obstacle{index}" type="sphere" size="{barrier.radius}" '
+            f'pos="{c[0]} {c[1]} {c[2]}" {material}/>'
+        )
     if isinstance(barrier, VerticalCylinder):
         x, y = barrier.center_xy
-        return (f'<geom name="obstacle{index}" type="cylinder" size="{barrier.radius} 5" '
-                f'pos="{x} {y} 5" {material}/>')
+        return (
+            f'<geom name="obstacle{index}" type="cylinder" size="{barrier.radius} 5" '
+            f'pos="{x} {y} 5" {material}/>'
+        )
     raise ValueError(f"barriers[{index}] has no MuJoCo shape: {barrier!r}")
 
 
-def model_xml(barriers: Sequence[Barrier], start: np.ndarray, forward: np.ndarray,
-              params: QuadrotorParams, camera_size: tuple[int, int]) -> str:
+def model_xml(
+    barriers: Sequence[Barrier],
+    start: np.ndarray,
+    forward: np.ndarray,
+    params: QuadrotorParams,
+    camera_size: tuple[int, int],
+) -> str:
     """Return the MJCF of the quadrotor among the scenario's obstacles.
 
     Parameters
@@ -166,11 +184,13 @@ def model_xml(barriers: Sequence[Barrier], start: np.ndarray, forward: np.ndarra
       <geom type="cylinder" pos="{x:.4f} {y:.4f} 0.02" size="{ROTOR_RADIUS_M} 0.005" mass="0.05"
             material="rotor"/>
       <site name="rotor{i}" pos="{x:.4f} {y:.4f} 0.02"/>'''
-        for i, (x, y, _) in enumerate(rotors))
+        for i, (x, y, _) in enumerate(rotors)
+    )
     motors = "\n".join(
         f'    <motor site="rotor{i}" gear="0 0 1 0 0 {d * params.drag_torque_m:.5f}" '
         f'ctrllimited="true" ctrlrange="0 {params.max_thrust_n}"/>'
-        for i, (_, _, d) in enumerate(rotors))
+        for i, (_, _, d) in enumerate(rotors)
+    )
     obstacles = "\n".join(_obstacle_xml(b, i, start) for i, b in enumerate(barriers))
     width, height = camera_size
     return f'''<mujoco model="safeteleop_quadrotor">
@@ -216,8 +236,9 @@ def model_xml(barriers: Sequence[Barrier], start: np.ndarray, forward: np.ndarra
 
 
 @njit(cache=True, error_model="numpy")
-def _rotor_thrusts(quat, omega, a_cmd, mass, inertia, mixer_inv, max_tilt, k_R, k_W,
-                   max_thrust, out):  # pragma: no cover - compiled
+def _rotor_thrusts(
+    quat, omega, a_cmd, mass, inertia, mixer_inv, max_tilt, k_R, k_W, max_thrust, out
+):  # pragma: no cover - compiled
     """Cascaded controller: acceleration → thrust vector → attitude → rotor thrusts."""
     w, x, y, z = quat[0], quat[1], quat[2], quat[3]
     R = np.empty((3, 3))
@@ -262,9 +283,13 @@ def _rotor_thrusts(quat, omega, a_cmd, mass, inertia, mixer_inv, max_tilt, k_R, 
     E = Rd.T @ R - R.T @ Rd
     e_R = 0.5 * np.array([E[2, 1], E[0, 2], E[1, 0]])
     J_omega = inertia * omega
-    gyro = np.array([omega[1] * J_omega[2] - omega[2] * J_omega[1],
-                     omega[2] * J_omega[0] - omega[0] * J_omega[2],
-                     omega[0] * J_omega[1] - omega[1] * J_omega[0]])
+    gyro = np.array(
+        [
+            omega[1] * J_omega[2] - omega[2] * J_omega[1],
+            omega[2] * J_omega[0] - omega[0] * J_omega[2],
+            omega[0] * J_omega[1] - omega[1] * J_omega[0],
+        ]
+    )
     moment = inertia * (-k_R * e_R - k_W * omega) + gyro
     thrust = f[0] * R[0, 2] + f[1] * R[1, 2] + f[2] * R[2, 2]
     wrench = np.array([thrust, moment[0], moment[1], moment[2]])
@@ -292,9 +317,15 @@ class MujocoQuadrotor:
         ``(width, height)`` of first-person frames.
     """
 
-    def __init__(self, barriers: Sequence[Barrier], dim: int, start: ArrayLike,
-                 altitude_m: float = 1.5, params: QuadrotorParams | None = None,
-                 camera_size: tuple[int, int] = (320, 240)) -> None:
+    def __init__(
+        self,
+        barriers: Sequence[Barrier],
+        dim: int,
+        start: ArrayLike,
+        altitude_m: float = 1.5,
+        params: QuadrotorParams | None = None,
+        camera_size: tuple[int, int] = (320, 240),
+    ) -> None:
         if dim not in (2, 3):
             raise ValueError(f"dim must be 2 or 3, got {dim!r}")
         self.dim = dim
@@ -322,10 +353,14 @@ class MujocoQuadrotor:
             self._is_obstacle[self.model.geom(f"obstacle{i}").id] = True
         a = self.params.arm_m / math.sqrt(2.0)
         positions = [(a, a, -1), (-a, a, 1), (-a, -a, -1), (a, -a, 1)]
-        mixer = np.array([[1.0] * 4,
-                          [y for _, y, _ in positions],
-                          [-x for x, _, _ in positions],
-                          [d * self.params.drag_torque_m for _, _, d in positions]])
+        mixer = np.array(
+            [
+                [1.0] * 4,
+                [y for _, y, _ in positions],
+                [-x for x, _, _ in positions],
+                [d * self.params.drag_torque_m for _, _, d in positions],
+            ]
+        )
         self._mixer_inv = np.linalg.inv(mixer)
         omega = self.params.attitude_bandwidth
         self._k_R = omega * omega
@@ -410,11 +445,23 @@ class MujocoQuadrotor:
         for _ in range(steps):
             if self.dim == 2:
                 gain = self.params.altitude_gain
-                a_cmd[2] = (gain * gain * (self.altitude_m - self.data.qpos[2])
-                            - 2.0 * gain * self.data.qvel[2])
-            _rotor_thrusts(self.data.qpos[3:7], self.data.qvel[3:6], a_cmd, self.mass,
-                           self._inertia, self._mixer_inv, tilt, self._k_R, self._k_W,
-                           self.params.max_thrust_n, self._thrusts)
+                a_cmd[2] = (
+                    gain * gain * (self.altitude_m - self.data.qpos[2])
+                    - 2.0 * gain * self.data.qvel[2]
+                )
+            _rotor_thrusts(
+                self.data.qpos[3:7],
+                self.data.qvel[3:6],
+                a_cmd,
+                self.mass,
+                self._inertia,
+                self._mixer_inv,
+                tilt,
+                self._k_R,
+                self._k_W,
+                self.params.max_thrust_n,
+                self._thrusts,
+            )
             self.data.ctrl[:] = self._thrusts
             mujoco.mj_step(self.model, self.data)
 

@@ -100,15 +100,26 @@ class SimulationResult:
     command: FloatArray = field(default_factory=lambda: np.zeros(0))
 
 
-def simulate(law: Law, barriers: Sequence[Barrier], plant: Plant,
-             operator: SimulatedOperator, device: DeviceProfile, duration: float, *,
-             dt: float, K: Sequence[float] = DEFAULT_K, start_position: ArrayLike,
-             start_velocity: ArrayLike | None = None, disturbance: Disturbance | None = None,
-             channel: ChannelModel | None = None, faults: FaultPolicy | None = None,
-             on_control: Callable[[ControlStep], None] | None = None,
-             on_servo: Callable[[float, FloatArray, FloatArray, bool], None] | None = None,
-             on_fault: Callable[[float, Fault, bool], None] | None = None, loop: int = 0,
-             ) -> SimulationResult:
+def simulate(
+    law: Law,
+    barriers: Sequence[Barrier],
+    plant: Plant,
+    operator: SimulatedOperator,
+    device: DeviceProfile,
+    duration: float,
+    *,
+    dt: float,
+    K: Sequence[float] = DEFAULT_K,
+    start_position: ArrayLike,
+    start_velocity: ArrayLike | None = None,
+    disturbance: Disturbance | None = None,
+    channel: ChannelModel | None = None,
+    faults: FaultPolicy | None = None,
+    on_control: Callable[[ControlStep], None] | None = None,
+    on_servo: Callable[[float, FloatArray, FloatArray, bool], None] | None = None,
+    on_fault: Callable[[float, Fault, bool], None] | None = None,
+    loop: int = 0,
+) -> SimulationResult:
     """Fly one closed loop of ``law`` and return every signal.
 
     The same arguments, in the same order, as
@@ -159,16 +170,41 @@ def simulate(law: Law, barriers: Sequence[Barrier], plant: Plant,
     ticks = device.ticks_per(dt)
     steps = round(validation.positive("duration", duration) / dt)
     generator = law.create(barriers, dt, K)
-    station = Station(generator, device, barriers, operator.dim, faults or FaultPolicy(),
-                      channel, loop, on_fault, log_level=logging.INFO)
+    station = Station(
+        generator,
+        device,
+        barriers,
+        operator.dim,
+        faults or FaultPolicy(),
+        channel,
+        loop,
+        on_fault,
+        log_level=logging.INFO,
+    )
     operator.reset()
     velocity = np.zeros(operator.dim) if start_velocity is None else start_velocity
     plant.reset(start_position, velocity)
     closed = ClosedLoop(station, plant, operator, disturbance)
     m = operator.dim
-    records: dict[str, list] = {name: [] for name in (
-        "t", "p", "v", "x2d", "u_ref", "u_cbf", "F_ref", "F", "energy", "h", "d_m", "force_n",
-        "enabled", "command")}
+    records: dict[str, list] = {
+        name: []
+        for name in (
+            "t",
+            "p",
+            "v",
+            "x2d",
+            "u_ref",
+            "u_cbf",
+            "F_ref",
+            "F",
+            "energy",
+            "h",
+            "d_m",
+            "force_n",
+            "enabled",
+            "command",
+        )
+    }
     servo = closed.period
     servo_t = np.empty(steps * ticks)
     servo_p = np.empty((steps * ticks, m))
@@ -195,17 +231,27 @@ def simulate(law: Law, barriers: Sequence[Barrier], plant: Plant,
             if on_servo is not None:
                 on_servo(tick_t + servo, operator.d, rendered, contact)
     arrays = {name: np.array(values) for name, values in records.items()}
-    return SimulationResult(dt=dt, servo_t=servo_t, servo_p=servo_p, servo_d_m=servo_d,
-                            servo_force_n=servo_f, servo_contact=servo_contact,
-                            final_p=plant.position.copy(), final_v=plant.velocity.copy(),
-                            faults=station.handler.summary(),
-                            fault_events=list(station.handler.events),
-                            channel=station.network_stats(), **arrays)
+    return SimulationResult(
+        dt=dt,
+        servo_t=servo_t,
+        servo_p=servo_p,
+        servo_d_m=servo_d,
+        servo_force_n=servo_f,
+        servo_contact=servo_contact,
+        final_p=plant.position.copy(),
+        final_v=plant.velocity.copy(),
+        faults=station.handler.summary(),
+        fault_events=list(station.handler.events),
+        channel=station.network_stats(),
+        **arrays,
+    )
 
 
-def shadow_forces(generator: HapticGenerator, flight: SimulationResult,
-                  on_control: Callable[[ControlStep], None] | None = None,
-                  ) -> SimulationResult:
+def shadow_forces(
+    generator: HapticGenerator,
+    flight: SimulationResult,
+    on_control: Callable[[ControlStep], None] | None = None,
+) -> SimulationResult:
     """Evaluate ``generator`` on a recorded flight without rendering it (paper Fig. 4b).
 
     Parameters
@@ -231,16 +277,45 @@ def shadow_forces(generator: HapticGenerator, flight: SimulationResult,
         F_ref[i] = generator.reference_force
         energy[i] = float(generator.energy)
         if on_control is not None:
-            on_control(ControlStep(
-                t=float(flight.t[i]), p=flight.p[i], v=flight.v[i], x2d=flight.x2d[i],
-                u_ref=flight.u_ref[i], u_cbf=flight.u_ref[i] + F_ref[i], F_ref=F_ref[i],
-                F=F[i], energy=float(energy[i]), h=flight.h[i], d_m=flight.d_m[i],
-                force_n=flight.force_n[i]))
+            on_control(
+                ControlStep(
+                    t=float(flight.t[i]),
+                    p=flight.p[i],
+                    v=flight.v[i],
+                    x2d=flight.x2d[i],
+                    u_ref=flight.u_ref[i],
+                    u_cbf=flight.u_ref[i] + F_ref[i],
+                    F_ref=F_ref[i],
+                    F=F[i],
+                    energy=float(energy[i]),
+                    h=flight.h[i],
+                    d_m=flight.d_m[i],
+                    force_n=flight.force_n[i],
+                )
+            )
     return SimulationResult(
-        dt=flight.dt, t=flight.t, p=flight.p, v=flight.v, x2d=flight.x2d, u_ref=flight.u_ref,
-        u_cbf=flight.u_ref + F_ref, F_ref=F_ref, F=F, energy=energy, h=flight.h,
-        d_m=flight.d_m, force_n=flight.force_n, servo_t=flight.servo_t,
-        servo_p=flight.servo_p, servo_d_m=flight.servo_d_m, servo_force_n=flight.servo_force_n,
+        dt=flight.dt,
+        t=flight.t,
+        p=flight.p,
+        v=flight.v,
+        x2d=flight.x2d,
+        u_ref=flight.u_ref,
+        u_cbf=flight.u_ref + F_ref,
+        F_ref=F_ref,
+        F=F,
+        energy=energy,
+        h=flight.h,
+        d_m=flight.d_m,
+        force_n=flight.force_n,
+        servo_t=flight.servo_t,
+        servo_p=flight.servo_p,
+        servo_d_m=flight.servo_d_m,
+        servo_force_n=flight.servo_force_n,
         servo_contact=flight.servo_contact,
-        final_p=flight.final_p, final_v=flight.final_v, enabled=flight.enabled,
-        faults=flight.faults, fault_events=flight.fault_events, channel=flight.channel)
+        final_p=flight.final_p,
+        final_v=flight.final_v,
+        enabled=flight.enabled,
+        faults=flight.faults,
+        fault_events=flight.fault_events,
+        channel=flight.channel,
+    )

@@ -36,9 +36,13 @@ from safeteleop.loop.plants import Disturbance, Plant
 from safeteleop.validation import FloatArray
 
 
-def law_or_safe_state(generator: HapticGenerator, enabled: ArrayLike, p: FloatArray,
-                      v: FloatArray, x2d: FloatArray,
-                      ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+def law_or_safe_state(
+    generator: HapticGenerator,
+    enabled: ArrayLike,
+    p: FloatArray,
+    v: FloatArray,
+    x2d: FloatArray,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     """Return ``(F, F_ref, x2d, command)``: the law where ``enabled``, the safe state elsewhere.
 
     The command sent is the generator's (:attr:`HapticGenerator.command
@@ -77,8 +81,9 @@ def law_or_safe_state(generator: HapticGenerator, enabled: ArrayLike, p: FloatAr
     return F, generator.reference_force, x2d, command
 
 
-def command_at_uav(payload: ArrayLike, arrived: ArrayLike, age: ArrayLike,
-                   policy: FaultPolicy) -> tuple[FloatArray, np.ndarray]:
+def command_at_uav(
+    payload: ArrayLike, arrived: ArrayLike, age: ArrayLike, policy: FaultPolicy
+) -> tuple[FloatArray, np.ndarray]:
     """Return the command the UAV flies and whether it is stale (batch-first).
 
     A command older than ``policy.stale_command_s`` counts as zero, as does no command.
@@ -187,11 +192,19 @@ class Station:
         Tick of the device output, s (default the servo period).
     """
 
-    def __init__(self, generator: HapticGenerator, device: DeviceProfile,
-                 barriers: Sequence[Barrier], dim: int, policy: FaultPolicy,
-                 channel: ChannelModel | None = None, loop: int = 0,
-                 on_fault: Callable[[float, Fault, bool], None] | None = None,
-                 log_level: int = logging.WARNING, period: float | None = None) -> None:
+    def __init__(
+        self,
+        generator: HapticGenerator,
+        device: DeviceProfile,
+        barriers: Sequence[Barrier],
+        dim: int,
+        policy: FaultPolicy,
+        channel: ChannelModel | None = None,
+        loop: int = 0,
+        on_fault: Callable[[float, Fault, bool], None] | None = None,
+        log_level: int = logging.WARNING,
+        period: float | None = None,
+    ) -> None:
         self.generator = generator
         self.device = device
         self.barriers = tuple(barriers)
@@ -200,14 +213,24 @@ class Station:
         self.handler = FaultHandler(policy, on_event=on_fault, log_level=log_level)
         self.output = ForceOutput(device, self.dim, period)
         self.guard = InputGuard(device, self.dim)
-        self.links = ({name: Channel(channel, name, loop) for name in LINKS}
-                      if channel is not None and not channel.ideal else None)
+        self.links = (
+            {name: Channel(channel, name, loop) for name in LINKS}
+            if channel is not None and not channel.ideal
+            else None
+        )
         self.arm_message = ""
         self.verdict = Verdict(enabled=False, active=frozenset(), waiting=True)
 
-    def control(self, t: float, p_uav: FloatArray, v_uav: FloatArray, d_m: FloatArray,
-                input_arrival: float, arm: bool = False,
-                state_arrival: float | None = None) -> ControlStep:
+    def control(
+        self,
+        t: float,
+        p_uav: FloatArray,
+        v_uav: FloatArray,
+        d_m: FloatArray,
+        input_arrival: float,
+        arm: bool = False,
+        state_arrival: float | None = None,
+    ) -> ControlStep:
         """Run one control instant; return its step (``u_ref`` is the UAV's).
 
         Parameters
@@ -255,17 +278,18 @@ class Station:
         # The budget of the period that just ended (the output's ticks ran since).
         self.handler.note(t, Fault.CONTINUOUS_FORCE, self.output.over_budget)
         verdict = self.verdict = self.handler.assess(t)
-        F, F_ref, x2d, sent = law_or_safe_state(self.generator, verdict.enabled, p, v,
-                                                x2d_operator)
+        F, F_ref, x2d, sent = law_or_safe_state(self.generator, verdict.enabled, p, v, x2d_operator)
         command = sent
         if self.links is not None:
             self.links["command"].send(t, sent)
             held_command = self.links["command"].receive(t)
             arrived = held_command is not None
             command, stale = command_at_uav(
-                held_command.payload if held_command is not None else zero, arrived,
+                held_command.payload if held_command is not None else zero,
+                arrived,
                 t - held_command.arrival_s if held_command is not None else math.inf,
-                self.policy)
+                self.policy,
+            )
             self.handler.note(t, Fault.STALE_COMMAND, bool(stale))
         u_uav = uav_acceleration(command, v_uav, dt)
         # The paper's u_ref on the person's command; what the UAV flies is u_uav (equal
@@ -273,12 +297,24 @@ class Station:
         u_ref = uav_acceleration(x2d, v_uav, dt)
         force_n = self.device.device_force(F)
         self.output.hold(force_n if verdict.enabled else None, verdict.enabled)
-        return ControlStep(t=t, p=p_uav, v=v_uav, x2d=x2d, u_ref=u_ref, u_cbf=u_ref + F_ref,
-                           F_ref=F_ref, F=F, energy=float(self.generator.energy),
-                           h=barrier_values(self.barriers, p_uav),
-                           d_m=np.array(d_m, dtype=float), force_n=force_n,
-                           enabled=verdict.enabled, fault=verdict.reason, command=command,
-                           u_uav=u_uav)
+        return ControlStep(
+            t=t,
+            p=p_uav,
+            v=v_uav,
+            x2d=x2d,
+            u_ref=u_ref,
+            u_cbf=u_ref + F_ref,
+            F_ref=F_ref,
+            F=F,
+            energy=float(self.generator.energy),
+            h=barrier_values(self.barriers, p_uav),
+            d_m=np.array(d_m, dtype=float),
+            force_n=force_n,
+            enabled=verdict.enabled,
+            fault=verdict.reason,
+            command=command,
+            u_uav=u_uav,
+        )
 
     def network_stats(self) -> dict[str, dict[str, int]]:
         """Return each link's packet counts (empty without a network)."""
@@ -304,9 +340,13 @@ class ClosedLoop:
         ``w(t)``, disturbance acceleration (m/s²) or None.
     """
 
-    def __init__(self, station: Station, plant: Plant,
-                 operator: SimulatedOperator | None = None,
-                 disturbance: Disturbance | None = None) -> None:
+    def __init__(
+        self,
+        station: Station,
+        plant: Plant,
+        operator: SimulatedOperator | None = None,
+        disturbance: Disturbance | None = None,
+    ) -> None:
         self.station = station
         self.plant = plant
         self.operator = operator
@@ -314,8 +354,9 @@ class ClosedLoop:
         self.period = station.output.period
         self.u_ref = np.zeros(station.dim)
 
-    def control(self, t: float, d_m: FloatArray, input_arrival: float,
-                arm: bool = False) -> ControlStep:
+    def control(
+        self, t: float, d_m: FloatArray, input_arrival: float, arm: bool = False
+    ) -> ControlStep:
         """Run the station on the plant's state now; hold its ``u_ref``.
 
         Parameters
@@ -334,8 +375,9 @@ class ClosedLoop:
         ControlStep
             What happened.
         """
-        step = self.station.control(t, self.plant.position.copy(), self.plant.velocity.copy(),
-                                    d_m, input_arrival, arm=arm)
+        step = self.station.control(
+            t, self.plant.position.copy(), self.plant.velocity.copy(), d_m, input_arrival, arm=arm
+        )
         self.u_ref = step.u_uav if step.u_uav is not None else step.u_ref
         return step
 

@@ -60,8 +60,7 @@ class Check:
         return {"pass": self.passed, "reason": self.reason}
 
 
-def l2_inequality(run: SimulationResult, k: float, k_v: float,
-                  E0: float = 0.0) -> dict[str, float]:
+def l2_inequality(run: SimulationResult, k: float, k_v: float, E0: float = 0.0) -> dict[str, float]:
     """Return the force energy, the L2 bound and its margin on a run.
 
     Parameters
@@ -84,16 +83,21 @@ def l2_inequality(run: SimulationResult, k: float, k_v: float,
     force_energy = float(np.sum(run.F**2) * run.dt)
     input_energy = float(np.sum(run.x2d**2) * run.dt)
     bound = float(l2_bound(input_energy, k, storage(run.v[0], k_v), E0))
-    return {"force_energy": force_energy, "input_energy": input_energy, "bound": bound,
-            "margin": bound - force_energy}
+    return {
+        "force_energy": force_energy,
+        "input_energy": input_energy,
+        "bound": bound,
+        "margin": bound - force_energy,
+    }
 
 
 def _norms(x: np.ndarray) -> np.ndarray:
     return np.sqrt(np.sum(x * x, axis=-1))
 
 
-def spearman_columns(x: np.ndarray, y: np.ndarray,
-                     mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def spearman_columns(
+    x: np.ndarray, y: np.ndarray, mask: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Spearman's ρ of ``x`` against ``y`` in every column, over the samples of ``mask``.
 
     The statistic and two-sided p-value of :func:`scipy.stats.spearmanr` (average ranks
@@ -114,15 +118,16 @@ def spearman_columns(x: np.ndarray, y: np.ndarray,
         ``(N,)``: the samples of each run.
     """
     count = mask.sum(axis=0)
-    ranked = [stats.rankdata(np.where(mask, value, np.nan), axis=0, nan_policy="omit")
-              for value in (x, y)]
-    centred = [np.where(mask, r - np.nansum(r, axis=0) / np.maximum(count, 1), 0.0)
-               for r in ranked]
+    ranked = [
+        stats.rankdata(np.where(mask, value, np.nan), axis=0, nan_policy="omit") for value in (x, y)
+    ]
+    centred = [np.where(mask, r - np.nansum(r, axis=0) / np.maximum(count, 1), 0.0) for r in ranked]
     spread = np.sqrt(np.sum(centred[0] ** 2, axis=0) * np.sum(centred[1] ** 2, axis=0))
     defined = (count >= 3) & (spread > 0.0)
     rho = np.full(count.shape, np.nan)
-    rho[defined] = np.clip(np.sum(centred[0] * centred[1], axis=0)[defined]
-                           / spread[defined], -1.0, 1.0)
+    rho[defined] = np.clip(
+        np.sum(centred[0] * centred[1], axis=0)[defined] / spread[defined], -1.0, 1.0
+    )
     dof = count - 2.0
     with np.errstate(divide="ignore", invalid="ignore"):
         t = rho * np.sqrt(dof / ((rho + 1.0) * (1.0 - rho)))
@@ -182,9 +187,10 @@ class RunCharacteristics:
         Vacuously true for a run with fewer than 3 graded samples.
         """
         vacuous = self.graded < 3
-        return tuple(vacuous | ((rho > 0.0) & (p < 0.05))  # type: ignore[return-value]
-                     for rho, p in ((self.rho_closeness, self.p_closeness),
-                                    (self.rho_speed, self.p_speed)))
+        return tuple(
+            vacuous | ((rho > 0.0) & (p < 0.05))  # type: ignore[return-value]
+            for rho, p in ((self.rho_closeness, self.p_closeness), (self.rho_speed, self.p_speed))
+        )
 
     def c2(self) -> np.ndarray:
         """C2 of every run: growth with closeness and speed, along ``F_ref``, none away."""
@@ -222,14 +228,23 @@ class CharacteristicsTally:
         self._misaligned = np.zeros(N, dtype=bool)
         self._series: list[tuple[np.ndarray, ...]] = []
 
-    def add(self, p: np.ndarray, v: np.ndarray, x2d: np.ndarray, F: np.ndarray,
-            F_ref: np.ndarray, h: np.ndarray | None = None) -> None:
+    def add(
+        self,
+        p: np.ndarray,
+        v: np.ndarray,
+        x2d: np.ndarray,
+        F: np.ndarray,
+        F_ref: np.ndarray,
+        h: np.ndarray | None = None,
+    ) -> None:
         """Add samples: arrays ``(N, m)`` (one step) or ``(T, N, m)`` (``T`` steps).
 
         ``h``, ``(…, N, nb)``, is computed from ``p`` when not given.
         """
-        p, v, x2d, F, F_ref = (np.asarray(a, dtype=float).reshape((-1,) + np.shape(a)[-2:])
-                               for a in (p, v, x2d, F, F_ref))
+        p, v, x2d, F, F_ref = (
+            np.asarray(a, dtype=float).reshape((-1,) + np.shape(a)[-2:])
+            for a in (p, v, x2d, F, F_ref)
+        )
         if h is None:
             h = np.stack([b.value(p) for b in self.barriers], axis=-1)
         h = np.asarray(h, dtype=float).reshape(p.shape[:2] + (-1,))
@@ -238,13 +253,16 @@ class CharacteristicsTally:
         commanded = np.stack([np.sum(g * x2d, axis=-1) for g in gradients], axis=-1)
         force, reference = _norms(F), _norms(F_ref)
         command = _norms(x2d)
-        masks = {"quiet": reference <= ZERO_FORCE,
-                 "still": (_norms(v) <= STATIONARY_SPEED) & (command <= STATIONARY_SPEED),
-                 "away": np.all((rate >= 0.0) & (commanded >= rate) & (h >= 0.0), axis=-1)}
+        masks = {
+            "quiet": reference <= ZERO_FORCE,
+            "still": (_norms(v) <= STATIONARY_SPEED) & (command <= STATIONARY_SPEED),
+            "away": np.all((rate >= 0.0) & (commanded >= rate) & (h >= 0.0), axis=-1),
+        }
         for name, mask in masks.items():
             self._count[name] += mask.sum(axis=0)
-            np.maximum(self._worst[name], np.max(np.where(mask, force, 0.0), axis=0),
-                       out=self._worst[name])
+            np.maximum(
+                self._worst[name], np.max(np.where(mask, force, 0.0), axis=0), out=self._worst[name]
+            )
         warned = ~masks["quiet"]
         self._count["warned"] += warned.sum(axis=0)
         self._misaligned |= np.any(warned & (np.sum(F * F_ref, axis=-1) < -ZERO_FORCE), axis=0)
@@ -268,25 +286,45 @@ class CharacteristicsTally:
 
     def result(self) -> RunCharacteristics:
         """Return every run's statistics so far."""
-        warned, force, closeness, speed = (np.concatenate(parts, axis=0)
-                                           for parts in zip(*self._series, strict=True))
+        warned, force, closeness, speed = (
+            np.concatenate(parts, axis=0) for parts in zip(*self._series, strict=True)
+        )
         rho_close, p_close, _ = spearman_columns(force, closeness, warned)
         rho_speed, p_speed, _ = spearman_columns(force, speed, warned)
         c, w = self._count, self._worst
         return RunCharacteristics(
-            quiet=c["quiet"], worst_quiet=w["quiet"], still=c["still"], worst_still=w["still"],
-            away=c["away"], worst_away=w["away"], warned=c["warned"], graded=c["graded"],
-            rho_closeness=rho_close, p_closeness=p_close, rho_speed=rho_speed,
-            p_speed=p_speed, aligned=~self._misaligned, above=c["above"],
-            above_without_input=c["above_without_input"], above_ratio=w["ratio"])
+            quiet=c["quiet"],
+            worst_quiet=w["quiet"],
+            still=c["still"],
+            worst_still=w["still"],
+            away=c["away"],
+            worst_away=w["away"],
+            warned=c["warned"],
+            graded=c["graded"],
+            rho_closeness=rho_close,
+            p_closeness=p_close,
+            rho_speed=rho_speed,
+            p_speed=p_speed,
+            aligned=~self._misaligned,
+            above=c["above"],
+            above_without_input=c["above_without_input"],
+            above_ratio=w["ratio"],
+        )
 
 
-def run_characteristics(run: SimulationResult, barriers: Sequence[Barrier],
-                        k: float) -> RunCharacteristics:
+def run_characteristics(
+    run: SimulationResult, barriers: Sequence[Barrier], k: float
+) -> RunCharacteristics:
     """Return C1–C4's statistics of one log (arrays of one run)."""
     tally = CharacteristicsTally(barriers, 1, k)
-    tally.add(run.p[:, None], run.v[:, None], run.x2d[:, None], run.F[:, None],
-              run.F_ref[:, None], run.h[:, None])
+    tally.add(
+        run.p[:, None],
+        run.v[:, None],
+        run.x2d[:, None],
+        run.F[:, None],
+        run.F_ref[:, None],
+        run.h[:, None],
+    )
     return tally.result()
 
 
@@ -313,10 +351,12 @@ def check_c1(run: RunCharacteristics) -> Check:
     """
     far_ok = _one(run.worst_quiet) <= ZERO_FORCE
     still_ok = _one(run.worst_still) <= ZERO_FORCE
-    reason = (f"far (F_ref = 0, {int(_one(run.quiet))} samples): max |F| = "
-              f"{_one(run.worst_quiet):.3g} m/s² {_verdict(far_ok)}; stationary with zero "
-              f"command ({int(_one(run.still))} samples): max |F| = "
-              f"{_one(run.worst_still):.3g} {_verdict(still_ok)}")
+    reason = (
+        f"far (F_ref = 0, {int(_one(run.quiet))} samples): max |F| = "
+        f"{_one(run.worst_quiet):.3g} m/s² {_verdict(far_ok)}; stationary with zero "
+        f"command ({int(_one(run.still))} samples): max |F| = "
+        f"{_one(run.worst_still):.3g} {_verdict(still_ok)}"
+    )
     return Check(bool(run.c1()[0]), reason)
 
 
@@ -339,17 +379,21 @@ def check_c2(run: RunCharacteristics) -> Check:
         close_text = speed_text = f"vacuous ({graded} graded samples)"
     else:
         close_text, speed_text = (
-            "rho undefined (a constant)" if np.isnan(_one(rho))
+            "rho undefined (a constant)"
+            if np.isnan(_one(rho))
             else f"rho = {_one(rho):.2f} (p = {_one(p):.2g})"
-            for rho, p in ((run.rho_closeness, run.p_closeness), (run.rho_speed, run.p_speed)))
+            for rho, p in ((run.rho_closeness, run.p_closeness), (run.rho_speed, run.p_speed))
+        )
     aligned = bool(run.aligned[0])
     away_ok = _one(run.worst_away) <= ZERO_FORCE
-    reason = (f"over {graded} of {warned} warned samples (those in front of the obstacles) "
-              f"|F| against closeness -h: "
-              f"{close_text} {_verdict(close_ok)}, against approach speed -dh/dt: "
-              f"{speed_text} {_verdict(speed_ok)}; F along F_ref: "
-              f"{'yes' if aligned else 'no, FAILS'}; moving away ({int(_one(run.away))} "
-              f"samples): max |F| = {_one(run.worst_away):.3g} m/s² {_verdict(away_ok)}")
+    reason = (
+        f"over {graded} of {warned} warned samples (those in front of the obstacles) "
+        f"|F| against closeness -h: "
+        f"{close_text} {_verdict(close_ok)}, against approach speed -dh/dt: "
+        f"{speed_text} {_verdict(speed_ok)}; F along F_ref: "
+        f"{'yes' if aligned else 'no, FAILS'}; moving away ({int(_one(run.away))} "
+        f"samples): max |F| = {_one(run.worst_away):.3g} m/s² {_verdict(away_ok)}"
+    )
     return Check(bool(run.c2()[0]), reason)
 
 
@@ -367,8 +411,10 @@ def check_c3(inequality: dict[str, float]) -> Check:
         The outcome (the margin judged with :func:`~safeteleop.law.l2_gain.l2_holds`).
     """
     passed = bool(l2_holds(inequality["margin"], inequality["bound"]))
-    reason = (f"∫|F|²dt = {inequality['force_energy']:.4g}, bound = {inequality['bound']:.4g}, "
-              f"margin = {inequality['margin']:.4g}")
+    reason = (
+        f"∫|F|²dt = {inequality['force_energy']:.4g}, bound = {inequality['bound']:.4g}, "
+        f"margin = {inequality['margin']:.4g}"
+    )
     return Check(passed, reason)
 
 
@@ -399,11 +445,12 @@ def check_c4(run: RunCharacteristics, law: Law, c3: Check) -> Check:
     if not c3.passed:
         return Check(False, "the trajectory bound does not hold on this log (C3 fails)")
     above, without = int(_one(run.above)), int(_one(run.above_without_input))
-    reason = (f"the rendered |F| exceeds the static |x2d|/k at {above} samples "
-              f"({without} of them with x2d = 0"
-              + (f"; elsewhere at most {_one(run.above_ratio):.3g} times it"
-                 if above > without else "")
-              + "), the trajectory bound holding")
+    reason = (
+        f"the rendered |F| exceeds the static |x2d|/k at {above} samples "
+        f"({without} of them with x2d = 0"
+        + (f"; elsewhere at most {_one(run.above_ratio):.3g} times it" if above > without else "")
+        + "), the trajectory bound holding"
+    )
     return Check(bool(run.c4(law.guaranteed, np.array([c3.passed]))[0]), reason)
 
 
@@ -426,5 +473,9 @@ def check_all(run: SimulationResult, law: Law, barriers: Sequence[Barrier]) -> d
     """
     stats_ = run_characteristics(run, barriers, law.k)
     c3 = check_c3(l2_inequality(run, law.k, law.storage_scale(run.dt), law.E0))
-    return {"C1": check_c1(stats_), "C2": check_c2(stats_), "C3": c3,
-            "C4": check_c4(stats_, law, c3)}
+    return {
+        "C1": check_c1(stats_),
+        "C2": check_c2(stats_),
+        "C3": c3,
+        "C4": check_c4(stats_, law, c3),
+    }

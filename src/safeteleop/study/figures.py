@@ -49,8 +49,10 @@ def _obstacle_level(barriers: Sequence[Barrier], axis: int, p0: np.ndarray) -> f
     return float(p[axis] - h0 / slope) if slope != 0 else None
 
 
-def _ahead(barriers: Sequence[Barrier], flight: SimulationResult,
-           ) -> tuple[int, str, float | None]:
+def _ahead(
+    barriers: Sequence[Barrier],
+    flight: SimulationResult,
+) -> tuple[int, str, float | None]:
     """Return the obstacle axis at the flight's start, its name and the wall's level on it."""
     p0 = flight.p[0]
     axis = obstacle_axis(barriers, p0)
@@ -65,8 +67,9 @@ def _save(fig: Any, path: Path, title: str | None = None, dpi: int = 120) -> Non
     plt.close(fig)
 
 
-def plot_states(flight: SimulationResult, barriers: Sequence[Barrier], path: Path,
-                title: str) -> None:
+def plot_states(
+    flight: SimulationResult, barriers: Sequence[Barrier], path: Path, title: str
+) -> None:
     """Write the UAV states along the obstacle axis (paper Fig. 4a).
 
     Parameters
@@ -77,19 +80,29 @@ def plot_states(flight: SimulationResult, barriers: Sequence[Barrier], path: Pat
         The obstacles, the PNG to write and its title.
     """
     axis, name, level = _ahead(barriers, flight)
-    fig, (top, bottom) = plt.subplots(2, 1, figsize=(10, 6.2), sharex=True,
-                                      constrained_layout=True)
-    top.plot(flight.servo_t, flight.servo_p[:, axis], color="tab:blue",
-             label=f"UAV position {name}")
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(10, 6.2), sharex=True, constrained_layout=True)
+    top.plot(
+        flight.servo_t, flight.servo_p[:, axis], color="tab:blue", label=f"UAV position {name}"
+    )
     if level is not None:
         top.axhline(level, color="black", linewidth=2, label=f"wall ({name} = {level:g} m)")
     top.set_ylabel(f"position {name} (m)")
     top.legend(loc="lower right")
     top.grid(alpha=0.3)
-    bottom.plot(flight.t, flight.x2d[:, axis], drawstyle="steps-post", color="tab:orange",
-                label=f"commanded velocity x2d_{name}")
-    bottom.plot(flight.t, flight.v[:, axis], drawstyle="steps-post", color="tab:blue",
-                label=f"UAV velocity v_{name}")
+    bottom.plot(
+        flight.t,
+        flight.x2d[:, axis],
+        drawstyle="steps-post",
+        color="tab:orange",
+        label=f"commanded velocity x2d_{name}",
+    )
+    bottom.plot(
+        flight.t,
+        flight.v[:, axis],
+        drawstyle="steps-post",
+        color="tab:blue",
+        label=f"UAV velocity v_{name}",
+    )
     bottom.axhline(0.0, color="grey", linewidth=0.8)
     bottom.set_ylabel(f"velocity {name} (m/s)")
     bottom.set_xlabel("time (s)")
@@ -98,8 +111,9 @@ def plot_states(flight: SimulationResult, barriers: Sequence[Barrier], path: Pat
     _save(fig, path, title)
 
 
-def plot_forces(runs: Mapping[str, SimulationResult], barriers: Sequence[Barrier],
-                path: Path, title: str) -> None:
+def plot_forces(
+    runs: Mapping[str, SimulationResult], barriers: Sequence[Barrier], path: Path, title: str
+) -> None:
     """Write ``F_ref`` and ``F`` of each condition along the obstacle axis (paper Fig. 4b).
 
     A condition labelled ``"<base> sampled"`` is drawn dotted in the panel of ``<base>``.
@@ -113,19 +127,40 @@ def plot_forces(runs: Mapping[str, SimulationResult], barriers: Sequence[Barrier
     """
     bases = [label for label in runs if not label.endswith(" sampled")]
     axis, name, _ = _ahead(barriers, next(iter(runs.values())))
-    fig, panels = plt.subplots(len(bases), 1, figsize=(10, 1.9 * len(bases) + 1.0),
-                               sharex=True, constrained_layout=True)
+    fig, panels = plt.subplots(
+        len(bases), 1, figsize=(10, 1.9 * len(bases) + 1.0), sharex=True, constrained_layout=True
+    )
     panels = np.atleast_1d(panels)
     for panel, label in zip(panels, bases, strict=True):
         run = runs[label]
-        panel.plot(run.t, run.F_ref[:, axis], drawstyle="steps-post", color="grey",
-                   linestyle="--", linewidth=1.2, label="F_ref (CBF)")
-        panel.plot(run.t, run.F[:, axis], drawstyle="steps-post", color="tab:red",
-                   linewidth=1.5, label="F (rendered)")
+        panel.plot(
+            run.t,
+            run.F_ref[:, axis],
+            drawstyle="steps-post",
+            color="grey",
+            linestyle="--",
+            linewidth=1.2,
+            label="F_ref (CBF)",
+        )
+        panel.plot(
+            run.t,
+            run.F[:, axis],
+            drawstyle="steps-post",
+            color="tab:red",
+            linewidth=1.5,
+            label="F (rendered)",
+        )
         sampled = runs.get(label + " sampled")
         if sampled is not None:
-            panel.plot(sampled.t, sampled.F[:, axis], drawstyle="steps-post", color="tab:green",
-                       linestyle=":", linewidth=1.5, label="F, energy_rate=sampled")
+            panel.plot(
+                sampled.t,
+                sampled.F[:, axis],
+                drawstyle="steps-post",
+                color="tab:green",
+                linestyle=":",
+                linewidth=1.5,
+                label="F, energy_rate=sampled",
+            )
         panel.set_title(label, fontsize=10, loc="left")
         panel.set_ylabel(f"F_{name} (m/s²)")
         values = np.concatenate([run.F[:, axis], run.F_ref[:, axis], [0.0]])
@@ -138,8 +173,9 @@ def plot_forces(runs: Mapping[str, SimulationResult], barriers: Sequence[Barrier
     _save(fig, path, title)
 
 
-def plot_closed_loop(runs: Mapping[str, SimulationResult], barriers: Sequence[Barrier],
-                     path: Path, title: str) -> None:
+def plot_closed_loop(
+    runs: Mapping[str, SimulationResult], barriers: Sequence[Barrier], path: Path, title: str
+) -> None:
     """Write each condition's own flight (position along the obstacle axis, and ‖F‖).
 
     Parameters
@@ -150,13 +186,17 @@ def plot_closed_loop(runs: Mapping[str, SimulationResult], barriers: Sequence[Ba
         The obstacles, the PNG to write and its title.
     """
     axis, name, level = _ahead(barriers, next(iter(runs.values())))
-    fig, (top, bottom) = plt.subplots(2, 1, figsize=(10, 6.5), sharex=True,
-                                      constrained_layout=True)
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(10, 6.5), sharex=True, constrained_layout=True)
     for label, run in runs.items():
         style = ":" if label.endswith(" sampled") else "-"
         top.plot(run.servo_t, run.servo_p[:, axis], linestyle=style, label=label)
-        bottom.plot(run.t, np.linalg.norm(run.F, axis=1), drawstyle="steps-post",
-                    linestyle=style, label=label)
+        bottom.plot(
+            run.t,
+            np.linalg.norm(run.F, axis=1),
+            drawstyle="steps-post",
+            linestyle=style,
+            label=label,
+        )
     if level is not None:
         top.axhline(level, color="black", linewidth=2, label="wall")
     top.set_ylabel(f"position {name} (m)")
@@ -172,8 +212,9 @@ def plot_closed_loop(runs: Mapping[str, SimulationResult], barriers: Sequence[Ba
     _save(fig, path, title)
 
 
-def plot_authority(runs: Mapping[str, SimulationResult], barriers: Sequence[Barrier],
-                   path: Path, title: str) -> None:
+def plot_authority(
+    runs: Mapping[str, SimulationResult], barriers: Sequence[Barrier], path: Path, title: str
+) -> None:
     """Write one law flown under each authority: position, force and the CBF's override.
 
     Panels along the obstacle axis: the position (with the wall), the person's command
@@ -190,16 +231,23 @@ def plot_authority(runs: Mapping[str, SimulationResult], barriers: Sequence[Barr
     """
     axis, name, level = _ahead(barriers, next(iter(runs.values())))
     fig, panels = plt.subplots(4, 1, figsize=(10, 9.0), sharex=True, constrained_layout=True)
-    for (label, run), colour in zip(runs.items(), ("tab:blue", "tab:orange", "tab:green"),
-                                    strict=False):
+    for (label, run), colour in zip(
+        runs.items(), ("tab:blue", "tab:orange", "tab:green"), strict=False
+    ):
         command = run.command if run.command.size else run.x2d
         panels[0].plot(run.servo_t, run.servo_p[:, axis], color=colour, label=label)
-        panels[1].plot(run.t, run.x2d[:, axis], drawstyle="steps-post", color=colour,
-                       linestyle=":", label=f"{label}: the person's x2d_{name}")
-        panels[1].plot(run.t, command[:, axis], drawstyle="steps-post", color=colour,
-                       label=f"{label}: flown")
-        panels[2].plot(run.t, run.F[:, axis], drawstyle="steps-post", color=colour,
-                       label=label)
+        panels[1].plot(
+            run.t,
+            run.x2d[:, axis],
+            drawstyle="steps-post",
+            color=colour,
+            linestyle=":",
+            label=f"{label}: the person's x2d_{name}",
+        )
+        panels[1].plot(
+            run.t, command[:, axis], drawstyle="steps-post", color=colour, label=f"{label}: flown"
+        )
+        panels[2].plot(run.t, run.F[:, axis], drawstyle="steps-post", color=colour, label=label)
         override = np.linalg.norm(command - run.x2d, axis=1) / run.dt
         panels[3].plot(run.t, override, drawstyle="steps-post", color=colour, label=label)
     if level is not None:
@@ -217,8 +265,9 @@ def plot_authority(runs: Mapping[str, SimulationResult], barriers: Sequence[Barr
     _save(fig, path, title)
 
 
-def plot_plants(runs: Mapping[str, SimulationResult], barriers: Sequence[Barrier], path: Path,
-                title: str) -> None:
+def plot_plants(
+    runs: Mapping[str, SimulationResult], barriers: Sequence[Barrier], path: Path, title: str
+) -> None:
     """Write one condition flown on several plants: position, velocity and ‖F‖.
 
     Parameters
@@ -233,10 +282,14 @@ def plot_plants(runs: Mapping[str, SimulationResult], barriers: Sequence[Barrier
     for label, run in runs.items():
         panels[0].plot(run.servo_t, run.servo_p[:, axis], label=label)
         panels[1].plot(run.t, run.v[:, axis], drawstyle="steps-post", label=f"{label}: v_{name}")
-        panels[1].plot(run.t, run.x2d[:, axis], drawstyle="steps-post", linestyle=":",
-                       label=f"{label}: x2d_{name}")
-        panels[2].plot(run.t, np.linalg.norm(run.F, axis=1), drawstyle="steps-post",
-                       label=label)
+        panels[1].plot(
+            run.t,
+            run.x2d[:, axis],
+            drawstyle="steps-post",
+            linestyle=":",
+            label=f"{label}: x2d_{name}",
+        )
+        panels[2].plot(run.t, np.linalg.norm(run.F, axis=1), drawstyle="steps-post", label=label)
     if level is not None:
         panels[0].axhline(level, color="black", linewidth=2, label="wall")
     panels[0].set_ylabel(f"position {name} (m)")
@@ -278,34 +331,60 @@ def plot_probe(columns: Mapping[str, np.ndarray], rows: np.ndarray, path: Path) 
 
     profiles = sorted(set(columns["profile"][rows].tolist()))
     methods = [m for m in set(columns["method"][rows].tolist()) if law_type(m).guaranteed]
-    shown = rows & np.isin(columns["method"], methods) & (
-        (columns["energy_rate"] == "sampled") | (columns["method"] != "l2"))
+    shown = (
+        rows
+        & np.isin(columns["method"], methods)
+        & ((columns["energy_rate"] == "sampled") | (columns["method"] != "l2"))
+    )
     authority = columns.get("authority", np.full(len(columns["method"]), "operator"))
-    laws = list(dict.fromkeys(
-        label[: -len(" shared")] if label.endswith(" shared") else label
-        for label in columns["condition"][shown].tolist()))
+    laws = list(
+        dict.fromkeys(
+            label[: -len(" shared")] if label.endswith(" shared") else label
+            for label in columns["condition"][shown].tolist()
+        )
+    )
     colours = {law: f"C{i}" for i, law in enumerate(laws)}
     edges = np.array([0.0, 0.25, 0.5, 0.75, 0.9, 1.0, 1.1, 1.25, 1.5, 2.0, 2.5, 3.0])
     centres = (edges[:-1] + edges[1:]) / 2
-    fig, panels = plt.subplots(len(profiles), 2, figsize=(12.5, 3.9 * len(profiles)),
-                               sharey=True, squeeze=False, layout="constrained")
+    fig, panels = plt.subplots(
+        len(profiles),
+        2,
+        figsize=(12.5, 3.9 * len(profiles)),
+        sharey=True,
+        squeeze=False,
+        layout="constrained",
+    )
     for row, profile in zip(panels, profiles, strict=True):
         for law in laws:
             for who, style in (("operator", "-"), ("shared", "--")):
                 label = law if who == "operator" else f"{law} shared"
-                group = shown & (columns["profile"] == profile) & (
-                    columns["condition"] == label) & (authority == who)
+                group = (
+                    shown
+                    & (columns["profile"] == profile)
+                    & (columns["condition"] == label)
+                    & (authority == who)
+                )
                 if not group.any():
                     continue
                 number = columns["small_gain_number"][group]
                 lasting = columns["lasting"][group]
-                for panel, x in zip(row, (number, number / columns["linear_boundary"][group]),
-                                    strict=True):
-                    panel.plot(centres, _binned_share(x, lasting, edges), marker="o",
-                               markersize=3, linestyle=style, color=colours[law], label=label)
-        for panel, label in zip(row, ("small-gain number c_F·γ_h/k",
-                                      "small-gain number / the hand's linear boundary"),
-                                strict=True):
+                for panel, x in zip(
+                    row, (number, number / columns["linear_boundary"][group]), strict=True
+                ):
+                    panel.plot(
+                        centres,
+                        _binned_share(x, lasting, edges),
+                        marker="o",
+                        markersize=3,
+                        linestyle=style,
+                        color=colours[law],
+                        label=label,
+                    )
+        for panel, label in zip(
+            row,
+            ("small-gain number c_F·γ_h/k", "small-gain number / the hand's linear boundary"),
+            strict=True,
+        ):
             panel.axvline(1.0, color="black", linewidth=1)
             panel.set_xlim(0.0, 3.0)
             panel.set_xlabel(label)
@@ -315,8 +394,10 @@ def plot_probe(columns: Mapping[str, np.ndarray], rows: np.ndarray, path: Path) 
         row[0].set_ylabel("share of responses lasting")
     handles, labels = panels[0, 0].get_legend_handles_labels()
     fig.legend(handles, labels, fontsize=8, loc="outside right center")
-    fig.suptitle("Responses to a push on the stylus: where the loop stops being stable "
-                 "(dashed: shared autonomy)")
+    fig.suptitle(
+        "Responses to a push on the stylus: where the loop stops being stable "
+        "(dashed: shared autonomy)"
+    )
     _save(fig, path, dpi=120)
 
 
@@ -333,18 +414,27 @@ def plot_stability(columns: Mapping[str, np.ndarray], rows: np.ndarray, path: Pa
     # The paper's rate and the person in authority (shared autonomy: the probe's figure).
     # No force at all is trivially bounded (the loop is open): not drawn, so that every
     # law drawn keeps a colour of its own.
-    conditions = [c for c in dict.fromkeys(columns["condition"][rows].tolist())
-                  if not c.endswith((" sampled", " shared")) and c != "no force"]
+    conditions = [
+        c
+        for c in dict.fromkeys(columns["condition"][rows].tolist())
+        if not c.endswith((" sampled", " shared")) and c != "no force"
+    ]
     edges = np.array([0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 2.0, 3.0, np.inf])
     centres = np.array([0.125, 0.375, 0.625, 0.875, 1.125, 1.375, 1.75, 2.5, 3.25])
-    fig, panels = plt.subplots(1, len(profiles), figsize=(6.0 * len(profiles) + 2.5, 4.6),
-                               sharey=True, layout="constrained")
+    fig, panels = plt.subplots(
+        1,
+        len(profiles),
+        figsize=(6.0 * len(profiles) + 2.5, 4.6),
+        sharey=True,
+        layout="constrained",
+    )
     panels = np.atleast_1d(panels)
     for panel, profile in zip(panels, profiles, strict=True):
         for condition in conditions:
             group = rows & (columns["profile"] == profile) & (columns["condition"] == condition)
-            fraction = _binned_share(columns["small_gain_number"][group],
-                                     columns["bounded"][group], edges)
+            fraction = _binned_share(
+                columns["small_gain_number"][group], columns["bounded"][group], edges
+            )
             style = "-" if condition.startswith(("L2", "raw")) else "--"
             panel.plot(centres, fraction, marker="o", linestyle=style, label=condition)
         panel.axvline(1.0, color="black", linewidth=1)
@@ -360,8 +450,9 @@ def plot_stability(columns: Mapping[str, np.ndarray], rows: np.ndarray, path: Pa
     _save(fig, path, dpi=120)
 
 
-def plot_network(columns: Mapping[str, np.ndarray], rows: np.ndarray, path: Path,
-                 level: float) -> None:
+def plot_network(
+    columns: Mapping[str, np.ndarray], rows: np.ndarray, path: Path, level: float
+) -> None:
     """Write boundedness, smallest distance and L2 margin against channel delay, per law.
 
     One row of panels per intention profile; one colour per force law, one line style
@@ -380,13 +471,18 @@ def plot_network(columns: Mapping[str, np.ndarray], rows: np.ndarray, path: Path
     profiles = sorted(set(columns["profile"][rows].tolist()))
     styles = ["-", "--", ":", "-."]
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    fig, grid = plt.subplots(len(profiles), 3, figsize=(17.0, 4.2 * len(profiles)),
-                             layout="constrained", squeeze=False)
+    fig, grid = plt.subplots(
+        len(profiles), 3, figsize=(17.0, 4.2 * len(profiles)), layout="constrained", squeeze=False
+    )
     for panels, profile in zip(grid, profiles, strict=True):
         for c, condition in enumerate(conditions):
             for s, loss in enumerate(losses):
-                group = rows & (columns["condition"] == condition) & (
-                    columns["loss"] == loss) & (columns["profile"] == profile)
+                group = (
+                    rows
+                    & (columns["condition"] == condition)
+                    & (columns["loss"] == loss)
+                    & (columns["profile"] == profile)
+                )
                 delays = np.unique(columns["delay_s"][group])
                 if delays.size == 0:
                     continue
@@ -399,8 +495,12 @@ def plot_network(columns: Mapping[str, np.ndarray], rows: np.ndarray, path: Path
                     low.append(np.percentile(values, 25))
                     high.append(np.percentile(values, 75))
                     margin.append(np.median(columns["margin"][inside]))
-                style = dict(color=colours[c % len(colours)], linestyle=styles[s % len(styles)],
-                             marker="o", markersize=3)
+                style = dict(
+                    color=colours[c % len(colours)],
+                    linestyle=styles[s % len(styles)],
+                    marker="o",
+                    markersize=3,
+                )
                 panels[0].plot(delays, bounded, label=f"{condition}, loss {loss:g}", **style)
                 panels[1].plot(delays, distance, **style)
                 if s == 0:
@@ -420,6 +520,8 @@ def plot_network(columns: Mapping[str, np.ndarray], rows: np.ndarray, path: Path
             panel.grid(alpha=0.3)
     handles, labels = grid[0][0].get_legend_handles_labels()
     fig.legend(handles, labels, fontsize=7, loc="outside right center")
-    fig.suptitle("Network delay and loss against the person–device–UAV loop "
-                 "(operators inside the small-gain condition)")
+    fig.suptitle(
+        "Network delay and loss against the person–device–UAV loop "
+        "(operators inside the small-gain condition)"
+    )
     _save(fig, path, dpi=110)

@@ -95,8 +95,9 @@ def log_names(labels: Sequence[str], taken: Sequence[str] = ("flight",)) -> dict
     return names
 
 
-def condition_metrics(run: SimulationResult, condition: Condition, scenario: Scenario,
-                      gamma_h: float) -> dict[str, Any]:
+def condition_metrics(
+    run: SimulationResult, condition: Condition, scenario: Scenario, gamma_h: float
+) -> dict[str, Any]:
     """Return the metrics of one evaluated condition (see ``metrics.json`` in the README).
 
     Parameters
@@ -130,8 +131,9 @@ def condition_metrics(run: SimulationResult, condition: Condition, scenario: Sce
         "max_debt": float(max(0.0, -np.min(run.energy))) if run.energy.size else 0.0,
         "max_force": float(np.max(np.linalg.norm(run.F, axis=1))),
         "max_reference_force": float(np.max(np.linalg.norm(run.F_ref, axis=1))),
-        "max_device_force_n": float(np.max(np.linalg.norm(
-            scenario.device.device_force(run.F), axis=1))),
+        "max_device_force_n": float(
+            np.max(np.linalg.norm(scenario.device.device_force(run.F), axis=1))
+        ),
         **inequality,
         "bound_k": law.k,
         "guaranteed": law.guaranteed,
@@ -143,8 +145,11 @@ def condition_metrics(run: SimulationResult, condition: Condition, scenario: Sce
         "faults": run.faults,
         "paused_fraction": float(1.0 - np.mean(run.enabled)) if run.enabled.size else 0.0,
         "channel_packets": run.channel,
-        "small_gain": (float(small_gain_number(scenario.device.force_scale, gamma_h, law.k))
-                       if law.guaranteed else None),
+        "small_gain": (
+            float(small_gain_number(scenario.device.force_scale, gamma_h, law.k))
+            if law.guaranteed
+            else None
+        ),
     }
 
 
@@ -166,23 +171,38 @@ def characteristics_table(scenario: Scenario, gamma_h: float) -> dict[str, dict[
         condition = Condition.of(law_class())
         run = scenario.simulate(condition.law, scenario.plant("point"))
         row = condition_metrics(run, condition, scenario, gamma_h)
-        table[condition.label] = {"guaranteed": row["guaranteed"],
-                                  **{name: row[name] for name in ("C1", "C2", "C3", "C4")}}
+        table[condition.label] = {
+            "guaranteed": row["guaranteed"],
+            **{name: row[name] for name in ("C1", "C2", "C3", "C4")},
+        }
     return table
 
 
 ServoHook = Callable[[float, np.ndarray, np.ndarray, bool], None]
 
 
-def _fly(scenario: Scenario, condition: Condition, plant: Plant, path: Path | None,
-         kind: str, plant_name: str, on_servo: ServoHook | None = None,
-         on_recorder: Callable[[McapRecorder], None] | None = None) -> SimulationResult:
+def _fly(
+    scenario: Scenario,
+    condition: Condition,
+    plant: Plant,
+    path: Path | None,
+    kind: str,
+    plant_name: str,
+    on_servo: ServoHook | None = None,
+    on_recorder: Callable[[McapRecorder], None] | None = None,
+) -> SimulationResult:
     if path is None:
         return scenario.simulate(condition.law, plant)
-    metadata = {"scenario": scenario.name, "condition": condition.label, "evaluation": kind,
-                "E_max": str(getattr(condition.law, "E_max", 0.0)),
-                "plant": plant_name, "dt": str(scenario.dt),
-                "duration": str(scenario.duration), "channel": scenario.channel.describe()}
+    metadata = {
+        "scenario": scenario.name,
+        "condition": condition.label,
+        "evaluation": kind,
+        "E_max": str(getattr(condition.law, "E_max", 0.0)),
+        "plant": plant_name,
+        "dt": str(scenario.dt),
+        "duration": str(scenario.duration),
+        "channel": scenario.channel.describe(),
+    }
     with McapRecorder(path, metadata, scene=foxglove_scene(scenario)) as recorder:
         if on_recorder is not None:
             on_recorder(recorder)
@@ -192,8 +212,13 @@ def _fly(scenario: Scenario, condition: Condition, plant: Plant, path: Path | No
             if on_servo is not None:
                 on_servo(t, d, force, contact)
 
-        run = scenario.simulate(condition.law, plant, on_control=recorder.control,
-                                on_servo=servo, on_fault=recorder.fault)
+        run = scenario.simulate(
+            condition.law,
+            plant,
+            on_control=recorder.control,
+            on_servo=servo,
+            on_fault=recorder.fault,
+        )
         recorder.summary["channel"] = run.channel
         return run
 
@@ -203,8 +228,15 @@ def foxglove_scene(scenario: Scenario) -> FoxgloveScene:
     return FoxgloveScene(scenario.geometry, scenario.airframe_radius)
 
 
-def _film(scenario: Scenario, condition: Condition, plant: Plant, path: Path, kind: str,
-          video_path: Path, fps: float = 15.0) -> SimulationResult:
+def _film(
+    scenario: Scenario,
+    condition: Condition,
+    plant: Plant,
+    path: Path,
+    kind: str,
+    video_path: Path,
+    fps: float = 15.0,
+) -> SimulationResult:
     """Fly like :func:`_fly` while filming the first-person camera at ``fps``."""
     from safeteleop.io.video import VideoWriter
     from safeteleop.loop.quadrotor import MujocoQuadrotor
@@ -224,14 +256,27 @@ def _film(scenario: Scenario, condition: Condition, plant: Plant, path: Path, ki
             ticks[0] += 1
 
         try:
-            return _fly(scenario, condition, plant, path, kind, "mujoco", on_servo=frame,
-                        on_recorder=log.append)
+            return _fly(
+                scenario,
+                condition,
+                plant,
+                path,
+                kind,
+                "mujoco",
+                on_servo=frame,
+                on_recorder=log.append,
+            )
         finally:
             plant.close()
 
 
-def reproduce(scenario: Scenario, out: Path, plant: str = "point", video: bool = False,
-              progress: Progress | None = None) -> dict[str, Any]:
+def reproduce(
+    scenario: Scenario,
+    out: Path,
+    plant: str = "point",
+    video: bool = False,
+    progress: Progress | None = None,
+) -> dict[str, Any]:
     """Run both evaluations of every condition; write metrics, figures and logs to ``out``.
 
     Parameters
@@ -271,8 +316,9 @@ def reproduce(scenario: Scenario, out: Path, plant: str = "point", video: bool =
     closed: dict[str, SimulationResult] = {}
     for condition in scenario.conditions:
         path = out / "logs" / "closed_loop" / f"{names[condition.label]}.mcap"
-        closed[condition.label] = _fly(scenario, condition, scenario.plant(plant), path,
-                                       "closed_loop", plant)
+        closed[condition.label] = _fly(
+            scenario, condition, scenario.plant(plant), path, "closed_loop", plant
+        )
         report(f"closed loop: {condition.label}")
 
     # One shadow flight per authority, rendering the shadow condition's law under it; the
@@ -286,11 +332,16 @@ def reproduce(scenario: Scenario, out: Path, plant: str = "point", video: bool =
         flight_path = out / "logs" / "shadow" / f"{stem}.mcap"
         flight_kind = f"shadow flight rendering {shown.label}"
         if video and who is scenario.authorities[0]:
-            flight = _film(scenario, shown, scenario.plant(plant), flight_path, flight_kind,
-                           out / "video" / "shadow_fpv.mp4")
+            flight = _film(
+                scenario,
+                shown,
+                scenario.plant(plant),
+                flight_path,
+                flight_kind,
+                out / "video" / "shadow_fpv.mp4",
+            )
         else:
-            flight = _fly(scenario, shown, scenario.plant(plant), flight_path, flight_kind,
-                          plant)
+            flight = _fly(scenario, shown, scenario.plant(plant), flight_path, flight_kind, plant)
         flights[who] = flight
         report(f"shadow flight ({shown.label} rendered)")
         for condition in scenario.conditions:
@@ -298,11 +349,14 @@ def reproduce(scenario: Scenario, out: Path, plant: str = "point", video: bool =
                 continue
             generator = condition.law.create(scenario.barriers, scenario.dt, scenario.K)
             path = out / "logs" / "shadow" / f"{names[condition.label]}.mcap"
-            with McapRecorder(path, {"scenario": scenario.name, "condition": condition.label,
-                                     "evaluation": "shadow"},
-                              scene=foxglove_scene(scenario)) as recorder:
-                shadow[condition.label] = shadow_forces(generator, flight,
-                                                        on_control=recorder.control)
+            with McapRecorder(
+                path,
+                {"scenario": scenario.name, "condition": condition.label, "evaluation": "shadow"},
+                scene=foxglove_scene(scenario),
+            ) as recorder:
+                shadow[condition.label] = shadow_forces(
+                    generator, flight, on_control=recorder.control
+                )
         report(f"shadow evaluation of every {who.value} condition")
 
     first = scenario.authorities[0]
@@ -313,27 +367,41 @@ def reproduce(scenario: Scenario, out: Path, plant: str = "point", video: bool =
     for who in scenario.authorities:
         suffix = "" if who is first else f"_{who.value}"
         mine = [c.label for c in scenario.conditions if c.law.authority is who]
-        plot_forces({label: shadow[label] for label in mine}, scenario.barriers,
-                    out / f"forces{suffix}.png",
-                    f"{scenario.name}: F_ref and F of every method on one flight"
-                    + ("" if who is Authority.OPERATOR else " (shared autonomy)"))
-        plot_closed_loop({label: closed[label] for label in mine}, scenario.barriers,
-                         out / f"closed_loop{suffix}.png",
-                         f"{scenario.name}: each method flown with its own force"
-                         + ("" if who is Authority.OPERATOR else " (shared autonomy)"))
+        plot_forces(
+            {label: shadow[label] for label in mine},
+            scenario.barriers,
+            out / f"forces{suffix}.png",
+            f"{scenario.name}: F_ref and F of every method on one flight"
+            + ("" if who is Authority.OPERATOR else " (shared autonomy)"),
+        )
+        plot_closed_loop(
+            {label: closed[label] for label in mine},
+            scenario.barriers,
+            out / f"closed_loop{suffix}.png",
+            f"{scenario.name}: each method flown with its own force"
+            + ("" if who is Authority.OPERATOR else " (shared autonomy)"),
+        )
     if len(scenario.authorities) > 1:
-        twins = {scenario.shadow_label(who): closed[scenario.shadow_label(who)]
-                 for who in scenario.authorities}
-        plot_authority(twins, scenario.barriers, out / "authority.png",
-                       f"{scenario.name}: {rendered.label} with the person in authority "
-                       "and with shared autonomy")
+        twins = {
+            scenario.shadow_label(who): closed[scenario.shadow_label(who)]
+            for who in scenario.authorities
+        }
+        plot_authority(
+            twins,
+            scenario.barriers,
+            out / "authority.png",
+            f"{scenario.name}: {rendered.label} with the person in authority "
+            "and with shared autonomy",
+        )
     comparison = None
     if plant == "mujoco":
-        point = _fly(scenario, rendered, scenario.plant("point"), None, "comparison",
-                     "point")
-        plot_plants({"double integrator": point, "MuJoCo quadrotor": closed[rendered.label]},
-                    scenario.barriers, out / "plant_comparison.png",
-                    f"{scenario.name}: {rendered.label} flown on both plants")
+        point = _fly(scenario, rendered, scenario.plant("point"), None, "comparison", "point")
+        plot_plants(
+            {"double integrator": point, "MuJoCo quadrotor": closed[rendered.label]},
+            scenario.barriers,
+            out / "plant_comparison.png",
+            f"{scenario.name}: {rendered.label} flown on both plants",
+        )
         comparison = {
             "condition": rendered.label,
             "point": condition_metrics(point, rendered, scenario, gamma_h),
@@ -343,13 +411,18 @@ def reproduce(scenario: Scenario, out: Path, plant: str = "point", video: bool =
 
     metrics: dict[str, Any] = {
         "plant": plant,
-        "scenario": {"name": scenario.name, "source": str(scenario.source),
-                     "dt": scenario.dt, "duration": scenario.duration, "K": list(scenario.K),
-                     "shadow_render": rendered.label,
-                     "authorities": [who.value for who in scenario.authorities],
-                     "airframe_radius_m": scenario.airframe_radius,
-                     "channel": scenario.channel.describe(),
-                     "faults": dataclasses.asdict(scenario.faults)},
+        "scenario": {
+            "name": scenario.name,
+            "source": str(scenario.source),
+            "dt": scenario.dt,
+            "duration": scenario.duration,
+            "K": list(scenario.K),
+            "shadow_render": rendered.label,
+            "authorities": [who.value for who in scenario.authorities],
+            "airframe_radius_m": scenario.airframe_radius,
+            "channel": scenario.channel.describe(),
+            "faults": dataclasses.asdict(scenario.faults),
+        },
         "operator": {
             "mass_kg": scenario.operator.mass_kg,
             "damping_ns_per_m": scenario.operator.damping_ns_per_m,
@@ -359,17 +432,23 @@ def reproduce(scenario: Scenario, out: Path, plant: str = "point", video: bool =
             "gamma_h": gamma_h,
             "gamma_h_units": "(m/s)/N, device force to commanded velocity",
         },
-        "device": {"force_scale": scenario.device.force_scale,
-                   "peak_force_n": scenario.device.peak_force_n,
-                   "continuous_force_n": scenario.device.continuous_force_n,
-                   "force_rate_n_per_s": scenario.device.force_rate_n_per_s,
-                   "force_ramp_s": scenario.device.force_ramp_s,
-                   "velocity_gain": scenario.device.velocity_gain,
-                   "dead_zone_m": scenario.device.dead_zone_m},
-        "closed_loop": {label: condition_metrics(run, scenario.condition(label), scenario,
-                                                 gamma_h) for label, run in closed.items()},
-        "shadow": {label: condition_metrics(run, scenario.condition(label), scenario, gamma_h)
-                   for label, run in shadow.items()},
+        "device": {
+            "force_scale": scenario.device.force_scale,
+            "peak_force_n": scenario.device.peak_force_n,
+            "continuous_force_n": scenario.device.continuous_force_n,
+            "force_rate_n_per_s": scenario.device.force_rate_n_per_s,
+            "force_ramp_s": scenario.device.force_ramp_s,
+            "velocity_gain": scenario.device.velocity_gain,
+            "dead_zone_m": scenario.device.dead_zone_m,
+        },
+        "closed_loop": {
+            label: condition_metrics(run, scenario.condition(label), scenario, gamma_h)
+            for label, run in closed.items()
+        },
+        "shadow": {
+            label: condition_metrics(run, scenario.condition(label), scenario, gamma_h)
+            for label, run in shadow.items()
+        },
     }
     if comparison is not None:
         metrics["plant_comparison"] = comparison

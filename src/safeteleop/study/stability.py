@@ -65,19 +65,23 @@ class CriticalNumber:
     probe: ProbeResult
 
 
-def one_hand(scenario: Scenario, numbers: FloatArray, k: float, seed: int = 7,
-             duration: float = DURATION_S) -> OperatorPopulation:
+def one_hand(
+    scenario: Scenario, numbers: FloatArray, k: float, seed: int = 7, duration: float = DURATION_S
+) -> OperatorPopulation:
     """Held pushes by the scenario's hand, with ``c_F`` set for each small-gain number."""
     N = len(numbers)
-    base = sample_population(N, seed, device=scenario.device, duration=duration,
-                             profile="held_push")
+    base = sample_population(
+        N, seed, device=scenario.device, duration=duration, profile="held_push"
+    )
     hand = scenario.operator
     population = dataclasses.replace(
-        base, mass_kg=np.full(N, hand.mass_kg),
+        base,
+        mass_kg=np.full(N, hand.mass_kg),
         damping_ns_per_m=np.full(N, hand.damping_ns_per_m),
         stiffness_n_per_m=np.full(N, hand.stiffness_n_per_m),
         reaction_gain_m_per_n=np.full(N, hand.reaction_gain_m_per_n),
-        reaction_delay_s=np.full(N, hand.reaction_delay_s))
+        reaction_delay_s=np.full(N, hand.reaction_delay_s),
+    )
     gamma = hand.l2_gain(scenario.device)
     return dataclasses.replace(population, force_scale=np.asarray(numbers) * k / gamma)
 
@@ -90,24 +94,37 @@ def half_crossing(numbers: FloatArray, lasting: np.ndarray, width: int) -> float
     return float(numbers[order][above[0]]) if above.size else float("nan")
 
 
-def crossing_interval(numbers: FloatArray, lasting: np.ndarray, rng: np.random.Generator,
-                      resamples: int) -> tuple[float, float, float]:
+def crossing_interval(
+    numbers: FloatArray, lasting: np.ndarray, rng: np.random.Generator, resamples: int
+) -> tuple[float, float, float]:
     """Return :func:`half_crossing` and its 95 % bootstrap interval (NaN where none)."""
     size = numbers.shape[0]
     width = max(5, size // 20) | 1  # a running share of 5 % of the runs, odd
     estimate = half_crossing(numbers, lasting, width)
-    boot = np.array([half_crossing(numbers[pick], lasting[pick], width)
-                     for pick in (rng.integers(0, size, size) for _ in range(resamples))])
+    boot = np.array(
+        [
+            half_crossing(numbers[pick], lasting[pick], width)
+            for pick in (rng.integers(0, size, size) for _ in range(resamples))
+        ]
+    )
     if not np.isfinite(boot).any():
         return estimate, float("nan"), float("nan")
     low, high = np.nanpercentile(boot, [2.5, 97.5])
     return estimate, float(low), float(high)
 
 
-def critical_number(law: Law, scenario: Scenario | None = None, *, low: float = 0.85,
-                    high: float = 1.15, size: int = 2000, seed: int = 7,
-                    resamples: int = 400, duration: float = DURATION_S,
-                    window_s: float = 1.0) -> CriticalNumber:
+def critical_number(
+    law: Law,
+    scenario: Scenario | None = None,
+    *,
+    low: float = 0.85,
+    high: float = 1.15,
+    size: int = 2000,
+    seed: int = 7,
+    resamples: int = 400,
+    duration: float = DURATION_S,
+    window_s: float = 1.0,
+) -> CriticalNumber:
     """Measure ``law``'s critical small-gain number on the scenario's hand.
 
     Parameters
@@ -140,21 +157,35 @@ def critical_number(law: Law, scenario: Scenario | None = None, *, low: float = 
         raise ValueError(f"size must be >= 100 (a running share of 5 % of them), got {size}")
     scenario = scenario or load_scenario()
     numbers = np.linspace(low, high, size)
-    probe = stability_probe(law, scenario.barriers,
-                            one_hand(scenario, numbers, law.k, seed, duration),
-                            scenario.device, duration, nudge=NUDGE, dt=scenario.dt,
-                            K=scenario.K, start_position=scenario.start_position,
-                            window_s=window_s)
-    estimate, lower, upper = crossing_interval(numbers, probe.diverging,
-                                               np.random.default_rng(seed), resamples)
+    probe = stability_probe(
+        law,
+        scenario.barriers,
+        one_hand(scenario, numbers, law.k, seed, duration),
+        scenario.device,
+        duration,
+        nudge=NUDGE,
+        dt=scenario.dt,
+        K=scenario.K,
+        start_position=scenario.start_position,
+        window_s=window_s,
+    )
+    estimate, lower, upper = crossing_interval(
+        numbers, probe.diverging, np.random.default_rng(seed), resamples
+    )
     return CriticalNumber(estimate, lower, upper, numbers, probe)
 
 
-def linear_boundaries(mass_kg: ArrayLike, damping_ns_per_m: ArrayLike,
-                      stiffness_n_per_m: ArrayLike, reaction_gain_m_per_n: ArrayLike,
-                      reaction_delay_s: ArrayLike, device: DeviceProfile, dt: float,
-                      points: int = 1001,
-                      authority: Authority | str = Authority.OPERATOR) -> FloatArray:
+def linear_boundaries(
+    mass_kg: ArrayLike,
+    damping_ns_per_m: ArrayLike,
+    stiffness_n_per_m: ArrayLike,
+    reaction_gain_m_per_n: ArrayLike,
+    reaction_delay_s: ArrayLike,
+    device: DeviceProfile,
+    dt: float,
+    points: int = 1001,
+    authority: Authority | str = Authority.OPERATOR,
+) -> FloatArray:
     """Return each hand's critical small-gain number of the linearised saturated loop.
 
     In the saturated push the L2 projection renders ``F = −r F_ref/‖F_ref‖`` with
@@ -175,11 +206,16 @@ def linear_boundaries(mass_kg: ArrayLike, damping_ns_per_m: ArrayLike,
     ``‖x2d‖/k`` and ``ΔF_i = −Δx2d_i/k``: ``P`` loses the factor ``(1 + z⁻¹)/2``
     (docs/theory/shared_autonomy.md, §6).
     """
-    mass, damping, stiffness, gain, delay = (np.atleast_1d(np.asarray(x, dtype=np.float64))
-                                             for x in (mass_kg, damping_ns_per_m,
-                                                       stiffness_n_per_m,
-                                                       reaction_gain_m_per_n,
-                                                       reaction_delay_s))
+    mass, damping, stiffness, gain, delay = (
+        np.atleast_1d(np.asarray(x, dtype=np.float64))
+        for x in (
+            mass_kg,
+            damping_ns_per_m,
+            stiffness_n_per_m,
+            reaction_gain_m_per_n,
+            reaction_delay_s,
+        )
+    )
     N = mass.shape[0]
     # The exact ZOH over dt: exp([[A, B], [0, 0]] dt) = [[A_d, B_d], [0, 1]].
     augmented = np.zeros((N, 3, 3))
@@ -198,8 +234,11 @@ def linear_boundaries(mass_kg: ArrayLike, damping_ns_per_m: ArrayLike,
     reaction = 1.0 + (stiffness * gain)[:, None] * np.exp(-1j * np.outer(lag, theta))
     # The rendered force's change per change of x2d (times −1/k): the mean of this
     # period's and the last one's with the person in authority, this period's when shared.
-    averaging = ((1.0 + 1.0 / z) / 2.0 if Authority.parse(authority) is Authority.OPERATOR
-                 else np.ones_like(z))
+    averaging = (
+        (1.0 + 1.0 / z) / 2.0
+        if Authority.parse(authority) is Authority.OPERATOR
+        else np.ones_like(z)
+    )
     P = device.velocity_gain * averaging * H * reaction  # times c_F / k
     before, after = P[:, :-1], P[:, 1:]
     # Where the imaginary part changes sign: the real part there, interpolated.
@@ -212,44 +251,73 @@ def linear_boundaries(mass_kg: ArrayLike, damping_ns_per_m: ArrayLike,
     return np.asarray(scale.min(axis=1) * device.velocity_gain * peaks, dtype=np.float64)
 
 
-def linear_critical_number(scenario: Scenario | None = None, points: int = 20_001,
-                           authority: Authority | str = Authority.OPERATOR) -> float:
+def linear_critical_number(
+    scenario: Scenario | None = None,
+    points: int = 20_001,
+    authority: Authority | str = Authority.OPERATOR,
+) -> float:
     """Return :func:`linear_boundaries` of the scenario's hand (the paper's: 1.060)."""
     scenario = scenario or load_scenario()
     hand = scenario.operator
-    return float(linear_boundaries(hand.mass_kg, hand.damping_ns_per_m,
-                                   hand.stiffness_n_per_m, hand.reaction_gain_m_per_n,
-                                   hand.reaction_delay_s, scenario.device, scenario.dt,
-                                   points, authority)[0])
+    return float(
+        linear_boundaries(
+            hand.mass_kg,
+            hand.damping_ns_per_m,
+            hand.stiffness_n_per_m,
+            hand.reaction_gain_m_per_n,
+            hand.reaction_delay_s,
+            scenario.device,
+            scenario.dt,
+            points,
+            authority,
+        )[0]
+    )
 
 
 def main(argv: list[str] | None = None) -> None:
     """Print the paper's hand's critical numbers for L2 laws (``--k``, both rates)."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--k", type=float, nargs="+", default=[L2Law().k],
-                        help=f"gain parameters of the L2 laws (default {L2Law().k:g})")
+    parser.add_argument(
+        "--k",
+        type=float,
+        nargs="+",
+        default=[L2Law().k],
+        help=f"gain parameters of the L2 laws (default {L2Law().k:g})",
+    )
     parser.add_argument("--size", type=int, default=2000, help="operators per law")
-    parser.add_argument("--authority", choices=[a.value for a in Authority],
-                        default=Authority.OPERATOR.value,
-                        help="who flies the UAV (default: the operator, as in the paper)")
-    parser.add_argument("--duration", type=float, default=DURATION_S,
-                        help=f"flight time, s (default {DURATION_S:g}; the push is at "
-                             f"{NUDGE.start_s:g} s)")
-    parser.add_argument("--window", type=float, default=1.0,
-                        help="the probe's window, s (default 1)")
+    parser.add_argument(
+        "--authority",
+        choices=[a.value for a in Authority],
+        default=Authority.OPERATOR.value,
+        help="who flies the UAV (default: the operator, as in the paper)",
+    )
+    parser.add_argument(
+        "--duration",
+        type=float,
+        default=DURATION_S,
+        help=f"flight time, s (default {DURATION_S:g}; the push is at {NUDGE.start_s:g} s)",
+    )
+    parser.add_argument(
+        "--window", type=float, default=1.0, help="the probe's window, s (default 1)"
+    )
     args = parser.parse_args(argv)
-    print(f"small-gain theorem: 1 (sufficient); linearised saturated loop (Nyquist): "
-          f"{linear_critical_number(authority=args.authority):.3f}")
+    print(
+        f"small-gain theorem: 1 (sufficient); linearised saturated loop (Nyquist): "
+        f"{linear_critical_number(authority=args.authority):.3f}"
+    )
     for k in args.k:
         for rate in (EnergyRate.SAMPLED, EnergyRate.PAPER):
             law = L2Law(k=k, E_max=0.0, energy_rate=rate, authority=args.authority)
-            found = critical_number(law, size=args.size, duration=args.duration,
-                                    window_s=args.window)
+            found = critical_number(
+                law, size=args.size, duration=args.duration, window_s=args.window
+            )
             inside = found.numbers < 0.95
-            print(f"{law.label}: critical small-gain number {found.estimate:.3f} "
-                  f"(95 % {found.low:.3f}–{found.high:.3f}); lasting responses below "
-                  f"0.95: {found.probe.diverging[inside].mean():.1%}, above 1.05: "
-                  f"{found.probe.diverging[found.numbers > 1.05].mean():.1%}")
+            print(
+                f"{law.label}: critical small-gain number {found.estimate:.3f} "
+                f"(95 % {found.low:.3f}–{found.high:.3f}); lasting responses below "
+                f"0.95: {found.probe.diverging[inside].mean():.1%}, above 1.05: "
+                f"{found.probe.diverging[found.numbers > 1.05].mean():.1%}"
+            )
 
 
 if __name__ == "__main__":

@@ -13,6 +13,7 @@ from __future__ import annotations
 import csv
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -43,16 +44,28 @@ def run_task(task: SweepTask) -> dict[str, np.ndarray]:
     direction = -task.scene.barriers[0].gradient(scenario.start_position)
     # Each chunk has its own operators, the same for every condition (paired).
     seed = np.random.SeedSequence([task.seed, PROFILES.index(task.profile), task.chunk])
-    population = sample_population(task.size, int(seed.generate_state(1)[0]), device=device,
-                                   duration=task.duration, direction=direction,
-                                   profile=task.profile,
-                                   **dict(task.ranges))  # type: ignore[arg-type]
+    ranges: dict[str, Any] = dict(task.ranges)
+    population = sample_population(
+        task.size,
+        int(seed.generate_state(1)[0]),
+        device=device,
+        duration=task.duration,
+        direction=direction,
+        profile=task.profile,
+        **ranges,
+    )
     # Packet fates are paired too: operator i of chunk c has the same stream in every group.
     law = task.condition.law
     n = task.size
-    flight = dict(dt=task.dt, K=scenario.K, start_position=scenario.start_position,
-                  start_velocity=scenario.start_velocity, channel=task.channel,
-                  faults=scenario.faults, loops=task.chunk * 10**7 + np.arange(n))
+    flight: dict[str, Any] = dict(
+        dt=task.dt,
+        K=scenario.K,
+        start_position=scenario.start_position,
+        start_velocity=scenario.start_velocity,
+        channel=task.channel,
+        faults=scenario.faults,
+        loops=task.chunk * 10**7 + np.arange(n),
+    )
     probed: dict[str, np.ndarray] = {}
     tally = CharacteristicsTally(task.scene.barriers, n, law.k)
 
@@ -60,53 +73,96 @@ def run_task(task: SweepTask) -> dict[str, np.ndarray]:
         tally.add(*(signals[name][:n] for name in ("p", "v", "x2d", "F", "F_ref")))
 
     if task.probe is None:
-        result = simulate_batch(law, task.scene.barriers, population, device, task.duration,
-                                observe=observe, **flight)  # type: ignore[arg-type]
+        result = simulate_batch(
+            law, task.scene.barriers, population, device, task.duration, observe=observe, **flight
+        )
     else:  # every run twice, once pushed away from the obstacle; the quiet one's metrics
         spec = task.probe
         nudge = Nudge(spec.start_s, spec.duration_s, tuple(-spec.force_n * direction))
-        probe = stability_probe(law, task.scene.barriers, population, device, task.duration,
-                                nudge=nudge, window_s=spec.window_s, observe=observe,
-                                **flight)  # type: ignore[arg-type]
+        probe = stability_probe(
+            law,
+            task.scene.barriers,
+            population,
+            device,
+            task.duration,
+            nudge=nudge,
+            window_s=spec.window_s,
+            observe=observe,
+            **flight,
+        )
         result = probe.runs.select(np.arange(n))
-        probed = {"empirical_gain": probe.empirical_gain, "decay": probe.decay,
-                  "lasting": probe.diverging,
-                  "probe_collided": probe.collided,
-                  "linear_boundary": linear_boundaries(
-                      population.mass_kg, population.damping_ns_per_m,
-                      population.stiffness_n_per_m, population.reaction_gain_m_per_n,
-                      population.reaction_delay_s, device, task.dt,
-                      authority=law.authority)}
+        probed = {
+            "empirical_gain": probe.empirical_gain,
+            "decay": probe.decay,
+            "lasting": probe.diverging,
+            "probe_collided": probe.collided,
+            "linear_boundary": linear_boundaries(
+                population.mass_kg,
+                population.damping_ns_per_m,
+                population.stiffness_n_per_m,
+                population.reaction_gain_m_per_n,
+                population.reaction_delay_s,
+                device,
+                task.dt,
+                authority=law.authority,
+            ),
+        }
     columns: dict[str, np.ndarray] = {
-        "scene": np.full(n, task.scene.name), "profile": np.full(n, task.profile),
+        "scene": np.full(n, task.scene.name),
+        "profile": np.full(n, task.profile),
         "method": np.full(n, law.method.value),
         "authority": np.full(n, law.authority.value),
-        "condition": np.full(n, task.condition.label), "k": np.full(n, law.k),
-        "E_max": np.full(n, law.E_max), "energy_rate": np.full(n, law.energy_rate.value),
-        "dt": np.full(n, task.dt), "operator": task.chunk * 10**7 + np.arange(n),
-        "mass_kg": population.mass_kg, "damping_ns_per_m": population.damping_ns_per_m,
+        "condition": np.full(n, task.condition.label),
+        "k": np.full(n, law.k),
+        "E_max": np.full(n, law.E_max),
+        "energy_rate": np.full(n, law.energy_rate.value),
+        "dt": np.full(n, task.dt),
+        "operator": task.chunk * 10**7 + np.arange(n),
+        "mass_kg": population.mass_kg,
+        "damping_ns_per_m": population.damping_ns_per_m,
         "stiffness_n_per_m": population.stiffness_n_per_m,
         "reaction_gain_m_per_n": population.reaction_gain_m_per_n,
         "reaction_delay_s": population.reaction_delay_s,
-        "force_scale": population.force_scale, "gamma_h": result.gamma_h,
+        "force_scale": population.force_scale,
+        "gamma_h": result.gamma_h,
         "small_gain_number": small_gain_number(population.force_scale, result.gamma_h, law.k),
         "channel": np.full(n, task.channel.describe()),
         "delay_s": np.full(n, task.channel.delay_s),
         "jitter_s": np.full(n, task.channel.jitter_s),
         "loss": np.full(n, task.channel.loss),
-        "lost_packets": result.lost, "stale_state": result.stale_state,
-        "stale_command": result.stale_command, "paused_fraction": result.paused_fraction,
+        "lost_packets": result.lost,
+        "stale_state": result.stale_state,
+        "stale_command": result.stale_command,
+        "paused_fraction": result.paused_fraction,
     }
-    for name in ("force_energy", "bound", "margin", "max_force", "min_distance_m",
-                 "collided", "rms_force_error", "oscillation", "unbounded", "oscillating",
-                 "bounded", "override_energy", "max_debt", "time_to_goal_s"):
+    for name in (
+        "force_energy",
+        "bound",
+        "margin",
+        "max_force",
+        "min_distance_m",
+        "collided",
+        "rms_force_error",
+        "oscillation",
+        "unbounded",
+        "oscillating",
+        "bounded",
+        "override_energy",
+        "max_debt",
+        "time_to_goal_s",
+    ):
         columns[name] = np.asarray(getattr(result, name))
     characteristics = tally.result()
     c3 = l2_holds(result.margin, result.bound)
     closeness, speed = characteristics.grows()
-    columns.update(c1=characteristics.c1(), c2=characteristics.c2(), c3=c3,
-                   c4=characteristics.c4(law.guaranteed, c3), c2_closeness=closeness,
-                   c2_speed=speed)
+    columns.update(
+        c1=characteristics.c1(),
+        c2=characteristics.c2(),
+        c3=c3,
+        c4=characteristics.c4(law.guaranteed, c3),
+        c2_closeness=closeness,
+        c2_speed=speed,
+    )
     columns.update(probed)
     return columns
 
@@ -122,8 +178,13 @@ CLUSTER_MIN_CORES = 4
 CLUSTER_MIN_LOOPS = 50_000
 
 
-def where_to_run(config: SweepConfig, scheduler: str | None = None, local: bool = False,
-                 cluster: bool = False, cores: int | None = None) -> tuple[str, str]:
+def where_to_run(
+    config: SweepConfig,
+    scheduler: str | None = None,
+    local: bool = False,
+    cluster: bool = False,
+    cores: int | None = None,
+) -> tuple[str, str]:
     """Decide where a sweep runs: ``"scheduler"``, ``"cluster"`` or ``"local"``, and why.
 
     A scheduler address wins, then ``local`` or ``cluster`` as asked; by default the sweep
@@ -141,15 +202,23 @@ def where_to_run(config: SweepConfig, scheduler: str | None = None, local: bool 
     if cluster:
         return "cluster", f"{loops:,} closed loops on a local Dask cluster of {cores} workers"
     if cores >= CLUSTER_MIN_CORES and loops >= CLUSTER_MIN_LOOPS:
-        return "cluster", (f"{loops:,} closed loops on a local Dask cluster of {cores} "
-                           "workers (--local to stay in this process)")
-    return "local", (f"{loops:,} closed loops in this process ({cores} cores: a Dask cluster "
-                     "would not pay; --cluster to start one)")
+        return "cluster", (
+            f"{loops:,} closed loops on a local Dask cluster of {cores} "
+            "workers (--local to stay in this process)"
+        )
+    return "local", (
+        f"{loops:,} closed loops in this process ({cores} cores: a Dask cluster "
+        "would not pay; --cluster to start one)"
+    )
 
 
-def run_sweep(config: SweepConfig, scheduler: str | None = None, local: bool = False,
-              progress: Callable[[int, int], None] | None = None,
-              status: Callable[[str], None] | None = None) -> dict[str, np.ndarray]:
+def run_sweep(
+    config: SweepConfig,
+    scheduler: str | None = None,
+    local: bool = False,
+    progress: Callable[[int, int], None] | None = None,
+    status: Callable[[str], None] | None = None,
+) -> dict[str, np.ndarray]:
     """Run every task and return the concatenated columns.
 
     Parameters
@@ -181,9 +250,11 @@ def run_sweep(config: SweepConfig, scheduler: str | None = None, local: bool = F
         try:
             from dask.distributed import Client, LocalCluster, as_completed
         except ImportError as error:
-            raise ImportError("a sweep on a Dask cluster needs dask.distributed (pip install "
-                              "'safeteleop[sweep]'; in a clone, make demo installs it); "
-                              "--local runs it in this process") from error
+            raise ImportError(
+                "a sweep on a Dask cluster needs dask.distributed (pip install "
+                "'safeteleop[sweep]'; in a clone, make demo installs it); "
+                "--local runs it in this process"
+            ) from error
 
         say = status or (lambda _line: None)
         cluster = None
@@ -194,21 +265,26 @@ def run_sweep(config: SweepConfig, scheduler: str | None = None, local: bool = F
             workers = os.cpu_count() or 1
             say(f"starting a local Dask cluster of {workers} workers")
             # Its dashboard needs bokeh; it binds to this machine only.
-            dashboard = ("127.0.0.1:0" if importlib.util.find_spec("bokeh") is not None
-                         else None)
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1,
-                                   processes=True, dashboard_address=dashboard)
+            dashboard = "127.0.0.1:0" if importlib.util.find_spec("bokeh") is not None else None
+            cluster = LocalCluster(
+                n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=dashboard
+            )
         if scheduler is not None:
             try:
                 client = Client(scheduler, timeout=SCHEDULER_TIMEOUT_S)
             except OSError as error:
-                raise ConnectionError(f"no Dask scheduler answered at {scheduler} within "
-                                      f"{SCHEDULER_TIMEOUT_S:g} s ({error})") from None
+                raise ConnectionError(
+                    f"no Dask scheduler answered at {scheduler} within "
+                    f"{SCHEDULER_TIMEOUT_S:g} s ({error})"
+                ) from None
         else:
             client = Client(cluster)
         link = getattr(client, "dashboard_link", None)
-        say(f"Dask dashboard: {link}" if link and (cluster is None or dashboard)
-            else "Dask dashboard: none (pip install bokeh for one)")
+        say(
+            f"Dask dashboard: {link}"
+            if link and (cluster is None or dashboard)
+            else "Dask dashboard: none (pip install bokeh for one)"
+        )
         try:
             futures = client.map(run_task, tasks, pure=True)
             index = {future.key: i for i, future in enumerate(futures)}
@@ -271,5 +347,3 @@ def write_csv(columns: dict[str, np.ndarray], path: Path) -> None:
         writer.writerow(names)
         for row in zip(*(columns[name].tolist() for name in names), strict=True):
             writer.writerow(row)
-
-

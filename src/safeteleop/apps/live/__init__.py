@@ -4,5 +4,12 @@ from safeteleop.apps.live.page import LivePage, SessionView
 from safeteleop.apps.live.process import PageProcess
 from safeteleop.apps.live.session import INPUTS, InputChannel, LiveSession, LoopStats
 
-__all__ = ["INPUTS", "InputChannel", "LivePage", "LiveSession", "LoopStats", "PageProcess",
-           "SessionView"]
+__all__ = [
+    "INPUTS",
+    "InputChannel",
+    "LivePage",
+    "LiveSession",
+    "LoopStats",
+    "PageProcess",
+    "SessionView",
+]

@@ -90,8 +90,11 @@ def read_message(raw: str | bytes, dim: int) -> tuple[str, Any]:
     if "law" in data:
         return _law_message(data["law"])
     d = data.get("d")
-    if not isinstance(d, list) or len(d) < dim or not all(
-            isinstance(x, int | float) and not isinstance(x, bool) for x in d[:dim]):
+    if (
+        not isinstance(d, list)
+        or len(d) < dim
+        or not all(isinstance(x, int | float) and not isinstance(x, bool) for x in d[:dim])
+    ):
         return "", None
     try:
         displacement = np.array(d[:dim], dtype=float)
@@ -120,9 +123,14 @@ def deliver(session: Any, kind: str, value: Any) -> None:
 def law_message(condition: Condition) -> dict[str, Any]:
     """Return the page's message that asks for ``condition`` (what the bar sends)."""
     law = condition.law
-    return {"law": {"method": law.method.value, "k": float(getattr(law, "k", 1.0)),
-                    "E_max": float(getattr(law, "E_max", 0.0)),
-                    "authority": law.authority.value}}
+    return {
+        "law": {
+            "method": law.method.value,
+            "k": float(getattr(law, "k", 1.0)),
+            "E_max": float(getattr(law, "E_max", 0.0)),
+            "authority": law.authority.value,
+        }
+    }
 
 
 def _law_message(law: Any) -> tuple[str, Any]:
@@ -138,12 +146,16 @@ def _law_message(law: Any) -> tuple[str, Any]:
     values = []
     for key, (low, high) in (("k", PAGE_K), ("E_max", PAGE_E_MAX)):
         value = law.get(key)
-        if isinstance(value, bool) or not isinstance(value, int | float) \
-                or not low <= value <= high:
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, int | float)
+            or not low <= value <= high
+        ):
             return "", None
         values.append(float(value))
-    return "law", condition_for(str(law["method"]), k=values[0], E_max=values[1],
-                                authority=str(authority))
+    return "law", condition_for(
+        str(law["method"]), k=values[0], E_max=values[1], authority=str(authority)
+    )
 
 
 @dataclass(frozen=True)
@@ -178,8 +190,9 @@ class PageGate:
     def for_address(cls, host: str, port: int, token: str | None = None) -> PageGate:
         """Return the gate of a page bound to ``host:port`` (a new random token by default)."""
         names = {"127.0.0.1", "localhost", "[::1]", host}
-        return cls(token or secrets.token_urlsafe(18),
-                   frozenset(f"{name}:{port}" for name in names))
+        return cls(
+            token or secrets.token_urlsafe(18), frozenset(f"{name}:{port}" for name in names)
+        )
 
     def refusal(self, path: str, headers: Any, websocket: bool) -> tuple[int, str] | None:
         """Return ``(status, reason)`` for a request that may not pass, else None."""
@@ -187,7 +200,7 @@ class PageGate:
             return 403, "forbidden: this page answers to its own address only\n"
         route = path.split("?")[0]
         prefix = f"/{self.token}/"
-        if not secrets.compare_digest(route[:len(prefix)], prefix):
+        if not secrets.compare_digest(route[: len(prefix)], prefix):
             return 403, "forbidden: open the URL safeteleop printed (it holds the token)\n"
         origin = headers.get("Origin")
         if websocket and origin is not None and origin.removeprefix("http://") not in self.hosts:
@@ -196,7 +209,7 @@ class PageGate:
 
     def route(self, path: str) -> str:
         """Return the route of an admitted request: ``""`` (the page), ``"status"`` or ``"ws"``."""
-        return path.split("?")[0][len(self.token) + 2:]
+        return path.split("?")[0][len(self.token) + 2 :]
 
 
 class SessionView(Protocol):
@@ -216,8 +229,9 @@ class SessionView(Protocol):
         """Return the state to show, as plain data."""
         ...
 
-    def request(self, condition: Condition | None = None, reset: bool = False,
-                arm: bool = False) -> None:
+    def request(
+        self, condition: Condition | None = None, reset: bool = False, arm: bool = False
+    ) -> None:
         """Ask for a new law, a reset or a re-arm."""
         ...
 
@@ -245,43 +259,66 @@ class LivePage:
         update: 4 Hz).
     """
 
-    def __init__(self, session: SessionView, host: str = "127.0.0.1", port: int = 0,
-                 view: bool = True, fpv: bool = True) -> None:
+    def __init__(
+        self,
+        session: SessionView,
+        host: str = "127.0.0.1",
+        port: int = 0,
+        view: bool = True,
+        fpv: bool = True,
+    ) -> None:
         try:
             from websockets.sync.server import serve
+
             if view:
                 import viser
         except ImportError as error:
-            raise ImportError("the live page needs viser and websockets (the 'live' extra: "
-                              "make demo installs it)") from error
+            raise ImportError(
+                "the live page needs viser and websockets (the 'live' extra: make demo installs it)"
+            ) from error
 
         self.session = session
         self.fpv: Any = None
         self._show_fpv = fpv
-        self.viser = (viser.ViserServer(host=host, port=_free_port(host), verbose=False)
-                      if view else None)
+        self.viser = (
+            viser.ViserServer(host=host, port=_free_port(host), verbose=False) if view else None
+        )
         # On this machine the view is named "localhost", the bar "127.0.0.1": two sites, so
         # the browser draws the 3D view in a renderer process of its own, and its frames
         # cannot hold up the bar's input timer (one site would share one main thread).
         view_host = "localhost" if host == "127.0.0.1" else host
-        self.viser_url = (f"http://{view_host}:{self.viser.get_port()}"
-                          if self.viser is not None else "about:blank")
+        self.viser_url = (
+            f"http://{view_host}:{self.viser.get_port()}"
+            if self.viser is not None
+            else "about:blank"
+        )
         reach = (session.device.workspace(session.dim) * 0.7).tolist()
         template = (resources.files("safeteleop.apps.live") / "web" / "flight.html").read_text()
         law = session.condition.law
-        initial = {"method": law.method.value if law.method.value in PAGE_METHODS else "l2",
-                   "k": float(getattr(law, "k", 1.0)), "E_max": float(getattr(law, "E_max", 0.0)),
-                   "authority": law.authority.value}
-        self.page = (template.replace("__VISER_URL__", self.viser_url)
-                     .replace("__REACH__", json.dumps(reach))
-                     .replace("__LAW__", json.dumps(initial)))
+        initial = {
+            "method": law.method.value if law.method.value in PAGE_METHODS else "l2",
+            "k": float(getattr(law, "k", 1.0)),
+            "E_max": float(getattr(law, "E_max", 0.0)),
+            "authority": law.authority.value,
+        }
+        self.page = (
+            template.replace("__VISER_URL__", self.viser_url)
+            .replace("__REACH__", json.dumps(reach))
+            .replace("__LAW__", json.dumps(initial))
+        )
         self._clients = 0
         self._clients_lock = threading.Lock()
         self.refused = 0
         self.dropped = 0
         self.snapshot: dict[str, Any] = session.status()
-        self.server = serve(self._socket, host, port, process_request=self._http,
-                            max_size=MAX_MESSAGE_BYTES, compression=None)
+        self.server = serve(
+            self._socket,
+            host,
+            port,
+            process_request=self._http,
+            max_size=MAX_MESSAGE_BYTES,
+            compression=None,
+        )
         self.port = self.server.socket.getsockname()[1]
         self.gate = PageGate.for_address(host, self.port)
         self.url = f"http://{host}:{self.port}/{self.gate.token}/"
@@ -300,8 +337,11 @@ class LivePage:
             return connection.respond(http.HTTPStatus(refusal[0]), refusal[1])
         route = self.gate.route(request.path)
         if websocket:
-            return None if route == "ws" else connection.respond(http.HTTPStatus.NOT_FOUND,
-                                                                 "not found\n")
+            return (
+                None
+                if route == "ws"
+                else connection.respond(http.HTTPStatus.NOT_FOUND, "not found\n")
+            )
         if route == "":
             body, kind = self.page, "text/html; charset=utf-8"
         elif route == "status":
@@ -356,14 +396,20 @@ class LivePage:
         while True:
             status = self.snapshot
             try:
-                connection.send(strict_json({"force_n": status["force_n"],
-                                            "fault": status["fault"],
-                                            "colliding": status.get("colliding", False),
-                                            "collisions": status.get("collisions", 0),
-                                            "deepest_m": status.get("deepest_m", 0.0),
-                                            "armed": status.get("armed", True),
-                                            "arm": status.get("arm", ""),
-                                            "input": status["input"]}))
+                connection.send(
+                    strict_json(
+                        {
+                            "force_n": status["force_n"],
+                            "fault": status["fault"],
+                            "colliding": status.get("colliding", False),
+                            "collisions": status.get("collisions", 0),
+                            "deepest_m": status.get("deepest_m", 0.0),
+                            "armed": status.get("armed", True),
+                            "arm": status.get("arm", ""),
+                            "input": status["input"],
+                        }
+                    )
+                )
             except Exception:  # the page went away; the watchdog takes over
                 return
             time.sleep(0.05)
@@ -385,30 +431,48 @@ class LivePage:
         away = np.zeros(3)
         away[: scenario.dim] = scenario.barriers[0].gradient(scenario.start_position)
         away[2] = 0.0
-        away = away / np.linalg.norm(away) if np.linalg.norm(away) > 1e-9 else np.array(
-            [0.0, -1.0, 0.0])
+        away = (
+            away / np.linalg.norm(away)
+            if np.linalg.norm(away) > 1e-9
+            else np.array([0.0, -1.0, 0.0])
+        )
         self.chase_offset = CHASE_BEHIND_M * away + np.array([0.0, 0.0, CHASE_ABOVE_M])
-        self.chase = gui.add_checkbox("chase camera", True,
-                                      hint="follow the UAV (off: a fixed camera you move)")
-        self.force_arrow = scene.add_arrows("/force", points=np.zeros((1, 2, 3)),
-                                            colors=(230, 40, 40), shaft_radius=0.05)
-        self.reference_arrow = scene.add_arrows("/force_ref", points=np.zeros((1, 2, 3)),
-                                                colors=(150, 150, 150), shaft_radius=0.03)
+        self.chase = gui.add_checkbox(
+            "chase camera", True, hint="follow the UAV (off: a fixed camera you move)"
+        )
+        self.force_arrow = scene.add_arrows(
+            "/force", points=np.zeros((1, 2, 3)), colors=(230, 40, 40), shaft_radius=0.05
+        )
+        self.reference_arrow = scene.add_arrows(
+            "/force_ref", points=np.zeros((1, 2, 3)), colors=(150, 150, 150), shaft_radius=0.03
+        )
         self.status_text = gui.add_markdown("starting…")
         self.tank_label = gui.add_markdown("**tank** E / E_max")
         self.tank = gui.add_progress_bar(0.0)
         # The first-person image above the plots: in the panel's first screen.
-        self.fpv = (gui.add_image(np.zeros((120, 160, 3), dtype=np.uint8), label="first person")
-                    if self.session.plant_name == "mujoco" and self._show_fpv else None)
+        self.fpv = (
+            gui.add_image(np.zeros((120, 160, 3), dtype=np.uint8), label="first person")
+            if self.session.plant_name == "mujoco" and self._show_fpv
+            else None
+        )
         # One plot per unit, each with its labelled axis: distance (m), speed (m/s), the
         # forces (m/s²); all from the same snapshots as the text above them.
-        self.plots = [gui.add_uplot(
-            data=tuple(np.zeros(2) for _ in range(len(series) + 1)),
-            series=({"label": "t (s)"}, *({"label": label, "stroke": color}  # type: ignore[arg-type]
-                                          for label, color in series)),
-            scales={"x": {"time": False}, "y": {}},
-            axes=({"label": "t (s)"}, {"label": unit}), aspect=3.0)
-            for unit, series in PLOTS]
+        self.plots = [
+            gui.add_uplot(
+                data=tuple(np.zeros(2) for _ in range(len(series) + 1)),
+                series=(
+                    {"label": "t (s)"},
+                    *(
+                        {"label": label, "stroke": color}  # type: ignore[arg-type]
+                        for label, color in series
+                    ),
+                ),
+                scales={"x": {"time": False}, "y": {}},
+                axes=({"label": "t (s)"}, {"label": unit}),
+                aspect=3.0,
+            )
+            for unit, series in PLOTS
+        ]
 
     def _update_view(self) -> None:
         frame = 0
@@ -433,37 +497,53 @@ class LivePage:
                     with client.atomic():
                         client.camera.look_at = tuple(p3)
                         client.camera.position = tuple(p3 + self.chase_offset)
-            for arrow, force in ((self.force_arrow, status["F"]),
-                                 (self.reference_arrow, status["F_ref"])):
+            for arrow, force in (
+                (self.force_arrow, status["F"]),
+                (self.reference_arrow, status["F_ref"]),
+            ):
                 tip = p3 + ARROW_M_PER_MS2 * _world(force, self.session, altitude=0.0)
                 arrow.points = np.array([[p3, tip]])
             capacity = status.get("E_max", 0.0)  # the law flying now (the bar may change it)
-            self.tank.value = (100.0 * status["energy"] / capacity  # type: ignore[misc]
-                               if capacity else 0.0)
+            self.tank.value = (  # type: ignore[misc]
+                100.0 * status["energy"] / capacity if capacity else 0.0
+            )
             self.tank_label.content = (
                 f"**tank** E / E_max = {status['energy']:.3f} / {capacity:.3f}"
-                if capacity else "**tank** none (E_max = 0)")
+                if capacity
+                else "**tank** none (E_max = 0)"
+            )
             loop = status["loop"]
-            timing = ("replayed from the log  \n" if status["input"] == "replay" else
-                      f"loop period p50 {loop['p50_us']:.0f} µs, p99 {loop['p99_us']:.0f} µs, "
-                      f"max {loop['max_us']:.0f} µs, missed {loop['missed']}  \n")
+            timing = (
+                "replayed from the log  \n"
+                if status["input"] == "replay"
+                else f"loop period p50 {loop['p50_us']:.0f} µs, p99 {loop['p99_us']:.0f} µs, "
+                f"max {loop['max_us']:.0f} µs, missed {loop['missed']}  \n"
+            )
             self.status_text.content = (
                 f"**{status['method']}** · input {status['input']} · "
                 f"t = {status['t']:.1f} s  \n"
                 f"distance {status['h_min']:.2f} m · |F| {np.linalg.norm(status['F']):.2f}"
-                f" m/s² ({status['force_n']:.2f} N)  \n" + timing +
-                f"arrows: F red, F_ref grey, {ARROW_M_PER_MS2:g} m per m/s²  \n"
+                f" m/s² ({status['force_n']:.2f} N)  \n"
+                + timing
+                + f"arrows: F red, F_ref grey, {ARROW_M_PER_MS2:g} m per m/s²  \n"
                 + (f"**⚠ {status['fault']}**  \n" if status["fault"] else "")
-                + ("**!! COLLISION: the airframe is inside an obstacle**" if status.get(
-                    "colliding") else f"{status['collisions']} collision(s), deepest "
-                   f"{status['deepest_m']:.2f} m" if status.get("collisions") else ""))
+                + (
+                    "**!! COLLISION: the airframe is inside an obstacle**"
+                    if status.get("colliding")
+                    else f"{status['collisions']} collision(s), deepest {status['deepest_m']:.2f} m"
+                    if status.get("collisions")
+                    else ""
+                )
+            )
             with self.session.lock:
                 history = np.array(self.session.history)
             if len(history) > 1:
                 column = 1
                 for plot, (_, series) in zip(self.plots, PLOTS, strict=True):
-                    plot.data = (history[:, 0].copy(), *(
-                        history[:, column + i].copy() for i in range(len(series))))
+                    plot.data = (
+                        history[:, 0].copy(),
+                        *(history[:, column + i].copy() for i in range(len(series))),
+                    )
                     column += len(series)
         plant = getattr(self.session, "plant", None)
         if self.fpv is not None and plant is not None and frame % 5 == 0:
@@ -489,9 +569,11 @@ def _world(vector: list[float], session: SessionView, altitude: float = 1.5) -> 
 
 #: The live plots: each one unit, its axis label and its series (the columns of the
 #: session's history after t, in order).
-PLOTS = (("distance (m)", (("distance (m)", "black"),)),
-         ("|v| (m/s)", (("|v| (m/s)", "blue"),)),
-         ("|F|, |F_ref| (m/s²)", (("|F| (m/s²)", "red"), ("|F_ref| (m/s²)", "grey"))))
+PLOTS = (
+    ("distance (m)", (("distance (m)", "black"),)),
+    ("|v| (m/s)", (("|v| (m/s)", "blue"),)),
+    ("|F|, |F_ref| (m/s²)", (("|F| (m/s²)", "red"), ("|F_ref| (m/s²)", "grey"))),
+)
 
 #: Where the chase camera rides: this far behind the UAV (away from the obstacle it
 #: faces) and this far above it, m.
@@ -508,19 +590,31 @@ def _add_quadrotor(scene: Any, name: str, airframe_radius: float) -> Any:
     """
     from safeteleop.loop.quadrotor import ROTOR_RADIUS_M, QuadrotorParams
 
-    radius = airframe_radius if airframe_radius > ROTOR_RADIUS_M else (
-        QuadrotorParams().airframe_radius_m)
+    radius = (
+        airframe_radius
+        if airframe_radius > ROTOR_RADIUS_M
+        else (QuadrotorParams().airframe_radius_m)
+    )
     arm = radius - ROTOR_RADIUS_M
     frame = scene.add_frame(name, show_axes=False)
     scene.add_box(f"{name}/body", dimensions=(0.10, 0.10, 0.05), color=(40, 70, 200))
     for i, angle in enumerate((math.pi / 4, -math.pi / 4)):
-        scene.add_box(f"{name}/arm{i}", dimensions=(2 * arm, 0.025, 0.02), color=(60, 60, 70),
-                      wxyz=(math.cos(angle / 2), 0.0, 0.0, math.sin(angle / 2)))
+        scene.add_box(
+            f"{name}/arm{i}",
+            dimensions=(2 * arm, 0.025, 0.02),
+            color=(60, 60, 70),
+            wxyz=(math.cos(angle / 2), 0.0, 0.0, math.sin(angle / 2)),
+        )
     for i, (sx, sy) in enumerate(((1, 1), (-1, 1), (-1, -1), (1, -1))):
         at = arm / math.sqrt(2.0)
-        scene.add_cylinder(f"{name}/rotor{i}", radius=ROTOR_RADIUS_M, height=0.01,
-                           color=(230, 80, 60) if sx > 0 else (90, 90, 100), opacity=0.7,
-                           position=(sx * at, sy * at, 0.03))
+        scene.add_cylinder(
+            f"{name}/rotor{i}",
+            radius=ROTOR_RADIUS_M,
+            height=0.01,
+            color=(230, 80, 60) if sx > 0 else (90, 90, 100),
+            opacity=0.7,
+            position=(sx * at, sy * at, 0.03),
+        )
     return frame
 
 
@@ -534,20 +628,31 @@ def _add_obstacle(scene: Any, name: str, barrier: Any, start: FloatArray) -> Non
         foot = anchor - (float(n @ anchor) + barrier.offset) / np.linalg.norm(n) * n_hat
         centre = foot - 0.1 * n_hat + np.array([0.0, 0.0, 1.5])
         yaw = math.atan2(n_hat[1], n_hat[0]) - math.pi / 2
-        scene.add_box(name, dimensions=(12.0, 0.2, 3.0), color=(200, 90, 70),
-                      position=tuple(centre), wxyz=(math.cos(yaw / 2), 0.0, 0.0,
-                                                    math.sin(yaw / 2)), opacity=0.8)
+        scene.add_box(
+            name,
+            dimensions=(12.0, 0.2, 3.0),
+            color=(200, 90, 70),
+            position=tuple(centre),
+            wxyz=(math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)),
+            opacity=0.8,
+        )
     elif isinstance(barrier, Sphere):
         centre = np.zeros(3)
         centre[: barrier.dim] = barrier.center
         if barrier.dim == 2:
             centre[2] = 1.5
-        scene.add_icosphere(name, radius=barrier.radius, color=(200, 90, 70),
-                            position=tuple(centre))
+        scene.add_icosphere(
+            name, radius=barrier.radius, color=(200, 90, 70), position=tuple(centre)
+        )
     elif isinstance(barrier, VerticalCylinder):
         x, y = barrier.center_xy
-        scene.add_cylinder(name, radius=barrier.radius, height=3.0, color=(200, 90, 70),
-                           position=(float(x), float(y), 1.5))
+        scene.add_cylinder(
+            name,
+            radius=barrier.radius,
+            height=3.0,
+            color=(200, 90, 70),
+            position=(float(x), float(y), 1.5),
+        )
 
 
 def _free_port(host: str) -> int:

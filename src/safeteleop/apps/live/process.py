@@ -103,8 +103,14 @@ class PageProcess:
         The page process failed to start.
     """
 
-    def __init__(self, session: Any, host: str = "127.0.0.1", port: int = 0,
-                 view: bool = True, fpv: bool = True) -> None:
+    def __init__(
+        self,
+        session: Any,
+        host: str = "127.0.0.1",
+        port: int = 0,
+        view: bool = True,
+        fpv: bool = True,
+    ) -> None:
         self.session = session
         for method in ("l2", "passivity", "raw"):  # the bar's laws, compiled before flying
             session.warm(condition_for(method))
@@ -114,14 +120,31 @@ class PageProcess:
         child_inbox, self._outbox = multiprocessing.Pipe(duplex=False)
         fds = (child_inbox.fileno(), child_outbox.fileno())
         self._process = subprocess.Popen(
-            [sys.executable, "-c", "import sys; from safeteleop.apps.live.process import "
-             "main; main(sys.argv[1:])", *map(str, fds)],
-            pass_fds=fds)
+            [
+                sys.executable,
+                "-c",
+                "import sys; from safeteleop.apps.live.process import main; main(sys.argv[1:])",
+                *map(str, fds),
+            ],
+            pass_fds=fds,
+        )
         child_inbox.close()
         child_outbox.close()
-        self._outbox.send(PageSpec(session.scenario, session.device, session.dim,
-                                   session.condition, session.plant_name, session.source,
-                                   host, port, view, fpv, session.status()))
+        self._outbox.send(
+            PageSpec(
+                session.scenario,
+                session.device,
+                session.dim,
+                session.condition,
+                session.plant_name,
+                session.source,
+                host,
+                port,
+                view,
+                fpv,
+                session.status(),
+            )
+        )
         self._send_lock = threading.Lock()
         #: Set once a client of the page connected (a browser opened it).
         self.opened = threading.Event()
@@ -140,11 +163,9 @@ class PageProcess:
         self.port: int = ready["port"]
         self.token: str = ready["token"]
         self._closed = threading.Event()
-        self._receiver = threading.Thread(target=self._receive, daemon=True,
-                                          name="page-inputs")
+        self._receiver = threading.Thread(target=self._receive, daemon=True, name="page-inputs")
         self._receiver.start()
-        self._publisher = threading.Thread(target=self._publish, daemon=True,
-                                           name="page-status")
+        self._publisher = threading.Thread(target=self._publish, daemon=True, name="page-status")
         self._publisher.start()
 
     def _first_message(self) -> dict[str, Any]:
@@ -152,8 +173,9 @@ class PageProcess:
         deadline = time.monotonic() + START_TIMEOUT_S
         while not self._inbox.poll(0.1):
             if self._process.poll() is not None:
-                raise RuntimeError(f"the page process ended at start (exit code "
-                                   f"{self._process.returncode})")
+                raise RuntimeError(
+                    f"the page process ended at start (exit code {self._process.returncode})"
+                )
             if time.monotonic() > deadline:
                 self._process.kill()
                 raise RuntimeError(f"the page process did not start in {START_TIMEOUT_S:g} s")
@@ -162,8 +184,7 @@ class PageProcess:
             return dict(value)
         self._process.wait(timeout=5)
         error_type, text = value
-        raise {"ImportError": ImportError, "OSError": OSError}.get(error_type,
-                                                                   RuntimeError)(text)
+        raise {"ImportError": ImportError, "OSError": OSError}.get(error_type, RuntimeError)(text)
 
     def _receive(self) -> None:
         """Feed the page's messages to the session until the page process ends."""
@@ -255,7 +276,7 @@ class RemoteSession:
         self._opened = False
         self.input = _RemoteInput(self)
         #: The first-person camera's own copy of the MuJoCo model (posed from the status).
-        self.plant = (_PosedModel(spec.scenario) if spec.plant_name == "mujoco" else None)
+        self.plant = _PosedModel(spec.scenario) if spec.plant_name == "mujoco" else None
 
     def send(self, *frames: Any) -> None:
         """Send one message to the loop's process, from any thread of the page.
@@ -265,8 +286,9 @@ class RemoteSession:
         with self._send_lock:
             try:
                 for frame in frames:
-                    self._outbox.send_bytes(frame if isinstance(frame, bytes)
-                                            else json.dumps(frame).encode())
+                    self._outbox.send_bytes(
+                        frame if isinstance(frame, bytes) else json.dumps(frame).encode()
+                    )
             except (OSError, ValueError):  # the loop's process is gone: nothing to fly
                 self.stop_event.set()
 
@@ -283,8 +305,9 @@ class RemoteSession:
         with self.lock:
             return self._status
 
-    def request(self, condition: Condition | None = None, reset: bool = False,
-                arm: bool = False) -> None:
+    def request(
+        self, condition: Condition | None = None, reset: bool = False, arm: bool = False
+    ) -> None:
         """Pass a request on to the loop, as the bar's message."""
         if condition is not None:
             self.send(law_message(condition))
@@ -351,17 +374,26 @@ def serve_page(inbox: Any, outbox: Any) -> None:
         return
     session = RemoteSession(spec, outbox)
     try:
-        page = LivePage(session, host=spec.host, port=spec.port, view=spec.view,
-                        fpv=spec.fpv)
+        page = LivePage(session, host=spec.host, port=spec.port, view=spec.view, fpv=spec.fpv)
     except (ImportError, OSError) as error:
-        session.send(["error", ["ImportError" if isinstance(error, ImportError)
-                                else "OSError", str(error)]])
+        session.send(
+            ["error", ["ImportError" if isinstance(error, ImportError) else "OSError", str(error)]]
+        )
         return
     except Exception as error:  # reported to the loop's process, which says it
         session.send(["error", ["RuntimeError", f"{type(error).__name__}: {error}"]])
         return
-    session.send(["ready", {"url": page.url, "viser_url": page.viser_url, "port": page.port,
-                            "token": page.gate.token}])
+    session.send(
+        [
+            "ready",
+            {
+                "url": page.url,
+                "viser_url": page.viser_url,
+                "port": page.port,
+                "token": page.gate.token,
+            },
+        ]
+    )
     counts = (0, 0)
     try:
         while True:
@@ -379,7 +411,6 @@ def serve_page(inbox: Any, outbox: Any) -> None:
         session.stop_event.set()
         page.close()
         session.send(["closed", [page.refused, page.dropped]])
-
 
 
 def main(fds: list[str]) -> None:

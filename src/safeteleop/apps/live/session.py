@@ -124,11 +124,23 @@ class LoopStats:
         """Return p50, p99 and max period and the missed deadlines."""
         values = self.periods_us
         if values.size == 0:
-            return {"p50_us": 0.0, "p99_us": 0.0, "max_us": 0.0, "missed": self.missed,
-                    "skipped": self.skipped, "ticks": self.ticks}
+            return {
+                "p50_us": 0.0,
+                "p99_us": 0.0,
+                "max_us": 0.0,
+                "missed": self.missed,
+                "skipped": self.skipped,
+                "ticks": self.ticks,
+            }
         p50, p99 = np.percentile(values, (50, 99))
-        return {"p50_us": float(p50), "p99_us": float(p99), "max_us": float(values.max()),
-                "missed": self.missed, "skipped": self.skipped, "ticks": self.ticks}
+        return {
+            "p50_us": float(p50),
+            "p99_us": float(p99),
+            "max_us": float(values.max()),
+            "missed": self.missed,
+            "skipped": self.skipped,
+            "ticks": self.ticks,
+        }
 
     def cached(self, max_age_s: float = 0.5) -> dict[str, float]:
         """Return :meth:`summary`, recomputed only when older than ``max_age_s``."""
@@ -211,8 +223,15 @@ class LiveSession:
         A network on the UAV state and command links (default: the scenario's).
     """
 
-    def __init__(self, scenario: Scenario, plant: str, condition: Condition, source: str,
-                 log_path: Path, channel: ChannelModel | None = None) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        plant: str,
+        condition: Condition,
+        source: str,
+        log_path: Path,
+        channel: ChannelModel | None = None,
+    ) -> None:
         if source not in INPUTS:
             raise ValueError(f"input must be one of {list(INPUTS)}, got {source!r}")
         # The barriers grown by this plant's airframe (h >= 0: the whole airframe clear).
@@ -227,11 +246,15 @@ class LiveSession:
         self.generator = condition.law.create(scenario.barriers, scenario.dt, scenario.K)
         self.source = source
         self.input = InputChannel(self.dim)
-        self.operator = (SimulatedOperator(scenario.operator, scenario.plan, self.device)
-                         if source == "operator" else None)
+        self.operator = (
+            SimulatedOperator(scenario.operator, scenario.plan, self.device)
+            if source == "operator"
+            else None
+        )
         self.channel = scenario.channel if channel is None else channel
-        self.station = Station(self.generator, self.device, scenario.barriers, self.dim,
-                               scenario.faults, self.channel)
+        self.station = Station(
+            self.generator, self.device, scenario.barriers, self.dim, scenario.faults, self.channel
+        )
         self.handler = self.station.handler
         self.output = self.station.output
         # The loop of the simulation at the servo rate: device output, plant (and its
@@ -267,8 +290,9 @@ class LiveSession:
         """Fault onsets so far, every kind together."""
         return sum(self.handler.counts.values())
 
-    def request(self, condition: Condition | None = None, reset: bool = False,
-                arm: bool = False) -> None:
+    def request(
+        self, condition: Condition | None = None, reset: bool = False, arm: bool = False
+    ) -> None:
         """Ask the loop to switch force law, reset and/or re-arm at its next control step.
 
         Parameters
@@ -293,7 +317,8 @@ class LiveSession:
         """Compile the kernels of ``condition`` (once per law; never in the 1 kHz loop)."""
         scenario = self.scenario
         condition.law.create(scenario.barriers, scenario.dt, scenario.K).step(
-            scenario.start_position, scenario.start_velocity, np.zeros(self.dim))
+            scenario.start_position, scenario.start_velocity, np.zeros(self.dim)
+        )
 
     def _displacement(self) -> tuple[FloatArray, float]:
         """Return the stylus displacement now and when it arrived (loop time, s)."""
@@ -311,16 +336,25 @@ class LiveSession:
             self.arm_message = self.station.arm_message
             logger.info("live loop: %s", self.arm_message)
         if step.fault != self.fault:
-            (logger.warning if step.fault and not step.fault.startswith("waiting")
-             else logger.info)("live loop: %s", step.fault or "flying")
+            (
+                logger.warning
+                if step.fault and not step.fault.startswith("waiting")
+                else logger.info
+            )("live loop: %s", step.fault or "flying")
             self.fault = step.fault
         recorder.control(step)
         self._watch_collision(recorder, step)
         with self.lock:
             self.latest = step
-            self.history.append((step.t, float(step.h.min()), float(np.linalg.norm(step.v)),
-                                 float(np.linalg.norm(step.F)),
-                                 float(np.linalg.norm(step.F_ref))))
+            self.history.append(
+                (
+                    step.t,
+                    float(step.h.min()),
+                    float(np.linalg.norm(step.v)),
+                    float(np.linalg.norm(step.F)),
+                    float(np.linalg.norm(step.F_ref)),
+                )
+            )
             self.steps += 1
 
     def history_since(self, steps: int) -> list[tuple[float, ...]]:
@@ -344,23 +378,28 @@ class LiveSession:
         if inside and not self.colliding:
             self.collisions.append([step.t, max(depth, 0.0), None])
             recorder.collision(step.t, True, max(depth, 0.0), contact)
-            logger.warning("live loop: COLLISION at t = %.2f s, the airframe %.3f m inside "
-                           "an obstacle", step.t, max(depth, 0.0))
+            logger.warning(
+                "live loop: COLLISION at t = %.2f s, the airframe %.3f m inside an obstacle",
+                step.t,
+                max(depth, 0.0),
+            )
         elif inside:
             self.collisions[-1][1] = max(self.collisions[-1][1], depth)
         elif self.colliding:
             self.collisions[-1][2] = step.t
             recorder.collision(step.t, False, self.collisions[-1][1], contact)
-            logger.info("live loop: collision over at t = %.2f s (deepest %.3f m)", step.t,
-                        self.collisions[-1][1])
+            logger.info(
+                "live loop: collision over at t = %.2f s (deepest %.3f m)",
+                step.t,
+                self.collisions[-1][1],
+            )
 
     def collision_summary(self) -> str:
         """Return one line on the collisions of the run (``none`` without one)."""
         if not self.collisions:
             return "none"
         onset, deepest, _ = max(self.collisions, key=lambda c: c[1])
-        return (f"{len(self.collisions)} (deepest {deepest:.3f} m inside, at t = "
-                f"{onset:.2f} s)")
+        return f"{len(self.collisions)} (deepest {deepest:.3f} m inside, at t = {onset:.2f} s)"
 
     def run(self, duration: float | None = None) -> None:
         """Run the loop until :meth:`stop` (or for ``duration`` seconds).
@@ -377,15 +416,22 @@ class LiveSession:
         # first deadline, then the plant is put back at the start.
         self.plant.step(np.zeros(self.dim), servo)
         self.plant.reset(self.scenario.start_position, self.scenario.start_velocity)
-        metadata = {"scenario": self.scenario.name,
-                    "scenario_source": str(self.scenario.source),
-                    "condition": self.condition.label,
-                    "E_max": str(getattr(self.condition.law, "E_max", 0.0)),
-                    "evaluation": "live", "plant": self.plant_name, "input": self.source,
-                    "dt": str(self.scenario.dt), "channel": self.channel.describe()}
+        metadata = {
+            "scenario": self.scenario.name,
+            "scenario_source": str(self.scenario.source),
+            "condition": self.condition.label,
+            "E_max": str(getattr(self.condition.law, "E_max", 0.0)),
+            "evaluation": "live",
+            "plant": self.plant_name,
+            "input": self.source,
+            "dt": str(self.scenario.dt),
+            "channel": self.channel.describe(),
+        }
         scene = FoxgloveScene(self.scenario.geometry, self.scenario.airframe_radius)
-        with loop_priority() as priority, \
-                McapRecorder(self.log_path, metadata, scene=scene) as recorder:
+        with (
+            loop_priority() as priority,
+            McapRecorder(self.log_path, metadata, scene=scene) as recorder,
+        ):
             self.recorder = recorder
             self.priority = priority
             logger.info("live loop: %s", priority)
@@ -404,8 +450,9 @@ class LiveSession:
                     if self.on_servo is not None:
                         self.on_servo(rendered)
                     d, _ = self._displacement()
-                    recorder.servo(self.t + servo, d, rendered,
-                                   bool(getattr(self.plant, "in_contact", False)))
+                    recorder.servo(
+                        self.t + servo, d, rendered, bool(getattr(self.plant, "in_contact", False))
+                    )
                     tick += 1
                     self.stats.ticks = tick
                     self.t = tick * servo
@@ -423,13 +470,14 @@ class LiveSession:
                     while time.perf_counter() < deadline:
                         pass
             finally:
-                recorder.summary.update(loop={**self.stats.summary(),
-                                              "priority": self.priority},
-                                        channel=self.station.network_stats(),
-                                        collisions=[{"t": onset, "deepest_m": deepest,
-                                                     "ended_t": ended}
-                                                    for onset, deepest, ended
-                                                    in self.collisions])
+                recorder.summary.update(
+                    loop={**self.stats.summary(), "priority": self.priority},
+                    channel=self.station.network_stats(),
+                    collisions=[
+                        {"t": onset, "deepest_m": deepest, "ended_t": ended}
+                        for onset, deepest, ended in self.collisions
+                    ],
+                )
 
     def _apply_requests(self) -> bool:
         with self.lock:
@@ -437,8 +485,9 @@ class LiveSession:
             self.pending, self.reset_requested, self.arm_requested = None, False, False
         if pending is not None:
             self.condition = pending
-            self.generator = pending.law.create(self.scenario.barriers, self.scenario.dt,
-                                            self.scenario.K)
+            self.generator = pending.law.create(
+                self.scenario.barriers, self.scenario.dt, self.scenario.K
+            )
             self.station.generator = self.generator
         if reset:
             self.plant.reset(self.scenario.start_position, self.scenario.start_velocity)
@@ -466,24 +515,36 @@ class LiveSession:
         """Return the latest state as plain data (for the page and for tests)."""
         with self.lock:
             step = self.latest
-        base: dict[str, Any] = {"t": self.t, "fault": self.fault, "faults": self.faults,
-                                "fault_counts": self.handler.summary(),
-                                "armed": self.handler.armed, "arm": self.arm_message,
-                                "method": self.condition.label, "input": self.source,
-                                "channel": self.channel.describe(),
-                                "loop": self.stats.cached(),
-                                "force_n": float(np.linalg.norm(self.output.force_n)),
-                                "force_gain": self.output.gain,
-                                "continuous_rms_n": math.sqrt(self.output.mean_square_n2),
-                                "colliding": self.colliding,
-                                "collisions": len(self.collisions),
-                                "deepest_m": max((c[1] for c in self.collisions), default=0.0),
-                                "E_max": float(getattr(self.condition.law, "E_max", 0.0))}
+        base: dict[str, Any] = {
+            "t": self.t,
+            "fault": self.fault,
+            "faults": self.faults,
+            "fault_counts": self.handler.summary(),
+            "armed": self.handler.armed,
+            "arm": self.arm_message,
+            "method": self.condition.label,
+            "input": self.source,
+            "channel": self.channel.describe(),
+            "loop": self.stats.cached(),
+            "force_n": float(np.linalg.norm(self.output.force_n)),
+            "force_gain": self.output.gain,
+            "continuous_rms_n": math.sqrt(self.output.mean_square_n2),
+            "colliding": self.colliding,
+            "collisions": len(self.collisions),
+            "deepest_m": max((c[1] for c in self.collisions), default=0.0),
+            "E_max": float(getattr(self.condition.law, "E_max", 0.0)),
+        }
         data = getattr(self.plant, "data", None)
         if data is not None:  # the MuJoCo pose, for the page's own first-person camera
             base["qpos"] = data.qpos.tolist()
         if step is not None:
-            base.update(p=step.p.tolist(), v=step.v.tolist(), x2d=step.x2d.tolist(),
-                        F=step.F.tolist(), F_ref=step.F_ref.tolist(), energy=step.energy,
-                        h_min=float(step.h.min()))
+            base.update(
+                p=step.p.tolist(),
+                v=step.v.tolist(),
+                x2d=step.x2d.tolist(),
+                F=step.F.tolist(),
+                F_ref=step.F_ref.tolist(),
+                energy=step.energy,
+                h_min=float(step.h.min()),
+            )
         return base
