@@ -4,8 +4,11 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 DEV    := $(VENV)/.installed-dev
+DOCS   := $(VENV)/.installed-docs
+#: The unit tier: every test that starts no ROS, no DDS peer, no browser and runs quickly.
+FAST   := not ros and not ros2 and not browser and not slow
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test test-fast lint docs bench clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -28,10 +31,23 @@ demo: $(STAMP)
 test: $(DEV)
 	$(BIN)/python -m pytest
 
-## make lint: ruff (style, imports, docstrings) and mypy on the package.
+## make test-fast: the unit tier only (no ROS, DDS, browser or long runs).
+test-fast: $(DEV)
+	$(BIN)/python -m pytest -m "$(FAST)"
+
+## make lint: the pre-commit hooks on every file (ruff: style, imports, docstrings and the
+## format), then mypy on the package.
 lint: $(DEV)
-	$(BIN)/ruff check src tests benchmarks
+	$(BIN)/pre-commit run --all-files --show-diff-on-failure
 	$(BIN)/mypy
+
+$(DOCS): pyproject.toml $(STAMP)
+	$(BIN)/python -m pip install --quiet -e ".[docs]"
+	touch $(DOCS)
+
+## make docs: the documentation site (MkDocs), warnings as errors, into site/.
+docs: $(DOCS)
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --site-dir site
 
 ## make bench: benchmarks, results in benchmarks/results/.
 ## The batch simulator is also flown by BENCH_BASELINE, side by side (empty: not);
@@ -45,5 +61,5 @@ bench: $(DEV)
 	$(BIN)/python benchmarks/ros_bench.py
 
 clean:
-	rm -rf $(VENV) build src/*.egg-info .pytest_cache .hypothesis .mypy_cache .ruff_cache
+	rm -rf $(VENV) build site src/*.egg-info .pytest_cache .hypothesis .mypy_cache .ruff_cache
 	find src -name '*.nbi' -delete -o -name '*.nbc' -delete

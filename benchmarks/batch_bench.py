@@ -41,7 +41,7 @@ from numba import njit, prange
 
 from reporting import arguments, markdown, write
 from safeteleop.config.scenario import load_scenario
-from safeteleop.loop.batch import simulate_batch
+from safeteleop.loop.batch.simulator import simulate_batch
 from safeteleop.loop.operator import SimulatedOperator, hand_transitions
 from safeteleop.loop.plants import DoubleIntegrator
 from safeteleop.loop.population import sample_population

@@ -15,7 +15,7 @@ import numpy as np
 
 import safeteleop as stp
 from reporting import arguments, write
-from safeteleop.law.cbf_filter import constraint_rows
+from safeteleop.law.cbf.filter import constraint_rows
 
 DT = 0.05
 K0, K1 = 1.0, 2.0

@@ -22,6 +22,7 @@ Writes ``benchmarks/results/live.json`` and ``.md``.
 from __future__ import annotations
 
 import multiprocessing
+import sys
 import tempfile
 import threading
 import time
@@ -35,6 +36,9 @@ from reporting import arguments, markdown, write
 from safeteleop.apps.live import LivePage, LiveSession, PageProcess
 from safeteleop.config.laws import condition_for
 from safeteleop.config.scenario import load_scenario
+
+# The repository's root, for the test suite's plain helpers (``tests/browsers.py``).
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
 def reader(url: str, stop: threading.Event, settled: threading.Semaphore) -> None:
@@ -73,28 +77,10 @@ def clients_process(url: str, count: int, ready: Any, stop: Any) -> None:
 
 
 def chromium(url: str, folder: Path) -> Any:
-    """Open ``url`` in a headless Chromium (selenium), as the browser test does."""
-    import shutil
+    """Open ``url`` in the browser tests' headless Chromium (``tests/browsers.py``)."""
+    from tests.browsers import headless_chromium
 
-    from selenium import webdriver
-    from selenium.webdriver.chrome.service import Service
-
-    options = webdriver.ChromeOptions()
-    options.binary_location = shutil.which("chromium") or shutil.which("chromium-browser")
-    for flag in (
-        "--headless",
-        "--no-sandbox",
-        "--disable-gpu",
-        "--no-first-run",
-        "--disable-background-networking",
-        "--disable-component-update",
-        "--disable-sync",
-        "--enable-unsafe-swiftshader",
-        "--window-size=1400,900",
-        f"--user-data-dir={folder / 'chromium'}",
-    ):
-        options.add_argument(flag)
-    driver = webdriver.Chrome(service=Service(shutil.which("chromedriver")), options=options)
+    driver = headless_chromium(folder)
     driver.get(url)
     return driver
 

@@ -24,7 +24,6 @@ import os
 import random
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -34,6 +33,9 @@ from typing import Any
 import numpy as np
 
 from reporting import arguments, write
+
+# The repository's root, for the test suite's plain helpers (``tests/ros1_master.py``).
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
 def nodes(command: str, env: dict[str, str]) -> list[subprocess.Popen[bytes]]:
@@ -59,26 +61,14 @@ def stop(processes: list[subprocess.Popen[bytes]]) -> None:
 
 def record_ros1(seconds: float) -> tuple[list[tuple[float, float]], list[tuple[float, Any]]]:
     """Return ``(arrival, stamp)`` of each force and ``(arrival, values)`` of each state."""
-    from safeteleop.apps import ros_bridge
+    from tests.ros1_master import free_port, master_env, start_roscore
 
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        port = probe.getsockname()[1]
-    env = dict(
-        os.environ,
-        ROS_MASTER_URI=f"http://127.0.0.1:{port}",
-        ROS_IP="127.0.0.1",
-        ROS_HOSTNAME="127.0.0.1",
-        ROS_HOME=str(Path("/tmp") / f"ros_bench_{port}"),
-    )
+    from safeteleop.apps.ros.ros1 import bridge as ros_bridge
+
+    port = free_port()
+    env = master_env(port, Path("/tmp") / f"ros_bench_{port}")
     os.environ.update({k: env[k] for k in ("ROS_MASTER_URI", "ROS_IP", "ROS_HOSTNAME")})
-    core = subprocess.Popen(
-        ["roscore", "-p", str(port)],
-        env=env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        start_new_session=True,
-    )
+    core = start_roscore(port, env)
     started: list[subprocess.Popen[bytes]] = []
     forces: list[tuple[float, float]] = []
     states: list[tuple[float, Any]] = []
@@ -109,7 +99,7 @@ def record_ros1(seconds: float) -> tuple[list[tuple[float, float]], list[tuple[f
 
 def record_ros2(seconds: float) -> tuple[list[tuple[float, float]], list[tuple[float, Any]]]:
     """The same over DDS (ROS 2 names and QoS)."""
-    from safeteleop.apps.ros2_bridge import Ros2Transport
+    from safeteleop.apps.ros.ros2.bridge import Ros2Transport
 
     number = random.SystemRandom().randrange(1, 200)
     env = dict(os.environ, ROS_DOMAIN_ID=str(number), ROS_LOCALHOST_ONLY="1")

@@ -34,7 +34,7 @@ from cyclonedds.topic import Topic
 from cyclonedds.util import duration
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from safeteleop.apps import driver_messages
+from safeteleop.apps.ros.ros1 import messages as driver_messages
 
 STORE = get_typestore(Stores.ROS2_HUMBLE)
 for _name in driver_messages.DRIVER_TYPES:  # the drivers' .msg files, parsed by rosbags

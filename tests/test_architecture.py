@@ -7,6 +7,7 @@ channel, station, simulators) → law (barriers, CBF, projections, generators, r
 """
 
 import ast
+import functools
 from pathlib import Path
 
 import pytest
@@ -34,6 +35,7 @@ def layer(module):
     return parts[1] if len(parts) > 1 else "package"
 
 
+@functools.cache
 def imports(path):
     """``(imported module, imported names)`` of every import of the package in a file."""
     tree = ast.parse(path.read_text())
@@ -61,6 +63,7 @@ def resolved(module, names):
     return targets or {module}
 
 
+@functools.cache
 def graph():
     return {
         name: {
@@ -107,3 +110,22 @@ def test_no_private_name_is_imported_from_another_module(name):
     for module, names in imports(MODULES[name]):
         private = [n for n in names if n.startswith("_") and module != name]
         assert not private, f"{name} imports private {private} from {module}"
+
+
+#: The most lines a module may have, and the most modules a folder may hold: past them a
+#: module does several jobs and a folder several things, and a reader cannot see them whole.
+MAX_LINES = 600
+MAX_MODULES = 10
+
+
+@pytest.mark.parametrize("name", sorted(MODULES))
+def test_no_module_is_longer_than_a_reader_can_hold(name):
+    lines = MODULES[name].read_text().count("\n")
+    assert lines <= MAX_LINES, f"{name} has {lines} lines (at most {MAX_LINES})"
+
+
+def test_no_folder_holds_more_modules_than_a_reader_can_name():
+    folders = {path.parent for path in MODULES.values()}
+    for folder in sorted(folders):
+        modules = sorted(path.name for path in folder.glob("*.py"))
+        assert len(modules) <= MAX_MODULES, f"{folder} holds {len(modules)} modules: {modules}"

@@ -4,7 +4,7 @@ interrupted for a while, and fails a stream that is slower or sent per control s
 import numpy as np
 import pytest
 
-from .waiting import best_rate_hz
+from tests.waiting import best_rate_hz
 
 
 def test_a_steady_kilohertz_stream_is_a_kilohertz():

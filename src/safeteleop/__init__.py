@@ -22,39 +22,41 @@ if TYPE_CHECKING:
     from safeteleop.config.laws import (
         Condition,
     )
-    from safeteleop.config.scenario import (
-        Scenario,
-        ScenarioError,
-        load_scenario,
-    )
+    from safeteleop.config.scenario import Scenario, load_scenario
+    from safeteleop.config.toml import ScenarioError
     from safeteleop.law.authority import (
         Authority,
     )
-    from safeteleop.law.barriers import (
+    from safeteleop.law.cbf.barriers import (
         Barrier,
         HalfSpace,
         Sphere,
         VerticalCylinder,
     )
-    from safeteleop.law.cbf_filter import (
+    from safeteleop.law.cbf.filter import (
         DEFAULT_K,
         safe_acceleration,
+    )
+    from safeteleop.law.cbf.reference_force import (
+        reference_acceleration,
+        reference_force,
     )
     from safeteleop.law.generators import (
         L2GainGenerator,
         PassivityGenerator,
         RawCBFGenerator,
     )
-    from safeteleop.law.l2_gain import (
+    from safeteleop.law.projection.l2_gain import (
         l2_bound,
         l2_projection,
     )
-    from safeteleop.law.passivity import (
+    from safeteleop.law.projection.passivity import (
         passivity_projection,
     )
-    from safeteleop.law.reference_force import (
-        reference_acceleration,
-        reference_force,
+    from safeteleop.law.projection.storage import (
+        EnergyRate,
+        storage,
+        storage_rate,
     )
     from safeteleop.law.registry import (
         LAWS,
@@ -73,17 +75,8 @@ if TYPE_CHECKING:
         create_generator,
         make_law,
     )
-    from safeteleop.law.storage import (
-        EnergyRate,
-        storage,
-        storage_rate,
-    )
-    from safeteleop.loop.batch import (
-        BatchResult,
-        ProbeResult,
-        simulate_batch,
-        stability_probe,
-    )
+    from safeteleop.loop.batch.probe import ProbeResult, stability_probe
+    from safeteleop.loop.batch.simulator import BatchResult, simulate_batch
     from safeteleop.loop.channel import (
         Channel,
         ChannelModel,
@@ -122,22 +115,44 @@ if TYPE_CHECKING:
         Station,
     )
 
-__version__ = "0.1.0"
 
 _MODULES = {
     "safeteleop.config.laws": ("Condition",),
-    "safeteleop.config.scenario": ("Scenario", "ScenarioError", "load_scenario"),
+    "safeteleop.config.scenario": (
+        "Scenario",
+        "load_scenario",
+    ),
+    "safeteleop.config.toml": ("ScenarioError",),
     "safeteleop.law.authority": ("Authority",),
-    "safeteleop.law.barriers": ("Barrier", "HalfSpace", "Sphere", "VerticalCylinder"),
-    "safeteleop.law.cbf_filter": ("DEFAULT_K", "safe_acceleration"),
+    "safeteleop.law.cbf.barriers": (
+        "Barrier",
+        "HalfSpace",
+        "Sphere",
+        "VerticalCylinder",
+    ),
+    "safeteleop.law.cbf.filter": (
+        "DEFAULT_K",
+        "safe_acceleration",
+    ),
+    "safeteleop.law.cbf.reference_force": (
+        "reference_acceleration",
+        "reference_force",
+    ),
     "safeteleop.law.generators": (
         "L2GainGenerator",
         "PassivityGenerator",
         "RawCBFGenerator",
     ),
-    "safeteleop.law.l2_gain": ("l2_bound", "l2_projection"),
-    "safeteleop.law.passivity": ("passivity_projection",),
-    "safeteleop.law.reference_force": ("reference_acceleration", "reference_force"),
+    "safeteleop.law.projection.l2_gain": (
+        "l2_bound",
+        "l2_projection",
+    ),
+    "safeteleop.law.projection.passivity": ("passivity_projection",),
+    "safeteleop.law.projection.storage": (
+        "EnergyRate",
+        "storage",
+        "storage_rate",
+    ),
     "safeteleop.law.registry": (
         "LAWS",
         "Backend",
@@ -155,11 +170,26 @@ _MODULES = {
         "create_generator",
         "make_law",
     ),
-    "safeteleop.law.storage": ("EnergyRate", "storage", "storage_rate"),
-    "safeteleop.loop.batch": ("BatchResult", "ProbeResult", "simulate_batch", "stability_probe"),
-    "safeteleop.loop.channel": ("Channel", "ChannelModel"),
-    "safeteleop.loop.device": ("DeviceProfile", "ForceOutput"),
-    "safeteleop.loop.faults": ("FaultHandler", "FaultPolicy"),
+    "safeteleop.loop.batch.probe": (
+        "ProbeResult",
+        "stability_probe",
+    ),
+    "safeteleop.loop.batch.simulator": (
+        "BatchResult",
+        "simulate_batch",
+    ),
+    "safeteleop.loop.channel": (
+        "Channel",
+        "ChannelModel",
+    ),
+    "safeteleop.loop.device": (
+        "DeviceProfile",
+        "ForceOutput",
+    ),
+    "safeteleop.loop.faults": (
+        "FaultHandler",
+        "FaultPolicy",
+    ),
     "safeteleop.loop.operator": (
         "IntentionPlan",
         "Nudge",
@@ -167,10 +197,24 @@ _MODULES = {
         "SimulatedOperator",
         "small_gain_number",
     ),
-    "safeteleop.loop.plants": ("DoubleIntegrator", "Gust", "Plant"),
-    "safeteleop.loop.population": ("OperatorPopulation", "sample_population"),
-    "safeteleop.loop.simulation": ("SimulationResult", "shadow_forces", "simulate"),
-    "safeteleop.loop.station": ("ClosedLoop", "Station"),
+    "safeteleop.loop.plants": (
+        "DoubleIntegrator",
+        "Gust",
+        "Plant",
+    ),
+    "safeteleop.loop.population": (
+        "OperatorPopulation",
+        "sample_population",
+    ),
+    "safeteleop.loop.simulation": (
+        "SimulationResult",
+        "shadow_forces",
+        "simulate",
+    ),
+    "safeteleop.loop.station": (
+        "ClosedLoop",
+        "Station",
+    ),
 }
 _HOME = {name: module for module, names in _MODULES.items() for name in names}
 
@@ -242,7 +286,15 @@ __all__ = [
 
 
 def __getattr__(name: str) -> Any:
-    """Import a public name from the module it lives in, on first use."""
+    """Import a public name from the module it lives in, on first use.
+
+    ``__version__`` is the installed distribution's (``pyproject.toml``'s, the one place
+    it is written), read on first use too.
+    """
+    if name == "__version__":
+        from importlib.metadata import version
+
+        return version("safeteleop")
     try:
         module = _HOME[name]
     except KeyError:

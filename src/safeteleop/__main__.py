@@ -1,5 +1,5 @@
 """``python -m safeteleop``: the command line."""
 
-from safeteleop.apps.cli import entry
+from safeteleop.apps.cli import run
 
-entry()
+run()

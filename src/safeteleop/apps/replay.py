@@ -20,7 +20,7 @@ import numpy as np
 from safeteleop import validation
 from safeteleop.config.laws import Condition
 from safeteleop.config.scenario import PAPER_WALL, Scenario, load_scenario
-from safeteleop.io.recording import read_log
+from safeteleop.io.recording.reader import read_log
 from safeteleop.law.registry import L2Law
 from safeteleop.loop.simulation import SimulationResult
 from safeteleop.study.figures import plot_forces, plot_states
@@ -34,7 +34,7 @@ def log_result(
     Parameters
     ----------
     messages : dict
-        From :func:`safeteleop.io.recording.read_log`.
+        From :func:`safeteleop.io.recording.reader.read_log`.
     dt : float
         Control period, s.
     dim : int, optional

@@ -15,8 +15,8 @@ from typing import Any
 
 from safeteleop.config.toml import Table, checked
 from safeteleop.law.authority import Authority
+from safeteleop.law.projection.storage import EnergyRate
 from safeteleop.law.registry import METHODS, Law, law_type, make_law
-from safeteleop.law.storage import EnergyRate
 
 RATES = tuple(rate.value for rate in EnergyRate)
 AUTHORITIES = tuple(authority.value for authority in Authority)

@@ -19,22 +19,30 @@ from typing import Any
 
 import numpy as np
 
-from safeteleop.config.laws import AUTHORITIES, Condition, law_from, law_values
+from safeteleop.config.laws import AUTHORITIES, Condition
+from safeteleop.config.schema import SCENARIO, section
+from safeteleop.config.sections import (
+    barrier_from,
+    channel_from,
+    check_start,
+    conditions_from,
+    device_from,
+    disturbance_from,
+    faults_from,
+    operator_from,
+    plan_from,
+)
 from safeteleop.config.toml import ScenarioError, Table, checked, read_toml
 from safeteleop.law.authority import Authority
-from safeteleop.law.barriers import (
+from safeteleop.law.cbf.barriers import (
     Barrier,
-    HalfSpace,
-    Sphere,
-    VerticalCylinder,
     as_barriers,
     barrier_values,
     inflate,
 )
-from safeteleop.law.cbf_filter import DEFAULT_K
-from safeteleop.law.registry import Law, parameter_names
-from safeteleop.law.storage import EnergyRate
-from safeteleop.loop.channel import DISTRIBUTIONS, ChannelModel
+from safeteleop.law.projection.storage import EnergyRate
+from safeteleop.law.registry import Law
+from safeteleop.loop.channel import ChannelModel
 from safeteleop.loop.device import DeviceProfile
 from safeteleop.loop.faults import FaultPolicy
 from safeteleop.loop.operator import IntentionPlan, OperatorModel, SimulatedOperator
@@ -46,14 +54,13 @@ __all__ = [
     "Condition",
     "Scenario",
     "ScenarioError",
-    "barrier_from",
-    "channel_from",
-    "check_start",
     "load_scenario",
     "parse_scenario",
 ]
 
 PAPER_WALL = "paper_wall"
+TOP = section(SCENARIO, "")
+START = section(SCENARIO, "start")
 
 
 @dataclass(frozen=True)
@@ -301,101 +308,8 @@ class Scenario:
         return replace(self, duration=duration)
 
 
-def barrier_from(table: Table, dim: int) -> Barrier:
-    """Return the obstacle of a ``[[barriers]]`` table.
-
-    Parameters
-    ----------
-    table : Table
-        The table (``type`` and the shape's fields).
-    dim : int
-        Position dimension m.
-
-    Returns
-    -------
-    Barrier
-        The obstacle.
-    """
-    kind = table.string("type", choices=("half_space", "sphere", "vertical_cylinder"))
-    barrier: Barrier
-    if kind == "half_space":
-        normal = table.vector("normal", dim)
-        offset = table.number("offset")
-        barrier = checked(table, table.where("normal"), lambda: HalfSpace(normal, offset))
-    elif kind == "sphere":
-        center = table.vector("center", dim)
-        radius = table.number("radius", minimum=0.0, strict=True)
-        barrier = checked(table, table.where("center"), lambda: Sphere(center, radius))
-    else:
-        center_xy = table.vector("center_xy", 2)
-        radius = table.number("radius", minimum=0.0, strict=True)
-        barrier = checked(
-            table, table.where("center_xy"), lambda: VerticalCylinder(center_xy, radius)
-        )
-    table.finish()
-    return barrier
-
-
-def _conditions(
-    tables: list[Table], rates: list[EnergyRate], authorities: list[Authority]
-) -> tuple[Condition, ...]:
-    """Read the ``[[conditions]]``, each law under each of ``authorities``.
-
-    A law with an ``energy_rate`` flies each of ``rates``; a table that names its own
-    ``authority`` is flown once, under it.
-    """
-    expanded: list[Condition] = []
-    for turn, who in enumerate(authorities):
-        for table in tables:
-            method, (values,) = law_values(table)
-            label = table.string("label") if table.has("label") else None
-            table.finish()
-            if "authority" in values and turn:
-                continue  # a condition that names its authority is flown once, under it
-            variants = [{"authority": who.value, **values}]
-            if "energy_rate" in parameter_names(method) and "energy_rate" not in values:
-                variants = [{**variants[0], "energy_rate": rate.value} for rate in rates]
-            for options in variants:
-                law = law_from(table, method, options)
-                suffix = (" sampled" if law.energy_rate is EnergyRate.SAMPLED else "") + (
-                    " shared" if law.authority is Authority.SHARED else ""
-                )
-                expanded.append(Condition(law.label if label is None else label + suffix, law))
-    labels = [c.label for c in expanded]
-    duplicates = sorted({x for x in labels if labels.count(x) > 1})
-    if duplicates:
-        raise ScenarioError(
-            f"{tables[0].source}: field 'conditions': labels must be unique, "
-            f"got duplicates {duplicates}"
-        )
-    return tuple(expanded)
-
-
-def check_start(top: Table, barriers: tuple[Barrier, ...], position: np.ndarray) -> None:
-    """Refuse a start that is not strictly inside the safe set (so the set is not empty).
-
-    Parameters
-    ----------
-    top : Table
-        The table to report against (field ``start.position``).
-    barriers : tuple of Barrier
-        The obstacles.
-    position : numpy.ndarray
-        The start, m.
-    """
-    heights = barrier_values(barriers, position)
-    for index, h in enumerate(heights):
-        if not h > 0.0:
-            top.fail(
-                "start.position",
-                f"a point strictly inside the safe set, but barriers"
-                f"[{index}] has h = {h:.6g} m there",
-                position.tolist(),
-            )
-
-
 def parse_scenario(data: dict[str, Any], source: Path) -> Scenario:
-    """Validate parsed TOML ``data`` as a scenario.
+    """Validate parsed TOML ``data`` as a scenario (its keys: :data:`~.schema.SCENARIO`).
 
     Parameters
     ----------
@@ -410,22 +324,22 @@ def parse_scenario(data: dict[str, Any], source: Path) -> Scenario:
         The experiment.
     """
     top = Table(data, "", source)
-    name = top.string("name")
-    description = top.string("description", "")
-    dt = top.number("dt", minimum=0.0, strict=True, maximum=1.0)
-    duration = top.number("duration", minimum=0.0, strict=True, maximum=3600.0)
-    gains = top.vector("K", 2, default=list(DEFAULT_K))
+    name = top.read(TOP["name"])
+    description = top.read(TOP["description"])
+    dt = top.read(TOP["dt"])
+    duration = top.read(TOP["duration"])
+    gains = top.read(TOP["K"])
     if np.any(gains <= 0):
         top.fail("K", "two numbers > 0 (a Hurwitz polynomial)", gains.tolist())
-    rate_names = top.raw("energy_rates", ["paper", "sampled"], "a list of energy rates")
+    rate_names = top.raw("energy_rates", TOP["energy_rates"].default, "a list of energy rates")
     if (
         not isinstance(rate_names, list)
         or not rate_names
-        or any(r not in ("paper", "sampled") for r in rate_names)
+        or any(r not in (TOP["energy_rates"].choices or ()) for r in rate_names)
     ):
         top.fail("energy_rates", "a non-empty list of 'paper' and/or 'sampled'", rate_names)
     rates = [EnergyRate(r) for r in rate_names]
-    authority_names = top.raw("authorities", ["operator"], "a list of authorities")
+    authority_names = top.raw("authorities", TOP["authorities"].default, "a list of authorities")
     if (
         not isinstance(authority_names, list)
         or not authority_names
@@ -439,67 +353,34 @@ def parse_scenario(data: dict[str, Any], source: Path) -> Scenario:
 
     start = top.table("start")
     assert start is not None
-    position = start.vector("position")
+    position = start.read(START["position"])
     dim = position.shape[0]
     if dim not in (2, 3):
         start.fail("start.position", "2 or 3 coordinates", position.tolist())
-    velocity = start.vector("velocity", dim, default=[0.0] * dim)
+    velocity = start.read(START["velocity"], dim)
+    velocity = np.zeros(dim) if velocity is None else velocity
     start.finish()
 
     geometry = tuple(barrier_from(t, dim) for t in top.tables("barriers"))
     checked(top, "barriers", lambda: as_barriers(geometry))
     # The airframe's radius around its centre: the barriers are grown by it.
-    vehicle_radius = top.number("vehicle_radius", None, minimum=0.0, maximum=100.0)
+    vehicle_radius = top.read(TOP["vehicle_radius"])
     radius = 0.0 if vehicle_radius is None else float(vehicle_radius)
     barriers = inflate(geometry, radius)
 
-    device_table = top.table("device", optional=True)
-    device = DeviceProfile()
-    if device_table is not None:
-        overrides: dict[str, Any] = device_table.bounded_fields(DeviceProfile)
-        if device_table.has("force_rate_n_per_s"):
-            overrides["force_rate_n_per_s"] = device_table.number(
-                "force_rate_n_per_s", minimum=0.0, strict=True
-            )
-        if device_table.has("workspace_half_m"):
-            overrides["workspace_half_m"] = tuple(device_table.vector("workspace_half_m"))
-        device_table.finish()
-        device = checked(top, "device", lambda: DeviceProfile(**overrides))
+    device = device_from(top.table("device", optional=True))
     if len(device.workspace_half_m) < dim:
         top.fail(
             "device.workspace_half_m", f"at least {dim} half-extents", list(device.workspace_half_m)
         )
     checked(top, "dt", lambda: device.ticks_per(dt))
     check_start(top, barriers, position)
-
-    operator_table = top.table("operator", optional=True)
-    operator = OperatorModel()
-    if operator_table is not None:
-        fields = operator_table.bounded_fields(OperatorModel)
-        operator_table.finish()
-        operator = OperatorModel(**fields)
-
+    operator = operator_from(top.table("operator", optional=True))
     plan_table = top.table("plan")
     assert plan_table is not None
-    times = plan_table.vector("times")
-    has_velocity = plan_table.has("velocity")
-    if has_velocity == plan_table.has("displacement_m"):
-        plan_table.fail(
-            "plan",
-            "exactly one of 'velocity' (m/s) or 'displacement_m' (m)",
-            sorted(k for k in plan_table.data if k != "times"),
-        )
-    key = "velocity" if has_velocity else "displacement_m"
-    keyframes = plan_table.matrix(key, dim, times.shape[0])
-    plan_table.finish()
-    if has_velocity:
-        plan = checked(
-            plan_table, "plan.times", lambda: IntentionPlan.from_velocity(times, keyframes, device)
-        )
-    else:
-        plan = checked(plan_table, "plan.times", lambda: IntentionPlan(times, keyframes))
+    plan = plan_from(plan_table, dim, device)
 
-    conditions = _conditions(top.tables("conditions"), rates, authorities)
+    conditions = conditions_from(top.tables("conditions"), rates, authorities)
     for condition in conditions:
         checked(
             top,
@@ -513,24 +394,9 @@ def parse_scenario(data: dict[str, Any], source: Path) -> Scenario:
         shadow_render = shadow.string("render", choices=[c.label for c in conditions])
         shadow.finish()
 
-    disturbance = None
-    gust = top.table("disturbance", optional=True)
-    if gust is not None:
-        gust.string("type", choices=("gust",))
-        start_s = gust.number("start_s", minimum=0.0)
-        length = gust.number("duration_s", minimum=0.0, strict=True)
-        acceleration = gust.vector("acceleration", dim)
-        gust.finish()
-        disturbance = Gust(start_s, length, tuple(acceleration))
+    disturbance = disturbance_from(top.table("disturbance", optional=True), dim)
     channel = channel_from(top.table("channel", optional=True))
-    policy = FaultPolicy()
-    fault_table = top.table("faults", optional=True)
-    if fault_table is not None:
-        options: dict[str, Any] = dict(fault_table.bounded_fields(FaultPolicy))
-        if fault_table.has("rearm"):
-            options["rearm"] = fault_table.boolean("rearm")
-        fault_table.finish()
-        policy = FaultPolicy(**options)
+    policy = faults_from(top.table("faults", optional=True))
     top.finish()
     return Scenario(
         name=name,
@@ -554,41 +420,6 @@ def parse_scenario(data: dict[str, Any], source: Path) -> Scenario:
         airframe_radius=radius,
         obstacles=geometry if radius else (),
     )
-
-
-def channel_from(table: Table | None) -> ChannelModel:
-    """Return the :class:`~safeteleop.loop.channel.ChannelModel` of a ``[channel]`` table.
-
-    Parameters
-    ----------
-    table : Table or None
-        The table (None: the ideal link).
-
-    Returns
-    -------
-    ChannelModel
-        The link.
-    """
-    if table is None:
-        return ChannelModel()
-    options: dict[str, Any] = {}
-    for key in ("delay_s", "jitter_s"):
-        if table.has(key):
-            options[key] = table.number(key, minimum=0.0, maximum=60.0)
-    for key, upper in (("loss", 0.99), ("duplicate", 1.0), ("reorder", 1.0)):
-        if table.has(key):
-            options[key] = table.number(key, minimum=0.0, maximum=upper)
-    if table.has("burst"):
-        options["burst"] = table.number("burst", minimum=0.0, maximum=1e6)
-    if table.has("distribution"):
-        options["distribution"] = table.string("distribution", choices=DISTRIBUTIONS)
-    if table.has("seed"):
-        seed = table.number("seed", minimum=0.0, maximum=2.0**63 - 1)
-        if seed != int(seed):
-            table.fail(table.where("seed"), "a whole number >= 0", table.data["seed"])
-        options["seed"] = int(seed)
-    table.finish()
-    return checked(table, table.path, lambda: ChannelModel(**options))
 
 
 def load_scenario(path: str | Path | None = None) -> Scenario:

@@ -20,16 +20,12 @@ from pathlib import Path
 from typing import Any
 
 from safeteleop.config.laws import Condition, law_from, law_values
-from safeteleop.config.scenario import (
-    Scenario,
-    barrier_from,
-    channel_from,
-    check_start,
-    load_scenario,
-)
+from safeteleop.config.scenario import Scenario, load_scenario
+from safeteleop.config.schema import RANGE_KEYS, SWEEP, section
+from safeteleop.config.sections import barrier_from, channel_from, check_start
 from safeteleop.config.toml import ScenarioError, Table, read_toml
 from safeteleop.law.authority import Authority
-from safeteleop.law.barriers import Barrier
+from safeteleop.law.cbf.barriers import Barrier
 from safeteleop.loop.channel import ChannelModel
 from safeteleop.loop.operator import OperatorModel
 from safeteleop.loop.population import PROFILES
@@ -40,14 +36,10 @@ OPERATOR_MAXIMA = {
     for spec in fields(OperatorModel)
     if spec.metadata.get("maximum") is not None
 }
-RANGE_KEYS = (
-    "mass_kg",
-    "damping_ns_per_m",
-    "stiffness_n_per_m",
-    "reaction_gain_m_per_n",
-    "reaction_delay_s",
-    "force_scale",
-)
+TOP = section(SWEEP, "")
+POPULATION = section(SWEEP, "population")
+PROBE = section(SWEEP, "probe")
+SCENES = section(SWEEP, "scenes")
 
 
 @dataclass(frozen=True)
@@ -65,13 +57,13 @@ class ProbeSpec:
     The push (:class:`~safeteleop.loop.operator.Nudge`) is a half-sine of ``force_n`` N
     away from the scene's first obstacle, from ``start_s`` for ``duration_s``; the
     response is judged over windows of ``window_s``
-    (:func:`~safeteleop.loop.batch.stability_probe`).
+    (:func:`~safeteleop.loop.batch.probe.stability_probe`).
     """
 
-    start_s: float = 14.0
-    duration_s: float = 0.3
-    force_n: float = 0.5
-    window_s: float = 1.0
+    start_s: float = PROBE["start_s"].default
+    duration_s: float = PROBE["duration_s"].default
+    force_n: float = PROBE["force_n"].default
+    window_s: float = PROBE["window_s"].default
 
     def fits(self, duration: float) -> bool:
         """Whether a flight of ``duration`` s has two windows after the push."""
@@ -186,21 +178,22 @@ def load_sweep(path: str | Path | None = None) -> SweepConfig:
         source = Path(path)
     data = read_toml(source)
     top = Table(data, "", source)
-    name = top.string("name")
-    base = top.string("scenario", "paper_wall")
+    name = top.read(TOP["name"])
+    base = top.read(TOP["scenario"])
     scenario_path = base if base == "paper_wall" else str((source.parent / base).resolve())
     scenario = load_scenario(scenario_path)
-    duration = top.number("duration", scenario.duration, minimum=0.0, strict=True, maximum=3600.0)
-    seed = int(top.number("seed", 0.0, minimum=0.0, maximum=2.0**32 - 1))
-    chunk = int(top.number("chunk", 2000.0, minimum=1.0))
+    duration = top.read(TOP["duration"])
+    duration = scenario.duration if duration is None else duration
+    seed = top.read(TOP["seed"])
+    chunk = top.read(TOP["chunk"])
     population = top.table("population")
     assert population is not None
-    size = int(population.number("size", minimum=1.0, maximum=1e7))
-    profiles = _list(population, "profiles", list(PROFILES))
+    size = population.read(POPULATION["size"])
+    profiles = _list(population, "profiles", POPULATION["profiles"].default)
     if not profiles or any(p not in PROFILES for p in profiles):
         population.fail("population.profiles", f"a list of {list(PROFILES)}", profiles)
     ranges = []
-    for key in RANGE_KEYS:
+    for key in RANGE_KEYS:  # [low, high] of an operator field, within its own range
         if population.has(key):
             bounds = population.vector(key, 2)
             largest = OPERATOR_MAXIMA.get(key)
@@ -217,13 +210,16 @@ def load_sweep(path: str | Path | None = None) -> SweepConfig:
             ranges.append((key, (float(bounds[0]), float(bounds[1]))))
     population.finish()
     dts = _list(top, "dt", [scenario.dt])
-    if any(isinstance(d, bool) or not isinstance(d, int | float) or not 0 < d <= 1 for d in dts):
-        top.fail("dt", "control periods in (0, 1] s", dts)
+    longest = float(TOP["dt"].maximum or 1.0)
+    if any(
+        isinstance(d, bool) or not isinstance(d, int | float) or not 0 < d <= longest for d in dts
+    ):
+        top.fail("dt", f"control periods in (0, {longest:g}] s", dts)
     conditions = _conditions(top.tables("methods"))
     scenes = [Scene(scenario.name, scenario.barriers)]
     if top.has("scenes"):
         for table in top.tables("scenes"):
-            scene_name = table.string("name")
+            scene_name = table.read(SCENES["name"])
             barriers = tuple(barrier_from(t, scenario.dim) for t in table.tables("barriers"))
             check_start(table, barriers, scenario.start_position)
             table.finish()
@@ -260,16 +256,7 @@ def _probe(table: Table | None, duration: float) -> ProbeSpec | None:
     """Return the ``[probe]`` table, checked to fit in the flight (None: no probe)."""
     if table is None:
         return None
-    spec = ProbeSpec(
-        start_s=table.number("start_s", ProbeSpec.start_s, minimum=0.0, maximum=3600.0),
-        duration_s=table.number(
-            "duration_s", ProbeSpec.duration_s, minimum=0.0, strict=True, maximum=60.0
-        ),
-        force_n=table.number("force_n", ProbeSpec.force_n, minimum=0.0, strict=True, maximum=100.0),
-        window_s=table.number(
-            "window_s", ProbeSpec.window_s, minimum=0.0, strict=True, maximum=60.0
-        ),
-    )
+    spec = ProbeSpec(**{key.name: table.read(key) for key in PROBE.keys})
     table.finish()
     if not spec.fits(duration):
         table.fail(

@@ -15,11 +15,14 @@ import re
 import tomllib
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from safeteleop.law import limits
+
+if TYPE_CHECKING:
+    from safeteleop.config.schema import Key
 
 #: The largest magnitude of any number in a scenario or sweep file, unless its field says
 #: less (:data:`~safeteleop.law.limits.LIMITS`, "parameter magnitude").
@@ -326,6 +329,52 @@ class Table:
         if not isinstance(value, list) or not value:
             self.fail(self.where(key), "a non-empty array of tables", value)
         return [Table(item, f"{self.where(key)}[{i}]", self.source) for i, item in enumerate(value)]
+
+    def read(self, key: Key, dim: int | None = None) -> Any:
+        """Return the value of ``key``: its type, default and range are the schema's.
+
+        Parameters
+        ----------
+        key : Key
+            The key (:mod:`safeteleop.config.schema`).
+        dim : int, optional
+            The length of a vector whose key does not fix it (the scenario's dimension).
+
+        Returns
+        -------
+        Any
+            The value (a float, an int, a string, a bool, an array or a list), or the
+            key's default when it is absent.
+        """
+        kind, default = key.kind, key.default
+        if default is None and not self.has(key.name):  # optional, with no value
+            self.used.add(key.name)
+            return None
+        if kind == "number":
+            return self.number(key.name, default, **key.bounds)
+        if kind == "whole":
+            value = self.number(key.name, default, **key.bounds)
+            if value is not None and value != int(value):
+                self.fail(self.where(key.name), "a whole number", self.data[key.name])
+            return None if value is None else int(value)
+        if kind == "string":
+            return self.string(key.name, default, key.choices)
+        if kind == "boolean":
+            return self.boolean(key.name, default)
+        if kind == "vector":
+            return self.vector(key.name, key.length or dim, default)
+        if kind == "list":
+            value = self.raw(key.name, default, f"a list of {list(key.choices or ())}")
+            if (
+                not isinstance(value, list)
+                or not value
+                or any(item not in (key.choices or ()) for item in value)
+            ):
+                self.fail(
+                    self.where(key.name), f"a non-empty list of {list(key.choices or ())}", value
+                )
+            return value
+        raise ValueError(f"key {key.name!r}: no reader for kind {kind!r}")
 
     def finish(self) -> None:
         """Refuse every field of the table that was not read (a misspelt or unknown key)."""

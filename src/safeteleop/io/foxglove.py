@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from safeteleop.law.barriers import Barrier, HalfSpace, Sphere, VerticalCylinder
+from safeteleop.law.cbf.barriers import Barrier, HalfSpace, Sphere, VerticalCylinder
 from safeteleop.validation import FloatArray
 
 #: Arrow length per unit of force, in the logs and on the live page: metres per m/s².

@@ -12,7 +12,7 @@ instead of ``x2d``. The station sends that velocity as the command, so every pla
 and UAV flies it unchanged. The projections keep their form: the storage function
 ``V = (k_v/2)‖v‖²`` and the person's supply ``‖x2d‖²/(2k)`` are the same, only the
 storage's rate is taken along the modified loop (``x2d`` replaced by ``v⁺`` in
-:func:`~safeteleop.law.storage.storage_rate`). The L2 ball is then empty where the
+:func:`~safeteleop.law.projection.storage.storage_rate`). The L2 ball is then empty where the
 filter injects more energy than the person supplied and the UAV held; there the
 rendered force is zero and the tank carries the deficit as a debt (a negative energy),
 repaid before any force is rendered again. The derivation, its feasibility theorem and

@@ -33,11 +33,12 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from safeteleop import validation
-from safeteleop.law import compiled
 from safeteleop.law.authority import Authority, reached_velocity
-from safeteleop.law.barriers import Barrier, as_barriers
-from safeteleop.law.cbf_filter import DEFAULT_K
+from safeteleop.law.cbf.barriers import Barrier, as_barriers
+from safeteleop.law.cbf.filter import DEFAULT_K
+from safeteleop.law.cbf.reference_force import reference_force_unchecked
 from safeteleop.law.generators import CBFGenerator, LawGenerator, RawCBFGenerator
+from safeteleop.law.kernels import compiled
 from safeteleop.law.laws import (
     Law,
     NoForceLaw,
@@ -46,9 +47,8 @@ from safeteleop.law.laws import (
     SaturationLaw,
     TimeToCollisionLaw,
 )
-from safeteleop.law.passivity import passivity_ball
-from safeteleop.law.reference_force import reference_force_unchecked
-from safeteleop.law.storage import storage_rate
+from safeteleop.law.projection.passivity import passivity_ball
+from safeteleop.law.projection.storage import storage_rate
 from safeteleop.validation import FloatArray
 
 
@@ -125,7 +125,7 @@ class _FieldGenerator(LawGenerator, abc.ABC):
     ) -> FloatArray:
         """Return the force (m/s²) for this state; the command does not enter.
 
-        As :meth:`HapticGenerator.step <safeteleop.law.laws.HapticGenerator.step>`:
+        As :meth:`HapticGenerator.step <safeteleop.law.protocol.HapticGenerator.step>`:
         ``p, v, x2d`` of shape ``(m,)`` or ``(N, m)``; paused loops get zero force.
         """
         position = np.atleast_2d(np.asarray(p, dtype=np.float64))
@@ -175,26 +175,6 @@ class RiskFieldGenerator(_FieldGenerator, law=RiskFieldLaw):
         ``max_deceleration``, ``look_ahead_s``, ``critical_radius_m``, ``authority``.
     """
 
-    @property
-    def max_force(self) -> float:
-        """``F_max``, m/s²."""
-        return float(self.law.max_force)  # type: ignore[attr-defined]
-
-    @property
-    def max_deceleration(self) -> float:
-        """``a_max`` of the stopping distance, m/s²."""
-        return float(self.law.max_deceleration)  # type: ignore[attr-defined]
-
-    @property
-    def look_ahead_s(self) -> float:
-        """``t_ahead``, s."""
-        return float(self.law.look_ahead_s)  # type: ignore[attr-defined]
-
-    @property
-    def critical_radius_m(self) -> float:
-        """``r_c``, m."""
-        return float(self.law.critical_radius_m)  # type: ignore[attr-defined]
-
     def _magnitude(self, h: FloatArray, speed: FloatArray) -> FloatArray:
         depth = speed**2 / (2.0 * self.max_deceleration) + speed * self.look_ahead_s
         risk = 1.0 - (h - self.critical_radius_m) / np.maximum(depth, 1e-9)
@@ -214,16 +194,6 @@ class TimeToCollisionGenerator(_FieldGenerator, law=TimeToCollisionLaw):
         ``horizon_s``, ``authority``.
     """
 
-    @property
-    def max_force(self) -> float:
-        """``F_max``, m/s²."""
-        return float(self.law.max_force)  # type: ignore[attr-defined]
-
-    @property
-    def horizon_s(self) -> float:
-        """``τ_max``, s."""
-        return float(self.law.horizon_s)  # type: ignore[attr-defined]
-
     def _magnitude(self, h: FloatArray, speed: FloatArray) -> FloatArray:
         tau = np.maximum(h, 0.0) / np.maximum(speed, 1e-9)
         return self.max_force * np.clip(1.0 - tau / self.horizon_s, 0.0, 1.0) * (speed > 0)
@@ -239,11 +209,6 @@ class SaturationGenerator(RawCBFGenerator, law=SaturationLaw):
     **parameters : Any
         Of :class:`~safeteleop.law.laws.SaturationLaw`: ``max_force``, ``authority``.
     """
-
-    @property
-    def max_force(self) -> float:
-        """Saturation level, m/s²."""
-        return float(self.law.max_force)  # type: ignore[attr-defined]
 
     def step(
         self, p: ArrayLike, v: ArrayLike, x2d: ArrayLike, paused: ArrayLike | None = None

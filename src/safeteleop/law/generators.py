@@ -10,7 +10,7 @@ use any of them alike:
   tank (paper §III-D), the only one with state beyond the last step.
 
 Configuration is checked once, in the constructor; :meth:`step` runs the
-compiled kernel (:mod:`safeteleop.law.compiled`) or, with ``backend="numpy"``, the
+compiled kernel (:mod:`safeteleop.law.kernels.compiled`) or, with ``backend="numpy"``, the
 pure-NumPy kernels, and gives the same numbers either way. A sample whose
 input is not finite (or lies at a round obstacle's centre) gets zero force,
 keeps its tank energy, is counted in :attr:`fault_count` and logged.
@@ -29,9 +29,9 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from safeteleop import validation
-from safeteleop.law import compiled, limits
+from safeteleop.law import limits
 from safeteleop.law.authority import Authority, reached_velocity
-from safeteleop.law.barriers import (
+from safeteleop.law.cbf.barriers import (
     CENTRE_TOLERANCE,
     Barrier,
     BarrierKind,
@@ -40,14 +40,16 @@ from safeteleop.law.barriers import (
     barriers_dim,
     pack,
 )
-from safeteleop.law.cbf_filter import DEFAULT_K, solve_qp
-from safeteleop.law.compiled import step_one
-from safeteleop.law.l2_gain import l2_projection_unchecked
-from safeteleop.law.laws import Backend, L2Law, Law, Method, PassivityLaw, RawLaw
-from safeteleop.law.one_sample import vectors_of
-from safeteleop.law.passivity import passivity_projection_unchecked
-from safeteleop.law.reference_force import reference_force_unchecked
-from safeteleop.law.storage import EnergyRate
+from safeteleop.law.cbf.filter import DEFAULT_K, solve_qp
+from safeteleop.law.cbf.reference_force import reference_force_unchecked
+from safeteleop.law.kernels import compiled
+from safeteleop.law.kernels.compiled import step_one
+from safeteleop.law.kernels.one_sample import vectors_of
+from safeteleop.law.laws import L2Law, Law, PassivityLaw, RawLaw
+from safeteleop.law.projection.l2_gain import l2_projection_unchecked
+from safeteleop.law.projection.passivity import passivity_projection_unchecked
+from safeteleop.law.projection.storage import EnergyRate
+from safeteleop.law.protocol import Backend, Method
 from safeteleop.validation import FloatArray, finite_rows
 
 logger = logging.getLogger(__name__)
@@ -108,6 +110,13 @@ class LawGenerator:
             cls.law_type = law
             cls.method = law.method
             law.generator = cls
+
+    def __getattr__(self, name: str) -> Any:
+        """Read a parameter of the law as the generator's own (``generator.max_force``)."""
+        law = self.__dict__.get("law", self.__dict__.get("_law"))
+        if law is not None and name in law.__dataclass_fields__:
+            return getattr(law, name)
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 
     @classmethod
     def _law_of(cls, law: Law | None, parameters: dict[str, Any]) -> Law:
@@ -336,27 +345,12 @@ class CBFGenerator(LawGenerator, abc.ABC):
             if P.shape[0] >= compiled.PARALLEL_FROM
             else compiled.haptic_step
         )
-        not_ok = kernel(
-            P,
-            V,
-            X2D,
-            self._energy,
-            packed.kinds,
-            packed.vectors,
-            packed.scalars,
-            self.K[0],
-            self.K[1],
-            self._method_code,
-            self.k,
-            self.k_v,
-            self.dt,
-            self.E_max,
-            self._rate_code,
-            F,
-            F_ref,
-            E_next,
-            status,
-        )
+        # The compiled kernels take many arguments: a few to a line, not one.
+        # fmt: off
+        not_ok = kernel(P, V, X2D, self._energy, packed.kinds, packed.vectors, packed.scalars,
+                        self.K[0], self.K[1], self._method_code, self.k, self.k_v, self.dt,
+                        self.E_max, self._rate_code, F, F_ref, E_next, status)
+        # fmt: on
         if not_ok:
             for n in np.flatnonzero(status == compiled.STATUS_NEEDS_QP):
                 status[n] = self._finish_by_qp(int(n), P, V, X2D, F, F_ref, E_next)
@@ -388,20 +382,11 @@ class CBFGenerator(LawGenerator, abc.ABC):
         )
         u_ref = (X2D[n] - V[n]) / self.dt
         F_ref[n] = solve_qp(u_ref, A[0], b[0]) - u_ref
-        overflowed = compiled.project_batch(
-            F_ref[row],
-            X2D[row],
-            V[row],
-            self._energy[row],
-            self._method_code,
-            self.k,
-            self.k_v,
-            self.dt,
-            self.E_max,
-            self._rate_code,
-            F[row],
-            E_next[row],
-        )
+        # fmt: off
+        overflowed = compiled.project_batch(F_ref[row], X2D[row], V[row], self._energy[row],
+                                            self._method_code, self.k, self.k_v, self.dt,
+                                            self.E_max, self._rate_code, F[row], E_next[row])
+        # fmt: on
         return compiled.STATUS_OUT_OF_RANGE if overflowed else compiled.STATUS_OK
 
     def _step_numpy(self, P: FloatArray, V: FloatArray, X2D: FloatArray) -> FloatArray:
@@ -589,7 +574,7 @@ class L2GainGenerator(CBFGenerator, law=L2Law):
     **parameters : Any
         Of :class:`~safeteleop.law.laws.L2Law`: ``k`` (the L2 gain from ``x2d`` to ``F``
         is at most ``1/k``), ``k_v``, ``E_max`` (0 disables the tank), ``E0``,
-        ``energy_rate`` (:mod:`safeteleop.law.storage`) and ``authority``
+        ``energy_rate`` (:mod:`safeteleop.law.projection.storage`) and ``authority``
         (:mod:`safeteleop.law.authority`; with shared autonomy the tank carries a debt
         where the ball is empty, docs/theory/shared_autonomy.md).
     """

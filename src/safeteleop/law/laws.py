@@ -20,84 +20,21 @@ import dataclasses
 import enum
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, ClassVar, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
 from safeteleop import validation
 from safeteleop.law.authority import Authority
-from safeteleop.law.cbf_filter import DEFAULT_K
-from safeteleop.law.l2_gain import l2_radius_sq
-from safeteleop.law.passivity import passivity_ball
-from safeteleop.law.storage import EnergyRate, default_storage_scale
+from safeteleop.law.cbf.filter import DEFAULT_K
+from safeteleop.law.projection.l2_gain import l2_radius_sq
+from safeteleop.law.projection.passivity import passivity_ball
+from safeteleop.law.projection.storage import EnergyRate, default_storage_scale
+from safeteleop.law.protocol import Backend, HapticGenerator, Method
 from safeteleop.validation import FloatArray
 
 if TYPE_CHECKING:
-    from numpy.typing import ArrayLike
-
-    from safeteleop.law.barriers import Barrier
-
-
-class Method(enum.Enum):
-    """The force-feedback laws: the paper's experiment and the baselines of its related work."""
-
-    RAW = "raw"
-    PASSIVITY = "passivity"
-    L2 = "l2"
-    #: Baselines of the related work (:mod:`safeteleop.law.baselines`).
-    RISK_FIELD = "risk_field"
-    TIME_TO_COLLISION = "time_to_collision"
-    SATURATION = "saturation"
-    PASSIVITY_TANK = "passivity_tank"
-    #: No force (with shared autonomy: a plain CBF safety filter).
-    NONE = "none"
-
-
-class Backend(validation.Choice):
-    """Which implementation of the kernels a generator runs."""
-
-    NUMBA = "numba"
-    NUMPY = "numpy"
-
-
-@runtime_checkable
-class HapticGenerator(Protocol):
-    """What a control loop needs of a force-feedback law."""
-
-    method: Method
-    dt: float
-
-    def step(
-        self, p: ArrayLike, v: ArrayLike, x2d: ArrayLike, paused: ArrayLike | None = None
-    ) -> FloatArray:
-        """Advance one control period and return the rendered force ``F`` (m/s²).
-
-        Loops where ``paused`` (batch shape) are in the safe state: zero force and
-        reference force, the tank kept as it was.
-        """
-        ...
-
-    @property
-    def energy(self) -> FloatArray:
-        """Tank energy after the last step (zeros for methods without a tank)."""
-        ...
-
-    @property
-    def reference_force(self) -> FloatArray:
-        """``F_ref`` of the last step (m/s²)."""
-        ...
-
-    @property
-    def command(self) -> FloatArray:
-        """The velocity command the UAV flies after the last step (m/s).
-
-        The person's ``x2d``, or with shared autonomy the CBF-filtered ``x2d + dt·F_ref``.
-        """
-        ...
-
-    def reset(self) -> None:
-        """Return to the initial state (tank at ``E0``, no last step)."""
-        ...
+    from safeteleop.law.cbf.barriers import Barrier
 
 
 def parameter(
@@ -396,7 +333,7 @@ class L2Law(_TankLaw):
     E0 : float
         Initial tank energy, in ``[0, E_max]`` (default 0).
     energy_rate : {"paper", "sampled"}
-        The storage rate balanced by the tank (:mod:`safeteleop.law.storage`; default
+        The storage rate balanced by the tank (:mod:`safeteleop.law.projection.storage`; default
         ``"paper"``).
     authority : {"operator", "shared"}
         Who flies the UAV (:class:`~safeteleop.law.authority.Authority`; keyword only);

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from safeteleop.law.storage import EnergyRate
+from safeteleop.law.projection.storage import EnergyRate
 
 
 @dataclass(frozen=True)
@@ -138,10 +138,8 @@ def within_ratio(projection: str, energy_rate: EnergyRate, ratio: float) -> bool
 
     Parameters
     ----------
-    projection : {"passivity", "l2"}
-        The projection.
-    energy_rate : EnergyRate
-        Its energy rate.
+    projection, energy_rate
+        As for :func:`ratio_limit`.
     ratio : float
         ``k·k_v/dt``.
 
@@ -162,10 +160,8 @@ def check_ratio(
 
     Parameters
     ----------
-    projection : {"passivity", "l2"}
-        The projection.
-    energy_rate : EnergyRate
-        Its energy rate.
+    projection, energy_rate
+        As for :func:`ratio_limit`.
     k, k_v, dt : array_like
         The gain, the storage scale and the control period (s).
 

@@ -14,15 +14,12 @@ from collections.abc import Sequence
 from typing import Any
 
 from safeteleop.law import baselines, generators  # noqa: F401 - they register with the laws
-from safeteleop.law.barriers import Barrier
+from safeteleop.law.cbf.barriers import Barrier
 from safeteleop.law.laws import (
     LAWS,
     METHODS,
-    Backend,
-    HapticGenerator,
     L2Law,
     Law,
-    Method,
     NoForceLaw,
     PassivityLaw,
     PassivityTankLaw,
@@ -34,6 +31,7 @@ from safeteleop.law.laws import (
     make_law,
     parameter_names,
 )
+from safeteleop.law.protocol import Backend, HapticGenerator, Method
 
 __all__ = [
     "GENERATORS",

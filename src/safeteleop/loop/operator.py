@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numba import njit, prange
@@ -49,6 +50,22 @@ from safeteleop.validation import FloatArray
 
 #: Frequencies at which :func:`peak_gain` searches, relative to the hand's natural
 #: frequency ``√(K_h/M)``: zero, then 400 points from 10⁻³ to 10².
+#: The hand's parameters, in the order the hand's kernels take them (mass, damping,
+#: stiffness, reaction gain, reaction delay): an operator's and a population's fields.
+HAND = (
+    "mass_kg",
+    "damping_ns_per_m",
+    "stiffness_n_per_m",
+    "reaction_gain_m_per_n",
+    "reaction_delay_s",
+)
+
+
+def hand_of(operator: Any) -> tuple[Any, ...]:
+    """Return the hand's parameters of ``operator`` (one model or a population), in order."""
+    return tuple(getattr(operator, name) for name in HAND)
+
+
 GAIN_GRID = np.concatenate([[0.0], np.geomspace(1e-3, 1e2, 400)])
 _GOLDEN = 0.618033988749895
 
@@ -304,14 +321,7 @@ class OperatorModel:
         float
             ``γ_h`` in (m/s)/N.
         """
-        return device.velocity_gain * peak_gain(
-            self.mass_kg,
-            self.damping_ns_per_m,
-            self.stiffness_n_per_m,
-            self.reaction_gain_m_per_n,
-            self.reaction_delay_s,
-            GAIN_GRID,
-        )
+        return device.velocity_gain * peak_gain(*hand_of(self), GAIN_GRID)  # type: ignore[call-arg]
 
 
 @dataclass(frozen=True)
@@ -429,7 +439,7 @@ def smoothstep_plan(t: ArrayLike, times: FloatArray, keyframes: FloatArray) -> F
 class Nudge:
     """A finite-energy push on the stylus: a half-sine force added to what the hand feels.
 
-    The stability probe's excitation (:func:`~safeteleop.loop.batch.stability_probe`):
+    The stability probe's excitation (:func:`~safeteleop.loop.batch.probe.stability_probe`):
     it enters the loop where the device force does, so the hand feels it and reacts to it
     as to the cue, and the loop's response to it is what the small-gain condition bounds.
 

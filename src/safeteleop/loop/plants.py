@@ -19,7 +19,7 @@ from numba import njit
 from numpy.typing import ArrayLike
 
 from safeteleop import validation
-from safeteleop.law.barriers import Barrier
+from safeteleop.law.cbf.barriers import Barrier
 from safeteleop.validation import FloatArray
 
 PLANTS = ("point", "mujoco")

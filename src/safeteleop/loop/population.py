@@ -20,10 +20,22 @@ from numpy.typing import ArrayLike
 
 from safeteleop import validation
 from safeteleop.loop.device import DeviceProfile
-from safeteleop.loop.operator import GAIN_GRID, IntentionPlan, OperatorModel, peak_gains
+from safeteleop.loop.operator import (
+    GAIN_GRID,
+    HAND,
+    IntentionPlan,
+    OperatorModel,
+    hand_of,
+    peak_gains,
+)
 from safeteleop.validation import FloatArray
 
 PROFILES = ("approach_retreat", "held_push")
+
+
+#: The fields that vary from one operator of a population to the next: the hand's and the
+#: device's force scale ``c_F``.
+OPERATOR_FIELDS = (*HAND, "force_scale")
 
 
 @dataclass(frozen=True)
@@ -58,14 +70,7 @@ class OperatorPopulation:
 
     def __post_init__(self) -> None:
         n = self.mass_kg.shape[0]
-        for name in (
-            "mass_kg",
-            "damping_ns_per_m",
-            "stiffness_n_per_m",
-            "reaction_gain_m_per_n",
-            "reaction_delay_s",
-            "force_scale",
-        ):
+        for name in OPERATOR_FIELDS:
             values = getattr(self, name)
             if values.shape != (n,) or not np.all(np.isfinite(values)):
                 raise ValueError(f"{name} must be {n} finite values, got shape {values.shape}")
@@ -145,15 +150,7 @@ class OperatorPopulation:
             ``(N,)`` gains.
         """
         peaks = np.empty(self.size)
-        peak_gains(
-            self.mass_kg,
-            self.damping_ns_per_m,
-            self.stiffness_n_per_m,
-            self.reaction_gain_m_per_n,
-            self.reaction_delay_s,
-            GAIN_GRID,
-            peaks,
-        )
+        peak_gains(*hand_of(self), GAIN_GRID, peaks)  # type: ignore[call-arg]
         return device.velocity_gain * peaks
 
 

@@ -35,7 +35,7 @@ from numba import njit
 from numpy.typing import ArrayLike
 
 from safeteleop import validation
-from safeteleop.law.barriers import Barrier, HalfSpace, Sphere, VerticalCylinder
+from safeteleop.law.cbf.barriers import Barrier, HalfSpace, Sphere, VerticalCylinder
 from safeteleop.validation import FloatArray
 
 GRAVITY = 9.81

@@ -15,7 +15,7 @@ runs. Any :class:`~safeteleop.loop.plants.Plant` and any law of the registry
 (:mod:`safeteleop.law.registry`) plug in unchanged. A recorder callback receives every
 control step and every servo tick as it happens, so a log is complete up to the moment
 a run is interrupted. :func:`simulate` and
-:func:`~safeteleop.loop.batch.simulate_batch` take the same arguments in the same
+:func:`~safeteleop.loop.batch.simulator.simulate_batch` take the same arguments in the same
 order (one plant and one operator, or a population).
 """
 
@@ -29,9 +29,9 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from safeteleop import validation
-from safeteleop.law.barriers import Barrier
-from safeteleop.law.cbf_filter import DEFAULT_K
-from safeteleop.law.laws import HapticGenerator
+from safeteleop.law.cbf.barriers import Barrier
+from safeteleop.law.cbf.filter import DEFAULT_K
+from safeteleop.law.protocol import HapticGenerator
 from safeteleop.law.registry import Law
 from safeteleop.loop.channel import ChannelModel
 from safeteleop.loop.device import DeviceProfile
@@ -123,7 +123,7 @@ def simulate(
     """Fly one closed loop of ``law`` and return every signal.
 
     The same arguments, in the same order, as
-    :func:`~safeteleop.loop.batch.simulate_batch`, with one plant and one operator in
+    :func:`~safeteleop.loop.batch.simulator.simulate_batch`, with one plant and one operator in
     place of a population.
 
     Parameters

@@ -25,9 +25,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from safeteleop.law.barriers import Barrier, barrier_values
-from safeteleop.law.laws import HapticGenerator
-from safeteleop.law.reference_force import reference_acceleration
+from safeteleop.law.cbf.barriers import Barrier, barrier_values
+from safeteleop.law.cbf.reference_force import reference_acceleration
+from safeteleop.law.protocol import HapticGenerator
 from safeteleop.loop.channel import LINKS, Channel, ChannelModel
 from safeteleop.loop.device import DeviceProfile, ForceOutput, InputGuard
 from safeteleop.loop.faults import Fault, FaultHandler, FaultPolicy, Verdict, is_stale
@@ -46,7 +46,7 @@ def law_or_safe_state(
     """Return ``(F, F_ref, x2d, command)``: the law where ``enabled``, the safe state elsewhere.
 
     The command sent is the generator's (:attr:`HapticGenerator.command
-    <safeteleop.law.laws.HapticGenerator.command>`): the person's ``x2d``, or with
+    <safeteleop.law.protocol.HapticGenerator.command>`): the person's ``x2d``, or with
     shared autonomy the CBF-filtered one. In the safe state the command and both forces
     are zero and the law is paused: its tank keeps its energy. Batch-first: ``enabled``
     has the batch shape of ``p``.

@@ -19,7 +19,7 @@ give every check a law or a log that fails it):
 - **C3** — "The total amount of force received by the user should be bounded and
   approximately proportional for bounded inputs": the L2 inequality
   ``∫‖F‖²dt ≤ (1/k²)∫‖x2d‖²dt + (2/k)(V(0) + E(0))`` holds, up to a rounding tolerance
-  relative to the bound (:func:`~safeteleop.law.l2_gain.l2_holds`).
+  relative to the bound (:func:`~safeteleop.law.projection.l2_gain.l2_holds`).
 - **C4** — "the bounds on the output force should be applied over the entire trajectory,
   not at every time instant independently (... some form of memory)": the law guarantees
   the trajectory bound, C3 holds on the log, and the *rendered* force exceeds the static
@@ -36,10 +36,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
-from safeteleop.law.barriers import Barrier
-from safeteleop.law.l2_gain import l2_bound, l2_holds
+from safeteleop.law.cbf.barriers import Barrier
+from safeteleop.law.projection.l2_gain import l2_bound, l2_holds
+from safeteleop.law.projection.storage import storage
 from safeteleop.law.registry import Law
-from safeteleop.law.storage import storage
 from safeteleop.loop.simulation import SimulationResult
 
 #: Force (m/s²) below which a force counts as zero.
@@ -408,7 +408,7 @@ def check_c3(inequality: dict[str, float]) -> Check:
     Returns
     -------
     Check
-        The outcome (the margin judged with :func:`~safeteleop.law.l2_gain.l2_holds`).
+        The outcome (the margin judged with :func:`~safeteleop.law.projection.l2_gain.l2_holds`).
     """
     passed = bool(l2_holds(inequality["margin"], inequality["bound"]))
     reason = (

@@ -17,7 +17,7 @@ matplotlib.use("Agg")  # files only; no display is needed or assumed
 import matplotlib.pyplot as plt
 import numpy as np
 
-from safeteleop.law.barriers import Barrier
+from safeteleop.law.cbf.barriers import Barrier
 from safeteleop.loop.simulation import SimulationResult
 
 AXIS_NAMES = "xyz"

@@ -27,9 +27,10 @@ import numpy as np
 from safeteleop.config.laws import Condition
 from safeteleop.config.scenario import Scenario
 from safeteleop.io.foxglove import FoxgloveScene, jpeg
-from safeteleop.io.recording import McapRecorder, strict_json
+from safeteleop.io.recording.schemas import strict_json
+from safeteleop.io.recording.writer import McapRecorder
 from safeteleop.law.authority import Authority
-from safeteleop.law.barriers import barrier_values
+from safeteleop.law.cbf.barriers import barrier_values
 from safeteleop.law.registry import LAWS
 from safeteleop.loop.operator import small_gain_number
 from safeteleop.loop.plants import PLANTS, Plant
@@ -367,20 +368,17 @@ def reproduce(
     for who in scenario.authorities:
         suffix = "" if who is first else f"_{who.value}"
         mine = [c.label for c in scenario.conditions if c.law.authority is who]
-        plot_forces(
-            {label: shadow[label] for label in mine},
-            scenario.barriers,
-            out / f"forces{suffix}.png",
-            f"{scenario.name}: F_ref and F of every method on one flight"
-            + ("" if who is Authority.OPERATOR else " (shared autonomy)"),
-        )
-        plot_closed_loop(
-            {label: closed[label] for label in mine},
-            scenario.barriers,
-            out / f"closed_loop{suffix}.png",
-            f"{scenario.name}: each method flown with its own force"
-            + ("" if who is Authority.OPERATOR else " (shared autonomy)"),
-        )
+        shared = "" if who is Authority.OPERATOR else " (shared autonomy)"
+        for plot, name, runs, caption in (
+            (plot_forces, "forces", shadow, "F_ref and F of every method on one flight"),
+            (plot_closed_loop, "closed_loop", closed, "each method flown with its own force"),
+        ):
+            plot(
+                {label: runs[label] for label in mine},
+                scenario.barriers,
+                out / f"{name}{suffix}.png",
+                f"{scenario.name}: {caption}{shared}",
+            )
     if len(scenario.authorities) > 1:
         twins = {
             scenario.shadow_label(who): closed[scenario.shadow_label(who)]

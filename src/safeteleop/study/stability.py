@@ -5,7 +5,7 @@ The small-gain theorem says the person–device–UAV loop is stable when
 actually stops being stable: one hand (the scenario's, by default the paper's), held
 pushes against the obstacle, ``c_F`` spread so that the small-gain numbers cover an
 interval, each operator probed with a push on the stylus once the force is saturated
-(:func:`~safeteleop.loop.batch.stability_probe`), and the number at which half the
+(:func:`~safeteleop.loop.batch.probe.stability_probe`), and the number at which half the
 responses last, with a bootstrap interval.
 
 The saturated push is the regime the condition is about: the projection renders
@@ -29,9 +29,9 @@ from numpy.typing import ArrayLike
 from safeteleop import validation
 from safeteleop.config.scenario import Scenario, load_scenario
 from safeteleop.law.authority import Authority
+from safeteleop.law.projection.storage import EnergyRate
 from safeteleop.law.registry import L2Law, Law
-from safeteleop.law.storage import EnergyRate
-from safeteleop.loop.batch import ProbeResult, stability_probe
+from safeteleop.loop.batch.probe import ProbeResult, stability_probe
 from safeteleop.loop.device import DeviceProfile
 from safeteleop.loop.operator import GAIN_GRID, Nudge, expm_batch, peak_gains
 from safeteleop.loop.population import OperatorPopulation, sample_population

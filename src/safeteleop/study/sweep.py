@@ -4,7 +4,7 @@ Tasks (:class:`~safeteleop.config.sweep.SweepTask`) are pure functions of their
 description, so they run alike here (``local``), on a ``dask.distributed`` cluster using
 every core, or on any Dask cluster (``--scheduler ADDRESS``) — the distribution is
 Dask's, not ours. Each task samples its operators and flies them with
-:func:`~safeteleop.loop.batch.simulate_batch`; :func:`run_sweep` returns one row per run
+:func:`~safeteleop.loop.batch.simulator.simulate_batch`; :func:`run_sweep` returns one row per run
 (the columns of ``results.csv``); the report is :mod:`safeteleop.study.report`'s.
 """
 
@@ -18,8 +18,9 @@ from typing import Any
 import numpy as np
 
 from safeteleop.config.sweep import SweepConfig, SweepTask
-from safeteleop.law.l2_gain import l2_holds
-from safeteleop.loop.batch import simulate_batch, stability_probe
+from safeteleop.law.projection.l2_gain import l2_holds
+from safeteleop.loop.batch.probe import stability_probe
+from safeteleop.loop.batch.simulator import simulate_batch
 from safeteleop.loop.operator import Nudge, small_gain_number
 from safeteleop.loop.population import PROFILES, sample_population
 from safeteleop.study.characteristics import CharacteristicsTally

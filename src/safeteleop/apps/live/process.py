@@ -257,7 +257,7 @@ class PageProcess:
 class RemoteSession:
     """The session as the page process sees it: the last status received, and pipes back.
 
-    Implements :class:`~safeteleop.apps.live.page.SessionView` for the page.
+    Implements :class:`~safeteleop.apps.live.scene.SessionView` for the page.
     """
 
     def __init__(self, spec: PageSpec, outbox: Any) -> None:

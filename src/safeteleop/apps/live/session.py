@@ -40,7 +40,7 @@ import numpy as np
 from safeteleop.config.laws import Condition
 from safeteleop.config.scenario import Scenario
 from safeteleop.io.foxglove import FoxgloveScene
-from safeteleop.io.recording import McapRecorder
+from safeteleop.io.recording.writer import McapRecorder
 from safeteleop.loop.channel import ChannelModel
 from safeteleop.loop.operator import SimulatedOperator
 from safeteleop.loop.plants import Plant

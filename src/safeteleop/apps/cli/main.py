@@ -1,0 +1,133 @@
+"""The ``safeteleop`` command line: its parser and the run of one subcommand.
+
+It imports nothing heavy before it has taken over SIGINT and SIGTERM
+(:func:`~safeteleop.apps.cli.signals.install`), so a signal at any moment (NumPy still
+loading included) ends the command cleanly: logs finished, exit status 130 (SIGINT) or
+143 (SIGTERM), no traceback. Every bad value or file is one ``error:`` line and exit
+status 2; a failure at run time (a scheduler that does not answer) is one ``error:`` line
+and exit status 1. Each subcommand is one module of this package with an ``add`` (its
+parser) and a ``run``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from safeteleop.apps.cli import fly, log, replay, reproduce, ros, signals, sweep
+from safeteleop.apps.cli.arguments import law_parser, refuse
+
+#: Each subcommand's module, by the names it adds (``ros`` adds ``ros`` and ``ros2``).
+COMMANDS = {
+    "reproduce": reproduce,
+    "sweep": sweep,
+    "ros": ros,
+    "ros2": ros,
+    "fly": fly,
+    "replay": replay,
+    "log": log,
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Return the parser of every subcommand (with help and defaults on every flag)."""
+    from importlib.metadata import version
+
+    parser = argparse.ArgumentParser(
+        prog="safeteleop",
+        description="Safe and stable haptic teleoperation of UAVs (CBF + finite L2 gain).",
+    )
+    parser.add_argument(
+        "--version", action="version", version=f"safeteleop {version('safeteleop')}"
+    )
+    commands = parser.add_subparsers(dest="command", required=True)
+    law = law_parser()  # the force law's flags, shared by ros, ros2 and fly
+    for module in dict.fromkeys(COMMANDS.values()):
+        module.add(commands, law)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line.
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        Arguments (default: ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        Exit status: 0, 2 for a bad value or file, 1 for a failure at run time, 128 plus
+        the signal's number when stopped by SIGINT (130) or SIGTERM (143).
+
+    """
+    signals.install()
+    try:
+        parser = build_parser()
+        arguments = list(sys.argv[1:] if argv is None else argv)
+        # ROS 2 arguments follow --ros-args; ROS 1 remappings (name:=value, added by
+        # roslaunch) are rospy's, read from sys.argv.
+        ros_args: list[str] = []
+        if "--ros-args" in arguments:
+            at = arguments.index("--ros-args")
+            arguments, ros_args = arguments[:at], arguments[at + 1 :]
+        try:
+            args = parser.parse_args([a for a in arguments if ":=" not in a])
+            args.ros_args = ros_args
+        except SystemExit as done:  # --help, or a refused value (its line is printed)
+            return done.code if isinstance(done.code, int) else 2
+        code: int = COMMANDS[args.command].run(args, parser)
+        return code
+    except KeyboardInterrupt as stop:
+        signals.finish_logs()
+        print("interrupted", file=sys.stderr, flush=True)
+        return 128 + getattr(stop, "signum", 2)
+    except Exception as error:
+        # A signal that arrived inside C code (a class being made while NumPy or Numba
+        # load, a Numba dispatcher) surfaces as another error caused by the interrupt.
+        interrupt = signals.interrupt_in(error)
+        if interrupt is not None:
+            signals.finish_logs()
+            print("interrupted", file=sys.stderr, flush=True)
+            return 128 + getattr(interrupt, "signum", 2)
+        if isinstance(error, ValueError):  # a value or file that is not an experiment
+            return refuse(error)
+        if isinstance(error, OSError):  # the world at run time: a file system, a network
+            print(f"error: {error}", file=sys.stderr)
+            return 1
+        if isinstance(error, ImportError):  # an optional piece missing: its one line says which
+            print(f"error: {error}", file=sys.stderr)
+            return 1
+        raise
+
+
+def entry() -> None:
+    """Run :func:`main` as a program (the ``safeteleop`` script, ``python -m safeteleop``).
+
+    A run stopped by a signal has finished its logs and closed its servers by the time
+    :func:`main` returns; it then exits at once with 130 or 143. (Exiting through the
+    interpreter's shutdown instead can turn a handled Ctrl-C into death by SIGINT: CPython
+    remembers a ``KeyboardInterrupt`` that passed through a nested code run, such as a
+    module that NumPy imports from C, even when the program caught it.) A signal that
+    comes after :func:`main` has returned, while the interpreter shuts down, ends the
+    program the same way: its work is done, nothing is left to finish.
+    """
+    import signal
+
+    try:
+        code = main()
+    except KeyboardInterrupt as stop:  # a signal in the instant before main's own handling
+        code = 128 + getattr(stop, "signum", 2)
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, signals.exit_now)
+    if signals.RECEIVED:  # a signal came, even one the program could only note: say so
+        code = 128 + signals.RECEIVED[0]
+    if code in (128 + 2, 128 + 15):
+        signals.exit_now(code - 128, None)
+    sys.exit(code)
+
+
+if __name__ == "__main__":
+    entry()

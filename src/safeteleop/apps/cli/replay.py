@@ -1,0 +1,49 @@
+"""``safeteleop replay LOG``: the paper's figures from a flight log, and its page."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from safeteleop.apps.cli import arguments
+
+
+def add(commands: Any, law: argparse.ArgumentParser) -> None:
+    """Add ``replay`` to the subcommands."""
+    replay_parser = commands.add_parser("replay", help="re-play a flight log: page and figures")
+    replay_parser.add_argument("log", type=Path, help="an MCAP flight log")
+    arguments.add_output(replay_parser, None, "folder for the figures (default: next to the log)")
+    replay_parser.add_argument(
+        "--figures-only", action="store_true", help="write the figures, serve no page"
+    )
+    arguments.add_server(replay_parser, "page port, 0 to 65535 (default 8080)")
+    replay_parser.add_argument(
+        "--speed",
+        type=arguments.bounded(0.0, strict=True, maximum=1000.0),
+        default=1.0,
+        help="playback speed, x real time (default 1)",
+    )
+    replay_parser.add_argument(
+        "--scenario",
+        default=None,
+        help="the scenario the log was flown in (default: the shipped "
+        "one it names, else the paper's wall)",
+    )
+
+
+def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    """Run ``safeteleop replay LOG``: the paper's figures from a log, and the page."""
+    from safeteleop.apps.replay import replay
+
+    if not args.log.is_file():
+        return arguments.refuse(ValueError(f"{args.log}: not a log file (missing, or a folder)"))
+    return replay(
+        args.log,
+        args.out,
+        page=not args.figures_only,
+        host=args.host,
+        port=args.port,
+        speed=args.speed,
+        scenario=args.scenario,
+    )

@@ -1,0 +1,103 @@
+"""Launching the three nodes: a supervisor that stops every process it started.
+
+``safeteleop ros launch`` (roslaunch, :mod:`.ros1.bridge`) and ``ros2 launch`` (one
+process per node, :mod:`.ros2.bridge`) wait for their processes with :func:`supervise`.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    pass
+
+
+def supervise(
+    processes: Sequence[Any], required: Sequence[Any] | None = None, grace_s: float = 20.0
+) -> int:
+    """Wait for launched processes; on SIGINT or SIGTERM stop every one of them.
+
+    Each process leads its own process group (``start_new_session=True``: roslaunch and
+    its nodes, or one ROS 2 node), so a signal to the launcher alone reaches them only
+    through here: each is given SIGINT (its own clean shutdown). When a required process
+    ends, the others are stopped too. The launcher returns only once no process of any
+    group is left, escalating to SIGINT again, SIGTERM and SIGKILL after ``grace_s``
+    each (a process that ignores SIGINT is still stopped).
+
+    Parameters
+    ----------
+    processes : sequence of subprocess.Popen
+        The launched processes.
+    required : sequence of subprocess.Popen, optional
+        Those whose end ends the launch (default: all).
+    grace_s : float
+        How long each escalation step waits, s.
+
+    Returns
+    -------
+    int
+        The exit status of the first required process to end, or 128 plus the signal
+        that stopped the launcher.
+    """
+    import os
+    import signal
+
+    watched = list(processes if required is None else required)
+    received: list[int] = []
+
+    def stop_all() -> None:
+        for process in processes:
+            if process.poll() is None:
+                process.send_signal(signal.SIGINT)
+
+    def forward(signum: int, _frame: object) -> None:
+        received.append(signum)
+        stop_all()
+
+    previous = {s: signal.signal(s, forward) for s in (signal.SIGINT, signal.SIGTERM)}
+    code = 1
+    try:
+        while not received:  # a signal (every process already told): the escalation below
+            ended = [process.poll() for process in watched]
+            if any(status is not None for status in ended):
+                code = next(status for status in ended if status is not None)
+                stop_all()  # a required one ended by itself: the others go too
+                break
+            time.sleep(0.1)
+    finally:
+        for process in processes:
+            for escalation in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+                if _group_gone(process, grace_s):
+                    break
+                try:
+                    os.killpg(process.pid, escalation)
+                except ProcessLookupError:
+                    break
+            process.wait()
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+    return 128 + received[0] if received else code
+
+
+def _group_gone(leader: Any, timeout_s: float) -> bool:
+    """Return whether no process of ``leader``'s group is left, waiting up to ``timeout_s``.
+
+    The leader is reaped as it ends (a zombie still counts as a member of its group).
+    """
+    import os
+
+    group = leader.pid
+    deadline = time.monotonic() + timeout_s
+    while True:
+        leader.poll()
+        try:
+            os.killpg(group, 0)
+        except ProcessLookupError:
+            return True
+        except PermissionError:  # pragma: no cover - a group we may not signal
+            return False
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.1)

@@ -1,0 +1,367 @@
+"""The batch simulator's compiled servo kernel: every loop's hand and plant over a period.
+
+:func:`advance` moves ``N`` closed loops through the servo ticks of one control
+period, with the same rules as the single loop, called from the modules that own
+them: the device force at each tick (:func:`~safeteleop.loop.device.segment_value`,
+the output stage's rate limit and ramp), the hand
+(:func:`~safeteleop.loop.operator.hand_step`) and the plant
+(:func:`~safeteleop.loop.plants.integrate`). Each hand feels the device's output over
+this period and reacts to what it felt ``τ`` earlier (zero before the start): the
+output's segments are kept in a ring of ``H`` periods (arrays ``(H, N, m)`` and
+``(H, N)``). Loops run in chunks, ticks
+outside and loops inside, so the inner loop is vectorised across loops (its choices
+are selects, not branches); in each chunk the loops whose forces are constant over
+their segments (the usual case) take the plain held-force loop, the others the
+shaped one.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from safeteleop.loop.device import limit_and_ramp, segment_value
+from safeteleop.loop.operator import hand_step
+from safeteleop.loop.plants import integrate
+
+#: Loops per chunk of the servo kernel.
+CHUNK = 256
+
+
+# fmt: off
+# Compiled kernels with many array arguments: their signatures and calls are kept
+# compact, an argument list on a few lines, as the formatter would give one per line.
+@njit(cache=True, error_model="numpy", inline="always")
+def _constant(rate, gain, slope):  # pragma: no cover - compiled
+    """Whether a device-output segment has one value from its first tick on (on or off)."""
+    alpha, g = limit_and_ramp(1.0, rate, gain, slope)
+    return (alpha == 1.0 and g == 1.0 and slope >= 0.0) or (g == 0.0 and slope <= 0.0)
+
+
+@njit(cache=True, error_model="numpy")
+def _hands(index, tick0, period_ticks, delay, stiffness, reaction, phi,
+           gamma):  # pragma: no cover - compiled
+    """Per-loop constants of loops ``index``: the delayed tick, its period switch, the hand."""
+    size = index.shape[0]
+    first = np.empty(size, dtype=np.int64)
+    switch = np.empty(size, dtype=np.int64)
+    stiff = np.empty(size)
+    react = np.empty(size)
+    f00 = np.empty(size)
+    f01 = np.empty(size)
+    f10 = np.empty(size)
+    f11 = np.empty(size)
+    g0 = np.empty(size)
+    g1 = np.empty(size)
+    for i in range(size):
+        n = index[i]
+        first[i] = tick0 - delay[n]
+        switch[i] = (first[i] // period_ticks + 1) * period_ticks - first[i]
+        stiff[i] = stiffness[n]
+        react[i] = reaction[n]
+        f00[i], f01[i] = phi[n, 0, 0], phi[n, 0, 1]
+        f10[i], f11[i] = phi[n, 1, 0], phi[n, 1, 1]
+        g0[i], g1[i] = gamma[n, 0], gamma[n, 1]
+    return first, switch, stiff, react, f00, f01, f10, f11, g0, g1
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _pushes(index, nudge, pushed):  # pragma: no cover - compiled
+    """Which of loops ``index`` feel the push (1, else 0), and the push's last tick."""
+    push = np.zeros(index.shape[0])
+    last = 0
+    if nudge is not None:  # (without a push this code is pruned when compiled)
+        for i in range(index.shape[0]):
+            push[i] = pushed[index[i]]
+        last = nudge.shape[0] - 1
+    return push, last
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _load(index, a, P, V, U, D, Ddot, p, v, u, d, d_dot):  # pragma: no cover - compiled
+    """Copy axis ``a`` of loops ``index``'s plants and hands into the working rows."""
+    for i in range(index.shape[0]):
+        n = index[i]
+        p[i] = P[n, a]
+        v[i] = V[n, a]
+        u[i] = U[n, a]
+        d[i] = D[n, a]
+        d_dot[i] = Ddot[n, a]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _store(index, a, P, V, D, Ddot, p, v, d, d_dot):  # pragma: no cover - compiled
+    """Write the working rows back to axis ``a`` of loops ``index``'s plants and hands."""
+    for i in range(index.shape[0]):
+        n = index[i]
+        P[n, a] = p[i]
+        V[n, a] = v[i]
+        D[n, a] = d[i]
+        Ddot[n, a] = d_dot[i]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _plan_segment(index, k, a, plan, low, rise):  # pragma: no cover - compiled
+    """Load the end points of plan segment ``k`` on axis ``a`` for loops ``index``."""
+    for i in range(index.shape[0]):
+        n = index[i]
+        low[i] = plan[n, k, a]
+        rise[i] = plan[n, k + 1, a] - low[i]
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def advance(tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_rate, seg_gain, seg_slope,
+            period_ticks, phi, gamma, stiffness, reaction, delay, plan, limit, segment,
+            easing, nudge, pushed):  # pragma: no cover - compiled
+    """Advance every loop ``segment.size`` servo ticks from tick ``tick0`` (see the module).
+
+    ``segment``/``easing`` are the plan segment and its smoothstep easing at each tick
+    (:func:`~safeteleop.loop.operator.smoothstep_weights`), the same for every loop;
+    ``nudge`` is a push on the stylus at every tick (:meth:`Nudge.ticks
+    <safeteleop.loop.operator.Nudge.ticks>`, its last row zero), felt by the loops whose
+    ``pushed`` is 1 (0: not).
+    Each chunk's loops are split in two: those whose three device-output segments are
+    all constant take the held-force loop, the others the shaped one.
+    """
+    N = P.shape[0]
+    H = seg_start.shape[0]
+    felt_slot = (tick0 // period_ticks) % H
+    chunks = (N + CHUNK - 1) // CHUNK
+    for c in prange(chunks):
+        start = c * CHUNK
+        stop = min(N, start + CHUNK)
+        held = np.empty(stop - start, dtype=np.int64)
+        shaped = np.empty(stop - start, dtype=np.int64)
+        n_held = 0
+        n_shaped = 0
+        for n in range(start, stop):
+            first = tick0 - delay[n]
+            period = first // period_ticks
+            settled = True
+            for slot in (felt_slot, period % H, (period + 1) % H):
+                if not _constant(seg_rate[slot, n], seg_gain[slot, n], seg_slope[slot, n]):
+                    settled = False
+            if settled:
+                held[n_held] = n
+                n_held += 1
+            else:
+                shaped[n_shaped] = n
+                n_shaped += 1
+        if n_held:
+            _loops_held(held[:n_held], tick0, h, P, V, U, D, Ddot, seg_start, seg_delta,
+                        seg_rate, seg_gain, seg_slope, period_ticks, phi, gamma, stiffness,
+                        reaction, delay, plan, limit, segment, easing, felt_slot, nudge,
+                        pushed)
+        if n_shaped:
+            _loops_shaped(shaped[:n_shaped], tick0, h, P, V, U, D, Ddot, seg_start,
+                          seg_delta, seg_rate, seg_gain, seg_slope, period_ticks, phi, gamma,
+                          stiffness, reaction, delay, plan, limit, segment, easing, felt_slot,
+                          nudge, pushed)
+
+
+@njit(cache=True, error_model="numpy")
+def _loops_held(index, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_rate, seg_gain,
+                seg_slope, period_ticks, phi, gamma, stiffness, reaction, delay, plan, limit,
+                segment, easing, felt_slot, nudge, pushed):  # pragma: no cover - compiled
+    """Loops ``index`` whose device forces are constant over their segments."""
+    m = P.shape[1]
+    H = seg_start.shape[0]
+    size = index.shape[0]
+    before = np.empty(size)
+    after = np.empty(size)
+    felt = np.empty(size)
+    p = np.empty(size)
+    v = np.empty(size)
+    u = np.empty(size)
+    d = np.empty(size)
+    d_dot = np.empty(size)
+    low = np.empty(size)
+    rise = np.empty(size)
+    first, switch, stiff, react, f00, f01, f10, f11, g0, g1 = _hands(
+        index, tick0, period_ticks, delay, stiffness, reaction, phi, gamma)
+    push, last = _pushes(index, nudge, pushed)
+    for a in range(m):
+        for i in range(size):
+            n = index[i]
+            period = first[i] // period_ticks
+            b, s_ = period % H, (period + 1) % H
+            # A constant segment's value at any tick (its first, say).
+            before[i] = segment_value(seg_start[b, n, a], seg_delta[b, n, a], 1.0,
+                                      seg_rate[b, n], seg_gain[b, n],
+                                      seg_slope[b, n]) if first[i] >= 0 else 0.0
+            after[i] = segment_value(seg_start[s_, n, a], seg_delta[s_, n, a], 1.0,
+                                     seg_rate[s_, n], seg_gain[s_, n], seg_slope[s_, n])
+            felt[i] = segment_value(seg_start[felt_slot, n, a], seg_delta[felt_slot, n, a],
+                                    1.0, seg_rate[felt_slot, n], seg_gain[felt_slot, n],
+                                    seg_slope[felt_slot, n])
+        _load(index, a, P, V, U, D, Ddot, p, v, u, d, d_dot)
+        lim = limit[a]
+        current = -1
+        for j in range(segment.shape[0]):
+            k = segment[j]
+            ease = easing[j]
+            if k != current:  # a new plan segment: load its end points
+                _plan_segment(index, k, a, plan, low, rise)
+                current = k
+            if nudge is None:  # no push: this loop alone is compiled
+                for i in range(size):
+                    p[i], v[i] = integrate(p[i], v[i], u[i], h)  # the plant under held u_ref
+                    # Values loaded first: the choice is a select and the loop vectorises.
+                    early, late = before[i], after[i]
+                    delayed = early if j < switch[i] else (late if first[i] + j >= 0 else 0.0)
+                    d[i], d_dot[i] = hand_step(d[i], d_dot[i], low[i] + rise[i] * ease,
+                                               delayed, felt[i], stiff[i], react[i], f00[i],
+                                               f01[i], f10[i], f11[i], g0[i], g1[i], lim)
+                continue
+            now = nudge[min(tick0 + j, last), a]
+            for i in range(size):  # pushed: the push felt now and in the delayed reaction
+                p[i], v[i] = integrate(p[i], v[i], u[i], h)
+                early, late = before[i], after[i]
+                then = first[i] + j
+                pushed_then = nudge[min(max(then, 0), last), a]
+                delayed = early if j < switch[i] else (late if then >= 0 else 0.0)
+                delayed = delayed + push[i] * (pushed_then if then >= 0 else 0.0)
+                d[i], d_dot[i] = hand_step(d[i], d_dot[i], low[i] + rise[i] * ease, delayed,
+                                           felt[i] + push[i] * now, stiff[i], react[i], f00[i],
+                                           f01[i], f10[i], f11[i], g0[i], g1[i], lim)
+        _store(index, a, P, V, D, Ddot, p, v, d, d_dot)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _shaped_forces(i, j, clock, offset, switch, first, b_valid, f_start, f_delta, f_rate,
+                   f_gain, f_slope, b_start, b_delta, b_rate, b_gain, b_slope, a_start,
+                   a_delta, a_rate, a_gain, a_slope):  # pragma: no cover - compiled
+    """Loop ``i``'s felt and delayed device force at tick ``j`` of a shaped period, N."""
+    felt = segment_value(f_start[i], f_delta[i], clock, f_rate[i], f_gain[i], f_slope[i])
+    # Both reaction spans' values, then a select: the loop vectorises.
+    early = j < switch[i]
+    past = offset[i] + clock if early else clock - switch[i]
+    span_before = segment_value(b_start[i], b_delta[i], past, b_rate[i], b_gain[i],
+                                b_slope[i])
+    span_after = segment_value(a_start[i], a_delta[i], past, a_rate[i], a_gain[i],
+                               a_slope[i])
+    valid = b_valid[i]
+    delayed = (span_before if valid else 0.0) if early else (
+        span_after if first[i] + j >= 0 else 0.0)
+    return felt, delayed
+
+
+@njit(cache=True, error_model="numpy")
+def _loops_shaped(index, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_rate, seg_gain,
+                  seg_slope, period_ticks, phi, gamma, stiffness, reaction, delay, plan, limit,
+                  segment, easing, felt_slot, nudge, pushed):  # pragma: no cover - compiled
+    """Loops ``index`` with a force still moving (rate limit or ramp at work)."""
+    m = P.shape[1]
+    H = seg_start.shape[0]
+    size = index.shape[0]
+    first, switch, stiff, react, f00, f01, f10, f11, g0, g1 = _hands(
+        index, tick0, period_ticks, delay, stiffness, reaction, phi, gamma)
+    push, last = _pushes(index, nudge, pushed)
+    offset = np.empty(size)
+    b_valid = np.empty(size, dtype=np.bool_)
+    b_slot = np.empty(size, dtype=np.int64)
+    a_slot = np.empty(size, dtype=np.int64)
+    # The three device-output segments a loop reads: this period's (felt) and the
+    # two its delayed reaction spans (before / after the switch).
+    f_rate = np.empty(size)
+    f_gain = np.empty(size)
+    f_slope = np.empty(size)
+    b_rate = np.empty(size)
+    b_gain = np.empty(size)
+    b_slope = np.empty(size)
+    a_rate = np.empty(size)
+    a_gain = np.empty(size)
+    a_slope = np.empty(size)
+    b_start = np.empty(size)
+    b_delta = np.empty(size)
+    a_start = np.empty(size)
+    a_delta = np.empty(size)
+    f_start = np.empty(size)
+    f_delta = np.empty(size)
+    p = np.empty(size)
+    v = np.empty(size)
+    u = np.empty(size)
+    d = np.empty(size)
+    d_dot = np.empty(size)
+    low = np.empty(size)
+    rise = np.empty(size)
+    for i in range(size):
+        n = index[i]
+        period = first[i] // period_ticks
+        offset[i] = first[i] - period * period_ticks
+        b_valid[i] = first[i] >= 0
+        b_slot[i] = period % H
+        a_slot[i] = (period + 1) % H
+        f_rate[i] = seg_rate[felt_slot, n]
+        f_gain[i] = seg_gain[felt_slot, n]
+        f_slope[i] = seg_slope[felt_slot, n]
+        b_rate[i] = seg_rate[b_slot[i], n]
+        b_gain[i] = seg_gain[b_slot[i], n]
+        b_slope[i] = seg_slope[b_slot[i], n]
+        a_rate[i] = seg_rate[a_slot[i], n]
+        a_gain[i] = seg_gain[a_slot[i], n]
+        a_slope[i] = seg_slope[a_slot[i], n]
+    for a in range(m):
+        for i in range(size):
+            n = index[i]
+            b_start[i] = seg_start[b_slot[i], n, a]
+            b_delta[i] = seg_delta[b_slot[i], n, a]
+            a_start[i] = seg_start[a_slot[i], n, a]
+            a_delta[i] = seg_delta[a_slot[i], n, a]
+            f_start[i] = seg_start[felt_slot, n, a]
+            f_delta[i] = seg_delta[felt_slot, n, a]
+        _load(index, a, P, V, U, D, Ddot, p, v, u, d, d_dot)
+        lim = limit[a]
+        current = -1
+        for j in range(segment.shape[0]):
+            k = segment[j]
+            ease = easing[j]
+            if k != current:  # a new plan segment: load its end points
+                _plan_segment(index, k, a, plan, low, rise)
+                current = k
+            clock = j + 1.0
+            if nudge is None:  # no push: a loop with nothing else, so that it vectorises
+                for i in range(size):
+                    p[i], v[i] = integrate(p[i], v[i], u[i], h)  # the plant under held u_ref
+                    felt, delayed = _shaped_forces(
+                        i, j, clock, offset, switch, first, b_valid, f_start, f_delta, f_rate,
+                        f_gain, f_slope, b_start, b_delta, b_rate, b_gain, b_slope, a_start,
+                        a_delta, a_rate, a_gain, a_slope)
+                    d[i], d_dot[i] = hand_step(d[i], d_dot[i], low[i] + rise[i] * ease,
+                                               delayed, felt, stiff[i], react[i], f00[i],
+                                               f01[i], f10[i], f11[i], g0[i], g1[i], lim)
+                continue
+            now = nudge[min(tick0 + j, last), a]
+            for i in range(size):  # pushed: the push felt now and in the delayed reaction
+                p[i], v[i] = integrate(p[i], v[i], u[i], h)
+                felt, delayed = _shaped_forces(i, j, clock, offset, switch, first, b_valid,
+                                               f_start, f_delta, f_rate, f_gain, f_slope,
+                                               b_start, b_delta, b_rate, b_gain, b_slope,
+                                               a_start, a_delta, a_rate, a_gain, a_slope)
+                then = first[i] + j
+                pushed_then = nudge[min(max(then, 0), last), a]
+                delayed = delayed + push[i] * (pushed_then if then >= 0 else 0.0)
+                d[i], d_dot[i] = hand_step(d[i], d_dot[i], low[i] + rise[i] * ease, delayed,
+                                           felt + push[i] * now, stiff[i], react[i], f00[i],
+                                           f01[i], f10[i], f11[i], g0[i], g1[i], lim)
+        _store(index, a, P, V, D, Ddot, p, v, d, d_dot)
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def energies(F, F_ref, X2D, dt, force_energy, input_energy, error_energy,
+             max_force):  # pragma: no cover - compiled
+    """Add each loop's ``‖F‖²dt``, ``‖x2d‖²dt`` and ``‖F − F_ref‖²dt``; keep the largest ``‖F‖``."""
+    N, m = F.shape
+    for n in prange(N):
+        force_sq = 0.0
+        command_sq = 0.0
+        error_sq = 0.0
+        for a in range(m):
+            force_sq += F[n, a] * F[n, a]
+            command_sq += X2D[n, a] * X2D[n, a]
+            error_sq += (F[n, a] - F_ref[n, a]) ** 2
+        force_energy[n] += force_sq * dt
+        input_energy[n] += command_sq * dt
+        error_energy[n] += error_sq * dt
+        max_force[n] = max(max_force[n], np.sqrt(force_sq))
+# fmt: on

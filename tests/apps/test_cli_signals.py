@@ -1,0 +1,118 @@
+"""A signal at any moment of a command's life ends it cleanly: 130 or 143, no traceback.
+
+The start-up (NumPy, Numba, Matplotlib loading; the scenario read; the kernels compiled)
+takes about two seconds on a quiet machine and several on a loaded one, so the signals
+are sent at several moments across it and after it, counted from the moment the
+command's handlers are in place (the kernel's own record of the process's caught
+signals): before that instant the interpreter itself is still starting, which no
+program can change, and how long it takes is the scheduler's, not the code's. Whatever
+was logged by then is a finished log (no ``.part`` left), and what the command says it
+wrote is there.
+"""
+
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+pytestmark = pytest.mark.slow
+
+MOMENTS_S = (0.0, 0.15, 0.5, 1.0, 1.8, 3.0)
+
+
+def handlers_installed(pid, signums=(signal.SIGINT, signal.SIGTERM)):
+    """Whether process ``pid`` catches every one of ``signums`` (Linux: its ``SigCgt``)."""
+    with open(f"/proc/{pid}/status") as status:
+        caught = next(int(line.split()[1], 16) for line in status if line.startswith("SigCgt"))
+    return all(caught & (1 << (signum - 1)) for signum in signums)
+
+
+def signalled(argv, signum, after_s, cwd):
+    """Run ``safeteleop ARGV``, signal it ``after_s`` after its handlers are in place."""
+    process = subprocess.Popen(
+        [sys.executable, "-m", "safeteleop", *argv],
+        cwd=cwd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 60
+    while not handlers_installed(process.pid) and time.monotonic() < deadline:
+        time.sleep(0.002)
+    time.sleep(after_s)
+    process.send_signal(signum)
+    out, err = process.communicate(timeout=60)
+    return process.returncode, out, err
+
+
+@pytest.mark.parametrize("after_s", MOMENTS_S)
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["INT", "TERM"])
+def test_reproduce_stops_cleanly_at_any_moment(tmp_path, signum, after_s):
+    code, out, err = signalled(
+        ["reproduce", "--out", str(tmp_path / "run")], signum, after_s, tmp_path
+    )
+    assert "Traceback" not in err + out, err
+    assert code == 128 + signum, (code, err)
+    assert not list(tmp_path.rglob("*.part"))
+
+
+@pytest.mark.parametrize("after_s", (0.0, 0.3, 1.5, 4.0))
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["INT", "TERM"])
+def test_fly_stops_cleanly_at_any_moment(tmp_path, signum, after_s):
+    code, out, err = signalled(
+        ["fly", "--input", "keyboard", "--port", "0", "--out", str(tmp_path / "flights")],
+        signum,
+        after_s,
+        tmp_path,
+    )
+    assert "Traceback" not in err + out, err
+    assert code == 128 + signum, (code, out, err)
+    assert not list(tmp_path.rglob("*.part"))
+    logs = list((tmp_path / "flights").glob("flight-*.mcap"))
+    if "stopped before flying: no log written" in out:
+        assert not logs, out
+    elif "loop period p50" in out:  # it flew: the log it names is there, finished
+        assert len(logs) == 1 and str(logs[0].name) in out, (out, logs)
+
+
+def test_an_interrupt_wrapped_by_c_code_still_reads_interrupted(tmp_path, monkeypatch, capsys):
+    """A KeyboardInterrupt that a Numba dispatcher turned into a SystemError mid-run."""
+    from safeteleop.apps.cli import main as cli
+    from safeteleop.io.recording import McapRecorder
+    from safeteleop.study import reproduce
+
+    def interrupted(scenario, out, **_):
+        McapRecorder(out / "logs" / "closed_loop" / "cut.mcap")  # left open by the signal
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as stop:
+            raise SystemError(
+                "<built-in function dispatch> returned a result with an exception set"
+            ) from stop
+
+    monkeypatch.setattr(reproduce, "reproduce", interrupted)
+    assert cli.main(["reproduce", "--out", str(tmp_path)]) == 130
+    assert "interrupted" in capsys.readouterr().out
+    assert (tmp_path / "logs" / "closed_loop" / "cut.mcap").exists()
+    assert not list(tmp_path.rglob("*.part"))
+
+
+def test_a_signal_swallowed_in_a_callback_is_delivered_again(monkeypatch):
+    """A handler that ran inside a garbage collector's callback: the exception was lost."""
+    import types
+
+    from safeteleop.apps.cli import signals
+
+    with pytest.raises(KeyboardInterrupt):
+        signals.redeliver(types.SimpleNamespace(exc_value=KeyboardInterrupt()))
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline:
+            time.sleep(0.01)
+    seen = []
+    monkeypatch.setattr(sys, "__unraisablehook__", seen.append)
+    other = types.SimpleNamespace(exc_value=ValueError("x"))
+    signals.redeliver(other)  # any other error is printed as before
+    time.sleep(0.1)
+    assert seen == [other]

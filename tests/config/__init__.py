@@ -1,0 +1,1 @@
+"""Tests of configuration files: scenarios, sweeps, their schema and limits."""

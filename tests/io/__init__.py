@@ -1,0 +1,1 @@
+"""Tests of logs: writing, reading back, repair."""

@@ -1,0 +1,1 @@
+"""Tests of the force law: barriers, the CBF filter, projections, generators, the registry."""

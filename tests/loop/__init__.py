@@ -1,0 +1,1 @@
+"""Tests of the closed loop: device, operator, plants, faults, network, the loops."""

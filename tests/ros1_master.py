@@ -1,0 +1,35 @@
+"""A roscore of one's own on the loopback, for the ROS 1 tests and the ROS benchmark."""
+
+import os
+import socket
+import subprocess
+
+
+def free_port():
+    """A TCP port of the loopback that nothing listens on (when asked)."""
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+def master_env(port, ros_home, **extra):
+    """This process's environment, with ROS 1 pointed at a roscore on ``port`` of the loopback."""
+    return dict(
+        os.environ,
+        ROS_MASTER_URI=f"http://127.0.0.1:{port}",
+        ROS_IP="127.0.0.1",
+        ROS_HOSTNAME="127.0.0.1",
+        ROS_HOME=str(ros_home),
+        **extra,
+    )
+
+
+def start_roscore(port, env):
+    """``roscore -p PORT``, silent, in a session of its own (stopped by signalling its group)."""
+    return subprocess.Popen(
+        ["roscore", "-p", str(port)],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )

@@ -1,0 +1,1 @@
+"""Tests of the studies: the paper reproduced, characteristics, sweeps, reference numbers."""
