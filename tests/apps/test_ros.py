@@ -577,7 +577,9 @@ def test_the_force_reaches_the_driver_at_1_khz_through_the_output_stage(ros_env)
     recorder = Recorder(force_type=message_class("omni_msgs/OmniFeedback"))
     touch = OmniStandIn(rate_hz=1000.0, streaming=False)
     uav = start("uav", ros_env)
-    generator = start("generator", ros_env, "--device", "omni", "--method", "l2", "--k", "2")
+    generator = start(
+        "generator", ros_env, "--device", "omni", "--method", "l2", "--k", "2", "--E-max", "0.05"
+    )
     try:
         # no pose yet: the generator is faulted (stale input) and the recorder, once it
         # hears that, holds the output stage's history from before it was switched on

@@ -96,10 +96,8 @@ def without_runtime(metrics):
 
 
 @pytest.mark.slow
-def test_reproduce_gives_the_reference_numbers(tmp_path):
-    from safeteleop.study.reproduce import reproduce
-
-    metrics = reproduce(stp.load_scenario(), tmp_path)
+def test_reproduce_gives_the_reference_numbers(paper):
+    _, _, metrics = paper
     check("reproduce", without_runtime(json.loads(json.dumps(plain(metrics)))))
 
 

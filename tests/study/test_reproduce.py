@@ -10,21 +10,13 @@ import numpy as np
 import pytest
 from matplotlib import image
 
-from safeteleop.config.scenario import load_scenario
 from safeteleop.io.recording import read_log
-from safeteleop.study.reproduce import reproduce, slug
+from safeteleop.study.reproduce import slug
 from tests.cli import run_cli
 
 pytestmark = pytest.mark.slow
 
 L2 = ["L2 k=1 E_max=0", "L2 k=1 E_max=0.05", "L2 k=0.5 E_max=0"]
-
-
-@pytest.fixture(scope="module")
-def paper(tmp_path_factory):
-    out = tmp_path_factory.mktemp("reproduce")
-    scenario = load_scenario()
-    return scenario, out, reproduce(scenario, out)
 
 
 def test_sampled_l2_keeps_the_inequality_and_paper_rate_is_reported(paper):

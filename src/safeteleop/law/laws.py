@@ -117,6 +117,7 @@ class Law(_Flown):
     cbf: ClassVar[bool] = True
     #: The projection whose storage ratio ``k·k_v/dt`` is limited (:mod:`.limits`).
     projection: ClassVar[str | None] = None
+    #: The paper's values (§IV): the defaults of the laws that have these parameters too.
     k: float = 1.0
     k_v: float | None = None
     E_max: float = 0.0
@@ -258,16 +259,16 @@ class _ProjectedLaw(Law):
     """A projection of the CBF force, with the paper's guarantee: its gain and storage scale."""
 
     guaranteed = True
-    k: float = parameter(1.0, strict=True, doc=_K_DOC)
-    k_v: float | None = parameter(None, optional=True, doc=_K_V_DOC)
+    k: float = parameter(Law.k, strict=True, doc=_K_DOC)
+    k_v: float | None = parameter(Law.k_v, optional=True, doc=_K_V_DOC)
 
 
 @dataclass(frozen=True)
 class _TankLaw(_ProjectedLaw):
     """A projection with an energy tank: its capacity and initial energy."""
 
-    E_max: float = parameter(0.0, doc=_E_MAX_DOC)
-    E0: float = parameter(0.0, doc=_E0_DOC)
+    E_max: float = parameter(Law.E_max, doc=_E_MAX_DOC)
+    E0: float = parameter(Law.E0, doc=_E0_DOC)
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -299,7 +300,7 @@ class PassivityLaw(_ProjectedLaw):
 
     method = Method.PASSIVITY
     projection = "passivity"
-    energy_rate: EnergyRate = choice(EnergyRate.PAPER, _RATE_DOC)  # noqa: RUF009 - a field
+    energy_rate: EnergyRate = choice(Law.energy_rate, _RATE_DOC)  # noqa: RUF009 - a field
 
     def allowed_force(
         self, x2d: FloatArray, v: FloatArray, energy: FloatArray, dt: float
@@ -343,7 +344,7 @@ class L2Law(_TankLaw):
 
     method = Method.L2
     projection = "l2"
-    energy_rate: EnergyRate = choice(EnergyRate.PAPER, _RATE_DOC)  # noqa: RUF009 - a field
+    energy_rate: EnergyRate = choice(Law.energy_rate, _RATE_DOC)  # noqa: RUF009 - a field
 
     def allowed_force(
         self, x2d: FloatArray, v: FloatArray, energy: FloatArray, dt: float
@@ -391,7 +392,7 @@ class PassivityTankLaw(_TankLaw):
     method = Method.PASSIVITY_TANK
     projection = "passivity"
     E_max: float = parameter(0.05, doc=_E_MAX_DOC)
-    energy_rate: EnergyRate = choice(EnergyRate.PAPER, _RATE_DOC)  # noqa: RUF009 - a field
+    energy_rate: EnergyRate = choice(Law.energy_rate, _RATE_DOC)  # noqa: RUF009 - a field
 
     def allowed_force(
         self, x2d: FloatArray, v: FloatArray, energy: FloatArray, dt: float
