@@ -18,7 +18,6 @@ from safeteleop.config.sweep import load_sweep, under_authorities
 from safeteleop.law.authority import Authority, reached_velocity
 from safeteleop.law.projection.l2_gain import l2_bound, l2_holds
 from safeteleop.law.registry import L2Law, NoForceLaw, PassivityLaw, RawLaw, make_law
-from safeteleop.loop.batch.probe import decay_factor
 from safeteleop.loop.population import sample_population
 from safeteleop.study.stability import critical_number, linear_critical_number
 from tests import reference_solvers
@@ -344,25 +343,14 @@ def test_the_linearised_shared_loop_is_nearly_tight_and_the_measurement_finds_it
     found = critical_number(
         L2Law(k=1.3, energy_rate="sampled", authority="shared"),
         SCENARIO,
-        low=0.9,
-        high=1.1,
-        size=200,
+        low=0.96,
+        high=1.08,
+        size=25,
         resamples=50,
-        duration=54.0,
-        window_s=5.0,
     )
-    assert found.estimate == pytest.approx(shared, abs=0.02)
-    assert not found.probe.diverging[found.numbers < 0.97].any()
+    assert found.estimate == pytest.approx(shared, rel=2e-3)
+    assert not found.probe.diverging[found.numbers < 0.995 * shared].any()
     assert not found.probe.collided.any()  # at the wall, not behind it
-
-
-def test_the_decay_factor_is_a_responses_rate_and_zero_once_it_has_died_out():
-    windows = np.arange(6)
-    swing = np.stack([0.8**windows, np.ones(6), 1.3**windows, np.r_[1.0, 1e-3, 1e-20, 0, 0, 0]])
-    total = swing.sum(axis=1) + 1.0
-    factor = decay_factor(swing, total)
-    np.testing.assert_allclose(factor[:3], [0.8, 1.0, 1.3], rtol=1e-12)
-    assert factor[3] == 0.0
 
 
 def test_the_switch_is_one_field_of_every_law_in_files_labels_and_the_command_line(tmp_path):

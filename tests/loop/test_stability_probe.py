@@ -10,12 +10,14 @@ import pytest
 
 from safeteleop.config.scenario import load_scenario
 from safeteleop.law.registry import L2Law
-from safeteleop.loop.batch.probe import stability_probe
+from safeteleop.loop.batch.probe import envelope_rate, stability_probe
 from safeteleop.loop.operator import IntentionPlan, Nudge, SimulatedOperator
 from safeteleop.loop.population import sample_population
+from safeteleop.study.findings import half_crossing
 from safeteleop.study.stability import (
+    DURATION_S,
+    boundary_from_rates,
     critical_number,
-    half_crossing,
     linear_critical_number,
     one_hand,
 )
@@ -59,14 +61,14 @@ def test_the_batch_feels_a_nudge_as_the_single_loop_does():
 def test_the_probe_sees_the_small_gain_boundary_of_the_saturated_push(k, energy_rate):
     # Pushed once the force is saturated (F = x2d/k against the push): the linear loop
     # whose Nyquist boundary is ~1.06, just above the small-gain theorem's 1.
-    numbers = np.repeat([0.6, 0.8, 1.3, 1.5], 10)
+    numbers = np.repeat([0.6, 0.8, 1.3, 1.5], 5)
     law = L2Law(k=k, E_max=0.0, energy_rate=energy_rate)
     probe = stability_probe(
         law,
         SCENARIO.barriers,
         one_hand(SCENARIO, numbers, k, seed=3),
         SCENARIO.device,
-        24.0,
+        DURATION_S,
         nudge=Nudge(14.0, 0.3, (0.0, -0.5)),
         dt=SCENARIO.dt,
         K=SCENARIO.K,
@@ -75,13 +77,12 @@ def test_the_probe_sees_the_small_gain_boundary_of_the_saturated_push(k, energy_
     np.testing.assert_allclose(probe.small_gain, numbers, rtol=1e-9)
     inside, outside = numbers < 1.0, numbers > 1.0
     assert not probe.diverging[inside].any()
-    assert probe.diverging[outside].mean() >= 0.7
-    # The response's energy converges inside (the last horizon adds almost nothing) and
-    # its gain grows towards the boundary.
-    gain = probe.empirical_gain
-    assert (
-        np.median(gain[numbers == 0.6]) < np.median(gain[numbers == 0.8]) < np.median(gain[outside])
-    )
+    assert probe.diverging[outside].all()
+    assert (probe.growth_rate[inside] < -0.03).all()  # decaying, well inside the band
+    np.testing.assert_allclose(probe.decay, np.exp(probe.growth_rate * 2.0))
+    # The response's energy converges inside (the last horizon adds almost nothing): a
+    # finite empirical gain from the push to the command.
+    assert np.all(np.isfinite(probe.empirical_gain) & (probe.empirical_gain > 0.0))
     added = probe.response_energy[:, -1] - probe.response_energy[:, -2]
     assert np.all(added[inside] <= 1e-3 * probe.response_energy[inside, -1])
     assert probe.horizons_s[0] == pytest.approx(14.3)
@@ -90,7 +91,7 @@ def test_the_probe_sees_the_small_gain_boundary_of_the_saturated_push(k, energy_
 
 def test_a_probe_needs_room_after_the_push():
     population = sample_population(2, 0, device=SCENARIO.device, duration=5.0)
-    with pytest.raises(ValueError, match="two windows"):
+    with pytest.raises(ValueError, match="four windows"):
         stability_probe(
             L2Law(),
             SCENARIO.barriers,
@@ -113,22 +114,63 @@ def test_half_crossing_finds_a_step_and_nothing_where_nothing_lasts():
     assert np.isnan(half_crossing(numbers, np.zeros(201, dtype=bool), 21))
 
 
-def test_the_measured_critical_number_lies_between_the_theorem_and_the_linear_loop():
+def test_the_measured_critical_number_is_the_linear_loops_within_its_resolution():
     # Sufficient: 1 (the small-gain theorem). The saturated loop's own boundary is a
-    # little above it; the measurement must find it there, with an interval around it.
+    # little above it (1.0605); 100 s after the push the decay rates of the stable loops
+    # extrapolate to it, and the first lasting loop lies within the verdict's band.
+    boundary = linear_critical_number(SCENARIO)
     found = critical_number(
         L2Law(k=0.8, E_max=0.0, energy_rate="sampled"),
         SCENARIO,
-        low=0.7,
-        high=1.3,
-        size=300,
+        low=0.95,
+        high=1.1,
+        size=31,
         resamples=100,
     )
-    assert 0.97 <= found.estimate <= linear_critical_number(SCENARIO) + 0.02
+    assert found.estimate == pytest.approx(boundary, rel=2e-3)
     assert found.low <= found.estimate <= found.high
-    assert not found.probe.diverging[found.numbers < 0.9].any()
+    assert found.high - found.low < 0.01
+    assert boundary * 0.995 <= found.first_lasting <= boundary * 1.006
+    assert not found.probe.diverging[found.numbers < 0.995 * boundary].any()
+    assert found.probe.diverging[found.numbers > 1.001 * boundary].all()
     with pytest.raises(ValueError, match="size"):
         critical_number(L2Law(), SCENARIO, size=10)
+
+
+def test_the_envelope_rate_is_the_late_windows_slope_and_ignores_round_off():
+    centres = np.arange(10) + 0.5
+    rms = np.stack(
+        [
+            np.exp(-0.3 * centres),  # dies out at 0.3/s
+            np.ones(10),  # a limit cycle
+            np.exp(0.05 * centres),  # grows
+            np.r_[np.exp(-0.3 * centres[:8]), 1e-13, 0.0],  # reaches round-off
+            np.r_[1.0, 5.0, np.exp(-0.1 * centres[2:])],  # an early transient, then decay
+            np.r_[1.0, 1e-14 * np.ones(9)],  # died out at once
+        ]
+    )
+    rate = envelope_rate(rms**2, centres)
+    np.testing.assert_allclose(rate[:3], [-0.3, 0.0, 0.05], atol=1e-12)
+    assert rate[3] == pytest.approx(-0.3)  # the windows above round-off only
+    assert rate[4] == pytest.approx(-0.1)  # the late half only
+    assert rate[5] == -np.inf
+    late_round_off = np.r_[np.exp(-0.3 * centres[:6]), 1e-12, 1e-13, 0.0, 0.0]
+    assert envelope_rate(late_round_off[None] ** 2, centres)[0] == -np.inf  # one window left
+    assert np.isnan(envelope_rate(np.r_[1.0, np.nan, 1.0, 1.0][None], centres[:4]))[0]
+    # late=1 fits every window: the transient then bends the line.
+    assert envelope_rate(rms[4:5] ** 2, centres, late=1.0)[0] < -0.15
+
+
+def test_the_boundary_from_rates_extrapolates_the_decaying_loops_to_zero():
+    numbers = np.linspace(0.9, 1.2, 61)
+    rates = 2.5 * (numbers / 1.07 - 1.0)  # σ = s_h ε
+    stable = numbers < 1.066  # the verdict's band: loops just below called lasting
+    observed = np.where(stable, rates, 0.0)  # lasting loops sit on a cycle: σ ≈ 0
+    assert boundary_from_rates(numbers, observed, stable) == pytest.approx(1.07, rel=1e-9)
+    assert np.isnan(boundary_from_rates(numbers, observed, np.zeros(61, dtype=bool)))
+    one = numbers == numbers[3]
+    assert np.isnan(boundary_from_rates(numbers, observed, one))
+    assert np.isnan(boundary_from_rates(numbers, -observed, stable))  # a falling line
 
 
 def test_the_linear_boundary_matches_the_servo_rate_hands_pulse_response():

@@ -178,6 +178,7 @@ PROBED = (
 [probe]
 start_s = 5.0
 force_n = 0.4
+window_s = 0.5
 """
 )
 
@@ -193,7 +194,7 @@ def test_a_probed_sweep_flies_every_run_twice_and_keeps_the_quiet_ones_metrics(t
     probed = run_sweep(config, local=True)
     quiet = run_sweep(load_sweep(_without_probe(tmp_path)), local=True)
     n = len(quiet["bounded"])
-    for name in ("empirical_gain", "lasting", "linear_boundary", "probe_collided"):
+    for name in ("empirical_gain", "growth_rate", "lasting", "linear_boundary", "probe_collided"):
         assert probed[name].shape == (n,)
     for name in quiet:  # the pushed flights change nothing of the quiet ones' metrics
         np.testing.assert_array_equal(probed[name], quiet[name])
@@ -224,7 +225,7 @@ def _without_probe(tmp_path):
         ("network", ("loss = [0.0, 0.3]", "loss = []"), r"channel.loss"),
         ("network", ("loss = [0.0, 0.3]", "loss = [0.0, 2.0]"), r"channel.loss"),
         ("network", ("burst = 4", "burst = 4\nlatency = 1"), "unknown"),
-        ("probed", ("start_s = 5.0", "start_s = 8.0"), r"probe.start_s.*two windows"),
+        ("probed", ("start_s = 5.0", "start_s = 8.0"), r"probe.start_s.*four windows"),
         ("probed", ("force_n = 0.4", "force_n = -1.0"), "probe.force_n"),
         ("probed", ("force_n = 0.4", "force_n = 0.4\nkick = 1"), "unknown field"),
     ],

@@ -436,8 +436,9 @@ SWEEP: tuple[Section, ...] = (
             Key(
                 "window_s",
                 "number",
-                "the windows the response is judged over, s",
-                1.0,
+                "the windows the response's envelope is measured over (four must fit after "
+                "the push), s",
+                2.0,
                 minimum=0.0,
                 strict=True,
                 maximum=60.0,

@@ -66,8 +66,8 @@ class ProbeSpec:
     window_s: float = PROBE["window_s"].default
 
     def fits(self, duration: float) -> bool:
-        """Whether a flight of ``duration`` s has two windows after the push."""
-        return self.start_s + self.duration_s + 2 * self.window_s <= duration + 1e-9
+        """Whether a flight of ``duration`` s has four windows after the push."""
+        return self.start_s + self.duration_s + 4 * self.window_s <= duration + 1e-9
 
 
 @dataclass(frozen=True)
@@ -261,7 +261,7 @@ def _probe(table: Table | None, duration: float) -> ProbeSpec | None:
     if not spec.fits(duration):
         table.fail(
             "probe.start_s",
-            f"a push that ends two windows before the flight's end ({duration:g} s)",
+            f"a push that ends four windows before the flight's end ({duration:g} s)",
             spec.start_s,
         )
     return spec

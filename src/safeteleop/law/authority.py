@@ -64,3 +64,55 @@ def reached_velocity(
     if authority is Authority.OPERATOR:
         return x2d
     return x2d + np.asarray(dt)[..., None] * F_ref
+
+
+def check_shared_gains(K: tuple[float, float], dt: float) -> tuple[float, float]:
+    """Refuse CBF gains and a period outside shared autonomy's safety theorem.
+
+    Theorems 3 and 4 (docs/theory/shared_autonomy.md §4) keep the UAV out of every
+    obstacle when ``s² + k1 s + k0 = (s + λ1)(s + λ2)`` has real roots ``−λ1, −λ2 < 0``
+    (``k1² ≥ 4 k0``), ``dt·k1 ≤ 2``, and for one ordering of the roots
+    ``1 − λ2 dt − λ1 k1 dt²/2 ≥ 0``. With complex roots the filtered UAV overshoots:
+    ``K = (4, 1)`` flies 0.45 m into a wall.
+
+    Parameters
+    ----------
+    K : pair of float
+        ``(k0, k1)``, both > 0 (checked).
+    dt : float
+        Control period, s (> 0, checked).
+
+    Returns
+    -------
+    tuple of float
+        ``(λ1, λ2)``, the ordering that satisfies the theorem.
+
+    Raises
+    ------
+    ValueError
+        Naming ``K`` (or ``dt``) and the condition that fails.
+    """
+    k0, k1 = K
+    discriminant = k1 * k1 - 4.0 * k0
+    if discriminant < 0.0:
+        raise ValueError(
+            f"K must give s² + k1·s + k0 real roots (k1² >= 4·k0) with shared autonomy: "
+            f"complex roots overshoot the obstacle; got K = ({k0:g}, {k1:g}), "
+            f"k1² − 4·k0 = {discriminant:g} (e.g. k1 = {2.0 * np.sqrt(k0):g} for this k0)"
+        )
+    if dt * k1 > 2.0:
+        raise ValueError(
+            f"K and dt must satisfy dt·k1 <= 2 with shared autonomy (the sampled filter "
+            f"overshoots otherwise); got dt·k1 = {dt * k1:g} (K = ({k0:g}, {k1:g}), "
+            f"dt = {dt:g} s)"
+        )
+    root = np.sqrt(discriminant)
+    roots = ((k1 - root) / 2.0, (k1 + root) / 2.0)
+    for lam1, lam2 in (roots, roots[::-1]):
+        if 1.0 - lam2 * dt - lam1 * k1 * dt * dt / 2.0 >= 0.0:
+            return float(lam1), float(lam2)
+    raise ValueError(
+        f"K and dt must satisfy 1 − λ2·dt − λ1·k1·dt²/2 >= 0 for an ordering of the roots "
+        f"λ = {roots[0]:g}, {roots[1]:g} with shared autonomy (the sampled UAV leaves the "
+        f"safe set otherwise); got K = ({k0:g}, {k1:g}), dt = {dt:g} s: use a smaller dt"
+    )

@@ -33,7 +33,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from safeteleop import validation
-from safeteleop.law.authority import Authority, reached_velocity
+from safeteleop.law.authority import Authority, check_shared_gains, reached_velocity
 from safeteleop.law.cbf.barriers import Barrier, as_barriers
 from safeteleop.law.cbf.filter import DEFAULT_K
 from safeteleop.law.cbf.reference_force import reference_force_unchecked
@@ -94,6 +94,8 @@ class _FieldGenerator(LawGenerator, abc.ABC):
         self.dt = validation.positive("dt", dt)
         self.K = validation.gains(K)
         self.authority = self.law.authority
+        if self.authority is Authority.SHARED:
+            check_shared_gains(self.K, self.dt)
         self.reset()
 
     def reset(self) -> None:
@@ -156,6 +158,7 @@ class _FieldGenerator(LawGenerator, abc.ABC):
                     self.barriers,
                     self.dt,
                     *self.K,
+                    sampled=True,
                 )
                 command[flying] = reached_velocity(command[flying], F_cbf, self.dt, self.authority)
         self._F = F.reshape(np.shape(p))

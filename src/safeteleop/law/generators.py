@@ -1,19 +1,17 @@
 """Haptic generators: the stateful objects a control loop calls once per period.
 
-One generator per method of the paper, sharing the :class:`HapticGenerator`
-protocol so that the simulation loop, the batch simulator and the live loop
-use any of them alike:
+One generator per method of the paper, sharing the :class:`HapticGenerator` protocol so
+that the simulation loop, the batch simulator and the live loop use any of them alike:
 
 - :class:`RawCBFGenerator`: ``F = F_ref`` (no projection, no guarantee);
 - :class:`PassivityGenerator`: the passivity projection (paper §III-C);
-- :class:`L2GainGenerator`: the finite-L2-gain projection with its energy
-  tank (paper §III-D), the only one with state beyond the last step.
+- :class:`L2GainGenerator`: the finite-L2-gain projection with its tank (§III-D).
 
-Configuration is checked once, in the constructor; :meth:`step` runs the
-compiled kernel (:mod:`safeteleop.law.kernels.compiled`) or, with ``backend="numpy"``, the
-pure-NumPy kernels, and gives the same numbers either way. A sample whose
-input is not finite (or lies at a round obstacle's centre) gets zero force,
-keeps its tank energy, is counted in :attr:`fault_count` and logged.
+Configuration is checked once, in the constructor; :meth:`step` runs the compiled kernel
+(:mod:`safeteleop.law.kernels.compiled`) or, with ``backend="numpy"``, the pure-NumPy
+kernels, and gives the same numbers either way. A sample whose input is not finite (or
+lies at a round obstacle's centre) gets zero force, keeps its tank energy, is counted in
+:attr:`fault_count` and logged.
 """
 
 from __future__ import annotations
@@ -30,9 +28,10 @@ from numpy.typing import ArrayLike
 
 from safeteleop import validation
 from safeteleop.law import limits
-from safeteleop.law.authority import Authority, reached_velocity
+from safeteleop.law.authority import Authority, check_shared_gains, reached_velocity
 from safeteleop.law.cbf.barriers import (
     CENTRE_TOLERANCE,
+    SAMPLED_KIND,
     Barrier,
     BarrierKind,
     PackedBarriers,
@@ -160,10 +159,9 @@ class CBFGenerator(LawGenerator, abc.ABC):
     backend : {"numba", "numpy"}
         The compiled kernel or pure NumPy, with the same results.
     **parameters : Any
-        The law's parameters (``k``, ``k_v``, ``E_max``, ``E0``, ``energy_rate``,
-        ``authority``: those its law has), when no ``law`` is given. With
-        ``authority="shared"`` the UAV flies the CBF-filtered command (:attr:`command`)
-        and the projections balance the storage along that loop.
+        The law's parameters (those its law has), when no ``law`` is given. With
+        ``authority="shared"`` the UAV flies the filtered command (:attr:`command`; ``K``
+        and ``dt`` within :func:`~safeteleop.law.authority.check_shared_gains`).
     """
 
     _method_code: ClassVar[int]
@@ -200,6 +198,8 @@ class CBFGenerator(LawGenerator, abc.ABC):
             )
         self._dt = validation.positive("dt", dt)
         self._K = validation.gains(K)
+        if law.authority is Authority.SHARED:  # the safety theorem's gains and period
+            check_shared_gains(self._K, self._dt)
         self._law = law
         self._k = law.k
         self._k_v = law.storage_scale(self.dt)
@@ -274,7 +274,7 @@ class CBFGenerator(LawGenerator, abc.ABC):
                 " call reset() to change it"
             )
         self._shape = shape
-        self._packed = pack(self.barriers, shape[-1])
+        self._packed = pack(self.barriers, shape[-1], sampled=self.authority is Authority.SHARED)
 
     def step(
         self, p: ArrayLike, v: ArrayLike, x2d: ArrayLike, paused: ArrayLike | None = None
@@ -412,10 +412,11 @@ class CBFGenerator(LawGenerator, abc.ABC):
             status[~finite] = np.where(
                 real[~finite], compiled.STATUS_OUT_OF_RANGE, compiled.STATUS_NONFINITE
             )
-        round_shapes = packed.kinds != int(BarrierKind.HALF_SPACE)
+        shapes = packed.kinds % SAMPLED_KIND
+        round_shapes = shapes != int(BarrierKind.HALF_SPACE)
         if np.any(round_shapes):
             delta = P[:, None, :] - packed.vectors[None, round_shapes, :]
-            planar = np.where(packed.kinds[round_shapes] == int(BarrierKind.SPHERE), P.shape[1], 2)
+            planar = np.where(shapes[round_shapes] == int(BarrierKind.SPHERE), P.shape[1], 2)
             mask = np.arange(P.shape[1])[None, :] < planar[:, None]
             distance = np.sqrt(np.sum(np.where(mask[None], delta, 0.0) ** 2, axis=-1))
             centre = finite & np.any(distance <= CENTRE_TOLERANCE, axis=1)
@@ -425,8 +426,9 @@ class CBFGenerator(LawGenerator, abc.ABC):
         F_ref = np.zeros_like(P)
         E_next = np.where(np.isfinite(self._energy), self._energy, 0.0)
         if np.any(good):
+            shared = self.authority is Authority.SHARED  # the sampled-data rows (§4)
             F_ref[good] = reference_force_unchecked(
-                P[good], V[good], X2D[good], self.barriers, self.dt, *self.K
+                P[good], V[good], X2D[good], self.barriers, self.dt, *self.K, sampled=shared
             )
             F[good], E_next[good] = self._project_numpy(
                 F_ref[good], X2D[good], V[good], self._energy[good]

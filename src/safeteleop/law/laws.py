@@ -94,7 +94,7 @@ class Law(_Flown):
     The parameters of the L2 bound ``∫‖F‖²dt ≤ (1/k²)∫‖x2d‖²dt + (2/k)(V(0) + E0)``
     are attributes of every law: a law without a gain parameter or a tank is measured
     against ``k = 1``, ``E0 = 0`` and the paper's storage scale, and guarantees nothing
-    (:attr:`guaranteed` False).
+    (:attr:`guaranteed` False; under shared autonomy only the L2 law keeps it).
 
     Every law has an ``authority`` (:class:`~safeteleop.law.authority.Authority`): the
     paper's ``"operator"`` (the UAV flies the person's command) or ``"shared"`` (haptic
@@ -111,8 +111,10 @@ class Law(_Flown):
     method: ClassVar[Method]
     #: The generator class that runs the law (registered by it, :mod:`.registry`).
     generator: ClassVar[Any] = None
-    #: Whether the paper's L2 inequality holds by construction (a projected law).
-    guaranteed: ClassVar[bool] = False
+    #: Whether the force is a projection with a gain parameter ``k`` (the small-gain
+    #: number ``c_F γ_h / k`` is about it); :attr:`guaranteed` says whether it keeps the
+    #: inequality by construction under its authority.
+    projected: ClassVar[bool] = False
     #: Whether the generator is built on the CBF reference force (takes ``backend``).
     cbf: ClassVar[bool] = True
     #: The projection whose storage ratio ``k·k_v/dt`` is limited (:mod:`.limits`).
@@ -129,6 +131,16 @@ class Law(_Flown):
             object.__setattr__(self, "energy_rate", EnergyRate.parse(self.energy_rate))
         object.__setattr__(self, "authority", Authority.parse(self.authority))
         validation.check_fields(self)
+
+    @property
+    def guaranteed(self) -> bool:
+        """Whether the paper's L2 inequality holds by construction (up to a reported debt).
+
+        Every projected law with the person in authority; with shared autonomy only the
+        L2 law, whose tank carries the debt of an empty ball (the passivity projections
+        render the ball's centre there, unaccounted).
+        """
+        return self.projected and (self.authority is Authority.OPERATOR or self.method is Method.L2)
 
     @property
     def label(self) -> str:
@@ -258,7 +270,7 @@ class RawLaw(Law):
 class _ProjectedLaw(Law):
     """A projection of the CBF force, with the paper's guarantee: its gain and storage scale."""
 
-    guaranteed = True
+    projected = True
     k: float = parameter(Law.k, strict=True, doc=_K_DOC)
     k_v: float | None = parameter(Law.k_v, optional=True, doc=_K_V_DOC)
 

@@ -349,8 +349,13 @@ class DeviceProfile:
             Displacement in metres (zero for a zero command).
         """
         command = np.asarray(x2d, dtype=np.float64)
-        speed = np.sqrt(np.sum(command * command, axis=-1, keepdims=True))
-        direction = command / np.maximum(speed, 1e-300)
+        # Scaled by the largest entry first: the squares of a 1e-157 m/s command would be
+        # subnormal, and its direction off by far more than round-off.
+        largest = np.max(np.abs(command), axis=-1, keepdims=True)
+        unit = command / np.where(largest > 0.0, largest, 1.0)
+        length = np.sqrt(np.sum(unit * unit, axis=-1, keepdims=True))
+        direction = unit / np.where(length > 0.0, length, 1.0)
+        speed = largest * length
         radius = np.where(speed > 0.0, speed / self.velocity_gain + self.dead_zone_m, 0.0)
         return direction * radius
 

@@ -330,7 +330,7 @@ def plot_probe(columns: Mapping[str, np.ndarray], rows: np.ndarray, path: Path) 
     from safeteleop.law.registry import law_type
 
     profiles = sorted(set(columns["profile"][rows].tolist()))
-    methods = [m for m in set(columns["method"][rows].tolist()) if law_type(m).guaranteed]
+    methods = [m for m in set(columns["method"][rows].tolist()) if law_type(m).projected]
     shown = (
         rows
         & np.isin(columns["method"], methods)

@@ -19,6 +19,10 @@ from safeteleop.law.projection.l2_gain import l2_holds
 from safeteleop.law.registry import law_type
 from safeteleop.study.tables import CHARACTERISTICS, markdown_table, summarise, where
 
+#: The probe's verdicts are compared with the linear model for runs this far (relative)
+#: from their boundary: a short probe cannot resolve a loop closer to it.
+AGREEMENT_BAND = 0.1
+
 
 def claims_report(columns: dict[str, np.ndarray], base: np.ndarray) -> list[str]:
     """Return what the paper's claims look like under this sweep's protocol, in numbers.
@@ -30,7 +34,7 @@ def claims_report(columns: dict[str, np.ndarray], base: np.ndarray) -> list[str]
     lines = ["## The paper's claims under this protocol", ""]
     number = columns["small_gain_number"]
     methods = sorted(set(columns["method"].tolist()))
-    guaranteed = np.isin(columns["method"], [m for m in methods if law_type(m).guaranteed])
+    guaranteed = np.isin(columns["method"], [m for m in methods if law_type(m).projected])
     l2 = columns["method"] == "l2"
     held = l2_holds(columns["margin"], columns["bound"])
     debt = columns["max_debt"] > 0 if "max_debt" in columns else np.zeros_like(held)
@@ -134,7 +138,7 @@ def authority_report(columns: dict[str, np.ndarray]) -> list[str]:
             )
             if not group.any():
                 continue
-            guaranteed = law_type(str(columns["method"][group][0])).guaranteed
+            guaranteed = law_type(str(columns["method"][group][0])).projected
             held = l2_holds(columns["margin"][group], columns["bound"][group])
             debt = columns["max_debt"][group] > 0.0
             inside = group & inside_condition
@@ -294,14 +298,14 @@ def probe_report(
 
     Per profile and guaranteed law: the share of runs whose response to the push lasts,
     below the small-gain theorem's 1, between 1 and the run's own linearised boundary
-    (:func:`~safeteleop.study.stability.linear_boundaries`, the hand's Nyquist number)
-    and beyond it; the measured critical number (where half the responses last, with a
-    bootstrap interval) beside the hands' median linear boundary; and the median
-    empirical gain of the runs inside the condition. Runs whose airframe went into an
-    obstacle (in either flight) are counted apart.
+    (:func:`~safeteleop.study.linear.linear_boundaries`, the exact linear model) and
+    beyond it; the share of verdicts that agree with the model away from the boundary;
+    the measured critical ratio (where half the responses last, in units of each run's
+    own boundary, with a bootstrap interval) beside the hands' median linear boundary;
+    and the median empirical gain of the runs inside the condition. Runs whose airframe
+    went into an obstacle (in either flight) are counted apart.
     """
     from safeteleop.study.figures import plot_probe
-    from safeteleop.study.stability import crossing_interval
 
     assert config.probe is not None
     figure = out / "probe.png"
@@ -313,7 +317,7 @@ def probe_report(
     for profile in config.profiles:
         for condition in config.conditions:
             group = where(columns, base, profile=profile, condition=condition.label)
-            if not group.any() or not condition.law.guaranteed:
+            if not group.any() or not condition.law.projected:
                 continue
             lasting = columns["lasting"]
             cells: dict[str, Any] = {
@@ -331,8 +335,13 @@ def probe_report(
                 cells[name] = (
                     f"{lasting[inside].mean():.1%} of {int(inside.sum())}" if inside.any() else "—"
                 )
-            estimate, low, high = crossing_interval(number[group], lasting[group], rng, 200)
-            cells["measured critical number"] = (
+            ratio = number / boundary
+            away = group & (np.abs(ratio - 1.0) > AGREEMENT_BAND)
+            cells["agrees with the model, ±10 % away"] = (
+                f"{(lasting[away] == (ratio[away] >= 1.0)).mean():.1%}" if away.any() else "—"
+            )
+            estimate, low, high = crossing_interval(ratio[group], lasting[group], rng, 200)
+            cells["measured critical ratio"] = (
                 f"{estimate:.2f} ({low:.2f}–{high:.2f})" if np.isfinite(estimate) else "none"
             )
             cells["median linear boundary"] = f"{np.median(boundary[group]):.2f}"
@@ -348,7 +357,8 @@ def probe_report(
         "lasting, < 1",
         "lasting, 1 to the linear boundary",
         "lasting, beyond it",
-        "measured critical number",
+        "agrees with the model, ±10 % away",
+        "measured critical ratio",
         "median linear boundary",
         "median gain, < 1",
         "collided",
@@ -359,26 +369,58 @@ def probe_report(
         "Every run is flown twice, the same in all but a push on the stylus "
         f"({probe.force_n:g} N half-sine away from the obstacle, {probe.start_s:g}–"
         f"{probe.start_s + probe.duration_s:g} s); the difference of the two flights' "
-        "commands is the loop's response to the push. It *lasts* when its energy about "
-        f"its mean falls by less than 10 % from one {probe.window_s:g} s window to the "
-        "next (the mean of the later half of the windows after the push against the "
-        "earlier half: `stability_probe`'s decay factor ≥ 0.9; no speed bound, so it sees "
-        "instability on every plant; a response that persists has a factor ≈ 1, one that "
-        "dies out < 1, and near the boundary a stable loop decays slowly, so a short probe "
-        "places the boundary a little early). "
+        "commands is the loop's response to the push. It *lasts* when the envelope of the "
+        "response or of either flight's command does not decay: the slope of log RMS "
+        f"over {probe.window_s:g} s windows, fitted over the late half of the flight after "
+        "the push, is at least −0.005/s (`stability_probe`; a limit cycle has slope ≈ 0). "
+        "The verdict resolves rates of about 0.25 / (the fitted span): these flights "
+        f"leave {max(config.duration - probe.start_s - probe.duration_s, 0.0):g} s after "
+        "the push, so near the boundary it is a screening, not a measurement — "
+        "`safeteleop stability` and `python -m safeteleop.study.stability` fly 100 s "
+        "after the push, where the verdict matches the exact linear model outside a "
+        "0.2–0.3 % band (docs/stability.md). "
         "The *empirical gain* is √(response energy / push energy), (m/s)/N. The small-gain "
-        "theorem guarantees stability below 1; each run's *linear boundary* is the "
-        "Nyquist number of its hand's linearised saturated loop "
-        "(`safeteleop.study.stability.linear_boundaries`). The *measured critical number* "
-        "is where half the responses last (95 % bootstrap interval; none: fewer than half "
-        "last anywhere). The probe tests stability only where the loop is closed when "
-        "pushed: in a held push the L2 force is saturated, in approaches and retreats the "
-        "loop is mostly open (no force) and every response dies out. *Collided*: either "
-        "flight's airframe entered an obstacle (on the point plant the saturated push "
-        "is reached behind the wall: the person keeps authority).",
+        "theorem guarantees stability below 1; each run's *linear boundary* is its hand's "
+        "critical number in the exact linear model of the saturated push "
+        "(`safeteleop.study.linear`). *Agrees*: the verdict is the model's (lasting iff "
+        "the number is past the boundary) for the runs more than 10 % from it. The "
+        "*measured critical ratio* is where half the responses last, in units of each "
+        "run's own boundary (1: the probe agrees with the model; 95 % bootstrap interval; "
+        "none: fewer than half last anywhere). The probe tests stability only where the "
+        "loop is closed when pushed: in a held push the L2 force is saturated, in "
+        "approaches and retreats the loop is mostly open (no force) and every response "
+        "dies out. *Collided*: either flight's airframe entered an obstacle (on the point "
+        "plant the saturated push is reached behind the wall: the person keeps authority).",
         "",
         f"![lasting responses against the small-gain number]({figure.name})",
         "",
         markdown_table(rows, names),
         "",
     ]
+
+
+def half_crossing(numbers: np.ndarray, lasting: np.ndarray, width: int) -> float:
+    """Return the smallest number where the running share of lasting responses is 1/2."""
+    order = np.argsort(numbers)
+    share = np.convolve(lasting[order].astype(float), np.ones(width) / width, mode="same")
+    above = np.flatnonzero(share >= 0.5)
+    return float(numbers[order][above[0]]) if above.size else float("nan")
+
+
+def crossing_interval(
+    numbers: np.ndarray, lasting: np.ndarray, rng: np.random.Generator, resamples: int
+) -> tuple[float, float, float]:
+    """Return :func:`half_crossing` and its 95 % bootstrap interval (NaN where none)."""
+    size = numbers.shape[0]
+    width = max(5, size // 20) | 1  # a running share of 5 % of the runs, odd
+    estimate = half_crossing(numbers, lasting, width)
+    boot = np.array(
+        [
+            half_crossing(numbers[pick], lasting[pick], width)
+            for pick in (rng.integers(0, size, size) for _ in range(resamples))
+        ]
+    )
+    if not np.isfinite(boot).any():
+        return estimate, float("nan"), float("nan")
+    low, high = np.nanpercentile(boot, [2.5, 97.5])
+    return estimate, float(low), float(high)

@@ -53,7 +53,7 @@ def write_report(
     stability = []
     for row in summarise(columns, ("profile", "condition"), base):
         group = where(columns, base, profile=row["profile"], condition=row["condition"])
-        projected = law_type(str(columns["method"][group][0])).guaranteed
+        projected = law_type(str(columns["method"][group][0])).projected
         number = columns["small_gain_number"]
         cells = {}
         for name, band in (

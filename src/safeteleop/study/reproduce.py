@@ -148,7 +148,7 @@ def condition_metrics(
         "channel_packets": run.channel,
         "small_gain": (
             float(small_gain_number(scenario.device.force_scale, gamma_h, law.k))
-            if law.guaranteed
+            if law.projected
             else None
         ),
     }

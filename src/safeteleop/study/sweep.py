@@ -24,7 +24,7 @@ from safeteleop.loop.batch.simulator import simulate_batch
 from safeteleop.loop.operator import Nudge, small_gain_number
 from safeteleop.loop.population import PROFILES, sample_population
 from safeteleop.study.characteristics import CharacteristicsTally
-from safeteleop.study.stability import linear_boundaries
+from safeteleop.study.linear import linear_boundaries
 
 
 def run_task(task: SweepTask) -> dict[str, np.ndarray]:
@@ -95,6 +95,7 @@ def run_task(task: SweepTask) -> dict[str, np.ndarray]:
         probed = {
             "empirical_gain": probe.empirical_gain,
             "decay": probe.decay,
+            "growth_rate": probe.growth_rate,
             "lasting": probe.diverging,
             "probe_collided": probe.collided,
             "linear_boundary": linear_boundaries(

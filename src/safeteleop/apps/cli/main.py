@@ -15,10 +15,11 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from safeteleop.apps.cli import fly, log, replay, reproduce, ros, signals, sweep
+from safeteleop.apps.cli import fly, replay, reproduce, ros, signals, stability, sweep
 from safeteleop.apps.cli.arguments import law_parser, refuse
 
-#: Each subcommand's module, by the names it adds (``ros`` adds ``ros`` and ``ros2``).
+#: Each subcommand's module, by the names it adds (``ros`` adds ``ros`` and ``ros2``,
+#: ``replay`` adds ``replay`` and ``log``).
 COMMANDS = {
     "reproduce": reproduce,
     "sweep": sweep,
@@ -26,7 +27,8 @@ COMMANDS = {
     "ros2": ros,
     "fly": fly,
     "replay": replay,
-    "log": log,
+    "log": replay,
+    "stability": stability,
 }
 
 

@@ -1,4 +1,8 @@
-"""``safeteleop replay LOG``: the paper's figures from a flight log, and its page."""
+"""``safeteleop replay LOG`` and ``safeteleop log repair``: the record of a flight.
+
+``replay`` draws the paper's figures from a flight log and serves its page; ``log repair``
+makes a log cut short (SIGKILL, a power loss) readable.
+"""
 
 from __future__ import annotations
 
@@ -10,7 +14,7 @@ from safeteleop.apps.cli import arguments
 
 
 def add(commands: Any, law: argparse.ArgumentParser) -> None:
-    """Add ``replay`` to the subcommands."""
+    """Add ``replay`` and ``log`` to the subcommands."""
     replay_parser = commands.add_parser("replay", help="re-play a flight log: page and figures")
     replay_parser.add_argument("log", type=Path, help="an MCAP flight log")
     arguments.add_output(replay_parser, None, "folder for the figures (default: next to the log)")
@@ -30,10 +34,22 @@ def add(commands: Any, law: argparse.ArgumentParser) -> None:
         help="the scenario the log was flown in (default: the shipped "
         "one it names, else the paper's wall)",
     )
+    log_parser = commands.add_parser("log", help="flight logs: repair a log cut short")
+    log_parser.add_argument("action", choices=("repair",))
+    log_parser.add_argument("file", type=Path, help="the damaged log (e.g. NAME.mcap.part)")
+    log_parser.add_argument(
+        "-o",
+        "--output",
+        type=Path,
+        default=None,
+        help="where to write (default: the name without .part)",
+    )
 
 
 def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
-    """Run ``safeteleop replay LOG``: the paper's figures from a log, and the page."""
+    """Run ``safeteleop replay LOG`` or ``safeteleop log repair FILE``."""
+    if args.command == "log":
+        return repair(args)
     from safeteleop.apps.replay import replay
 
     if not args.log.is_file():
@@ -47,3 +63,14 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         speed=args.speed,
         scenario=args.scenario,
     )
+
+
+def repair(args: argparse.Namespace) -> int:
+    """Run ``safeteleop log repair FILE``: recover what a killed run flushed."""
+    if not args.file.is_file():
+        return arguments.refuse(ValueError(f"{args.file}: not a log file (missing, or a folder)"))
+    from safeteleop.io.recording.reader import repair as recover
+
+    path, count = recover(args.file, args.output)
+    print(f"recovered {count} messages into {path}")
+    return 0

@@ -49,6 +49,10 @@ class BarrierKind(enum.IntEnum):
     VERTICAL_CYLINDER = 2
 
 
+#: Added to a packed kind: the sampled-data constraint (:meth:`Sphere.sampled_curvature`).
+SAMPLED_KIND = 8
+
+
 @runtime_checkable
 class Barrier(Protocol):
     """What the CBF filter needs of a barrier ``h(p)``.
@@ -154,6 +158,10 @@ class HalfSpace:
         velocity = validation.vectors("v", v, self.dim)
         return np.zeros(validation.batch_shape(p=position, v=velocity))
 
+    def sampled_curvature(self, p: ArrayLike, v: ArrayLike) -> FloatArray:
+        """Return 0: a plane has no curvature, the sampled-data constraint is the same."""
+        return self.curvature(p, v)
+
     def packed(self, m: int) -> tuple[BarrierKind, FloatArray, float]:
         """Return ``(HALF_SPACE, normal, offset)`` for the compiled kernels."""
         return BarrierKind.HALF_SPACE, self.normal.copy(), self.offset
@@ -252,6 +260,23 @@ class _RoundBarrier(abc.ABC):
         radial = np.sum(normal * velocity, axis=-1)
         tangential = velocity[..., :k] - radial[..., None] * normal[..., :k]
         return np.sum(tangential * tangential, axis=-1) / distance
+
+    def sampled_curvature(self, p: ArrayLike, v: ArrayLike) -> FloatArray:
+        """Return ``−‖v_t‖²/(8r)``: the term of the sampled-data constraint (shared autonomy).
+
+        In place of the curvature credit ``vᵀ∇²h v`` (which lets the UAV accelerate
+        towards the surface as it moves along it, exact in continuous time), a demand
+        of ``‖v_t‖²/(8r)`` away from it, with ``v_t`` the velocity along the surface (in
+        the shape's axes): with it a UAV whose acceleration is held over the period never
+        enters the shape, whatever the person commands (docs/theory/shared_autonomy.md,
+        Theorem 4).
+        """
+        delta, distance, k = self._offset(p)
+        velocity = validation.vectors("v", v, delta.shape[-1])
+        normal = delta / distance[..., None]
+        radial = np.sum(normal * velocity, axis=-1)
+        tangential = velocity[..., :k] - radial[..., None] * normal[..., :k]
+        return -np.sum(tangential * tangential, axis=-1) / (8.0 * self.radius)
 
     def packed(self, m: int) -> tuple[BarrierKind, FloatArray, float]:
         """Return ``(kind, centre padded to (m,), radius)`` for the compiled kernels."""
@@ -455,7 +480,7 @@ class PackedBarriers:
     scalars: FloatArray
 
 
-def pack(barriers: Sequence[Barrier], m: int) -> PackedBarriers:
+def pack(barriers: Sequence[Barrier], m: int, sampled: bool = False) -> PackedBarriers:
     """Pack checked barriers for dimension ``m``.
 
     Parameters
@@ -464,6 +489,9 @@ def pack(barriers: Sequence[Barrier], m: int) -> PackedBarriers:
         Checked barriers.
     m : int
         Position dimension.
+    sampled : bool
+        The sampled-data constraint of shared autonomy (kinds offset by
+        :data:`SAMPLED_KIND`) instead of the continuous-time CBF.
 
     Returns
     -------
@@ -473,7 +501,9 @@ def pack(barriers: Sequence[Barrier], m: int) -> PackedBarriers:
     """
     rows = [barrier.packed(m) for barrier in barriers]
     return PackedBarriers(
-        kinds=np.array([int(kind) for kind, _, _ in rows], dtype=np.int64),
+        kinds=np.array(
+            [int(kind) + (SAMPLED_KIND if sampled else 0) for kind, _, _ in rows], dtype=np.int64
+        ),
         vectors=np.ascontiguousarray(np.stack([vector for _, vector, _ in rows])),
         scalars=np.array([scalar for _, _, scalar in rows], dtype=np.float64),
     )

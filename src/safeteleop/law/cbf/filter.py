@@ -58,7 +58,12 @@ _DAQP_OPTIMAL = (1, 2)
 
 
 def constraint_rows(
-    p: FloatArray, v: FloatArray, barriers: Sequence[Barrier], k0: float, k1: float
+    p: FloatArray,
+    v: FloatArray,
+    barriers: Sequence[Barrier],
+    k0: float,
+    k1: float,
+    sampled: bool = False,
 ) -> tuple[FloatArray, FloatArray]:
     """Return the rows ``A (..., nb, m)`` and ``b (..., nb)`` of ``A u ≥ b``.
 
@@ -72,6 +77,10 @@ def constraint_rows(
         Checked barriers.
     k0, k1 : float
         CBF gains.
+    sampled : bool
+        The sampled-data constraint of shared autonomy: each shape's
+        ``sampled_curvature`` in place of its curvature ``vᵀ∇²h v`` (shapes without one
+        keep their curvature).
 
     Returns
     -------
@@ -81,9 +90,14 @@ def constraint_rows(
     """
     gradients = [barrier.gradient(p) for barrier in barriers]
     rows = np.stack(gradients, axis=-2)
+
+    def curvature(barrier: Barrier) -> FloatArray:
+        term = getattr(barrier, "sampled_curvature", None) if sampled else None
+        return term(p, v) if term is not None else barrier.curvature(p, v)
+
     bounds = np.stack(
         [
-            -(barrier.curvature(p, v) + k0 * barrier.value(p) + k1 * np.sum(gradient * v, axis=-1))
+            -(curvature(barrier) + k0 * barrier.value(p) + k1 * np.sum(gradient * v, axis=-1))
             for barrier, gradient in zip(barriers, gradients, strict=True)
         ],
         axis=-1,

@@ -90,6 +90,7 @@ def reference_force_unchecked(
     dt: ArrayLike,
     k0: float,
     k1: float,
+    sampled: bool = False,
 ) -> FloatArray:
     """Return ``F_ref`` for checked, broadcast inputs (the pure-NumPy path).
 
@@ -103,6 +104,8 @@ def reference_force_unchecked(
         Control period, s.
     k0, k1 : float
         CBF gains.
+    sampled : bool
+        The sampled-data constraint of shared autonomy (:func:`~.filter.constraint_rows`).
 
     Returns
     -------
@@ -111,5 +114,5 @@ def reference_force_unchecked(
 
     """
     u_ref = reference_acceleration(x2d, v, dt)
-    A, b = constraint_rows(p, v, barriers, k0, k1)
+    A, b = constraint_rows(p, v, barriers, k0, k1, sampled)
     return project_rows(u_ref, A, b) - u_ref

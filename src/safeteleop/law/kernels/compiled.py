@@ -19,7 +19,12 @@ import numpy as np
 from numba import njit, prange
 
 from safeteleop.law import limits
-from safeteleop.law.cbf.barriers import CENTRE_TOLERANCE, SATISFIED_TOLERANCE, BarrierKind
+from safeteleop.law.cbf.barriers import (
+    CENTRE_TOLERANCE,
+    SAMPLED_KIND,
+    SATISFIED_TOLERANCE,
+    BarrierKind,
+)
 
 STATUS_OK = 0
 STATUS_NEEDS_QP = 1
@@ -54,6 +59,7 @@ PARALLEL_FROM = 4 * _CHUNK
 _HALF_SPACE = int(BarrierKind.HALF_SPACE)
 _SPHERE = int(BarrierKind.SPHERE)
 _CYLINDER = int(BarrierKind.VERTICAL_CYLINDER)
+_SAMPLED = int(SAMPLED_KIND)
 
 
 # fmt: off
@@ -65,6 +71,11 @@ def _rows(P, V, n, kinds, vectors, scalars, k0, k1, A, b):  # pragma: no cover -
     m = P.shape[1]
     for i in range(kinds.shape[0]):
         kind = kinds[i]
+        # The sampled-data form (shared autonomy, docs/theory/shared_autonomy.md §4): a
+        # round shape's curvature credit vᵀ∇²h v becomes a demand of ‖v_t‖²/(8r).
+        sampled = kind >= _SAMPLED
+        if sampled:
+            kind -= _SAMPLED
         if kind == _HALF_SPACE:
             h = scalars[i]
             slope = 0.0
@@ -94,7 +105,10 @@ def _rows(P, V, n, kinds, vectors, scalars, k0, k1, A, b):  # pragma: no cover -
         for j in range(planar):
             tangential = V[n, j] - radial * A[i, j]
             tangential_sq += tangential * tangential
-        curvature = tangential_sq / distance
+        if sampled:
+            curvature = -tangential_sq / (8.0 * scalars[i])
+        else:
+            curvature = tangential_sq / distance
         h = distance - scalars[i]
         b[i] = -(curvature + k0 * h + k1 * radial)
     return True

@@ -570,7 +570,7 @@ def simulate_batch(
         gamma_h=gamma_h,
         small_gain=(
             small_gain_number(population.force_scale, gamma_h, law.k)
-            if law.guaranteed
+            if law.projected
             else np.full(N, np.inf)
         ),
         steps=steps,
