@@ -61,7 +61,7 @@ def test_repair_of_a_complete_log_keeps_every_message(tmp_path):
                 i * 1e-3,
                 {"t": i * 1e-3, "d_m": [0.0, 0.0], "force_n": [0.0, 0.0], "contact": False},
             )
-    target, count = repair(path, tmp_path / "copy.mcap")
-    assert count == 1000
-    messages, metadata = read_log(target)
+    report = repair(path, tmp_path / "copy.mcap")
+    assert (report.kept, report.dropped, report.total) == (1000, 0, 1000)
+    messages, metadata = read_log(report.path)
     assert len(messages["/servo"]) == 1000 and metadata["evaluation"] == "test"

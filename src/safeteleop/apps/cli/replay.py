@@ -1,7 +1,7 @@
 """``safeteleop replay LOG`` and ``safeteleop log repair``: the record of a flight.
 
 ``replay`` draws the paper's figures from a flight log and serves its page; ``log repair``
-makes a log cut short (SIGKILL, a power loss) readable.
+makes a log cut short (SIGKILL, a power loss) or damaged readable, and says what it kept.
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ def add(commands: Any, law: argparse.ArgumentParser) -> None:
         help="the scenario the log was flown in (default: the shipped "
         "one it names, else the paper's wall)",
     )
-    log_parser = commands.add_parser("log", help="flight logs: repair a log cut short")
+    log_parser = commands.add_parser("log", help="flight logs: repair a log cut short or damaged")
     log_parser.add_argument("action", choices=("repair",))
     log_parser.add_argument("file", type=Path, help="the damaged log (e.g. NAME.mcap.part)")
     log_parser.add_argument(
@@ -69,8 +69,11 @@ def repair(args: argparse.Namespace) -> int:
     """Run ``safeteleop log repair FILE``: recover what a killed run flushed."""
     if not args.file.is_file():
         return arguments.refuse(ValueError(f"{args.file}: not a log file (missing, or a folder)"))
-    from safeteleop.io.recording.reader import repair as recover
+    from safeteleop.io.recording.repair import repair as recover
 
-    path, count = recover(args.file, args.output)
-    print(f"recovered {count} messages into {path}")
+    try:
+        report = recover(args.file, args.output)
+    except (ValueError, OSError) as error:
+        return arguments.refuse(error)
+    print(report.describe())
     return 0

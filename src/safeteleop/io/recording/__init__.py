@@ -1,7 +1,7 @@
 """MCAP logs of a run: JSON messages with JSON schemas (Foxglove-compatible).
 
-The recorder is :mod:`.writer`'s, reading and repair :mod:`.reader`'s, the schemas and the
-strict-JSON encoding :mod:`.schemas`'; their public names are here.
+The recorder is :mod:`.writer`'s, reading :mod:`.reader`'s, repair :mod:`.repair`'s, the
+schemas and the strict-JSON encoding :mod:`.schemas`'; their public names are here.
 
 Channels:
 
@@ -36,7 +36,8 @@ everything up to the interruption. The file is written as ``NAME.part`` and rena
 to ``NAME`` once finished, so a file under its final name is always complete.
 """
 
-from safeteleop.io.recording.reader import read_log, read_summary, repair
+from safeteleop.io.recording.reader import read_log, read_summary
+from safeteleop.io.recording.repair import RepairReport, repair
 from safeteleop.io.recording.schemas import CONTROL_FIELDS, CONTROL_SCHEMA, encode, strict_json
 from safeteleop.io.recording.writer import McapRecorder, defer_signal, finish_open_logs
 
@@ -44,6 +45,7 @@ __all__ = [
     "CONTROL_FIELDS",
     "CONTROL_SCHEMA",
     "McapRecorder",
+    "RepairReport",
     "defer_signal",
     "encode",
     "finish_open_logs",

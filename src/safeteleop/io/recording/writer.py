@@ -25,7 +25,7 @@ import numpy as np
 from mcap.writer import Writer
 
 from safeteleop.io.foxglove import FoxgloveScene
-from safeteleop.io.recording.reader import repair
+from safeteleop.io.recording.repair import repair
 from safeteleop.io.recording.schemas import (
     CHUNK_BYTES,
     COLLISION_SCHEMA,
