@@ -21,7 +21,14 @@ from safeteleop.apps.ros.watchdogs import NOT_ARMED
 from safeteleop.config.laws import condition_for
 from safeteleop.config.scenario import load_scenario
 from tests.cli import run_cli, start_cli
-from tests.ros_state import SHARED_L2, replay_shared_autonomy, state_columns
+from tests.ros_state import (
+    CALM_STATE,
+    SHARED_L2,
+    assert_no_fast_command,
+    replay_shared_autonomy,
+    send_bad_states,
+    state_columns,
+)
 from tests.waiting import best_rate_hz, wait_for
 from tests.waiting import stop_group as stop
 
@@ -450,3 +457,37 @@ def test_fly_with_a_ros2_device_gets_its_home_and_a_1_khz_force(domain, dds, tmp
     moving = np.linalg.norm(x2d, axis=1) > 0.05
     assert moving.any() and not moving[:10].any()  # the rest pose was the home
     assert p[:, 1].max() > 0.3, "a push away from the person did not fly the UAV forward"
+
+
+def test_a_bad_uav_state_over_dds_never_commands_more_than_the_device(domain, dds):
+    """The issue's attack over DDS: the stylus at rest, ``--authority shared``, and an
+    Odometry that claims ``twist.linear.y`` = −1000 m/s, then 1e300, then a position
+    1 km inside the wall (899.95, 899.95 and 50 m/s before). Every ``cmd_vel`` stays
+    within the device's command; the bad states are the safe state (zero command), the
+    state topic carries the fault's bit and the log names it with its numbers."""
+    _, env = domain
+    recorder = ros2.Recorder(dds)
+    device = ros2.StandInDevice(dds, lambda t: (0.0, 0.0, 0.0))
+    odom = dds.writer("/uav/odom", "nav_msgs/msg/Odometry")
+
+    def send(p, v):
+        message = ros2.ros2_type("nav_msgs/msg/Odometry")()
+        message.header.stamp, message.header.frame_id = ros2.stamp(), "world"
+        message.child_frame_id = "world"
+        message.pose.pose.orientation.w = 1.0
+        message.pose.pose.position.x, message.pose.pose.position.y = p
+        message.twist.twist.linear.x, message.twist.twist.linear.y = v
+        odom.write(message)
+
+    generator = start(env, "generator", *SHARED_L2)
+    device.start()
+    try:
+        assert wait_for(lambda: (send(*CALM_STATE), len(recorder.state) > 10)[1], 60)
+        marks = send_bad_states(send)
+    finally:
+        device.stop()
+        log = stop(generator)
+    speeds_at = [(t, np.hypot(m.linear.x, m.linear.y)) for t, m in recorder.cmd]
+    assert_no_fast_command(speeds_at, marks, SCENARIO.device.max_command(2), log)
+    faults = columns(recorder.states())["fault"].astype(int)
+    assert np.any(faults & 64), sorted(set(faults.tolist()))

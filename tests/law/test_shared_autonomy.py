@@ -77,7 +77,8 @@ def test_the_shared_l2_step_is_the_dissipation_inequality_along_the_filtered_loo
 def test_the_generators_kernels_are_the_projections_along_the_filtered_loop(law, backend):
     """Compiled, one-sample and NumPy kernels against the public projections, step by step."""
     rng = np.random.default_rng(3)
-    generator = law.create(WALL, 0.05, (1.0, 2.0), backend=backend)
+    # Commands up to ~6 m/s: the limit set beyond them (limit_command is tested apart).
+    generator = law.create(WALL, 0.05, (1.0, 2.0), backend=backend, command_limit=100.0)
     E = law.E0
     k_v = law.storage_scale(0.05)
     for _ in range(300):
@@ -177,13 +178,14 @@ def test_theorem_2_outside_the_safe_set_no_force_keeps_the_step_and_the_tank_tak
     assert E == 0.0
 
 
-def _sampled_loop(law, p0, commands, dt=0.05, K=(1.0, 2.0), barriers=WALL):
+def _sampled_loop(law, p0, commands, dt=0.05, K=(1.0, 2.0), barriers=WALL, command_limit=100.0):
     """The deadbeat sampled loop with the station's command, step by step.
 
     Returns the forces, commands, V(0), V_N, the tank after each step, the smallest h,
-    and the energy the tank's cap discarded (from :func:`independent_step`).
+    and the energy the tank's cap discarded (from :func:`independent_step`). The command
+    limit is beyond every command by default (the identity (S9) is exact then).
     """
-    generator = law.create(barriers, dt, K)
+    generator = law.create(barriers, dt, K, command_limit=command_limit)
     p, v = np.array(p0, dtype=float), np.zeros(len(p0))
     k_v = law.storage_scale(dt)
     V0 = 0.5 * k_v * v @ v
@@ -259,6 +261,24 @@ def test_the_bound_holds_exactly_up_to_the_unpaid_debt(law, start):
         V0 + law.E0 - VN - E[-1] - discarded
     )
     assert force == pytest.approx(identity, rel=1e-9, abs=1e-12)
+
+
+@pytest.mark.parametrize("limit", [0.6, 1.0, 1.8])
+@pytest.mark.parametrize("start", [(0.0, 0.0), (0.0, 4.3)], ids=["safe", "inside"])
+def test_a_bounded_command_keeps_the_bound_and_the_wall(limit, start):
+    # The command limit binds (commands up to 2.3 m/s, and the filter's push out of the
+    # wall): the UAV moves less than the projection assumed, so the inequality (S9)
+    # still holds, and from the safe set the wall is still never crossed.
+    law = L2Law(k=0.8, E_max=0.05, energy_rate="sampled", authority="shared")
+    rng = np.random.default_rng(11)
+    commands = np.cumsum(rng.normal(0, 0.3, size=(400, 2)), axis=0).clip(-2, 2)
+    commands[:, 1] = np.abs(commands[:, 1]) + 0.3
+    F, x2d, V0, _, E, h_min, _ = _sampled_loop(law, start, commands, command_limit=limit)
+    force = np.sum(F * F) * 0.05
+    bound = float(l2_bound(np.sum(x2d * x2d) * 0.05, law.k, V0, law.E0))
+    assert force <= bound + 2 / law.k * max(0.0, -E[-1]) + 1e-9 * bound
+    if start == (0.0, 0.0):
+        assert h_min >= 0.0
 
 
 @settings(max_examples=40, deadline=None)

@@ -116,3 +116,54 @@ def check_shared_gains(K: tuple[float, float], dt: float) -> tuple[float, float]
         f"λ = {roots[0]:g}, {roots[1]:g} with shared autonomy (the sampled UAV leaves the "
         f"safe set otherwise); got K = ({k0:g}, {k1:g}), dt = {dt:g} s: use a smaller dt"
     )
+
+
+def limit_command(command: ArrayLike, F_ref: ArrayLike, limit: float) -> FloatArray:
+    """Return the velocity command bounded to ``‖command‖ ≤ limit`` (m/s), batch-first.
+
+    A command within the limit is returned as it is. A faster one keeps its component
+    along the CBF's correction ``F_ref`` where that component points away from the
+    obstacle (up to the limit) and loses speed across it, so that with one active
+    constraint the filter's constraint still holds (Theorems 3 and 4 of
+    ``docs/theory/shared_autonomy.md`` hold for any tangential acceleration); without a
+    correction it is scaled down. A slower command moves the storage less than the
+    projection assumed, so the sampled L2 inequality still holds. Non-finite rows give
+    zero (the watchdogs' safe state).
+
+    Parameters
+    ----------
+    command : array_like
+        The velocity command ``(..., m)``, m/s.
+    F_ref : array_like
+        The CBF reference force of the same step ``(..., m)``, m/s².
+    limit : float
+        The largest speed, m/s (> 0).
+
+    Returns
+    -------
+    numpy.ndarray
+        The bounded command, same shape.
+    """
+    w = np.asarray(command, dtype=np.float64)
+    correction = np.broadcast_to(np.asarray(F_ref, dtype=np.float64), w.shape)
+    with np.errstate(all="ignore"):
+        finite = np.all(np.isfinite(w), axis=-1) & np.all(np.isfinite(correction), axis=-1)
+        w = np.where(finite[..., None], w, 0.0)
+        scale = np.max(np.abs(w), axis=-1, keepdims=True)  # norms without overflow
+        speed = scale[..., 0] * np.linalg.norm(w / np.where(scale > 0, scale, 1.0), axis=-1)
+        fast = speed > limit
+        if not fast.any():
+            return w
+        c_scale = np.max(np.abs(correction), axis=-1, keepdims=True)
+        unit = correction / np.where(c_scale > 0, c_scale, 1.0)
+        length = np.linalg.norm(unit, axis=-1, keepdims=True)
+        unit = np.where(length > 0, unit / np.where(length > 0, length, 1.0), 0.0)
+        along = np.maximum(np.sum(w * unit, axis=-1, keepdims=True), 0.0)  # away from it
+        kept = np.minimum(along, limit)
+        rest = w - along * unit
+        rest_speed = np.linalg.norm(rest, axis=-1, keepdims=True)
+        room = np.sqrt(np.maximum(limit * limit - kept * kept, 0.0))
+        shrink = np.minimum(1.0, room / np.where(rest_speed > 0, rest_speed, 1.0))
+        bounded = kept * unit + rest * shrink
+        bounded = np.where(np.all(np.isfinite(bounded), axis=-1)[..., None], bounded, 0.0)
+    return np.where(fast[..., None], bounded, w)

@@ -33,11 +33,17 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from safeteleop import validation
-from safeteleop.law.authority import Authority, check_shared_gains, reached_velocity
+from safeteleop.law import limits
+from safeteleop.law.authority import (
+    Authority,
+    check_shared_gains,
+    limit_command,
+    reached_velocity,
+)
 from safeteleop.law.cbf.barriers import Barrier, as_barriers
 from safeteleop.law.cbf.filter import DEFAULT_K
 from safeteleop.law.cbf.reference_force import reference_force_unchecked
-from safeteleop.law.generators import CBFGenerator, LawGenerator, RawCBFGenerator
+from safeteleop.law.generators import CBFGenerator, RawCBFGenerator
 from safeteleop.law.kernels import compiled
 from safeteleop.law.laws import (
     Law,
@@ -49,6 +55,7 @@ from safeteleop.law.laws import (
 )
 from safeteleop.law.projection.passivity import passivity_ball
 from safeteleop.law.projection.storage import storage_rate
+from safeteleop.law.protocol import LawGenerator
 from safeteleop.validation import FloatArray
 
 
@@ -76,6 +83,8 @@ class _FieldGenerator(LawGenerator, abc.ABC):
         The law (default: the law of ``parameters``).
     K : pair of float
         CBF gains of the filter the UAV flies with shared autonomy.
+    command_limit : float
+        The fastest velocity command sent, m/s (as the CBF laws').
     **parameters : Any
         The law's parameters, when no ``law`` is given.
     """
@@ -87,9 +96,11 @@ class _FieldGenerator(LawGenerator, abc.ABC):
         law: Law | None = None,
         *,
         K: Sequence[float] = DEFAULT_K,
+        command_limit: float | None = None,
         **parameters: Any,
     ) -> None:
         self.law = self._law_of(law, parameters)
+        self.command_limit = limits.command_limit(command_limit)
         self.barriers = as_barriers(barriers)
         self.dt = validation.positive("dt", dt)
         self.K = validation.gains(K)
@@ -139,13 +150,15 @@ class _FieldGenerator(LawGenerator, abc.ABC):
         )
         # As the CBF laws: a sample with a NaN, an infinity or an entry beyond MAX_INPUT
         # gets zero force (the station's watchdogs name the fault).
+        command = np.atleast_2d(np.array(x2d, dtype=np.float64))
         with np.errstate(invalid="ignore"):
-            in_range = (np.abs(position) <= compiled.MAX_INPUT).all(axis=1) & (
-                np.abs(velocity) <= compiled.MAX_INPUT
-            ).all(axis=1)
+            in_range = (
+                (np.abs(position) <= compiled.MAX_INPUT).all(axis=1)
+                & (np.abs(velocity) <= compiled.MAX_INPUT).all(axis=1)
+                & (np.abs(command) <= compiled.MAX_INPUT).all(axis=1)
+            )
         flying &= in_range
         F: FloatArray = np.zeros_like(position)
-        command = np.atleast_2d(np.array(x2d, dtype=np.float64))
         if flying.any():
             h, speed, gradient = _approach(self.barriers, position[flying], velocity[flying])
             magnitude = np.where(np.isfinite(h) & np.isfinite(speed), self._magnitude(h, speed), 0)
@@ -160,7 +173,12 @@ class _FieldGenerator(LawGenerator, abc.ABC):
                     *self.K,
                     sampled=True,
                 )
-                command[flying] = reached_velocity(command[flying], F_cbf, self.dt, self.authority)
+                command[flying] = limit_command(
+                    reached_velocity(command[flying], F_cbf, self.dt, self.authority),
+                    F_cbf,
+                    self.command_limit,
+                )
+        command = limit_command(command, np.zeros_like(command), self.command_limit)
         self._F = F.reshape(np.shape(p))
         self._command = command.reshape(np.shape(p))
         return self._F.copy()

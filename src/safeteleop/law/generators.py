@@ -17,10 +17,8 @@ lies at a round obstacle's centre) gets zero force, keeps its tank energy, is co
 from __future__ import annotations
 
 import abc
-import dataclasses
 import logging
 from collections.abc import Sequence
-from operator import attrgetter
 from typing import Any, ClassVar
 
 import numpy as np
@@ -28,7 +26,12 @@ from numpy.typing import ArrayLike
 
 from safeteleop import validation
 from safeteleop.law import limits
-from safeteleop.law.authority import Authority, check_shared_gains, reached_velocity
+from safeteleop.law.authority import (
+    Authority,
+    check_shared_gains,
+    limit_command,
+    reached_velocity,
+)
 from safeteleop.law.cbf.barriers import (
     CENTRE_TOLERANCE,
     SAMPLED_KIND,
@@ -48,7 +51,7 @@ from safeteleop.law.laws import L2Law, Law, PassivityLaw, RawLaw
 from safeteleop.law.projection.l2_gain import l2_projection_unchecked
 from safeteleop.law.projection.passivity import passivity_projection_unchecked
 from safeteleop.law.projection.storage import EnergyRate
-from safeteleop.law.protocol import Backend, Method
+from safeteleop.law.protocol import Backend, LawGenerator, fixed_parameter
 from safeteleop.validation import FloatArray, finite_rows
 
 logger = logging.getLogger(__name__)
@@ -63,22 +66,6 @@ STATUS_REASONS = {
 }
 
 
-def _fixed(name: str, doc: str) -> Any:
-    """Return a parameter read as an attribute, fixed at construction (stored as ``_name``).
-
-    Its getter is C (``attrgetter``), as fast as a plain attribute; setting it raises, as
-    a changed parameter would bypass the constructor's checks and the one-sample path's
-    constants.
-    """
-
-    def refuse(self: object, value: object) -> None:
-        raise AttributeError(
-            f"{name} is fixed when the generator is made; make a new generator (got {value!r})"
-        )
-
-    return property(attrgetter(f"_{name}"), refuse, doc=doc)
-
-
 def _guard_overflow(
     F: FloatArray, F_ref: FloatArray, E_next: FloatArray, E: FloatArray, status: np.ndarray
 ) -> None:
@@ -89,57 +76,6 @@ def _guard_overflow(
         F[bad] = 0.0
         F_ref[bad] = 0.0
         E_next[bad] = E[bad]
-
-
-class LawGenerator:
-    """What every generator shares: the law it runs, registered for it at class creation.
-
-    A generator class names its law (``class L2GainGenerator(CBFGenerator, law=L2Law)``):
-    the law's :meth:`~safeteleop.law.laws.Law.create` then builds it, and the generator
-    takes that law, or the law's own keyword arguments (``k=…``, ``E_max=…``), which it
-    forwards to the law: the parameters and their defaults are the law's alone.
-    """
-
-    law_type: ClassVar[type[Law]]
-    method: ClassVar[Method]
-
-    def __init_subclass__(cls, law: type[Law] | None = None, **kwargs: Any) -> None:
-        super().__init_subclass__(**kwargs)
-        if law is not None:
-            cls.law_type = law
-            cls.method = law.method
-            law.generator = cls
-
-    def __getattr__(self, name: str) -> Any:
-        """Read a parameter of the law as the generator's own (``generator.max_force``)."""
-        law = self.__dict__.get("law", self.__dict__.get("_law"))
-        if law is not None and name in law.__dataclass_fields__:
-            return getattr(law, name)
-        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
-
-    @classmethod
-    def _law_of(cls, law: Law | None, parameters: dict[str, Any]) -> Law:
-        """Return ``law``, or the generator's law made of ``parameters`` (not both)."""
-        if law is None:
-            names = [spec.name for spec in dataclasses.fields(cls.law_type)]
-            unknown = sorted(set(parameters) - set(names))
-            if unknown:
-                raise TypeError(
-                    f"{cls.__name__} has no parameter(s) {unknown}; its law's "
-                    f"parameters are {names}"
-                )
-            return cls.law_type(**parameters)
-        if parameters:
-            raise TypeError(
-                f"{cls.__name__}: give the law or its parameters, not both (got "
-                f"{type(law).__name__} and {sorted(parameters)})"
-            )
-        if type(law) is not cls.law_type:
-            raise ValueError(
-                f"law must be a {cls.law_type.__name__} for {cls.__name__}, got "
-                f"{type(law).__name__}"
-            )
-        return law
 
 
 class CBFGenerator(LawGenerator, abc.ABC):
@@ -158,6 +94,10 @@ class CBFGenerator(LawGenerator, abc.ABC):
         CBF gains ``(k0, k1)``, both > 0.
     backend : {"numba", "numpy"}
         The compiled kernel or pure NumPy, with the same results.
+    command_limit : float
+        The fastest velocity command sent, m/s (> 0; default
+        :data:`~safeteleop.law.limits.COMMAND_LIMIT`, the default device's largest):
+        :attr:`command` is bounded to it (:func:`~safeteleop.law.authority.limit_command`).
     **parameters : Any
         The law's parameters (those its law has), when no ``law`` is given. With
         ``authority="shared"`` the UAV flies the filtered command (:attr:`command`; ``K``
@@ -165,18 +105,19 @@ class CBFGenerator(LawGenerator, abc.ABC):
     """
 
     _method_code: ClassVar[int]
-    law: Law = _fixed("law", "The force law and its parameters.")
-    barriers: tuple[Barrier, ...] = _fixed("barriers", "The obstacles.")
-    dim: int | None = _fixed("dim", "The position dimension the barriers fix (None: any).")
-    dt: float = _fixed("dt", "Control period, s.")
-    K: tuple[float, float] = _fixed("K", "CBF gains ``(k0, k1)``.")
-    k: float = _fixed("k", "The projection's gain parameter.")
-    k_v: float = _fixed("k_v", "Storage scale.")
-    E_max: float = _fixed("E_max", "Tank capacity.")
-    E0: float = _fixed("E0", "Initial tank energy.")
-    energy_rate: EnergyRate = _fixed("energy_rate", "The storage rate balanced.")
-    backend: Backend = _fixed("backend", "Compiled kernel or pure NumPy.")
-    authority: Authority = _fixed("authority", "Who flies the UAV.")
+    law: Law = fixed_parameter("law", "The force law and its parameters.")
+    barriers: tuple[Barrier, ...] = fixed_parameter("barriers", "The obstacles.")
+    dim: int | None = fixed_parameter("dim", "The position dimension the barriers fix (None: any).")
+    dt: float = fixed_parameter("dt", "Control period, s.")
+    K: tuple[float, float] = fixed_parameter("K", "CBF gains ``(k0, k1)``.")
+    k: float = fixed_parameter("k", "The projection's gain parameter.")
+    k_v: float = fixed_parameter("k_v", "Storage scale.")
+    E_max: float = fixed_parameter("E_max", "Tank capacity.")
+    E0: float = fixed_parameter("E0", "Initial tank energy.")
+    energy_rate: EnergyRate = fixed_parameter("energy_rate", "The storage rate balanced.")
+    backend: Backend = fixed_parameter("backend", "Compiled kernel or pure NumPy.")
+    authority: Authority = fixed_parameter("authority", "Who flies the UAV.")
+    command_limit: float = fixed_parameter("command_limit", "The fastest velocity command, m/s.")
 
     def __init__(
         self,
@@ -186,9 +127,11 @@ class CBFGenerator(LawGenerator, abc.ABC):
         *,
         K: Sequence[float] = DEFAULT_K,
         backend: Backend | str = Backend.NUMBA,
+        command_limit: float | None = None,
         **parameters: Any,
     ) -> None:
         law = self._law_of(law, parameters)
+        self._command_limit = limits.command_limit(command_limit)
         self._barriers = as_barriers(barriers)
         self._dim = barriers_dim(self.barriers)
         if self.dim is not None and self.dim < 2:
@@ -247,12 +190,17 @@ class CBFGenerator(LawGenerator, abc.ABC):
         """The velocity command the UAV flies after the last step, ``(..., m)`` in m/s.
 
         The person's ``x2d`` (operator authority), or ``x2d + dt·F_ref`` (shared
-        autonomy: the UAV then flies ``u_cbf``); empty before the first step.
+        autonomy: the UAV then flies ``u_cbf``), bounded to :attr:`command_limit`
+        (:func:`~safeteleop.law.authority.limit_command`; zero where the step's input
+        was not finite); empty before the first step.
         """
         if self._shape is None:
             return np.zeros(0)
         x2d = np.array(self._x2d).reshape(self._shape)
-        return reached_velocity(x2d, self.reference_force, self.dt, self.authority)
+        F_ref = self.reference_force
+        return limit_command(
+            reached_velocity(x2d, F_ref, self.dt, self.authority), F_ref, self.command_limit
+        )
 
     @property
     def status(self) -> np.ndarray:

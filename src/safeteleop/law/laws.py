@@ -187,6 +187,7 @@ class Law(_Flown):
         dt: float,
         K: Sequence[float] = DEFAULT_K,
         backend: Backend | str = "numba",
+        command_limit: float | None = None,
     ) -> HapticGenerator:
         """Return a fresh generator of this law.
 
@@ -200,6 +201,8 @@ class Law(_Flown):
             CBF gains (the reference force; with shared autonomy the UAV flies its filter).
         backend : {"numba", "numpy"}
             Kernel implementation (laws on the CBF force only).
+        command_limit : float, optional
+            The fastest command sent, m/s (default ``limits.COMMAND_LIMIT``).
 
         Returns
         -------
@@ -211,11 +214,10 @@ class Law(_Flown):
                 f"no generator is registered for {type(self).__name__}: "
                 "import safeteleop.law.registry (safeteleop's public names do)"
             )
-        options: dict[str, Any] = {"K": K}
+        options: dict[str, Any] = {"K": K, "command_limit": command_limit}
         if self.cbf:
             options.update(backend=backend)
-        generator: HapticGenerator = self.generator(barriers, dt, self, **options)
-        return generator
+        return self.generator(barriers, dt, self, **options)
 
     def as_dict(self) -> dict[str, Any]:
         """Return the method and the parameters as plain data (the bound's first)."""

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+from safeteleop import validation
 from safeteleop.law.projection.storage import EnergyRate
 
 
@@ -47,6 +48,10 @@ ROUNDING = 1e-12
 LARGEST = 1e6
 #: The largest magnitude of a kernel input that is not out of range.
 MAX_INPUT = 1e150
+#: The fastest velocity command a generator sends by default, m/s: above the default
+#: device's (the Touch preset's) largest command, 1.80 m/s at a corner of its workspace in
+#: the plane and 1.92 m/s in 3-D. A loop with a device passes the device's own.
+COMMAND_LIMIT = 2.0
 
 #: Every limit, by name.
 LIMITS: dict[str, Limit] = {
@@ -94,6 +99,16 @@ LIMITS: dict[str, Limit] = {
         "A million metres, seconds, newtons or (m/s)² is far beyond any experiment, and it "
         "keeps every product the loop forms finite; the largest number a scenario, a sweep "
         "or a command-line flag may give.",
+    ),
+    "command speed": Limit(
+        "|command|",
+        0.0,
+        COMMAND_LIMIT,
+        "No velocity command is faster than the device can ask for (its largest "
+        "displacement's command; the default is the Touch preset's): the filter's "
+        "correction under shared autonomy is bounded with it, whatever state it is given "
+        "(a bad state once made it command 900 m/s). A generator takes its device's limit "
+        "as command_limit.",
     ),
     "kernel input": Limit(
         "|p|, |v|, |x2d|, |E|",
@@ -179,3 +194,21 @@ def check_ratio(
             f"k*k_v/dt must be in [0, {upper:g}] for {name} with energy_rate="
             f"{rate.value!r}, got k={k!r}, k_v={k_v!r}, dt={dt!r} (ratio {ratio!r})"
         )
+
+
+def command_limit(value: float | None) -> float:
+    """Return a generator's ``command_limit`` (m/s): ``value`` checked, or the default.
+
+    Parameters
+    ----------
+    value : float or None
+        The fastest command, m/s, in ``(0, LARGEST]``; None: :data:`COMMAND_LIMIT`.
+
+    Returns
+    -------
+    float
+        The limit.
+    """
+    if value is None:
+        return COMMAND_LIMIT
+    return validation.number("command_limit", value, 0.0, strict=True, maximum=LARGEST)

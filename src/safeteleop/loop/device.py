@@ -304,6 +304,15 @@ class DeviceProfile:
         """Return the largest command ``(m,)`` along each of ``m`` axes (stylus at a face), m/s."""
         return self.velocity_gain * (self.workspace(m) - self.dead_zone_m)
 
+    def max_command(self, m: int) -> float:
+        """Return the fastest command the device can give in ``m`` axes, m/s (a corner).
+
+        The velocity command of the stylus at a corner of its workspace: what a
+        generator's ``command_limit`` is set to, so that no command — the person's, or
+        the filter's under shared autonomy — is faster than the device can ask for.
+        """
+        return float(np.linalg.norm(self.commanded_velocity(self.workspace(m))))
+
     def commanded_velocity(self, d_m: ArrayLike) -> FloatArray:
         """Return ``x2d`` (m/s) for stylus displacement ``d_m`` (m), dead-zone applied.
 

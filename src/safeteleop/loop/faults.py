@@ -7,7 +7,12 @@ all decide with this module (:func:`is_stale`, :func:`signal_faults` and :class:
   ``stale_input_s`` (0.5 s: a page closed, a gamepad unplugged, a device driver
   gone) or non-finite;
 - **UAV state** (position and velocity) older than ``stale_state_s`` (0.1 s) or
-  non-finite;
+  non-finite, or — where the station checks it (:class:`~safeteleop.loop.station.Station`'s
+  ``plausible``: states that arrive over a link, ROS and the live page) — *implausible*:
+  faster than ``max_speed_m_s``, moved further since the last state than that speed allows
+  (plus ``jump_slack_m``), deeper than ``max_depth_m`` inside an obstacle, or further than
+  ``workspace_m`` from the origin. A sensor, a link or an attacker that sends such a state
+  gets the safe state and a logged reason, and the loop resumes only after a re-arm;
 
 either gives the safe state: commanded velocity zero (the UAV brakes and holds)
 and the force ramped to zero (the ramp is the device's,
@@ -38,6 +43,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from safeteleop import validation
+from safeteleop.validation import FloatArray
 
 logger = logging.getLogger(__name__)
 
@@ -50,6 +56,7 @@ class Fault(enum.Enum):
     STALE_STATE = "UAV state stale"
     NONFINITE_STATE = "UAV state not finite"
     STALE_COMMAND = "command at the UAV stale"
+    IMPLAUSIBLE_STATE = "UAV state implausible"
     CONTINUOUS_FORCE = "device force above its continuous rating"
     INPUT_OUT_OF_RANGE = "operator input out of the device's range (clipped or refused)"
 
@@ -75,12 +82,25 @@ class FaultPolicy:
         At the UAV, a command older than this counts as zero (> 0).
     rearm : bool
         Operator input recovers only after :meth:`FaultHandler.arm`.
+    max_speed_m_s : float
+        A UAV state faster than this is implausible, m/s (> 0).
+    jump_slack_m : float
+        A position may move this much more between two states than the largest speed
+        allows (sensor noise, a re-localisation), m.
+    max_depth_m : float
+        A position deeper than this inside an obstacle is implausible, m (> 0).
+    workspace_m : float
+        A position further than this from the origin is implausible, m (> 0).
     """
 
     stale_input_s: float = validation.bounded(0.5, strict=True, maximum=60.0)
     stale_state_s: float = validation.bounded(0.1, strict=True, maximum=60.0)
     stale_command_s: float = validation.bounded(0.5, strict=True, maximum=60.0)
     rearm: bool = True
+    max_speed_m_s: float = validation.bounded(20.0, strict=True, maximum=1000.0)
+    jump_slack_m: float = validation.bounded(0.2, maximum=1000.0)
+    max_depth_m: float = validation.bounded(1.0, strict=True, maximum=1e4)
+    workspace_m: float = validation.bounded(1e4, strict=True, maximum=1e6)
 
     def __post_init__(self) -> None:
         validation.check_fields(self)
@@ -117,6 +137,58 @@ def is_stale(age: ArrayLike, timeout: float) -> np.ndarray:
         Boolean, same shape as ``age``.
     """
     return ~(np.asarray(age, dtype=float) <= timeout)
+
+
+def implausibility(
+    policy: FaultPolicy,
+    p: ArrayLike,
+    v: ArrayLike,
+    clearance: float,
+    previous: tuple[float, FloatArray] | None,
+    arrival: float,
+) -> str | None:
+    """Return why a finite UAV state cannot be true (None: plausible).
+
+    Parameters
+    ----------
+    policy : FaultPolicy
+        The limits.
+    p, v : array_like
+        Position (m) and velocity (m/s).
+    clearance : float
+        The smallest barrier value at ``p``, m (negative: inside an obstacle).
+    previous : tuple, optional
+        ``(arrival, p)`` of the last finite state (None: this is the first).
+    arrival : float
+        When this one arrived, s.
+
+    Returns
+    -------
+    str or None
+        The reason, with the numbers.
+    """
+    position = np.asarray(p, dtype=float)
+    speed = _norm(np.asarray(v, dtype=float))
+    if speed > policy.max_speed_m_s:
+        return f"speed {speed:.3g} m/s above the UAV's {policy.max_speed_m_s:g} m/s"
+    distance = _norm(position)
+    if distance > policy.workspace_m:
+        return f"position {distance:.3g} m from the origin, beyond {policy.workspace_m:g} m"
+    if clearance < -policy.max_depth_m:
+        return f"position {-clearance:.3g} m inside an obstacle (over {policy.max_depth_m:g} m)"
+    if previous is not None:
+        elapsed = max(0.0, arrival - previous[0])
+        moved = _norm(position - previous[1])
+        allowed = policy.max_speed_m_s * elapsed + policy.jump_slack_m
+        if moved > allowed:
+            return f"position jumped {moved:.3g} m in {elapsed:.3g} s (at most {allowed:.3g} m)"
+    return None
+
+
+def _norm(x: FloatArray) -> float:
+    """Return ``‖x‖`` without overflow (``x`` finite)."""
+    scale = float(np.max(np.abs(x))) if x.size else 0.0
+    return scale * float(np.linalg.norm(x / scale)) if scale > 0 else 0.0
 
 
 def signal_faults(
@@ -173,6 +245,8 @@ class Verdict:
     enabled: bool
     active: frozenset[Fault]
     waiting: bool = False
+    #: ``(fault, why)`` where more can be said than the fault's kind.
+    details: tuple[tuple[Fault, str], ...] = ()
 
     @property
     def reason(self) -> str:
@@ -185,7 +259,13 @@ class Verdict:
                 if self.waiting
                 else "not armed: re-arm with the stylus at rest"
             )
-        kinds = "; ".join(sorted(fault.value for fault in self.active))
+        said = dict(self.details)
+        kinds = "; ".join(
+            sorted(
+                f"{fault.value} ({said[fault]})" if fault in said else fault.value
+                for fault in self.active
+            )
+        )
         return f"{kinds}: {SAFE_STATE}"
 
 
@@ -209,6 +289,9 @@ class FaultHandler:
         Onsets per fault kind so far (reset by :meth:`reset`).
     events : list
         ``(t, fault, active)`` of every onset and clearance so far.
+    details : dict
+        Why each active fault is active, where more can be said than its kind (an
+        implausible state's numbers).
     """
 
     policy: FaultPolicy = field(default_factory=FaultPolicy)
@@ -216,6 +299,7 @@ class FaultHandler:
     log_level: int = logging.WARNING
     counts: dict[Fault, int] = field(default_factory=dict)
     events: list[FaultEvent] = field(default_factory=list)
+    details: dict[Fault, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.reset()
@@ -230,8 +314,11 @@ class FaultHandler:
         self._had_input = False
         self._armed = True
         self._active: set[Fault] = set()
+        self._implausible: str | None = None
+        self._last_state: tuple[float, FloatArray] | None = None
         self.counts = {fault: 0 for fault in Fault}
         self.events = []
+        self.details = {}
 
     def input(self, arrival: float, x2d: ArrayLike) -> None:
         """Record operator input that arrived at ``arrival``.
@@ -248,7 +335,9 @@ class FaultHandler:
         self._input_at_rest = self._input_finite and not np.any(np.asarray(x2d, dtype=float))
         self._had_input = True
 
-    def state(self, arrival: float, p: ArrayLike, v: ArrayLike) -> None:
+    def state(
+        self, arrival: float, p: ArrayLike, v: ArrayLike, clearance: float | None = None
+    ) -> None:
         """Record a UAV state that arrived at ``arrival``.
 
         Parameters
@@ -257,9 +346,21 @@ class FaultHandler:
             When it arrived, s.
         p, v : array_like
             Position and velocity.
+        clearance : float, optional
+            The smallest barrier value at ``p`` (m): given, the state is also checked for
+            plausibility (:func:`implausibility`); the station gives it for states that
+            arrive over a link.
         """
         self._state_arrival = float(arrival)
         self._state_finite = finite(p, v)
+        if clearance is None or not self._state_finite:
+            self._implausible = None
+            return
+        position = np.array(p, dtype=float)
+        self._implausible = implausibility(
+            self.policy, position, v, float(clearance), self._last_state, float(arrival)
+        )
+        self._last_state = (float(arrival), position)
 
     def arm(self, now: float) -> str | None:
         """Re-arm the operator input at ``now`` (s); return why it was refused (None: armed)."""
@@ -304,7 +405,12 @@ class FaultHandler:
                 active.add(stale)
             elif is_bad:
                 active.add(nonfinite)
-        if active & {Fault.STALE_INPUT, Fault.NONFINITE_INPUT} and self.policy.rearm:
+        state_fresh = not active & {Fault.STALE_STATE, Fault.NONFINITE_STATE}
+        if self._implausible is not None and state_fresh and self._state_arrival > -math.inf:
+            active.add(Fault.IMPLAUSIBLE_STATE)
+            self.details[Fault.IMPLAUSIBLE_STATE] = self._implausible
+        rearming = {Fault.STALE_INPUT, Fault.NONFINITE_INPUT, Fault.IMPLAUSIBLE_STATE}
+        if active & rearming and self.policy.rearm:
             self._armed = False
         self._transitions(now, active)
         waiting = not self._had_input or self._state_arrival == -math.inf
@@ -312,6 +418,7 @@ class FaultHandler:
             enabled=not active and not waiting and self._armed,
             active=frozenset(active),
             waiting=waiting,
+            details=tuple((f, self.details[f]) for f in Fault if f in active and f in self.details),
         )
 
     def note(self, now: float, fault: Fault, active: bool) -> None:
@@ -347,11 +454,13 @@ class FaultHandler:
             if after:
                 self.counts[fault] += 1
                 self._active.add(fault)
+                detail = self.details.get(fault)
                 logger.log(
                     self.log_level,
-                    "t=%.3f s: %s: %s",
+                    "t=%.3f s: %s%s: %s",
                     now,
                     fault.value,
+                    f" ({detail})" if detail else "",
                     SAFE_STATE if fault in SAFE_STATE_FAULTS else "warning only",
                 )
             else:

@@ -190,6 +190,10 @@ class Station:
         Level of the fault messages.
     period : float, optional
         Tick of the device output, s (default the servo period).
+    plausible : bool
+        Check every UAV state for plausibility (``policy``'s largest speed, jump, depth
+        and workspace; :func:`~safeteleop.loop.faults.implausibility`): for states that
+        arrive from outside (ROS, the live page), not a modelled plant's.
     """
 
     def __init__(
@@ -204,8 +208,10 @@ class Station:
         on_fault: Callable[[float, Fault, bool], None] | None = None,
         log_level: int = logging.WARNING,
         period: float | None = None,
+        plausible: bool = False,
     ) -> None:
         self.generator = generator
+        self.plausible = plausible
         self.device = device
         self.barriers = tuple(barriers)
         self.policy = policy
@@ -260,13 +266,13 @@ class Station:
         if self.links is None:
             arrival = t if state_arrival is None else state_arrival
             if arrival > -math.inf:
-                self.handler.state(arrival, p_uav, v_uav)
+                self.handler.state(arrival, p_uav, v_uav, self._clearance(p_uav))
         else:
             self.links["state"].send(t, (p_uav, v_uav))
             held = self.links["state"].receive(t)
             p, v = held.payload if held is not None else (zero + np.nan, zero + np.nan)
             if held is not None:
-                self.handler.state(held.arrival_s, p, v)
+                self.handler.state(held.arrival_s, p, v, self._clearance(p))
         d_m, out_of_range = self.guard.check(input_arrival, d_m)
         x2d_operator = self.device.commanded_velocity(d_m)
         if input_arrival > -math.inf:
@@ -315,6 +321,14 @@ class Station:
             command=command,
             u_uav=u_uav,
         )
+
+    def _clearance(self, p: FloatArray) -> float | None:
+        """Return the smallest barrier value at ``p`` where states are checked (None: not)."""
+        if not self.plausible:
+            return None
+        with np.errstate(all="ignore"):
+            values = barrier_values(self.barriers, p)
+        return float(np.min(values)) if np.size(values) else math.inf
 
     def network_stats(self) -> dict[str, dict[str, int]]:
         """Return each link's packet counts (empty without a network)."""

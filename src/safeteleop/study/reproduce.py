@@ -348,7 +348,12 @@ def reproduce(
         for condition in scenario.conditions:
             if condition.law.authority is not who:
                 continue
-            generator = condition.law.create(scenario.barriers, scenario.dt, scenario.K)
+            generator = condition.law.create(
+                scenario.barriers,
+                scenario.dt,
+                scenario.K,
+                command_limit=scenario.device.max_command(scenario.dim),
+            )
             path = out / "logs" / "shadow" / f"{names[condition.label]}.mcap"
             with McapRecorder(
                 path,

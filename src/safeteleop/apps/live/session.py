@@ -243,7 +243,12 @@ class LiveSession:
         self.plant: Plant = scenario.plant(plant)
         self.plant.reset(scenario.start_position, scenario.start_velocity)
         self.condition = condition
-        self.generator = condition.law.create(scenario.barriers, scenario.dt, scenario.K)
+        self.generator = condition.law.create(
+            scenario.barriers,
+            scenario.dt,
+            scenario.K,
+            command_limit=self.device.max_command(self.dim),
+        )
         self.source = source
         self.input = InputChannel(self.dim)
         self.operator = (
@@ -486,7 +491,10 @@ class LiveSession:
         if pending is not None:
             self.condition = pending
             self.generator = pending.law.create(
-                self.scenario.barriers, self.scenario.dt, self.scenario.K
+                self.scenario.barriers,
+                self.scenario.dt,
+                self.scenario.K,
+                command_limit=self.device.max_command(self.dim),
             )
             self.station.generator = self.generator
         if reset:

@@ -119,7 +119,12 @@ class GeneratorNode:
         self.scenario = scenario
         self.m = scenario.dim
         self.device = scenario.device
-        self.generator = condition.law.create(scenario.barriers, scenario.dt, scenario.K)
+        self.generator = condition.law.create(
+            scenario.barriers,
+            scenario.dt,
+            scenario.K,
+            command_limit=self.device.max_command(self.m),
+        )
         self.W = axis_map.matrix(self.m)
         self.stylus = Stylus(
             device, home, lambda message: transport.info(f"safeteleop generator: {message}")
@@ -128,7 +133,12 @@ class GeneratorNode:
         self.stale_odom_s = stale_odom_s
         rate = self.device.servo_rate_hz if servo_rate_hz is None else servo_rate_hz
         self.servo_period, self.per_control = servo_ticks(scenario.dt, rate)
-        policy = replace(scenario.faults, stale_input_s=stale_pose_s, stale_state_s=stale_odom_s)
+        policy = replace(
+            scenario.faults,
+            stale_input_s=stale_pose_s,
+            stale_state_s=stale_odom_s,
+            max_speed_m_s=min(scenario.faults.max_speed_m_s, uav.max_speed_m_s),
+        )
         # The station of the simulation and the live loop; its output ticks at the servo rate.
         self.station = Station(
             self.generator,
@@ -138,6 +148,7 @@ class GeneratorNode:
             policy,
             on_fault=self._on_fault,
             period=self.servo_period,
+            plausible=True,  # the state comes over the network: checked before it is used
         )
         self.handler = self.station.handler
         self.output = self.station.output
@@ -199,20 +210,32 @@ class GeneratorNode:
         clock = self.servo_clock
         clock.start()
         while self.transport.running():
-            if clock.ticks % self.per_control == 0:
-                self._control()
-            self._send_force(self.output.tick())
-            if self.per_setpoint is not None and clock.ticks % self.per_setpoint == 0:
-                setpoint = self.setpoint  # streamed: the stack's own rate, e.g. OFFBOARD's
-                if setpoint is not None:
-                    setpoint.header.stamp = self.transport.stamp()
-                    self.cmd.publish(setpoint)
+            try:
+                self._serve_tick(clock.ticks)
+            except Exception:
+                # The middleware closes its topics as it shuts down, between the check
+                # above and a publish (rospy: "publish() to a closed topic"): the loop
+                # ends quietly then; at any other time the error is real.
+                if self.transport.running():
+                    raise
+                break
             clock.next()
         # Down: a driver renders the last force it was sent, so the last one is zero.
         try:
             self._send_force(np.zeros(3))
         except Exception:  # the middleware may be closed already (rospy)
             pass
+
+    def _serve_tick(self, tick: int) -> None:
+        """One servo tick: a control step every ``per_control``, the force, the setpoint."""
+        if tick % self.per_control == 0:
+            self._control()
+        self._send_force(self.output.tick())
+        if self.per_setpoint is not None and tick % self.per_setpoint == 0:
+            setpoint = self.setpoint  # streamed: the stack's own rate, e.g. OFFBOARD's
+            if setpoint is not None:
+                setpoint.header.stamp = self.transport.stamp()
+                self.cmd.publish(setpoint)
 
     def _send_force(self, force: FloatArray) -> None:
         self.force.publish(
@@ -269,8 +292,10 @@ class GeneratorNode:
         )
 
     def _on_fault(self, t: float, fault: Fault, active: bool) -> None:
+        detail = self.handler.details.get(fault) if active else None
         (self.transport.warn if active else self.transport.info)(
             f"safeteleop generator: {'' if active else 'cleared: '}{fault.value}"
+            + (f" ({detail})" if detail else "")
         )
 
     def _control(self) -> None:

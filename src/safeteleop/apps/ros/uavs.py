@@ -79,6 +79,9 @@ class UavPreset:
         ``"sensor_data"`` (ROS 2's sensor-data QoS, best effort, as MAVROS 2 does); the
         generator reads either (its readers are best effort), ``safeteleop ros2 uav``
         publishes so.
+    max_speed_m_s : float
+        The airframe's largest speed, m/s: a state faster than this is implausible (a
+        fault, :class:`~safeteleop.loop.faults.FaultPolicy`'s ``max_speed_m_s``).
     """
 
     name: str
@@ -94,8 +97,11 @@ class UavPreset:
     body_frame: str = "base_link"
     body_odom_topic: str | None = None
     state_profile: str = "stream"
+    max_speed_m_s: float = 20.0
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.max_speed_m_s) and 0 < self.max_speed_m_s <= 1000):
+            raise ValueError(f"max_speed_m_s must be in (0, 1000] m/s, got {self.max_speed_m_s!r}")
         if self.command_type not in (TWIST, TWIST_STAMPED):
             raise ValueError(
                 f"command_type must be {TWIST} or {TWIST_STAMPED}, got {self.command_type!r}"
@@ -158,6 +164,7 @@ UAVS = {
         world_frame="map",
         body_odom_topic="/mavros/local_position/odom",
         state_profile="sensor_data",
+        max_speed_m_s=12.0,  # PX4's MPC_XY_VEL_MAX default
     ),
     "hector": UavPreset(
         "hector", "/cmd_vel", TWIST, command_frame="yaw", odom_topic="/ground_truth/state"

@@ -245,12 +245,26 @@ class Ros1Transport:
         self._tf.sendTransform(transform)
 
     def timer(self, period: float, callback: Callable[[], None]) -> None:
-        """Start a ``rospy.Timer``."""
-        self.rospy.Timer(self.rospy.Duration.from_sec(period), lambda _event: callback())
+        """Start a ``rospy.Timer`` (a publish that meets the shutdown ends it quietly)."""
+
+        def tick(_event: Any) -> None:
+            try:
+                callback()
+            except self.rospy.exceptions.ROSException:
+                # rospy closes the topics as it shuts down, between a tick's check and its
+                # publish: then the tick just ends; at any other time it is a real error.
+                if self.running():
+                    raise
+
+        self.rospy.Timer(self.rospy.Duration.from_sec(period), tick)
 
     def running(self) -> bool:
-        """Return ``not rospy.is_shutdown()``."""
-        return not self.rospy.is_shutdown()
+        """Return whether no shutdown was requested.
+
+        rospy closes its topics before ``is_shutdown()`` turns true;
+        ``is_shutdown_requested()`` is the earlier sign.
+        """
+        return not self.rospy.core.is_shutdown_requested()
 
     def info(self, text: str) -> None:
         """``rospy.loginfo``."""
