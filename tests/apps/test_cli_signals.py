@@ -73,8 +73,30 @@ def test_fly_stops_cleanly_at_any_moment(tmp_path, signum, after_s):
     logs = list((tmp_path / "flights").glob("flight-*.mcap"))
     if "stopped before flying: no log written" in out:
         assert not logs, out
+        assert "recording to" not in out, out  # a log is announced only once it exists
     elif "loop period p50" in out:  # it flew: the log it names is there, finished
         assert len(logs) == 1 and str(logs[0].name) in out, (out, logs)
+    if "recording to" in out:  # every log announced is there and reads back
+        from safeteleop.io.recording import read_log
+
+        assert len(logs) == 1
+        read_log(logs[0])
+
+
+@pytest.mark.parametrize("command", [["reproduce"], ["sweep", "--size", "2"], ["fly"]])
+def test_an_output_folder_that_cannot_be_written_is_refused_before_any_work(tmp_path, command):
+    # '--out /proc/nope' once started a progress bar and then failed with a raw [Errno 2].
+    result = subprocess.run(
+        [sys.executable, "-m", "safeteleop", *command, "--out", "/proc/nope"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
+    )
+    assert result.returncode == 2, result.stderr
+    assert "argument --out: '/proc/nope' cannot be written" in result.stderr
+    assert "Errno" not in result.stderr and "Traceback" not in result.stderr
+    assert result.stdout == ""  # no progress bar, nothing started
 
 
 def test_an_interrupt_wrapped_by_c_code_still_reads_interrupted(tmp_path, monkeypatch, capsys):

@@ -308,3 +308,38 @@ def test_clients_read_one_snapshot_not_the_session(page, monkeypatch):
             client.close()
     # The session is asked at the view rate (20 Hz) however many clients read.
     assert len(calls) <= 20 * elapsed + 3, (len(calls), elapsed)
+
+
+@pytest.mark.parametrize("raw", ['{"d": [0, Infinity]}', '{"d": [0, "fast"]}'])
+def test_infinity_from_the_page_is_the_safe_state_not_full_stick(page, raw):
+    # Before: 1.4 m/s with no fault (infinity was clipped to a full deflection).
+    url = f"ws://{page.base}/{page.token}/ws"
+    with connect(url, open_timeout=5) as client:
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline:
+            client.send(raw)
+            time.sleep(0.05)
+            status = json.loads(get(page.url + "status")[1])
+            if "not finite" in status["fault"]:
+                break
+    assert "operator input not finite" in status["fault"], status
+    assert not np.any(np.asarray(status["x2d"], dtype=float))  # zero command
+    with connect(url, open_timeout=5) as client:  # fresh finite input; re-arm to fly again
+        client.send(json.dumps({"d": [0.0, 0.0], "source": "keyboard"}))
+        client.send(json.dumps({"arm": True}))
+
+
+@pytest.mark.parametrize("twice", ["Host", "Origin"])
+def test_a_header_the_gate_reads_given_twice_is_refused_not_an_error(page, twice):
+    # Two Host headers once gave HTTP 500 (the gate asked for one value of two).
+    import socket
+
+    host, port = page.base.split(":")
+    lines = [f"GET /{page.token}/status HTTP/1.1", f"Host: {page.base}"]
+    lines += [f"Host: {page.base}"] if twice == "Host" else [f"Origin: http://{page.base}"] * 2
+    with socket.create_connection((host, int(port)), timeout=5) as raw:
+        raw.sendall(("\r\n".join([*lines, "Connection: close", "", ""])).encode())
+        reply = b""
+        while chunk := raw.recv(4096):
+            reply += chunk
+    assert reply.split(b"\r\n", 1)[0].split()[1] == b"403", reply[:200]

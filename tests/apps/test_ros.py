@@ -823,6 +823,6 @@ def test_a_bad_uav_state_never_commands_more_than_the_device(ros_env):
         stylus.unregister()
         recorder.close()
     speeds_at = [(t, np.hypot(m.linear.x, m.linear.y)) for t, m in recorder.cmd]
-    assert_no_fast_command(speeds_at, marks, SCENARIO.device.max_command(2), log)
+    assert_no_fast_command(speeds_at, marks, SCENARIO.device.max_command_speed(2), log)
     faults = columns(recorder.state)["fault"].astype(int)
     assert np.any(faults & 64), sorted(set(faults.tolist()))

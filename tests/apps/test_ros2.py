@@ -488,6 +488,21 @@ def test_a_bad_uav_state_over_dds_never_commands_more_than_the_device(domain, dd
         device.stop()
         log = stop(generator)
     speeds_at = [(t, np.hypot(m.linear.x, m.linear.y)) for t, m in recorder.cmd]
-    assert_no_fast_command(speeds_at, marks, SCENARIO.device.max_command(2), log)
+    assert_no_fast_command(speeds_at, marks, SCENARIO.device.max_command_speed(2), log)
     faults = columns(recorder.states())["fault"].astype(int)
     assert np.any(faults & 64), sorted(set(faults.tolist()))
+
+
+def test_a_flood_of_re_arms_logs_a_line_per_change_not_per_message(domain, dds):
+    # Each /safeteleop/arm message once logged a line (108,870 messages: 27,040 lines).
+    _, env = domain
+    recorder = ros2.Recorder(dds)
+    arm = dds.writer("/safeteleop/arm", "std_msgs/msg/Empty")
+    Empty = ros2.ros2_type("std_msgs/msg/Empty")
+    with pushed_generator(env, dds, recorder, 0.0, 1.0, ()) as loop:
+        for _ in range(2000):
+            arm.write(Empty())
+        time.sleep(1.0)
+    lines = [line for line in loop.log.splitlines() if "arm" in line.split("generator:")[-1]]
+    assert 1 <= len(lines) <= 3, lines
+    assert "Traceback" not in loop.log

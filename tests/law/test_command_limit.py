@@ -50,7 +50,7 @@ def test_the_issues_state_deep_inside_the_wall_commands_no_more_than_the_limit()
 @pytest.mark.parametrize("authority", ["operator", "shared"])
 def test_the_issues_absurd_velocities_command_no_more_than_the_device_can(vy, authority):
     device = DeviceProfile()
-    limit = device.max_command(2)
+    limit = device.max_command_speed(2)
     generator = L2Law(authority=authority).create(WALL, 0.05, command_limit=limit)
     generator.step(np.array([0.0, 3.0]), np.array([0.0, vy]), np.zeros(2))
     assert np.all(np.isfinite(generator.command))
@@ -59,11 +59,11 @@ def test_the_issues_absurd_velocities_command_no_more_than_the_device_can(vy, au
 
 def test_the_default_limit_covers_the_default_device():
     device = DeviceProfile()
-    assert device.max_command(2) <= device.max_command(3) <= limits.COMMAND_LIMIT
-    # The device's own limit is what its corner commands, per axis reach and dead zone.
-    corner = device.workspace(3)
-    expected = device.velocity_gain * (np.linalg.norm(corner) - device.dead_zone_m)
-    assert device.max_command(3) == pytest.approx(expected)
+    assert device.max_command_speed(2) <= device.max_command_speed(3) <= limits.COMMAND_LIMIT
+    # The device's own limit is what the stylus at a corner of its workspace commands.
+    for m in (2, 3):
+        corner = device.commanded_velocity(device.workspace(m))
+        assert device.max_command_speed(m) == pytest.approx(np.linalg.norm(corner))
 
 
 wild = st.one_of(
@@ -174,3 +174,23 @@ def test_a_bounded_filter_still_keeps_the_adversary_out(limit, shape):
         for dt in (0.05, 0.2):
             generator = law.create([barrier], dt, (1.0, 2.0), command_limit=limit)
             assert adversary_flight(generator, [barrier], dt, rng, N=500) >= -1e-9, (law, dt)
+
+
+@pytest.mark.parametrize("method", ["risk_field", "time_to_collision"])
+@pytest.mark.parametrize("authority", ["operator", "shared"])
+def test_the_field_laws_at_a_spheres_centre_give_zero_force_and_a_status(method, authority):
+    # They raised ValueError there, where the CBF laws return zero force and a status.
+    from safeteleop.law.kernels import compiled
+
+    barriers = [Sphere((1.0, 2.0), 0.5), VerticalCylinder((3.0, 3.0), 0.3)]
+    generator = make_law(method, {"authority": authority}).create(barriers, 0.05)
+    P = np.array([[1.0, 2.0], [3.0, 3.0], [0.0, 0.0], [np.nan, 0.0]])
+    F = generator.step(P, np.array([[0.0, 1.0]] * 4), np.zeros((4, 2)))
+    assert np.array_equal(F[[0, 1, 3]], np.zeros((3, 2)))
+    assert list(generator.status) == [
+        compiled.STATUS_CENTRE,
+        compiled.STATUS_CENTRE,
+        compiled.STATUS_OK,
+        compiled.STATUS_NONFINITE,
+    ]
+    assert np.all(np.isfinite(generator.command))

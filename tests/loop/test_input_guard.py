@@ -123,3 +123,29 @@ def test_page_messages_that_mean_something():
     assert read_message('{"arm": true}', 2) == ("arm", None)
     kind, d = read_message('{"d": [NaN, 0], "source": "evil"}', 2)  # the watchdog names it
     assert kind == "keyboard" and np.isnan(d[0])
+
+
+@pytest.mark.parametrize("bad", [math.inf, -math.inf, math.nan])
+def test_an_infinite_displacement_is_a_fault_not_full_stick(bad):
+    # '{"d": [0, Infinity]}' from the page once flew 1.4 m/s with no fault: clipped to the
+    # workspace, infinity became a full deflection. It stays non-finite now.
+    assert np.isnan(DeviceProfile().commanded_velocity(np.array([0.0, bad]))).any()
+    generator = L2Law().create(SCENARIO.barriers, SCENARIO.dt, SCENARIO.K)
+    s = Station(generator, SCENARIO.device, SCENARIO.barriers, 2, FaultPolicy())
+    p, v = np.zeros(2), np.zeros(2)
+    s.control(0.0, p, v, np.zeros(2), 0.0)
+    step = s.control(0.05, p, v, np.array([0.0, bad]), 0.05)
+    assert not step.enabled and Fault.NONFINITE_INPUT.value in step.fault
+    assert np.array_equal(step.command, np.zeros(2))
+    assert s.handler.summary()["nonfinite_input"] == 1
+
+
+@pytest.mark.parametrize(
+    "raw",
+    ['{"d": [0, Infinity]}', '{"d": [-Infinity, 0]}', '{"d": ["x", 0]}', '{"d": [0, null]}'],
+)
+def test_a_page_message_that_is_not_a_finite_number_is_read_as_non_finite(raw):
+    from safeteleop.apps.live.page import read_message
+
+    kind, d = read_message(raw, 2)
+    assert kind == "keyboard" and d.shape == (2,) and not np.all(np.isfinite(d))

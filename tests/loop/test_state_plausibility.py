@@ -30,7 +30,7 @@ def station(plausible=True, policy=POLICY, authority="shared"):
         SCENARIO.barriers,
         SCENARIO.dt,
         SCENARIO.K,
-        command_limit=SCENARIO.device.max_command(2),
+        command_limit=SCENARIO.device.max_command_speed(2),
     )
     return Station(generator, SCENARIO.device, SCENARIO.barriers, 2, policy, plausible=plausible)
 
@@ -96,7 +96,7 @@ def test_a_modelled_plants_station_does_not_judge_its_state():
     steps = fly(s, [*CALM, ((0.0, 6.0), (0.0, 25.0))])
     assert steps[-1].enabled
     # ... and its command is still bounded by the generator's limit.
-    assert np.linalg.norm(steps[-1].command) <= SCENARIO.device.max_command(2) * (1 + 1e-12)
+    assert np.linalg.norm(steps[-1].command) <= SCENARIO.device.max_command_speed(2) * (1 + 1e-12)
 
 
 def test_the_limits_come_from_the_policy():
@@ -130,7 +130,7 @@ def test_no_random_state_makes_the_station_command_faster_than_the_device(p, v, 
     fly(s, CALM)
     step = fly(s, [(p, v)], start=0.5)[0]
     assert np.all(np.isfinite(step.command))
-    assert np.linalg.norm(step.command) <= SCENARIO.device.max_command(2) * (1 + 1e-12)
+    assert np.linalg.norm(step.command) <= SCENARIO.device.max_command_speed(2) * (1 + 1e-12)
     plausible = (
         all(map(math.isfinite, p + v))
         and np.hypot(*v) <= POLICY.max_speed_m_s

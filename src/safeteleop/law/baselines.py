@@ -40,7 +40,7 @@ from safeteleop.law.authority import (
     limit_command,
     reached_velocity,
 )
-from safeteleop.law.cbf.barriers import Barrier, as_barriers
+from safeteleop.law.cbf.barriers import CENTRE_TOLERANCE, Barrier, as_barriers
 from safeteleop.law.cbf.filter import DEFAULT_K
 from safeteleop.law.cbf.reference_force import reference_force_unchecked
 from safeteleop.law.generators import CBFGenerator, RawCBFGenerator
@@ -113,6 +113,7 @@ class _FieldGenerator(LawGenerator, abc.ABC):
         """Forget the last step."""
         self._F: FloatArray = np.zeros(0)
         self._command: FloatArray = np.zeros(0)
+        self._status: np.ndarray = np.zeros(0, dtype=np.int8)
 
     @property
     def energy(self) -> FloatArray:
@@ -128,6 +129,11 @@ class _FieldGenerator(LawGenerator, abc.ABC):
     def command(self) -> FloatArray:
         """The command the UAV flies after the last step: ``x2d`` or the CBF-filtered one."""
         return self._command.copy()
+
+    @property
+    def status(self) -> np.ndarray:
+        """Per-sample status of the last step (``compiled.STATUS_*``, as the CBF laws')."""
+        return self._status.copy()
 
     @abc.abstractmethod
     def _magnitude(self, h: FloatArray, speed: FloatArray) -> FloatArray:
@@ -152,12 +158,30 @@ class _FieldGenerator(LawGenerator, abc.ABC):
         # gets zero force (the station's watchdogs name the fault).
         command = np.atleast_2d(np.array(x2d, dtype=np.float64))
         with np.errstate(invalid="ignore"):
+            finite = np.isfinite(position).all(axis=1) & np.isfinite(velocity).all(axis=1)
+            finite &= np.isfinite(command).all(axis=1)
             in_range = (
                 (np.abs(position) <= compiled.MAX_INPUT).all(axis=1)
                 & (np.abs(velocity) <= compiled.MAX_INPUT).all(axis=1)
                 & (np.abs(command) <= compiled.MAX_INPUT).all(axis=1)
             )
-        flying &= in_range
+        # At a round obstacle's centre the distance has no gradient: zero force and a
+        # status, as the CBF laws give (not an error).
+        centre = np.zeros(position.shape[0], dtype=bool)
+        for barrier in self.barriers:
+            if in_range.any() and hasattr(barrier, "radius"):
+                gap = np.full(position.shape[0], np.inf)
+                gap[in_range] = np.abs(
+                    np.asarray(barrier.value(position[in_range])) + barrier.radius
+                )
+                centre |= gap <= CENTRE_TOLERANCE
+        self._status = np.select(
+            [~flying, ~finite, ~in_range, centre],
+            [compiled.STATUS_PAUSED, compiled.STATUS_NONFINITE, compiled.STATUS_OUT_OF_RANGE,
+             compiled.STATUS_CENTRE],
+            compiled.STATUS_OK,
+        ).astype(np.int8).reshape(np.shape(p)[:-1])  # fmt: skip
+        flying &= in_range & ~centre
         F: FloatArray = np.zeros_like(position)
         if flying.any():
             h, speed, gradient = _approach(self.barriers, position[flying], velocity[flying])

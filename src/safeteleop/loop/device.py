@@ -99,7 +99,13 @@ def _row_norm(X, n, scale):  # pragma: no cover - compiled
 
 @njit(cache=True, error_model="numpy", inline="always")
 def within(x, limit):  # pragma: no cover - compiled
-    """``x`` clipped to ``[−limit, limit]``; NaN stays NaN (for the watchdog to see)."""
+    """``x`` clipped to ``[−limit, limit]``; NaN and ±inf give NaN (for the watchdog to see).
+
+    An infinite displacement is not a full deflection: clipped, ``Infinity`` from a page
+    once flew full stick with no fault. It stays non-finite, and the watchdog names it.
+    """
+    if math.isinf(x):
+        return math.nan
     return limit if x > limit else (-limit if x < -limit else x)
 
 
@@ -304,15 +310,6 @@ class DeviceProfile:
         """Return the largest command ``(m,)`` along each of ``m`` axes (stylus at a face), m/s."""
         return self.velocity_gain * (self.workspace(m) - self.dead_zone_m)
 
-    def max_command(self, m: int) -> float:
-        """Return the fastest command the device can give in ``m`` axes, m/s (a corner).
-
-        The velocity command of the stylus at a corner of its workspace: what a
-        generator's ``command_limit`` is set to, so that no command — the person's, or
-        the filter's under shared autonomy — is faster than the device can ask for.
-        """
-        return float(np.linalg.norm(self.commanded_velocity(self.workspace(m))))
-
     def commanded_velocity(self, d_m: ArrayLike) -> FloatArray:
         """Return ``x2d`` (m/s) for stylus displacement ``d_m`` (m), dead-zone applied.
 
@@ -338,7 +335,9 @@ class DeviceProfile:
         """Return the largest ``‖x2d‖`` the device commands in ``m`` axes: ``G (‖w‖ − δ)``, m/s.
 
         The stylus is clipped to the workspace box of half-extents ``w`` before the map,
-        so this bound holds for any displacement (:meth:`commanded_velocity`).
+        so this bound holds for any displacement (:meth:`commanded_velocity`); it is the
+        ``command_limit`` a loop gives its generator, so that no command — the person's,
+        or the filter's under shared autonomy — is faster than the device can ask for.
         """
         return self.velocity_gain * max(
             float(np.linalg.norm(self.workspace(m))) - self.dead_zone_m, 0.0

@@ -169,7 +169,7 @@ def simulate(
     """
     ticks = device.ticks_per(dt)
     steps = round(validation.positive("duration", duration) / dt)
-    generator = law.create(barriers, dt, K, command_limit=device.max_command(operator.dim))
+    generator = law.create(barriers, dt, K, command_limit=device.max_command_speed(operator.dim))
     station = Station(
         generator,
         device,

@@ -352,7 +352,7 @@ def reproduce(
                 scenario.barriers,
                 scenario.dt,
                 scenario.K,
-                command_limit=scenario.device.max_command(scenario.dim),
+                command_limit=scenario.device.max_command_speed(scenario.dim),
             )
             path = out / "logs" / "shadow" / f"{names[condition.label]}.mcap"
             with McapRecorder(

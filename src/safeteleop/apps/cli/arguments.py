@@ -13,6 +13,7 @@ import dataclasses
 import math
 import os
 import sys
+import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -80,6 +81,16 @@ def folder(text: str) -> Path:
         )
     if not os.access(parent, os.W_OK | os.X_OK):
         raise argparse.ArgumentTypeError(f"{text!r}: {str(parent)!r} is not writable")
+    # Permissions do not tell everything (root passes every check; /proc, a read-only
+    # mount): the folder is made and a file written in it before any work starts.
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path, prefix=".safeteleop-probe-"):
+            pass
+    except OSError as error:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} cannot be written: {error.strerror or error}"
+        ) from None
     return path
 
 
@@ -224,7 +235,11 @@ def refuse(error: Exception) -> int:
 
 def add_output(parser: argparse.ArgumentParser, default: Path | None, help_text: str) -> None:
     """Add ``--out``: a folder that exists or can be made (checked at parse time)."""
-    parser.add_argument("--out", type=folder, default=default, help=help_text)
+    # A string default is converted (checked, made) as a given value is: the default
+    # folder too is known to be writable before any work starts.
+    parser.add_argument(
+        "--out", type=folder, default=None if default is None else str(default), help=help_text
+    )
 
 
 def add_duration(parser: argparse.ArgumentParser, maximum_s: float, help_text: str) -> None:

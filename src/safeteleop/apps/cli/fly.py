@@ -109,12 +109,11 @@ def run_fly(args: argparse.Namespace) -> int:
         if not args.no_page:
             page = PageProcess(session, host=args.host, port=args.port, fpv=not args.no_fpv)
             print(
-                f"safeteleop fly: open {page.url} (3D view {page.viser_url}); "
-                f"recording to {log}; Ctrl-C to stop",
+                f"safeteleop fly: open {page.url} (3D view {page.viser_url}); Ctrl-C to stop",
                 flush=True,
             )
         else:
-            print(f"safeteleop fly: no page; recording to {log}; Ctrl-C to stop", flush=True)
+            print("safeteleop fly: no page; Ctrl-C to stop", flush=True)
         if page is not None and args.input == "operator":  # the plan starts when seen
             print(
                 f"safeteleop fly: the simulated operator starts when the page is open "
@@ -138,8 +137,11 @@ def run_fly(args: argparse.Namespace) -> int:
             loop.start()
             # Wait on an Event, not Thread.join: an interrupted join can report a live
             # thread as finished, and the process would exit with the log unfinished.
+            announced = False
             while not finished.wait(timeout=0.2):
-                pass
+                if not announced and session.recorder is not None:  # the log exists now
+                    print(f"safeteleop fly: recording to {log}", flush=True)
+                    announced = True
     except KeyboardInterrupt as stop:
         stopped_by.append(getattr(stop, "signum", 2))
         print("stopping: finishing the log", flush=True)
@@ -150,7 +152,7 @@ def run_fly(args: argparse.Namespace) -> int:
             finished.wait(timeout=30)
         if page is not None:
             page.close()
-    if loop is None:
+    if loop is None or not log.exists():
         print("stopped before flying: no log written", flush=True)
     else:
         stats = session.stats.summary()

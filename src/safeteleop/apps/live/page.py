@@ -17,6 +17,7 @@ from __future__ import annotations
 import http
 import json
 import logging
+import math
 import secrets
 import threading
 import time
@@ -53,9 +54,10 @@ def read_message(raw: str | bytes, dim: int) -> tuple[str, Any]:
     says nothing else) and ``d`` the stylus displacement.
 
     A displacement is a list of ``dim`` numbers (m; the first ``dim`` of a longer list; a
-    non-finite one is passed on, for the watchdog to name the fault); anything else — not
-    JSON, too long, nested, a number where a list belongs, booleans — is ignored
-    (``("", None)``), never an error of the server.
+    non-finite one — NaN, ±Infinity, or a string or null in a number's place, read as
+    NaN — is passed on, for the watchdog to name the fault and keep the safe state);
+    anything else — not JSON, too long, nested, a number where a list belongs, booleans —
+    is ignored (``("", None)``), never an error of the server.
 
     Parameters
     ----------
@@ -84,14 +86,19 @@ def read_message(raw: str | bytes, dim: int) -> tuple[str, Any]:
     if "law" in data:
         return _law_message(data["law"])
     d = data.get("d")
-    if (
-        not isinstance(d, list)
-        or len(d) < dim
-        or not all(isinstance(x, int | float) and not isinstance(x, bool) for x in d[:dim])
+    if not isinstance(d, list) or len(d) < dim:
+        return "", None
+    entries = d[:dim]
+    if any(isinstance(x, str) or x is None for x in entries) and not any(
+        isinstance(x, bool | list | dict) for x in entries
     ):
+        # A string or a null where a number belongs: not finite, so the safe state and a
+        # named fault, as NaN and ±Infinity are (they pass on as they are).
+        entries = [math.nan if isinstance(x, str) or x is None else x for x in entries]
+    if not all(isinstance(x, int | float) and not isinstance(x, bool) for x in entries):
         return "", None
     try:
-        displacement = np.array(d[:dim], dtype=float)
+        displacement = np.array(entries, dtype=float)
     except OverflowError:  # a JSON integer beyond any float (10**400): no displacement
         return "", None
     source = data.get("source")
@@ -189,14 +196,21 @@ class PageGate:
         )
 
     def refusal(self, path: str, headers: Any, websocket: bool) -> tuple[int, str] | None:
-        """Return ``(status, reason)`` for a request that may not pass, else None."""
-        if headers.get("Host") not in self.hosts:
+        """Return ``(status, reason)`` for a request that may not pass, else None.
+
+        A header the gate reads (``Host``, ``Origin``) given twice is refused: which of the
+        two a proxy or a browser honours is not the gate's to guess.
+        """
+        if _one(headers, "Host") not in self.hosts:
             return 403, "forbidden: this page answers to its own address only\n"
         route = path.split("?")[0]
         prefix = f"/{self.token}/"
         if not secrets.compare_digest(route[: len(prefix)], prefix):
             return 403, "forbidden: open the URL safeteleop printed (it holds the token)\n"
-        origin = headers.get("Origin")
+        origins = _all(headers, "Origin")
+        if len(origins) > 1:
+            return 403, "forbidden: one Origin header at most\n"
+        origin = origins[0] if origins else None
         if websocket and origin is not None and origin.removeprefix("http://") not in self.hosts:
             return 403, "forbidden: the flight socket serves its own page only\n"
         return None
@@ -204,6 +218,20 @@ class PageGate:
     def route(self, path: str) -> str:
         """Return the route of an admitted request: ``""`` (the page), ``"status"`` or ``"ws"``."""
         return path.split("?")[0][len(self.token) + 2 :]
+
+
+def _all(headers: Any, name: str) -> list[str]:
+    """Return every value of header ``name`` (a websockets ``Headers`` or a mapping)."""
+    if hasattr(headers, "get_all"):
+        return list(headers.get_all(name))
+    value = headers.get(name)
+    return [] if value is None else [value]
+
+
+def _one(headers: Any, name: str) -> str | None:
+    """Return the value of header ``name`` if it is given exactly once, else None."""
+    values = _all(headers, name)
+    return values[0] if len(values) == 1 else None
 
 
 class LivePage:

@@ -247,7 +247,7 @@ class LiveSession:
             scenario.barriers,
             scenario.dt,
             scenario.K,
-            command_limit=self.device.max_command(self.dim),
+            command_limit=self.device.max_command_speed(self.dim),
         )
         self.source = source
         self.input = InputChannel(self.dim)
@@ -494,7 +494,7 @@ class LiveSession:
                 self.scenario.barriers,
                 self.scenario.dt,
                 self.scenario.K,
-                command_limit=self.device.max_command(self.dim),
+                command_limit=self.device.max_command_speed(self.dim),
             )
             self.station.generator = self.generator
         if reset:

@@ -123,7 +123,7 @@ class GeneratorNode:
             scenario.barriers,
             scenario.dt,
             scenario.K,
-            command_limit=self.device.max_command(self.m),
+            command_limit=self.device.max_command_speed(self.m),
         )
         self.W = axis_map.matrix(self.m)
         self.stylus = Stylus(
@@ -163,6 +163,7 @@ class GeneratorNode:
         self._uav_velocity: tuple[float, FloatArray] | None = None
         self.setpoint: Any = None  # the latest setpoint message; None: refused
         self.refusing = False
+        self._last_arm: str | None = None  # what the last re-arm said (logged on a change)
         self.device_preset = device
         self.steps = 0
         self._start = time.monotonic()
@@ -287,11 +288,18 @@ class GeneratorNode:
 
     def _on_arm(self, _msg: Any) -> None:
         refusal = self.handler.arm(self._clock())
-        (self.transport.warn if refusal else self.transport.info)(
-            "safeteleop generator: " + (f"arm refused: {refusal}" if refusal else "armed")
-        )
+        said = f"arm refused: {refusal}" if refusal else "armed"
+        # One line per change of the outcome: a flood of re-arms (108,870 messages once
+        # wrote 27,040 lines) says no more than its first.
+        if said != self._last_arm:
+            self._last_arm = said
+            (self.transport.warn if refusal else self.transport.info)(
+                f"safeteleop generator: {said}"
+            )
 
     def _on_fault(self, t: float, fault: Fault, active: bool) -> None:
+        if active:
+            self._last_arm = None  # the next re-arm is news again
         detail = self.handler.details.get(fault) if active else None
         (self.transport.warn if active else self.transport.info)(
             f"safeteleop generator: {'' if active else 'cleared: '}{fault.value}"

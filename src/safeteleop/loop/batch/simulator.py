@@ -492,7 +492,7 @@ def simulate_batch(
     N, m = population.size, population.dim
     period_ticks = device.ticks_per(dt)
     steps = round(duration / dt)
-    generator = law.create(barriers, dt, K, command_limit=device.max_command(m))
+    generator = law.create(barriers, dt, K, command_limit=device.max_command_speed(m))
     P = np.tile(np.asarray(start_position, dtype=float), (N, 1))
     V = (
         np.zeros((N, m))
