@@ -223,13 +223,15 @@ def check_fields(instance: Any) -> None:
         )
 
 
-def gains(K: Sequence[float]) -> tuple[float, float]:
+def gains(K: Sequence[float], maximum: float | None = None) -> tuple[float, float]:
     """Return the CBF gains ``K = (k0, k1)``, both finite and ``> 0``.
 
     Parameters
     ----------
     K : sequence of float
         The coefficients of the Hurwitz polynomial ``s^2 + k1 s + k0``.
+    maximum : float, optional
+        The largest either may be.
 
     Returns
     -------
@@ -243,6 +245,8 @@ def gains(K: Sequence[float]) -> tuple[float, float]:
         raise ValueError(f"K must be a pair (k0, k1) of numbers, got {K!r}") from error
     if not (math.isfinite(k0) and math.isfinite(k1)) or k0 <= 0.0 or k1 <= 0.0:
         raise ValueError(f"K must have both entries finite and > 0 (Hurwitz), got {K!r}")
+    if maximum is not None and max(k0, k1) > maximum:
+        raise ValueError(f"K must have both entries at most {maximum:g}, got {K!r}")
     return k0, k1
 
 

@@ -85,7 +85,7 @@ def test_a_minimal_file_gets_the_documented_defaults(tmp_path):
         ),
         (("velocity = [[0.0, 0.0], [0.0, 1.0]]", ""), "plan", "exactly one of"),
         (('method = "l2"', 'method = "pid"'), "conditions[0].method", "one of"),
-        (('method = "l2"', 'method = "l2"\nk = -1'), "conditions[0].k", "> 0"),
+        (('method = "l2"', 'method = "l2"\nk = -1'), "conditions[0].k", ">= 1e-06"),
         (
             ('method = "l2"', 'method = "l2"\nk_v = 1.0'),
             "conditions (L2 k=1 E_max=0)",

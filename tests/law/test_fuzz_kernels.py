@@ -225,9 +225,9 @@ def test_beyond_1e150_or_not_finite_is_a_fault_with_zero_force(seed, method, bac
 
 
 def test_an_overflowing_step_is_a_fault_not_a_nan():
-    # k = 1e-9 makes |x2d|^2/4k^2 overflow for |x2d| near 1e150: the step cannot be
-    # computed in doubles, so it is the safe state, in both backends alike.
-    law = make_law("passivity_tank", {"k": 1e-9, "E_max": 1.0})
+    # k = 1e-6 (the smallest) makes |x2d|^2/4k^2 overflow for |x2d| near 1e150: the step
+    # cannot be computed in doubles, so it is the safe state, in both backends alike.
+    law = make_law("passivity_tank", {"k": 1e-6, "E_max": 1.0})
     for backend in ("numba", "numpy"):
         generator = law.create([HalfSpace([0.0, -1.0], -3.0)], 0.05, backend=backend)
         with np.errstate(all="ignore"):

@@ -275,9 +275,18 @@ def test_generators_share_the_protocol():
 @pytest.mark.parametrize(
     ("factory", "match"),
     [
-        (lambda: stp.L2GainGenerator(WALL, 0.0), "dt must be > 0"),
-        (lambda: stp.L2GainGenerator(WALL, DT, k=0.0), "k must be > 0"),
-        (lambda: stp.L2GainGenerator(WALL, DT, k_v=-1.0), "k_v must be >= 0"),
+        (lambda: stp.L2GainGenerator(WALL, 0.0), "dt must be >= 0.0001"),
+        (lambda: stp.L2GainGenerator(WALL, 1e300), "dt must be <= 1"),
+        (lambda: stp.L2GainGenerator(WALL, DT, k=0.0), "k must be >= 1e-06"),
+        (lambda: stp.L2GainGenerator(WALL, DT, k=1e300), r"k must be <= 1e\+06"),
+        (lambda: stp.L2GainGenerator(WALL, DT, k_v=-1.0), "k_v must be > 0"),
+        (lambda: stp.L2GainGenerator(WALL, DT, k_v=0.0), "k_v must be > 0"),
+        (lambda: stp.L2GainGenerator(WALL, DT, K=(1e300, 1e300)), "K must have both entries at"),
+        (lambda: stp.L2GainGenerator(WALL, DT, E_max=1e300), r"E_max must be <= 1e\+06"),
+        (lambda: stp.HalfSpace((0.0, -1e300), 4.0), r"normal must have a norm <= 1e\+09"),
+        (lambda: stp.HalfSpace((0.0, -1.0), 1e300), r"offset/\|normal\| must be at most"),
+        (lambda: stp.Sphere((0.0, 0.0), 1e300), r"radius must be <= 1e\+06"),
+        (lambda: stp.Sphere((1e300, 0.0), 1.0), "center must have every entry at most"),
         (lambda: stp.L2GainGenerator(WALL, DT, k_v=0.2), r"k\*k_v/dt must be in \[0, 2\]"),
         (
             lambda: stp.L2GainGenerator(WALL, DT, k_v=0.06, energy_rate="sampled"),

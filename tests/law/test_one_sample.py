@@ -91,12 +91,16 @@ def test_projections_of_one_sample_equal_the_general_path(m, data, k, dt, ratio,
     assert E_next == pytest.approx(float(E_general), rel=1e-11, abs=1e-11)
     assert 0.0 <= E_next <= E_max
     passive_k_v = k_v / 2.0  # the passivity ball needs half the L2 ratio
+    # At the ratio's limit (ρ = 1/2) the ball's radius is the square root of a difference
+    # that cancels: the two paths' round-offs (ε‖x2d‖²/4k²) come out as √ε·‖x2d‖/2k.
+    conditioning = np.sqrt(np.finfo(float).eps) * np.linalg.norm(x2d) / (2 * k)
     np.testing.assert_allclose(
         stp.passivity_projection(F_ref, x2d, v, k, passive_k_v, dt, rate),
         batch_of_one(
             stp.passivity_projection, F_ref, x2d, v, k=k, k_v=passive_k_v, dt=dt, energy_rate=rate
         ),
-        **CLOSE,
+        rtol=CLOSE["rtol"],
+        atol=CLOSE["atol"] + conditioning,
     )
 
 

@@ -98,10 +98,10 @@ def test_defaults_are_the_laws_own():
 @pytest.mark.parametrize(
     ("factory", "match"),
     [
-        (lambda: L2Law(k=0.0), "k must be > 0"),
+        (lambda: L2Law(k=0.0), "k must be >= 1e-06"),
         (lambda: L2Law(E_max=-1.0), "E_max must be >= 0"),
         (lambda: L2Law(energy_rate="exact"), "energy_rate must be"),
-        (lambda: PassivityLaw(k_v=-0.1), "k_v must be >= 0"),
+        (lambda: PassivityLaw(k_v=-0.1), "k_v must be > 0"),
         (lambda: RiskFieldLaw(max_force=float("nan")), "max_force must be finite"),
         (lambda: make_law("l2", {"kk": 1.0}), r"no parameter\(s\) \['kk'\]"),
         (lambda: make_law("pid"), "method must be one of"),

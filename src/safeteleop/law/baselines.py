@@ -32,7 +32,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from safeteleop import validation
 from safeteleop.law import limits
 from safeteleop.law.authority import (
     Authority,
@@ -102,8 +101,8 @@ class _FieldGenerator(LawGenerator, abc.ABC):
         self.law = self._law_of(law, parameters)
         self.command_limit = limits.command_limit(command_limit)
         self.barriers = as_barriers(barriers)
-        self.dt = validation.positive("dt", dt)
-        self.K = validation.gains(K)
+        self.dt = limits.period(dt)
+        self.K = limits.cbf_gains(K)
         self.authority = self.law.authority
         if self.authority is Authority.SHARED:
             check_shared_gains(self.K, self.dt)

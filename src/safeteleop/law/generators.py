@@ -24,7 +24,6 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import ArrayLike
 
-from safeteleop import validation
 from safeteleop.law import limits
 from safeteleop.law.authority import (
     Authority,
@@ -139,8 +138,8 @@ class CBFGenerator(LawGenerator, abc.ABC):
                 f"barriers must be in m >= 2 dimensions (the UAV moves at least in "
                 f"a plane), got m = {self.dim}"
             )
-        self._dt = validation.positive("dt", dt)
-        self._K = validation.gains(K)
+        self._dt = limits.period(dt)
+        self._K = limits.cbf_gains(K)
         if law.authority is Authority.SHARED:  # the safety theorem's gains and period
             check_shared_gains(self._K, self._dt)
         self._law = law

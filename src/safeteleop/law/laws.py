@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 
 from safeteleop import validation
+from safeteleop.law import limits
 from safeteleop.law.authority import Authority
 from safeteleop.law.cbf.filter import DEFAULT_K
 from safeteleop.law.projection.l2_gain import l2_radius_sq
@@ -64,8 +65,8 @@ def parameter(
     dataclasses.Field
         The field (:func:`safeteleop.validation.bounded`, ``doc`` in its metadata).
     """
-    spec = validation.bounded(default, minimum, strict, optional)
-    return dataclasses.field(default=spec.default, metadata={**spec.metadata, "doc": doc})
+    spec = validation.bounded(default, minimum, strict, optional, maximum=limits.LARGEST).metadata
+    return dataclasses.field(default=default, metadata={**spec, "doc": doc})
 
 
 def choice(default: enum.Enum, doc: str) -> Any:
@@ -211,8 +212,7 @@ class Law(_Flown):
         """
         if self.generator is None:
             raise LookupError(
-                f"no generator is registered for {type(self).__name__}: "
-                "import safeteleop.law.registry (safeteleop's public names do)"
+                f"no generator for {type(self).__name__}: import safeteleop.law.registry"
             )
         options: dict[str, Any] = {"K": K, "command_limit": command_limit}
         if self.cbf:
@@ -273,8 +273,8 @@ class _ProjectedLaw(Law):
     """A projection of the CBF force, with the paper's guarantee: its gain and storage scale."""
 
     projected = True
-    k: float = parameter(Law.k, strict=True, doc=_K_DOC)
-    k_v: float | None = parameter(Law.k_v, optional=True, doc=_K_V_DOC)
+    k: float = parameter(Law.k, minimum=limits.SMALLEST_GAIN, doc=_K_DOC)
+    k_v: float | None = parameter(Law.k_v, strict=True, optional=True, doc=_K_V_DOC)
 
 
 @dataclass(frozen=True)

@@ -12,6 +12,7 @@ the interval below; the paper's ``k_v = dt/(2k)`` gives ``ρ = 1/2``, inside eve
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,6 +49,10 @@ ROUNDING = 1e-12
 LARGEST = 1e6
 #: The largest magnitude of a kernel input that is not out of range.
 MAX_INPUT = 1e150
+#: The shortest and the longest control period, s.
+PERIOD_S = (1e-4, 1.0)
+#: The smallest gain parameter ``k`` of a projection.
+SMALLEST_GAIN = 1e-6
 #: The fastest velocity command a generator sends by default, m/s: above the default
 #: device's (the Touch preset's) largest command, 1.80 m/s at a corner of its workspace in
 #: the plane and 1.92 m/s in 3-D. A loop with a device passes the device's own.
@@ -88,7 +93,7 @@ LIMITS: dict[str, Limit] = {
     "CBF gains": Limit(
         "k0, k1",
         0.0,
-        None,
+        LARGEST,
         "s² + k1·s + k0 must be Hurwitz for the second-order exponential CBF: both "
         "coefficients > 0 (strictly).",
     ),
@@ -109,6 +114,28 @@ LIMITS: dict[str, Limit] = {
         "correction under shared autonomy is bounded with it, whatever state it is given "
         "(a bad state once made it command 900 m/s). A generator takes its device's limit "
         "as command_limit.",
+    ),
+    "control period": Limit(
+        "dt",
+        PERIOD_S[0],
+        PERIOD_S[1],
+        "A haptic teleoperation loop closes at 1 Hz to 10 kHz: a shorter period is below "
+        "any servo tick, a longer one no longer a control loop (and the CBF's sampled "
+        "theorems need dt·k1 ≤ 2).",
+    ),
+    "projection gain": Limit(
+        "k",
+        SMALLEST_GAIN,
+        LARGEST,
+        "The L2 gain from x2d to F is 1/k: below 1e-6 the force may reach a million times "
+        "the command (m/s² per m/s), beyond 1e6 it is no cue at all.",
+    ),
+    "barrier size": Limit(
+        "|offset|, |centre|, radius",
+        None,
+        LARGEST,
+        "An obstacle a million metres away or across is no obstacle of a teleoperated UAV; "
+        "the limit keeps every distance the kernels square finite.",
     ),
     "kernel input": Limit(
         "|p|, |v|, |x2d|, |E|",
@@ -212,3 +239,13 @@ def command_limit(value: float | None) -> float:
     if value is None:
         return COMMAND_LIMIT
     return validation.number("command_limit", value, 0.0, strict=True, maximum=LARGEST)
+
+
+def period(dt: float) -> float:
+    """Return the control period ``dt`` (s) checked against :data:`PERIOD_S`."""
+    return validation.number("dt", dt, PERIOD_S[0], maximum=PERIOD_S[1])
+
+
+def cbf_gains(K: Sequence[float]) -> tuple[float, float]:
+    """Return the CBF gains ``(k0, k1)``: finite, > 0 and at most :data:`LARGEST`."""
+    return validation.gains(K, maximum=LARGEST)

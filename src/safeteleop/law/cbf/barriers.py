@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from safeteleop import validation
+from safeteleop.law.limits import LARGEST
 from safeteleop.validation import FloatArray
 
 #: Distance (m) below which a query counts as "at the centre" of a round shape,
@@ -39,6 +40,8 @@ CENTRE_TOLERANCE = 1e-12
 SATISFIED_TOLERANCE = 1e-10
 #: Shortest normal a half-space accepts (it is normalised).
 MIN_NORMAL = 1e-9
+#: The largest norm of a half-space's normal (it is normalised; the offset with it).
+MAX_NORMAL = 1e9
 
 
 class BarrierKind(enum.IntEnum):
@@ -129,7 +132,14 @@ class HalfSpace:
         )  # the norm, without overflow or underflow
         if not scale >= MIN_NORMAL:
             raise ValueError(f"normal must have a norm >= {MIN_NORMAL:g}, got {scale:g}")
+        if not scale <= MAX_NORMAL:
+            raise ValueError(f"normal must have a norm <= {MAX_NORMAL:g}, got {scale:g}")
         shift = validation.real("offset", offset)
+        if not abs(shift / scale) <= LARGEST:
+            raise ValueError(
+                f"offset/|normal| must be at most {LARGEST:g} m (the plane's distance from the "
+                f"origin), got {shift / scale:g}"
+            )
         object.__setattr__(self, "normal", _frozen_vector("normal", given / scale))
         object.__setattr__(self, "offset", shift / scale)
 
@@ -193,8 +203,13 @@ class _RoundBarrier(abc.ABC):
 
     def _place(self, name: str, centre: ArrayLike, size: int | None, radius: float) -> None:
         """Set the (frozen) centre field ``name`` and the radius."""
-        object.__setattr__(self, name, _frozen_vector(name, centre, size))
-        object.__setattr__(self, "radius", validation.positive("radius", radius))
+        vector = _frozen_vector(name, centre, size)
+        if not np.all(np.abs(vector) <= LARGEST):
+            raise ValueError(f"{name} must have every entry at most {LARGEST:g} m, got {centre!r}")
+        object.__setattr__(self, name, vector)
+        object.__setattr__(
+            self, "radius", validation.number("radius", radius, 0.0, strict=True, maximum=LARGEST)
+        )
 
     @abc.abstractmethod
     def _planar(self, m: int) -> int:
