@@ -63,9 +63,11 @@ def claims_report(columns: dict[str, np.ndarray], base: np.ndarray) -> list[str]
             lasting = inside & columns["lasting"]
             text += f"; the response to the push lasted in {lasting.sum() / inside.sum():.2%}" + (
                 f", at small-gain numbers {np.quantile(number[lasting], 0.25):.2f}–"
-                f"{np.quantile(number[lasting], 0.75):.2f} (quartiles): slow decays "
-                "just inside the condition, not instabilities (a 60 s probe sees them "
-                "die out)"
+                f"{np.quantile(number[lasting], 0.75):.2f} (quartiles): the screening's "
+                "false alarms, not instabilities (inside the condition every loop is stable "
+                "in the exact linear model; the few seconds after the push resolve only fast "
+                "decays; `safeteleop stability --hand …` probes any of these hands for "
+                "100 s, docs/stability.md)"
                 if lasting.any()
                 else ""
             )
