@@ -12,13 +12,15 @@ from scipy.linalg import expm
 
 from safeteleop.loop.operator import OperatorModel
 
-#: The hands the linear model is checked on: the paper's and two with fractional delays.
+#: The hands the linear model is checked on: the paper's and three with fractional delays.
 HANDS = {
     "paper": OperatorModel(),
     "issue": OperatorModel(0.552, 3.74, 366.0, 0.097, 0.223),  # τ = 4.46 periods
     "extra": OperatorModel(0.80, 5.0, 250.0, 0.12, 0.137),  # τ = 2.74 periods
+    "light": OperatorModel(0.40, 8.0, 200.0, 0.08, 0.171),  # τ = 3.42 periods
 }
-#: Their boundaries (c_F γ_h / k) by an independent re-derivation, to 4 decimals.
+#: Their boundaries (c_F γ_h / k), to 4 decimals: by an independent re-derivation, and
+#: for the last hand the model's own.
 BOUNDARIES = {
     ("paper", "operator"): 1.0605,
     ("paper", "shared"): 1.0186,
@@ -26,6 +28,9 @@ BOUNDARIES = {
     ("issue", "shared"): 1.6109,
     ("extra", "operator"): 1.4807,
     ("extra", "shared"): 1.2278,
+    # The model's own (the tick flight below checks them independently, to ±0.5 %).
+    ("light", "operator"): 1.1040,
+    ("light", "shared"): 1.0477,
 }
 
 
