@@ -138,3 +138,33 @@ def test_a_signal_swallowed_in_a_callback_is_delivered_again(monkeypatch):
     signals.redeliver(other)  # any other error is printed as before
     time.sleep(0.1)
     assert seen == [other]
+
+
+@pytest.mark.parametrize("count, refused", [(10_000, True), (1, False)])
+def test_fly_measures_a_heavy_scenario_before_flying(tmp_path, count, refused):
+    # 10^4 barriers once flew with a p99 period of 112 ms and 69 % of the 1 kHz ticks
+    # missed, unannounced. Now a control step longer than dt is refused before flying.
+    from importlib import resources
+
+    text = (resources.files("safeteleop.config") / "scenarios" / "paper_wall.toml").read_text()
+    spheres = "".join(
+        f'\n[[barriers]]\ntype = "sphere"\ncenter = [{-50.0 - i % 100:.1f}, {-50.0 - i // 100:.1f}]'
+        "\nradius = 0.1\n"
+        for i in range(count)
+    )
+    scenario = tmp_path / "heavy.toml"
+    scenario.write_text(text.replace("[device]", spheres + "\n[device]", 1))
+    result = subprocess.run(
+        [sys.executable, "-m", "safeteleop", "fly", "--no-page", "--duration", "1",
+         "--scenario", str(scenario), "--out", str(tmp_path / "flights")],
+        capture_output=True, text=True, timeout=300, cwd=tmp_path,
+    )  # fmt: skip
+    assert "Traceback" not in result.stderr, result.stderr
+    if refused:
+        assert result.returncode == 2, (result.stdout, result.stderr)
+        assert "one control step takes" in result.stderr and "10001 barriers" in result.stderr
+        assert "recording to" not in result.stdout
+        assert not list((tmp_path / "flights").glob("*.mcap"))
+    else:
+        assert result.returncode == 0, result.stderr
+        assert "loop period p50" in result.stdout

@@ -89,6 +89,9 @@ def run_fly(args: argparse.Namespace) -> int:
         session.stop()
 
     session = LiveSession(scenario, args.plant, condition, args.input, log, channel=args.channel)
+    refusal = budget_check(session)
+    if refusal is not None:
+        return arguments.refuse(ValueError(refusal))
     page: PageProcess | None = None
     loop: threading.Thread | None = None
     finished = threading.Event()
@@ -166,6 +169,35 @@ def run_fly(args: argparse.Namespace) -> int:
             flush=True,
         )
     return 128 + stopped_by[0] if stopped_by else 0
+
+
+def budget_check(session: Any) -> str | None:
+    """Measure a control step of the session's scenario; refuse or warn before flying.
+
+    Every control step runs between two servo ticks: one longer than the control period
+    cannot keep the loop's rate (refused, with the reason); one longer than a servo tick
+    delays that many ticks every period (a warning with the share that will be missed).
+    Before, 10⁴ barriers flew with 69 % of the 1 kHz ticks missed and no word of it.
+    """
+    scenario = session.scenario
+    cost = session.control_cost()
+    servo, dt = scenario.device.servo_period, scenario.dt
+    count = len(scenario.barriers)
+    if cost > dt:
+        return (
+            f"scenario: one control step takes {cost * 1e3:.1f} ms ({count} barriers), longer "
+            f"than its period dt = {dt * 1e3:g} ms: the loop cannot keep its rate (fewer or "
+            "merged obstacles, or a longer dt)"
+        )
+    if cost > servo:
+        print(
+            f"safeteleop fly: warning: one control step takes {cost * 1e3:.1f} ms "
+            f"({count} barriers), {cost / servo:.0f} servo ticks: about {cost / dt:.0%} of "
+            f"the {1 / servo:g} Hz ticks will be late (fewer obstacles or a longer dt "
+            "keep them)",
+            flush=True,
+        )
+    return None
 
 
 def time_stamped(stem: str, suffix: str) -> str:

@@ -41,6 +41,7 @@ from safeteleop.config.laws import Condition
 from safeteleop.config.scenario import Scenario
 from safeteleop.io.foxglove import FoxgloveScene
 from safeteleop.io.recording.writer import McapRecorder
+from safeteleop.law.cbf.barriers import barrier_values
 from safeteleop.loop.channel import ChannelModel
 from safeteleop.loop.operator import SimulatedOperator
 from safeteleop.loop.plants import Plant
@@ -324,6 +325,24 @@ class LiveSession:
         condition.law.create(scenario.barriers, scenario.dt, scenario.K).step(
             scenario.start_position, scenario.start_velocity, np.zeros(self.dim)
         )
+
+    def control_cost(self, repeats: int = 5) -> float:
+        """Return the median time of one control step, s, measured before flying.
+
+        The law's step and the barriers' values at the start (what every control step
+        computes), after :meth:`warm`: the budget a scenario asks of the loop, whose
+        servo tick it delays by as much.
+        """
+        scenario = self.scenario
+        self.warm(self.condition)
+        generator = self.condition.law.create(scenario.barriers, scenario.dt, scenario.K)
+        times = []
+        for _ in range(repeats):
+            started = time.perf_counter()
+            generator.step(scenario.start_position, scenario.start_velocity, np.zeros(self.dim))
+            barrier_values(scenario.barriers, scenario.start_position)
+            times.append(time.perf_counter() - started)
+        return float(np.median(times))
 
     def _displacement(self) -> tuple[FloatArray, float]:
         """Return the stylus displacement now and when it arrived (loop time, s)."""
