@@ -111,6 +111,13 @@ def test_keys_fly_the_uav_to_the_wall_and_closing_the_page_stops_it(fly):
         # Keyboard input: the bar shows the keys; a refused re-arm is said, "armed" is not.
         assert driver.find_element(By.ID, "keys").is_displayed()
         assert "(armed)" not in driver.find_element(By.ID, "fault").text
+        # The loop's measured timing is on the bar: the share of late ticks, as the loop
+        # counts them (the status' own numbers).
+        late = driver.find_element(By.ID, "late").text
+        loop = status(url)["loop"]
+        assert late.startswith("late ticks ") and late.endswith(" %"), late
+        expected = 100 * loop["missed"] / (loop["ticks"] + loop["skipped"])
+        assert abs(float(late.split()[2]) - expected) < 2.0, (late, loop)
     finally:
         driver.quit()  # the page goes away: the watchdog must act
     assert wait_for(lambda: "input stale" in status(url)["fault"], 5)

@@ -220,6 +220,13 @@ class PageGate:
         return path.split("?")[0][len(self.token) + 2 :]
 
 
+def _late_share(loop: Any) -> float | None:
+    """Return the share of the loop's ticks that missed their deadline (None: no loop)."""
+    if not isinstance(loop, dict) or not loop.get("ticks"):
+        return None
+    return float(loop["missed"]) / (float(loop["ticks"]) + float(loop.get("skipped", 0)))
+
+
 def _all(headers: Any, name: str) -> list[str]:
     """Return every value of header ``name`` (a websockets ``Headers`` or a mapping)."""
     if hasattr(headers, "get_all"):
@@ -391,6 +398,7 @@ class LivePage:
                             "armed": status.get("armed", True),
                             "arm": status.get("arm", ""),
                             "input": status["input"],
+                            "late": _late_share(status.get("loop")),
                         }
                     )
                 )
