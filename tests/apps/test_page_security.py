@@ -343,3 +343,45 @@ def test_a_header_the_gate_reads_given_twice_is_refused_not_an_error(page, twice
         while chunk := raw.recv(4096):
             reply += chunk
     assert reply.split(b"\r\n", 1)[0].split()[1] == b"403", reply[:200]
+
+
+@pytest.fixture(scope="module")
+def viewed(tmp_path_factory):
+    """A page with its viser 3D view, as ``fly`` serves it."""
+    session = LiveSession(
+        load_scenario(), "point", condition_for("l2"), "keyboard",
+        tmp_path_factory.mktemp("log") / "flight.mcap",
+    )  # fmt: skip
+    page = PageProcess(session, view=True, fpv=False)
+    loop = threading.Thread(target=session.run, daemon=True)
+    loop.start()
+    yield page
+    session.stop()
+    loop.join(timeout=10)
+    page.close()
+
+
+def test_the_3d_view_refuses_foreign_hosts_and_origins(viewed):
+    # viser checks nobody: it answered 'Host: evil.example' and upgraded a socket from any
+    # Origin, so any page could watch the flight. Now the view's own gate refuses both.
+    base = viewed.viser_url.removeprefix("http://")
+    port = base.rsplit(":", 1)[1]
+    assert get(viewed.viser_url + "/")[0] == 200  # the view itself, from this machine
+    assert get(viewed.viser_url + "/", {"Host": "evil.example"})[0] == 403
+    assert get(viewed.viser_url + "/", {"Host": f"evil.example:{port}"})[0] == 403
+    with pytest.raises(InvalidStatus, match="403"):
+        connect(
+            f"ws://{base}/",
+            additional_headers={"Origin": "http://evil.example"},
+            subprotocols=["viser-v1"],
+            open_timeout=5,
+        )
+    with pytest.raises(InvalidStatus, match="403"):
+        connect(f"ws://{base}/", additional_headers={"Origin": "http://evil.example:8080"},
+                open_timeout=5)  # fmt: skip
+    # The view's own page (and the bar's) may open it.
+    for origin in (viewed.viser_url, viewed.url.rsplit("/", 2)[0]):
+        with connect(
+            f"ws://{base}/", additional_headers={"Origin": origin}, open_timeout=5
+        ) as client:
+            assert client.protocol.state.name == "OPEN"

@@ -6,8 +6,10 @@ gamepad with ``|F|``), around a `viser <https://viser.studio>`_ view: the 3D sce
 (UAV, obstacles, ``F`` as an arrow and ``F_ref`` as a ghost one), the first-person
 image on the MuJoCo plant, the tank gauge and live plots. The controls that change the
 flight (the method, ``k``, ``E_max``, a reset) are on the bar, so they go through the
-page's gated WebSocket; the viser view has none (viser cannot check a token, so it only
-shows). It shows any :class:`SessionView`: a live session
+page's gated WebSocket; the viser view has none (it only shows) and no token (viser
+cannot check one), but it is gated by ``Host`` and ``Origin`` as the page is
+(:func:`~safeteleop.apps.live.scene.guarded_viser`): no other site's page can watch.
+It shows any :class:`SessionView`: a live session
 (:class:`~safeteleop.apps.live.session.LiveSession`) or a replayed log
 (:class:`~safeteleop.apps.replay.ReplaySession`).
 """

@@ -65,10 +65,9 @@ class SceneView:
     """
 
     def __init__(self, session: SessionView, host: str = "127.0.0.1", fpv: bool = True) -> None:
-        import viser
 
         self.session = session
-        self.server = server = viser.ViserServer(host=host, port=free_port(host), verbose=False)
+        self.server = server = guarded_viser(host)
         # On this machine the view is named "localhost", the bar "127.0.0.1": two sites, so
         # the browser draws the 3D view in a renderer process of its own, and its frames
         # cannot hold up the bar's input timer (one site would share one main thread).
@@ -120,10 +119,7 @@ class SceneView:
                 data=tuple(np.zeros(2) for _ in range(len(series) + 1)),
                 series=(
                     {"label": "t (s)"},
-                    *(
-                        {"label": label, "stroke": color}  # type: ignore[arg-type]
-                        for label, color in series
-                    ),
+                    *({"label": label, "stroke": color} for label, color in series),
                 ),
                 scales={"x": {"time": False}, "y": {}},
                 axes=({"label": "t (s)"}, {"label": unit}),
@@ -151,9 +147,7 @@ class SceneView:
                 tip = p3 + ARROW_M_PER_MS2 * _world(force, self.session, altitude=0.0)
                 arrow.points = np.array([[p3, tip]])
             capacity = status.get("E_max", 0.0)  # the law flying now (the bar may change it)
-            self.tank.value = (  # type: ignore[misc]
-                100.0 * status["energy"] / capacity if capacity else 0.0
-            )
+            self.tank.value = 100.0 * status["energy"] / capacity if capacity else 0.0
             self.tank_label.content = (
                 f"**tank** E / E_max = {status['energy']:.3f} / {capacity:.3f}"
                 if capacity
@@ -307,3 +301,57 @@ def free_port(host: str) -> int:
     with socket.socket() as probe:
         probe.bind((host, 0))
         return int(probe.getsockname()[1])
+
+
+#: The names a loopback view answers to (any port: the view and the bar have their own).
+LOOPBACK = frozenset({"localhost", "127.0.0.1", "[::1]"})
+
+
+def view_refusal(headers: Any, host: str) -> str | None:
+    """Return why a request to the 3D view may not pass (None: it may).
+
+    The view shows the flight and has no controls, but viser checks nobody: a page of any
+    site could open its socket, and a DNS-rebinding name could fetch it. So every request
+    must name this machine in ``Host`` (exactly one) and, if it says where it comes from
+    (``Origin``, which browsers always send on a socket), come from this machine too.
+    """
+    names = LOOPBACK | {host}
+    hosts = headers.get_all("Host") if hasattr(headers, "get_all") else [headers.get("Host")]
+    if len(hosts) != 1 or not hosts[0] or hosts[0].rsplit(":", 1)[0] not in names:
+        return "forbidden: the 3D view answers to this machine's own address only\n"
+    origins = headers.get_all("Origin") if hasattr(headers, "get_all") else []
+    if len(origins) > 1:
+        return "forbidden: one Origin header at most\n"
+    if origins and origins[0].removeprefix("http://").rsplit(":", 1)[0] not in names:
+        return "forbidden: the 3D view serves this machine's pages only\n"
+    return None
+
+
+def guarded_viser(host: str) -> Any:
+    """Start a viser server on a free port of ``host`` behind :func:`view_refusal`.
+
+    viser 1.1 has no hook for a gate: its server is ``websockets.asyncio.server.serve``,
+    called once while the constructor waits for it to bind. For that call the function
+    is wrapped so that every request (page, files, socket upgrade) passes the gate first.
+    """
+    import http
+
+    import viser
+    import websockets.asyncio.server as ws_server
+
+    original = ws_server.serve
+
+    def serve(*args: Any, process_request: Any = None, **kwargs: Any) -> Any:
+        def gate(connection: Any, request: Any) -> Any:
+            refusal = view_refusal(request.headers, host)
+            if refusal is not None:
+                return connection.respond(http.HTTPStatus.FORBIDDEN, refusal)
+            return None if process_request is None else process_request(connection, request)
+
+        return original(*args, process_request=gate, **kwargs)
+
+    ws_server.serve = serve  # type: ignore[misc,assignment]  # viser calls it once, to bind
+    try:
+        return viser.ViserServer(host=host, port=free_port(host), verbose=False)
+    finally:
+        ws_server.serve = original  # type: ignore[misc]
