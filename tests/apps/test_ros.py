@@ -8,6 +8,7 @@ import subprocess
 import sys
 import threading
 import time
+import types
 
 import numpy as np
 import pytest
@@ -601,9 +602,13 @@ def test_the_force_reaches_the_driver_at_1_khz_through_the_output_stage(ros_env)
 
         def warned():
             last = columns(recorder.state)
-            if last["fault"][-1] == NOT_ARMED:  # this process starved past
-                touch.press(grey=1)  # stale_pose_s: re-arm, as a
-                touch.press(grey=0)  # person would
+            if last["fault"][-1] == NOT_ARMED:  # this process starved past stale_pose_s:
+                touch.position = np.zeros(3)  # re-arm as a person would, the stylus
+                time.sleep(0.1)  # brought to rest first (a re-arm needs it at rest)
+                touch.press(grey=1)
+                touch.press(grey=0)
+                time.sleep(0.2)
+                touch.position = np.array([0.0, 0.03, 0.0])
             return np.abs(last["F"][-1]).max() > 0.2
 
         assert wait_for(warned, 30), (
@@ -793,10 +798,23 @@ def test_a_bad_uav_state_never_commands_more_than_the_device(ros_env):
     wall, with the operator at rest and shared autonomy: every ``cmd_vel`` within the
     device's command, zero while the state is implausible, and the fault named."""
     rospy = ros_bridge.import_rospy()
-    from geometry_msgs.msg import PoseStamped
+    from geometry_msgs.msg import PoseStamped, Twist
     from nav_msgs.msg import Odometry
+    from std_msgs.msg import Float64MultiArray
 
-    recorder = Recorder()
+    # Only the topics this test reads: an earlier test of this process may have held
+    # /phantom/force_feedback with the omni driver's type, which rospy will not mix.
+    recorder = types.SimpleNamespace(state=[], cmd=[])
+    subscribers = [
+        rospy.Subscriber(
+            "/safeteleop/state",
+            Float64MultiArray,
+            lambda m: recorder.state.append((time.monotonic(), np.array(m.data))),
+        ),
+        rospy.Subscriber(
+            "/uav/cmd_vel", Twist, lambda m: recorder.cmd.append((time.monotonic(), m))
+        ),
+    ]
     publisher = rospy.Publisher("/uav/odom", Odometry, queue_size=10)
     stylus = rospy.Publisher("/phantom/pose", PoseStamped, queue_size=10)  # at rest
 
@@ -821,7 +839,8 @@ def test_a_bad_uav_state_never_commands_more_than_the_device(ros_env):
         log = stop(generator)
         publisher.unregister()
         stylus.unregister()
-        recorder.close()
+        for subscriber in subscribers:
+            subscriber.unregister()
     speeds_at = [(t, np.hypot(m.linear.x, m.linear.y)) for t, m in recorder.cmd]
     assert_no_fast_command(speeds_at, marks, SCENARIO.device.max_command_speed(2), log)
     faults = columns(recorder.state)["fault"].astype(int)

@@ -36,7 +36,14 @@ def test_passivity_matches_cvxpy(case, ratio):
     F = stp.passivity_projection(F_ref, x2d, v, k, k_v, dt)
     expected = reference_solvers.passivity(F_ref, x2d, v, k, k_v, dt)
     scale = 1.0 + np.linalg.norm(F_ref) + np.linalg.norm(x2d) / k
-    np.testing.assert_allclose(F, expected, atol=1e-6 * scale)
+    if not np.allclose(F, expected, rtol=0, atol=1e-6 * scale):
+        # Near a degenerate ball the interior-point solver is less exact than the closed
+        # form (a case found in CI: 6e-5 apart). Then ours must be what a projection is:
+        # inside the ball, and no farther from F_ref than the solver's answer.
+        centre = x2d / (2 * k)
+        radius_sq = x2d @ x2d / (4 * k * k) - paper_v_dot(x2d, v, k_v, dt) / k
+        assert (F - centre) @ (F - centre) <= radius_sq + 1e-9 * scale * scale
+        assert np.linalg.norm(F - F_ref) <= np.linalg.norm(expected - F_ref) + 1e-9 * scale
 
 
 @pytest.mark.slow
