@@ -383,5 +383,5 @@ def test_the_3d_view_refuses_foreign_hosts_and_origins(viewed):
     for origin in (viewed.viser_url, viewed.url.rsplit("/", 2)[0]):
         with connect(
             f"ws://{base}/", additional_headers={"Origin": origin}, open_timeout=5
-        ) as client:
-            assert client.protocol.state.name == "OPEN"
+        ) as client:  # the handshake passed the gate (viser may close it after: no version)
+            assert client.response.status_code == 101

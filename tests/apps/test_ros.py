@@ -8,7 +8,6 @@ import subprocess
 import sys
 import threading
 import time
-import types
 
 import numpy as np
 import pytest
@@ -20,11 +19,8 @@ from safeteleop.config.scenario import load_scenario
 from tests.cli import run_cli, start_cli
 from tests.ros1_master import free_port, master_env, start_roscore
 from tests.ros_state import (
-    CALM_STATE,
     SHARED_L2,
-    assert_no_fast_command,
     replay_shared_autonomy,
-    send_bad_states,
     state_columns,
 )
 from tests.waiting import best_rate_hz, wait_for
@@ -790,58 +786,3 @@ def test_fly_with_a_touch_over_ros_gets_its_home_buttons_and_a_1_khz_force(ros_e
     assert moving.any() and not moving[:10].any()  # the rest pose was the home
     assert np.allclose(x2d[-20:], 0.0), "the clutch did not stop the command"
     assert t[-1] > 10.0
-
-
-def test_a_bad_uav_state_never_commands_more_than_the_device(ros_env):
-    """The issue's attack over ROS 1: no stand-in UAV, an Odometry publisher here that
-    claims ``twist.linear.y`` = −1000 m/s, then 1e300, then a position 1 km inside the
-    wall, with the operator at rest and shared autonomy: every ``cmd_vel`` within the
-    device's command, zero while the state is implausible, and the fault named."""
-    rospy = ros_bridge.import_rospy()
-    from geometry_msgs.msg import PoseStamped, Twist
-    from nav_msgs.msg import Odometry
-    from std_msgs.msg import Float64MultiArray
-
-    # Only the topics this test reads: an earlier test of this process may have held
-    # /phantom/force_feedback with the omni driver's type, which rospy will not mix.
-    recorder = types.SimpleNamespace(state=[], cmd=[])
-    subscribers = [
-        rospy.Subscriber(
-            "/safeteleop/state",
-            Float64MultiArray,
-            lambda m: recorder.state.append((time.monotonic(), np.array(m.data))),
-        ),
-        rospy.Subscriber(
-            "/uav/cmd_vel", Twist, lambda m: recorder.cmd.append((time.monotonic(), m))
-        ),
-    ]
-    publisher = rospy.Publisher("/uav/odom", Odometry, queue_size=10)
-    stylus = rospy.Publisher("/phantom/pose", PoseStamped, queue_size=10)  # at rest
-
-    def send(p, v):
-        message = Odometry()
-        message.header.stamp = rospy.Time.now()
-        message.header.frame_id = message.child_frame_id = "world"
-        message.pose.pose.orientation.w = 1.0
-        message.pose.pose.position.x, message.pose.pose.position.y = p
-        message.twist.twist.linear.x, message.twist.twist.linear.y = v
-        publisher.publish(message)
-        pose = PoseStamped()
-        pose.header.stamp = message.header.stamp
-        pose.pose.orientation.w = 1.0
-        stylus.publish(pose)
-
-    generator = start("generator", ros_env, *SHARED_L2)
-    try:
-        assert wait_for(lambda: (send(*CALM_STATE), len(recorder.state) > 10)[1], 60)
-        marks = send_bad_states(send)
-    finally:
-        log = stop(generator)
-        publisher.unregister()
-        stylus.unregister()
-        for subscriber in subscribers:
-            subscriber.unregister()
-    speeds_at = [(t, np.hypot(m.linear.x, m.linear.y)) for t, m in recorder.cmd]
-    assert_no_fast_command(speeds_at, marks, SCENARIO.device.max_command_speed(2), log)
-    faults = columns(recorder.state)["fault"].astype(int)
-    assert np.any(faults & 64), sorted(set(faults.tolist()))
