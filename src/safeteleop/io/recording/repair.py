@@ -257,16 +257,9 @@ def _scan(blob: bytes) -> _Scan:
         except Exception:
             resume = _next_record(blob, position + 1)
             scan.damaged.append((position, resume if resume is not None else size))
-            if not summary:
-                if resume is not None and blob[resume] == _MESSAGE_INDEX and not reading_lost:
-                    # The damage ends at a chunk's indexes: that chunk is taken as lost.
-                    # (Had the damage begun in the indexes of a chunk read whole, or
-                    # swallowed a chunk, the count is wrong: the statistics decide then.)
-                    scan.lost.append(0)
-                    reading_lost = True
-                    scan.counted = False
-                else:
-                    scan.counted = False
+            if not summary:  # the gap may have held a chunk, or a lost chunk's indexes:
+                scan.counted = False  # only the statistics can say what was lost then
+                reading_lost = False
             if resume is None:
                 break
             position = resume
