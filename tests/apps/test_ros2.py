@@ -217,9 +217,11 @@ def test_a_stand_in_device_and_uav_fly_the_generator_and_device_loss_zeroes_the_
         level == 1 and message.startswith("operator input stale") for level, message in levels
     ), levels
     assert levels[-1][0] == 0, levels
-    first_zero = next(t for t, f in after if not f.any())
-    assert first_zero - device.last_stamp < budget, (first_zero - device.last_stamp, log)
-    assert all(not f.any() for t, f in after if t >= first_zero)
+    # Zero within the budget and zero from then on. (The law itself may give a zero force
+    # for a tick before the watchdog fires, so the first zero is not the moment.)
+    assert after and not after[-1][1].any(), after[-1:]
+    last_force = max((t for t, f in after if f.any()), default=device.last_stamp)
+    assert last_force - device.last_stamp < budget, (last_force - device.last_stamp, log)
     commands = [m for t, m in recorder.cmd if t > lost + budget]
     assert commands and all(m.linear.x == m.linear.y == m.linear.z == 0 for m in commands)
     data = columns(recorder.states())
