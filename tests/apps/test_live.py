@@ -68,7 +68,9 @@ def test_keys_fly_the_uav_to_the_wall_and_closing_the_page_stops_it(fly):
         driver.get(url)
         driver.find_element(By.ID, "bar").click()
         assert wait_for(lambda: status(url)["input"] == "keyboard", 20), "no input from the page"
-        time.sleep(6.0)  # the 3D view loaded (a software renderer), for the pictures
+        # The 3D view, on its own port behind the page's token, is open in the page.
+        assert wait_for(lambda: status(url).get("viewers", 0) >= 1, 30), status(url)
+        time.sleep(4.0)  # the 3D view drew (a software renderer), for the pictures
 
         holding = [False]
 

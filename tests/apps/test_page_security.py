@@ -361,27 +361,56 @@ def viewed(tmp_path_factory):
     page.close()
 
 
-def test_the_3d_view_refuses_foreign_hosts_and_origins(viewed):
+def test_the_3d_view_needs_the_token_and_refuses_foreign_hosts_and_origins(viewed):
     # viser checks nobody: it answered 'Host: evil.example' and upgraded a socket from any
-    # Origin, so any page could watch the flight. Now the view's own gate refuses both.
-    base = viewed.viser_url.removeprefix("http://")
+    # Origin without a token, so any page could watch the flight. Now the view is behind
+    # the page's door: the page's token as its path, this machine's Host and Origin.
+    token = viewed.url.rstrip("/").rsplit("/", 1)[1]
+    assert viewed.viser_url.endswith(f"/{token}/")
+    base = viewed.viser_url.removeprefix("http://").split("/", 1)[0]
     port = base.rsplit(":", 1)[1]
-    assert get(viewed.viser_url + "/")[0] == 200  # the view itself, from this machine
-    assert get(viewed.viser_url + "/", {"Host": "evil.example"})[0] == 403
-    assert get(viewed.viser_url + "/", {"Host": f"evil.example:{port}"})[0] == 403
-    with pytest.raises(InvalidStatus, match="403"):
-        connect(
-            f"ws://{base}/",
-            additional_headers={"Origin": "http://evil.example"},
-            subprotocols=["viser-v1"],
-            open_timeout=5,
-        )
-    with pytest.raises(InvalidStatus, match="403"):
-        connect(f"ws://{base}/", additional_headers={"Origin": "http://evil.example:8080"},
-                open_timeout=5)  # fmt: skip
-    # The view's own page (and the bar's) may open it.
+    assert get(viewed.viser_url)[0] == 200  # the view itself, from this machine
+    assert b"<html" in get(viewed.viser_url)[1][:200].lower()
+    assert get(f"http://{base}/")[0] == 403  # no token
+    assert get(f"http://{base}/{token[:-1]}/")[0] == 403  # a wrong one
+    assert get(f"http://{base}/index.html")[0] == 403
+    assert get(viewed.viser_url, {"Host": "evil.example"})[0] == 403
+    assert get(viewed.viser_url, {"Host": f"evil.example:{port}"})[0] == 403
+    for path, origin in (
+        ("/", viewed.viser_url),  # the view's own page, but no token
+        (f"/{token}", "http://evil.example"),
+        (f"/{token}", "http://evil.example:8080"),
+    ):
+        with pytest.raises(InvalidStatus, match="403"):
+            connect(
+                f"ws://{base}{path}",
+                additional_headers={"Origin": origin},
+                subprotocols=["viser-v1"],
+                open_timeout=5,
+            )
+    # The view's own page (and the bar's) may open it, with the token: the socket the view's
+    # page opens is its URL without the trailing slash.
     for origin in (viewed.viser_url, viewed.url.rsplit("/", 2)[0]):
         with connect(
-            f"ws://{base}/", additional_headers={"Origin": origin}, open_timeout=5
+            f"ws://{base}/{token}", additional_headers={"Origin": origin}, open_timeout=5
         ) as client:  # the handshake passed the gate (viser may close it after: no version)
             assert client.response.status_code == 101
+
+
+def test_the_3d_view_takes_the_port_after_the_page(tmp_path):
+    from safeteleop.apps.live.scene import free_port
+
+    port = free_port("127.0.0.1")  # an ephemeral port: never the last one, 65535
+    session = LiveSession(
+        load_scenario(), "point", condition_for("l2"), "keyboard", tmp_path / "flight.mcap"
+    )
+    page = PageProcess(session, port=port, view=True, fpv=False)
+    try:
+        assert page.url.startswith(f"http://127.0.0.1:{port}/")
+        # port + 1 unless something else holds it (viser then takes the next free one).
+        view_port = int(page.viser_url.split(":")[2].split("/")[0])
+        assert port < view_port <= port + 20, page.viser_url
+        assert get(page.viser_url)[0] == 200
+    finally:
+        session.stop()
+        page.close()

@@ -36,7 +36,9 @@ def add(commands: Any, law: argparse.ArgumentParser) -> None:
         default="generic",
         help="with --input ros or ros2: the device driver's preset (default: generic)",
     )
-    arguments.add_server(fly, "page port, 0 to 65535 (0: any free one; default 8080)")
+    arguments.add_server(
+        fly, "page port, 0 to 65535 (0: any free one; default 8080; the 3D view takes the next one)"
+    )
     arguments.add_output(
         fly, Path("out/flights"), "folder of the flight logs (default: out/flights)"
     )

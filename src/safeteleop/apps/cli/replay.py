@@ -21,7 +21,9 @@ def add(commands: Any, law: argparse.ArgumentParser) -> None:
     replay_parser.add_argument(
         "--figures-only", action="store_true", help="write the figures, serve no page"
     )
-    arguments.add_server(replay_parser, "page port, 0 to 65535 (default 8080)")
+    arguments.add_server(
+        replay_parser, "page port, 0 to 65535 (default 8080; the 3D view takes the next one)"
+    )
     replay_parser.add_argument(
         "--speed",
         type=arguments.bounded(0.0, strict=True, maximum=1000.0),

@@ -6,9 +6,9 @@ gamepad with ``|F|``), around a `viser <https://viser.studio>`_ view: the 3D sce
 (UAV, obstacles, ``F`` as an arrow and ``F_ref`` as a ghost one), the first-person
 image on the MuJoCo plant, the tank gauge and live plots. The controls that change the
 flight (the method, ``k``, ``E_max``, a reset) are on the bar, so they go through the
-page's gated WebSocket; the viser view has none (it only shows) and no token (viser
-cannot check one), but it is gated by ``Host`` and ``Origin`` as the page is
-(:func:`~safeteleop.apps.live.scene.guarded_viser`): no other site's page can watch.
+page's gated WebSocket; the viser view has none (it only shows) and is behind the same
+door: the page's token, ``Host`` and ``Origin``
+(:func:`~safeteleop.apps.live.scene.guarded_viser`), so no other site's page can watch.
 It shows any :class:`SessionView`: a live session
 (:class:`~safeteleop.apps.live.session.LiveSession`) or a replayed log
 (:class:`~safeteleop.apps.replay.ReplaySession`).
@@ -258,7 +258,8 @@ class LivePage:
     host : str
         Interface to bind (``127.0.0.1`` by default).
     port : int
-        Port of the flight page (0: any free one); viser takes another free port.
+        Port of the flight page (0: any free one); the 3D view is served on the next one
+        (``port + 1``; a free one when ``port`` is 0), behind the same token.
     view : bool
         Serve the viser 3D view too (off: the flight bar alone, e.g. for benchmarks).
     fpv : bool
@@ -285,7 +286,12 @@ class LivePage:
             ) from error
 
         self.session = session
-        self.view = SceneView(session, host, fpv) if view else None
+        token = secrets.token_urlsafe(18)  # the page's and the view's
+        self.view = (
+            SceneView(session, host, fpv, token, port + 1 if 0 < port < 65535 else 0)
+            if view
+            else None
+        )
         self.viser_url = self.view.url if self.view is not None else "about:blank"
         reach = (session.device.workspace(session.dim) * 0.7).tolist()
         template = (resources.files("safeteleop.apps.live") / "web" / "flight.html").read_text()
@@ -315,7 +321,7 @@ class LivePage:
             compression=None,
         )
         self.port = self.server.socket.getsockname()[1]
-        self.gate = PageGate.for_address(host, self.port)
+        self.gate = PageGate.for_address(host, self.port, token)
         self.url = f"http://{host}:{self.port}/{self.gate.token}/"
         self._thread = threading.Thread(target=self.server.serve_forever, daemon=True)
         self._thread.start()
@@ -412,9 +418,11 @@ class LivePage:
         frame = 0
         while not self.session.stop_event.is_set():
             try:
-                self.snapshot = self.session.status()  # the one status of this frame
+                snapshot = self.session.status()  # the one status of this frame
                 if self.view is not None:
-                    self.view.refresh(frame, self.snapshot)
+                    snapshot["viewers"] = len(self.view.server.get_clients())
+                    self.view.refresh(frame, snapshot)
+                self.snapshot = snapshot
             except Exception:  # a view glitch must not stop the view (nor the loop)
                 logger.exception("live view update failed")
             frame += 1

@@ -10,6 +10,7 @@ distance, speed and force, and the first-person image of a MuJoCo flight.
 from __future__ import annotations
 
 import math
+import secrets
 import threading
 from collections import deque
 from typing import TYPE_CHECKING, Any, Protocol
@@ -58,21 +59,33 @@ class SceneView:
     session : SessionView
         The loop it shows.
     host : str
-        Interface to bind; viser takes a free port of it.
+        Interface to bind.
     fpv : bool
         Show the first-person image of a MuJoCo session (rendered here, every fifth view
         frame: 4 Hz).
+    token : str
+        The session's token: the view is served at ``/TOKEN/`` only (the page's own).
+    port : int
+        Port of the view (0: a free one).
     """
 
-    def __init__(self, session: SessionView, host: str = "127.0.0.1", fpv: bool = True) -> None:
+    def __init__(
+        self,
+        session: SessionView,
+        host: str = "127.0.0.1",
+        fpv: bool = True,
+        token: str | None = None,
+        port: int = 0,
+    ) -> None:
 
         self.session = session
-        self.server = server = guarded_viser(host)
+        self.token = token or secrets.token_urlsafe(18)
+        self.server = server = guarded_viser(host, self.token, port)
         # On this machine the view is named "localhost", the bar "127.0.0.1": two sites, so
         # the browser draws the 3D view in a renderer process of its own, and its frames
         # cannot hold up the bar's input timer (one site would share one main thread).
         view_host = "localhost" if host == "127.0.0.1" else host
-        self.url = f"http://{view_host}:{server.get_port()}"
+        self.url = f"http://{view_host}:{server.get_port()}/{self.token}/"
         self._show_fpv = fpv
         scene, gui = server.scene, server.gui
         scenario = self.session.scenario
@@ -307,13 +320,15 @@ def free_port(host: str) -> int:
 LOOPBACK = frozenset({"localhost", "127.0.0.1", "[::1]"})
 
 
-def view_refusal(headers: Any, host: str) -> str | None:
+def view_refusal(path: str, headers: Any, host: str, token: str) -> str | None:
     """Return why a request to the 3D view may not pass (None: it may).
 
     The view shows the flight and has no controls, but viser checks nobody: a page of any
-    site could open its socket, and a DNS-rebinding name could fetch it. So every request
-    must name this machine in ``Host`` (exactly one) and, if it says where it comes from
-    (``Origin``, which browsers always send on a socket), come from this machine too.
+    site could open its socket, and a DNS-rebinding name could fetch it. So it is behind
+    the page's door: every request must carry the session's token as its path
+    (``/TOKEN/`` for the page, ``/TOKEN`` for the socket the page opens), name this
+    machine in ``Host`` (exactly one) and, if it says where it comes from (``Origin``,
+    which browsers always send on a socket), come from this machine too.
     """
     names = LOOPBACK | {host}
     hosts = headers.get_all("Host") if hasattr(headers, "get_all") else [headers.get("Host")]
@@ -324,34 +339,41 @@ def view_refusal(headers: Any, host: str) -> str | None:
         return "forbidden: one Origin header at most\n"
     if origins and origins[0].removeprefix("http://").rsplit(":", 1)[0] not in names:
         return "forbidden: the 3D view serves this machine's pages only\n"
+    first = path.split("?", 1)[0].removeprefix("/").split("/", 1)[0]
+    if not secrets.compare_digest(first.encode(), token.encode()):
+        return "forbidden: open the 3D view from the URL safeteleop printed (it holds the token)\n"
     return None
 
 
-def guarded_viser(host: str) -> Any:
-    """Start a viser server on a free port of ``host`` behind :func:`view_refusal`.
+def guarded_viser(host: str, token: str, port: int = 0) -> Any:
+    """Start a viser server on ``host:port`` (0: a free port) behind :func:`view_refusal`.
 
     viser 1.1 has no hook for a gate: its server is ``websockets.asyncio.server.serve``,
     called once while the constructor waits for it to bind. For that call the function
-    is wrapped so that every request (page, files, socket upgrade) passes the gate first.
+    is wrapped so that every request (page, socket upgrade) passes the gate first; the
+    token is then taken off the path, so viser serves ``/TOKEN/`` as its own ``/``.
     """
     import http
 
     import viser
     import websockets.asyncio.server as ws_server
+    from websockets.http11 import Request
 
     original = ws_server.serve
+    prefix = f"/{token}"
 
     def serve(*args: Any, process_request: Any = None, **kwargs: Any) -> Any:
         def gate(connection: Any, request: Any) -> Any:
-            refusal = view_refusal(request.headers, host)
+            refusal = view_refusal(request.path, request.headers, host, token)
             if refusal is not None:
                 return connection.respond(http.HTTPStatus.FORBIDDEN, refusal)
-            return None if process_request is None else process_request(connection, request)
+            inner = Request("/" + request.path[len(prefix) :].lstrip("/"), request.headers)
+            return None if process_request is None else process_request(connection, inner)
 
         return original(*args, process_request=gate, **kwargs)
 
     ws_server.serve = serve  # type: ignore[misc,assignment]  # viser calls it once, to bind
     try:
-        return viser.ViserServer(host=host, port=free_port(host), verbose=False)
+        return viser.ViserServer(host=host, port=port or free_port(host), verbose=False)
     finally:
         ws_server.serve = original  # type: ignore[misc]
