@@ -8,7 +8,7 @@ DOCS   := $(VENV)/.installed-docs
 #: The unit tier: every test that starts no ROS, no DDS peer, no browser and runs quickly.
 FAST   := not ros and not ros2 and not browser and not slow
 
-.PHONY: demo test test-fast lint docs bench clean
+.PHONY: demo test test-fast lint docs bench stops clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -48,6 +48,11 @@ $(DOCS): pyproject.toml $(STAMP)
 ## make docs: the documentation site (MkDocs), warnings as errors, into site/.
 docs: $(DOCS)
 	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --site-dir site
+
+## make stops: ros launch, ros2 launch and fly stopped at 50 random moments each (the
+## suite stops each 20 times); the figures in tests/artifacts/stops.json.
+stops: $(DEV)
+	SAFETELEOP_STOPS=50 $(BIN)/python -m pytest -p no:cacheprovider tests/apps/test_stops.py
 
 ## make bench: benchmarks, results in benchmarks/results/.
 ## The batch simulator is also flown by BENCH_BASELINE, side by side (empty: not);

@@ -3,6 +3,7 @@
 import os
 import socket
 import subprocess
+import time
 
 
 def free_port():
@@ -33,3 +34,14 @@ def start_roscore(port, env):
         stderr=subprocess.DEVNULL,
         start_new_session=True,
     )
+
+
+def listening(port, timeout_s=30.0):
+    """Return whether something listens on ``port`` of the loopback within ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        with socket.socket() as probe:
+            if probe.connect_ex(("127.0.0.1", port)) == 0:
+                return True
+        time.sleep(0.1)
+    return False

@@ -16,7 +16,10 @@ line start at once, before NumPy and the compiled kernels are imported.
 from __future__ import annotations
 
 import importlib
-from typing import TYPE_CHECKING, Any
+
+# Not typing's: importing typing (with re and collections) is a third of the time before
+# the command line's signal handlers are in place. Type checkers read this name alike.
+TYPE_CHECKING = False
 
 if TYPE_CHECKING:
     from safeteleop.config.laws import (
@@ -285,7 +288,7 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> Any:
+def __getattr__(name: str) -> object:
     """Import a public name from the module it lives in, on first use.
 
     ``__version__`` is the installed distribution's (``pyproject.toml``'s, the one place

@@ -17,16 +17,11 @@ import time
 
 import pytest
 
+from tests.stopping import handlers_installed
+
 pytestmark = pytest.mark.slow
 
 MOMENTS_S = (0.0, 0.15, 0.5, 1.0, 1.8, 3.0)
-
-
-def handlers_installed(pid, signums=(signal.SIGINT, signal.SIGTERM)):
-    """Whether process ``pid`` catches every one of ``signums`` (Linux: its ``SigCgt``)."""
-    with open(f"/proc/{pid}/status") as status:
-        caught = next(int(line.split()[1], 16) for line in status if line.startswith("SigCgt"))
-    return all(caught & (1 << (signum - 1)) for signum in signums)
 
 
 def signalled(argv, signum, after_s, cwd):
@@ -168,3 +163,20 @@ def test_fly_measures_a_heavy_scenario_before_flying(tmp_path, count, refused):
     else:
         assert result.returncode == 0, result.stderr
         assert "loop period p50" in result.stdout
+
+
+@pytest.mark.parametrize("load_logging", [False, True], ids=["bare", "logging"])
+def test_exit_now_imports_nothing_and_exits_with_the_signal(load_logging):
+    # A second signal once landed while exit_now imported logging for the first time:
+    # the nested exit_now found a half-made module and printed a traceback.
+    code = (
+        "import sys\n"
+        + ("import logging; logging.getLogger('x').warning('said')\n" if load_logging else "")
+        + "from safeteleop.apps.cli import signals\n"
+        "sys.modules['re'] = None  # an import now would fail loudly\n"
+        "signals.exit_now(15, None)\n"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert result.returncode == 143, result.stderr
+    assert "Traceback" not in result.stderr
+    assert ("said" in result.stderr) is load_logging

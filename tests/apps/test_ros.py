@@ -1,13 +1,14 @@
 """The ROS 1 bridge against a real roscore: three nodes, the loop closes, watchdogs act."""
 
+import json
 import os
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,9 +18,10 @@ from safeteleop.apps.ros.ros1 import bridge as ros_bridge
 from safeteleop.apps.ros.watchdogs import NOT_ARMED
 from safeteleop.config.scenario import load_scenario
 from tests.cli import run_cli, start_cli
-from tests.ros1_master import free_port, master_env, start_roscore
+from tests.ros1_master import free_port, listening, master_env, start_roscore
 from tests.ros_state import (
     SHARED_L2,
+    assert_no_fast_command,
     replay_shared_autonomy,
     state_columns,
 )
@@ -45,13 +47,7 @@ def ros_env(tmp_path_factory):
     port = free_port()
     env = master_env(port, tmp_path_factory.mktemp("ros_home"), PYTHONUNBUFFERED="1")
     core = start_roscore(port, env)
-    deadline = time.monotonic() + 30
-    while time.monotonic() < deadline:
-        with socket.socket() as probe:
-            if probe.connect_ex(("127.0.0.1", port)) == 0:
-                break
-        time.sleep(0.1)
-    else:
+    if not listening(port):
         pytest.fail("roscore did not start")
     os.environ.update({k: env[k] for k in ("ROS_MASTER_URI", "ROS_IP", "ROS_HOSTNAME", "ROS_HOME")})
     rospy = ros_bridge.import_rospy()
@@ -786,3 +782,29 @@ def test_fly_with_a_touch_over_ros_gets_its_home_buttons_and_a_1_khz_force(ros_e
     assert moving.any() and not moving[:10].any()  # the rest pose was the home
     assert np.allclose(x2d[-20:], 0.0), "the clutch did not stop the command"
     assert t[-1] > 10.0
+
+
+def test_a_bad_uav_state_never_commands_more_than_the_device(ros_env, tmp_path):
+    """The issue's attack over ROS 1: no stand-in UAV, a node of its own that claims
+    ``twist.linear.y`` = −1000 m/s, then 1e300, then a position 1 km inside the wall, with
+    the stylus at rest and shared autonomy: every ``cmd_vel`` within the device's command,
+    zero while the state is implausible, and the fault named."""
+    generator = start("generator", ros_env, *SHARED_L2)
+    answers = tmp_path / "answers.json"
+    try:
+        attacker = subprocess.run(
+            [sys.executable, "-m", "tests.ros1_bad_state", str(answers)],
+            env=ros_env,
+            capture_output=True,
+            text=True,
+            timeout=120,
+            cwd=Path(__file__).parents[2],
+        )
+    finally:
+        log = stop(generator)
+    assert attacker.returncode == 0, attacker.stderr
+    seen = json.loads(answers.read_text())
+    assert seen["calm"] > 10, "the generator's state never flowed"
+    speeds_at = [tuple(pair) for pair in seen["commands"]]
+    assert_no_fast_command(speeds_at, seen["marks"], SCENARIO.device.max_command_speed(2), log)
+    assert any(bits & 64 for bits in seen["faults"]), sorted(set(seen["faults"]))

@@ -116,14 +116,17 @@ def entry() -> None:
     comes after :func:`main` has returned, while the interpreter shuts down, ends the
     program the same way: its work is done, nothing is left to finish.
     """
-    import signal
-
     try:
-        code = main()
-    except KeyboardInterrupt as stop:  # a signal in the instant before main's own handling
-        code = 128 + getattr(stop, "signum", 2)
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, signals.exit_now)
+        try:
+            code = main()
+        except KeyboardInterrupt as stop:  # a signal in the instant before main's own handling
+            code = 128 + getattr(stop, "signum", 2)
+        import _signal  # signal's C module (as :func:`.signals.install` uses)
+
+        for signum in (_signal.SIGINT, _signal.SIGTERM):
+            _signal.signal(signum, signals.exit_now)
+    except KeyboardInterrupt as stop:  # one in the instant after: main's work is done
+        signals.exit_now(getattr(stop, "signum", 2), None)
     if signals.RECEIVED:  # a signal came, even one the program could only note: say so
         code = 128 + signals.RECEIVED[0]
     if code in (128 + 2, 128 + 15):

@@ -89,10 +89,14 @@ def _interrupt_main_soon(signum: int) -> None:
 
 
 def exit_now(signum: int, _frame: object) -> None:
-    """Flush what was said and exit with ``128 + signum``, skipping the shutdown."""
-    import logging
+    """Flush what was said and exit with ``128 + signum``, skipping the shutdown.
 
-    logging.shutdown()
+    It is the handler of a second signal too (one sent again by :func:`redeliver` while
+    this runs), so it imports nothing: logging is flushed only if the program loaded it.
+    """
+    logging = sys.modules.get("logging")
+    if logging is not None and hasattr(logging, "shutdown"):
+        logging.shutdown()
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(128 + signum)
@@ -100,9 +104,11 @@ def exit_now(signum: int, _frame: object) -> None:
 
 def install() -> None:
     """Take over SIGTERM, SIGINT (unless it is ignored) and the unraisable hook."""
-    import signal
+    # The C module under ``signal``: the same functions, without the enum (and its
+    # import, a third of the time before these handlers are in place).
+    import _signal
 
-    signal.signal(signal.SIGTERM, _terminate)  # before anything heavy is imported
-    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # not if ignored
-        signal.signal(signal.SIGINT, _interrupt)
+    _signal.signal(_signal.SIGTERM, _terminate)  # before anything heavy is imported
+    if _signal.getsignal(_signal.SIGINT) is _signal.default_int_handler:  # not if ignored
+        _signal.signal(_signal.SIGINT, _interrupt)
     sys.unraisablehook = redeliver

@@ -1,23 +1,28 @@
 """Launching the three nodes: a supervisor that stops every process it started.
 
 ``safeteleop ros launch`` (roslaunch, :mod:`.ros1.bridge`) and ``ros2 launch`` (one
-process per node, :mod:`.ros2.bridge`) wait for their processes with :func:`supervise`.
+process per node, :mod:`.ros2.bridge`) start and wait for their processes with
+:func:`supervise`.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
+from collections.abc import Callable, Sequence
+from typing import Any
 
-if TYPE_CHECKING:
-    pass
+#: How :func:`supervise` starts a process: ``spawn(argv, **popen_options)``.
+Spawn = Callable[..., Any]
 
 
-def supervise(
-    processes: Sequence[Any], required: Sequence[Any] | None = None, grace_s: float = 20.0
-) -> int:
-    """Wait for launched processes; on SIGINT or SIGTERM stop every one of them.
+def supervise(start: Callable[[Spawn], Sequence[Any] | None], grace_s: float = 20.0) -> int:
+    """Start the launched processes and wait for them; on SIGINT or SIGTERM stop them all.
+
+    The launcher's signal handlers are in place before the first process starts, so a
+    signal at any moment of the start is the supervisor's: every process started by then
+    is stopped and no further one starts. ``start(spawn)`` starts the processes through
+    ``spawn(argv, **popen_options)`` and returns those whose end ends the launch (None:
+    all); ``spawn`` returns the process, or None once the launch is stopping.
 
     Each process leads its own process group (``start_new_session=True``: roslaunch and
     its nodes, or one ROS 2 node), so a signal to the launcher alone reaches them only
@@ -28,10 +33,8 @@ def supervise(
 
     Parameters
     ----------
-    processes : sequence of subprocess.Popen
-        The launched processes.
-    required : sequence of subprocess.Popen, optional
-        Those whose end ends the launch (default: all).
+    start : callable
+        Starts the processes with the ``spawn`` it is given; returns the required ones.
     grace_s : float
         How long each escalation step waits, s.
 
@@ -43,8 +46,9 @@ def supervise(
     """
     import os
     import signal
+    import subprocess
 
-    watched = list(processes if required is None else required)
+    processes: list[Any] = []
     received: list[int] = []
 
     def stop_all() -> None:
@@ -56,9 +60,18 @@ def supervise(
         received.append(signum)
         stop_all()
 
+    def spawn(argv: Sequence[str], **options: Any) -> Any:
+        if received:
+            return None
+        process = subprocess.Popen(list(argv), start_new_session=True, **options)
+        processes.append(process)  # a signal during Popen: it is stopped below, with the rest
+        return process
+
     previous = {s: signal.signal(s, forward) for s in (signal.SIGINT, signal.SIGTERM)}
     code = 1
     try:
+        required = start(spawn)
+        watched = list(processes if required is None else required)
         while not received:  # a signal (every process already told): the escalation below
             ended = [process.poll() for process in watched]
             if any(status is not None for status in ended):
@@ -67,6 +80,7 @@ def supervise(
                 break
             time.sleep(0.1)
     finally:
+        stop_all()
         for process in processes:
             for escalation in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
                 if _group_gone(process, grace_s):

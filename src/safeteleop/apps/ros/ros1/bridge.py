@@ -357,7 +357,6 @@ def launch(
     """
     import os
     import shutil
-    import subprocess
     import tempfile
     from importlib import resources
 
@@ -374,7 +373,9 @@ def launch(
             ),
         )
         command = [
-            "roslaunch",
+            *_roslaunch_interpreter(),
+            "-c",
+            QUIET_ROSLAUNCH,
             "safeteleop",
             "teleop.launch",
             f"scenario:={scenario}",
@@ -382,4 +383,40 @@ def launch(
             f"device:={device}",
             f"uav:={uav}",
         ]
-        return supervise([subprocess.Popen(command, env=env, start_new_session=True)])
+        return supervise(lambda spawn: [spawn(command, env=env)])
+
+
+#: roslaunch's own ``main``, run so that a stop during its start says nothing more.
+#: roslaunch catches Ctrl-C only once it spins: one during its start (reading the launch
+#: file, starting the nodes, which it stops itself on the way out) ends in a bare
+#: ``KeyboardInterrupt`` traceback. Here it ends with 130, as a stop while it spins does;
+#: SIGTERM is taken as SIGINT (roslaunch stops its nodes on either).
+QUIET_ROSLAUNCH = """\
+import signal, sys
+def stop(signum, frame):
+    raise KeyboardInterrupt
+signal.signal(signal.SIGTERM, stop)
+try:
+    import roslaunch
+    roslaunch.main(["roslaunch", *sys.argv[1:]])
+except KeyboardInterrupt:
+    sys.exit(130)
+"""
+
+
+def _roslaunch_interpreter() -> list[str]:
+    """Return the interpreter of the ``roslaunch`` on PATH, from its ``#!`` line.
+
+    roslaunch is the ROS installation's Python program (here Debian's ``/usr/bin/python3``,
+    not this package's), so its own interpreter runs it.
+    """
+    import shutil
+
+    script = shutil.which("roslaunch")
+    if script is None:
+        raise OSError("roslaunch is not on PATH: install ROS 1 (ros-core) or source its setup")
+    with open(script, "rb") as file:
+        first = file.readline().decode(errors="replace").strip()
+    if not first.startswith("#!"):
+        raise OSError(f"{script} is not a Python script (no #! line): cannot run roslaunch")
+    return first[2:].split()

@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import os
 import signal
-import subprocess
 import sys
 import threading
 import time
@@ -42,7 +41,7 @@ from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
 from safeteleop.apps.ros.devices import DEVICES, DevicePreset
-from safeteleop.apps.ros.launch import supervise
+from safeteleop.apps.ros.launch import Spawn, supervise
 from safeteleop.apps.ros.nodes import NODES, start_node
 from safeteleop.apps.ros.output_stage import feed_live_session as feed_session
 from safeteleop.apps.ros.transport import Publisher
@@ -556,25 +555,28 @@ def launch(
         "generator": [*law, "--device", device, "--uav", uav],
         "operator": ["--device", device],
     }
-    processes = {
-        kind: subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "safeteleop",
-                "ros2",
-                kind,
-                "--scenario",
-                scenario,
-                *argv[kind],
-                *extra,
-            ],
-            start_new_session=True,
-            preexec_fn=_interruptible,
-        )
-        for kind in NODES
-    }
-    return supervise(list(processes.values()), required=[processes["uav"], processes["generator"]])
+
+    def start(spawn: Spawn) -> list[Any]:
+        started = {
+            kind: spawn(
+                [
+                    sys.executable,
+                    "-m",
+                    "safeteleop",
+                    "ros2",
+                    kind,
+                    "--scenario",
+                    scenario,
+                    *argv[kind],
+                    *extra,
+                ],
+                preexec_fn=_interruptible,
+            )
+            for kind in NODES
+        }
+        return [started["uav"], started["generator"]]
+
+    return supervise(start)
 
 
 def _interruptible() -> None:

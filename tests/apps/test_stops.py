@@ -1,0 +1,125 @@
+"""``ros launch``, ``ros2 launch`` and ``fly`` stopped at random moments leave nothing wrong.
+
+Each is started and sent SIGINT or SIGTERM (alternately) at a random moment from 0.05 s
+to 6 s after it was started: in the interpreter's start, the imports, the nodes' start,
+the flight. After each: no traceback, an exit status that says the signal (128 + signum,
+or −signum when it landed before the interpreter ran a line of ours), no process of the
+run left (:mod:`tests.stopping`), no ``.part``, and every log it announced reads back.
+A SIGINT before the handlers are in place meets Python's own start-up handler (its bare
+``KeyboardInterrupt``, −2): counted apart (``handlers_in_place``), and rare from 0.05 s.
+
+``SAFETELEOP_STOPS`` sets the number of stops per command (20 in the suite; ``make stops`` runs
+50 each and writes the figures to ``tests/artifacts/stops.json``).
+"""
+
+import json
+import os
+import random
+import shutil
+import signal
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.ros1_master import free_port, listening, master_env, start_roscore
+from tests.stopping import stop_once
+
+pytestmark = pytest.mark.slow
+
+STOPS = int(os.environ.get("SAFETELEOP_STOPS", "20"))
+EARLIEST_S, LATEST_S = 0.05, 6.0
+ARTIFACTS = Path(__file__).parents[1] / "artifacts"
+RESULTS: dict[str, list[dict]] = {}
+
+
+def moments(name):
+    """The stops of one command: (signal, seconds after start), from a seed it prints."""
+    seed = random.SystemRandom().randrange(2**32)
+    print(f"{name}: seed {seed}")
+    rng = random.Random(seed)
+    signums = [signal.SIGINT, signal.SIGTERM]
+    return [(signums[i % 2], rng.uniform(EARLIEST_S, LATEST_S)) for i in range(STOPS)]
+
+
+def stopped(name, argv, env, cwd, out=None):
+    stops = [stop_once(argv, env, after, signum, cwd, out) for signum, after in moments(name)]
+    RESULTS[name] = [
+        {
+            "signal": signal.Signals(s.signum).name,
+            "after_s": round(s.after_s, 3),
+            "exit": s.code,
+            "handlers_in_place": s.handled,
+            "traceback": s.traceback,
+            "orphans": len(s.orphans),
+            "announced_logs": s.announced,
+            "unreadable_logs": len(s.unreadable),
+            "parts": len(s.parts),
+        }
+        for s in stops
+    ]
+    ARTIFACTS.mkdir(exist_ok=True)
+    (ARTIFACTS / "stops.json").write_text(json.dumps(RESULTS, indent=1))
+    dirty = [s.summary() for s in stops if not s.clean]
+    assert not dirty, "\n\n".join(dirty)
+    return stops
+
+
+def test_fly_stopped_at_random_moments(tmp_path):
+    out = tmp_path / "flights"
+    argv = ["fly", "--input", "keyboard", "--port", "0", "--out", str(out)]
+    stops = stopped("fly", argv, dict(os.environ, PYTHONUNBUFFERED="1"), tmp_path, out)
+    assert sum(s.announced for s in stops) > 0, "no stop came late enough to record"
+
+
+@pytest.mark.ros
+def test_ros_launch_stopped_at_random_moments(tmp_path):
+    if shutil.which("roscore") is None or shutil.which("roslaunch") is None:
+        pytest.skip("ROS 1 (roscore, roslaunch) is not installed")
+    port = free_port()
+    env = master_env(port, tmp_path / "ros_home", PYTHONUNBUFFERED="1")
+    core = start_roscore(port, env)
+    try:
+        assert listening(port), "roscore did not start"
+        stops = stopped("ros launch", ["ros", "launch"], env, tmp_path)
+    finally:
+        os.killpg(core.pid, signal.SIGINT)
+        core.wait(timeout=30)
+    assert any("safeteleop_generator" in s.output for s in stops), "no stop saw the nodes start"
+
+
+@pytest.mark.ros2
+def test_ros2_launch_stopped_at_random_moments(tmp_path):
+    pytest.importorskip("cyclonedds")
+    number = random.SystemRandom().randrange(1, 200)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(number), ROS_LOCALHOST_ONLY="1", PYTHONUNBUFFERED="1")
+    env.pop("CYCLONEDDS_URI", None)
+    stopped("ros2 launch", ["ros2", "launch"], env, tmp_path)
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["INT", "TERM"])
+def test_a_signal_while_the_launcher_starts_its_processes_stops_those_started(signum):
+    # ros2 launch once left its three nodes flying: a signal after they were started but
+    # before the supervisor's handlers were in place unwound the launcher alone.
+    import subprocess
+
+    from safeteleop.apps.ros.launch import supervise
+
+    started = []
+
+    def start(spawn):
+        started.append(spawn(["sleep", "60"]))
+        os.kill(os.getpid(), signum)  # lands here, between two starts
+        time.sleep(0.05)
+        started.append(spawn(["sleep", "60"]))
+        return None
+
+    previous = signal.getsignal(signum)
+    assert supervise(start, grace_s=5.0) == 128 + signum
+    assert signal.getsignal(signum) is previous  # the launcher's own handler is back
+    first, second = started
+    assert second is None  # nothing starts once the launch is stopping
+    assert first.returncode == -signal.SIGINT  # stopped, and reaped
+    with pytest.raises(ProcessLookupError):
+        os.killpg(first.pid, 0)
+    assert isinstance(first, subprocess.Popen)
