@@ -2,7 +2,7 @@
 
 Each is started and sent SIGINT or SIGTERM (alternately) at a random moment from 0.05 s
 to 6 s after it was started: in the interpreter's start, the imports, the nodes' start,
-the flight. After each: no traceback, an exit status that says the signal (128 + signum,
+the flight; the last stop of each comes at 12 s, when it is surely flying. After each: no traceback, an exit status that says the signal (128 + signum,
 or −signum when it landed before the interpreter ran a line of ours), no process of the
 run left (:mod:`tests.stopping`), no ``.part``, and every log it announced reads back.
 A SIGINT before the handlers are in place meets Python's own start-up handler (its bare
@@ -29,6 +29,7 @@ pytestmark = pytest.mark.slow
 
 STOPS = int(os.environ.get("SAFETELEOP_STOPS", "20"))
 EARLIEST_S, LATEST_S = 0.05, 6.0
+FLYING_S = 12.0  # the last stop of each command: running, whatever the machine's load
 ARTIFACTS = Path(__file__).parents[1] / "artifacts"
 RESULTS: dict[str, list[dict]] = {}
 
@@ -39,7 +40,8 @@ def moments(name):
     print(f"{name}: seed {seed}")
     rng = random.Random(seed)
     signums = [signal.SIGINT, signal.SIGTERM]
-    return [(signums[i % 2], rng.uniform(EARLIEST_S, LATEST_S)) for i in range(STOPS)]
+    stops = [(signums[i % 2], rng.uniform(EARLIEST_S, LATEST_S)) for i in range(STOPS - 1)]
+    return [*stops, (signums[(STOPS - 1) % 2], FLYING_S)]  # the last one well into the flight
 
 
 def stopped(name, argv, env, cwd, out=None):
