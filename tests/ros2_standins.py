@@ -45,6 +45,7 @@ PRIMITIVES = {
     "float32": idl.float32,
     "int32": idl.int32,
     "uint32": idl.uint32,
+    "uint64": idl.uint64,
     "uint8": idl.uint8,
     "int8": idl.int8,
     "byte": idl.byte,

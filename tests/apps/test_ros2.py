@@ -8,7 +8,6 @@ and everything stays on the loopback (ROS_LOCALHOST_ONLY=1).
 
 import contextlib
 import os
-import random
 import signal
 import subprocess
 import time
@@ -50,22 +49,6 @@ SCENARIO = load_scenario()
 M = SCENARIO.dim
 WALL_Y = 4.0
 DT = SCENARIO.dt
-
-
-@pytest.fixture
-def domain():
-    """A domain of this test's own, and the environment the nodes get."""
-    number = random.SystemRandom().randrange(1, 200)
-    env = dict(os.environ, ROS_DOMAIN_ID=str(number), ROS_LOCALHOST_ONLY="1", PYTHONUNBUFFERED="1")
-    env.pop("CYCLONEDDS_URI", None)
-    return number, env
-
-
-@pytest.fixture
-def dds(domain):
-    participant = ros2.Dds(domain[0])
-    yield participant
-    participant.close()
 
 
 def start(env, kind, *args):

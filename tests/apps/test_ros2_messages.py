@@ -3,7 +3,8 @@
 ``rosbags`` ships the ROS 2 message definitions as a typestore and its own CDR codec, written
 independently of Cyclone DDS: every type of ``safeteleop.apps.ros.ros2.messages`` must have the
 ROS 2 name mangled as ROS 2 does on DDS, the same fields in the same order, and the same
-bytes both ways for random values.
+bytes both ways for random values. The autopilots' own types (px4_msgs,
+crazyflie_interfaces) are checked so against their definitions (``tests/stack_msgs.py``).
 """
 
 from pathlib import Path
@@ -15,6 +16,7 @@ from hypothesis import strategies as st
 
 from safeteleop.apps.ros.ros2 import messages as ros2_messages
 from safeteleop.apps.ros.ros2.messages import TYPES, dds_topic_name, dds_type_name
+from tests.stack_msgs import DEFINITIONS as STACK_DEFINITIONS
 
 typesys = pytest.importorskip("rosbags.typesys")
 STORES = {
@@ -30,6 +32,9 @@ for _store in STORES.values():
         _store.register(
             typesys.get_types_from_msg(path.read_text(), f"{path.parent.name}/msg/{path.stem}")
         )
+    # The autopilots' own types (PX4, crazyswarm2), from their definitions.
+    for _name, _text in STACK_DEFINITIONS.items():
+        _store.register(typesys.get_types_from_msg(_text, _name))
 
 
 def random_message(store, msgtype, rng):
@@ -45,8 +50,8 @@ def random_value(store, kind, detail, rng):
         return random_message(store, detail, rng)
     if kind == ARRAY:
         (_, (base, _)), size = detail
-        assert base == "float64"
-        return rng.normal(size=size)
+        assert base in ("float64", "float32"), base
+        return rng.normal(size=size).astype(base)
     if kind == SEQUENCE:
         (element_kind, element), _ = detail
         size = int(rng.integers(0, 4))
@@ -66,6 +71,14 @@ def random_value(store, kind, detail, rng):
         return int(rng.integers(0, 2**32 - 1))
     if base == "uint8":
         return int(rng.integers(0, 255))
+    if base == "int8":
+        return int(rng.integers(-128, 127))
+    if base == "uint64":
+        return int(rng.integers(0, 2**63 - 1))
+    if base == "float32":
+        return float(np.float32(rng.normal() * 10.0 ** rng.integers(-3, 4)))
+    if base == "bool":
+        return bool(rng.integers(0, 2))
     if base == "byte":  # an octet; rosbags packs it signed, so both agree on 0..127
         return int(rng.integers(0, 127))
     if base == "string":

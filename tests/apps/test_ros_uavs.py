@@ -13,9 +13,12 @@ from safeteleop.apps.ros.output_stage import setpoint_ticks
 from safeteleop.apps.ros.uavs import (
     TWIST,
     UAVS,
+    PoseRate,
     ScenarioFrame,
     UavPreset,
     odometry_velocity,
+    px4_attitude,
+    px4_state,
     rotate,
     yaw_of,
     yaw_quaternion,
@@ -146,10 +149,162 @@ def test_bad_presets_and_rates_are_refused_by_name():
     with pytest.raises(ValueError, match="command_frame"):
         UavPreset("x", "/c", TWIST, command_frame="body", odom_topic="/o")
     with pytest.raises(ValueError, match="odom_topic"):
-        UavPreset("x", "/c", TWIST, pose_topic="/p")
+        UavPreset("x", "/c", TWIST)  # no state at all
+    with pytest.raises(ValueError, match="odom_topic"):
+        UavPreset("x", "/c", TWIST, odom_topic="/o", pose_topic="/p")  # two states
+    with pytest.raises(ValueError, match="odom_type"):
+        UavPreset("x", "/c", TWIST, odom_topic="/o", odom_type="px4_msgs/Odometry")
+    with pytest.raises(ValueError, match="state_profile"):
+        UavPreset("x", "/c", TWIST, odom_topic="/o", state_profile="reliable")
+    for name in ("", "2cf", "cf 1", "cf/1", "../x"):
+        with pytest.raises(ValueError, match="uav_name must be a ROS name"):
+            UAVS["crazyflie"].named(name)
     with pytest.raises(ValueError, match="origin"):
         ScenarioFrame((0.0, 1.0))
     assert setpoint_ticks(50.0, 0.001) == 20 and setpoint_ticks(None, 0.001) is None
     for rate in (30.0, 0.0, -5.0, 2000.0, math.inf):
         with pytest.raises(ValueError, match="setpoint_rate_hz"):
             setpoint_ticks(rate, 0.001)
+
+
+def ned_to_enu(v):
+    """NED → ENU written out: east is NED's y, north its x, up minus its z."""
+    return np.array([v[1], v[0], -v[2]])
+
+
+def frd_to_ned(q_wxyz, v):
+    """A body FRD vector in NED: q v q* with q (w, x, y, z), by the Hamilton product."""
+    w, x, y, z = q_wxyz
+    q = np.array([x, y, z, w]) / np.linalg.norm([x, y, z, w])
+    conjugate = q * np.array([-1, -1, -1, 1])
+    return hamilton(hamilton(q, np.array([*v, 0.0])), conjugate)[:3]
+
+
+@given(quaternions, vectors, vectors, st.sampled_from([1, 2, 3]), st.sampled_from([1, 2]))
+def test_px4_odometry_reads_as_enu_in_every_frame(q, p, v, velocity_frame, pose_frame):
+    q_wxyz = (q[3], q[0], q[1], q[2])
+    message = SimpleNamespace(
+        pose_frame=pose_frame, position=p, q=q_wxyz, velocity_frame=velocity_frame, velocity=v
+    )
+    position, velocity, heading = px4_state(message)
+    np.testing.assert_allclose(position, ned_to_enu(p), atol=1e-9)
+    expected = ned_to_enu(frd_to_ned(q_wxyz, v) if velocity_frame == 3 else v)
+    np.testing.assert_allclose(velocity, expected, atol=1e-9 * (1 + np.abs(v).max()))
+    forward = ned_to_enu(frd_to_ned(q_wxyz, (1.0, 0.0, 0.0)))
+    if np.hypot(forward[0], forward[1]) > 1e-6:
+        assert math.isclose(
+            math.cos(heading - math.atan2(forward[1], forward[0])), 1.0, abs_tol=1e-9
+        )
+
+
+def test_px4_odometry_of_an_unknown_frame_or_attitude_is_not_a_state():
+    unknown = SimpleNamespace(
+        pose_frame=0, position=(1, 2, 3), q=(1, 0, 0, 0), velocity_frame=4, velocity=(1, 0, 0)
+    )
+    position, velocity, _ = px4_state(unknown)
+    assert np.isnan(position).all() and np.isnan(velocity).all()
+    no_attitude = SimpleNamespace(
+        pose_frame=1, position=(1, 2, 3), q=(math.nan,) * 4, velocity_frame=3, velocity=(1, 0, 0)
+    )
+    position, velocity, heading = px4_state(no_attitude)
+    assert np.isfinite(position).all() and np.isnan(velocity).all() and heading == 0.0
+
+
+@given(angles)
+def test_px4_attitude_is_the_level_heading_read_back(heading):
+    message = SimpleNamespace(
+        pose_frame=1,
+        position=(0, 0, 0),
+        q=px4_attitude(heading),
+        velocity_frame=3,
+        velocity=(2.0, 0.0, 0.0),
+    )
+    _, velocity, read = px4_state(message)
+    assert math.isclose(math.cos(read - heading), 1.0, abs_tol=1e-9)
+    np.testing.assert_allclose(
+        velocity, [2 * math.cos(heading), 2 * math.sin(heading), 0], atol=1e-9
+    )
+
+
+class Maker:
+    """A transport's message factory for the presets (the ROS 2 types, no DDS)."""
+
+    label = "ROS 2"
+
+    def message(self, name):
+        from safeteleop.apps.ros.ros2.bridge import ros2_name
+        from safeteleop.apps.ros.ros2.messages import TYPES
+
+        return TYPES[ros2_name(name)]()
+
+    def stamp(self):
+        from safeteleop.apps.ros.ros2.messages import Time
+
+        return Time(sec=1_800_000_000, nanosec=5)
+
+
+@given(vectors)
+def test_px4_setpoints_are_ned_velocity_with_every_other_field_not_controlled(v):
+    pytest.importorskip("cyclonedds")
+    px4 = UAVS["px4"]
+    message = px4.command_message(Maker(), v)
+    np.testing.assert_allclose(message.velocity, ned_to_enu(v), rtol=1e-6, atol=1e-3)
+    for field in ("position", "acceleration", "jerk"):
+        assert all(math.isnan(x) for x in getattr(message, field))
+    assert math.isnan(message.yaw) and message.yawspeed == 0.0
+    assert message.timestamp > 1.6e15  # µs since 1970: after 2020
+    np.testing.assert_allclose(px4.read_command(message), v, rtol=1e-6, atol=1e-3)
+    beat = px4.heartbeat(Maker())
+    assert beat.velocity and not any(
+        getattr(beat, f)
+        for f in ("position", "acceleration", "attitude", "body_rate", "thrust_and_torque")
+    )
+    assert not beat.direct_actuator and beat.timestamp > 1.6e15
+
+
+@given(vectors)
+def test_ardupilot_and_crazyflie_setpoints_say_their_frame(v):
+    pytest.importorskip("cyclonedds")
+    ardupilot = UAVS["ardupilot"].command_message(Maker(), v)
+    assert ardupilot.header.frame_id == "map"  # AP_DDS ignores any other than map/base_link
+    assert [ardupilot.twist.linear.x, ardupilot.twist.linear.y, ardupilot.twist.linear.z] == list(v)
+    crazyflie = UAVS["crazyflie"].command_message(Maker(), v)
+    assert [crazyflie.vel.x, crazyflie.vel.y, crazyflie.vel.z] == list(v)
+    assert crazyflie.yaw_rate == 0.0 and crazyflie.header.stamp.sec == 1_800_000_000
+    np.testing.assert_array_equal(UAVS["crazyflie"].read_command(crazyflie), v)
+
+
+def test_the_crazyflie_topics_take_the_robot_name():
+    cf = UAVS["crazyflie"]
+    assert cf.named(None).command_topic == "/cf1/cmd_velocity_world"
+    named = cf.named("cf7")
+    assert (named.command_topic, named.pose_topic) == ("/cf7/cmd_velocity_world", "/cf7/pose")
+    assert not any(UAVS[n].ros1 for n in ("px4", "ardupilot", "crazyflie"))
+    assert all(UAVS[n].ros1 for n in ("generic", "mavros", "hector"))
+
+
+@given(vectors, vectors, st.floats(0.005, 0.05))
+def test_the_pose_rate_of_a_steady_flight_is_its_velocity(p0, v, period):
+    rate = PoseRate()
+    seen = [rate.update(i * period, p0 + v * i * period) for i in range(40)]
+    assert seen[0] is None  # one pose: no rate yet
+    np.testing.assert_allclose(seen[-1], v, rtol=1e-6, atol=1e-6 * (1 + np.abs(p0).max()))
+
+
+def test_the_pose_rate_is_not_fooled_by_bunched_stamps_and_restarts_after_a_gap():
+    rate = PoseRate()
+    v = np.array([0.0, 1.0, 0.0])
+    speeds = []
+    for i in range(200):
+        captured = 0.01 * i  # where the UAV was, every 10 ms
+        # A publisher that stalls 40 ms and then sends its five poses at once, stamped
+        # when sent: 0.1 ms apart, 10 ms of flight apart (a first difference: 100 m/s).
+        stamp = captured if i % 20 > 4 else 0.01 * (i - i % 20 + 4) + 0.0001 * (i % 20)
+        out = rate.update(stamp, v * captured)
+        if out is not None:
+            speeds.append(np.linalg.norm(out))
+    # A transient of at most 2.5× the speed as the span averages the burst out.
+    assert max(speeds) < 2.5 and np.median(speeds) == pytest.approx(1.0, abs=0.05)
+    t = 0.01 * 199
+    assert rate.update(t + 0.5, v * (t + 0.5)) is None  # after a gap: not differentiated across
+    assert rate.update(t + 0.4, v * t) is None  # a stamp that runs backwards: the same

@@ -2,14 +2,15 @@
 
 Each is started and sent SIGINT or SIGTERM (alternately) at a random moment from 0.05 s
 to 6 s after it was started: in the interpreter's start, the imports, the nodes' start,
-the flight; the last stop of each comes at 12 s, when it is surely flying. After each: no traceback, an exit status that says the signal (128 + signum,
-or −signum when it landed before the interpreter ran a line of ours), no process of the
-run left (:mod:`tests.stopping`), no ``.part``, and every log it announced reads back.
-A SIGINT before the handlers are in place meets Python's own start-up handler (its bare
+the flight; the last stop of each comes at 12 s, when it is surely flying. After each:
+no traceback, an exit status that says the signal (128 + signum, or −signum when it
+landed before the interpreter ran a line of ours), no process of the run left
+(:mod:`tests.stopping`), no ``.part``, and every log it announced reads back. A SIGINT
+before the handlers are in place meets Python's own start-up handler (its bare
 ``KeyboardInterrupt``, −2): counted apart (``handlers_in_place``), and rare from 0.05 s.
 
-``SAFETELEOP_STOPS`` sets the number of stops per command (20 in the suite; ``make stops`` runs
-50 each and writes the figures to ``tests/artifacts/stops.json``).
+``SAFETELEOP_STOPS`` sets the number of stops per command (20 in the suite; ``make stops``
+runs 50 each and writes the figures to ``tests/artifacts/stops.json``).
 """
 
 import json
@@ -125,3 +126,28 @@ def test_a_signal_while_the_launcher_starts_its_processes_stops_those_started(si
     with pytest.raises(ProcessLookupError):
         os.killpg(first.pid, 0)
     assert isinstance(first, subprocess.Popen)
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["INT", "TERM"])
+def test_a_node_stopped_while_its_interpreter_starts_stops_cleanly(tmp_path, signum):
+    # The launchers once signalled nodes whose Python was still starting: "Fatal Python
+    # error: init_interp_main: can't initialize signals", or a bare KeyboardInterrupt.
+    # A node now starts with the stops blocked; its own handlers take the pending one.
+    import subprocess
+    import sys
+
+    from safeteleop.apps.ros.launch import defer_stops
+
+    for _ in range(3):
+        node = subprocess.Popen(
+            [sys.executable, "-m", "safeteleop", "reproduce", "--out", str(tmp_path / "run")],
+            cwd=tmp_path,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            preexec_fn=defer_stops,
+        )
+        node.send_signal(signum)  # at once: the interpreter has not run a line yet
+        output, _ = node.communicate(timeout=60)
+        assert node.returncode == 128 + signum, output
+        assert "Traceback" not in output and "Fatal" not in output, output

@@ -15,8 +15,8 @@ def run() -> None:
     """
     from safeteleop.apps.cli import signals
 
-    signals.install()
     try:
+        signals.install()  # a stop held back while Python started lands as it ends
         from safeteleop.apps.cli.main import entry
     except KeyboardInterrupt as stop:
         signals.exit_now(getattr(stop, "signum", 2), None)

@@ -24,11 +24,17 @@ def add(commands: Any, law: argparse.ArgumentParser) -> None:
             "--ros-args (-p name:=value, -r from:=to)",
         ),
     ):
-        _bridge_arguments(commands.add_parser(name, parents=[law], help=help_text))
+        _bridge_arguments(
+            commands.add_parser(name, parents=[law], help=help_text), ros2=name == "ros2"
+        )
 
 
-def _bridge_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add the arguments of ``ros`` and ``ros2`` (the same nodes, presets and flags)."""
+def _bridge_arguments(parser: argparse.ArgumentParser, ros2: bool) -> None:
+    """Add the arguments of ``ros`` and ``ros2`` (the same nodes, presets and flags).
+
+    The UAV stacks that have no ROS 1 interface (PX4's DDS bridge, AP_DDS, crazyswarm2)
+    are offered by ``ros2`` only.
+    """
     from safeteleop.apps.ros.devices import DEVICES
     from safeteleop.apps.ros.uavs import UAVS
 
@@ -43,11 +49,17 @@ def _bridge_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--uav",
-        choices=tuple(UAVS),
+        choices=tuple(name for name, uav in UAVS.items() if ros2 or uav.ros1),
         default="generic",
         help="UAV stack: its setpoint topic, type, frame and rate, and its "
         "state topics (default: generic Twist/Odometry; mavros: PX4 "
-        "through MAVROS; hector: hector_quadrotor)",
+        "through MAVROS; hector: hector_quadrotor"
+        + (
+            "; px4: PX4's own uXRCE-DDS bridge; ardupilot: AP_DDS; crazyflie: crazyswarm2"
+            if ros2
+            else ""
+        )
+        + ")",
     )
     parser.add_argument(
         "--axis-map",

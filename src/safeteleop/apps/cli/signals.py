@@ -19,6 +19,9 @@ class Terminated(KeyboardInterrupt):
     signum = 15
 
 
+#: The signals that stop a command.
+STOPS = {2, 15}  # SIGINT, SIGTERM (the numbers: no enum import before the handlers)
+
 #: Every SIGINT and SIGTERM :func:`main` was sent, in order (its exit status says so).
 RECEIVED: list[int] = []
 
@@ -112,3 +115,7 @@ def install() -> None:
     if _signal.getsignal(_signal.SIGINT) is _signal.default_int_handler:  # not if ignored
         _signal.signal(_signal.SIGINT, _interrupt)
     sys.unraisablehook = redeliver
+    # A launcher starts its nodes with both signals blocked (``apps.ros.launch``'s
+    # defer_stops): one sent while the interpreter was still starting waits, pending,
+    # and lands here.
+    _signal.pthread_sigmask(_signal.SIG_UNBLOCK, STOPS)

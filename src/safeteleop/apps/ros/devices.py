@@ -18,11 +18,18 @@ private parameters (``_pose_topic``, ``_force_topic``, ``_axis_map``, ``_scale``
   in the device's millimetres and raw frame on ``/Geomagic/pose``, force as
   ``geomagic_control/DeviceFeedback`` (force, position, per-axis locks, all three given) on
   ``/Geomagic/force_feedback``; it publishes at 100 Hz by default.
+- ``crtk``: a CRTK driver (sawSensablePhantom's ROS 1 and ROS 2 nodes for a Touch, or any
+  CRTK device) in its namespace ``{name}`` (``arm``; the nodes' ``device_namespace``
+  parameter): the pose as ``geometry_msgs/PoseStamped`` in metres on
+  ``/{name}/measured_cp``, in the device base frame with OpenHaptics axes (x right, y up,
+  z towards the user, so world y, forward, is device −z), and the Cartesian force as
+  ``geometry_msgs/WrenchStamped`` (N) on ``/{name}/servo_cf``, at the servo rate.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import re
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -53,6 +60,9 @@ class DevicePreset:
         Metres per unit of the pose (0.001 for a pose in millimetres).
     button_topic : str or None
         Where the driver publishes ``omni_msgs/OmniButtonEvent`` (None: no buttons).
+    namespace : str or None
+        The default of ``{name}`` in the topics (a CRTK driver's namespace, ``arm``); the
+        nodes' ``device_namespace`` parameter sets it.
     """
 
     name: str
@@ -62,6 +72,24 @@ class DevicePreset:
     axis_map: tuple[str, ...]
     scale: float = 1.0
     button_topic: str | None = None
+    namespace: str | None = None
+
+    def named(self, name: str) -> DevicePreset:
+        """Return the preset with ``{name}`` in its topics replaced by ``name``.
+
+        Raises
+        ------
+        ValueError
+            If ``name`` is not a ROS name (a letter, then letters, digits, ``_``).
+        """
+        if not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*", name):
+            raise ValueError(f"device_namespace must be a ROS name like 'arm', got {name!r}")
+        return replace(
+            self,
+            namespace=name,
+            pose_topic=self.pose_topic.replace("{name}", name),
+            force_topic=self.force_topic.replace("{name}", name),
+        )
 
     def force_message(self, transport: Any, force_n: FloatArray, position: FloatArray) -> Any:
         """Return the driver's force message for ``force_n`` (N, device axes).
@@ -122,5 +150,13 @@ DEVICES = {
         DEVICE_FEEDBACK,
         ("+x", "-z", "+y"),
         scale=0.001,
+    ),
+    "crtk": DevicePreset(
+        "crtk",
+        "/{name}/measured_cp",
+        "/{name}/servo_cf",
+        WRENCH,
+        ("+x", "-z", "+y"),
+        namespace="arm",
     ),
 }

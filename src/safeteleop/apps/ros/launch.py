@@ -14,6 +14,25 @@ from typing import Any
 #: How :func:`supervise` starts a process: ``spawn(argv, **popen_options)``.
 Spawn = Callable[..., Any]
 
+#: The signals that stop a node.
+STOPS = {2, 15}  # SIGINT, SIGTERM
+
+
+def defer_stops() -> None:
+    """Block SIGINT and SIGTERM in a process about to become a node (a ``preexec_fn``).
+
+    The mask survives ``exec``: a stop sent while the node's interpreter starts (before
+    any handler of its own can exist, when Python would print a bare
+    ``KeyboardInterrupt`` or die of it) stays pending until the command line's
+    ``signals.install`` unblocks it, and then stops the node cleanly. SIGINT's action is
+    reset to the default too (a launcher in the background has it ignored, and a node
+    would inherit that).
+    """
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_BLOCK, STOPS)
+
 
 def supervise(start: Callable[[Spawn], Sequence[Any] | None], grace_s: float = 20.0) -> int:
     """Start the launched processes and wait for them; on SIGINT or SIGTERM stop them all.

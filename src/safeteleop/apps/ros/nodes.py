@@ -39,10 +39,15 @@ from safeteleop.apps.ros.stand_ins import OperatorNode, UavNode
 from safeteleop.apps.ros.transport import ARM_TOPIC, BUTTON_TYPE, Topics, Transport
 from safeteleop.apps.ros.uavs import (
     IDENTITY_FRAME,
+    OFFBOARD_MODE,
+    PX4_ODOMETRY,
     UAVS,
+    PoseRate,
     ScenarioFrame,
     UavPreset,
     odometry_velocity,
+    px4_state,
+    stamp_seconds,
     yaw_of,
 )
 from safeteleop.apps.ros.watchdogs import Diagnostics, fault_code, refuses_setpoints
@@ -167,23 +172,29 @@ class GeneratorNode:
         self.device_preset = device
         self.steps = 0
         self._start = time.monotonic()
-        if topics.odom is None and (topics.uav_pose is None or topics.velocity is None):
-            raise ValueError(
-                "the UAV state needs an odometry topic, or a pose and a velocity topic"
-            )
+        if topics.odom is None and topics.uav_pose is None:
+            raise ValueError("the UAV state needs an odometry topic, or a pose topic")
+        # A UAV that gives only its pose (crazyswarm2): its velocity is the pose's rate.
+        self._pose_rate = PoseRate() if topics.odom is None and topics.velocity is None else None
         transport.subscribe(ARM_TOPIC, "std_msgs/Empty", self._on_arm, "events")
         transport.subscribe(topics.pose, "geometry_msgs/PoseStamped", self._on_pose)
         if topics.odom is not None:
-            transport.subscribe(topics.odom, "nav_msgs/Odometry", self._on_odom)
+            transport.subscribe(topics.odom, uav.odom_type, self._on_odom)
         else:
-            assert topics.uav_pose is not None and topics.velocity is not None
+            assert topics.uav_pose is not None
             transport.subscribe(topics.uav_pose, "geometry_msgs/PoseStamped", self._on_uav_pose)
-            transport.subscribe(
-                topics.velocity, "geometry_msgs/TwistStamped", self._on_uav_velocity
-            )
+            if topics.velocity is not None:
+                transport.subscribe(
+                    topics.velocity, "geometry_msgs/TwistStamped", self._on_uav_velocity
+                )
         if device.button_topic is not None:
             transport.subscribe(device.button_topic, BUTTON_TYPE, self._on_button, "events")
         self.cmd = transport.publisher(topics.cmd_vel, uav.command_type)
+        self.heartbeat = (
+            None
+            if uav.heartbeat_topic is None
+            else transport.publisher(uav.heartbeat_topic, OFFBOARD_MODE)
+        )
         self.force = transport.publisher(topics.force, device.force_type)
         self.state = transport.publisher(topics.state, "std_msgs/Float64MultiArray", "record")
         self.diagnostics = Diagnostics(
@@ -235,8 +246,10 @@ class GeneratorNode:
         if self.per_setpoint is not None and tick % self.per_setpoint == 0:
             setpoint = self.setpoint  # streamed: the stack's own rate, e.g. OFFBOARD's
             if setpoint is not None:
-                setpoint.header.stamp = self.transport.stamp()
+                self.uav.restamp(setpoint, self.transport)
                 self.cmd.publish(setpoint)
+                if self.heartbeat is not None:  # PX4: the heartbeat goes with each setpoint
+                    self.heartbeat.publish(self.uav.heartbeat(self.transport))
 
     def _send_force(self, force: FloatArray) -> None:
         self.force.publish(
@@ -253,6 +266,10 @@ class GeneratorNode:
             self._on_arm(msg)
 
     def _on_odom(self, msg: Any) -> None:
+        if self.uav.odom_type == PX4_ODOMETRY:
+            position, v, heading = px4_state(msg)  # NED (or FRD) into ENU
+            self.odom = (self._clock(), position, v, heading)
+            return
         q = msg.pose.pose.orientation
         quaternion = (q.x, q.y, q.z, q.w)
         try:
@@ -268,7 +285,14 @@ class GeneratorNode:
             heading = yaw_of((q.x, q.y, q.z, q.w))
         except ValueError:
             heading = math.nan
-        self._uav_pose = (self._clock(), xyz(msg.pose.position), heading)
+        now = self._clock()
+        self._uav_pose = (now, xyz(msg.pose.position), heading)
+        if self._pose_rate is not None:
+            # Over the poses' own stamps (arrival times carry this process's jitter);
+            # a publisher that stamps nothing is timed by arrival.
+            t = stamp_seconds(msg.header.stamp) or time.monotonic()
+            velocity = self._pose_rate.update(t, self._uav_pose[1])
+            self._uav_velocity = None if velocity is None else (now, velocity)
         self._combine_state()
 
     def _on_uav_velocity(self, msg: Any) -> None:
@@ -388,8 +412,9 @@ def start_node(
     (``_pose_topic:=/my/pose``) and ROS 2 (``-p pose_topic:=/my/pose``): the topics
     (``pose_topic``, ``force_topic``, ``odom_topic``, ``cmd_vel_topic``, ``state_topic``,
     ``uav_pose_topic``, ``velocity_topic``), ``scale``, ``axis_map``, ``home``,
-    ``setpoint_rate_hz``, ``servo_rate_hz``, ``frame_origin``, ``frame_yaw_deg`` and the
-    UAV node's ``heading_deg``.
+    ``setpoint_rate_hz``, ``servo_rate_hz``, ``frame_origin``, ``frame_yaw_deg``, the
+    UAV node's ``heading_deg``, and the names in a preset's topics: ``uav_name``
+    (crazyswarm2's robot, ``cf1``) and ``device_namespace`` (a CRTK driver's, ``arm``).
 
     Parameters
     ----------
@@ -420,7 +445,11 @@ def start_node(
     uav = options.get("uav", UAVS["generic"])
     if transport.has_param("setpoint_rate_hz"):
         uav = replace(uav, setpoint_rate_hz=float(transport.param("setpoint_rate_hz")))
+    if uav.robot_name is not None:  # crazyswarm2's robot: uav_name:=cf2
+        uav = uav.named(str(transport.param("uav_name", uav.robot_name)))
     options["uav"] = uav
+    if device.namespace is not None:  # a CRTK driver's namespace: device_namespace:=arm2
+        device = device.named(str(transport.param("device_namespace", device.namespace)))
     topics = options.get("topics", Topics.for_presets(device, uav))
     overrides = {
         name: transport.param(f"{name}_topic", getattr(topics, name))

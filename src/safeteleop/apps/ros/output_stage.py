@@ -212,14 +212,18 @@ def device_parameters(
 ) -> tuple[DevicePreset, AxisMap, list[float] | None]:
     """Return the device preset, axes and home with the node's parameters applied.
 
-    ``scale`` (metres per pose unit), ``axis_map`` (``+x,+y,+z``) and ``home`` (``x,y,z``,
-    device frame, m; None: the first pose), for the nodes and ``fly --input ros``.
+    ``scale`` (metres per pose unit), ``axis_map`` (``+x,+y,+z``), ``home`` (``x,y,z``,
+    device frame, m; None: the first pose) and, for a preset with a namespace in its
+    topics (CRTK), ``device_namespace``; for the nodes and ``fly --input ros``.
 
     Raises
     ------
     ValueError
-        If ``scale`` is not a finite number > 0, or ``axis_map``/``home`` do not parse.
+        If ``scale`` is not a finite number > 0, ``axis_map``/``home`` do not parse, or
+        ``device_namespace`` is not a ROS name.
     """
+    if device.namespace is not None:  # a CRTK driver's namespace: device_namespace:=arm2
+        device = device.named(str(transport.param("device_namespace", device.namespace)))
     spec = ",".join((axis_map or AxisMap(device.axis_map)).spec)
     axes = AxisMap(tuple(str(transport.param("axis_map", spec)).split(",")))
     scale = float(transport.param("scale", device.scale))

@@ -22,10 +22,14 @@ from safeteleop.apps.ros.output_stage import (
 )
 from safeteleop.apps.ros.transport import Publisher, Topics, Transport
 from safeteleop.apps.ros.uavs import (
+    ENU_NED,
     IDENTITY_FRAME,
+    PX4_ODOMETRY,
     UAVS,
     ScenarioFrame,
     UavPreset,
+    microseconds,
+    px4_attitude,
     yaw_matrix,
     yaw_quaternion,
 )
@@ -101,17 +105,16 @@ class UavNode:
         odom_topic = topics.odom or uav.body_odom_topic
         profile = uav.state_profile  # as the stack publishes its state (MAVROS: sensor data)
         self.odom = (
-            None
-            if odom_topic is None
-            else transport.publisher(odom_topic, "nav_msgs/Odometry", profile)
+            None if odom_topic is None else transport.publisher(odom_topic, uav.odom_type, profile)
         )
         self.pose: Publisher | None = None
         self.velocity: Publisher | None = None
-        if topics.uav_pose is not None and topics.velocity is not None:
+        if topics.uav_pose is not None:  # a velocity topic too, unless the stack has none
             self.pose = transport.publisher(topics.uav_pose, "geometry_msgs/PoseStamped", profile)
-            self.velocity = transport.publisher(
-                topics.velocity, "geometry_msgs/TwistStamped", profile
-            )
+            if topics.velocity is not None:
+                self.velocity = transport.publisher(
+                    topics.velocity, "geometry_msgs/TwistStamped", profile
+                )
         transport.timer(self.period, self._tick)
 
     def _on_cmd(self, msg: Any) -> None:
@@ -137,7 +140,9 @@ class UavNode:
         p = self.frame.to_world(self.plant.position)
         v_world = self.frame.rotation[:, : self.m] @ self.plant.velocity
         qx, qy, qz, qw = self.orientation
-        if self.odom is not None:  # REP 105: the twist in the body frame (child_frame_id)
+        if self.odom is not None and self.uav.odom_type == PX4_ODOMETRY:
+            self.odom.publish(self._px4_odometry(p, v_world))
+        elif self.odom is not None:  # REP 105: the twist in the body frame (child_frame_id)
             odom = make("nav_msgs/Odometry")
             odom.header.stamp = stamp
             odom.header.frame_id = world
@@ -149,7 +154,7 @@ class UavNode:
             twist = odom.twist.twist.linear
             twist.x, twist.y, twist.z = yaw_matrix(self.heading).T @ v_world
             self.odom.publish(odom)
-        if self.pose is not None and self.velocity is not None:
+        if self.pose is not None:
             pose = make("geometry_msgs/PoseStamped")
             pose.header.stamp = stamp
             pose.header.frame_id = world
@@ -157,8 +162,10 @@ class UavNode:
             q = pose.pose.orientation
             q.x, q.y, q.z, q.w = qx, qy, qz, qw
             self.pose.publish(pose)
+        if self.velocity is not None:
             velocity = make("geometry_msgs/TwistStamped")
-            velocity.header = pose.header
+            velocity.header.stamp = stamp
+            velocity.header.frame_id = world
             velocity.twist.linear.x, velocity.twist.linear.y, velocity.twist.linear.z = v_world
             self.velocity.publish(velocity)
         transform = make("geometry_msgs/TransformStamped")
@@ -170,6 +177,17 @@ class UavNode:
         rotation = transform.transform.rotation
         rotation.x, rotation.y, rotation.z, rotation.w = qx, qy, qz, qw
         self.transport.send_transform(transform)
+
+    def _px4_odometry(self, p: FloatArray, v_world: FloatArray) -> Any:
+        """Return PX4's ``VehicleOdometry`` of the state (NED, velocity in NED, µs)."""
+        odometry = self.transport.message(PX4_ODOMETRY)
+        odometry.timestamp = odometry.timestamp_sample = microseconds()
+        odometry.pose_frame = odometry.velocity_frame = 1  # NED
+        odometry.position = [float(x) for x in ENU_NED @ p]
+        odometry.velocity = [float(x) for x in ENU_NED @ v_world]
+        odometry.q = px4_attitude(self.heading)
+        odometry.quality = 100
+        return odometry
 
 
 class OperatorNode:

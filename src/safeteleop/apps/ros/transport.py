@@ -107,7 +107,10 @@ class Topics:
 
     @classmethod
     def for_presets(cls, device: DevicePreset, uav: UavPreset = UAVS["generic"]) -> Topics:
-        """Return the topics of a device preset and a UAV preset."""
+        """Return the topics of a device preset and a UAV preset (their default names)."""
+        if device.namespace is not None:
+            device = device.named(device.namespace)
+        uav = uav.named(None)
         return cls(
             pose=device.pose_topic,
             force=device.force_topic,

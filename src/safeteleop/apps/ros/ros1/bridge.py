@@ -390,14 +390,28 @@ def launch(
 #: roslaunch catches Ctrl-C only once it spins: one during its start (reading the launch
 #: file, starting the nodes, which it stops itself on the way out) ends in a bare
 #: ``KeyboardInterrupt`` traceback. Here it ends with 130, as a stop while it spins does;
-#: SIGTERM is taken as SIGINT (roslaunch stops its nodes on either).
+#: SIGTERM is taken as SIGINT (roslaunch stops its nodes on either). The safeteleop nodes
+#: it starts begin with SIGINT and SIGTERM blocked (as ``launch.defer_stops`` does for
+#: ROS 2): roslaunch's SIGINT to a node whose interpreter is still starting waits until
+#: the node's own handlers take it.
 QUIET_ROSLAUNCH = """\
-import signal, sys
+import os, signal, subprocess, sys, types
 def stop(signum, frame):
     raise KeyboardInterrupt
 signal.signal(signal.SIGTERM, stop)
 try:
     import roslaunch
+    import roslaunch.nodeprocess
+    def popen(args, *more, preexec_fn=None, **options):
+        if args and os.path.basename(args[0]) == "safeteleop_node":
+            def preexec_fn(inner=preexec_fn):
+                if inner is not None:
+                    inner()
+                signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+        return subprocess.Popen(args, *more, preexec_fn=preexec_fn, **options)
+    roslaunch.nodeprocess.subprocess = types.SimpleNamespace(
+        Popen=popen, PIPE=subprocess.PIPE, call=subprocess.call
+    )
     roslaunch.main(["roslaunch", *sys.argv[1:]])
 except KeyboardInterrupt:
     sys.exit(130)

@@ -33,7 +33,6 @@ topics are listed and echoed (``ros2 topic list``, ``ros2 topic echo
 from __future__ import annotations
 
 import os
-import signal
 import sys
 import threading
 import time
@@ -41,7 +40,7 @@ from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
 from safeteleop.apps.ros.devices import DEVICES, DevicePreset
-from safeteleop.apps.ros.launch import Spawn, supervise
+from safeteleop.apps.ros.launch import Spawn, defer_stops, supervise
 from safeteleop.apps.ros.nodes import NODES, start_node
 from safeteleop.apps.ros.output_stage import feed_live_session as feed_session
 from safeteleop.apps.ros.transport import Publisher
@@ -54,15 +53,17 @@ if TYPE_CHECKING:
 
 #: The domains a ``ROS_DOMAIN_ID`` may name (DDS's port mapping allows 0–232).
 MAX_DOMAIN_ID = 232
-#: How each profile of the bridge core is a DDS QoS: (reliable, depth); all volatile.
+#: How each profile of the bridge core is a DDS QoS: (reliable, depth, transient local).
+#: ``px4_out`` is how PX4's bridge publishes ``/fmu/out``: best effort, transient local.
 PROFILES = {
-    "stream": (True, 10),
-    "record": (True, 10),
-    "diagnostics": (True, 10),
-    "sensor_data": (False, 5),
-    "tf": (True, 100),
-    "latest": (False, 1),
-    "events": (True, 10),
+    "stream": (True, 10, False),
+    "record": (True, 10, False),
+    "diagnostics": (True, 10, False),
+    "sensor_data": (False, 5, False),
+    "px4_out": (False, 1, True),
+    "tf": (True, 100, False),
+    "latest": (False, 1, False),
+    "events": (True, 10, False),
 }
 #: How long a reliable writer may block when the readers' queues are full, s (ROS 2: 0.1).
 MAX_BLOCKING_S = 0.1
@@ -248,7 +249,7 @@ class Ros2Transport:
         from cyclonedds.core import Policy, Qos
         from cyclonedds.util import duration
 
-        reliable, depth = PROFILES[profile]
+        reliable, depth, transient = PROFILES[profile]
         reliability = (
             Policy.Reliability.Reliable(duration(seconds=MAX_BLOCKING_S))
             if reliable
@@ -256,7 +257,7 @@ class Ros2Transport:
         )
         return Qos(
             reliability,
-            Policy.Durability.Volatile,
+            Policy.Durability.TransientLocal if transient else Policy.Durability.Volatile,
             Policy.History.KeepLast(depth),
             Policy.DataRepresentation(use_cdrv0_representation=True),
         )
@@ -570,19 +571,10 @@ def launch(
                     *argv[kind],
                     *extra,
                 ],
-                preexec_fn=_interruptible,
+                preexec_fn=defer_stops,
             )
             for kind in NODES
         }
         return [started["uav"], started["generator"]]
 
     return supervise(start)
-
-
-def _interruptible() -> None:
-    """Give a launched node the default SIGINT.
-
-    A launcher in the background has SIGINT ignored, and a node that inherits that would
-    not stop cleanly when the launcher is stopped.
-    """
-    signal.signal(signal.SIGINT, signal.SIG_DFL)

@@ -26,7 +26,18 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from cyclonedds.idl import IdlStruct
-from cyclonedds.idl.types import array, byte, float64, int32, sequence, uint8, uint32
+from cyclonedds.idl.types import (
+    array,
+    byte,
+    float32,
+    float64,
+    int8,
+    int32,
+    sequence,
+    uint8,
+    uint32,
+    uint64,
+)
 
 #: Cyclone's fixed-size arrays and sequences, indexed at run time (``Array[float64, 36]``);
 #: typed loosely, as their classes do not declare that they are generic.
@@ -213,4 +224,57 @@ DeviceFeedback = message_type(
     force=Vector3,
     position=Vector3,
     lock=Sequence[bool],
+)
+
+# The autopilots' own types (px4_msgs at MESSAGE_VERSION 0, crazyswarm2's
+# crazyflie_interfaces), field by field as their ``.msg`` files give them
+# (tests/apps/test_ros2_stacks.py checks each against the stacks' published field lists).
+_XYZ32 = Array[float32, 3]
+TrajectorySetpoint = message_type(
+    "px4_msgs/msg/TrajectorySetpoint",
+    ": PX4's offboard setpoint (NED, m, m/s; NaN: not controlled; ``timestamp`` in µs)",
+    timestamp=uint64,
+    position=_XYZ32,
+    velocity=_XYZ32,
+    acceleration=_XYZ32,
+    jerk=_XYZ32,
+    yaw=float32,
+    yawspeed=float32,
+)
+OffboardControlMode = message_type(
+    "px4_msgs/msg/OffboardControlMode",
+    ": the offboard heartbeat (which setpoint fields PX4 follows; above 2 Hz to stay)",
+    timestamp=uint64,
+    position=bool,
+    velocity=bool,
+    acceleration=bool,
+    attitude=bool,
+    body_rate=bool,
+    thrust_and_torque=bool,
+    direct_actuator=bool,
+)
+VehicleOdometry = message_type(
+    "px4_msgs/msg/VehicleOdometry",
+    ": PX4's state (``pose_frame`` 1 NED, 2 FRD; ``q`` w first; ``velocity_frame`` 1 NED, "
+    "2 FRD, 3 body FRD)",
+    timestamp=uint64,
+    timestamp_sample=uint64,
+    pose_frame=uint8,
+    position=_XYZ32,
+    q=Array[float32, 4],
+    velocity_frame=uint8,
+    velocity=_XYZ32,
+    angular_velocity=_XYZ32,
+    position_variance=_XYZ32,
+    orientation_variance=_XYZ32,
+    velocity_variance=_XYZ32,
+    reset_counter=uint8,
+    quality=int8,
+)
+VelocityWorld = message_type(
+    "crazyflie_interfaces/msg/VelocityWorld",
+    ": crazyswarm2's world-frame velocity setpoint (m/s) and yaw rate",
+    header=Header,
+    vel=Vector3,
+    yaw_rate=float32,
 )
