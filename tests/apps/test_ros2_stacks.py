@@ -20,6 +20,7 @@ import pytest
 
 from safeteleop.config.scenario import load_scenario
 from tests.cli import start_cli
+from tests.ros_state import state_columns
 from tests.waiting import best_rate_hz, wait_for
 from tests.waiting import stop_group as stop
 
@@ -123,8 +124,8 @@ def test_a_push_flies_the_stack_forward_and_a_silent_state_stops_its_setpoints(d
     else:
         assert during
     forces = [t for t, _ in recorder.force[200:]]
-    force_rate = best_rate_hz(forces)
-    assert force_rate >= 900
+    assert best_rate_hz(forces) >= 900
+    force_rate = stamped_rate([m for t, m in recorder.force if t < silenced])
     report(
         stack,
         setpoint_hz=rate,
@@ -188,17 +189,45 @@ def test_a_crtk_device_renders_the_force_and_a_push_away_commands_forward(domain
         ), "no force felt near the wall"
         forward = max(m.linear.y for _, m in recorder.cmd)
         rate = best_rate_hz([t for t, _ in device.felt[200:]])
+        mean_rate = stamped_rate([m for _, m in device.felt[200:]])
         device.stop()  # the device goes silent
         silenced = time.monotonic()
         time.sleep(1.5)
+        # The driver is back, the stylus at rest: a re-arm, and the loop flies again.
+        back = ros2.StandInDevice(
+            dds, lambda t: (0.0, 0.0, 0.0), pose_topic="/arm/measured_cp",
+            force_topic="/arm/servo_cf",
+        )  # fmt: skip
+        back.start()
+        arm = dds.writer("/safeteleop/arm", "std_msgs/msg/Empty")
+        armed = wait_for(
+            lambda: (
+                arm.write(ros2.ros2_type("std_msgs/msg/Empty")())
+                or state_columns(recorder.states(), SCENARIO.dim)["fault"][-1] == 0
+            ),
+            15,
+        )
+        rearmed = time.monotonic()
+        time.sleep(1.0)
+        back.stop()
     finally:
         uav.stop()
         log = stop(generator)
+    assert armed, "not re-armed after the device came back"
+    assert best_rate_hz([t for t, _ in back.felt if t > rearmed]) >= 800  # the force again
     assert forward > 0.3, forward  # a push away from the user flies forward
     assert rate >= 800, f"servo_cf at {rate:.0f} Hz"
-    quiet = [m for t, m in recorder.force if t > silenced + 0.8]
+    quiet = [m for t, m in recorder.force if silenced + 0.8 < t < silenced + 1.5]
     assert quiet and all(not ros2_force(m).any() for m in quiet), log[-2000:]
-    report("crtk", servo_cf_hz=rate, forward_m_s=float(forward), zero_forces_after_loss=len(quiet))
+    report(
+        "crtk", servo_cf_hz=mean_rate, forward_m_s=float(forward), zero_forces_after_loss=len(quiet)
+    )
+
+
+def stamped_rate(messages):
+    """The mean rate of stamped messages by their own stamps (sent, not arrived), Hz."""
+    stamps = sorted(ros2.seconds(m.header.stamp) for m in messages)
+    return (len(stamps) - 1) / (stamps[-1] - stamps[0])
 
 
 def report(name, **figures):

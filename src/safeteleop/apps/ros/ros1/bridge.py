@@ -304,7 +304,12 @@ def run_node(
     """
     rospy = import_rospy()
     wait_for_master()
-    rospy.init_node(f"safeteleop_{kind}", anonymous=False)
+    try:
+        rospy.init_node(f"safeteleop_{kind}", anonymous=False)
+    except rospy.exceptions.ROSInitException:
+        if rospy.is_shutdown():  # stopped while it registered: rospy's own words for it
+            raise KeyboardInterrupt from None
+        raise
     start_node(kind, scenario, condition, Ros1Transport(), **options)
     rospy.spin()
 
