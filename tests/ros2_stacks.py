@@ -7,8 +7,9 @@ module. Each stand-in is a velocity-controlled UAV like :class:`~tests.ros2_stan
 (it holds u = (v_cmd − v)/dt) that speaks one stack: PX4's uXRCE-DDS bridge (NED, µs, a
 setpoint followed only under a fresh velocity heartbeat, ``/fmu/out`` best effort and
 transient local), ArduPilot's AP_DDS (``/ap/cmd_vel`` in ``map`` only, pose and twist
-best effort) and crazyswarm2 (``VelocityWorld``, the pose alone). ``silent`` holds its
-state back (a lost link); every setpoint is kept with its arrival time.
+best effort) and crazyswarm2 (``VelocityWorld``, the pose alone, at 100 Hz or, as its
+default logging does, 10 Hz: ``publish_hz``). ``silent`` holds its state back (a lost
+link); every setpoint is kept with its arrival time.
 """
 
 import math
@@ -39,8 +40,9 @@ ENU_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 class StandInStack(Loop):
     """A velocity-controlled UAV of one stack (see the module docstring); ENU inside."""
 
-    def __init__(self, dds, dt=0.05, rate_hz=100.0, start=(0.0, 0.0, 0.0)):
+    def __init__(self, dds, dt=0.05, rate_hz=100.0, start=(0.0, 0.0, 0.0), publish_hz=None):
         super().__init__(1.0 / rate_hz)
+        self.per_publish = 1 if publish_hz is None else round(rate_hz / publish_hz)
         self.dt = dt
         self.lock = threading.Lock()
         self.p, self.v, self.u = np.array(start, dtype=float), np.zeros(3), np.zeros(3)
@@ -72,7 +74,7 @@ class StandInStack(Loop):
             self.ticks += 1
             p, v = self.p.copy(), self.v.copy()
             self.captured = self.started_ns + round(self.ticks * self.period * 1e9)
-        if not self.silent:
+        if not self.silent and self.ticks % self.per_publish == 0:
             self.publish(p, v)
             self.states.append((time.monotonic(), p))
 

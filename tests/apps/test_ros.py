@@ -62,7 +62,7 @@ def start(kind, env, *args):
 
 
 class Recorder:
-    def __init__(self, force_type=None):
+    def __init__(self, force_type=None, force_topic="/phantom/force_feedback"):
         """Record the nodes' topics; the force as ``force_type`` (default WrenchStamped)."""
         rospy = ros_bridge.import_rospy()
         from geometry_msgs.msg import Twist, WrenchStamped
@@ -77,7 +77,7 @@ class Recorder:
                 lambda m: self.state.append((time.monotonic(), np.array(m.data))),
             ),
             rospy.Subscriber(
-                "/phantom/force_feedback",
+                force_topic,
                 force_type or WrenchStamped,
                 lambda m: self.force.append((time.monotonic(), m)),
             ),
@@ -235,11 +235,18 @@ def test_axis_map_round_trips():
         AxisMap(("+x", "+x"))
 
 
-@pytest.mark.parametrize("device, uav", [("generic", "generic"), ("omni", "mavros")])
+@pytest.mark.parametrize(
+    "device, uav", [("generic", "generic"), ("omni", "mavros"), ("crtk", "generic")]
+)
 def test_the_launch_file_starts_the_three_nodes(ros_env, device, uav):
+    # crtk: sawSensablePhantom's CRTK topics have a ROS 1 node too (/arm/measured_cp in,
+    # /arm/servo_cf out), so the preset is offered by `ros` as well as `ros2`.
     from safeteleop.apps.ros.devices import DEVICES
 
-    recorder = Recorder(force_type=ros_bridge.ros1_class(DEVICES[device].force_type))
+    preset = DEVICES[device].named("arm") if DEVICES[device].namespace else DEVICES[device]
+    recorder = Recorder(
+        force_type=ros_bridge.ros1_class(preset.force_type), force_topic=preset.force_topic
+    )
     launch = start_cli("ros", "launch", "--device", device, "--uav", uav, env=ros_env)
     try:
         assert wait_for(
@@ -251,7 +258,7 @@ def test_the_launch_file_starts_the_three_nodes(ros_env, device, uav):
         stop(launch)
         recorder.close()
     assert launch.returncode is not None
-    assert recorder.force[-1][1]._type == DEVICES[device].force_type
+    assert recorder.force[-1][1]._type == preset.force_type
 
 
 def test_a_hector_uav_reads_its_command_in_its_yaw_frame(ros_env):

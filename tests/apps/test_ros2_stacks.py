@@ -65,11 +65,22 @@ def fly_against(stack, env, dds, recorder, **options):
     return device, uav, generator, push
 
 
-@pytest.mark.parametrize("stack", ["px4", "ardupilot", "crazyflie"])
-def test_a_push_flies_the_stack_forward_and_a_silent_state_stops_its_setpoints(domain, dds, stack):
+@pytest.mark.parametrize(
+    "stack, options",
+    [
+        ("px4", {}),
+        ("ardupilot", {}),
+        ("crazyflie", {}),
+        ("crazyflie", {"publish_hz": 10.0}),  # crazyswarm2's default pose log
+    ],
+    ids=["px4", "ardupilot", "crazyflie", "crazyflie-10hz"],
+)
+def test_a_push_flies_the_stack_forward_and_a_silent_state_stops_its_setpoints(
+    domain, dds, stack, options
+):
     _, env = domain
     recorder = ros2.Recorder(dds)
-    device, uav, generator, push = fly_against(stack, env, dds, recorder)
+    device, uav, generator, push = fly_against(stack, env, dds, recorder, uav=dict(options))
     try:
         assert wait_for(lambda: len(recorder.state) > 5, 60), "the generator never came up"
         start = uav.states[-1][1].copy()
@@ -127,7 +138,7 @@ def test_a_push_flies_the_stack_forward_and_a_silent_state_stops_its_setpoints(d
     assert best_rate_hz(forces) >= 900
     force_rate = stamped_rate([m for t, m in recorder.force if t < silenced])
     report(
-        stack,
+        stack + ("-10hz" if options else ""),
         setpoint_hz=rate,
         heartbeat_hz=best_rate_hz([t for t, _ in beats], 1.0) if stack == "px4" else None,
         forward_m=float(flown[:, 1].max() - start[1]),
@@ -161,7 +172,7 @@ def test_crazyflie_takes_its_robot_name(domain, dds):
 
 def test_a_crtk_device_renders_the_force_and_a_push_away_commands_forward(domain, dds):
     _, env = domain
-    recorder = ros2.Recorder(dds, force_topic="/arm/servo_cf")
+    recorder = ros2.Recorder(dds, force_topic="/arm2/servo_cf")
     pushed = {"from": math.inf}
     device = ros2.StandInDevice(
         dds,
@@ -170,11 +181,14 @@ def test_a_crtk_device_renders_the_force_and_a_push_away_commands_forward(domain
             0.0,
             -0.05 * float(np.clip((time.monotonic() - pushed["from"]) / 2, 0, 1)),
         ),  # away from the user: OpenHaptics −z
-        pose_topic="/arm/measured_cp",
-        force_topic="/arm/servo_cf",
+        pose_topic="/arm2/measured_cp",
+        force_topic="/arm2/servo_cf",
     )
     uav = ros2.StandInUav(dds, dt=SCENARIO.dt)
-    generator = start_cli("ros2", "generator", "--device", "crtk", *FLAGS, env=env)
+    generator = start_cli(
+        "ros2", "generator", "--device", "crtk", *FLAGS,
+        "--ros-args", "-p", "device_namespace:=arm2", env=env,
+    )  # fmt: skip
     device.start()
     uav.start()
     try:
@@ -195,8 +209,8 @@ def test_a_crtk_device_renders_the_force_and_a_push_away_commands_forward(domain
         time.sleep(1.5)
         # The driver is back, the stylus at rest: a re-arm, and the loop flies again.
         back = ros2.StandInDevice(
-            dds, lambda t: (0.0, 0.0, 0.0), pose_topic="/arm/measured_cp",
-            force_topic="/arm/servo_cf",
+            dds, lambda t: (0.0, 0.0, 0.0), pose_topic="/arm2/measured_cp",
+            force_topic="/arm2/servo_cf",
         )  # fmt: skip
         back.start()
         arm = dds.writer("/safeteleop/arm", "std_msgs/msg/Empty")

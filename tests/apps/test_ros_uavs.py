@@ -156,6 +156,9 @@ def test_bad_presets_and_rates_are_refused_by_name():
         UavPreset("x", "/c", TWIST, odom_topic="/o", odom_type="px4_msgs/Odometry")
     with pytest.raises(ValueError, match="state_profile"):
         UavPreset("x", "/c", TWIST, odom_topic="/o", state_profile="reliable")
+    for stale in (0.0, -1.0, math.nan, 6.0):
+        with pytest.raises(ValueError, match="stale_state_s"):
+            UavPreset("x", "/c", TWIST, odom_topic="/o", stale_state_s=stale)
     for name in ("", "2cf", "cf 1", "cf/1", "../x"):
         with pytest.raises(ValueError, match="uav_name must be a ROS name"):
             UAVS["crazyflie"].named(name)
@@ -308,3 +311,14 @@ def test_the_pose_rate_is_not_fooled_by_bunched_stamps_and_restarts_after_a_gap(
     t = 0.01 * 199
     assert rate.update(t + 0.5, v * (t + 0.5)) is None  # after a gap: not differentiated across
     assert rate.update(t + 0.4, v * t) is None  # a stamp that runs backwards: the same
+
+
+def test_the_pose_rate_takes_a_repeated_stamp_as_no_news():
+    rate = PoseRate()
+    for i in range(10):
+        rate.update(0.01 * i, np.array([0.0, 0.01 * i, 0.0]))
+    before = rate.velocity.copy()
+    # A coarse clock stamps the next pose as the last: kept, not a restart.
+    np.testing.assert_array_equal(rate.update(0.09, np.array([0.0, 0.5, 0.0])), before)
+    np.testing.assert_allclose(rate.update(0.10, np.array([0.0, 0.10, 0.0])), [0, 1, 0])
+    assert UAVS["crazyflie"].stale_state_s > 0.1 >= UAVS["px4"].stale_state_s

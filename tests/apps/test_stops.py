@@ -25,6 +25,7 @@ import pytest
 
 from tests.ros1_master import free_port, listening, master_env, start_roscore
 from tests.stopping import stop_once
+from tests.waiting import wait_for
 
 pytestmark = pytest.mark.slow
 
@@ -151,3 +152,38 @@ def test_a_node_stopped_while_its_interpreter_starts_stops_cleanly(tmp_path, sig
         output, _ = node.communicate(timeout=60)
         assert node.returncode == 128 + signum, output
         assert "Traceback" not in output and "Fatal" not in output, output
+
+
+def test_a_node_whose_launcher_is_killed_stops_too(tmp_path):
+    # SIGKILL leaves a launcher no time to stop its nodes: the kernel tells them instead
+    # (PR_SET_PDEATHSIG), and each stops as on any SIGTERM.
+    import subprocess
+    import sys
+
+    launcher = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import subprocess, sys, time\n"
+            "from safeteleop.apps.ros.launch import defer_stops\n"
+            "node = subprocess.Popen([sys.executable, '-m', 'safeteleop', 'reproduce',\n"
+            f"    '--out', {str(tmp_path / 'run')!r}], preexec_fn=defer_stops)\n"
+            "print(node.pid, flush=True)\n"
+            "time.sleep(120)\n",
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    node = int(launcher.stdout.readline())
+    time.sleep(2.0)  # the node is up and working
+    launcher.kill()
+    launcher.wait()
+
+    def gone():
+        try:
+            with open(f"/proc/{node}/stat") as stat:
+                return stat.read().split(") ")[1][0] == "Z"  # a zombie: it ended
+        except FileNotFoundError:
+            return True
+
+    assert wait_for(gone, 30), "the node outlived its launcher"

@@ -16,8 +16,11 @@ def run() -> None:
     from safeteleop.apps.cli import signals
 
     try:
-        signals.install()  # a stop held back while Python started lands as it ends
-        from safeteleop.apps.cli.main import entry
-    except KeyboardInterrupt as stop:
-        signals.exit_now(getattr(stop, "signum", 2), None)
+        try:
+            signals.install()  # a stop held back while Python started lands as it ends
+            from safeteleop.apps.cli.main import entry
+        except KeyboardInterrupt as stop:
+            signals.exit_now(getattr(stop, "signum", 2), None)
+    except KeyboardInterrupt as second:  # both stops were pending: the other one, at once
+        signals.exit_now(getattr(second, "signum", 2), None)
     entry()

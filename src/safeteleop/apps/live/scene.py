@@ -349,9 +349,12 @@ def guarded_viser(host: str, token: str, port: int = 0) -> Any:
     """Start a viser server on ``host:port`` (0: a free port) behind :func:`view_refusal`.
 
     viser 1.1 has no hook for a gate: its server is ``websockets.asyncio.server.serve``,
-    called once while the constructor waits for it to bind. For that call the function
-    is wrapped so that every request (page, socket upgrade) passes the gate first; the
-    token is then taken off the path, so viser serves ``/TOKEN/`` as its own ``/``.
+    called (again for the next port, while one is taken) while the constructor waits for
+    it to bind. For those calls the function is wrapped, under a lock so that two views
+    made at once do not share one gate, so that every request (page, socket upgrade)
+    passes the gate first; the token is then taken off the path, so viser serves
+    ``/TOKEN/`` as its own ``/``. The view's URL carries the page's token: it is as much
+    a credential as the page's.
     """
     import http
 
@@ -372,8 +375,13 @@ def guarded_viser(host: str, token: str, port: int = 0) -> Any:
 
         return original(*args, process_request=gate, **kwargs)
 
-    ws_server.serve = serve  # type: ignore[misc,assignment]  # viser calls it once, to bind
-    try:
-        return viser.ViserServer(host=host, port=port or free_port(host), verbose=False)
-    finally:
-        ws_server.serve = original  # type: ignore[misc]
+    with _VIEW_GATE:
+        ws_server.serve = serve  # type: ignore[misc,assignment]  # viser's calls, to bind
+        try:
+            return viser.ViserServer(host=host, port=port or free_port(host), verbose=False)
+        finally:
+            ws_server.serve = original  # type: ignore[misc]
+
+
+#: Held while a view binds behind its gate (the wrapped ``serve`` is process-wide).
+_VIEW_GATE = threading.Lock()

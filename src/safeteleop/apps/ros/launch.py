@@ -26,12 +26,32 @@ def defer_stops() -> None:
     ``KeyboardInterrupt`` or die of it) stays pending until the command line's
     ``signals.install`` unblocks it, and then stops the node cleanly. SIGINT's action is
     reset to the default too (a launcher in the background has it ignored, and a node
-    would inherit that).
+    would inherit that). And the node is sent SIGTERM if its launcher dies, even by
+    SIGKILL (Linux's ``PR_SET_PDEATHSIG``): a node is never left flying on its own.
     """
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_DFL)
     signal.pthread_sigmask(signal.SIG_BLOCK, STOPS)
+    _die_with_parent()
+
+
+def _die_with_parent() -> None:
+    """Have the kernel send this process SIGTERM when its parent thread ends (Linux)."""
+    import ctypes
+    import os
+    import sys
+
+    if not sys.platform.startswith("linux"):  # pragma: no cover - the launchers are Linux's
+        return
+    parent = os.getppid()
+    ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, 15, 0, 0, 0)
+    if os.getppid() != parent:  # the parent died before the call: nobody would send it
+        os.kill(os.getpid(), 15)
+
+
+#: ``prctl`` option: the signal a process gets when its parent dies.
+PR_SET_PDEATHSIG = 1
 
 
 def supervise(start: Callable[[Spawn], Sequence[Any] | None], grace_s: float = 20.0) -> int:
@@ -43,9 +63,10 @@ def supervise(start: Callable[[Spawn], Sequence[Any] | None], grace_s: float = 2
     ``spawn(argv, **popen_options)`` and returns those whose end ends the launch (None:
     all); ``spawn`` returns the process, or None once the launch is stopping.
 
-    Each process leads its own process group (``start_new_session=True``: roslaunch and
-    its nodes, or one ROS 2 node), so a signal to the launcher alone reaches them only
-    through here: each is given SIGINT (its own clean shutdown). When a required process
+    Each process leads its own process group (``start_new_session=True``: roslaunch, or
+    one ROS 2 node; roslaunch starts each of its nodes in a session of its own and stops
+    them itself), so a signal to the launcher alone reaches them only through here: each
+    is given SIGINT (its own clean shutdown). When a required process
     ends, the others are stopped too. The launcher returns only once no process of any
     group is left, escalating to SIGINT again, SIGTERM and SIGKILL after ``grace_s``
     each (a process that ignores SIGINT is still stopped).

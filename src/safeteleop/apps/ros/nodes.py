@@ -82,7 +82,7 @@ class GeneratorNode:
         displacement. Default: the first pose received, where the stylus rests when
         the node starts (as a person expects of a Touch resting in its inkwell).
     stale_pose_s, stale_odom_s : float
-        Watchdog timeouts, s.
+        Watchdog timeouts, s (``stale_odom_s`` None: the UAV preset's ``stale_state_s``).
     device : DevicePreset
         The driver's force type, pose unit and buttons
         (:data:`~safeteleop.apps.ros.devices.DEVICES`). With buttons, the grey one re-arms
@@ -112,7 +112,7 @@ class GeneratorNode:
         axis_map: AxisMap = AxisMap(),
         home: Sequence[float] | None = None,
         stale_pose_s: float = 0.5,
-        stale_odom_s: float = 0.1,
+        stale_odom_s: float | None = None,
         device: DevicePreset = DEVICES["generic"],
         servo_rate_hz: float | None = None,
         uav: UavPreset = UAVS["generic"],
@@ -135,7 +135,9 @@ class GeneratorNode:
             device, home, lambda message: transport.info(f"safeteleop generator: {message}")
         )
         self.stale_pose_s = stale_pose_s
-        self.stale_odom_s = stale_odom_s
+        self.stale_odom_s = stale_odom_s = (
+            uav.stale_state_s if stale_odom_s is None else stale_odom_s
+        )
         rate = self.device.servo_rate_hz if servo_rate_hz is None else servo_rate_hz
         self.servo_period, self.per_control = servo_ticks(scenario.dt, rate)
         policy = replace(
@@ -175,7 +177,12 @@ class GeneratorNode:
         if topics.odom is None and topics.uav_pose is None:
             raise ValueError("the UAV state needs an odometry topic, or a pose topic")
         # A UAV that gives only its pose (crazyswarm2): its velocity is the pose's rate.
-        self._pose_rate = PoseRate() if topics.odom is None and topics.velocity is None else None
+        self._pose_rate = (
+            PoseRate(gap_s=2 * stale_odom_s)
+            if topics.odom is None and topics.velocity is None
+            else None
+        )
+        self._pose_clock: str | None = None  # "stamp" or "arrival", chosen by the first pose
         transport.subscribe(ARM_TOPIC, "std_msgs/Empty", self._on_arm, "events")
         transport.subscribe(topics.pose, "geometry_msgs/PoseStamped", self._on_pose)
         if topics.odom is not None:
@@ -289,8 +296,11 @@ class GeneratorNode:
         self._uav_pose = (now, xyz(msg.pose.position), heading)
         if self._pose_rate is not None:
             # Over the poses' own stamps (arrival times carry this process's jitter);
-            # a publisher that stamps nothing is timed by arrival.
-            t = stamp_seconds(msg.header.stamp) or time.monotonic()
+            # a publisher that stamps nothing is timed by arrival, from its first pose on.
+            stamped = stamp_seconds(msg.header.stamp)
+            if self._pose_clock is None:
+                self._pose_clock = "stamp" if stamped > 0.0 else "arrival"
+            t = stamped if self._pose_clock == "stamp" else time.monotonic()
             velocity = self._pose_rate.update(t, self._uav_pose[1])
             self._uav_velocity = None if velocity is None else (now, velocity)
         self._combine_state()

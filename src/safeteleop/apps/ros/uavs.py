@@ -126,6 +126,10 @@ class UavPreset:
     ros1 : bool
         Whether the stack has a ROS 1 interface (PX4's DDS bridge, AP_DDS and crazyswarm2
         are ROS 2 only).
+    stale_state_s : float
+        A state older than this is stale (the generator's watchdog), s: 0.1 for a stack
+        that streams its state at 50 Hz or more; crazyswarm2 logs the pose at 10 Hz by
+        default.
     """
 
     name: str
@@ -146,8 +150,11 @@ class UavPreset:
     heartbeat_topic: str | None = None
     robot_name: str | None = None
     ros1: bool = True
+    stale_state_s: float = 0.1
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.stale_state_s) and 0.0 < self.stale_state_s <= 5.0):
+            raise ValueError(f"stale_state_s must be in (0, 5] s, got {self.stale_state_s!r}")
         if not (math.isfinite(self.max_speed_m_s) and 0 < self.max_speed_m_s <= 1000):
             raise ValueError(f"max_speed_m_s must be in (0, 1000] m/s, got {self.max_speed_m_s!r}")
         if self.command_type not in COMMAND_TYPES:
@@ -184,7 +191,14 @@ class UavPreset:
             return self
         if not _ROS_NAME.fullmatch(name):
             raise ValueError(f"uav_name must be a ROS name like 'cf1', got {name!r}")
-        topics = ("command_topic", "odom_topic", "pose_topic", "velocity_topic", "heartbeat_topic")
+        topics = (
+            "command_topic",
+            "odom_topic",
+            "pose_topic",
+            "velocity_topic",
+            "heartbeat_topic",
+            "body_odom_topic",
+        )
         return replace(
             self,
             robot_name=name,
@@ -322,6 +336,7 @@ UAVS = {
         max_speed_m_s=3.0,  # a Crazyflie 2.1 flies ~1 m/s; 3 m/s is already implausible
         robot_name="cf1",
         ros1=False,
+        stale_state_s=0.35,  # crazyswarm2's default pose log: 10 Hz (and a radio's jitter)
     ),
 }
 
@@ -430,7 +445,7 @@ class PoseRate:
     The span keeps two poses stamped close together (a publisher that caught up after a
     stall) from giving a huge rate. A gap longer than ``gap_s``, or a stamp that runs
     backwards, starts again: no velocity until ``span_s`` of poses has come, so a stale
-    pose is never differentiated across.
+    pose is never differentiated across. A pose stamped as the last one is no news.
     """
 
     def __init__(self, span_s: float = 0.03, tau_s: float = 0.03, gap_s: float = 0.2) -> None:
@@ -441,6 +456,8 @@ class PoseRate:
     def update(self, t: float, position: FloatArray) -> FloatArray | None:
         """Take the pose at time ``t`` (s); return the velocity (None: not yet known)."""
         poses = self._poses
+        if poses and t == poses[-1][0]:  # the same stamp again (a coarse clock): no news
+            return self.velocity
         if poses and not 0.0 < t - poses[-1][0] <= self.gap_s:
             poses.clear()
             self.velocity = None

@@ -67,7 +67,7 @@ from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
 from safeteleop.apps.ros.devices import DEVICES, DevicePreset
-from safeteleop.apps.ros.launch import supervise
+from safeteleop.apps.ros.launch import defer_stops, supervise
 from safeteleop.apps.ros.nodes import GeneratorNode, start_node
 from safeteleop.apps.ros.output_stage import AxisMap, Stylus, servo_ticks, setpoint_ticks
 from safeteleop.apps.ros.output_stage import feed_live_session as feed_session
@@ -388,7 +388,7 @@ def launch(
             f"device:={device}",
             f"uav:={uav}",
         ]
-        return supervise(lambda spawn: [spawn(command, env=env)])
+        return supervise(lambda spawn: [spawn(command, env=env, preexec_fn=defer_stops)])
 
 
 #: roslaunch's own ``main``, run so that a stop during its start says nothing more.
@@ -398,21 +398,27 @@ def launch(
 #: SIGTERM is taken as SIGINT (roslaunch stops its nodes on either). The safeteleop nodes
 #: it starts begin with SIGINT and SIGTERM blocked (as ``launch.defer_stops`` does for
 #: ROS 2): roslaunch's SIGINT to a node whose interpreter is still starting waits until
-#: the node's own handlers take it.
+#: the node's own handlers take it, and a node started by roslaunch's main thread is sent
+#: SIGTERM if roslaunch dies. roslaunch itself starts with the stops blocked too
+#: (``launch.defer_stops``), unblocked once its SIGTERM handler is in.
 QUIET_ROSLAUNCH = """\
-import os, signal, subprocess, sys, types
+import ctypes, os, signal, subprocess, sys, threading, types
 def stop(signum, frame):
     raise KeyboardInterrupt
 signal.signal(signal.SIGTERM, stop)
 try:
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
     import roslaunch
     import roslaunch.nodeprocess
     def popen(args, *more, preexec_fn=None, **options):
         if args and os.path.basename(args[0]) == "safeteleop_node":
+            main = threading.current_thread() is threading.main_thread()
             def preexec_fn(inner=preexec_fn):
                 if inner is not None:
                     inner()
                 signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+                if main:  # SIGTERM when roslaunch dies (the forking thread is its main)
+                    ctypes.CDLL(None).prctl(1, signal.SIGTERM, 0, 0, 0)
         return subprocess.Popen(args, *more, preexec_fn=preexec_fn, **options)
     roslaunch.nodeprocess.subprocess = types.SimpleNamespace(
         Popen=popen, PIPE=subprocess.PIPE, call=subprocess.call
