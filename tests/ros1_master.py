@@ -1,6 +1,8 @@
 """A roscore of one's own on the loopback, for the ROS 1 tests and the ROS benchmark."""
 
+import contextlib
 import os
+import signal
 import socket
 import subprocess
 import time
@@ -45,3 +47,18 @@ def listening(port, timeout_s=30.0):
                 return True
         time.sleep(0.1)
     return False
+
+
+@contextlib.contextmanager
+def own_master(ros_home, **extra):
+    """A roscore of its own for one test (nothing of another test's nodes on it)."""
+    port = free_port()
+    env = master_env(port, ros_home, **extra)
+    core = start_roscore(port, env)
+    try:
+        if not listening(port):
+            raise RuntimeError(f"roscore did not start on port {port}")
+        yield env
+    finally:
+        os.killpg(core.pid, signal.SIGINT)
+        core.wait(timeout=30)

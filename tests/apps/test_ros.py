@@ -18,7 +18,7 @@ from safeteleop.apps.ros.ros1 import bridge as ros_bridge
 from safeteleop.apps.ros.watchdogs import NOT_ARMED
 from safeteleop.config.scenario import load_scenario
 from tests.cli import run_cli, start_cli
-from tests.ros1_master import free_port, listening, master_env, start_roscore
+from tests.ros1_master import free_port, listening, master_env, own_master, start_roscore
 from tests.ros_state import (
     SHARED_L2,
     assert_no_fast_command,
@@ -791,24 +791,27 @@ def test_fly_with_a_touch_over_ros_gets_its_home_buttons_and_a_1_khz_force(ros_e
     assert t[-1] > 10.0
 
 
-def test_a_bad_uav_state_never_commands_more_than_the_device(ros_env, tmp_path):
+def test_a_bad_uav_state_never_commands_more_than_the_device(tmp_path):
     """The issue's attack over ROS 1: no stand-in UAV, a node of its own that claims
     ``twist.linear.y`` = −1000 m/s, then 1e300, then a position 1 km inside the wall, with
     the stylus at rest and shared autonomy: every ``cmd_vel`` within the device's command,
-    zero while the state is implausible, and the fault named."""
-    generator = start("generator", ros_env, *SHARED_L2)
+    zero while the state is implausible, and the fault named. On a master of its own: in
+    CI a UAV of an earlier test, still shutting down on the module's master, once sent
+    its state (9.44 m inside the wall) before the attacker did."""
     answers = tmp_path / "answers.json"
-    try:
-        attacker = subprocess.run(
-            [sys.executable, "-m", "tests.ros1_bad_state", str(answers)],
-            env=ros_env,
-            capture_output=True,
-            text=True,
-            timeout=120,
-            cwd=Path(__file__).parents[2],
-        )
-    finally:
-        log = stop(generator)
+    with own_master(tmp_path / "ros_home", PYTHONUNBUFFERED="1") as env:
+        generator = start("generator", env, *SHARED_L2)
+        try:
+            attacker = subprocess.run(
+                [sys.executable, "-m", "tests.ros1_bad_state", str(answers)],
+                env=env,
+                capture_output=True,
+                text=True,
+                timeout=120,
+                cwd=Path(__file__).parents[2],
+            )
+        finally:
+            log = stop(generator)
     assert attacker.returncode == 0, attacker.stderr
     seen = json.loads(answers.read_text())
     assert seen["calm"] > 10, "the generator's state never flowed"

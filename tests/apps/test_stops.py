@@ -23,7 +23,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.ros1_master import free_port, listening, master_env, start_roscore
+from tests.ros1_master import own_master
 from tests.stopping import stop_once
 from tests.waiting import wait_for
 
@@ -80,15 +80,8 @@ def test_fly_stopped_at_random_moments(tmp_path):
 def test_ros_launch_stopped_at_random_moments(tmp_path):
     if shutil.which("roscore") is None or shutil.which("roslaunch") is None:
         pytest.skip("ROS 1 (roscore, roslaunch) is not installed")
-    port = free_port()
-    env = master_env(port, tmp_path / "ros_home", PYTHONUNBUFFERED="1")
-    core = start_roscore(port, env)
-    try:
-        assert listening(port), "roscore did not start"
+    with own_master(tmp_path / "ros_home", PYTHONUNBUFFERED="1") as env:
         stops = stopped("ros launch", ["ros", "launch"], env, tmp_path)
-    finally:
-        os.killpg(core.pid, signal.SIGINT)
-        core.wait(timeout=30)
     assert any("safeteleop_generator" in s.output for s in stops), "no stop saw the nodes start"
 
 
