@@ -205,13 +205,13 @@ def test_a_crtk_device_renders_the_force_and_a_push_away_commands_forward(domain
         rate = best_rate_hz([t for t, _ in device.felt[200:]])
         mean_rate = stamped_rate([m for _, m in device.felt[200:]])
         device.stop()  # the device goes silent
-        silenced = time.monotonic()
         time.sleep(1.5)
         # The driver is back, the stylus at rest: a re-arm, and the loop flies again.
         back = ros2.StandInDevice(
             dds, lambda t: (0.0, 0.0, 0.0), pose_topic="/arm2/measured_cp",
             force_topic="/arm2/servo_cf",
         )  # fmt: skip
+        back_from = time.time()  # the wall clock of the force stamps
         back.start()
         arm = dds.writer("/safeteleop/arm", "std_msgs/msg/Empty")
         armed = wait_for(
@@ -231,7 +231,13 @@ def test_a_crtk_device_renders_the_force_and_a_push_away_commands_forward(domain
     assert best_rate_hz([t for t, _ in back.felt if t > rearmed]) >= 800  # the force again
     assert forward > 0.3, forward  # a push away from the user flies forward
     assert rate >= 800, f"servo_cf at {rate:.0f} Hz"
-    quiet = [m for t, m in recorder.force if silenced + 0.8 < t < silenced + 1.5]
+    # Timed by the forces' own stamps (the generator's clock when it sent them; arrival
+    # here bunches up when this process is descheduled): 0.5 s stale, 0.2 s ramp, a margin.
+    quiet = [
+        m
+        for _, m in list(recorder.force)
+        if device.last_stamp + 0.8 < ros2.seconds(m.header.stamp) < back_from
+    ]
     assert quiet and all(not ros2_force(m).any() for m in quiet), log[-2000:]
     report(
         "crtk", servo_cf_hz=mean_rate, forward_m_s=float(forward), zero_forces_after_loss=len(quiet)
