@@ -207,8 +207,10 @@ def test_a_crtk_device_renders_the_force_and_a_push_away_commands_forward(domain
         device.stop()  # the device goes silent
         time.sleep(1.5)
         # The driver is back, the stylus at rest: a re-arm, and the loop flies again.
+        again = {"push": False}
         back = ros2.StandInDevice(
-            dds, lambda t: (0.0, 0.0, 0.0), pose_topic="/arm2/measured_cp",
+            dds, lambda t: (0.0, 0.0, -0.03 if again["push"] else 0.0),
+            pose_topic="/arm2/measured_cp",
             force_topic="/arm2/servo_cf",
         )  # fmt: skip
         back_from = time.time()  # the wall clock of the force stamps
@@ -222,13 +224,16 @@ def test_a_crtk_device_renders_the_force_and_a_push_away_commands_forward(domain
             15,
         )
         rearmed = time.monotonic()
-        time.sleep(1.0)
+        again["push"] = True  # pushed away again: the UAV is commanded forward again
+        flies_again = wait_for(
+            lambda: any(t > rearmed and m.linear.y > 0.2 for t, m in list(recorder.cmd)), 15
+        )
         back.stop()
     finally:
         uav.stop()
         log = stop(generator)
     assert armed, "not re-armed after the device came back"
-    assert best_rate_hz([t for t, _ in back.felt if t > rearmed]) >= 800  # the force again
+    assert flies_again, "no forward command after the re-arm"
     assert forward > 0.3, forward  # a push away from the user flies forward
     assert rate >= 800, f"servo_cf at {rate:.0f} Hz"
     # Timed by the forces' own stamps (the generator's clock when it sent them; arrival
