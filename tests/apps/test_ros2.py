@@ -7,7 +7,6 @@ and everything stays on the loopback (ROS_LOCALHOST_ONLY=1).
 """
 
 import contextlib
-import os
 import signal
 import subprocess
 import time
@@ -20,6 +19,7 @@ from safeteleop.apps.ros.watchdogs import NOT_ARMED
 from safeteleop.config.laws import condition_for
 from safeteleop.config.scenario import load_scenario
 from tests.cli import run_cli, start_cli
+from tests.ros2_available import MARKS, MISSING
 from tests.ros_state import (
     CALM_STATE,
     SHARED_L2,
@@ -31,16 +31,7 @@ from tests.ros_state import (
 from tests.waiting import best_rate_hz, wait_for
 from tests.waiting import stop_group as stop
 
-try:
-    import cyclonedds.domain  # noqa: F401
-    import rosbags.typesys  # noqa: F401
-
-    MISSING = ""
-except ImportError as error:
-    MISSING = f"the [ros2] extra (cyclonedds) or rosbags is not installed: {error}"
-if MISSING and os.environ.get("CI"):
-    pytest.fail(f"CI must run the ROS 2 tests: {MISSING}", pytrace=False)
-pytestmark = [pytest.mark.ros2, pytest.mark.skipif(bool(MISSING), reason=MISSING)]
+pytestmark = MARKS
 
 if not MISSING:
     from tests import ros2_standins as ros2

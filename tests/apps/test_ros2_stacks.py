@@ -11,7 +11,6 @@ stacks' definitions in ``test_ros2_messages.py``, with the ROS 2 core's.)
 
 import json
 import math
-import os
 import time
 from pathlib import Path
 
@@ -20,20 +19,12 @@ import pytest
 
 from safeteleop.config.scenario import load_scenario
 from tests.cli import start_cli
+from tests.ros2_available import MARKS, MISSING
 from tests.ros_state import state_columns
 from tests.waiting import best_rate_hz, wait_for
 from tests.waiting import stop_group as stop
 
-try:
-    import cyclonedds.domain  # noqa: F401
-    import rosbags.typesys  # noqa: F401
-
-    MISSING = ""
-except ImportError as error:
-    MISSING = f"the [ros2] extra (cyclonedds) or rosbags is not installed: {error}"
-if MISSING and os.environ.get("CI"):
-    pytest.fail(f"CI must run the ROS 2 tests: {MISSING}", pytrace=False)
-pytestmark = [pytest.mark.ros2, pytest.mark.skipif(bool(MISSING), reason=MISSING)]
+pytestmark = MARKS
 
 if not MISSING:
     from tests import ros2_stacks as stacks
