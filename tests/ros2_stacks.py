@@ -20,7 +20,7 @@ import numpy as np
 from cyclonedds.core import Policy, Qos
 from rosbags.typesys import get_types_from_msg
 
-from tests.ros2_standins import DEFAULT, SENSOR_DATA, STORE, Loop, ros2_type, stamp
+from tests.ros2_standins import DEFAULT, SENSOR_DATA, STORE, VelocityLoop, ros2_type, stamp
 from tests.stack_msgs import DEFINITIONS
 
 for _name, _text in DEFINITIONS.items():
@@ -37,7 +37,7 @@ PX4_IN = SENSOR_DATA
 ENU_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 
 
-class StandInStack(Loop):
+class StandInStack(VelocityLoop):
     """A velocity-controlled UAV of one stack (see the module docstring); ENU inside."""
 
     def __init__(self, dds, dt=0.05, rate_hz=100.0, start=(0.0, 0.0, 0.0), publish_hz=None):
@@ -65,13 +65,8 @@ class StandInStack(Loop):
     def step(self):
         with self.lock:
             if self.ticks % self.per_control == 0:
-                arrival, v_cmd = self.command
-                fresh = arrival is not None and time.monotonic() - arrival < 0.5
-                self.u = ((v_cmd if fresh else np.zeros(3)) - self.v) / self.dt
-            h = self.period
-            self.p = self.p + self.v * h + 0.5 * self.u * h * h
-            self.v = self.v + self.u * h
-            self.ticks += 1
+                self.track()
+            self.integrate()
             p, v = self.p.copy(), self.v.copy()
             self.captured = self.started_ns + round(self.ticks * self.period * 1e9)
         if not self.silent and self.ticks % self.per_publish == 0:

@@ -239,6 +239,40 @@ class Loop(threading.Thread):
         self.join(timeout=5)
 
 
+class Push:
+    """A stylus pushed ``depth_m`` away from the person (OpenHaptics −z) over ``ramp_s``
+    seconds from ``begin()``: a stand-in device's pose, at the home until then."""
+
+    def __init__(self, depth_m=0.05, ramp_s=2.0):
+        self.depth_m, self.ramp_s, self.started = depth_m, ramp_s, float("inf")
+
+    def begin(self):
+        """Start the push now."""
+        self.started = time.monotonic()
+
+    def __call__(self, t):
+        pressed = float(np.clip((time.monotonic() - self.started) / self.ramp_s, 0.0, 1.0))
+        return (0.0, 0.0, -self.depth_m * pressed)
+
+
+class VelocityLoop(Loop):
+    """A velocity-controlled airframe: a setpoint ``command = (arrival, v)`` is tracked
+    within one control ``dt`` (a stale one, older than 0.5 s, means hover)."""
+
+    def track(self):
+        """Take the acceleration that reaches the newest fresh setpoint in ``dt``."""
+        arrival, v_cmd = self.command
+        fresh = arrival is not None and time.monotonic() - arrival < 0.5
+        self.u = ((v_cmd if fresh else np.zeros(3)) - self.v) / self.dt
+
+    def integrate(self):
+        """Fly one ``period`` under the held acceleration (exact for a double integrator)."""
+        h = self.period
+        self.p = self.p + self.v * h + 0.5 * self.u * h * h
+        self.v = self.v + self.u * h
+        self.ticks += 1
+
+
 class StandInDevice(Loop):
     """A Touch driver's ROS 2 side: the stylus pose (``displacement(t)``, m, device frame)
     on ``/phantom/pose`` at ``rate_hz``; the force it is sent is kept in ``felt``."""
@@ -273,7 +307,7 @@ class StandInDevice(Loop):
         self.last_stamp = seconds(message.header.stamp)
 
 
-class StandInUav(Loop):
+class StandInUav(VelocityLoop):
     """A velocity-controlled UAV: it holds u = (v_cmd − v)/dt for each ``dt`` and
     integrates exactly at ``rate_hz``; its state on ``/uav/odom`` (twist in the world
     frame: child frame = header frame), or MAVROS's pose and velocity_local topics with
@@ -328,13 +362,8 @@ class StandInUav(Loop):
                 if time.monotonic() > getattr(self, "held_until", 0.0):
                     self.u = -self.v / self.period  # no setpoint for a period: stop
             elif self.ticks % self.per_control == 0:
-                arrival, v_cmd = self.command
-                fresh = arrival is not None and time.monotonic() - arrival < 0.5
-                self.u = ((v_cmd if fresh else np.zeros(3)) - self.v) / self.dt
-            h = self.period
-            self.p = self.p + self.v * h + 0.5 * self.u * h * h
-            self.v = self.v + self.u * h
-            self.ticks += 1
+                self.track()
+            self.integrate()
         if self.mavros:
             pose = ros2_type("geometry_msgs/msg/PoseStamped")()
             pose.header.stamp, pose.header.frame_id = stamp(), "map"

@@ -79,15 +79,8 @@ def pushed_generator(env, dds, recorder, push_m, ramp_s, flags, **uav_options):
     Yields a namespace of the ``device`` and the ``uav``; once the block is left (both
     stopped, the generator too) its ``log`` is the generator's output.
     """
-    push = {"from": np.inf}
-    device = ros2.StandInDevice(
-        dds,
-        lambda t: (
-            0.0,
-            0.0,
-            -push_m * float(np.clip((time.monotonic() - push["from"]) / ramp_s, 0.0, 1.0)),
-        ),
-    )
+    push = ros2.Push(push_m, ramp_s)
+    device = ros2.StandInDevice(dds, push)
     uav = ros2.StandInUav(dds, dt=DT, **uav_options)
     generator = start(env, "generator", *flags)
     device.start()
@@ -95,7 +88,7 @@ def pushed_generator(env, dds, recorder, push_m, ramp_s, flags, **uav_options):
     loop = types.SimpleNamespace(device=device, uav=uav, log=None)
     try:
         assert wait_for(lambda: len(recorder.state) > 5, 60), "the generator never came up"
-        push["from"] = time.monotonic()
+        push.begin()
         yield loop
     finally:
         uav.stop()

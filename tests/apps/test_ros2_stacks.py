@@ -37,12 +37,8 @@ FLAGS = ("--method", "l2", "--k", "1.6", "--E-max", "0.1", "--energy-rate", "sam
 
 def fly_against(stack, env, dds, recorder, **options):
     """Start the generator for ``stack`` with a stand-in of it and a pushed stylus."""
-    push = {"from": math.inf}
-    device = ros2.StandInDevice(
-        dds,
-        lambda t: (0.0, 0.0, -0.05 * float(np.clip((time.monotonic() - push["from"]) / 2, 0, 1))),
-        **options.pop("device", {}),
-    )
+    push = ros2.Push(0.05, 2.0)
+    device = ros2.StandInDevice(dds, push, **options.pop("device", {}))
     uav = {
         "px4": stacks.StandInPx4,
         "ardupilot": stacks.StandInArdupilot,
@@ -75,7 +71,7 @@ def test_a_push_flies_the_stack_forward_and_a_silent_state_stops_its_setpoints(
     try:
         assert wait_for(lambda: len(recorder.state) > 5, 60), "the generator never came up"
         start = uav.states[-1][1].copy()
-        push["from"] = time.monotonic()
+        push.begin()
         assert wait_for(lambda: uav.states[-1][1][1] > start[1] + 1.0, 30), (
             f"no flight forward: {uav.states[-1][1]} from {start}"
         )
@@ -152,7 +148,7 @@ def test_crazyflie_takes_its_robot_name(domain, dds):
     )
     try:
         assert wait_for(lambda: len(recorder.state) > 5, 60), "the generator never came up"
-        push["from"] = time.monotonic()  # the home is where the stylus rested
+        push.begin()  # the home is where the stylus rested
         assert wait_for(lambda: uav.states[-1][1][1] > 0.3, 30), uav.states[-1]
     finally:
         uav.stop()
@@ -164,14 +160,10 @@ def test_crazyflie_takes_its_robot_name(domain, dds):
 def test_a_crtk_device_renders_the_force_and_a_push_away_commands_forward(domain, dds):
     _, env = domain
     recorder = ros2.Recorder(dds, force_topic="/arm2/servo_cf")
-    pushed = {"from": math.inf}
+    push = ros2.Push(0.05, 2.0)  # away from the user: OpenHaptics −z
     device = ros2.StandInDevice(
         dds,
-        lambda t: (
-            0.0,
-            0.0,
-            -0.05 * float(np.clip((time.monotonic() - pushed["from"]) / 2, 0, 1)),
-        ),  # away from the user: OpenHaptics −z
+        push,
         pose_topic="/arm2/measured_cp",
         force_topic="/arm2/servo_cf",
     )
@@ -184,7 +176,7 @@ def test_a_crtk_device_renders_the_force_and_a_push_away_commands_forward(domain
     uav.start()
     try:
         assert wait_for(lambda: len(recorder.state) > 5, 60), "the generator never came up"
-        pushed["from"] = time.monotonic()
+        push.begin()
         assert wait_for(
             lambda: (
                 len(device.felt) > 10

@@ -34,15 +34,34 @@ DT = 0.05
 PAPER, ISSUE, EXTRA = HANDS["paper"], HANDS["issue"], HANDS["extra"]
 
 
-def matrix(force_scale, hand, authority, k=1.0, dt=DT):
-    return closed_loop_matrix(
-        force_scale,
+def linear(model, first, hand, authority, k=1.0, dt=DT):
+    """``closed_loop_matrix`` or ``loop_transfer`` (``model``) of the paper's device."""
+    return model(
+        first,
         hand,
         velocity_gain=DEVICE.velocity_gain,
         k=k,
         dt=dt,
         authority=authority,
         servo_period=DEVICE.servo_period,
+    )
+
+
+def matrix(force_scale, hand, authority, k=1.0, dt=DT):
+    return linear(closed_loop_matrix, force_scale, hand, authority, k, dt)
+
+
+def flight(force_scale, hand, push, authority):
+    """The independent tick-by-tick flight's ``x2d`` at each period (the paper's device)."""
+    return fly_ticks(
+        force_scale,
+        hand,
+        push,
+        velocity_gain=DEVICE.velocity_gain,
+        k=1.0,
+        servo_period=DEVICE.servo_period,
+        ticks_per_period=50,
+        authority=authority,
     )
 
 
@@ -100,16 +119,7 @@ def test_the_tick_by_tick_flight_turns_at_the_boundary(name, authority):
     push[:300] = 0.05 * np.sin(np.pi * np.arange(300) / 300)
     for factor in (0.995, 1.005):
         c = factor * found.force_scale
-        x2d = fly_ticks(
-            c,
-            hand,
-            push,
-            velocity_gain=DEVICE.velocity_gain,
-            k=1.0,
-            servo_period=DEVICE.servo_period,
-            ticks_per_period=50,
-            authority=authority,
-        )
+        x2d = flight(c, hand, push, authority)
         measured = envelope_factor(x2d, 200, 40)
         radius = np.abs(np.linalg.eigvals(matrix(c, hand, authority))).max()
         assert measured == pytest.approx(radius, abs=1e-5)  # the slower modes, nearly gone
@@ -127,15 +137,7 @@ def test_the_number_does_not_depend_on_k_and_c_f_scales_with_it(authority):
 def test_the_nyquist_test_of_the_exact_transfer_finds_the_same_boundary(authority):
     found = linear_boundary(EXTRA, DEVICE, authority=authority)
     theta = np.linspace(1e-7, math.pi, 200_001)
-    P = loop_transfer(
-        np.exp(1j * theta),
-        EXTRA,
-        velocity_gain=DEVICE.velocity_gain,
-        k=1.0,
-        dt=DT,
-        authority=authority,
-        servo_period=DEVICE.servo_period,
-    )
+    P = linear(loop_transfer, np.exp(1j * theta), EXTRA, authority)
     a, b = P[:-1], P[1:]
     real = a.real - (b.real - a.real) * a.imag / (b.imag - a.imag)
     crossing = (np.sign(a.imag) != np.sign(b.imag)) & (real < 0)
@@ -143,15 +145,7 @@ def test_the_nyquist_test_of_the_exact_transfer_finds_the_same_boundary(authorit
     # The characteristic equation 1 + c_F P(z) = 0 at the eigenvalue leaving the disc.
     eigenvalues = np.linalg.eigvals(matrix(found.force_scale, EXTRA, authority))
     leaving = eigenvalues[np.argmax(np.abs(eigenvalues))]
-    P_there = loop_transfer(
-        np.array([leaving]),
-        EXTRA,
-        velocity_gain=DEVICE.velocity_gain,
-        k=1.0,
-        dt=DT,
-        authority=authority,
-        servo_period=DEVICE.servo_period,
-    )
+    P_there = linear(loop_transfer, np.array([leaving]), EXTRA, authority)
     assert abs(1.0 + found.force_scale * P_there[0]) < 1e-5
 
 
@@ -224,15 +218,6 @@ def test_the_simulator_flies_the_model_in_a_calm_shared_push():
     ticks = nudge.ticks(DEVICE.servo_period)[:, 1]
     push = np.zeros(40_000)
     push[: ticks.size] = ticks
-    model = fly_ticks(
-        number / gamma,
-        ISSUE,
-        push,
-        velocity_gain=DEVICE.velocity_gain,
-        k=1.0,
-        servo_period=DEVICE.servo_period,
-        ticks_per_period=50,
-        authority="shared",
-    )
+    model = flight(number / gamma, ISSUE, push, "shared")
     assert np.abs(model[400:]).max() > 1e-3  # the push moved it
     assert np.abs(response[400:] - model[400:]).max() < 1e-6 * np.abs(model).max()

@@ -36,6 +36,10 @@ WALL_EXTENT_M, WALL_HEIGHT_M, WALL_THICKNESS_M = 20.0, 6.0, 0.05
 POLE_HEIGHT_M = 10.0
 #: The UAV's drawn diameter when it has no airframe radius (the point model), m.
 POINT_DIAMETER_M = 0.1
+#: The obstacles' colour, RGBA.
+_OBSTACLE_RGBA = (0.6, 0.6, 0.65, 0.8)
+#: No turn: the quaternion ``(x, y, z, w)`` of the identity.
+_UPRIGHT = (0.0, 0.0, 0.0, 1.0)
 
 
 def _padded(vector: FloatArray) -> FloatArray:
@@ -45,11 +49,28 @@ def _padded(vector: FloatArray) -> FloatArray:
     return out
 
 
+def _place(
+    primitive: Any,
+    position: FloatArray | None = None,
+    orientation: tuple[float, float, float, float] = _UPRIGHT,
+) -> None:
+    """Set a primitive's pose: its centre (m; None: left unset) and its quaternion."""
+    pose = primitive.pose
+    if position is not None:
+        pose.position.x, pose.position.y, pose.position.z = position
+    pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w = orientation
+
+
+def _paint(primitive: Any, rgba: tuple[float, float, float, float]) -> None:
+    """Set a primitive's colour."""
+    primitive.color.r, primitive.color.g, primitive.color.b, primitive.color.a = rgba
+
+
 def _turn_x_to(direction: FloatArray) -> tuple[float, float, float, float]:
     """Return the quaternion ``(x, y, z, w)`` turning +x onto ``direction`` (3,)."""
     norm = float(np.linalg.norm(direction))
     if norm == 0.0 or not math.isfinite(norm):
-        return (0.0, 0.0, 0.0, 1.0)
+        return _UPRIGHT
     d = direction / norm
     w = 1.0 + d[0]  # cross(x̂, d) = (0, −d_z, d_y); the half-angle quaternion, unnormalised
     if w < 1e-12:  # pointing along −x: half a turn about z
@@ -99,13 +120,18 @@ class FoxgloveScene:
             )
         return channels
 
-    def obstacles(self, stamp_ns: int) -> bytes:
-        """Return the ``SceneUpdate`` with the obstacles (kept: lifetime zero)."""
+    def _update(self, stamp_ns: int, frame_id: str, entity_id: str) -> tuple[Any, Any]:
+        """Return a new ``SceneUpdate`` and its one entity, stamped, in frame ``frame_id``."""
         update = self._types[0]()
         entity = update.entities.add()
         entity.timestamp.FromNanoseconds(stamp_ns)
-        entity.frame_id = "world"
-        entity.id = "obstacles"
+        entity.frame_id = frame_id
+        entity.id = entity_id
+        return update, entity
+
+    def obstacles(self, stamp_ns: int) -> bytes:
+        """Return the ``SceneUpdate`` with the obstacles (kept: lifetime zero)."""
+        update, entity = self._update(stamp_ns, "world", "obstacles")
         for barrier in self.geometry:
             if isinstance(barrier, HalfSpace):
                 normal = _padded(barrier.normal)
@@ -114,43 +140,25 @@ class FoxgloveScene:
                 centre = -barrier.offset * normal
                 if abs(normal[2]) < 0.5:  # a wall: from 1 m below the plane of flight up
                     centre = centre + [0.0, 0.0, WALL_HEIGHT_M / 2 - 1.0]
-                cube.pose.position.x, cube.pose.position.y, cube.pose.position.z = centre
-                q = _turn_x_to(normal)
-                (
-                    cube.pose.orientation.x,
-                    cube.pose.orientation.y,
-                    cube.pose.orientation.z,
-                    cube.pose.orientation.w,
-                ) = q
+                _place(cube, centre, _turn_x_to(normal))
                 cube.size.x, cube.size.y, cube.size.z = (
                     WALL_THICKNESS_M,
                     WALL_EXTENT_M,
                     WALL_HEIGHT_M,
                 )
-                cube.color.r, cube.color.g, cube.color.b, cube.color.a = 0.6, 0.6, 0.65, 0.8
+                _paint(cube, _OBSTACLE_RGBA)
             elif isinstance(barrier, Sphere):
                 sphere = entity.spheres.add()
-                centre = _padded(barrier.center)
-                sphere.pose.position.x, sphere.pose.position.y, sphere.pose.position.z = centre
-                sphere.pose.orientation.w = 1.0
+                _place(sphere, _padded(barrier.center))
                 sphere.size.x = sphere.size.y = sphere.size.z = 2 * barrier.radius
-                sphere.color.r, sphere.color.g, sphere.color.b, sphere.color.a = 0.6, 0.6, 0.65, 0.8
+                _paint(sphere, _OBSTACLE_RGBA)
             elif isinstance(barrier, VerticalCylinder):
                 cylinder = entity.cylinders.add()
-                centre = _padded(barrier.center_xy)
-                (cylinder.pose.position.x, cylinder.pose.position.y, cylinder.pose.position.z) = (
-                    centre
-                )
-                cylinder.pose.orientation.w = 1.0
+                _place(cylinder, _padded(barrier.center_xy))
                 cylinder.size.x = cylinder.size.y = 2 * barrier.radius
                 cylinder.size.z = POLE_HEIGHT_M
                 cylinder.bottom_scale = cylinder.top_scale = 1.0
-                (cylinder.color.r, cylinder.color.g, cylinder.color.b, cylinder.color.a) = (
-                    0.6,
-                    0.6,
-                    0.65,
-                    0.8,
-                )
+                _paint(cylinder, _OBSTACLE_RGBA)
         return bytes(update.SerializeToString())
 
     def transform(self, stamp_ns: int, position: FloatArray) -> bytes:
@@ -175,33 +183,23 @@ class FoxgloveScene:
 
     def uav(self, stamp_ns: int, F: FloatArray, F_ref: FloatArray) -> bytes:
         """Return the ``SceneUpdate`` of the UAV and its two force arrows (frame ``uav``)."""
-        update = self._types[0]()
-        entity = update.entities.add()
-        entity.timestamp.FromNanoseconds(stamp_ns)
-        entity.frame_id = "uav"
-        entity.id = "uav"
+        update, entity = self._update(stamp_ns, "uav", "uav")
         body = entity.spheres.add()
-        body.pose.orientation.w = 1.0
+        _place(body)
         size = 2 * self.airframe_radius if self.airframe_radius > 0 else POINT_DIAMETER_M
         body.size.x = body.size.y = body.size.z = size
-        body.color.r, body.color.g, body.color.b, body.color.a = 0.2, 0.45, 0.9, 0.9
+        _paint(body, (0.2, 0.45, 0.9, 0.9))
         for force, color in ((F_ref, (0.55, 0.55, 0.55, 0.5)), (F, (1.0, 0.55, 0.0, 1.0))):
             vector = _padded(force)
             length = float(np.linalg.norm(vector)) * ARROW_M_PER_MS2
             if not (math.isfinite(length) and length > 1e-6):
                 continue
             arrow = entity.arrows.add()
-            q = _turn_x_to(vector)
-            (
-                arrow.pose.orientation.x,
-                arrow.pose.orientation.y,
-                arrow.pose.orientation.z,
-                arrow.pose.orientation.w,
-            ) = q
+            _place(arrow, orientation=_turn_x_to(vector))
             arrow.shaft_length = max(length - 0.08, 0.0)
             arrow.head_length = min(0.08, length)
             arrow.shaft_diameter, arrow.head_diameter = 0.03, 0.08
-            arrow.color.r, arrow.color.g, arrow.color.b, arrow.color.a = color
+            _paint(arrow, color)
         return bytes(update.SerializeToString())
 
 

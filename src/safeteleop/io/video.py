@@ -8,13 +8,14 @@ from __future__ import annotations
 
 import logging
 from pathlib import Path
-from types import TracebackType
 from typing import Any
 
 import numpy as np
 
+from safeteleop.io.output import OutputFile
 
-class VideoWriter:
+
+class VideoWriter(OutputFile):
     """Write RGB frames to ``path`` (``.mp4``), falling back to PNG frames.
 
     Parameters
@@ -82,14 +83,3 @@ class VideoWriter:
         if self._writer is not None:
             self._writer.close()
             self._writer = None
-
-    def __enter__(self) -> VideoWriter:
-        return self
-
-    def __exit__(
-        self,
-        kind: type[BaseException] | None,
-        error: BaseException | None,
-        trace: TracebackType | None,
-    ) -> None:
-        self.close()

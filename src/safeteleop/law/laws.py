@@ -28,7 +28,7 @@ from safeteleop import validation
 from safeteleop.law import limits
 from safeteleop.law.authority import Authority
 from safeteleop.law.cbf.filter import DEFAULT_K
-from safeteleop.law.projection.l2_gain import l2_radius_sq
+from safeteleop.law.projection.l2_gain import l2_radius_sq, l2_supply
 from safeteleop.law.projection.passivity import passivity_ball
 from safeteleop.law.projection.storage import EnergyRate, default_storage_scale
 from safeteleop.law.protocol import Backend, HapticGenerator, Method
@@ -120,6 +120,8 @@ class Law(_Flown):
     cbf: ClassVar[bool] = True
     #: The projection whose storage ratio ``k·k_v/dt`` is limited (:mod:`.limits`).
     projection: ClassVar[str | None] = None
+    #: The name that starts the label, when not the method's (``"raw CBF"``).
+    title: ClassVar[str | None] = None
     #: The paper's values (§IV): the defaults of the laws that have these parameters too.
     k: float = 1.0
     k_v: float | None = None
@@ -151,7 +153,7 @@ class Law(_Flown):
             for spec in dataclasses.fields(self)
             if spec.name != "authority" and getattr(self, spec.name) != spec.default
         ]
-        return self.method.value + "".join(changed) + self._shared_suffix
+        return (self.title or self.method.value) + "".join(changed) + self._shared_suffix
 
     @property
     def _shared_suffix(self) -> str:
@@ -237,10 +239,6 @@ class Law(_Flown):
         }
 
 
-def _rate_suffix(energy_rate: EnergyRate) -> str:
-    return " sampled" if energy_rate is EnergyRate.SAMPLED else ""
-
-
 #: What the projections' parameters are (the command line's help and the documentation).
 _K_DOC = "the projection's gain: the L2 gain from x2d to F is at most 1/k, (m/s²)/(m/s)"
 _K_V_DOC = "storage scale k_v of V = (k_v/2)‖v‖², s"
@@ -261,11 +259,7 @@ class RawLaw(Law):
     """
 
     method = Method.RAW
-
-    @property
-    def label(self) -> str:
-        """``raw CBF`` (`` shared`` with shared autonomy)."""
-        return "raw CBF" + self._shared_suffix
+    title = "raw CBF"
 
 
 @dataclass(frozen=True)
@@ -273,14 +267,36 @@ class _ProjectedLaw(Law):
     """A projection of the CBF force, with the paper's guarantee: its gain and storage scale."""
 
     projected = True
+    #: The parameters its label always shows, after the method's name.
+    shown: ClassVar[tuple[str, ...]] = ("k",)
     k: float = parameter(Law.k, minimum=limits.SMALLEST_GAIN, doc=_K_DOC)
     k_v: float | None = parameter(Law.k_v, strict=True, optional=True, doc=_K_V_DOC)
+
+    @property
+    def label(self) -> str:
+        """The method and its bound (``L2 k=… E_max=…``), `` sampled`` and `` shared`` if so."""
+        values = "".join(f" {name}={getattr(self, name):g}" for name in self.shown)
+        sampled = " sampled" if self.energy_rate is EnergyRate.SAMPLED else ""
+        return f"{self.title or self.method.value}{values}{sampled}{self._shared_suffix}"
+
+    def _passivity_reach(
+        self, x2d: FloatArray, v: FloatArray, dt: float, widening: FloatArray | float = 0.0
+    ) -> FloatArray:
+        """Return the far side ``‖x2d‖/(2k) + r`` of the passivity ball, m/s².
+
+        ``widening`` is added to its squared radius (a tank's ``E/(k dt)``).
+        """
+        centre, radius_sq = passivity_ball(
+            x2d, v, self.k, self.storage_scale(dt), dt, self.energy_rate
+        )
+        return np.linalg.norm(centre, axis=-1) + np.sqrt(np.maximum(radius_sq + widening, 0.0))
 
 
 @dataclass(frozen=True)
 class _TankLaw(_ProjectedLaw):
     """A projection with an energy tank: its capacity and initial energy."""
 
+    shown = ("k", "E_max")
     E_max: float = parameter(Law.E_max, doc=_E_MAX_DOC)
     E0: float = parameter(Law.E0, doc=_E0_DOC)
 
@@ -320,15 +336,7 @@ class PassivityLaw(_ProjectedLaw):
         self, x2d: FloatArray, v: FloatArray, energy: FloatArray, dt: float
     ) -> FloatArray:
         """Return ``‖x2d‖/(2k) + r``: the far side of the passivity ball, m/s²."""
-        centre, radius_sq = passivity_ball(
-            x2d, v, self.k, self.storage_scale(dt), dt, self.energy_rate
-        )
-        return np.linalg.norm(centre, axis=-1) + np.sqrt(np.maximum(radius_sq, 0.0))
-
-    @property
-    def label(self) -> str:
-        """``passivity k=…``, with `` sampled`` for the sampled energy rate."""
-        return f"passivity k={self.k:g}{_rate_suffix(self.energy_rate)}{self._shared_suffix}"
+        return self._passivity_reach(x2d, v, dt)
 
 
 @dataclass(frozen=True)
@@ -357,6 +365,7 @@ class L2Law(_TankLaw):
     """
 
     method = Method.L2
+    title = "L2"
     projection = "l2"
     energy_rate: EnergyRate = choice(Law.energy_rate, _RATE_DOC)  # noqa: RUF009 - a field
 
@@ -364,20 +373,8 @@ class L2Law(_TankLaw):
         self, x2d: FloatArray, v: FloatArray, energy: FloatArray, dt: float
     ) -> FloatArray:
         """Return the L2 ball's radius ``√((2/k)(E/dt + ‖x2d‖²/(2k) − V̇))``, m/s²."""
-        return np.sqrt(
-            np.maximum(
-                l2_radius_sq(x2d, v, energy, self.k, self.storage_scale(dt), dt, self.energy_rate),
-                0.0,
-            )
-        )
-
-    @property
-    def label(self) -> str:
-        """``L2 k=… E_max=…``, with `` sampled`` for the sampled energy rate."""
-        return (
-            f"L2 k={self.k:g} E_max={self.E_max:g}{_rate_suffix(self.energy_rate)}"
-            f"{self._shared_suffix}"
-        )
+        supply = l2_supply(x2d, v, self.k, self.storage_scale(dt), dt, self.energy_rate)
+        return np.sqrt(np.maximum(l2_radius_sq(supply, energy, self.k, dt), 0.0))
 
 
 @dataclass(frozen=True)
@@ -412,19 +409,7 @@ class PassivityTankLaw(_TankLaw):
         self, x2d: FloatArray, v: FloatArray, energy: FloatArray, dt: float
     ) -> FloatArray:
         """Return the far side of the passivity ball widened by the tank, m/s²."""
-        centre, radius_sq = passivity_ball(
-            x2d, v, self.k, self.storage_scale(dt), dt, self.energy_rate
-        )
-        widened = radius_sq + np.asarray(energy) / (self.k * dt)
-        return np.linalg.norm(centre, axis=-1) + np.sqrt(np.maximum(widened, 0.0))
-
-    @property
-    def label(self) -> str:
-        """``passivity_tank k=… E_max=…``, with `` sampled`` for the sampled rate."""
-        return (
-            f"passivity_tank k={self.k:g} E_max={self.E_max:g}"
-            f"{_rate_suffix(self.energy_rate)}{self._shared_suffix}"
-        )
+        return self._passivity_reach(x2d, v, dt, np.asarray(energy) / (self.k * dt))
 
 
 @dataclass(frozen=True)
@@ -510,11 +495,7 @@ class NoForceLaw(Law):
     """
 
     method = Method.NONE
-
-    @property
-    def label(self) -> str:
-        """``no force`` (`` shared`` with shared autonomy)."""
-        return "no force" + self._shared_suffix
+    title = "no force"
 
 
 #: Every law, by method.

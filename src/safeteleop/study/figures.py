@@ -22,6 +22,16 @@ from safeteleop.loop.simulation import SimulationResult
 
 AXIS_NAMES = "xyz"
 
+#: How :func:`plot_forces` draws ``F_ref``, the rendered ``F`` and a sampled twin's ``F``.
+_REFERENCE_STYLE = {"color": "grey", "linestyle": "--", "linewidth": 1.2, "label": "F_ref (CBF)"}
+_RENDERED_STYLE = {"color": "tab:red", "linewidth": 1.5, "label": "F (rendered)"}
+_SAMPLED_STYLE = {
+    "color": "tab:green",
+    "linestyle": ":",
+    "linewidth": 1.5,
+    "label": "F, energy_rate=sampled",
+}
+
 
 def obstacle_axis(barriers: Sequence[Barrier], p0: np.ndarray) -> int:
     """Return the world axis along which the first barrier's gradient is largest at ``p0``.
@@ -65,6 +75,40 @@ def _save(fig: Any, path: Path, title: str | None = None, dpi: int = 120) -> Non
         fig.suptitle(title)
     fig.savefig(path, dpi=dpi)
     plt.close(fig)
+
+
+def _flights_figure(
+    runs: Mapping[str, SimulationResult], barriers: Sequence[Barrier], rows: int, height: float
+) -> tuple[int, str, float | None, Any, Any]:
+    """Return the obstacle axis of the first flight, its name, the wall's level, and panels.
+
+    The figure has ``rows`` panels one above the other, ``height`` inches in all, sharing
+    the time axis; ``panels`` is always an array.
+    """
+    axis, name, level = _ahead(barriers, next(iter(runs.values())))
+    fig, panels = plt.subplots(rows, 1, figsize=(10, height), sharex=True, constrained_layout=True)
+    return axis, name, level, fig, np.atleast_1d(panels)
+
+
+def _position_panel(panel: Any, name: str, level: float | None) -> None:
+    """Draw the wall (where there is one) on a panel of positions along axis ``name``."""
+    if level is not None:
+        panel.axhline(level, color="black", linewidth=2, label="wall")
+    panel.set_ylabel(f"position {name} (m)")
+
+
+def _plot_x2d(panel: Any, run: SimulationResult, axis: int, label: str, **style: Any) -> None:
+    """Draw the person's command ``x2d`` along ``axis``, dotted, held over each period."""
+    panel.plot(run.t, run.x2d[:, axis], drawstyle="steps-post", linestyle=":", label=label, **style)
+
+
+def _finish(fig: Any, panels: Any, path: Path, title: str, fontsize: int) -> None:
+    """Label the shared time axis, grid every panel and give it a legend; write the figure."""
+    panels[-1].set_xlabel("time (s)")
+    for panel in panels:
+        panel.grid(alpha=0.3)
+        panel.legend(fontsize=fontsize, loc="upper left", ncols=2)
+    _save(fig, path, title)
 
 
 def plot_states(
@@ -126,41 +170,15 @@ def plot_forces(
         The obstacles, the PNG to write and its title.
     """
     bases = [label for label in runs if not label.endswith(" sampled")]
-    axis, name, _ = _ahead(barriers, next(iter(runs.values())))
-    fig, panels = plt.subplots(
-        len(bases), 1, figsize=(10, 1.9 * len(bases) + 1.0), sharex=True, constrained_layout=True
-    )
-    panels = np.atleast_1d(panels)
+    axis, name, _, fig, panels = _flights_figure(runs, barriers, len(bases), 1.9 * len(bases) + 1.0)
     for panel, label in zip(panels, bases, strict=True):
         run = runs[label]
-        panel.plot(
-            run.t,
-            run.F_ref[:, axis],
-            drawstyle="steps-post",
-            color="grey",
-            linestyle="--",
-            linewidth=1.2,
-            label="F_ref (CBF)",
-        )
-        panel.plot(
-            run.t,
-            run.F[:, axis],
-            drawstyle="steps-post",
-            color="tab:red",
-            linewidth=1.5,
-            label="F (rendered)",
-        )
         sampled = runs.get(label + " sampled")
+        traces = [(run.t, run.F_ref, _REFERENCE_STYLE), (run.t, run.F, _RENDERED_STYLE)]
         if sampled is not None:
-            panel.plot(
-                sampled.t,
-                sampled.F[:, axis],
-                drawstyle="steps-post",
-                color="tab:green",
-                linestyle=":",
-                linewidth=1.5,
-                label="F, energy_rate=sampled",
-            )
+            traces.append((sampled.t, sampled.F, _SAMPLED_STYLE))
+        for t, force, style in traces:
+            panel.plot(t, force[:, axis], drawstyle="steps-post", **style)
         panel.set_title(label, fontsize=10, loc="left")
         panel.set_ylabel(f"F_{name} (m/s²)")
         values = np.concatenate([run.F[:, axis], run.F_ref[:, axis], [0.0]])
@@ -185,8 +203,7 @@ def plot_closed_loop(
     barriers, path, title : sequence of Barrier, pathlib.Path, str
         The obstacles, the PNG to write and its title.
     """
-    axis, name, level = _ahead(barriers, next(iter(runs.values())))
-    fig, (top, bottom) = plt.subplots(2, 1, figsize=(10, 6.5), sharex=True, constrained_layout=True)
+    axis, name, level, fig, (top, bottom) = _flights_figure(runs, barriers, 2, 6.5)
     for label, run in runs.items():
         style = ":" if label.endswith(" sampled") else "-"
         top.plot(run.servo_t, run.servo_p[:, axis], linestyle=style, label=label)
@@ -197,9 +214,7 @@ def plot_closed_loop(
             linestyle=style,
             label=label,
         )
-    if level is not None:
-        top.axhline(level, color="black", linewidth=2, label="wall")
-    top.set_ylabel(f"position {name} (m)")
+    _position_panel(top, name, level)
     low, high = top.get_ylim()
     top.set_ylim(low, high + 0.45 * (high - low))  # room for the legend above the flights
     top.legend(fontsize=7, ncols=4, loc="upper left")
@@ -229,40 +244,26 @@ def plot_authority(
     barriers, path, title : sequence of Barrier, pathlib.Path, str
         The obstacles, the PNG to write and its title.
     """
-    axis, name, level = _ahead(barriers, next(iter(runs.values())))
-    fig, panels = plt.subplots(4, 1, figsize=(10, 9.0), sharex=True, constrained_layout=True)
+    axis, name, level, fig, panels = _flights_figure(runs, barriers, 4, 9.0)
     for (label, run), colour in zip(
         runs.items(), ("tab:blue", "tab:orange", "tab:green"), strict=False
     ):
         command = run.command if run.command.size else run.x2d
         panels[0].plot(run.servo_t, run.servo_p[:, axis], color=colour, label=label)
-        panels[1].plot(
-            run.t,
-            run.x2d[:, axis],
-            drawstyle="steps-post",
-            color=colour,
-            linestyle=":",
-            label=f"{label}: the person's x2d_{name}",
-        )
+        _plot_x2d(panels[1], run, axis, f"{label}: the person's x2d_{name}", color=colour)
         panels[1].plot(
             run.t, command[:, axis], drawstyle="steps-post", color=colour, label=f"{label}: flown"
         )
         panels[2].plot(run.t, run.F[:, axis], drawstyle="steps-post", color=colour, label=label)
         override = np.linalg.norm(command - run.x2d, axis=1) / run.dt
         panels[3].plot(run.t, override, drawstyle="steps-post", color=colour, label=label)
-    if level is not None:
-        panels[0].axhline(level, color="black", linewidth=2, label="wall")
-    panels[0].set_ylabel(f"position {name} (m)")
+    _position_panel(panels[0], name, level)
     panels[1].set_ylabel(f"command {name} (m/s)")
     panels[2].set_ylabel(f"F_{name} (m/s²)")
     panels[3].set_ylabel("|u_uav − u_ref| (m/s²)")
     panels[3].set_yscale("symlog", linthresh=0.1)
     panels[3].set_ylim(bottom=0.0)
-    panels[3].set_xlabel("time (s)")
-    for panel in panels:
-        panel.grid(alpha=0.3)
-        panel.legend(fontsize=7, loc="upper left", ncols=2)
-    _save(fig, path, title)
+    _finish(fig, panels, path, title, fontsize=7)
 
 
 def plot_plants(
@@ -277,29 +278,16 @@ def plot_plants(
     barriers, path, title : sequence of Barrier, pathlib.Path, str
         The obstacles, the PNG to write and its title.
     """
-    axis, name, level = _ahead(barriers, next(iter(runs.values())))
-    fig, panels = plt.subplots(3, 1, figsize=(10, 7.5), sharex=True, constrained_layout=True)
+    axis, name, level, fig, panels = _flights_figure(runs, barriers, 3, 7.5)
     for label, run in runs.items():
         panels[0].plot(run.servo_t, run.servo_p[:, axis], label=label)
         panels[1].plot(run.t, run.v[:, axis], drawstyle="steps-post", label=f"{label}: v_{name}")
-        panels[1].plot(
-            run.t,
-            run.x2d[:, axis],
-            drawstyle="steps-post",
-            linestyle=":",
-            label=f"{label}: x2d_{name}",
-        )
+        _plot_x2d(panels[1], run, axis, f"{label}: x2d_{name}")
         panels[2].plot(run.t, np.linalg.norm(run.F, axis=1), drawstyle="steps-post", label=label)
-    if level is not None:
-        panels[0].axhline(level, color="black", linewidth=2, label="wall")
-    panels[0].set_ylabel(f"position {name} (m)")
+    _position_panel(panels[0], name, level)
     panels[1].set_ylabel(f"velocity {name} (m/s)")
     panels[2].set_ylabel("|F| (m/s²)")
-    panels[2].set_xlabel("time (s)")
-    for panel in panels:
-        panel.grid(alpha=0.3)
-        panel.legend(fontsize=8, loc="upper left", ncols=2)
-    _save(fig, path, title)
+    _finish(fig, panels, path, title, fontsize=8)
 
 
 def _binned_share(number: np.ndarray, flag: np.ndarray, edges: np.ndarray) -> np.ndarray:

@@ -43,6 +43,21 @@ if TYPE_CHECKING:
     pass
 
 
+def _stamped(transport: Transport, type_name: str, frame_id: str, stamp: Any) -> Any:
+    """Return a new message of ``type_name`` whose header holds ``stamp`` and ``frame_id``."""
+    message = transport.message(type_name)
+    message.header.stamp = stamp
+    message.header.frame_id = frame_id
+    return message
+
+
+def _place(pose: Any, position: FloatArray, orientation: Sequence[float]) -> None:
+    """Set a ``geometry_msgs/Pose``: its position (m) and orientation ``(x, y, z, w)``."""
+    pose.position.x, pose.position.y, pose.position.z = position
+    q = pose.orientation
+    q.x, q.y, q.z, q.w = orientation
+
+
 class UavNode:
     """The double-integrator UAV with the paper's controller, as a ROS node.
 
@@ -124,7 +139,6 @@ class UavNode:
         self.command = (time.monotonic(), x2d)
 
     def _tick(self) -> None:
-        make = self.transport.message
         if self.ticks % self.per_control == 0:
             fresh = self.command is not None and self.policy.command_fresh(
                 time.monotonic(), self.command[0]
@@ -139,43 +153,29 @@ class UavNode:
         world, body = self.uav.world_frame, self.uav.body_frame
         p = self.frame.to_world(self.plant.position)
         v_world = self.frame.rotation[:, : self.m] @ self.plant.velocity
-        qx, qy, qz, qw = self.orientation
         if self.odom is not None and self.uav.odom_type == PX4_ODOMETRY:
             self.odom.publish(self._px4_odometry(p, v_world))
         elif self.odom is not None:  # REP 105: the twist in the body frame (child_frame_id)
-            odom = make("nav_msgs/Odometry")
-            odom.header.stamp = stamp
-            odom.header.frame_id = world
+            odom = _stamped(self.transport, "nav_msgs/Odometry", world, stamp)
             odom.child_frame_id = body
-            position = odom.pose.pose.position
-            position.x, position.y, position.z = p
-            q = odom.pose.pose.orientation
-            q.x, q.y, q.z, q.w = qx, qy, qz, qw
+            _place(odom.pose.pose, p, self.orientation)
             twist = odom.twist.twist.linear
             twist.x, twist.y, twist.z = yaw_matrix(self.heading).T @ v_world
             self.odom.publish(odom)
         if self.pose is not None:
-            pose = make("geometry_msgs/PoseStamped")
-            pose.header.stamp = stamp
-            pose.header.frame_id = world
-            pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = p
-            q = pose.pose.orientation
-            q.x, q.y, q.z, q.w = qx, qy, qz, qw
+            pose = _stamped(self.transport, "geometry_msgs/PoseStamped", world, stamp)
+            _place(pose.pose, p, self.orientation)
             self.pose.publish(pose)
         if self.velocity is not None:
-            velocity = make("geometry_msgs/TwistStamped")
-            velocity.header.stamp = stamp
-            velocity.header.frame_id = world
+            velocity = _stamped(self.transport, "geometry_msgs/TwistStamped", world, stamp)
             velocity.twist.linear.x, velocity.twist.linear.y, velocity.twist.linear.z = v_world
             self.velocity.publish(velocity)
-        transform = make("geometry_msgs/TransformStamped")
-        transform.header.stamp = stamp
-        transform.header.frame_id = world
+        transform = _stamped(self.transport, "geometry_msgs/TransformStamped", world, stamp)
         transform.child_frame_id = body
         translation = transform.transform.translation
         translation.x, translation.y, translation.z = p
         rotation = transform.transform.rotation
-        rotation.x, rotation.y, rotation.z, rotation.w = qx, qy, qz, qw
+        rotation.x, rotation.y, rotation.z, rotation.w = self.orientation
         self.transport.send_transform(transform)
 
     def _px4_odometry(self, p: FloatArray, v_world: FloatArray) -> Any:
@@ -239,10 +239,9 @@ class OperatorNode:
 
     def _tick(self) -> None:
         d = self.operator.step(self.felt)
-        pose = self.transport.message("geometry_msgs/PoseStamped")
-        pose.header.stamp = self.transport.stamp()
-        pose.header.frame_id = "device"
+        pose = _stamped(
+            self.transport, "geometry_msgs/PoseStamped", "device", self.transport.stamp()
+        )
         position = (self.home + self.W.T @ d) / self.device_preset.scale
-        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = position
-        pose.pose.orientation.w = 1.0
+        _place(pose.pose, position, (0.0, 0.0, 0.0, 1.0))
         self.pose.publish(pose)

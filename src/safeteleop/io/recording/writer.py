@@ -18,13 +18,13 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from types import TracebackType
 from typing import IO, Any
 
 import numpy as np
 from mcap.writer import Writer
 
 from safeteleop.io.foxglove import FoxgloveScene
+from safeteleop.io.output import OutputFile
 from safeteleop.io.recording.repair import repair
 from safeteleop.io.recording.schemas import (
     CHUNK_BYTES,
@@ -48,7 +48,7 @@ def _nanoseconds(t: float) -> int:
     return round(t * 1e9)
 
 
-class McapRecorder:
+class McapRecorder(OutputFile):
     """Write one run to an MCAP file.
 
     Parameters
@@ -295,17 +295,6 @@ class McapRecorder:
                 finally:
                     self._file.close()
                 self.partial.replace(self.path)
-
-    def __enter__(self) -> McapRecorder:
-        return self
-
-    def __exit__(
-        self,
-        kind: type[BaseException] | None,
-        error: BaseException | None,
-        trace: TracebackType | None,
-    ) -> None:
-        self.close()
 
 
 class _Writes:

@@ -130,29 +130,17 @@ def l2_supply(
     )
 
 
-def l2_radius_sq(
-    x2d: FloatArray,
-    v: FloatArray,
-    E: ArrayLike,
-    k: ArrayLike,
-    k_v: ArrayLike,
-    dt: ArrayLike,
-    energy_rate: EnergyRate = EnergyRate.PAPER,
-    reached: FloatArray | None = None,
-) -> FloatArray:
+def l2_radius_sq(supply: ArrayLike, E: ArrayLike, k: ArrayLike, dt: ArrayLike) -> FloatArray:
     """Return the squared radius of the L2 ball, ``(2/k)(E/dt + supply)``.
 
     Parameters
     ----------
-    x2d, v : numpy.ndarray
-        Commanded and actual velocity ``(..., m)``, m/s.
+    supply : array_like
+        The supply rate ``(...)`` of :func:`l2_supply`.
     E : array_like
-        Tank energy, >= 0.
-    k, k_v, dt, energy_rate : array_like, array_like, array_like, EnergyRate
-        The gain parameter, the storage scale, the control period (s) and which
-        storage rate.
-    reached : numpy.ndarray, optional
-        As for :func:`l2_supply`.
+        Tank energy, >= 0 (with shared autonomy a negative energy is a debt).
+    k, dt : array_like
+        The gain parameter and the control period (s).
 
     Returns
     -------
@@ -160,7 +148,6 @@ def l2_radius_sq(
         ``r²`` ``(...)`` (negative where the ball is empty).
 
     """
-    supply = l2_supply(x2d, v, k, k_v, dt, energy_rate, reached)
     return 2.0 / np.asarray(k) * (np.asarray(E) / np.asarray(dt) + supply)
 
 
@@ -199,7 +186,7 @@ def l2_projection_unchecked(
     dt = np.asarray(dt)
     E = np.asarray(E)
     supply = l2_supply(x2d, v, k, k_v, dt, energy_rate, reached_velocity(x2d, F_ref, dt, authority))
-    radius = np.sqrt(np.maximum(2.0 / k * (E / dt + supply), 0.0))
+    radius = np.sqrt(np.maximum(l2_radius_sq(supply, E, k, dt), 0.0))
     norm = np.sqrt(np.sum(F_ref * F_ref, axis=-1))
     outside = norm > radius
     scale = np.where(outside, radius / np.where(outside, norm, 1.0), 1.0)

@@ -148,83 +148,13 @@ def advance(tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_rate, seg_gain
                 shaped[n_shaped] = n
                 n_shaped += 1
         if n_held:
-            _loops_held(held[:n_held], tick0, h, P, V, U, D, Ddot, seg_start, seg_delta,
-                        seg_rate, seg_gain, seg_slope, period_ticks, phi, gamma, stiffness,
-                        reaction, delay, plan, limit, segment, easing, felt_slot, nudge,
-                        pushed)
+            _loops(held[:n_held], None, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta,
+                   seg_rate, seg_gain, seg_slope, period_ticks, phi, gamma, stiffness, reaction,
+                   delay, plan, limit, segment, easing, felt_slot, nudge, pushed)
         if n_shaped:
-            _loops_shaped(shaped[:n_shaped], tick0, h, P, V, U, D, Ddot, seg_start,
-                          seg_delta, seg_rate, seg_gain, seg_slope, period_ticks, phi, gamma,
-                          stiffness, reaction, delay, plan, limit, segment, easing, felt_slot,
-                          nudge, pushed)
-
-
-@njit(cache=True, error_model="numpy")
-def _loops_held(index, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_rate, seg_gain,
-                seg_slope, period_ticks, phi, gamma, stiffness, reaction, delay, plan, limit,
-                segment, easing, felt_slot, nudge, pushed):  # pragma: no cover - compiled
-    """Loops ``index`` whose device forces are constant over their segments."""
-    m = P.shape[1]
-    H = seg_start.shape[0]
-    size = index.shape[0]
-    before = np.empty(size)
-    after = np.empty(size)
-    felt = np.empty(size)
-    p = np.empty(size)
-    v = np.empty(size)
-    u = np.empty(size)
-    d = np.empty(size)
-    d_dot = np.empty(size)
-    low = np.empty(size)
-    rise = np.empty(size)
-    first, switch, stiff, react, f00, f01, f10, f11, g0, g1 = _hands(
-        index, tick0, period_ticks, delay, stiffness, reaction, phi, gamma)
-    push, last = _pushes(index, nudge, pushed)
-    for a in range(m):
-        for i in range(size):
-            n = index[i]
-            period = first[i] // period_ticks
-            b, s_ = period % H, (period + 1) % H
-            # A constant segment's value at any tick (its first, say).
-            before[i] = segment_value(seg_start[b, n, a], seg_delta[b, n, a], 1.0,
-                                      seg_rate[b, n], seg_gain[b, n],
-                                      seg_slope[b, n]) if first[i] >= 0 else 0.0
-            after[i] = segment_value(seg_start[s_, n, a], seg_delta[s_, n, a], 1.0,
-                                     seg_rate[s_, n], seg_gain[s_, n], seg_slope[s_, n])
-            felt[i] = segment_value(seg_start[felt_slot, n, a], seg_delta[felt_slot, n, a],
-                                    1.0, seg_rate[felt_slot, n], seg_gain[felt_slot, n],
-                                    seg_slope[felt_slot, n])
-        _load(index, a, P, V, U, D, Ddot, p, v, u, d, d_dot)
-        lim = limit[a]
-        current = -1
-        for j in range(segment.shape[0]):
-            k = segment[j]
-            ease = easing[j]
-            if k != current:  # a new plan segment: load its end points
-                _plan_segment(index, k, a, plan, low, rise)
-                current = k
-            if nudge is None:  # no push: this loop alone is compiled
-                for i in range(size):
-                    p[i], v[i] = integrate(p[i], v[i], u[i], h)  # the plant under held u_ref
-                    # Values loaded first: the choice is a select and the loop vectorises.
-                    early, late = before[i], after[i]
-                    delayed = early if j < switch[i] else (late if first[i] + j >= 0 else 0.0)
-                    d[i], d_dot[i] = hand_step(d[i], d_dot[i], low[i] + rise[i] * ease,
-                                               delayed, felt[i], stiff[i], react[i], f00[i],
-                                               f01[i], f10[i], f11[i], g0[i], g1[i], lim)
-                continue
-            now = nudge[min(tick0 + j, last), a]
-            for i in range(size):  # pushed: the push felt now and in the delayed reaction
-                p[i], v[i] = integrate(p[i], v[i], u[i], h)
-                early, late = before[i], after[i]
-                then = first[i] + j
-                pushed_then = nudge[min(max(then, 0), last), a]
-                delayed = early if j < switch[i] else (late if then >= 0 else 0.0)
-                delayed = delayed + push[i] * (pushed_then if then >= 0 else 0.0)
-                d[i], d_dot[i] = hand_step(d[i], d_dot[i], low[i] + rise[i] * ease, delayed,
-                                           felt[i] + push[i] * now, stiff[i], react[i], f00[i],
-                                           f01[i], f10[i], f11[i], g0[i], g1[i], lim)
-        _store(index, a, P, V, D, Ddot, p, v, d, d_dot)
+            _loops(shaped[:n_shaped], True, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta,
+                   seg_rate, seg_gain, seg_slope, period_ticks, phi, gamma, stiffness, reaction,
+                   delay, plan, limit, segment, easing, felt_slot, nudge, pushed)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -247,37 +177,21 @@ def _shaped_forces(i, j, clock, offset, switch, first, b_valid, f_start, f_delta
 
 
 @njit(cache=True, error_model="numpy")
-def _loops_shaped(index, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_rate, seg_gain,
-                  seg_slope, period_ticks, phi, gamma, stiffness, reaction, delay, plan, limit,
-                  segment, easing, felt_slot, nudge, pushed):  # pragma: no cover - compiled
-    """Loops ``index`` with a force still moving (rate limit or ramp at work)."""
+def _loops(index, shaped, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_rate, seg_gain,
+           seg_slope, period_ticks, phi, gamma, stiffness, reaction, delay, plan, limit, segment,
+           easing, felt_slot, nudge, pushed):  # pragma: no cover - compiled
+    """Loops ``index``: held (``shaped`` None) or shaped (``shaped`` True).
+
+    Held loops' device forces are constant over their segments; a shaped loop's force is
+    still moving (rate limit or ramp at work). Like a push (``nudge``), the choice is made
+    when compiled (a branch on None is pruned), so each inner loop has no branch.
+    """
     m = P.shape[1]
     H = seg_start.shape[0]
     size = index.shape[0]
     first, switch, stiff, react, f00, f01, f10, f11, g0, g1 = _hands(
         index, tick0, period_ticks, delay, stiffness, reaction, phi, gamma)
     push, last = _pushes(index, nudge, pushed)
-    offset = np.empty(size)
-    b_valid = np.empty(size, dtype=np.bool_)
-    b_slot = np.empty(size, dtype=np.int64)
-    a_slot = np.empty(size, dtype=np.int64)
-    # The three device-output segments a loop reads: this period's (felt) and the
-    # two its delayed reaction spans (before / after the switch).
-    f_rate = np.empty(size)
-    f_gain = np.empty(size)
-    f_slope = np.empty(size)
-    b_rate = np.empty(size)
-    b_gain = np.empty(size)
-    b_slope = np.empty(size)
-    a_rate = np.empty(size)
-    a_gain = np.empty(size)
-    a_slope = np.empty(size)
-    b_start = np.empty(size)
-    b_delta = np.empty(size)
-    a_start = np.empty(size)
-    a_delta = np.empty(size)
-    f_start = np.empty(size)
-    f_delta = np.empty(size)
     p = np.empty(size)
     v = np.empty(size)
     u = np.empty(size)
@@ -285,31 +199,71 @@ def _loops_shaped(index, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_r
     d_dot = np.empty(size)
     low = np.empty(size)
     rise = np.empty(size)
-    for i in range(size):
-        n = index[i]
-        period = first[i] // period_ticks
-        offset[i] = first[i] - period * period_ticks
-        b_valid[i] = first[i] >= 0
-        b_slot[i] = period % H
-        a_slot[i] = (period + 1) % H
-        f_rate[i] = seg_rate[felt_slot, n]
-        f_gain[i] = seg_gain[felt_slot, n]
-        f_slope[i] = seg_slope[felt_slot, n]
-        b_rate[i] = seg_rate[b_slot[i], n]
-        b_gain[i] = seg_gain[b_slot[i], n]
-        b_slope[i] = seg_slope[b_slot[i], n]
-        a_rate[i] = seg_rate[a_slot[i], n]
-        a_gain[i] = seg_gain[a_slot[i], n]
-        a_slope[i] = seg_slope[a_slot[i], n]
+    if shaped is None:
+        before = np.empty(size)
+        after = np.empty(size)
+        felt = np.empty(size)
+    else:
+        offset = np.empty(size)
+        b_valid = np.empty(size, dtype=np.bool_)
+        b_slot = np.empty(size, dtype=np.int64)
+        a_slot = np.empty(size, dtype=np.int64)
+        # The three device-output segments a loop reads: this period's (felt) and the
+        # two its delayed reaction spans (before / after the switch).
+        f_rate = np.empty(size)
+        f_gain = np.empty(size)
+        f_slope = np.empty(size)
+        b_rate = np.empty(size)
+        b_gain = np.empty(size)
+        b_slope = np.empty(size)
+        a_rate = np.empty(size)
+        a_gain = np.empty(size)
+        a_slope = np.empty(size)
+        b_start = np.empty(size)
+        b_delta = np.empty(size)
+        a_start = np.empty(size)
+        a_delta = np.empty(size)
+        f_start = np.empty(size)
+        f_delta = np.empty(size)
+        for i in range(size):
+            n = index[i]
+            period = first[i] // period_ticks
+            offset[i] = first[i] - period * period_ticks
+            b_valid[i] = first[i] >= 0
+            b_slot[i] = period % H
+            a_slot[i] = (period + 1) % H
+            f_rate[i] = seg_rate[felt_slot, n]
+            f_gain[i] = seg_gain[felt_slot, n]
+            f_slope[i] = seg_slope[felt_slot, n]
+            b_rate[i] = seg_rate[b_slot[i], n]
+            b_gain[i] = seg_gain[b_slot[i], n]
+            b_slope[i] = seg_slope[b_slot[i], n]
+            a_rate[i] = seg_rate[a_slot[i], n]
+            a_gain[i] = seg_gain[a_slot[i], n]
+            a_slope[i] = seg_slope[a_slot[i], n]
     for a in range(m):
         for i in range(size):
             n = index[i]
-            b_start[i] = seg_start[b_slot[i], n, a]
-            b_delta[i] = seg_delta[b_slot[i], n, a]
-            a_start[i] = seg_start[a_slot[i], n, a]
-            a_delta[i] = seg_delta[a_slot[i], n, a]
-            f_start[i] = seg_start[felt_slot, n, a]
-            f_delta[i] = seg_delta[felt_slot, n, a]
+            if shaped is None:
+                period = first[i] // period_ticks
+                b, s_ = period % H, (period + 1) % H
+                # A constant segment's value at any tick (its first, say).
+                before[i] = segment_value(seg_start[b, n, a], seg_delta[b, n, a], 1.0,
+                                          seg_rate[b, n], seg_gain[b, n],
+                                          seg_slope[b, n]) if first[i] >= 0 else 0.0
+                after[i] = segment_value(seg_start[s_, n, a], seg_delta[s_, n, a], 1.0,
+                                         seg_rate[s_, n], seg_gain[s_, n], seg_slope[s_, n])
+                felt[i] = segment_value(seg_start[felt_slot, n, a],
+                                        seg_delta[felt_slot, n, a], 1.0,
+                                        seg_rate[felt_slot, n], seg_gain[felt_slot, n],
+                                        seg_slope[felt_slot, n])
+            else:
+                b_start[i] = seg_start[b_slot[i], n, a]
+                b_delta[i] = seg_delta[b_slot[i], n, a]
+                a_start[i] = seg_start[a_slot[i], n, a]
+                a_delta[i] = seg_delta[a_slot[i], n, a]
+                f_start[i] = seg_start[felt_slot, n, a]
+                f_delta[i] = seg_delta[felt_slot, n, a]
         _load(index, a, P, V, U, D, Ddot, p, v, u, d, d_dot)
         lim = limit[a]
         current = -1
@@ -320,30 +274,29 @@ def _loops_shaped(index, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_r
                 _plan_segment(index, k, a, plan, low, rise)
                 current = k
             clock = j + 1.0
-            if nudge is None:  # no push: a loop with nothing else, so that it vectorises
-                for i in range(size):
-                    p[i], v[i] = integrate(p[i], v[i], u[i], h)  # the plant under held u_ref
-                    felt, delayed = _shaped_forces(
+            now = 0.0
+            if nudge is not None:
+                now = nudge[min(tick0 + j, last), a]
+            for i in range(size):
+                p[i], v[i] = integrate(p[i], v[i], u[i], h)  # the plant under held u_ref
+                if shaped is None:
+                    # Values loaded first: the choice is a select and the loop vectorises.
+                    early, late = before[i], after[i]
+                    felt_now = felt[i]
+                    delayed = early if j < switch[i] else (late if first[i] + j >= 0 else 0.0)
+                else:
+                    felt_now, delayed = _shaped_forces(
                         i, j, clock, offset, switch, first, b_valid, f_start, f_delta, f_rate,
                         f_gain, f_slope, b_start, b_delta, b_rate, b_gain, b_slope, a_start,
                         a_delta, a_rate, a_gain, a_slope)
-                    d[i], d_dot[i] = hand_step(d[i], d_dot[i], low[i] + rise[i] * ease,
-                                               delayed, felt, stiff[i], react[i], f00[i],
-                                               f01[i], f10[i], f11[i], g0[i], g1[i], lim)
-                continue
-            now = nudge[min(tick0 + j, last), a]
-            for i in range(size):  # pushed: the push felt now and in the delayed reaction
-                p[i], v[i] = integrate(p[i], v[i], u[i], h)
-                felt, delayed = _shaped_forces(i, j, clock, offset, switch, first, b_valid,
-                                               f_start, f_delta, f_rate, f_gain, f_slope,
-                                               b_start, b_delta, b_rate, b_gain, b_slope,
-                                               a_start, a_delta, a_rate, a_gain, a_slope)
-                then = first[i] + j
-                pushed_then = nudge[min(max(then, 0), last), a]
-                delayed = delayed + push[i] * (pushed_then if then >= 0 else 0.0)
+                if nudge is not None:  # pushed: the push felt now and in the delayed reaction
+                    then = first[i] + j
+                    pushed_then = nudge[min(max(then, 0), last), a]
+                    delayed = delayed + push[i] * (pushed_then if then >= 0 else 0.0)
+                    felt_now = felt_now + push[i] * now
                 d[i], d_dot[i] = hand_step(d[i], d_dot[i], low[i] + rise[i] * ease, delayed,
-                                           felt + push[i] * now, stiff[i], react[i], f00[i],
-                                           f01[i], f10[i], f11[i], g0[i], g1[i], lim)
+                                           felt_now, stiff[i], react[i], f00[i], f01[i], f10[i],
+                                           f11[i], g0[i], g1[i], lim)
         _store(index, a, P, V, D, Ddot, p, v, d, d_dot)
 
 
