@@ -32,6 +32,7 @@ nav:
   - Haptic shared autonomy:
       - Overview and results: shared-autonomy.md
       - Theory: theory/shared_autonomy.md
+  - Run a user study: user-study.md
   - Benchmarks: benchmarks.md
   - Tests: testing.md
   - Architecture: architecture.md

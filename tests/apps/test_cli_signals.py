@@ -120,7 +120,7 @@ def test_a_signal_swallowed_in_a_callback_is_delivered_again(monkeypatch):
     """A handler that ran inside a garbage collector's callback: the exception was lost."""
     import types
 
-    from safeteleop.apps.cli import signals
+    from safeteleop.apps import signals
 
     with pytest.raises(KeyboardInterrupt):
         signals.redeliver(types.SimpleNamespace(exc_value=KeyboardInterrupt()))
@@ -172,7 +172,7 @@ def test_exit_now_imports_nothing_and_exits_with_the_signal(load_logging):
     code = (
         "import sys\n"
         + ("import logging; logging.getLogger('x').warning('said')\n" if load_logging else "")
-        + "from safeteleop.apps.cli import signals\n"
+        + "from safeteleop.apps import signals\n"
         "sys.modules['re'] = None  # an import now would fail loudly\n"
         "signals.exit_now(15, None)\n"
     )

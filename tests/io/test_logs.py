@@ -176,7 +176,7 @@ def test_ctrl_c_in_the_middle_of_a_record_waits_for_the_record(tmp_path, handler
     on disk) comes after the write: the log is complete with every message written."""
     import signal
 
-    from safeteleop.apps.cli import signals
+    from safeteleop.apps import signals
 
     signum = signal.SIGINT if handler == "_interrupt" else signal.SIGTERM
     previous = signal.signal(signum, getattr(signals, handler))
@@ -442,7 +442,7 @@ def test_a_signal_is_not_deferred_by_a_write_on_another_thread(tmp_path):
     import signal
     import threading
 
-    from safeteleop.apps.cli import signals
+    from safeteleop.apps import signals
 
     recorder = McapRecorder(tmp_path / "busy.mcap")
     stop = threading.Event()

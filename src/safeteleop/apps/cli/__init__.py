@@ -2,7 +2,7 @@
 
 One module per subcommand (reproduce, sweep, fly, ros and ros2, replay, log), the
 arguments they share (:mod:`.arguments`) and the signal handling every command relies on
-(:mod:`.signals`). :func:`run` is the program (the ``safeteleop`` script and
+(:mod:`safeteleop.apps.signals`). :func:`run` is the program (the ``safeteleop`` script and
 ``python -m safeteleop``).
 """
 
@@ -13,7 +13,7 @@ def run() -> None:
     A signal that lands while the command line is still loading ends it at once (nothing
     was started yet); one that lands later is the command's (:func:`.main.entry`).
     """
-    from safeteleop.apps.cli import signals
+    from safeteleop.apps import signals
 
     try:
         try:

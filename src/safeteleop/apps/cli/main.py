@@ -1,7 +1,7 @@
 """The ``safeteleop`` command line: its parser and the run of one subcommand.
 
 It imports nothing heavy before it has taken over SIGINT and SIGTERM
-(:func:`~safeteleop.apps.cli.signals.install`), so a signal at any moment (NumPy still
+(:func:`~safeteleop.apps.signals.install`), so a signal at any moment (NumPy still
 loading included) ends the command cleanly: logs finished, exit status 130 (SIGINT) or
 143 (SIGTERM), no traceback. Every bad value or file is one ``error:`` line and exit
 status 2; a failure at run time (a scheduler that does not answer) is one ``error:`` line
@@ -15,7 +15,8 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from safeteleop.apps.cli import fly, replay, reproduce, ros, signals, stability, sweep
+from safeteleop.apps import signals
+from safeteleop.apps.cli import fly, replay, reproduce, ros, stability, study, sweep
 from safeteleop.apps.cli.arguments import law_parser, refuse
 
 #: Each subcommand's module, by the names it adds (``ros`` adds ``ros`` and ``ros2``,
@@ -29,6 +30,7 @@ COMMANDS = {
     "replay": replay,
     "log": replay,
     "stability": stability,
+    "study": study,
 }
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from safeteleop.apps.cli import arguments
-from safeteleop.apps.cli.signals import finish_logs, interrupt_in
+from safeteleop.apps.signals import finish_logs, interrupt_in
 
 if TYPE_CHECKING:
     from safeteleop.loop.channel import ChannelModel
