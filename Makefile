@@ -58,7 +58,10 @@ stops: $(DEV)
 ## The batch simulator is also flown by BENCH_BASELINE, side by side (empty: not);
 ## 6e93528 is the main before the batch kernel's vectorised and subnormal-free rewrite.
 BENCH_BASELINE ?= 6e93528
+## Start-up is timed beside STARTUP_BASELINE too: c1efa68 is the main before the lazy start.
+STARTUP_BASELINE ?= c1efa68
 bench: $(DEV)
+	$(BIN)/python benchmarks/startup_bench.py $(if $(STARTUP_BASELINE),--baseline $(STARTUP_BASELINE))
 	$(BIN)/python benchmarks/haptic_step_bench.py
 	$(BIN)/python benchmarks/mujoco_bench.py
 	$(BIN)/python benchmarks/batch_bench.py $(if $(BENCH_BASELINE),--baseline $(BENCH_BASELINE))

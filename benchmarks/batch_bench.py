@@ -30,16 +30,14 @@ import os
 import statistics
 import subprocess
 import sys
-import tarfile
 import tempfile
 import time
-from io import BytesIO
 from pathlib import Path
 
 import numpy as np
 from numba import njit, prange
 
-from reporting import arguments, markdown, write
+from reporting import REPO, arguments, exported, markdown, write
 from safeteleop.config.scenario import load_scenario
 from safeteleop.loop.batch.simulator import simulate_batch
 from safeteleop.loop.operator import SimulatedOperator, hand_transitions
@@ -47,7 +45,6 @@ from safeteleop.loop.plants import DoubleIntegrator
 from safeteleop.loop.population import sample_population
 from safeteleop.loop.simulation import simulate
 
-REPO = Path(__file__).resolve().parents[1]
 #: Loops per chunk of the least-physics kernel (loops inside, vectorised).
 CHUNK = 256
 
@@ -140,16 +137,6 @@ def fly_least_physics(size: int, duration: float) -> float:
     start = time.perf_counter()
     least_physics(steps, ticks, *args, *arrays, plan, population.stiffness_n_per_m, phi, gamma)
     return time.perf_counter() - start
-
-
-def exported(revision: str, into: Path) -> Path:
-    """Export ``revision``'s ``src`` into ``into`` with ``git archive``; its ``src`` folder."""
-    archive = subprocess.run(
-        ["git", "-C", str(REPO), "archive", revision, "src"], check=True, capture_output=True
-    ).stdout
-    with tarfile.open(fileobj=BytesIO(archive)) as tar:
-        tar.extractall(into, filter="data")
-    return into / "src"
 
 
 def in_child(source: Path, size: int, duration: float) -> float:

@@ -4,10 +4,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import subprocess
+import tarfile
 from collections.abc import Iterable, Sequence
+from io import BytesIO
 from pathlib import Path
 
 RESULTS = Path(__file__).parent / "results"
+REPO = Path(__file__).resolve().parents[1]
 
 
 def arguments(description: str | None) -> argparse.ArgumentParser:
@@ -29,3 +33,13 @@ def write(out: Path, name: str, results: dict, table: str) -> None:
     (out / f"{name}.json").write_text(json.dumps(results, indent=2) + "\n")
     (out / f"{name}.md").write_text(table)
     print(table)
+
+
+def exported(revision: str, into: Path) -> Path:
+    """Export ``revision``'s ``src`` into ``into`` with ``git archive``; its ``src`` folder."""
+    archive = subprocess.run(
+        ["git", "-C", str(REPO), "archive", revision, "src"], check=True, capture_output=True
+    ).stdout
+    with tarfile.open(fileobj=BytesIO(archive)) as tar:
+        tar.extractall(into, filter="data")
+    return into / "src"

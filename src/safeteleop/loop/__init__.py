@@ -6,3 +6,8 @@ plants (:mod:`.plants`, :mod:`.quadrotor`), the watchdogs (:mod:`.faults`), the 
 (:mod:`.channel`), the single loop (:mod:`.simulation`) and the batch simulator
 (:mod:`.batch`). Imports the law, never the configuration or the apps.
 """
+
+#: The plants a scenario can be flown on (:func:`~safeteleop.loop.plants.make_plant`): the
+#: double integrator and the MuJoCo quadrotor. Here, not in :mod:`.plants`, so that a
+#: command line can offer them without loading the compiled plant.
+PLANTS = ("point", "mujoco")

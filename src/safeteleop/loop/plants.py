@@ -20,9 +20,8 @@ from numpy.typing import ArrayLike
 
 from safeteleop import validation
 from safeteleop.law.cbf.barriers import Barrier
+from safeteleop.loop import PLANTS
 from safeteleop.validation import FloatArray
-
-PLANTS = ("point", "mujoco")
 
 #: A velocity or hand state below this (m/s, m) is the round-off residue of one that
 #: converges to zero, and is set to zero: left alone it decays geometrically into

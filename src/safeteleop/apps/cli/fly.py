@@ -12,11 +12,9 @@ from safeteleop.apps.cli import arguments
 def add(commands: Any, law: argparse.ArgumentParser) -> None:
     """Add ``fly`` to the subcommands."""
     from safeteleop.apps.ros.devices import DEVICES
-    from safeteleop.loop.plants import PLANTS
+    from safeteleop.loop import PLANTS
 
-    fly = commands.add_parser(
-        "fly", parents=[law], help="fly live in the browser (keyboard, gamepad, ...)"
-    )
+    fly = commands.add_parser("fly", parents=[law])
     fly.add_argument("--scenario", default=None, help="scenario TOML (default: the wall)")
     fly.add_argument(
         "--plant",

@@ -14,28 +14,65 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from typing import Any
 
 from safeteleop.apps import signals
 from safeteleop.apps.cli import fly, replay, reproduce, ros, stability, study, sweep
 from safeteleop.apps.cli.arguments import law_parser, refuse
 
-#: Each subcommand's module, by the names it adds (``ros`` adds ``ros`` and ``ros2``,
-#: ``replay`` adds ``replay`` and ``log``).
-COMMANDS = {
-    "reproduce": reproduce,
-    "sweep": sweep,
-    "ros": ros,
-    "ros2": ros,
-    "fly": fly,
-    "replay": replay,
-    "log": replay,
-    "stability": stability,
-    "study": study,
+#: Each subcommand's module and its line in ``safeteleop --help`` (``ros`` adds ``ros``
+#: and ``ros2``, ``replay`` adds ``replay`` and ``log``).
+COMMANDS: dict[str, tuple[Any, str]] = {
+    "reproduce": (reproduce, "reproduce the paper's experiment: every condition, figures, checks"),
+    "sweep": (sweep, "batch stability study over operators and laws"),
+    "ros": (ros, "ROS 1 nodes: generator, uav, operator, or launch all"),
+    "ros2": (
+        ros,
+        "ROS 2 nodes over DDS (Cyclone): generator, uav, operator, or launch all; ROS 2 "
+        "arguments after --ros-args (-p name:=value, -r from:=to)",
+    ),
+    "fly": (fly, "fly live in the browser (keyboard, gamepad, ...)"),
+    "replay": (replay, "re-play a flight log: page and figures"),
+    "log": (replay, "flight logs: repair a log cut short or damaged"),
+    "stability": (
+        stability,
+        "one hand's stability: the probe's verdicts beside the exact linear model",
+    ),
+    "study": (study, "a human-subject study: schedule, trials, NASA-TLX, statistics, power"),
 }
+#: The subcommands whose flags include the force law's (read from the laws' signatures).
+LAW_COMMANDS = ("ros", "ros2", "fly")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """Return the parser of every subcommand (with help and defaults on every flag)."""
+class _Subcommands:
+    """The subparsers as a module's ``add`` sees them: each gets its line of :data:`COMMANDS`."""
+
+    def __init__(self, subparsers: Any) -> None:
+        self.subparsers = subparsers
+
+    def add_parser(self, name: str, **options: Any) -> argparse.ArgumentParser:
+        parser: argparse.ArgumentParser = self.subparsers.add_parser(
+            name, help=COMMANDS[name][1], **options
+        )
+        return parser
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """Return the parser of every subcommand (with help and defaults on every flag).
+
+    Parameters
+    ----------
+    command : str, optional
+        Build only this subcommand's flags; the others are listed with their line of
+        help alone, so that their modules' imports (a law's kernels, the ROS presets)
+        wait until a command needs them. ``""``: list every subcommand, build none
+        (``safeteleop --help``). None: build all.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        The parser.
+    """
     from importlib.metadata import version
 
     parser = argparse.ArgumentParser(
@@ -46,9 +83,17 @@ def build_parser() -> argparse.ArgumentParser:
         "--version", action="version", version=f"safeteleop {version('safeteleop')}"
     )
     commands = parser.add_subparsers(dest="command", required=True)
-    law = law_parser()  # the force law's flags, shared by ros, ros2 and fly
-    for module in dict.fromkeys(COMMANDS.values()):
-        module.add(commands, law)
+    built = {module for name, (module, _) in COMMANDS.items() if command in (None, name)}
+    needs_law = command is None or command in LAW_COMMANDS
+    law = law_parser() if needs_law else argparse.ArgumentParser(add_help=False)
+    added: set[Any] = set()
+    for name, (module, help_text) in COMMANDS.items():
+        if module in built:
+            if module not in added:  # the module adds all of its names, in this order
+                module.add(_Subcommands(commands), law)
+                added.add(module)
+        else:
+            commands.add_parser(name, help=help_text)
     return parser
 
 
@@ -69,8 +114,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     """
     signals.install()
     try:
-        parser = build_parser()
         arguments = list(sys.argv[1:] if argv is None else argv)
+        named = next((a for a in arguments if not a.startswith("-")), "")
+        parser = build_parser(named if named in COMMANDS else "")
         # ROS 2 arguments follow --ros-args; ROS 1 remappings (name:=value, added by
         # roslaunch) are rospy's, read from sys.argv.
         ros_args: list[str] = []
@@ -82,7 +128,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             args.ros_args = ros_args
         except SystemExit as done:  # --help, or a refused value (its line is printed)
             return done.code if isinstance(done.code, int) else 2
-        code: int = COMMANDS[args.command].run(args, parser)
+        code: int = COMMANDS[args.command][0].run(args, parser)
         return code
     except KeyboardInterrupt as stop:
         signals.finish_logs()

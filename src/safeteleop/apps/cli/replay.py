@@ -15,7 +15,7 @@ from safeteleop.apps.cli import arguments
 
 def add(commands: Any, law: argparse.ArgumentParser) -> None:
     """Add ``replay`` and ``log`` to the subcommands."""
-    replay_parser = commands.add_parser("replay", help="re-play a flight log: page and figures")
+    replay_parser = commands.add_parser("replay")
     replay_parser.add_argument("log", type=Path, help="an MCAP flight log")
     arguments.add_output(replay_parser, None, "folder for the figures (default: next to the log)")
     replay_parser.add_argument(
@@ -36,7 +36,7 @@ def add(commands: Any, law: argparse.ArgumentParser) -> None:
         help="the scenario the log was flown in (default: the shipped "
         "one it names, else the paper's wall)",
     )
-    log_parser = commands.add_parser("log", help="flight logs: repair a log cut short or damaged")
+    log_parser = commands.add_parser("log")
     log_parser.add_argument("action", choices=("repair",))
     log_parser.add_argument("file", type=Path, help="the damaged log (e.g. NAME.mcap.part)")
     log_parser.add_argument(

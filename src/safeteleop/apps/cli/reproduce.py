@@ -16,11 +16,9 @@ if TYPE_CHECKING:
 
 def add(commands: Any, law: argparse.ArgumentParser) -> None:
     """Add ``reproduce`` to the subcommands."""
-    from safeteleop.loop.plants import PLANTS
+    from safeteleop.loop import PLANTS
 
-    reproduce = commands.add_parser(
-        "reproduce", help="reproduce the paper's experiment: every condition, figures, checks"
-    )
+    reproduce = commands.add_parser("reproduce")
     reproduce.add_argument(
         "--scenario", default=None, help="scenario TOML file (default: the paper's wall)"
     )

@@ -15,18 +15,8 @@ if TYPE_CHECKING:
 
 def add(commands: Any, law: argparse.ArgumentParser) -> None:
     """Add ``ros`` and ``ros2`` to the subcommands (the same nodes, presets and flags)."""
-    for name, help_text in (
-        ("ros", "ROS 1 nodes: generator, uav, operator, or launch all"),
-        (
-            "ros2",
-            "ROS 2 nodes over DDS (Cyclone): generator, uav, "
-            "operator, or launch all; ROS 2 arguments after "
-            "--ros-args (-p name:=value, -r from:=to)",
-        ),
-    ):
-        _bridge_arguments(
-            commands.add_parser(name, parents=[law], help=help_text), ros2=name == "ros2"
-        )
+    for name in ("ros", "ros2"):
+        _bridge_arguments(commands.add_parser(name, parents=[law]), ros2=name == "ros2")
 
 
 def _bridge_arguments(parser: argparse.ArgumentParser, ros2: bool) -> None:

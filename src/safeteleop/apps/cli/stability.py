@@ -50,7 +50,6 @@ def add(commands: Any, law: argparse.ArgumentParser) -> None:
 
     parser = commands.add_parser(
         "stability",
-        help="one hand's stability: the probe's verdicts beside the exact linear model",
         description="Probe one hand in the paper's held push at small-gain numbers "
         "c_F·γ_h/k (c_F chosen from each; the Touch's device, an L2 law with E_max 0), "
         "set each verdict beside the exact linear model's, and recommend the largest "

@@ -98,7 +98,6 @@ def add(commands: Any, law: argparse.ArgumentParser) -> None:
     """Add ``study`` and its subcommands."""
     parser = commands.add_parser(
         "study",
-        help="a human-subject study: schedule, trials, NASA-TLX, statistics, power",
         description="Run the paper's user study with your participants: a Williams-"
         "ordered schedule, trials logged one MCAP each with append-only tables, "
         "NASA-TLX after each condition, Friedman and Wilcoxon statistics with Holm's "

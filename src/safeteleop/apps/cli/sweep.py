@@ -15,7 +15,7 @@ if TYPE_CHECKING:
 
 def add(commands: Any, law: argparse.ArgumentParser) -> None:
     """Add ``sweep`` to the subcommands."""
-    sweep = commands.add_parser("sweep", help="batch stability study over operators and laws")
+    sweep = commands.add_parser("sweep")
     sweep.add_argument(
         "config",
         nargs="?",

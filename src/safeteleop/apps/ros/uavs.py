@@ -54,12 +54,14 @@ import time
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from safeteleop.validation import FloatArray
+
+if TYPE_CHECKING:
+    from scipy.spatial.transform import Rotation
 
 TWIST = "geometry_msgs/Twist"
 TWIST_STAMPED = "geometry_msgs/TwistStamped"
@@ -342,6 +344,8 @@ UAVS = {
 
 
 def _rotation(quaternion: Sequence[float]) -> Rotation:
+    from scipy.spatial.transform import Rotation  # SciPy: loaded by the nodes, not the parser
+
     q = np.asarray(quaternion, dtype=float)
     norm = float(np.linalg.norm(q)) if q.shape == (4,) else math.nan
     if not (math.isfinite(norm) and norm > 1e-9):
@@ -371,6 +375,8 @@ def yaw_quaternion(yaw: float) -> tuple[float, float, float, float]:
 
 def yaw_matrix(yaw: float) -> FloatArray:
     """Return the rotation by ``yaw`` (rad) about the vertical, ``(3, 3)``."""
+    from scipy.spatial.transform import Rotation
+
     return np.asarray(Rotation.from_euler("z", yaw).as_matrix())
 
 

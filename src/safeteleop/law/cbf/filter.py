@@ -43,7 +43,6 @@ from numpy.typing import ArrayLike
 
 from safeteleop import validation
 from safeteleop.law.cbf.barriers import SATISFIED_TOLERANCE, Barrier, as_barriers, barriers_dim
-from safeteleop.law.kernels import one_sample
 from safeteleop.validation import FloatArray
 
 #: Default CBF gains (k0, k1): a double pole at −1 s⁻¹ (the paper does not give K).
@@ -274,6 +273,8 @@ def safe_acceleration(
         ``u_CBF`` of the broadcast batch shape, m/s².
 
     """
+    from safeteleop.law.kernels import one_sample  # Numba: compiled on the first call
+
     fast = one_sample.cbf(p, v, u_ref, False, barriers, 1.0, K)
     if fast is not None:
         return fast

@@ -16,7 +16,6 @@ from numpy.typing import ArrayLike
 from safeteleop import validation
 from safeteleop.law.cbf.barriers import Barrier
 from safeteleop.law.cbf.filter import DEFAULT_K, constraint_rows, project_rows, state_arguments
-from safeteleop.law.kernels import one_sample
 from safeteleop.validation import FloatArray
 
 
@@ -70,6 +69,8 @@ def reference_force(
         ``F_ref`` of the broadcast batch shape, m/s².
 
     """
+    from safeteleop.law.kernels import one_sample  # Numba: compiled on the first call
+
     fast = one_sample.cbf(p, v, x2d, True, barriers, dt, K)
     if fast is not None:
         return fast

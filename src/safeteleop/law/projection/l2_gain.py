@@ -40,7 +40,6 @@ from numpy.typing import ArrayLike
 from safeteleop import validation
 from safeteleop.law import limits
 from safeteleop.law.authority import Authority, reached_velocity
-from safeteleop.law.kernels import compiled, one_sample
 from safeteleop.law.projection.storage import EnergyRate, storage_rate
 from safeteleop.validation import FloatArray
 
@@ -255,6 +254,8 @@ def l2_projection(
         outside the range of the chosen rate.
 
     """
+    from safeteleop.law.kernels import compiled, one_sample  # Numba: on the first call
+
     fast = one_sample.projection(
         compiled.METHOD_L2, F_ref, x2d, v, E, k, k_v, dt, E_max, energy_rate, authority
     )

@@ -27,7 +27,6 @@ from numpy.typing import ArrayLike
 from safeteleop import validation
 from safeteleop.law import limits
 from safeteleop.law.authority import Authority, reached_velocity
-from safeteleop.law.kernels import compiled, one_sample
 from safeteleop.law.projection.storage import EnergyRate, storage_rate
 from safeteleop.validation import FloatArray
 
@@ -164,6 +163,8 @@ def passivity_projection(
         where the ball is ``‖x2d‖²(1/(4k²) − k_v/(2k dt)) + k_v‖v‖²/(2k dt)`` in radius²).
 
     """
+    from safeteleop.law.kernels import compiled, one_sample  # Numba: on the first call
+
     fast = one_sample.projection(
         compiled.METHOD_PASSIVITY, F_ref, x2d, v, 0.0, k, k_v, dt, 0.0, energy_rate, authority
     )
