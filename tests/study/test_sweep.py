@@ -236,3 +236,46 @@ def test_malformed_sweeps_are_rejected(tmp_path, sweep, change, match):
     path.write_text({"tiny": TINY, "network": NETWORK, "probed": PROBED}[sweep].replace(*change))
     with pytest.raises(ScenarioError, match=match):
         load_sweep(path)
+
+
+@pytest.mark.slow
+def test_a_sweep_stopped_half_way_keeps_its_finished_tasks_and_reports_them(tmp_path):
+    import json
+    import signal
+
+    from safeteleop.study.sweep import read_csv
+    from tests.cli import start_cli
+    from tests.waiting import wait_for
+
+    out = tmp_path / "out"
+    tasks = load_sweep("quick").tasks()
+    total = len(tasks)
+    sweep = start_cli("sweep", "quick", "--local", "--out", str(out), text=True)
+    try:
+        # The finished tasks are written as the sweep goes (every few seconds).
+        assert wait_for(lambda: (out / "run.json").is_file(), 120), "no rows were ever written"
+        sweep.send_signal(signal.SIGINT)
+        output, _ = sweep.communicate(timeout=60)
+    finally:
+        sweep.kill()
+    assert sweep.returncode == 130, output
+    run = json.loads((out / "run.json").read_text())
+    assert run["complete"] is False and 1 <= run["tasks_done"] < total == run["tasks"]
+    assert f"the {run['tasks_done']} of {total} finished tasks are in" in output
+    assert "Traceback" not in output
+    rows = read_csv(out / "results.csv")
+    # In this process the tasks finish in order: the first ones, each whole.
+    assert len(rows["bounded"]) == sum(task.size for task in tasks[: run["tasks_done"]])
+    reported = run_cli("sweep", "quick", "--report-only", "--out", str(out))
+    assert reported.returncode == 0, reported.stderr
+    assert f"a sweep cut short: {run['tasks_done']} of {total} tasks" in reported.stdout
+    assert (out / "report.md").is_file()
+
+
+@pytest.mark.slow
+def test_the_quick_sweep_is_quick_and_complete(tmp_path):
+    config = load_sweep("quick")
+    assert sum(task.size for task in config.tasks()) == 24 * 6 * 2
+    result = run_cli("sweep", "quick", "--local", "--out", str(tmp_path), timeout=300)
+    assert result.returncode == 0, result.stderr
+    assert '"complete": true' in (tmp_path / "run.json").read_text()

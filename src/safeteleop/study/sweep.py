@@ -220,6 +220,7 @@ def run_sweep(
     local: bool = False,
     progress: Callable[[int, int], None] | None = None,
     status: Callable[[str], None] | None = None,
+    on_task: Callable[[int, dict[str, np.ndarray]], None] | None = None,
 ) -> dict[str, np.ndarray]:
     """Run every task and return the concatenated columns.
 
@@ -235,6 +236,9 @@ def run_sweep(
         Called with ``(done, total)``.
     status : callable, optional
         Called with a line on the cluster's start and its dashboard link.
+    on_task : callable, optional
+        Called with each finished task's index and columns, as it finishes (so that a
+        sweep cut short keeps what was done: :func:`finished_columns`).
 
     Returns
     -------
@@ -247,6 +251,8 @@ def run_sweep(
     if local:
         for i, task in enumerate(tasks):
             results.append(run_task(task))
+            if on_task is not None:
+                on_task(i, results[-1])
             report(i + 1, len(tasks))
     else:
         try:
@@ -292,13 +298,33 @@ def run_sweep(
             index = {future.key: i for i, future in enumerate(futures)}
             ordered: list[dict[str, np.ndarray] | None] = [None] * len(tasks)
             for done, future in enumerate(as_completed(futures), start=1):
-                ordered[index[future.key]] = future.result()
+                i = index[future.key]
+                ordered[i] = future.result()
+                if on_task is not None:
+                    on_task(i, ordered[i])  # type: ignore[arg-type]
                 report(done, len(tasks))
             results = [r for r in ordered if r is not None]
         finally:
             client.close()
             if cluster is not None:
                 cluster.close()
+    return finished_columns(dict(enumerate(results)))
+
+
+def finished_columns(finished: dict[int, dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """Return the columns of the finished tasks ``{index: columns}``, in task order.
+
+    Parameters
+    ----------
+    finished : dict
+        Each finished task's columns by its index.
+
+    Returns
+    -------
+    dict of str to numpy.ndarray
+        One row per run of those tasks.
+    """
+    results = [finished[i] for i in sorted(finished)]
     return {key: np.concatenate([r[key] for r in results]) for key in results[0]}
 
 

@@ -63,6 +63,10 @@ def add(commands: Any, law: argparse.ArgumentParser) -> None:
     )
 
 
+#: How often a running sweep writes its finished tasks' rows, s (and when it is stopped).
+SAVE_EVERY_S = 5.0
+
+
 def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     """Run ``safeteleop sweep`` from its parsed arguments."""
     if args.local and (args.cluster or args.scheduler):
@@ -110,7 +114,13 @@ def run_sweep_command(
 
     from safeteleop.config.sweep import load_sweep, shortened, under_authorities
     from safeteleop.study.report import write_report
-    from safeteleop.study.sweep import read_csv, run_sweep, where_to_run, write_csv
+    from safeteleop.study.sweep import (
+        finished_columns,
+        read_csv,
+        run_sweep,
+        where_to_run,
+        write_csv,
+    )
 
     console = Console(width=None if sys.stdout.isatty() else 150)
     config = load_sweep(config_path)
@@ -135,11 +145,46 @@ def run_sweep_command(
         write_report(
             config, read_csv(out / "results.csv"), out, float(run.get("runtime_s", float("nan")))
         )
-        console.print(f"wrote {out / 'report.md'} from {out / 'results.csv'}", highlight=False)
+        partial = (
+            f" (a sweep cut short: {run['tasks_done']} of {run['tasks']} tasks)"
+            if run.get("complete") is False
+            else ""
+        )
+        console.print(
+            f"wrote {out / 'report.md'} from {out / 'results.csv'}{partial}", highlight=False
+        )
         return 0
     mode, reason = where_to_run(config, scheduler, local, cluster)
     console.print(f"sweep {config.name}: {reason}", highlight=False)
+    for stale in ("results.csv", "run.json"):  # an earlier run's: this one replaces them
+        (out / stale).unlink(missing_ok=True)
     started = time.perf_counter()
+    total = len(config.tasks())
+    finished: dict[int, dict] = {}
+    saved = {"at": started}
+
+    def keep(complete: bool) -> None:
+        """Write the finished tasks' rows (atomically) and say how far the sweep got."""
+        if not finished:
+            return
+        partial = out / "results.csv.part"
+        write_csv(finished_columns(finished), partial)
+        partial.replace(out / "results.csv")
+        state = {
+            "sweep": config.name,
+            "runtime_s": time.perf_counter() - started,
+            "tasks_done": len(finished),
+            "tasks": total,
+            "complete": complete,
+        }
+        (out / "run.json").write_text(json.dumps(state))
+        saved["at"] = time.perf_counter()
+
+    def task_done(index: int, columns: dict) -> None:
+        finished[index] = columns
+        if time.perf_counter() - saved["at"] >= SAVE_EVERY_S:
+            keep(complete=False)
+
     with Progress(
         "[progress.description]{task.description}",
         BarColumn(),
@@ -149,17 +194,27 @@ def run_sweep_command(
         TimeRemainingColumn(),
         console=console,
     ) as bar:
-        task = bar.add_task(f"sweep {config.name}", total=len(config.tasks()))
-        columns = run_sweep(
-            config,
-            scheduler=scheduler,
-            local=mode == "local",
-            progress=lambda done, total: bar.update(task, completed=done),
-            status=lambda line: bar.console.print(line, highlight=False),
-        )
+        task = bar.add_task(f"sweep {config.name}", total=total)
+        try:
+            columns = run_sweep(
+                config,
+                scheduler=scheduler,
+                local=mode == "local",
+                progress=lambda done, total: bar.update(task, completed=done),
+                status=lambda line: bar.console.print(line, highlight=False),
+                on_task=task_done,
+            )
+        except KeyboardInterrupt:
+            keep(complete=False)
+            if finished:
+                bar.console.print(
+                    f"interrupted: the {len(finished)} of {total} finished tasks are in "
+                    f"{out / 'results.csv'} (--report-only reports them)",
+                    highlight=False,
+                )
+            raise
     runtime = time.perf_counter() - started
-    write_csv(columns, out / "results.csv")
-    (out / "run.json").write_text(json.dumps({"sweep": config.name, "runtime_s": runtime}))
+    keep(complete=True)
     report = write_report(config, columns, out, runtime)
     summary = report.split("\n## ")[0].strip()  # title and criterion; the rest: the file
     console.print(summary, highlight=False, markup=False)
