@@ -180,3 +180,21 @@ def test_exit_now_imports_nothing_and_exits_with_the_signal(load_logging):
     assert result.returncode == 143, result.stderr
     assert "Traceback" not in result.stderr
     assert ("said" in result.stderr) is load_logging
+
+
+def test_a_signal_during_the_log_writers_import_stops_the_command(monkeypatch):
+    # The lazy start imports the log writer after the handlers are in: a signal can land
+    # while its module is half made (in sys.modules, without its functions yet). It was
+    # an AttributeError in the handler (exit 1, a traceback, or a hang); it is a stop.
+    import types
+
+    from safeteleop.apps import signals
+
+    half_made = types.ModuleType("safeteleop.io.recording.writer")
+    monkeypatch.setitem(sys.modules, "safeteleop.io.recording.writer", half_made)
+    monkeypatch.setattr(signals, "RECEIVED", [])
+    with pytest.raises(signals.Terminated):
+        signals._terminate(15, None)
+    with pytest.raises(KeyboardInterrupt):
+        signals._interrupt(2, None)
+    assert signals.RECEIVED == [15, 2]

@@ -43,7 +43,9 @@ def _interrupt(signum: int, _frame: object) -> None:
 def _writing_a_log(signum: int) -> bool:
     """Whether a log is writing a record: the signal comes again when it is written."""
     recording = sys.modules.get("safeteleop.io.recording.writer")
-    return recording is not None and bool(recording.defer_signal(signum))
+    # A module still being imported (the signal came during its import) writes nothing yet.
+    defer = getattr(recording, "defer_signal", None)
+    return defer is not None and bool(defer(signum))
 
 
 def redeliver(unraisable: object) -> None:
