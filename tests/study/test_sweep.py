@@ -248,9 +248,11 @@ def test_a_sweep_stopped_half_way_keeps_its_finished_tasks_and_reports_them(tmp_
     from tests.waiting import wait_for
 
     out = tmp_path / "out"
-    tasks = load_sweep("quick").tasks()
+    # Five times the quick sweep's operators: a task takes a second or two, so the stop
+    # lands with most tasks still to fly.
+    tasks = shortened(load_sweep("quick"), 120).tasks()
     total = len(tasks)
-    sweep = start_cli("sweep", "quick", "--local", "--out", str(out), text=True)
+    sweep = start_cli("sweep", "quick", "--size", "120", "--local", "--out", str(out), text=True)
     try:
         # The finished tasks are written as the sweep goes (every few seconds).
         assert wait_for(lambda: (out / "run.json").is_file(), 120), "no rows were ever written"
@@ -266,7 +268,7 @@ def test_a_sweep_stopped_half_way_keeps_its_finished_tasks_and_reports_them(tmp_
     rows = read_csv(out / "results.csv")
     # In this process the tasks finish in order: the first ones, each whole.
     assert len(rows["bounded"]) == sum(task.size for task in tasks[: run["tasks_done"]])
-    reported = run_cli("sweep", "quick", "--report-only", "--out", str(out))
+    reported = run_cli("sweep", "quick", "--size", "120", "--report-only", "--out", str(out))
     assert reported.returncode == 0, reported.stderr
     assert f"a sweep cut short: {run['tasks_done']} of {total} tasks" in reported.stdout
     assert (out / "report.md").is_file()

@@ -63,7 +63,8 @@ def add(commands: Any, law: argparse.ArgumentParser) -> None:
     )
 
 
-#: How often a running sweep writes its finished tasks' rows, s (and when it is stopped).
+#: How often a running sweep writes its finished tasks' rows, s (the first task's at once,
+#: and all of them when it is stopped).
 SAVE_EVERY_S = 5.0
 
 
@@ -161,7 +162,7 @@ def run_sweep_command(
     started = time.perf_counter()
     total = len(config.tasks())
     finished: dict[int, dict] = {}
-    saved = {"at": started}
+    saved = {"at": -SAVE_EVERY_S}  # the first finished task is written at once
 
     def keep(complete: bool) -> None:
         """Write the finished tasks' rows (atomically) and say how far the sweep got."""
