@@ -438,3 +438,12 @@ def test_the_protocol_of_a_study_is_what_the_simulated_trials_fly(tmp_path):
     study = small_study(tmp_path)
     assert isinstance(study.protocol, Protocol) and study.protocol.duration_s == 8.0
     assert [s.participant for s in study.slots[:3]] == ["P01"] * 3
+
+
+def test_the_goal_lies_in_front_of_the_nearest_obstacle_and_has_the_scenarios_dimension(tmp_path):
+    protocol = init_study(tmp_path, participants=2, conditions=THREE)
+    assert protocol.goal == (0.0, 3.6)  # 0.4 m short of the wall at y = 4
+    path = tmp_path / "protocol.toml"
+    path.write_text(path.read_text().replace("goal = [0.0, 3.6]", "goal = [0.0, 3.6, 1.0]"))
+    with pytest.raises(ValueError, match=r"trial\.goal.*expected 2 numbers"):
+        Study.open(tmp_path)

@@ -20,6 +20,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from safeteleop.config.laws import Condition
 from safeteleop.config.scenario import PAPER_WALL, Scenario, load_scenario
 from safeteleop.config.toml import ScenarioError, Table, read_toml
@@ -227,6 +229,36 @@ def default_conditions(scenario: Scenario) -> tuple[str, ...]:
     )
 
 
+#: How far in front of the nearest obstacle the default goal lies, m (inside the CBF's
+#: warning zone on the paper's wall, so that the laws' forces are felt on the way).
+GOAL_CLEARANCE_M = 0.4
+
+
+def default_goal(scenario: Scenario) -> tuple[float, ...]:
+    """Return the goal in front of the obstacle nearest to the start, on the way to it.
+
+    The point :data:`GOAL_CLEARANCE_M` short of the nearest barrier along its gradient at
+    the start: for the paper's wall (start at the origin, wall at y = 4) it is (0, 3.6).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Start and obstacles (grown by the airframe).
+
+    Returns
+    -------
+    tuple of float
+        The goal, m.
+    """
+    start = scenario.start_position
+    values = [float(b.value(start)) for b in scenario.barriers]
+    nearest = scenario.barriers[int(np.argmin(values))]
+    gradient = np.asarray(nearest.gradient(start), dtype=float)
+    towards = -gradient / np.linalg.norm(gradient)
+    goal = start + towards * max(min(values) - GOAL_CLEARANCE_M, 0.0) / np.linalg.norm(gradient)
+    return tuple(round(float(x), 6) for x in goal)
+
+
 def write_schedule(path: Path, slots: Sequence[Slot]) -> None:
     """Write ``schedule.csv``: one row per participant and position."""
     with path.open("w", newline="") as stream:
@@ -322,7 +354,9 @@ def init_study(
     labels = tuple(conditions) if conditions else default_conditions(loaded)
     for label in labels:
         protocol.condition(loaded, label)
-    protocol = Protocol(scenario, seed, participants, labels, trials, practice)
+    protocol = Protocol(
+        scenario, seed, participants, labels, trials, practice, goal=default_goal(loaded)
+    )
     slots = schedule(labels, participants, seed)  # refuses repeated labels
     root.mkdir(parents=True, exist_ok=True)
     (root / PROTOCOL).write_text(protocol.to_toml())

@@ -97,6 +97,11 @@ class Study:
         scenario = protocol.load_scenario(root)
         for label in protocol.conditions:
             protocol.condition(scenario, label)
+        if len(protocol.goal) != scenario.dim:
+            raise ValueError(
+                f"{root / PROTOCOL}: field 'trial.goal': expected {scenario.dim} "
+                f"numbers (the scenario is {scenario.dim}-D), got {list(protocol.goal)}"
+            )
         return cls(root, protocol, slots, scenario)
 
     @property
