@@ -25,6 +25,7 @@ import numpy as np
 from safeteleop.config.scenario import Scenario
 from safeteleop.study.human.analysis import METRICS, TLX, friedman_p, participant_means
 from safeteleop.study.human.protocol import Protocol
+from safeteleop.study.human.tables import cell
 from safeteleop.study.human.tlx import scored
 from safeteleop.study.human.trial import SimulatedParticipant, fly_simulated
 
@@ -72,22 +73,16 @@ def simulated_pool(
                         "participant": participant,
                         "condition": label,
                         "practice": "false",
-                        **{m: _text(metrics[m]) for m in METRICS},
+                        **{m: cell(metrics[m]) for m in METRICS},
                     }
                 )
             ratings = scored(person.respond(block, position, scenario.device.peak_force_n))
             responses.append(
-                {"participant": participant, "condition": label, TLX: _text(ratings[TLX])}
+                {"participant": participant, "condition": label, TLX: cell(ratings[TLX])}
             )
         if on_participant is not None:
             on_participant(n)
     return trials, responses
-
-
-def _text(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    return "" if value != value else repr(float(value))
 
 
 def power_from_rows(

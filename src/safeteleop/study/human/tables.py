@@ -122,7 +122,7 @@ class AppendOnlyTable:
         writer = csv.writer(buffer, lineterminator="\n")
         if not text:
             writer.writerow(self.columns)
-        writer.writerow([_cell(row[column]) for column in self.columns])
+        writer.writerow([cell(row[column]) for column in self.columns])
         with self.path.open("r+b" if text else "wb") as stream:
             if text and not text.endswith("\n"):
                 kept = len(text[: text.rfind("\n") + 1].encode("utf-8"))
@@ -134,7 +134,19 @@ class AppendOnlyTable:
             os.fsync(stream.fileno())
 
 
-def _cell(value: object) -> str:
+def cell(value: object) -> str:
+    """Return ``value`` as a table writes it: ``true``/``false``, a float by ``repr``, NaN empty.
+
+    Parameters
+    ----------
+    value : object
+        A cell's value.
+
+    Returns
+    -------
+    str
+        Its text (a float's ``repr`` reads back exactly).
+    """
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, float):
