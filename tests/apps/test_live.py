@@ -34,9 +34,9 @@ def status(url):
         return json.loads(response.read())
 
 
-def served(argv):
+def served(argv, env=None):
     """Start ``safeteleop ARGV`` (its own session) and return it with the URL it prints."""
-    process = start_cli(*argv, text=True)
+    process = start_cli(*argv, text=True, env=env)
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
         line = process.stdout.readline()

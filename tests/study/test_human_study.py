@@ -34,6 +34,8 @@ from safeteleop.study.human.protocol import (
 )
 from safeteleop.study.human.runner import Study, remaining, run_participant
 from safeteleop.study.human.tables import TRIAL_COLUMNS, AppendOnlyTable
+from safeteleop.study.human.trial import TrialTrace
+from safeteleop.study.human.trial import completion_time as trial_completion
 
 THREE = ("raw CBF", "passivity k=1", "L2 k=1 E_max=0.05")
 
@@ -447,3 +449,45 @@ def test_the_goal_lies_in_front_of_the_nearest_obstacle_and_has_the_scenarios_di
     path.write_text(path.read_text().replace("goal = [0.0, 3.6]", "goal = [0.0, 3.6, 1.0]"))
     with pytest.raises(ValueError, match=r"trial\.goal.*expected 2 numbers"):
         Study.open(tmp_path)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(st.booleans(), min_size=1, max_size=300),
+    st.sampled_from([0.0, 0.004, 0.01, 0.05]),
+    st.integers(1, 3),
+)
+def test_the_live_trace_ends_a_trial_when_completion_time_says(inside, hold_s, dim):
+    # The live trial's O(1) hold rule and the metrics' rule over the whole record agree.
+    protocol = Protocol("paper_wall", 0, 2, THREE[:2], goal=(0.0,) * dim, hold_s=hold_s)
+    protocol = protocol.__class__(**{**protocol.__dict__, "goal_radius_m": 0.5})
+    trace = TrialTrace(protocol, dim, capacity=4)  # grown by doubling on the way
+    for i, here in enumerate(inside):
+        p = np.full(dim, 0.1 if here else 0.9) / math.sqrt(dim)
+        trace.record((i + 1) * 0.001, p, np.full(dim, float(i)), i % 7 == 0)
+    t = trace.servo_t
+    assert trace.count == len(inside) and np.array_equal(t, np.arange(1, len(inside) + 1) * 0.001)
+    assert np.array_equal(trace.servo_force_n[:, 0], np.arange(len(inside)))
+    assert np.array_equal(trace.servo_contact, np.arange(len(inside)) % 7 == 0)
+    expected = trial_completion(t, np.array(inside), hold_s)
+    if math.isnan(expected):
+        assert trace.held is None
+    else:
+        assert trace.held == expected
+
+
+def test_the_page_map_blocks_what_the_barriers_block(tmp_path):
+    from safeteleop.apps.live.study import obstacle_map
+
+    init_study(tmp_path, participants=2, conditions=list(THREE[:2]))
+    study = Study.open(tmp_path)
+    drawn = obstacle_map(study, cells=40)
+    assert drawn["size"] > 0 and len(drawn["blocked"]) == 40 * 40
+    step = drawn["size"] / 40
+    for index, cell in enumerate(drawn["blocked"]):
+        row, col = divmod(index, 40)
+        x = drawn["x0"] + (col + 0.5) * step
+        y = drawn["y0"] + (row + 0.5) * step
+        # The paper's wall: the plane y = 4 (the barrier h = 4 - y).
+        assert (cell == "1") == (y > 4.0), (x, y)
+    assert "1" in drawn["blocked"] and "0" in drawn["blocked"]

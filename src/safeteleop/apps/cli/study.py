@@ -12,13 +12,15 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
 from safeteleop.apps.cli import arguments
 
-#: The inputs ``study run`` takes (the live page's inputs land with the study page).
-INPUTS = ("simulated",)
+#: The inputs ``study run`` takes: a person on the study page (keys, a gamepad, a device
+#: over ROS 1 or ROS 2), or a simulated participant without a page.
+INPUTS = ("keyboard", "gamepad", "ros", "ros2", "simulated")
 
 
 def _sizes(text: str) -> list[int]:
@@ -67,7 +69,24 @@ STEPS: dict[str, tuple[str, dict[str, dict[str, Any]]]] = {
             "--input": {
                 "choices": INPUTS,
                 "default": "simulated",
-                "help": "who flies: a simulated participant (default)",
+                "help": "who flies: a person on the study page (keyboard, gamepad, a ROS or "
+                "ROS 2 device) or a simulated participant without a page (default)",
+            },
+            "--plant": {
+                "choices": ("point", "mujoco"),
+                "default": "point",
+                "help": "with a person: the double integrator or the MuJoCo quadrotor "
+                "(default point, as the simulated participants fly)",
+            },
+            "--device": {
+                "default": "generic",
+                "help": "with --input ros or ros2: the device driver's preset (default generic)",
+            },
+            "--host": {"default": "127.0.0.1", "help": "interface of the page (default local)"},
+            "--port": {
+                "type": arguments.port,
+                "default": 8080,
+                "help": "port of the page (0: any free one; default 8080)",
             },
         },
     ),
@@ -141,6 +160,12 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     except FileNotFoundError as error:
         return arguments.refuse(error)
     if args.step == "run":
+        try:
+            study.sequence(args.participant)
+        except ValueError as error:
+            return arguments.refuse(error)
+        if args.input != "simulated":
+            return _run_live(study, args)
         return _run(study, args.participant)
     if args.step == "analyze":
         return _analyze(study, args.json)
@@ -183,6 +208,42 @@ def _run(study: Any, participant: str) -> int:
     said.done = 0  # type: ignore[attr-defined]
     written = run_participant(study, participant, on_step=said)
     print(f"{participant}: {written} rows written to {study.root}")
+    return 0
+
+
+def _run_live(study: Any, args: argparse.Namespace) -> int:
+    """Serve the study page and run the participant's remaining steps through it."""
+    from safeteleop.apps.live.study import LiveStudy
+    from safeteleop.apps.ros.devices import DEVICES
+
+    if args.device not in DEVICES:
+        return arguments.refuse(
+            ValueError(f"--device must be one of {sorted(DEVICES)}, got {args.device!r}")
+        )
+    live = LiveStudy(study, args.participant, args.input, args.plant, args.host, args.port)
+    if not live.left:
+        live.close()
+        print(f"{args.participant} has finished: nothing to do")
+        return 0
+    try:
+        if args.input == "ros":
+            from safeteleop.apps.ros.ros1 import bridge as ros_bridge
+
+            ros_bridge.feed_live_session(live.shared, DEVICES[args.device])  # type: ignore[arg-type]
+        elif args.input == "ros2":
+            from safeteleop.apps.ros.ros2 import bridge as ros2_bridge
+
+            ros2_bridge.feed_live_session(live.shared, DEVICES[args.device])  # type: ignore[arg-type]
+        print(
+            f"safeteleop study: {args.participant}, {len(live.left)} steps left: open {live.url} "
+            "(Ctrl-C to stop)",
+            flush=True,
+        )
+        live.run()
+        time.sleep(1.0)  # the page shows "finished" before it goes
+    finally:
+        live.close()
+        print(f"{args.participant}: {live.written} rows written to {study.root}", flush=True)
     return 0
 
 

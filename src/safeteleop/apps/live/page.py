@@ -243,7 +243,112 @@ def _one(headers: Any, name: str) -> str | None:
     return values[0] if len(values) == 1 else None
 
 
-class LivePage:
+class GatedPage:
+    """A page and its WebSocket behind a :class:`PageGate`, served from a thread.
+
+    Subclasses say what a route serves (:meth:`body`), what a client's message does
+    (:meth:`receive`) and what each client is sent at 20 Hz (:meth:`feedback`); this
+    holds the rest: the gate on every request, at most ``max_clients`` at once (one more
+    closed with 1013), and a one-second token bucket of ``max_rate_hz`` messages per
+    client (the rest dropped and counted).
+    """
+
+    def _serve_at(self, host: str, port: int, token: str | None = None) -> None:
+        """Bind ``host:port`` (0: any free port) and serve from a daemon thread."""
+        from websockets.sync.server import serve
+
+        self._clients = 0
+        self._clients_lock = threading.Lock()
+        self.refused = 0
+        self.dropped = 0
+        self.server = serve(
+            self._socket,
+            host,
+            port,
+            process_request=self._http,
+            max_size=MAX_MESSAGE_BYTES,
+            compression=None,
+        )
+        self.port = self.server.socket.getsockname()[1]
+        self.gate = PageGate.for_address(host, self.port, token)
+        self.url = f"http://{host}:{self.port}/{self.gate.token}/"
+        self._thread = threading.Thread(target=self.server.serve_forever, daemon=True)
+        self._thread.start()
+
+    def body(self, route: str) -> tuple[str, str] | None:
+        """Return ``(body, content type)`` of an admitted route (None: not found)."""
+        raise NotImplementedError
+
+    def receive(self, message: str | bytes) -> None:
+        """Act on one message of a client (within its rate)."""
+        raise NotImplementedError
+
+    def feedback(self) -> dict[str, Any]:
+        """Return what every client is sent now (20 Hz)."""
+        raise NotImplementedError
+
+    def client_opened(self) -> None:
+        """Act on a client admitted to the socket (nothing by default)."""
+
+    def _http(self, connection: Any, request: Any) -> Any:
+        websocket = request.headers.get("Upgrade", "").lower() == "websocket"
+        refusal = self.gate.refusal(request.path, request.headers, websocket)
+        if refusal is not None:
+            self.refused += 1
+            return connection.respond(http.HTTPStatus(refusal[0]), refusal[1])
+        route = self.gate.route(request.path)
+        if websocket and route == "ws":
+            return None
+        found = None if websocket else self.body(route)
+        if found is None:
+            return connection.respond(http.HTTPStatus.NOT_FOUND, "not found\n")
+        response = connection.respond(http.HTTPStatus.OK, found[0])
+        response.headers["Content-Type"] = found[1]
+        response.headers["Cache-Control"] = "no-store"
+        return response
+
+    def _socket(self, connection: Any) -> None:
+        from websockets.exceptions import ConnectionClosed
+
+        with self._clients_lock:
+            if self._clients >= self.gate.max_clients:
+                self.refused += 1
+                connection.close(1013, f"too many clients (at most {self.gate.max_clients})")
+                return
+            self._clients += 1
+        self.client_opened()
+        sender = threading.Thread(target=self._feedback, args=(connection,), daemon=True)
+        sender.start()
+        try:
+            self._read(connection)
+        except ConnectionClosed as closed:  # a refused frame (1009: too big) or a lost page
+            logger.info("page connection closed: %s", closed)
+        finally:
+            with self._clients_lock:
+                self._clients -= 1
+
+    def _read(self, connection: Any) -> None:
+        budget, last = self.gate.max_rate_hz, time.monotonic()
+        for message in connection:
+            now = time.monotonic()  # a token bucket of one second of messages
+            budget = min(self.gate.max_rate_hz, budget + (now - last) * self.gate.max_rate_hz)
+            last = now
+            if budget < 1.0:
+                self.dropped += 1
+                continue
+            budget -= 1.0
+            self.receive(message)
+
+    def _feedback(self, connection: Any) -> None:
+        while True:
+            try:
+                connection.send(strict_json(self.feedback()))
+            except Exception:  # the page went away; the watchdog takes over
+                return
+            time.sleep(0.05)
+
+
+class LivePage(GatedPage):
     """The browser side: the flight bar and WebSocket, and the viser view.
 
     The loop never waits for a client: one thread takes a snapshot of the session's
@@ -276,7 +381,7 @@ class LivePage:
         fpv: bool = True,
     ) -> None:
         try:
-            from websockets.sync.server import serve
+            import websockets.sync.server  # noqa: F401 - the page's (the 'live' extra)
 
             if view:
                 import viser  # noqa: F401 - the 3D view's (the 'live' extra)
@@ -307,112 +412,43 @@ class LivePage:
             .replace("__REACH__", json.dumps(reach))
             .replace("__LAW__", json.dumps(initial))
         )
-        self._clients = 0
-        self._clients_lock = threading.Lock()
-        self.refused = 0
-        self.dropped = 0
         self.snapshot: dict[str, Any] = session.status()
-        self.server = serve(
-            self._socket,
-            host,
-            port,
-            process_request=self._http,
-            max_size=MAX_MESSAGE_BYTES,
-            compression=None,
-        )
-        self.port = self.server.socket.getsockname()[1]
-        self.gate = PageGate.for_address(host, self.port, token)
-        self.url = f"http://{host}:{self.port}/{self.gate.token}/"
-        self._thread = threading.Thread(target=self.server.serve_forever, daemon=True)
-        self._thread.start()
+        self._serve_at(host, port, token)
         self._ui = threading.Thread(target=self._update_view, daemon=True)
         self._ui.start()
 
-    def _http(self, connection: Any, request: Any) -> Any:
-        websocket = request.headers.get("Upgrade", "").lower() == "websocket"
-        refusal = self.gate.refusal(request.path, request.headers, websocket)
-        if refusal is not None:
-            self.refused += 1
-            return connection.respond(http.HTTPStatus(refusal[0]), refusal[1])
-        route = self.gate.route(request.path)
-        if websocket:
-            return (
-                None
-                if route == "ws"
-                else connection.respond(http.HTTPStatus.NOT_FOUND, "not found\n")
-            )
+    def body(self, route: str) -> tuple[str, str] | None:
+        """Return the flight bar (``""``) or the status (``"status"``)."""
         if route == "":
-            body, kind = self.page, "text/html; charset=utf-8"
-        elif route == "status":
-            body, kind = strict_json(self.snapshot), "application/json"
-        else:
-            return connection.respond(http.HTTPStatus.NOT_FOUND, "not found\n")
-        response = connection.respond(http.HTTPStatus.OK, body)
-        response.headers["Content-Type"] = kind
-        response.headers["Cache-Control"] = "no-store"
-        return response
+            return self.page, "text/html; charset=utf-8"
+        if route == "status":
+            return strict_json(self.snapshot), "application/json"
+        return None
 
-    def _socket(self, connection: Any) -> None:
-        with self._clients_lock:
-            if self._clients >= self.gate.max_clients:
-                self.refused += 1
-                connection.close(1013, f"too many clients (at most {self.gate.max_clients})")
-                return
-            self._clients += 1
+    def client_opened(self) -> None:
+        """Tell the session a client is in (``--input operator`` waits for one)."""
         opened = getattr(self.session, "page_opened", None)
         if opened is not None:
-            opened()  # a client is in: the session may start (--input operator waits)
-        try:
-            self._serve(connection)
-        finally:
-            with self._clients_lock:
-                self._clients -= 1
+            opened()
 
-    def _serve(self, connection: Any) -> None:
-        from websockets.exceptions import ConnectionClosed
+    def receive(self, message: str | bytes) -> None:
+        """Hand the bar's message to the session (:func:`deliver`)."""
+        deliver(self.session, *read_message(message, self.session.dim))
 
-        sender = threading.Thread(target=self._feedback, args=(connection,), daemon=True)
-        sender.start()
-        try:
-            self._read(connection)
-        except ConnectionClosed as closed:  # a refused frame (1009: too big) or a lost page
-            logger.info("page connection closed: %s", closed)
-
-    def _read(self, connection: Any) -> None:
-        session = self.session
-        budget, last = self.gate.max_rate_hz, time.monotonic()
-        for message in connection:
-            now = time.monotonic()  # a token bucket of one second of messages
-            budget = min(self.gate.max_rate_hz, budget + (now - last) * self.gate.max_rate_hz)
-            last = now
-            if budget < 1.0:
-                self.dropped += 1
-                continue
-            budget -= 1.0
-            deliver(session, *read_message(message, session.dim))
-
-    def _feedback(self, connection: Any) -> None:
-        while True:
-            status = self.snapshot
-            try:
-                connection.send(
-                    strict_json(
-                        {
-                            "force_n": status["force_n"],
-                            "fault": status["fault"],
-                            "colliding": status.get("colliding", False),
-                            "collisions": status.get("collisions", 0),
-                            "deepest_m": status.get("deepest_m", 0.0),
-                            "armed": status.get("armed", True),
-                            "arm": status.get("arm", ""),
-                            "input": status["input"],
-                            "late": _late_share(status.get("loop")),
-                        }
-                    )
-                )
-            except Exception:  # the page went away; the watchdog takes over
-                return
-            time.sleep(0.05)
+    def feedback(self) -> dict[str, Any]:
+        """Return the bar's news: the force, faults, collisions, arming, input, late ticks."""
+        status = self.snapshot
+        return {
+            "force_n": status["force_n"],
+            "fault": status["fault"],
+            "colliding": status.get("colliding", False),
+            "collisions": status.get("collisions", 0),
+            "deepest_m": status.get("deepest_m", 0.0),
+            "armed": status.get("armed", True),
+            "arm": status.get("arm", ""),
+            "input": status["input"],
+            "late": _late_share(status.get("loop")),
+        }
 
     def _update_view(self) -> None:
         frame = 0

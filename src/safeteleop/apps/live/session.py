@@ -222,6 +222,9 @@ class LiveSession:
         MCAP log to write.
     channel : ChannelModel, optional
         A network on the UAV state and command links (default: the scenario's).
+    metadata : dict, optional
+        More entries of the log's metadata (a study's participant and trial), over the
+        session's own.
     """
 
     def __init__(
@@ -232,6 +235,7 @@ class LiveSession:
         source: str,
         log_path: Path,
         channel: ChannelModel | None = None,
+        metadata: dict[str, str] | None = None,
     ) -> None:
         if source not in INPUTS:
             raise ValueError(f"input must be one of {list(INPUTS)}, got {source!r}")
@@ -267,6 +271,7 @@ class LiveSession:
         # disturbance), simulated operator.
         self.loop = ClosedLoop(self.station, self.plant, self.operator, scenario.disturbance)
         self.log_path = log_path
+        self.metadata = dict(metadata or {})
         self.stats = LoopStats()
         self.lock = threading.Lock()
         self.stop_event = threading.Event()
@@ -290,6 +295,9 @@ class LiveSession:
         #: Called with the rendered device force (N) after every servo tick (a device
         #: bridge's cue to send it; it must return at once).
         self.on_servo: Callable[[FloatArray], None] | None = None
+        #: Called with the log's recorder when the flight ends, before the log is closed
+        #: (what it adds to ``recorder.summary`` is written with it).
+        self.on_finish: Callable[[McapRecorder], None] | None = None
 
     @property
     def faults(self) -> int:
@@ -450,6 +458,7 @@ class LiveSession:
             "input": self.source,
             "dt": str(self.scenario.dt),
             "channel": self.channel.describe(),
+            **self.metadata,
         }
         scene = FoxgloveScene(self.scenario.geometry, self.scenario.airframe_radius)
         with (
@@ -502,6 +511,8 @@ class LiveSession:
                         for onset, deepest, ended in self.collisions
                     ],
                 )
+                if self.on_finish is not None:
+                    self.on_finish(recorder)
 
     def _apply_requests(self) -> bool:
         with self.lock:

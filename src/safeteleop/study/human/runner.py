@@ -193,8 +193,14 @@ def log_path(study: Study, step: Step) -> Path:
     return study.root / "trials" / step.slot.participant / name
 
 
-def _keep_interrupted(path: Path) -> None:
-    """Move a log without a row out of the way, under a name of its own."""
+def keep_interrupted(path: Path) -> None:
+    """Move a trial's log without a row out of the way, under a name of its own.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The trial's log (:func:`log_path`); nothing happens if it does not exist.
+    """
     if not path.exists():
         return
     n = 1
@@ -202,6 +208,115 @@ def _keep_interrupted(path: Path) -> None:
         n += 1
     path.rename(kept)
     LOG.warning("%s had no row in trials.csv (the session was cut): kept as %s", path, kept.name)
+
+
+def trial_metadata(study: Study, step: Step, source: str) -> dict[str, str]:
+    """Return the log metadata of a trial flown with input ``source``.
+
+    Parameters
+    ----------
+    study : Study
+        The study.
+    step : Step
+        The trial.
+    source : str
+        Who flew it (``simulated``, ``keyboard`` …).
+
+    Returns
+    -------
+    dict
+        ``evaluation`` (``study_trial``), participant, condition, position, trial,
+        practice, input, scenario, study_seed.
+    """
+    return {
+        "evaluation": "study_trial",
+        "participant": step.slot.participant,
+        "condition": step.slot.condition,
+        "position": str(step.slot.position),
+        "trial": str(step.trial),
+        "practice": str(step.practice).lower(),
+        "input": source,
+        "scenario": study.scenario.name,
+        "study_seed": str(study.protocol.seed),
+    }
+
+
+def record(
+    study: Study, step: Step, values: dict[str, Any], source: str, path: Path | None = None
+) -> dict[str, Any]:
+    """Append a step's row: a trial's to ``trials.csv``, a questionnaire's to ``responses.csv``.
+
+    A trial's log is written before its row (a log without a row is a cut trial).
+
+    Parameters
+    ----------
+    study : Study
+        The study.
+    step : Step
+        The trial or the block's questionnaire.
+    values : dict
+        A trial's :func:`~safeteleop.study.human.trial.trial_metrics`, or the
+        questionnaire's :func:`~safeteleop.study.human.tlx.scored`.
+    source : str
+        Who flew or answered it (``simulated``, ``keyboard`` …, ``page``).
+    path : pathlib.Path, optional
+        A trial's log.
+
+    Returns
+    -------
+    dict
+        The row.
+    """
+    row: dict[str, Any] = {
+        "participant": step.slot.participant,
+        "condition": step.slot.condition,
+        "position": step.slot.position,
+    }
+    if step.questionnaire:
+        row.update(values, source=source)
+        study.responses.append(row)
+        return row
+    assert path is not None, "a trial's row names its log"
+    row.update(trial=step.trial, practice=step.practice, **values, input=source)
+    row["mcap"] = path.relative_to(study.root).as_posix()
+    study.trials.append(row)
+    return row
+
+
+def new_log(study: Study, step: Step) -> Path:
+    """Return the trial's log path, its folder made, a log there without a row kept aside.
+
+    Parameters
+    ----------
+    study : Study
+        The study.
+    step : Step
+        The trial.
+
+    Returns
+    -------
+    pathlib.Path
+        :func:`log_path`, free to write.
+    """
+    path = log_path(study, step)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    keep_interrupted(path)
+    return path
+
+
+def block_metrics(study: Study, slot: Slot) -> list[dict[str, Any]]:
+    """Return the metrics of the block's measured trials, read back from ``trials.csv``."""
+    return [
+        {
+            "force_rms_n": float(r["force_rms_n"]),
+            "collided": r["collided"] == "true",
+            "completed": r["completed"] == "true",
+        }
+        for r in study.trials.rows()
+        if r["participant"] == slot.participant
+        and r["position"] == str(slot.position)
+        and r["practice"] == "false"
+    ]
 
 
 def run_participant(
@@ -236,49 +351,15 @@ def run_participant(
         return 0
     protocol, scenario = study.protocol, study.scenario
     person = SimulatedParticipant.draw(participant, protocol, scenario)
-    written = 0
     for step in left:
         slot = step.slot
         if step.questionnaire:
-            block = [
-                r
-                for r in study.trials.rows()
-                if r["participant"] == participant
-                and r["position"] == str(slot.position)
-                and r["practice"] == "false"
-            ]
-            block_metrics = [
-                {
-                    "force_rms_n": float(r["force_rms_n"]),
-                    "collided": r["collided"] == "true",
-                    "completed": r["completed"] == "true",
-                }
-                for r in block
-            ]
-            ratings = person.respond(block_metrics, slot.position, scenario.device.peak_force_n)
-            row = {
-                "participant": participant,
-                "condition": slot.condition,
-                "position": slot.position,
-                **scored(ratings),
-                "source": "simulated",
-            }
-            study.responses.append(row)
+            ratings = person.respond(
+                block_metrics(study, slot), slot.position, scenario.device.peak_force_n
+            )
+            row = record(study, step, scored(ratings), "simulated")
         else:
-            path = log_path(study, step)
-            path.parent.mkdir(parents=True, exist_ok=True)
-            _keep_interrupted(path)
-            metadata = {
-                "evaluation": "study_trial",
-                "participant": participant,
-                "condition": slot.condition,
-                "position": str(slot.position),
-                "trial": str(step.trial),
-                "practice": str(step.practice).lower(),
-                "input": "simulated",
-                "scenario": scenario.name,
-                "study_seed": str(protocol.seed),
-            }
+            path = new_log(study, step)
             metrics = fly_simulated(
                 person,
                 protocol,
@@ -286,20 +367,9 @@ def run_participant(
                 protocol.condition(scenario, slot.condition),
                 (slot.position, step.trial, step.practice),
                 path,
-                metadata,
+                trial_metadata(study, step, "simulated"),
             )
-            row = {
-                "participant": participant,
-                "condition": slot.condition,
-                "position": slot.position,
-                "trial": step.trial,
-                "practice": step.practice,
-                **metrics,
-                "input": "simulated",
-                "mcap": path.relative_to(study.root).as_posix(),
-            }
-            study.trials.append(row)
-        written += 1
+            row = record(study, step, metrics, "simulated", path)
         if on_step is not None:
             on_step(step, row)
-    return written
+    return len(left)

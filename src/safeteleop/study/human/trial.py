@@ -23,6 +23,7 @@ device is the scenario's (the lab's); its force scale is not the participant's.
 from __future__ import annotations
 
 import hashlib
+import typing
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -35,7 +36,6 @@ from safeteleop.io.recording import McapRecorder
 from safeteleop.law.cbf.barriers import barrier_values
 from safeteleop.loop.operator import IntentionPlan, OperatorModel
 from safeteleop.loop.population import sample_population
-from safeteleop.loop.simulation import SimulationResult
 from safeteleop.study.human.protocol import Protocol
 from safeteleop.study.human.tlx import simulated_response
 from safeteleop.study.reproduce import foxglove_scene
@@ -177,13 +177,96 @@ def _move(
     )
 
 
-def trial_metrics(run: SimulationResult, protocol: Protocol, scenario: Scenario) -> dict[str, Any]:
+class ServoRecord(typing.Protocol):
+    """What :func:`trial_metrics` reads: the servo-rate record of a flown trial.
+
+    A :class:`~safeteleop.loop.simulation.SimulationResult` (a simulated participant) or a
+    :class:`TrialTrace` (a person, live).
+    """
+
+    servo_t: np.ndarray
+    servo_p: np.ndarray
+    servo_force_n: np.ndarray
+    servo_contact: np.ndarray
+
+
+class TrialTrace:
+    """The servo-rate record of a live trial, and whether its goal has been held.
+
+    The live loop calls :meth:`record` after every servo tick (O(1), into arrays grown
+    by doubling); :attr:`held` is set the tick the UAV has stayed ``hold_s`` inside the
+    goal, by the rule of :func:`completion_time`, so that the trial can end there.
+
+    Parameters
+    ----------
+    protocol : Protocol
+        The goal, its radius and hold.
+    dim : int
+        Position dimension.
+    capacity : int
+        Ticks to make room for at first.
+    """
+
+    def __init__(self, protocol: Protocol, dim: int, capacity: int = 1024) -> None:
+        self._goal = np.asarray(protocol.goal, dtype=float)
+        self._radius_sq = protocol.goal_radius_m**2
+        self._hold = protocol.hold_s - 1e-9
+        self._t = np.zeros(capacity)
+        self._p = np.zeros((capacity, dim))
+        self._force = np.zeros((capacity, dim))
+        self._contact = np.zeros(capacity, dtype=bool)
+        self.count = 0
+        self._entered: float | None = None
+        #: When the goal had been held (``None``: not yet), s.
+        self.held: float | None = None
+
+    def record(self, t: float, p: np.ndarray, force: np.ndarray, contact: bool) -> None:
+        """Add one servo tick: its end time (s), position (m), device force (N), contact."""
+        if self.count == self._t.shape[0]:
+            self._t, self._p, self._force, self._contact = (
+                np.concatenate([a, np.zeros_like(a)])
+                for a in (self._t, self._p, self._force, self._contact)
+            )
+        i = self.count
+        self._t[i], self._p[i], self._force[i], self._contact[i] = t, p, force, contact
+        self.count = i + 1
+        offset = p - self._goal
+        if float(offset @ offset) > self._radius_sq:
+            self._entered = None
+            return
+        if self._entered is None:
+            self._entered = t
+        if self.held is None and t - self._entered >= self._hold:
+            self.held = t
+
+    @property
+    def servo_t(self) -> np.ndarray:
+        """Tick end times, s."""
+        return self._t[: self.count]
+
+    @property
+    def servo_p(self) -> np.ndarray:
+        """Positions, m."""
+        return self._p[: self.count]
+
+    @property
+    def servo_force_n(self) -> np.ndarray:
+        """Device forces, N."""
+        return self._force[: self.count]
+
+    @property
+    def servo_contact(self) -> np.ndarray:
+        """The plant's contact flags."""
+        return self._contact[: self.count]
+
+
+def trial_metrics(run: ServoRecord, protocol: Protocol, scenario: Scenario) -> dict[str, Any]:
     """Return a trial's metrics (see the module docstring).
 
     Parameters
     ----------
-    run : SimulationResult
-        The flown trial.
+    run : ServoRecord
+        The flown trial (a simulation's result or a live trial's trace).
     protocol : Protocol
         The goal, its hold and the time limit.
     scenario : Scenario
