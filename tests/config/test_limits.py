@@ -11,7 +11,7 @@ from safeteleop.config.scenario import load_scenario
 from safeteleop.config.sweep import load_sweep
 from safeteleop.config.toml import MAX_BYTES, MAX_DEPTH, MAX_KEY_PARTS, ScenarioError
 from safeteleop.law.registry import L2Law
-from tests.scenarios import MINIMAL
+from tests.scenarios import MINIMAL, added, refusal, with_table
 
 
 def bombs():
@@ -61,7 +61,7 @@ def test_strings_and_comments_may_hold_dots_and_brackets(tmp_path):
     ("change", "field", "expected"),
     [
         (
-            ('method = "l2"', 'method = "l2"\nE_max = 0.0\nE0 = 0.1'),
+            added('method = "l2"', "E_max = 0.0\nE0 = 0.1"),
             "conditions[0]",
             "E0 must be <= E_max",
         ),
@@ -100,19 +100,17 @@ def test_strings_and_comments_may_hold_dots_and_brackets(tmp_path):
         ),  # on its axis
         (("normal = [0.0, -1.0]", "normal = [1e-200, 0.0]"), "barriers[0].normal", "norm >= 1e-09"),
         (
-            ("[start]", "[operator]\nreaction_delay_s = 1e308\n[start]"),
+            with_table("operator", "reaction_delay_s = 1e308"),
             "operator.reaction_delay_s",
             "<= 10",
         ),
-        (("[start]", "[device]\nservo_rate_hz = 1e9\n[start]"), "device.servo_rate_hz", "<= 10000"),
-        (("[start]", "[device]\nworkspace_half_m = [1e6, 1e6]\n[start]"), "device", "<= 10 m"),
+        (with_table("device", "servo_rate_hz = 1e9"), "device.servo_rate_hz", "<= 10000"),
+        (with_table("device", "workspace_half_m = [1e6, 1e6]"), "device", "<= 10 m"),
     ],
 )
 def test_nonsense_is_refused_before_anything_runs(tmp_path, change, field, expected):
-    path = tmp_path / "s.toml"
-    path.write_text(MINIMAL.replace(*change))
-    with pytest.raises(ScenarioError, match=rf"field '{re.escape(field)}.*{expected}"):
-        load_scenario(path)
+    _, message = refusal(tmp_path, change)
+    assert re.search(rf"field '{re.escape(field)}.*{expected}", message)
 
 
 def test_a_tank_cannot_start_fuller_than_its_capacity():

@@ -12,7 +12,7 @@ from safeteleop.config.toml import ScenarioError
 from safeteleop.law.authority import Authority
 from safeteleop.law.projection.storage import EnergyRate
 from safeteleop.law.protocol import Method
-from tests.scenarios import MINIMAL
+from tests.scenarios import MINIMAL, added, refusal, with_table
 
 
 def write(tmp_path, text, name="scenario.toml"):
@@ -76,7 +76,7 @@ def test_a_minimal_file_gets_the_documented_defaults(tmp_path):
             "barriers[0].normal",
             "a list of 2 finite numbers",
         ),
-        (("offset = 4.0", 'offset = 4.0\ncolour = "red"'), "barriers[0].colour", "unknown"),
+        (added("offset = 4.0", 'colour = "red"'), "barriers[0].colour", "unknown"),
         (("times = [0.0, 1.0]", "times = [1.0, 0.0]"), "plan.times", "strictly increasing"),
         (
             ("velocity = [[0.0, 0.0], [0.0, 1.0]]", "velocity = [[0.0, 0.0]]"),
@@ -85,58 +85,53 @@ def test_a_minimal_file_gets_the_documented_defaults(tmp_path):
         ),
         (("velocity = [[0.0, 0.0], [0.0, 1.0]]", ""), "plan", "exactly one of"),
         (('method = "l2"', 'method = "pid"'), "conditions[0].method", "one of"),
-        (('method = "l2"', 'method = "l2"\nk = -1'), "conditions[0].k", ">= 1e-06"),
+        (added('method = "l2"', "k = -1"), "conditions[0].k", ">= 1e-06"),
         (
-            ('method = "l2"', 'method = "l2"\nk_v = 1.0'),
+            added('method = "l2"', "k_v = 1.0"),
             "conditions (L2 k=1 E_max=0)",
             "k*k_v/dt must be in",
         ),
-        (('method = "l2"', 'method = "l2"\nE_max = -0.1'), "conditions[0].E_max", ">= 0"),
+        (added('method = "l2"', "E_max = -0.1"), "conditions[0].E_max", ">= 0"),
         (
             ("[[conditions]]", '[shadow]\nrender = "nope"\n[[conditions]]'),
             "shadow.render",
             "one of",
         ),
-        (("dt = 0.05", 'dt = 0.05\nenergy_rates = ["exact"]'), "energy_rates", "'paper'"),
-        (("dt = 0.05", "dt = 0.05\nspeed = 3"), "speed", "unknown"),
-        (("[start]", "[device]\nforce_scale = 0.0\n[start]"), "device.force_scale", "> 0"),
-        (("[start]", "[operator]\nmass_kg = -1\n[start]"), "operator.mass_kg", "> 0"),
+        (added("dt = 0.05", 'energy_rates = ["exact"]'), "energy_rates", "'paper'"),
+        (added("dt = 0.05", "speed = 3"), "speed", "unknown"),
+        (with_table("device", "force_scale = 0.0"), "device.force_scale", "> 0"),
+        (with_table("operator", "mass_kg = -1"), "operator.mass_kg", "> 0"),
         (
-            ("[start]", '[operator]\nreaction_delay_s = "soon"\n[start]'),
+            with_table("operator", 'reaction_delay_s = "soon"'),
             "operator.reaction_delay_s",
             "a finite number",
         ),
         (
-            ("[start]", "[device]\nforce_rate_n_per_s = 0\n[start]"),
+            with_table("device", "force_rate_n_per_s = 0"),
             "device.force_rate_n_per_s",
             "> 0",
         ),
-        (("[start]", "[device]\nforce_ramp_s = -1\n[start]"), "device.force_ramp_s", "> 0"),
-        (("[start]", "[channel]\ndelay_s = -0.1\n[start]"), "channel.delay_s", ">= 0"),
-        (("[start]", "[channel]\ndelay_s = inf\n[start]"), "channel.delay_s", "finite"),
-        (("[start]", "[channel]\nloss = 1.0\n[start]"), "channel.loss", "<= 0.99"),
-        (("[start]", "[channel]\nburst = 0.5\n[start]"), "channel", "burst must be 0"),
+        (with_table("device", "force_ramp_s = -1"), "device.force_ramp_s", "> 0"),
+        (with_table("channel", "delay_s = -0.1"), "channel.delay_s", ">= 0"),
+        (with_table("channel", "delay_s = inf"), "channel.delay_s", "finite"),
+        (with_table("channel", "loss = 1.0"), "channel.loss", "<= 0.99"),
+        (with_table("channel", "burst = 0.5"), "channel", "burst must be 0"),
         (
-            ("[start]", '[channel]\ndistribution = "pareto"\n[start]'),
+            with_table("channel", 'distribution = "pareto"'),
             "channel.distribution",
             "one of",
         ),
-        (("[start]", "[channel]\nseed = 1.5\n[start]"), "channel.seed", "whole number"),
-        (("[start]", "[channel]\nlatency = 1\n[start]"), "channel.latency", "unknown"),
-        (("[start]", "[faults]\nstale_state_s = 0\n[start]"), "faults.stale_state_s", "> 0"),
-        (("[start]", "[faults]\nrearm = 1\n[start]"), "faults.rearm", "true or false"),
-        (("[start]", "[faults]\nstale_input_s = 1e9\n[start]"), "faults.stale_input_s", "<= 60"),
+        (with_table("channel", "seed = 1.5"), "channel.seed", "whole number"),
+        (with_table("channel", "latency = 1"), "channel.latency", "unknown"),
+        (with_table("faults", "stale_state_s = 0"), "faults.stale_state_s", "> 0"),
+        (with_table("faults", "rearm = 1"), "faults.rearm", "true or false"),
+        (with_table("faults", "stale_input_s = 1e9"), "faults.stale_input_s", "<= 60"),
     ],
 )
 def test_malformed_files_name_the_file_the_field_and_the_expectation(
     tmp_path, change, field, expected
 ):
-    old, new = change
-    assert old in MINIMAL
-    path = write(tmp_path, MINIMAL.replace(old, new, 1))
-    with pytest.raises(ScenarioError) as raised:
-        load_scenario(path)
-    message = str(raised.value)
+    path, message = refusal(tmp_path, change)
     assert str(path) in message
     assert f"'{field}'" in message or field in message
     assert expected in message

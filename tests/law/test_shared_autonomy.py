@@ -19,9 +19,10 @@ from safeteleop.law.authority import Authority, reached_velocity
 from safeteleop.law.projection.l2_gain import l2_bound, l2_holds
 from safeteleop.law.registry import L2Law, NoForceLaw, PassivityLaw, RawLaw, make_law
 from safeteleop.loop.population import sample_population
-from safeteleop.study.stability import critical_number, linear_critical_number
+from safeteleop.study.stability import linear_critical_number
 from tests import reference_solvers
 from tests.flights import fly_one, fly_population
+from tests.loop.test_stability_probe import measured_near
 from tests.strategies import unit_vectors, vectors
 
 SCENARIO = load_scenario()
@@ -360,16 +361,8 @@ def test_the_linearised_shared_loop_is_nearly_tight_and_the_measurement_finds_it
     operator = linear_critical_number(SCENARIO)
     assert 1.0 < shared < operator
     assert shared == pytest.approx(1.0186, abs=2e-3) and operator == pytest.approx(1.0605, abs=2e-3)
-    found = critical_number(
-        L2Law(k=1.3, energy_rate="sampled", authority="shared"),
-        SCENARIO,
-        low=0.96,
-        high=1.08,
-        size=25,
-        resamples=50,
-    )
-    assert found.estimate == pytest.approx(shared, rel=2e-3)
-    assert not found.probe.diverging[found.numbers < 0.995 * shared].any()
+    law = L2Law(k=1.3, energy_rate="sampled", authority="shared")
+    found = measured_near(shared, law, low=0.96, high=1.08, size=25, resamples=50)
     assert not found.probe.collided.any()  # at the wall, not behind it
 
 

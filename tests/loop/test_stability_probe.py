@@ -114,24 +114,25 @@ def test_half_crossing_finds_a_step_and_nothing_where_nothing_lasts():
     assert np.isnan(half_crossing(numbers, np.zeros(201, dtype=bool), 21))
 
 
+def measured_near(boundary, law, **grid):
+    """``critical_number`` of ``law`` on the paper's wall, checked against the linear loop's
+    ``boundary``: the estimate within 0.2 % of it, and no loop diverging 0.5 % below it."""
+    found = critical_number(law, SCENARIO, **grid)
+    assert found.estimate == pytest.approx(boundary, rel=2e-3)
+    assert not found.probe.diverging[found.numbers < 0.995 * boundary].any()
+    return found
+
+
 def test_the_measured_critical_number_is_the_linear_loops_within_its_resolution():
     # Sufficient: 1 (the small-gain theorem). The saturated loop's own boundary is a
     # little above it (1.0605); 100 s after the push the decay rates of the stable loops
     # extrapolate to it, and the first lasting loop lies within the verdict's band.
     boundary = linear_critical_number(SCENARIO)
-    found = critical_number(
-        L2Law(k=0.8, E_max=0.0, energy_rate="sampled"),
-        SCENARIO,
-        low=0.95,
-        high=1.1,
-        size=31,
-        resamples=100,
-    )
-    assert found.estimate == pytest.approx(boundary, rel=2e-3)
+    law = L2Law(k=0.8, E_max=0.0, energy_rate="sampled")
+    found = measured_near(boundary, law, low=0.95, high=1.1, size=31, resamples=100)
     assert found.low <= found.estimate <= found.high
     assert found.high - found.low < 0.01
     assert boundary * 0.995 <= found.first_lasting <= boundary * 1.006
-    assert not found.probe.diverging[found.numbers < 0.995 * boundary].any()
     assert found.probe.diverging[found.numbers > 1.001 * boundary].all()
     with pytest.raises(ValueError, match="size"):
         critical_number(L2Law(), SCENARIO, size=10)

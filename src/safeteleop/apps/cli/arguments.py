@@ -1,4 +1,4 @@
-"""The command line's arguments: typed values, the force law's flags, and refusals.
+"""The command line's arguments: typed values, the force law's flags, refusals, the console.
 
 Every numeric option is parsed by a type here (:func:`bounded`, :func:`whole`), so a value
 no experiment can mean is refused at parse time, naming the option. The force law's flags
@@ -19,6 +19,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
+    from rich.console import Console
+    from rich.progress import Progress
+
     from safeteleop.loop.channel import ChannelModel
 
 
@@ -231,6 +234,47 @@ def refuse(error: Exception) -> int:
     """Say on stderr why a command cannot start; return its exit status, 2."""
     print(f"error: {error}", file=sys.stderr)
     return 2
+
+
+def console() -> Console:
+    """Return the console a long command reports on (150 columns when not a terminal)."""
+    from rich.console import Console
+
+    return Console(width=None if sys.stdout.isatty() else 150)
+
+
+def progress_bar(on: Console, eta: bool = False) -> Progress:
+    """Return a long command's progress bar: its step, the bar, done of total, time taken.
+
+    Parameters
+    ----------
+    on : rich.console.Console
+        Where the bar is drawn (:func:`console`).
+    eta : bool
+        Show the time left too.
+
+    Returns
+    -------
+    rich.progress.Progress
+        The bar, to enter as a context.
+    """
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    time_left = ("eta", TimeRemainingColumn()) if eta else ()
+    return Progress(
+        "[progress.description]{task.description}",
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        *time_left,
+        console=on,
+    )
 
 
 def add_output(parser: argparse.ArgumentParser, default: Path | None, help_text: str) -> None:

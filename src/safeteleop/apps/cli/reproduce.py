@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -81,14 +80,12 @@ def run_reproduce(
     authority: str = "both",
 ) -> int:
     """Run ``safeteleop reproduce``: every condition, both evaluations, with a progress bar."""
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
     from rich.table import Table
 
     from safeteleop.config.scenario import load_scenario
     from safeteleop.study.reproduce import reproduce
 
-    console = Console(width=None if sys.stdout.isatty() else 150)
+    console = arguments.console()
     scenario = load_scenario(scenario_path)
     if duration is not None:
         scenario = scenario.shortened(duration)
@@ -102,13 +99,7 @@ def run_reproduce(
         except ValueError as error:
             return arguments.refuse(error)
     units = len(scenario.conditions) + 2 * len(scenario.authorities) + 1
-    with Progress(
-        "[progress.description]{task.description}",
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        console=console,
-    ) as bar:
+    with arguments.progress_bar(console) as bar:
         task = bar.add_task(f"reproducing {scenario.name}", total=units)
         try:
             metrics = reproduce(

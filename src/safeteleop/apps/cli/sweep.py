@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -104,15 +103,6 @@ def run_sweep_command(
     import json
     import time
 
-    from rich.console import Console
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
-
     from safeteleop.config.sweep import load_sweep, shortened, under_authorities
     from safeteleop.study.report import write_report
     from safeteleop.study.sweep import (
@@ -123,7 +113,7 @@ def run_sweep_command(
         write_csv,
     )
 
-    console = Console(width=None if sys.stdout.isatty() else 150)
+    console = arguments.console()
     config = load_sweep(config_path)
     if size is not None:
         config = shortened(config, size)
@@ -186,15 +176,7 @@ def run_sweep_command(
         if time.perf_counter() - saved["at"] >= SAVE_EVERY_S:
             keep(complete=False)
 
-    with Progress(
-        "[progress.description]{task.description}",
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        "eta",
-        TimeRemainingColumn(),
-        console=console,
-    ) as bar:
+    with arguments.progress_bar(console, eta=True) as bar:
         task = bar.add_task(f"sweep {config.name}", total=total)
         try:
             columns = run_sweep(

@@ -42,27 +42,11 @@ def _constant(rate, gain, slope):  # pragma: no cover - compiled
 def _hands(index, tick0, period_ticks, delay, stiffness, reaction, phi,
            gamma):  # pragma: no cover - compiled
     """Per-loop constants of loops ``index``: the delayed tick, its period switch, the hand."""
-    size = index.shape[0]
-    first = np.empty(size, dtype=np.int64)
-    switch = np.empty(size, dtype=np.int64)
-    stiff = np.empty(size)
-    react = np.empty(size)
-    f00 = np.empty(size)
-    f01 = np.empty(size)
-    f10 = np.empty(size)
-    f11 = np.empty(size)
-    g0 = np.empty(size)
-    g1 = np.empty(size)
-    for i in range(size):
-        n = index[i]
-        first[i] = tick0 - delay[n]
-        switch[i] = (first[i] // period_ticks + 1) * period_ticks - first[i]
-        stiff[i] = stiffness[n]
-        react[i] = reaction[n]
-        f00[i], f01[i] = phi[n, 0, 0], phi[n, 0, 1]
-        f10[i], f11[i] = phi[n, 1, 0], phi[n, 1, 1]
-        g0[i], g1[i] = gamma[n, 0], gamma[n, 1]
-    return first, switch, stiff, react, f00, f01, f10, f11, g0, g1
+    first = tick0 - delay[index]
+    switch = (first // period_ticks + 1) * period_ticks - first
+    return (first, switch, stiffness[index], reaction[index], phi[index, 0, 0],
+            phi[index, 0, 1], phi[index, 1, 0], phi[index, 1, 1], gamma[index, 0],
+            gamma[index, 1])
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -158,18 +142,42 @@ def advance(tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_rate, seg_gain
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _shaped_forces(i, j, clock, offset, switch, first, b_valid, f_start, f_delta, f_rate,
-                   f_gain, f_slope, b_start, b_delta, b_rate, b_gain, b_slope, a_start,
-                   a_delta, a_rate, a_gain, a_slope):  # pragma: no cover - compiled
+def _segment_shape(index, slots, seg_rate, seg_gain, seg_slope,
+                   segment):  # pragma: no cover - compiled
+    """Rows 2–4 of ``segment`` (5, size): rate, gain and slope of each loop's segment ``slots``."""
+    for i in range(index.shape[0]):
+        n = index[i]
+        segment[2, i] = seg_rate[slots[i], n]
+        segment[3, i] = seg_gain[slots[i], n]
+        segment[4, i] = seg_slope[slots[i], n]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _segment_ends(index, slots, a, seg_start, seg_delta, segment):  # pragma: no cover - compiled
+    """Rows 0–1 of ``segment`` (5, size): axis ``a``'s start and change of segment ``slots``."""
+    for i in range(index.shape[0]):
+        n = index[i]
+        segment[0, i] = seg_start[slots[i], n, a]
+        segment[1, i] = seg_delta[slots[i], n, a]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _segment_at(segment, i, clock):  # pragma: no cover - compiled
+    """Loop ``i``'s value of a loaded ``segment`` (5, size) at tick ``clock``, N."""
+    return segment_value(segment[0, i], segment[1, i], clock, segment[2, i], segment[3, i],
+                         segment[4, i])
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _shaped_forces(i, j, clock, offset, switch, first, b_valid, felt_segment, before_segment,
+                   after_segment):  # pragma: no cover - compiled
     """Loop ``i``'s felt and delayed device force at tick ``j`` of a shaped period, N."""
-    felt = segment_value(f_start[i], f_delta[i], clock, f_rate[i], f_gain[i], f_slope[i])
+    felt = _segment_at(felt_segment, i, clock)
     # Both reaction spans' values, then a select: the loop vectorises.
     early = j < switch[i]
     past = offset[i] + clock if early else clock - switch[i]
-    span_before = segment_value(b_start[i], b_delta[i], past, b_rate[i], b_gain[i],
-                                b_slope[i])
-    span_after = segment_value(a_start[i], a_delta[i], past, a_rate[i], a_gain[i],
-                               a_slope[i])
+    span_before = _segment_at(before_segment, i, past)
+    span_after = _segment_at(after_segment, i, past)
     valid = b_valid[i]
     delayed = (span_before if valid else 0.0) if early else (
         span_after if first[i] + j >= 0 else 0.0)
@@ -208,43 +216,26 @@ def _loops(index, shaped, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_
         b_valid = np.empty(size, dtype=np.bool_)
         b_slot = np.empty(size, dtype=np.int64)
         a_slot = np.empty(size, dtype=np.int64)
-        # The three device-output segments a loop reads: this period's (felt) and the
-        # two its delayed reaction spans (before / after the switch).
-        f_rate = np.empty(size)
-        f_gain = np.empty(size)
-        f_slope = np.empty(size)
-        b_rate = np.empty(size)
-        b_gain = np.empty(size)
-        b_slope = np.empty(size)
-        a_rate = np.empty(size)
-        a_gain = np.empty(size)
-        a_slope = np.empty(size)
-        b_start = np.empty(size)
-        b_delta = np.empty(size)
-        a_start = np.empty(size)
-        a_delta = np.empty(size)
-        f_start = np.empty(size)
-        f_delta = np.empty(size)
         for i in range(size):
-            n = index[i]
             period = first[i] // period_ticks
             offset[i] = first[i] - period * period_ticks
             b_valid[i] = first[i] >= 0
             b_slot[i] = period % H
             a_slot[i] = (period + 1) % H
-            f_rate[i] = seg_rate[felt_slot, n]
-            f_gain[i] = seg_gain[felt_slot, n]
-            f_slope[i] = seg_slope[felt_slot, n]
-            b_rate[i] = seg_rate[b_slot[i], n]
-            b_gain[i] = seg_gain[b_slot[i], n]
-            b_slope[i] = seg_slope[b_slot[i], n]
-            a_rate[i] = seg_rate[a_slot[i], n]
-            a_gain[i] = seg_gain[a_slot[i], n]
-            a_slope[i] = seg_slope[a_slot[i], n]
+        # The three device-output segments a loop reads, each as rows (start, delta, rate,
+        # gain, slope): this period's (felt) and the two of its delayed reaction spans
+        # (before / after the switch).
+        f_slot = np.full(size, felt_slot, dtype=np.int64)
+        felt_segment = np.empty((5, size))
+        before_segment = np.empty((5, size))
+        after_segment = np.empty((5, size))
+        _segment_shape(index, f_slot, seg_rate, seg_gain, seg_slope, felt_segment)
+        _segment_shape(index, b_slot, seg_rate, seg_gain, seg_slope, before_segment)
+        _segment_shape(index, a_slot, seg_rate, seg_gain, seg_slope, after_segment)
     for a in range(m):
-        for i in range(size):
-            n = index[i]
-            if shaped is None:
+        if shaped is None:
+            for i in range(size):
+                n = index[i]
                 period = first[i] // period_ticks
                 b, s_ = period % H, (period + 1) % H
                 # A constant segment's value at any tick (its first, say).
@@ -257,13 +248,10 @@ def _loops(index, shaped, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_
                                         seg_delta[felt_slot, n, a], 1.0,
                                         seg_rate[felt_slot, n], seg_gain[felt_slot, n],
                                         seg_slope[felt_slot, n])
-            else:
-                b_start[i] = seg_start[b_slot[i], n, a]
-                b_delta[i] = seg_delta[b_slot[i], n, a]
-                a_start[i] = seg_start[a_slot[i], n, a]
-                a_delta[i] = seg_delta[a_slot[i], n, a]
-                f_start[i] = seg_start[felt_slot, n, a]
-                f_delta[i] = seg_delta[felt_slot, n, a]
+        else:
+            _segment_ends(index, f_slot, a, seg_start, seg_delta, felt_segment)
+            _segment_ends(index, b_slot, a, seg_start, seg_delta, before_segment)
+            _segment_ends(index, a_slot, a, seg_start, seg_delta, after_segment)
         _load(index, a, P, V, U, D, Ddot, p, v, u, d, d_dot)
         lim = limit[a]
         current = -1
@@ -286,9 +274,8 @@ def _loops(index, shaped, tick0, h, P, V, U, D, Ddot, seg_start, seg_delta, seg_
                     delayed = early if j < switch[i] else (late if first[i] + j >= 0 else 0.0)
                 else:
                     felt_now, delayed = _shaped_forces(
-                        i, j, clock, offset, switch, first, b_valid, f_start, f_delta, f_rate,
-                        f_gain, f_slope, b_start, b_delta, b_rate, b_gain, b_slope, a_start,
-                        a_delta, a_rate, a_gain, a_slope)
+                        i, j, clock, offset, switch, first, b_valid, felt_segment,
+                        before_segment, after_segment)
                 if nudge is not None:  # pushed: the push felt now and in the delayed reaction
                     then = first[i] + j
                     pushed_then = nudge[min(max(then, 0), last), a]
