@@ -27,9 +27,15 @@ $(DEV): pyproject.toml $(STAMP)
 demo: $(STAMP)
 	$(BIN)/safeteleop reproduce --out out/reproduce
 
-## make test: install the test extras and run the whole suite.
+## make test: install the test extras and run the whole suite, in two tiers: the tests
+## that do not race the clock on every core (pytest-xdist, a file per worker), then the
+## realtime ones (ROS, DDS, browser, the live loop, signals) one at a time. Both tiers
+## run; it fails if either does.
 test: $(DEV)
-	$(BIN)/python -m pytest
+	status=0; \
+	$(BIN)/python -m pytest -m "not realtime" -n auto --dist loadfile || status=$$?; \
+	$(BIN)/python -m pytest -m realtime || status=$$?; \
+	exit $$status
 
 ## make test-fast: the unit tier only (no ROS, DDS, browser or long runs).
 test-fast: $(DEV)
@@ -50,7 +56,7 @@ docs: $(DOCS)
 	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --site-dir site
 
 ## make stops: ros launch, ros2 launch and fly stopped at 50 random moments each (the
-## suite stops each 20 times); the figures in tests/artifacts/stops.json.
+## suite stops each 12 times); the figures in tests/artifacts/stops.json.
 stops: $(DEV)
 	SAFETELEOP_STOPS=50 $(BIN)/python -m pytest -p no:cacheprovider tests/apps/test_stops.py
 

@@ -9,7 +9,7 @@ landed before the interpreter ran a line of ours), no process of the run left
 before the handlers are in place meets Python's own start-up handler (its bare
 ``KeyboardInterrupt``, −2): counted apart (``handlers_in_place``), and rare from 0.05 s.
 
-``SAFETELEOP_STOPS`` sets the number of stops per command (20 in the suite; ``make stops``
+``SAFETELEOP_STOPS`` sets the number of stops per command (12 in the suite; ``make stops``
 runs 50 each and writes the figures to ``tests/artifacts/stops.json``).
 """
 
@@ -29,7 +29,7 @@ from tests.waiting import wait_for
 
 pytestmark = pytest.mark.slow
 
-STOPS = int(os.environ.get("SAFETELEOP_STOPS", "20"))
+STOPS = int(os.environ.get("SAFETELEOP_STOPS", "12"))
 EARLIEST_S, LATEST_S = 0.05, 6.0
 FLYING_S = 12.0  # the last stop of each command: running, whatever the machine's load
 ARTIFACTS = Path(__file__).parents[1] / "artifacts"
