@@ -66,9 +66,12 @@ stops: $(DEV)
 BENCH_BASELINE ?= 6e93528
 ## Start-up is timed beside STARTUP_BASELINE too: c1efa68 is the main before the lazy start.
 STARTUP_BASELINE ?= c1efa68
+## The multi-obstacle QP beside QP_BASELINE: 758d6b9 is the main before the compiled QP.
+QP_BASELINE ?= 758d6b9
 bench: $(DEV)
 	$(BIN)/python benchmarks/startup_bench.py $(if $(STARTUP_BASELINE),--baseline $(STARTUP_BASELINE))
 	$(BIN)/python benchmarks/haptic_step_bench.py
+	$(BIN)/python benchmarks/qp_bench.py $(if $(QP_BASELINE),--baseline $(QP_BASELINE))
 	$(BIN)/python benchmarks/mujoco_bench.py
 	$(BIN)/python benchmarks/batch_bench.py $(if $(BENCH_BASELINE),--baseline $(BENCH_BASELINE))
 	$(BIN)/python benchmarks/live_bench.py

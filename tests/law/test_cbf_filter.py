@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 from hypothesis import assume, given, reject
 from hypothesis import strategies as st
+from scipy.optimize import nnls
 
 import safeteleop as stp
 from safeteleop.law.cbf.filter import constraint_rows
@@ -65,7 +66,17 @@ def test_several_barriers_match_cvxpy(barriers, state):
     assume(clear_of_centres(p, barriers))
     expected = reference_or_reject(p, v, u_ref * 10, barriers, (1.0, 2.0))
     u = stp.safe_acceleration(p, v, u_ref * 10, barriers)
-    if expected is None:  # conflicting constraints: least-violation solution
+    lhs = residuals(p, v, u, barriers, (1.0, 2.0))
+    scale = 1.0 + np.abs(lhs - np.array([b.gradient(p) @ u for b in barriers]))
+    if expected is None and np.all(lhs >= -1e-9 * scale):
+        # OSQP called it infeasible, yet u meets every row: feasible rows whose optimum
+        # lies beyond OSQP's tolerances (nearly facing rows; |u| ~ 1e5). u must then be
+        # the optimum: stationary, u − u_ref a non-negative sum of the tight rows.
+        tight = lhs <= 1e-7 * scale
+        A = np.array([b.gradient(p) for b in barriers])[tight]
+        _, residual = nnls(A.T, u - u_ref * 10)
+        assert residual <= 1e-7 * (1.0 + np.linalg.norm(u - u_ref * 10))
+    elif expected is None:  # conflicting constraints: least-violation solution
         expected, _ = reference_solvers.least_violation(p, v, u_ref * 10, barriers, (1.0, 2.0))
         np.testing.assert_allclose(u, expected, atol=1e-4, rtol=1e-5)
     else:

@@ -41,7 +41,7 @@ from safeteleop.law.cbf.barriers import (
     barriers_dim,
     pack,
 )
-from safeteleop.law.cbf.filter import DEFAULT_K, solve_qp
+from safeteleop.law.cbf.filter import DEFAULT_K, solve_qp_daqp
 from safeteleop.law.cbf.reference_force import reference_force_unchecked
 from safeteleop.law.kernels import compiled
 from safeteleop.law.kernels.compiled import step_one
@@ -314,7 +314,7 @@ class CBFGenerator(LawGenerator, abc.ABC):
         F_ref: FloatArray,
         E_next: FloatArray,
     ) -> int:
-        """Solve sample ``n``'s CBF-QP with DAQP, then project it (≥ 2 active rows).
+        """Solve sample ``n``'s CBF-QP with DAQP, then project it (rows the kernel left).
 
         Returns its status: OK, or out of range if its projection overflowed.
         """
@@ -328,7 +328,7 @@ class CBFGenerator(LawGenerator, abc.ABC):
             P[row], V[row], packed.kinds, packed.vectors, packed.scalars, self.K[0], self.K[1], A, b
         )
         u_ref = (X2D[n] - V[n]) / self.dt
-        F_ref[n] = solve_qp(u_ref, A[0], b[0]) - u_ref
+        F_ref[n] = solve_qp_daqp(u_ref, A[0], b[0]) - u_ref
         # fmt: off
         overflowed = compiled.project_batch(F_ref[row], X2D[row], V[row], self._energy[row],
                                             self._method_code, self.k, self.k_v, self.dt,

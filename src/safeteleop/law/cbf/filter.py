@@ -20,7 +20,10 @@ How it is solved:
 - otherwise, if the projection of ``u_ref`` on one violated half-space satisfies
   every other row, it is the optimum (it is optimal for a relaxation of the
   problem and feasible for it): closed form, no solver;
-- otherwise the QP is handed to DAQP (a maintained dual active-set solver).
+- otherwise the exact dual active-set method of :mod:`safeteleop.law.kernels.qp`
+  (Goldfarb–Idnani, compiled; the same in the fused kernels), and where it leaves the
+  problem (conflicting rows, or round-off at a degenerate vertex) DAQP, a maintained
+  dual active-set solver, with the least-violation fallback below.
 
 Conflicting rows (an empty feasible set, e.g. between two facing walls closer
 than the braking distance) get the *least-violation* solution: first the
@@ -130,8 +133,34 @@ def _least_violation_fallback(u_ref: FloatArray, A: FloatArray, b: FloatArray) -
 def solve_qp(u_ref: FloatArray, A: FloatArray, b: FloatArray) -> FloatArray:
     """Return ``argmin ½‖u − u_ref‖² s.t. A u ≥ b`` for one sample.
 
-    Uses DAQP; an infeasible problem gets the least-violation solution
-    described in the module docstring.
+    The compiled dual active-set method (:func:`safeteleop.law.kernels.qp.solve`), as
+    the fused kernels solve it; what it leaves goes to :func:`solve_qp_daqp`.
+
+    Parameters
+    ----------
+    u_ref : numpy.ndarray
+        ``(m,)`` reference acceleration.
+    A : numpy.ndarray
+        ``(nb, m)`` constraint rows.
+    b : numpy.ndarray
+        ``(nb,)`` constraint bounds.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(m,)`` the solution.
+    """
+    from safeteleop.law.kernels import qp  # Numba: compiled on the first call
+
+    u = qp.solve(u_ref, A, b)
+    return u if u is not None else solve_qp_daqp(u_ref, A, b)
+
+
+def solve_qp_daqp(u_ref: FloatArray, A: FloatArray, b: FloatArray) -> FloatArray:
+    """Return :func:`solve_qp`'s solution by DAQP, least violation where infeasible.
+
+    An infeasible problem gets the least-violation solution described in the module
+    docstring.
 
     Parameters
     ----------
@@ -159,12 +188,12 @@ def solve_qp(u_ref: FloatArray, A: FloatArray, b: FloatArray) -> FloatArray:
     return _solve_unit(u_ref, A, b)
 
 
-#: Magnitude of ``u_ref`` or ``b`` above which :func:`solve_qp` rescales the problem.
+#: Magnitude of ``u_ref`` or ``b`` above which :func:`solve_qp_daqp` rescales the problem.
 _SCALE_FROM = 1e6
 
 
 def _solve_unit(u_ref: FloatArray, A: FloatArray, b: FloatArray) -> FloatArray:
-    """:func:`solve_qp` for a problem of moderate magnitude."""
+    """:func:`solve_qp_daqp` for a problem of moderate magnitude."""
     m = u_ref.shape[0]
     nb = b.shape[0]
     identity, upper, sense = _daqp_constants(m, nb)

@@ -7,8 +7,10 @@ fused into one loop over samples so that a single 1 kHz step costs a few microse
 of 10⁵ samples a few milliseconds. Tests hold it equal to the NumPy path.
 
 A sample whose CBF-QP is not resolved by the closed forms (two or more active
-rows) is flagged ``STATUS_NEEDS_QP`` and finished by the caller with DAQP
-(:func:`safeteleop.law.cbf.filter.solve_qp`) and :func:`project_batch`.
+rows) is solved in the same loop by the exact dual active-set method of
+:mod:`~safeteleop.law.kernels.qp`; only one it leaves (conflicting rows, which want the
+least-violation solution) is flagged ``STATUS_NEEDS_QP`` and finished by the caller with
+DAQP (:func:`safeteleop.law.cbf.filter.solve_qp_daqp`) and :func:`project_batch`.
 """
 
 from __future__ import annotations
@@ -19,12 +21,8 @@ import numpy as np
 from numba import njit, prange
 
 from safeteleop.law import limits
-from safeteleop.law.cbf.barriers import (
-    CENTRE_TOLERANCE,
-    SAMPLED_KIND,
-    SATISFIED_TOLERANCE,
-    BarrierKind,
-)
+from safeteleop.law.cbf.barriers import CENTRE_TOLERANCE, SAMPLED_KIND, BarrierKind
+from safeteleop.law.kernels.qp import satisfied, solve_dual, workspace, workspace_size
 
 STATUS_OK = 0
 STATUS_NEEDS_QP = 1
@@ -122,19 +120,8 @@ def constraint_rows_batch(P, V, kinds, vectors, scalars, k0, k1, A, b):  # pragm
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _satisfies(A, b, u):  # pragma: no cover - compiled
-    for i in range(b.shape[0]):
-        slack = -b[i]
-        for j in range(u.shape[0]):
-            slack += A[i, j] * u[j]
-        if slack < -SATISFIED_TOLERANCE * (1.0 + abs(b[i])):
-            return False
-    return True
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _filter(u_ref, A, b, u):  # pragma: no cover - compiled
-    """Write the CBF-QP solution into ``u``; return False if a QP solver is needed."""
+def _filter(u_ref, A, b, u, work):  # pragma: no cover - compiled
+    """Write the CBF-QP solution into ``u``; return False where DAQP must finish it."""
     m = u_ref.shape[0]
     nb = b.shape[0]
     for j in range(m):
@@ -149,7 +136,7 @@ def _filter(u_ref, A, b, u):  # pragma: no cover - compiled
         for j in range(m):
             u[j] = u_ref[j] + step * A[0, j]
         return True
-    if _satisfies(A, b, u_ref):
+    if satisfied(A, b, u_ref):
         return True
     for i in range(nb):
         deficit = b[i]
@@ -162,9 +149,9 @@ def _filter(u_ref, A, b, u):  # pragma: no cover - compiled
         step = deficit / norm_sq
         for j in range(m):
             u[j] = u_ref[j] + step * A[i, j]
-        if _satisfies(A, b, u):
+        if satisfied(A, b, u):
             return True
-    return False
+    return solve_dual(u_ref, A, b, u, work)  # two or more active rows
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -267,7 +254,10 @@ def _step_range(start, stop, P, V, X2D, E, kinds, vectors, scalars, k0, k1, meth
     m = P.shape[1]
     nb = kinds.shape[0]
     A = np.empty((nb, m))
-    b = np.empty(nb)
+    # The bounds and the QP's scratch in one allocation (a tick allocates no more for it).
+    scratch = np.empty(nb + workspace_size(nb, m))
+    b = scratch[:nb]
+    work = scratch[nb:]
     u_ref = np.empty(m)
     u = np.empty(m)
     not_ok = 0
@@ -280,7 +270,7 @@ def _step_range(start, stop, P, V, X2D, E, kinds, vectors, scalars, k0, k1, meth
         else:
             for j in range(m):
                 u_ref[j] = (X2D[n, j] - V[n, j]) / dt
-            code = STATUS_OK if _filter(u_ref, A, b, u) else STATUS_NEEDS_QP
+            code = STATUS_OK if _filter(u_ref, A, b, u, work) else STATUS_NEEDS_QP
         status[n] = code
         if code != STATUS_OK:
             not_ok += 1
@@ -376,7 +366,7 @@ def filter_one(p, v, reference, is_command, kinds, vectors, scalars, k0, k1,
     for j in range(m):
         u_ref[j] = (R[0, j] - V[0, j]) / dt if is_command else R[0, j]
     u = np.empty(m)
-    if not _filter(u_ref, A, b, u):
+    if not _filter(u_ref, A, b, u, workspace(nb, m)):
         return out, STATUS_NEEDS_QP
     finite = 0.0
     for j in range(m):
