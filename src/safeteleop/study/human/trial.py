@@ -184,10 +184,21 @@ class ServoRecord(typing.Protocol):
     :class:`TrialTrace` (a person, live).
     """
 
-    servo_t: np.ndarray
-    servo_p: np.ndarray
-    servo_force_n: np.ndarray
-    servo_contact: np.ndarray
+    @property
+    def servo_t(self) -> np.ndarray:
+        """Tick end times, s."""
+
+    @property
+    def servo_p(self) -> np.ndarray:
+        """Positions, m."""
+
+    @property
+    def servo_force_n(self) -> np.ndarray:
+        """Device forces, N."""
+
+    @property
+    def servo_contact(self) -> np.ndarray:
+        """The plant's contact flags."""
 
 
 class TrialTrace:
