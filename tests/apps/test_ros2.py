@@ -152,7 +152,12 @@ def test_a_stand_in_device_and_uav_fly_the_generator_and_device_loss_zeroes_the_
         time.sleep(0.5)
         rate = best_rate_hz([t for t, _ in recorder.force[500:]])
         assert rate > 900, f"force stream at {rate:.0f} Hz"
-        assert max(np.linalg.norm(force_of(m)) for _, m in device.felt) > 0.03  # felt
+        # Felt: the driver receives the warning (the stylus stays pushed at the wall, so it
+        # lasts); waited for, since the output stage ramps and rate-limits the force and a
+        # loaded machine delays when the generator's warning reaches the driver.
+        assert wait_for(
+            lambda: max(np.linalg.norm(force_of(m)) for _, m in list(device.felt)) > 0.03, 10
+        ), "the driver never felt the warning"
         device.stop()
         lost = device.last_sent
         policy = SCENARIO.faults
