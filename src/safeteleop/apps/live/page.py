@@ -23,6 +23,7 @@ import math
 import secrets
 import threading
 import time
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from importlib import resources
 from typing import Any
@@ -243,7 +244,7 @@ def _one(headers: Any, name: str) -> str | None:
     return values[0] if len(values) == 1 else None
 
 
-class GatedPage:
+class GatedPage(ABC):
     """A page and its WebSocket behind a :class:`PageGate`, served from a thread.
 
     Subclasses say what a route serves (:meth:`body`), what a client's message does
@@ -275,20 +276,21 @@ class GatedPage:
         self._thread = threading.Thread(target=self.server.serve_forever, daemon=True)
         self._thread.start()
 
+    @abstractmethod
     def body(self, route: str) -> tuple[str, str] | None:
         """Return ``(body, content type)`` of an admitted route (None: not found)."""
-        raise NotImplementedError
 
+    @abstractmethod
     def receive(self, message: str | bytes) -> None:
         """Act on one message of a client (within its rate)."""
-        raise NotImplementedError
 
+    @abstractmethod
     def feedback(self) -> dict[str, Any]:
         """Return what every client is sent now (20 Hz)."""
-        raise NotImplementedError
 
     def client_opened(self) -> None:
         """Act on a client admitted to the socket (nothing by default)."""
+        return
 
     def _http(self, connection: Any, request: Any) -> Any:
         websocket = request.headers.get("Upgrade", "").lower() == "websocket"
